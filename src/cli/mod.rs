@@ -1,0 +1,69 @@
+//! The command-line front end: one file per subcommand, over the library.
+
+mod data;
+mod eval;
+mod output;
+
+use crate::error::{Error, ParamError};
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+pub use output::Format;
+
+/// Pedestrian trajectory forecasting under sensing uncertainty.
+#[derive(Debug, Parser)]
+#[command(name = "pedcast", version, about, long_about = None)]
+pub struct Cli {
+    /// The data folder (ETH/UCY under eth_ucy/, VRU under real_world/vru/).
+    #[arg(long, global = true, env = "PEDCAST_DATA_DIR", default_value = "data")]
+    pub data_dir: PathBuf,
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// What data there is: sources, scenes, splits, tracks, windows.
+    Data {
+        #[command(subcommand)]
+        command: DataCommand,
+    },
+    /// Evaluate a forecaster on test windows and print per-scene metrics.
+    Eval(eval::EvalArgs),
+    /// Fit the filter's process noise q by maximum likelihood on training tracks.
+    FitQ(eval::FitQArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum DataCommand {
+    /// The sources, where they are on disk and whether they are present.
+    List,
+    /// Tracks and windows per source, scene and split.
+    Stats(data::StatsArgs),
+}
+
+/// Which trajectories to work on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SourceArg {
+    /// ETH/UCY (scenes eth, hotel, univ, zara1, zara2).
+    #[value(name = "eth_ucy", alias = "ethucy")]
+    EthUcy,
+    /// The VRU real-world tracks (scenes: behaviours moving, starting, stopping, waiting).
+    Vru,
+    /// The built-in scenarios (walk_normal, walk_slow, walk_fast, turn_left, turn_right).
+    Scenarios,
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> Result<(), Error> {
+    let data_dir = crate::data::DataDir::new(&cli.data_dir);
+    match cli.command {
+        None => Err(Error::Param(ParamError::Invalid(
+            "no command given: try 'pedcast eval --model kf --source scenarios' or 'pedcast --help'".into(),
+        ))),
+        Some(Command::Data { command: DataCommand::List }) => data::list(&data_dir),
+        Some(Command::Data { command: DataCommand::Stats(args) }) => data::stats(&data_dir, &args),
+        Some(Command::Eval(args)) => eval::eval(&data_dir, &args),
+        Some(Command::FitQ(args)) => eval::fit_q(&data_dir, &args),
+    }
+}

@@ -1,0 +1,77 @@
+//! Output formats shared by the subcommands: aligned text tables, JSON arrays of row
+//! objects and CSV with a header.
+
+use crate::error::Error;
+use clap::ValueEnum;
+use serde::Serialize;
+use std::io::Write;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Default)]
+pub enum Format {
+    #[default]
+    Table,
+    Json,
+    Csv,
+}
+
+/// A row that can be printed in every format.
+pub trait Row: Serialize {
+    fn headers() -> Vec<&'static str>;
+    fn cells(&self) -> Vec<String>;
+}
+
+/// Formats an optional number for a table (`-` when absent).
+pub fn cell(x: Option<f64>, digits: usize) -> String {
+    match x {
+        Some(v) if v.is_finite() => format!("{v:.digits$}"),
+        Some(v) => format!("{v}"),
+        None => "-".into(),
+    }
+}
+
+fn stdout_error(e: std::io::Error) -> Error {
+    Error::io("<stdout>", e)
+}
+
+/// Prints rows in the chosen format; `footer` rows are only shown in tables.
+pub fn print_rows<R: Row>(rows: &[R], footer: &[Vec<String>], format: Format) -> Result<(), Error> {
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    match format {
+        Format::Json => {
+            serde_json::to_writer_pretty(&mut out, rows).map_err(|e| Error::io("<stdout>", e.into()))?;
+            writeln!(out).map_err(stdout_error)?;
+        }
+        Format::Csv => {
+            let mut w = csv::Writer::from_writer(out);
+            for r in rows {
+                w.serialize(r).map_err(|e| Error::io("<stdout>", std::io::Error::other(e)))?;
+            }
+            w.flush().map_err(stdout_error)?;
+        }
+        Format::Table => {
+            let headers = R::headers();
+            let mut body: Vec<Vec<String>> = rows.iter().map(|r| r.cells()).collect();
+            body.extend(footer.iter().cloned());
+            let widths: Vec<usize> = (0..headers.len())
+                .map(|c| body.iter().map(|r| r.get(c).map_or(0, |s| s.len())).chain([headers[c].len()]).max().unwrap_or(0))
+                .collect();
+            let line = |cells: Vec<String>| -> String {
+                cells
+                    .iter()
+                    .enumerate()
+                    .map(|(c, s)| if c == 0 { format!("{s:<w$}", w = widths[c]) } else { format!("{s:>w$}", w = widths[c]) })
+                    .collect::<Vec<_>>()
+                    .join("  ")
+            };
+            writeln!(out, "{}", line(headers.iter().map(|h| h.to_string()).collect())).map_err(stdout_error)?;
+            for (i, r) in body.into_iter().enumerate() {
+                if i == rows.len() && !footer.is_empty() {
+                    writeln!(out, "{}", "-".repeat(widths.iter().sum::<usize>() + 2 * (widths.len() - 1))).map_err(stdout_error)?;
+                }
+                writeln!(out, "{}", line(r)).map_err(stdout_error)?;
+            }
+        }
+    }
+    Ok(())
+}

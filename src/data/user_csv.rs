@@ -1,0 +1,87 @@
+//! Reader for the user's own tracks.
+//!
+//! Format: a CSV file with a header row naming at least the columns `id,t,x,y`
+//! (pedestrian id, time in seconds, position in metres), in any order; the optional
+//! columns `u,v` (velocity, m/s) are checked but not used, since pedcast estimates
+//! velocity with its own filter. Rows of different pedestrians may interleave; the
+//! times of one pedestrian must increase. Tracks are resampled to 0.4 s by linear
+//! interpolation in time; raw samples more than 0.5 s apart make a gap.
+
+use super::vru::{read_timed_rows, MAX_GAP_S};
+use super::{resample, SourceKind, Track};
+use crate::error::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Reads one user CSV file into one track per pedestrian id (ordered by id).
+pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .map_err(|e| Error::data(path, e.to_string()))?;
+    let headers = rdr.headers().map_err(|e| Error::parse(path, 1, e.to_string()))?.clone();
+    let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
+    let (Some(ci), Some(ct), Some(cx), Some(cy)) = (col("id"), col("t"), col("x"), col("y")) else {
+        return Err(Error::parse(
+            path,
+            1,
+            format!("header '{}' lacks one of the columns id,t,x,y: add a header row 'id,t,x,y'", headers.iter().collect::<Vec<_>>().join(",")),
+        ));
+    };
+    let mut numeric = vec![ct, cx, cy];
+    numeric.extend(col("u"));
+    numeric.extend(col("v"));
+    let mut peds: BTreeMap<String, (Vec<f64>, Vec<[f64; 2]>)> = BTreeMap::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let line = i + 2;
+        let rec = rec.map_err(|e| Error::parse(path, line, format!("{e}: every row needs the header's columns")))?;
+        let id = rec.get(ci).unwrap_or("").to_string();
+        if id.is_empty() {
+            return Err(Error::parse(path, line, "empty pedestrian id: give every row an id"));
+        }
+        let v = read_timed_rows(path, &rec, line, &numeric)?;
+        let entry = peds.entry(id.clone()).or_default();
+        if let Some(&last) = entry.0.last() {
+            if v[0] <= last {
+                return Err(Error::parse(
+                    path,
+                    line,
+                    format!("pedestrian {id}: time {} s does not come after {last} s: time must increase", v[0]),
+                ));
+            }
+        }
+        entry.0.push(v[0]);
+        entry.1.push([v[1], v[2]]);
+    }
+    let file = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let scene = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    Ok(peds
+        .into_iter()
+        .map(|(id, (times, xy))| {
+            let (frames, xy) = resample(&times, &xy, MAX_GAP_S);
+            Track { source: SourceKind::UserCsv, scene: scene.clone(), file: file.clone(), ped_id: id, frames, xy }
+        })
+        .collect())
+}
+
+/// Every `*.csv` in `dir` (or `dir` itself when it is a file), by file name.
+pub fn load_user_csv_dir(dir: &Path) -> Result<Vec<Track>> {
+    if dir.is_file() {
+        return read_user_csv(dir);
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::data(dir, format!("{e}: give a folder of CSV files with --csv")))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(Error::data(dir, "no .csv files here: give a folder of CSV files with columns id,t,x,y"));
+    }
+    let mut tracks = Vec::new();
+    for f in files {
+        tracks.extend(read_user_csv(&f)?);
+    }
+    Ok(tracks)
+}

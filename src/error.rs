@@ -1,0 +1,49 @@
+//! Errors of the library: parameter errors (a value the user gave is out of range or
+//! unknown) apart from run errors (a file that is missing or malformed). Every message
+//! says what to do about it.
+
+use std::path::PathBuf;
+
+/// A parameter that cannot be used; checked before any work is done.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ParamError {
+    #[error("invalid R level '{0}': give a percentage from 0 to 20, e.g. --r-level 5")]
+    RLevel(String),
+    #[error("unknown {what} '{value}': expected one of {expected}")]
+    Unknown { what: &'static str, value: String, expected: &'static str },
+    #[error("invalid filter parameter: {0}")]
+    Filter(String),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Any error of a pedcast run.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Param(#[from] ParamError),
+    /// A line of an input file that cannot be read.
+    #[error("{}:{line}: {msg}", path.display())]
+    Parse { path: PathBuf, line: usize, msg: String },
+    /// A file or folder that is missing or unusable as a whole.
+    #[error("{}: {msg}", path.display())]
+    Data { path: PathBuf, msg: String },
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+}
+
+impl Error {
+    pub fn parse(path: impl Into<PathBuf>, line: usize, msg: impl Into<String>) -> Self {
+        Error::Parse { path: path.into(), line, msg: msg.into() }
+    }
+
+    pub fn data(path: impl Into<PathBuf>, msg: impl Into<String>) -> Self {
+        Error::Data { path: path.into(), msg: msg.into() }
+    }
+
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io { path: path.into(), source }
+    }
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;

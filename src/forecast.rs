@@ -1,0 +1,303 @@
+//! The one forecasting pipeline: a window and an R level give a noisy observation
+//! (SPEC 2, "at evaluation"), a forecaster turns it into a [`Forecast`] (SPEC 4), and
+//! the metrics compare it with the clean future (SPEC 5).
+//!
+//! The baselines live here too, behind the same [`Forecaster`] trait as the networks:
+//! `cv` (constant velocity from the last measured displacement, no uncertainty) and
+//! `kf` (the filter's own 12-step prediction, with the filter's covariance as sensing).
+
+use crate::data::{SourceKind, Track, Window, OBS_LEN, PRED_LEN};
+use crate::error::{ParamError, Result};
+use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, RLevel};
+use crate::metrics::MetricsAccumulator;
+use crate::uncertainty::{minkowski_boundary, minkowski_contains, outer_ellipse, Cov2};
+use rand::SeedableRng;
+use std::fmt;
+use std::str::FromStr;
+
+/// The forecast of one future step: mean (m) and the covariances of SPEC 4 (m^2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepForecast {
+    pub mean: [f64; 2],
+    pub aleatoric: Cov2,
+    pub epistemic: Cov2,
+    /// `aleatoric + epistemic`.
+    pub predictive: Cov2,
+    pub sensing: Cov2,
+}
+
+impl StepForecast {
+    /// A single Gaussian forecast: all predictive uncertainty is aleatoric.
+    pub fn gaussian(mean: [f64; 2], predictive: Cov2, sensing: Cov2) -> Self {
+        StepForecast { mean, aleatoric: predictive, epistemic: Cov2::ZERO, predictive, sensing }
+    }
+
+    /// A point forecast without uncertainty.
+    pub fn point(mean: [f64; 2]) -> Self {
+        StepForecast::gaussian(mean, Cov2::ZERO, Cov2::ZERO)
+    }
+
+    /// The tight outer ellipse of the total region (for NLL-like uses and widths).
+    pub fn total_outer(&self) -> Cov2 {
+        outer_ellipse(self.sensing, self.predictive)
+    }
+
+    /// Whether a position (m) lies in the exact total region (Minkowski sum).
+    pub fn total_contains(&self, p: [f64; 2]) -> bool {
+        minkowski_contains(self.sensing, self.predictive, [p[0] - self.mean[0], p[1] - self.mean[1]])
+    }
+
+    /// The exact total boundary as a closed polyline of `n` normals (m).
+    pub fn total_boundary(&self, n: usize) -> Vec<[f64; 2]> {
+        minkowski_boundary(self.sensing, self.predictive, self.mean, n)
+    }
+}
+
+/// A forecast of the 12 future steps of one window.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Forecast {
+    pub steps: Vec<StepForecast>,
+    /// False for point forecasters: their covariances are meaningless zeros.
+    pub has_uncertainty: bool,
+}
+
+/// What a forecaster sees of a window: the measured observed positions and the
+/// filter's run over them.
+#[derive(Clone, Debug)]
+pub struct Observation {
+    /// The 8 measured positions (m): clean plus simulated noise, or as recorded.
+    pub measured: Vec<[f64; 2]>,
+    pub filter: CvFilter,
+    /// The filter over the 8 measured samples.
+    pub run: FilterRun,
+    pub r_level: RLevel,
+}
+
+/// A forecaster: anything that turns an observation into a forecast.
+pub trait Forecaster: Send + Sync {
+    /// The model's name in tables (`cv`, `kf`, `ensemble`, ...).
+    fn name(&self) -> &str;
+    fn forecast(&self, obs: &Observation) -> Forecast;
+    /// Forecasts many observations at once (networks batch them); by default one by one.
+    fn forecast_batch(&self, obs: &[Observation]) -> Vec<Forecast> {
+        obs.iter().map(|o| self.forecast(o)).collect()
+    }
+}
+
+/// Constant velocity from the last measured displacement; no uncertainty.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ConstantVelocity;
+
+impl Forecaster for ConstantVelocity {
+    fn name(&self) -> &str {
+        "cv"
+    }
+
+    fn forecast(&self, obs: &Observation) -> Forecast {
+        let n = obs.measured.len();
+        let last = obs.measured[n - 1];
+        let prev = if n >= 2 { obs.measured[n - 2] } else { last };
+        let v = [last[0] - prev[0], last[1] - prev[1]];
+        let steps = (1..=PRED_LEN)
+            .map(|k| StepForecast::point([last[0] + k as f64 * v[0], last[1] + k as f64 * v[1]]))
+            .collect();
+        Forecast { steps, has_uncertainty: false }
+    }
+}
+
+/// The Kalman filter's own 12-step prediction and covariance; sensing is the
+/// covariance the filter would reach if the future were measured.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct KalmanBaseline;
+
+impl Forecaster for KalmanBaseline {
+    fn name(&self) -> &str {
+        "kf"
+    }
+
+    fn forecast(&self, obs: &Observation) -> Forecast {
+        let last = obs.run.posterior[obs.run.posterior.len() - 1];
+        let predicted = obs.filter.predict_n(&last, PRED_LEN);
+        let sensing = obs.filter.future_sensing_cov(&last, PRED_LEN);
+        let steps = predicted
+            .iter()
+            .zip(sensing)
+            .map(|(s, sens)| StepForecast::gaussian(s.position(), s.position_cov(), sens))
+            .collect();
+        Forecast { steps, has_uncertainty: true }
+    }
+}
+
+/// The models that `pedcast eval` knows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelKind {
+    Cv,
+    Kf,
+}
+
+impl ModelKind {
+    pub fn forecaster(self) -> Box<dyn Forecaster> {
+        match self {
+            ModelKind::Cv => Box::new(ConstantVelocity),
+            ModelKind::Kf => Box::new(KalmanBaseline),
+        }
+    }
+}
+
+impl FromStr for ModelKind {
+    type Err = ParamError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "cv" => Ok(ModelKind::Cv),
+            "kf" => Ok(ModelKind::Kf),
+            other => Err(ParamError::Unknown { what: "model", value: other.into(), expected: "cv, kf" }),
+        }
+    }
+}
+
+impl fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            ModelKind::Cv => "cv",
+            ModelKind::Kf => "kf",
+        })
+    }
+}
+
+/// R level at which `q` is fitted: the training tracks get simulated noise at 5 %
+/// (sigma_R = 0.15 m), which dominates the annotation noise of ETH/UCY.
+pub const Q_FIT_R_PERCENT: f64 = 5.0;
+/// Seed of the noise used for the q fit.
+pub const Q_FIT_SEED: u64 = 1;
+
+/// Fits the filter's `q` (m^2/s^3) by maximum likelihood on training tracks: every run
+/// of consecutive samples, with simulated noise at [`Q_FIT_R_PERCENT`].
+pub fn fit_q_on_tracks(tracks: &[Track]) -> Result<f64, ParamError> {
+    let r = RLevel::from_percent(Q_FIT_R_PERCENT)?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(Q_FIT_SEED);
+    let runs: Vec<Vec<[f64; 2]>> = tracks
+        .iter()
+        .flat_map(|t| t.contiguous_runs().into_iter().map(move |r| &t.xy[r]))
+        .filter(|xy| xy.len() >= 2)
+        .map(|xy| simulate_measurements(xy, r.simulated_sigma_m(), &mut rng))
+        .collect();
+    fit_q(&runs, r.sigma_r_m())
+}
+
+/// How test windows are measured: the filter's `q`, the R level and the base seed of
+/// the simulated noise (one draw per window, the same for every model).
+#[derive(Clone, Copy, Debug)]
+pub struct Sensing {
+    pub q: f64,
+    pub r_level: RLevel,
+    pub noise_seed: u64,
+}
+
+/// Default base seed of the evaluation noise.
+pub const DEFAULT_NOISE_SEED: u64 = 42;
+
+impl Sensing {
+    pub fn new(q: f64, r_level: RLevel, noise_seed: u64) -> Result<Self, ParamError> {
+        CvFilter::for_r_level(q, r_level)?;
+        Ok(Sensing { q, r_level, noise_seed })
+    }
+
+    pub fn filter(&self) -> CvFilter {
+        CvFilter::for_r_level(self.q, self.r_level).expect("checked in Sensing::new")
+    }
+
+    /// All 20 samples as measured: clean plus seeded noise for simulated sources; as
+    /// recorded for real-world and user tracks (their sensor noise is in the data).
+    pub fn measure(&self, window: &Window) -> Vec<[f64; 2]> {
+        match window.source {
+            SourceKind::Vru | SourceKind::UserCsv => window.xy.to_vec(),
+            SourceKind::EthUcy | SourceKind::Scenario => {
+                let mut rng = rand::rngs::StdRng::seed_from_u64(window.noise_seed(self.noise_seed));
+                simulate_measurements(&window.xy, self.r_level.simulated_sigma_m(), &mut rng)
+            }
+        }
+    }
+
+    /// The observation of a window: its first 8 measured samples and the filter
+    /// over them.
+    pub fn observe(&self, window: &Window) -> Observation {
+        let mut measured = self.measure(window);
+        measured.truncate(OBS_LEN);
+        let filter = self.filter();
+        let run = filter.run(&measured);
+        Observation { measured, filter, run, r_level: self.r_level }
+    }
+}
+
+/// Forecasts every window and accumulates the metrics, on up to `threads` threads.
+pub fn evaluate(forecaster: &dyn Forecaster, windows: &[Window], sensing: &Sensing, threads: usize) -> MetricsAccumulator {
+    let threads = threads.clamp(1, 64);
+    let chunk = windows.len().div_ceil(threads).max(1);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = windows
+            .chunks(chunk)
+            .map(|part| {
+                s.spawn(move || {
+                    let mut acc = MetricsAccumulator::new();
+                    for batch in part.chunks(256) {
+                        let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
+                        for (f, w) in forecaster.forecast_batch(&obs).iter().zip(batch) {
+                            acc.add(f, w.future());
+                        }
+                    }
+                    acc
+                })
+            })
+            .collect();
+        let mut total = MetricsAccumulator::new();
+        for h in handles {
+            total.merge(&h.join().expect("evaluation thread panicked"));
+        }
+        total
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Track;
+
+    fn line_window() -> Window {
+        let t = Track {
+            source: SourceKind::Scenario,
+            scene: "line".into(),
+            file: "line".into(),
+            ped_id: "1".into(),
+            frames: (0..20).map(|k| k * 10).collect(),
+            xy: (0..20).map(|k| [0.5 * k as f64, 0.2 * k as f64]).collect(),
+        };
+        let w = t.windows().next().unwrap();
+        w
+    }
+
+    #[test]
+    fn cv_on_a_clean_line_is_exact() {
+        let s = Sensing::new(0.5, RLevel::from_percent(0.0).unwrap(), 1).unwrap();
+        let w = line_window();
+        let f = ConstantVelocity.forecast(&s.observe(&w));
+        for (step, truth) in f.steps.iter().zip(w.future()) {
+            assert!((step.mean[0] - truth[0]).abs() < 1e-12 && (step.mean[1] - truth[1]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn kf_covariance_grows_and_sensing_is_the_filter_s() {
+        let s = Sensing::new(0.5, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
+        let w = line_window();
+        let obs = s.observe(&w);
+        let f = KalmanBaseline.forecast(&obs);
+        for k in 1..PRED_LEN {
+            assert!(f.steps[k].predictive.xx > f.steps[k - 1].predictive.xx);
+        }
+        // The sensing covariance equals that of the filter run over the full window.
+        let full = s.filter().run(&s.measure(&w));
+        for (k, step) in f.steps.iter().enumerate() {
+            assert!((step.sensing.xx - full.posterior[OBS_LEN + k].position_cov().xx).abs() < 1e-15);
+        }
+    }
+}

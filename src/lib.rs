@@ -1,0 +1,21 @@
+//! pedcast: pedestrian trajectory forecasting with uncertainty that includes the noise
+//! of the sensor that did the tracking (Nayak et al., deep ensembles under sensing
+//! uncertainty). The layers, bottom up:
+//!
+//! - [`uncertainty`]: 2x2 covariances, ellipses, mixture moments, Minkowski sums.
+//! - [`filter`]: R levels, simulated measurements, the constant-velocity Kalman filter,
+//!   the smoother, CTS and FFBS trajectory sampling, the q fit.
+//! - [`data`]: ETH/UCY, VRU, user CSV and built-in scenario tracks; windows; protocols.
+//! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE.
+//! - [`forecast`]: the pipeline window -> observation -> forecast, and the baselines.
+//! - [`cli`]: the command-line front end.
+
+pub mod cli;
+pub mod data;
+pub mod error;
+pub mod filter;
+pub mod forecast;
+pub mod metrics;
+pub mod uncertainty;
+
+pub use error::{Error, ParamError, Result};

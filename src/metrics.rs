@@ -1,0 +1,161 @@
+//! Forecast metrics (SPEC 5), in metres, accumulated over windows: ADE, FDE, PICP of
+//! the predictive ellipse and of the total region at 1 sigma, MPIW, NLL, the
+//! calibration curve at nominal levels 0.1 ... 0.9 and its mean absolute error (MACE).
+//!
+//! A calibrated 2-D Gaussian puts 39.3 % (`1 - e^-1/2`) of its mass inside its 1-sigma
+//! ellipse: a PICP near 1 at 1 sigma means over-wide regions, not better ones.
+
+use crate::forecast::Forecast;
+use crate::uncertainty::{minkowski_contains, Cov2};
+use serde::Serialize;
+
+/// Nominal levels of the calibration curve.
+pub const CALIBRATION_LEVELS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9];
+
+/// Squared Mahalanobis radius of the chi-square(2) region of mass `level`.
+pub fn chi2_2_radius2(level: f64) -> f64 {
+    -2.0 * (1.0 - level).ln()
+}
+
+/// The metrics of a set of forecasts. Uncertainty metrics are `None` for a forecaster
+/// without uncertainty (constant velocity).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Metrics {
+    pub windows: usize,
+    pub ade: f64,
+    pub fde: f64,
+    pub picp_pred: Option<f64>,
+    pub picp_total: Option<f64>,
+    pub mpiw_x: Option<f64>,
+    pub mpiw_y: Option<f64>,
+    pub mpiw: Option<f64>,
+    pub nll: Option<f64>,
+    /// Coverage at each of [`CALIBRATION_LEVELS`].
+    pub calibration: Option<[f64; 9]>,
+    pub mace: Option<f64>,
+}
+
+/// Sums from which [`Metrics`] are computed; windows can be added in any order and
+/// accumulators merged (for parallel evaluation).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct MetricsAccumulator {
+    windows: usize,
+    points: usize,
+    sum_dist: f64,
+    sum_final: f64,
+    uncertain_points: usize,
+    inside_pred: usize,
+    inside_total: usize,
+    sum_width_major: f64,
+    sum_width_minor: f64,
+    sum_nll: f64,
+    calibration_hits: [usize; 9],
+}
+
+impl MetricsAccumulator {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one window's forecast against its clean future positions (m).
+    pub fn add(&mut self, forecast: &Forecast, future: &[[f64; 2]]) {
+        let n = forecast.steps.len().min(future.len());
+        if n == 0 {
+            return;
+        }
+        self.windows += 1;
+        for (k, (step, truth)) in forecast.steps.iter().zip(future).enumerate() {
+            let d = [truth[0] - step.mean[0], truth[1] - step.mean[1]];
+            let e = (d[0] * d[0] + d[1] * d[1]).sqrt();
+            self.points += 1;
+            self.sum_dist += e;
+            if k + 1 == n {
+                self.sum_final += e;
+            }
+            if forecast.has_uncertainty {
+                self.add_uncertain_point(step.predictive, step.sensing, d);
+            }
+        }
+    }
+
+    fn add_uncertain_point(&mut self, predictive: Cov2, sensing: Cov2, d: [f64; 2]) {
+        self.uncertain_points += 1;
+        let m2 = predictive.mahalanobis2(d);
+        self.inside_pred += (m2 <= 1.0) as usize;
+        self.inside_total += minkowski_contains(sensing, predictive, d) as usize;
+        let axes = predictive.axes();
+        self.sum_width_major += 2.0 * axes.var_major.sqrt();
+        self.sum_width_minor += 2.0 * axes.var_minor.sqrt();
+        self.sum_nll += predictive.nll(d);
+        for (hits, level) in self.calibration_hits.iter_mut().zip(CALIBRATION_LEVELS) {
+            *hits += (m2 <= chi2_2_radius2(level)) as usize;
+        }
+    }
+
+    pub fn merge(&mut self, o: &MetricsAccumulator) {
+        self.windows += o.windows;
+        self.points += o.points;
+        self.sum_dist += o.sum_dist;
+        self.sum_final += o.sum_final;
+        self.uncertain_points += o.uncertain_points;
+        self.inside_pred += o.inside_pred;
+        self.inside_total += o.inside_total;
+        self.sum_width_major += o.sum_width_major;
+        self.sum_width_minor += o.sum_width_minor;
+        self.sum_nll += o.sum_nll;
+        for (a, b) in self.calibration_hits.iter_mut().zip(o.calibration_hits) {
+            *a += b;
+        }
+    }
+
+    pub fn windows(&self) -> usize {
+        self.windows
+    }
+
+    pub fn finish(&self) -> Metrics {
+        let per_point = |x: f64| if self.points > 0 { x / self.points as f64 } else { f64::NAN };
+        let u = self.uncertain_points as f64;
+        let unc = |x: f64| if self.uncertain_points > 0 { Some(x / u) } else { None };
+        let calibration = (self.uncertain_points > 0).then(|| self.calibration_hits.map(|h| h as f64 / u));
+        let (mpiw_x, mpiw_y) = (unc(self.sum_width_major), unc(self.sum_width_minor));
+        Metrics {
+            windows: self.windows,
+            ade: per_point(self.sum_dist),
+            fde: if self.windows > 0 { self.sum_final / self.windows as f64 } else { f64::NAN },
+            picp_pred: unc(self.inside_pred as f64),
+            picp_total: unc(self.inside_total as f64),
+            mpiw_x,
+            mpiw_y,
+            mpiw: mpiw_x.zip(mpiw_y).map(|(x, y)| (x * x / 2.0 + y * y / 2.0).sqrt()),
+            nll: unc(self.sum_nll),
+            calibration,
+            mace: calibration.map(|c| c.iter().zip(CALIBRATION_LEVELS).map(|(c, a)| (c - a).abs()).sum::<f64>() / 9.0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::forecast::{Forecast, StepForecast};
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    #[test]
+    fn gaussian_draws_cover_39_percent_at_one_sigma_and_are_calibrated() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let cov = Cov2::new(0.5, 0.2, 0.3);
+        let (l11, l21, l22) = cov.cholesky().unwrap();
+        let step = StepForecast::gaussian([1.0, -1.0], cov, Cov2::isotropic(1e-6));
+        let mut acc = MetricsAccumulator::new();
+        for _ in 0..20_000 {
+            let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+            let truth = [1.0 + l11 * a, -1.0 + l21 * a + l22 * b];
+            acc.add(&Forecast { steps: vec![step], has_uncertainty: true }, &[truth]);
+        }
+        let m = acc.finish();
+        let expected = 1.0 - (-0.5f64).exp();
+        assert!((m.picp_pred.unwrap() - expected).abs() < 0.01, "{:?}", m.picp_pred);
+        assert!(m.mace.unwrap() < 0.01, "{:?}", m.mace);
+    }
+}

@@ -1,0 +1,252 @@
+//! The `pedcast` binary end to end: data stats, eval tables, and the one-line errors
+//! for bad input.
+
+mod common;
+
+use assert_cmd::Command;
+use predicates::prelude::*;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+fn pedcast() -> Command {
+    let mut c = Command::cargo_bin("pedcast").unwrap();
+    c.env("NO_COLOR", "1").env_remove("PEDCAST_DATA_DIR").current_dir(common::repo());
+    c
+}
+
+fn json_rows(args: &[&str]) -> Vec<Value> {
+    let out = pedcast().args(args).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice::<Value>(&out.stdout).unwrap().as_array().unwrap().clone()
+}
+
+#[test]
+fn data_stats_gives_the_loo_test_window_counts() {
+    let rows = json_rows(&["data", "stats", "--format", "json"]);
+    let want = [("eth", 364), ("hotel", 1197), ("univ", 24334), ("zara1", 2356), ("zara2", 5910)];
+    for (scene, n) in want {
+        let row = rows
+            .iter()
+            .find(|r| r["source"] == "eth_ucy" && r["scene"] == scene && r["split"] == "test")
+            .unwrap_or_else(|| panic!("no row for {scene}"));
+        assert_eq!(row["windows"], n, "{scene}");
+        assert!(row["tracks"].as_u64().unwrap() > 0);
+    }
+    for r in &rows {
+        for k in ["source", "scene", "split", "tracks", "windows"] {
+            assert!(r.get(k).is_some(), "missing key {k} in {r}");
+        }
+    }
+    assert_eq!(rows.iter().filter(|r| r["source"] == "vru").count(), 4);
+    assert_eq!(rows.iter().filter(|r| r["source"] == "scenario").count(), 5);
+}
+
+/// Reads ETH/UCY files and computes the constant-velocity ADE and FDE on clean data,
+/// written here from the definitions, independently of the library.
+fn independent_cv(files: &[std::path::PathBuf]) -> (usize, f64, f64) {
+    let (mut n, mut ade_sum, mut fde_sum) = (0usize, 0.0, 0.0);
+    for f in files {
+        let mut peds: BTreeMap<String, Vec<(i64, f64, f64)>> = BTreeMap::new();
+        for line in std::fs::read_to_string(f).unwrap().lines() {
+            let v: Vec<&str> = line.split_whitespace().collect();
+            if v.len() != 4 {
+                continue;
+            }
+            let frame = v[0].parse::<f64>().unwrap() as i64;
+            peds.entry(v[1].to_string()).or_default().push((frame, v[2].parse().unwrap(), v[3].parse().unwrap()));
+        }
+        for (_, mut s) in peds {
+            s.sort_by_key(|p| p.0);
+            for start in 0..s.len().saturating_sub(19) {
+                let w = &s[start..start + 20];
+                if w.windows(2).any(|p| p[1].0 - p[0].0 != 10) {
+                    continue;
+                }
+                let (vx, vy) = (w[7].1 - w[6].1, w[7].2 - w[6].2);
+                let mut sum = 0.0;
+                let mut last = 0.0;
+                for k in 1..=12 {
+                    let (px, py) = (w[7].1 + k as f64 * vx, w[7].2 + k as f64 * vy);
+                    last = ((px - w[7 + k].1).powi(2) + (py - w[7 + k].2).powi(2)).sqrt();
+                    sum += last;
+                }
+                n += 1;
+                ade_sum += sum / 12.0;
+                fde_sum += last;
+            }
+        }
+    }
+    (n, ade_sum / n as f64, fde_sum / n as f64)
+}
+
+#[test]
+fn cv_baseline_matches_an_independent_computation() {
+    let rows = json_rows(&["eval", "--model", "cv", "--scene", "all", "--r-level", "0", "--format", "json"]);
+    assert_eq!(rows.len(), 5);
+    for row in &rows {
+        let scene = row["scene"].as_str().unwrap();
+        let dir = common::repo().join("data/eth_ucy").join(scene).join("test");
+        let mut files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+        files.sort();
+        let (n, ade, fde) = independent_cv(&files);
+        assert_eq!(row["windows"], n, "{scene}");
+        assert!((row["ade"].as_f64().unwrap() - ade).abs() < 1e-9, "{scene} ade {} vs {ade}", row["ade"]);
+        assert!((row["fde"].as_f64().unwrap() - fde).abs() < 1e-9, "{scene} fde {} vs {fde}", row["fde"]);
+        assert!(row["picp_pred"].is_null() && row["nll"].is_null() && row["mace"].is_null());
+    }
+}
+
+#[test]
+fn eval_json_rows_have_the_documented_keys() {
+    let rows = json_rows(&["eval", "--model", "kf", "--scene", "eth,hotel", "--r-level", "5", "--format", "json"]);
+    assert_eq!(rows.len(), 2);
+    let keys = ["model", "scene", "protocol", "r_level", "windows", "ade", "fde", "picp_pred", "picp_total", "mpiw_x", "mpiw_y", "mpiw", "nll", "mace"];
+    for r in &rows {
+        let obj = r.as_object().unwrap();
+        assert_eq!(obj.len(), keys.len(), "{r}");
+        for k in keys {
+            assert!(obj.contains_key(k), "missing {k}");
+        }
+        assert_eq!(r["model"], "kf");
+        assert_eq!(r["protocol"], "loo");
+        assert_eq!(r["r_level"], 5.0);
+        let picp = r["picp_pred"].as_f64().unwrap();
+        assert!(picp > 0.0 && picp < 1.0);
+        assert!(r["picp_total"].as_f64().unwrap() >= picp);
+    }
+}
+
+#[test]
+fn eval_tables_print_for_cv_and_kf() {
+    for model in ["cv", "kf"] {
+        pedcast()
+            .args(["eval", "--model", model, "--scene", "all"])
+            .assert()
+            .success()
+            .stdout(predicate::str::contains("eth").and(predicate::str::contains("zara2")).and(predicate::str::contains("mean")));
+    }
+    pedcast().args(["eval", "--model", "kf", "--scene", "eth", "--format", "csv"]).assert().success().stdout(
+        predicate::str::starts_with("model,scene,protocol,r_level,windows,ade,fde,picp_pred"),
+    );
+}
+
+#[test]
+fn built_in_scenarios_need_no_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = pedcast()
+        .args(["--data-dir", tmp.path().to_str().unwrap(), "eval", "--model", "kf", "--source", "scenarios", "--format", "json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rows.as_array().unwrap().len(), 5);
+}
+
+#[test]
+fn vru_tracks_evaluate_by_behaviour() {
+    let rows = json_rows(&["eval", "--model", "kf", "--source", "vru", "--format", "json"]);
+    let scenes: Vec<&str> = rows.iter().map(|r| r["scene"].as_str().unwrap()).collect();
+    assert_eq!(scenes, ["moving", "starting", "stopping", "waiting"]);
+    assert!(rows.iter().all(|r| r["windows"].as_u64().unwrap() > 0));
+}
+
+/// A throw-away data folder with one valid training file and the given test file.
+fn data_with_test_file(test_text: &str) -> tempfile::TempDir {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = tmp.path().join("eth_ucy/eth");
+    for split in ["train", "val", "test"] {
+        std::fs::create_dir_all(scene.join(split)).unwrap();
+    }
+    let train: String = (0..25).map(|k| format!("{}\t1.0\t{:.2}\t0.50\n", k * 10, k as f64 * 0.5)).collect();
+    std::fs::write(scene.join("train/a_train.txt"), &train).unwrap();
+    std::fs::write(scene.join("val/a_val.txt"), &train).unwrap();
+    std::fs::write(scene.join("test/biwi_eth.txt"), test_text).unwrap();
+    tmp
+}
+
+fn one_line_error(dir: &Path, args: &[&str], expect: &[&str]) {
+    let out = pedcast().arg("--data-dir").arg(dir).args(args).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "not one line: {err}");
+    assert!(err.starts_with("error: "), "{err}");
+    for e in expect {
+        assert!(err.contains(e), "'{err}' lacks '{e}'");
+    }
+    assert!(!err.contains("panicked"));
+}
+
+#[test]
+fn bad_eth_ucy_input_gets_a_one_line_error_with_file_and_line() {
+    let good: String = (0..20).map(|k| format!("{}\t1.0\t{:.2}\t0.50\n", k * 10, k as f64 * 0.4)).collect();
+    let cases = [
+        (format!("{good}200\t1.0\tabc\t0.5\n"), "biwi_eth.txt:21", "not a number"),
+        (format!("{good}200\t1.0\tnan\t0.5\n"), "biwi_eth.txt:21", "finite"),
+        (format!("{good}100\t1.0\t1.0\t0.5\n"), "biwi_eth.txt:21", "time must increase"),
+        (format!("{good}200\t1.0\t1.0\n"), "biwi_eth.txt:21", "expected 4 fields"),
+        ("0\t1.0\t0.0\t0.0\n10\t1.0\t0.4\t0.0\n".to_string(), "biwi_eth.txt", "too short"),
+    ];
+    for (text, place, what) in cases {
+        let d = data_with_test_file(&text);
+        one_line_error(d.path(), &["eval", "--model", "cv", "--scene", "eth"], &[place, what]);
+    }
+}
+
+#[test]
+fn missing_data_and_unknown_names_get_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    one_line_error(tmp.path(), &["eval", "--model", "cv", "--scene", "eth"], &["eth_ucy", "scripts/fetch-data.sh"]);
+    one_line_error(tmp.path(), &["eval", "--model", "kf", "--source", "vru"], &["vru", "scripts/fetch-data.sh"]);
+    let out = pedcast().args(["eval", "--model", "cv", "--scene", "atlantis"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unknown scene 'atlantis'") && err.contains("eth, hotel"), "{err}");
+    let out = pedcast().args(["eval", "--model", "transformer"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown model 'transformer'"));
+    let out = pedcast().args(["eval", "--model", "kf", "--r-level", "40"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("0 to 20"));
+}
+
+#[test]
+fn user_csv_tracks_and_their_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let good = tmp.path().join("walk.csv");
+    let mut text = String::from("id,t,x,y,u,v\n");
+    for k in 0..60 {
+        let t = k as f64 * 0.2;
+        text.push_str(&format!("a,{t},{},{},1.0,0.0\nb,{t},0.0,{},0,0.8\n", 1.0 * t, 0.1, 0.8 * t));
+    }
+    std::fs::write(&good, &text).unwrap();
+    let out = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&good).args(["--format", "json"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rows: Value = serde_json::from_slice(&out.stdout).unwrap();
+    // 12 s at 0.4 s is 30 samples: 11 windows per pedestrian.
+    assert_eq!(rows[0]["windows"], 22);
+    assert!(rows[0]["ade"].as_f64().unwrap() < 0.05);
+
+    let cases = [
+        ("nan.csv", "id,t,x,y\na,0,0,0\na,0.4,NaN,0\n", "nan.csv:3", "finite"),
+        ("back.csv", "id,t,x,y\na,0,0,0\na,0.4,1,0\na,0.2,2,0\n", "back.csv:4", "time must increase"),
+        ("hdr.csv", "who,when,x,y\na,0,0,0\n", "hdr.csv:1", "id,t,x,y"),
+        ("short.csv", "id,t,x,y\na,0,0,0\na,0.4,1,0\n", "short.csv", "too short"),
+    ];
+    for (name, body, place, what) in cases {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, body).unwrap();
+        let out = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&p).output().unwrap();
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains(place) && err.contains(what), "{name}: {err}");
+    }
+}
+
+#[test]
+fn data_list_names_every_source() {
+    pedcast().args(["data", "list"]).assert().success().stdout(
+        predicate::str::contains("eth_ucy").and(predicate::str::contains("vru")).and(predicate::str::contains("scenarios")),
+    );
+}
