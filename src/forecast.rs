@@ -167,6 +167,11 @@ impl fmt::Display for ModelKind {
 /// R level at which `q` is fitted: the training tracks get simulated noise at 5 %
 /// (sigma_R = 0.15 m), which dominates the annotation noise of ETH/UCY.
 pub const Q_FIT_R_PERCENT: f64 = 5.0;
+/// `q` (m^2/s^3) for sources outside ETH/UCY when no ETH/UCY data is on disk: the
+/// maximum-likelihood value on all eight ETH/UCY recordings, as printed by
+/// `pedcast fit-q --scene all-recordings` (0.03612); a test checks it against a fresh fit.
+pub const DEFAULT_Q: f64 = 0.0361;
+
 /// Seed of the noise used for the q fit.
 pub const Q_FIT_SEED: u64 = 1;
 
@@ -230,7 +235,12 @@ impl Sensing {
 }
 
 /// Forecasts every window and accumulates the metrics, on up to `threads` threads.
-pub fn evaluate(forecaster: &dyn Forecaster, windows: &[Window], sensing: &Sensing, threads: usize) -> MetricsAccumulator {
+pub fn evaluate(
+    forecaster: &dyn Forecaster,
+    windows: &[Window],
+    sensing: &Sensing,
+    threads: usize,
+) -> MetricsAccumulator {
     let threads = threads.clamp(1, 64);
     let chunk = windows.len().div_ceil(threads).max(1);
     std::thread::scope(|s| {

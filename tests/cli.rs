@@ -101,7 +101,22 @@ fn cv_baseline_matches_an_independent_computation() {
 fn eval_json_rows_have_the_documented_keys() {
     let rows = json_rows(&["eval", "--model", "kf", "--scene", "eth,hotel", "--r-level", "5", "--format", "json"]);
     assert_eq!(rows.len(), 2);
-    let keys = ["model", "scene", "protocol", "r_level", "windows", "ade", "fde", "picp_pred", "picp_total", "mpiw_x", "mpiw_y", "mpiw", "nll", "mace"];
+    let keys = [
+        "model",
+        "scene",
+        "protocol",
+        "r_level",
+        "windows",
+        "ade",
+        "fde",
+        "picp_pred",
+        "picp_total",
+        "mpiw_x",
+        "mpiw_y",
+        "mpiw",
+        "nll",
+        "mace",
+    ];
     for r in &rows {
         let obj = r.as_object().unwrap();
         assert_eq!(obj.len(), keys.len(), "{r}");
@@ -120,22 +135,34 @@ fn eval_json_rows_have_the_documented_keys() {
 #[test]
 fn eval_tables_print_for_cv_and_kf() {
     for model in ["cv", "kf"] {
-        pedcast()
-            .args(["eval", "--model", model, "--scene", "all"])
-            .assert()
-            .success()
-            .stdout(predicate::str::contains("eth").and(predicate::str::contains("zara2")).and(predicate::str::contains("mean")));
+        pedcast().args(["eval", "--model", model, "--scene", "all"]).assert().success().stdout(
+            predicate::str::contains("eth")
+                .and(predicate::str::contains("zara2"))
+                .and(predicate::str::contains("mean")),
+        );
     }
-    pedcast().args(["eval", "--model", "kf", "--scene", "eth", "--format", "csv"]).assert().success().stdout(
-        predicate::str::starts_with("model,scene,protocol,r_level,windows,ade,fde,picp_pred"),
-    );
+    pedcast()
+        .args(["eval", "--model", "kf", "--scene", "eth", "--format", "csv"])
+        .assert()
+        .success()
+        .stdout(predicate::str::starts_with("model,scene,protocol,r_level,windows,ade,fde,picp_pred"));
 }
 
 #[test]
 fn built_in_scenarios_need_no_data() {
     let tmp = tempfile::tempdir().unwrap();
     let out = pedcast()
-        .args(["--data-dir", tmp.path().to_str().unwrap(), "eval", "--model", "kf", "--source", "scenarios", "--format", "json"])
+        .args([
+            "--data-dir",
+            tmp.path().to_str().unwrap(),
+            "eval",
+            "--model",
+            "kf",
+            "--source",
+            "scenarios",
+            "--format",
+            "json",
+        ])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -220,7 +247,8 @@ fn user_csv_tracks_and_their_errors() {
         text.push_str(&format!("a,{t},{},{},1.0,0.0\nb,{t},0.0,{},0,0.8\n", 1.0 * t, 0.1, 0.8 * t));
     }
     std::fs::write(&good, &text).unwrap();
-    let out = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&good).args(["--format", "json"]).output().unwrap();
+    let out =
+        pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&good).args(["--format", "json"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let rows: Value = serde_json::from_slice(&out.stdout).unwrap();
     // 12 s at 0.4 s is 30 samples: 11 windows per pedestrian.
@@ -247,6 +275,24 @@ fn user_csv_tracks_and_their_errors() {
 #[test]
 fn data_list_names_every_source() {
     pedcast().args(["data", "list"]).assert().success().stdout(
-        predicate::str::contains("eth_ucy").and(predicate::str::contains("vru")).and(predicate::str::contains("scenarios")),
+        predicate::str::contains("eth_ucy")
+            .and(predicate::str::contains("vru"))
+            .and(predicate::str::contains("scenarios")),
     );
+}
+
+#[test]
+fn default_q_is_the_fit_on_all_recordings() {
+    let rows = json_rows(&["fit-q", "--scene", "all-recordings", "--format", "json"]);
+    let q = rows[0]["q"].as_f64().unwrap();
+    assert!(
+        (q / pedcast::forecast::DEFAULT_Q - 1.0).abs() < 0.01,
+        "fit {q} vs DEFAULT_Q {}",
+        pedcast::forecast::DEFAULT_Q
+    );
+    // Per-scene fits under loo are close to it: the motion model is shared.
+    for r in json_rows(&["fit-q", "--format", "json"]) {
+        let qs = r["q"].as_f64().unwrap();
+        assert!(qs > 0.5 * q && qs < 2.0 * q, "{r}");
+    }
 }

@@ -8,7 +8,9 @@ use common::*;
 use pedcast::filter::CvFilter;
 use pedcast::forecast::{Forecast, StepForecast};
 use pedcast::metrics::MetricsAccumulator;
-use pedcast::uncertainty::{minkowski_boundary_point, minkowski_contains, minkowski_support, mixture_moments, outer_ellipse};
+use pedcast::uncertainty::{
+    minkowski_boundary_point, minkowski_contains, minkowski_support, mixture_moments, outer_ellipse,
+};
 
 #[test]
 fn kalman_filter_smoother_and_prediction() {
@@ -102,7 +104,13 @@ fn metrics_of_fixed_forecasts() {
             let truth = points(&doc["ground_truth"][w]);
             let means = points(&doc["mean"][w]);
             let steps = (0..truth.len())
-                .map(|k| StepForecast::gaussian(means[k], cov2(&doc["predictive_cov"][w][k]), cov2(&doc["sensing_cov"][w][k])))
+                .map(|k| {
+                    StepForecast::gaussian(
+                        means[k],
+                        cov2(&doc["predictive_cov"][w][k]),
+                        cov2(&doc["sensing_cov"][w][k]),
+                    )
+                })
                 .collect();
             acc.add(&Forecast { steps, has_uncertainty: true }, &truth);
         }
@@ -113,7 +121,11 @@ fn metrics_of_fixed_forecasts() {
         assert_close(m.picp_pred.unwrap(), at("picp_pred"), 1e-9, "picp_pred");
         // picp_total of the reference used a 3,600-direction polygon: allow one point.
         let points_total = (n * 12) as f64;
-        assert!((m.picp_total.unwrap() - at("picp_total")).abs() <= 1.0 / points_total + 1e-12, "picp_total {:?}", m.picp_total);
+        assert!(
+            (m.picp_total.unwrap() - at("picp_total")).abs() <= 1.0 / points_total + 1e-12,
+            "picp_total {:?}",
+            m.picp_total
+        );
         assert_close(m.mpiw_x.unwrap(), at("mpiw_x"), 1e-6, "mpiw_x");
         assert_close(m.mpiw_y.unwrap(), at("mpiw_y"), 1e-6, "mpiw_y");
         assert_close(m.mpiw.unwrap(), at("mpiw"), 1e-6, "mpiw");
@@ -139,7 +151,8 @@ fn ensemble_mixture_moments() {
             let want_mean = vec2(&doc["mean"][k]);
             assert_close(mm.mean[0], want_mean[0], 1e-9, "mean x");
             assert_close(mm.mean[1], want_mean[1], 1e-9, "mean y");
-            for (key, got) in [("aleatoric", mm.aleatoric), ("epistemic", mm.epistemic), ("predictive", mm.predictive)] {
+            for (key, got) in [("aleatoric", mm.aleatoric), ("epistemic", mm.epistemic), ("predictive", mm.predictive)]
+            {
                 let want = cov2(&doc[key][k]);
                 assert_close(got.xx, want.xx, 1e-9, key);
                 assert_close(got.xy, want.xy, 1e-9, key);

@@ -15,10 +15,12 @@ const DRAWS: usize = 20_000;
 
 fn run() -> (CvFilter, FilterRun) {
     let filter = CvFilter::new(0.6, 0.3).unwrap();
-    let clean: Vec<[f64; 2]> = (0..20).map(|k| {
-        let t = k as f64 * 0.4;
-        [1.2 * t, 0.8 * (0.5 * t).sin()]
-    }).collect();
+    let clean: Vec<[f64; 2]> = (0..20)
+        .map(|k| {
+            let t = k as f64 * 0.4;
+            [1.2 * t, 0.8 * (0.5 * t).sin()]
+        })
+        .collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     let z = simulate_measurements(&clean, 0.3, &mut rng);
     let r = filter.run(&z);
@@ -34,7 +36,8 @@ fn moments(draws: &[Vec<[f64; 4]>], k: usize) -> ([f64; 4], Cov2, Cov2) {
             mean[i] += d[k][i] / n;
         }
     }
-    let cov = |a: usize, b: usize| draws.iter().map(|d| (d[k][a] - mean[a]) * (d[k][b] - mean[b])).sum::<f64>() / (n - 1.0);
+    let cov =
+        |a: usize, b: usize| draws.iter().map(|d| (d[k][a] - mean[a]) * (d[k][b] - mean[b])).sum::<f64>() / (n - 1.0);
     (mean, Cov2::new(cov(0, 0), cov(0, 2), cov(2, 2)), Cov2::new(cov(1, 1), cov(1, 3), cov(3, 3)))
 }
 
@@ -46,7 +49,12 @@ fn check(draws: &[Vec<[f64; 4]>], want_mean: &[[f64; 4]], want_cov: &[Cov2], wha
         let sd = [c.xx.sqrt(), c.xx.sqrt(), c.yy.sqrt(), c.yy.sqrt()];
         for i in 0..4 {
             // 5 standard errors of the mean.
-            assert!((mean[i] - want_mean[k][i]).abs() < 5.0 * sd[i] / n.sqrt(), "{what} step {k} mean[{i}]: {} vs {}", mean[i], want_mean[k][i]);
+            assert!(
+                (mean[i] - want_mean[k][i]).abs() < 5.0 * sd[i] / n.sqrt(),
+                "{what} step {k} mean[{i}]: {} vs {}",
+                mean[i],
+                want_mean[k][i]
+            );
         }
         for got in [cx, cy] {
             // Sample variances have relative standard error sqrt(2/n) ~ 1 %.

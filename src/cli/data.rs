@@ -70,7 +70,13 @@ impl Row for StatsRow {
         vec!["source", "scene", "split", "tracks", "windows"]
     }
     fn cells(&self) -> Vec<String> {
-        vec![self.source.clone(), self.scene.clone(), self.split.clone(), self.tracks.to_string(), self.windows.to_string()]
+        vec![
+            self.source.clone(),
+            self.scene.clone(),
+            self.split.clone(),
+            self.tracks.to_string(),
+            self.windows.to_string(),
+        ]
     }
 }
 

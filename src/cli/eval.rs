@@ -6,16 +6,11 @@ use crate::data::scenarios::{Scenario, DEFAULT_SEED};
 use crate::data::{load_user_csv_dir, load_vru, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Track, Window};
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
-use crate::forecast::{evaluate, fit_q_on_tracks, ModelKind, Sensing, DEFAULT_NOISE_SEED};
+use crate::forecast::{evaluate, fit_q_on_tracks, ModelKind, Sensing, DEFAULT_NOISE_SEED, DEFAULT_Q};
 use crate::metrics::Metrics;
 use clap::Args;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-
-/// `q` (m^2/s^3) for sources outside ETH/UCY when no ETH/UCY data is on disk: the
-/// maximum-likelihood value on all ETH/UCY recordings, as printed by
-/// `pedcast fit-q --scene all-recordings`; a test checks it against a fresh fit.
-pub const DEFAULT_Q: f64 = 0.1946;
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -88,13 +83,38 @@ impl EvalRow {
     }
 
     fn values(&self) -> [Option<f64>; 9] {
-        [Some(self.ade), Some(self.fde), self.picp_pred, self.picp_total, self.mpiw_x, self.mpiw_y, self.mpiw, self.nll, self.mace]
+        [
+            Some(self.ade),
+            Some(self.fde),
+            self.picp_pred,
+            self.picp_total,
+            self.mpiw_x,
+            self.mpiw_y,
+            self.mpiw,
+            self.nll,
+            self.mace,
+        ]
     }
 }
 
 impl Row for EvalRow {
     fn headers() -> Vec<&'static str> {
-        vec!["model", "scene", "protocol", "r_level", "windows", "ade", "fde", "picp_pred", "picp_total", "mpiw_x", "mpiw_y", "mpiw", "nll", "mace"]
+        vec![
+            "model",
+            "scene",
+            "protocol",
+            "r_level",
+            "windows",
+            "ade",
+            "fde",
+            "picp_pred",
+            "picp_total",
+            "mpiw_x",
+            "mpiw_y",
+            "mpiw",
+            "nll",
+            "mace",
+        ]
     }
     fn cells(&self) -> Vec<String> {
         let mut c = vec![
@@ -139,7 +159,9 @@ fn windows_or_error(scene: &str, tracks: &[Track], folder: &Path) -> Result<Vec<
         };
         return Err(Error::data(
             origin,
-            format!("{scene}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"),
+            format!(
+                "{scene}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"
+            ),
         ));
     }
     Ok(windows)
@@ -160,7 +182,8 @@ fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
         scenes.dedup();
         for scene in scenes {
             let part: Vec<Track> = tracks.iter().filter(|t| t.scene == scene).cloned().collect();
-            let folder = if csv.is_file() { csv.parent().map(Path::to_path_buf).unwrap_or_default() } else { csv.clone() };
+            let folder =
+                if csv.is_file() { csv.parent().map(Path::to_path_buf).unwrap_or_default() } else { csv.clone() };
             let windows = windows_or_error(&scene, &part, &folder)?;
             out.push(Group { scene, protocol: "external".into(), windows, q });
         }
@@ -171,7 +194,8 @@ fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
             for scene in Scene::parse_list(&args.scene)? {
                 let q = q_or(&|| Ok(fit_q_on_tracks(&dir.load_split(scene, Split::Train, args.protocol)?)?))?;
                 let folder = dir.eth_ucy().join(scene.name()).join("test");
-                let windows = windows_or_error(scene.name(), &dir.load_split(scene, Split::Test, args.protocol)?, &folder)?;
+                let windows =
+                    windows_or_error(scene.name(), &dir.load_split(scene, Split::Test, args.protocol)?, &folder)?;
                 out.push(Group { scene: scene.name().into(), protocol: args.protocol.name().into(), windows, q });
             }
         }
@@ -214,7 +238,12 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
     }
     let mut footer = Vec::new();
     if rows.len() > 1 {
-        let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), format!("{}%", args.r_level.percent())];
+        let mut mean = vec![
+            rows[0].model.clone(),
+            "mean".into(),
+            rows[0].protocol.clone(),
+            format!("{}%", args.r_level.percent()),
+        ];
         mean.push(rows.iter().map(|r| r.windows).sum::<usize>().to_string());
         for i in 0..9 {
             let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
@@ -258,7 +287,12 @@ pub fn fit_q(dir: &DataDir, args: &FitQArgs) -> Result<(), Error> {
     let mut rows = Vec::new();
     if args.scene == "all-recordings" {
         let tracks = dir.load_all_recordings()?;
-        rows.push(QRow { scene: "all-recordings".into(), protocol: "-".into(), tracks: tracks.len(), q: fit_q_on_tracks(&tracks)? });
+        rows.push(QRow {
+            scene: "all-recordings".into(),
+            protocol: "-".into(),
+            tracks: tracks.len(),
+            q: fit_q_on_tracks(&tracks)?,
+        });
     } else {
         for scene in Scene::parse_list(&args.scene)? {
             let tracks = dir.load_split(scene, Split::Train, args.protocol)?;

@@ -54,20 +54,31 @@ pub fn print_rows<R: Row>(rows: &[R], footer: &[Vec<String>], format: Format) ->
             let mut body: Vec<Vec<String>> = rows.iter().map(|r| r.cells()).collect();
             body.extend(footer.iter().cloned());
             let widths: Vec<usize> = (0..headers.len())
-                .map(|c| body.iter().map(|r| r.get(c).map_or(0, |s| s.len())).chain([headers[c].len()]).max().unwrap_or(0))
+                .map(|c| {
+                    body.iter().map(|r| r.get(c).map_or(0, |s| s.len())).chain([headers[c].len()]).max().unwrap_or(0)
+                })
                 .collect();
             let line = |cells: Vec<String>| -> String {
                 cells
                     .iter()
                     .enumerate()
-                    .map(|(c, s)| if c == 0 { format!("{s:<w$}", w = widths[c]) } else { format!("{s:>w$}", w = widths[c]) })
+                    .map(
+                        |(c, s)| {
+                            if c == 0 {
+                                format!("{s:<w$}", w = widths[c])
+                            } else {
+                                format!("{s:>w$}", w = widths[c])
+                            }
+                        },
+                    )
                     .collect::<Vec<_>>()
                     .join("  ")
             };
             writeln!(out, "{}", line(headers.iter().map(|h| h.to_string()).collect())).map_err(stdout_error)?;
             for (i, r) in body.into_iter().enumerate() {
                 if i == rows.len() && !footer.is_empty() {
-                    writeln!(out, "{}", "-".repeat(widths.iter().sum::<usize>() + 2 * (widths.len() - 1))).map_err(stdout_error)?;
+                    writeln!(out, "{}", "-".repeat(widths.iter().sum::<usize>() + 2 * (widths.len() - 1)))
+                        .map_err(stdout_error)?;
                 }
                 writeln!(out, "{}", line(r)).map_err(stdout_error)?;
             }

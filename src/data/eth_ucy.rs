@@ -5,6 +5,9 @@ use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// Frames, positions and the line number of the last row of one pedestrian.
+type PedRows = (Vec<i64>, Vec<[f64; 2]>, usize);
+
 /// Reads one ETH/UCY text file into one track per pedestrian (ordered by id).
 ///
 /// Errors name the file and line: a line without four numbers, a value that is not
@@ -14,8 +17,7 @@ pub fn read_eth_ucy_file(path: &Path) -> Result<Vec<Track>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let file = path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
     let scene = scene_of_file(&file).to_string();
-    // ped id -> (frames, xy, last line)
-    let mut peds: BTreeMap<i64, (Vec<i64>, Vec<[f64; 2]>, usize)> = BTreeMap::new();
+    let mut peds: BTreeMap<i64, PedRows> = BTreeMap::new();
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;
         let fields: Vec<&str> = line.split_whitespace().collect();
@@ -31,11 +33,15 @@ pub fn read_eth_ucy_file(path: &Path) -> Result<Vec<Track>> {
         }
         let mut v = [0.0f64; 4];
         for (k, f) in fields.iter().enumerate() {
-            v[k] = f.parse::<f64>().map_err(|_| {
-                Error::parse(path, line_no, format!("'{f}' is not a number: fix or remove this line"))
-            })?;
+            v[k] = f
+                .parse::<f64>()
+                .map_err(|_| Error::parse(path, line_no, format!("'{f}' is not a number: fix or remove this line")))?;
             if !v[k].is_finite() {
-                return Err(Error::parse(path, line_no, format!("'{f}' is not a finite number: fix or remove this line")));
+                return Err(Error::parse(
+                    path,
+                    line_no,
+                    format!("'{f}' is not a finite number: fix or remove this line"),
+                ));
             }
         }
         if v[0].fract() != 0.0 || v[1].fract() != 0.0 {

@@ -234,10 +234,11 @@ impl fmt::Display for Scene {
 impl FromStr for Scene {
     type Err = ParamError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Scene::ALL
-            .into_iter()
-            .find(|sc| sc.name() == s)
-            .ok_or_else(|| ParamError::Unknown { what: "scene", value: s.into(), expected: Scene::EXPECTED })
+        Scene::ALL.into_iter().find(|sc| sc.name() == s).ok_or_else(|| ParamError::Unknown {
+            what: "scene",
+            value: s.into(),
+            expected: Scene::EXPECTED,
+        })
     }
 }
 
@@ -369,7 +370,8 @@ impl DataDir {
             Protocol::Loo => read_txt_folder(&self.eth_ucy().join(scene.name()).join(split.name())),
             Protocol::Paper => {
                 let mut tracks = read_txt_folder(&self.eth_ucy().join(scene.name()).join("test"))?;
-                let mut keys: Vec<(String, String)> = tracks.iter().map(|t| (t.file.clone(), t.ped_id.clone())).collect();
+                let mut keys: Vec<(String, String)> =
+                    tracks.iter().map(|t| (t.file.clone(), t.ped_id.clone())).collect();
                 keys.sort();
                 keys.dedup();
                 let mut rng = rand::rngs::StdRng::seed_from_u64(PAPER_SPLIT_SEED);

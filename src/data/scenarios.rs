@@ -68,10 +68,12 @@ impl Scenario {
         }
         s.split(',')
             .map(|p| {
-                Scenario::ALL.into_iter().find(|sc| sc.name() == p.trim()).ok_or_else(|| crate::error::ParamError::Unknown {
-                    what: "scenario",
-                    value: p.into(),
-                    expected: "walk_normal, walk_slow, walk_fast, turn_left, turn_right, all",
+                Scenario::ALL.into_iter().find(|sc| sc.name() == p.trim()).ok_or_else(|| {
+                    crate::error::ParamError::Unknown {
+                        what: "scenario",
+                        value: p.into(),
+                        expected: "walk_normal, walk_slow, walk_fast, turn_left, turn_right, all",
+                    }
                 })
             })
             .collect()

@@ -26,7 +26,10 @@ pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
         return Err(Error::parse(
             path,
             1,
-            format!("header '{}' lacks one of the columns id,t,x,y: add a header row 'id,t,x,y'", headers.iter().collect::<Vec<_>>().join(",")),
+            format!(
+                "header '{}' lacks one of the columns id,t,x,y: add a header row 'id,t,x,y'",
+                headers.iter().collect::<Vec<_>>().join(",")
+            ),
         ));
     };
     let mut numeric = vec![ct, cx, cy];
@@ -70,7 +73,8 @@ pub fn load_user_csv_dir(dir: &Path) -> Result<Vec<Track>> {
     if dir.is_file() {
         return read_user_csv(dir);
     }
-    let entries = std::fs::read_dir(dir).map_err(|e| Error::data(dir, format!("{e}: give a folder of CSV files with --csv")))?;
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| Error::data(dir, format!("{e}: give a folder of CSV files with --csv")))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")))

@@ -67,9 +67,9 @@ pub(crate) fn read_timed_rows(
     cols.iter()
         .map(|&c| {
             let raw = record.get(c).unwrap_or("").trim();
-            let v: f64 = raw.parse().map_err(|_| {
-                Error::parse(path, line, format!("'{raw}' is not a number: fix or remove this line"))
-            })?;
+            let v: f64 = raw
+                .parse()
+                .map_err(|_| Error::parse(path, line, format!("'{raw}' is not a number: fix or remove this line")))?;
             if v.is_finite() {
                 Ok(v)
             } else {
@@ -81,7 +81,8 @@ pub(crate) fn read_timed_rows(
 
 /// Reads one VRU file and resamples it to 0.4 s (linear interpolation in time).
 pub fn read_vru_file(path: &Path, behaviour: Behaviour) -> Result<Track> {
-    let mut rdr = csv::ReaderBuilder::new().has_headers(true).from_path(path).map_err(|e| Error::data(path, e.to_string()))?;
+    let mut rdr =
+        csv::ReaderBuilder::new().has_headers(true).from_path(path).map_err(|e| Error::data(path, e.to_string()))?;
     let headers = rdr.headers().map_err(|e| Error::parse(path, 1, e.to_string()))?.clone();
     let col = |name: &str| headers.iter().position(|h| h.trim() == name);
     let (Some(ct), Some(cx), Some(cy)) = (col("timestamp"), col("x"), col("y")) else {
@@ -95,7 +96,11 @@ pub fn read_vru_file(path: &Path, behaviour: Behaviour) -> Result<Track> {
         let v = read_timed_rows(path, &rec, line, &[ct, cx, cy])?;
         if let Some(&last) = times.last() {
             if v[0] <= last {
-                return Err(Error::parse(path, line, format!("timestamp {} does not come after {last}: time must increase", v[0])));
+                return Err(Error::parse(
+                    path,
+                    line,
+                    format!("timestamp {} does not come after {last}: time must increase", v[0]),
+                ));
             }
         }
         times.push(v[0]);
@@ -116,7 +121,8 @@ pub fn read_vru_file(path: &Path, behaviour: Behaviour) -> Result<Track> {
 /// All VRU tracks of one behaviour under `root` (`data/real_world/vru`), by file name.
 pub fn load_vru(root: &Path, behaviour: Behaviour) -> Result<Vec<Track>> {
     let dir = root.join(behaviour.name());
-    let entries = std::fs::read_dir(&dir).map_err(|_| Error::data(&dir, "no VRU data here: run scripts/fetch-data.sh"))?;
+    let entries =
+        std::fs::read_dir(&dir).map_err(|_| Error::data(&dir, "no VRU data here: run scripts/fetch-data.sh"))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "csv"))

@@ -175,11 +175,7 @@ impl CvFilter {
     pub fn predict_cov(&self, c: Cov2) -> Cov2 {
         let dt = self.dt_s;
         let q = self.axis_q();
-        Cov2::new(
-            c.xx + 2.0 * dt * c.xy + dt * dt * c.yy + q.xx,
-            c.xy + dt * c.yy + q.xy,
-            c.yy + q.yy,
-        )
+        Cov2::new(c.xx + 2.0 * dt * c.xy + dt * dt * c.yy + q.xx, c.xy + dt * c.yy + q.xy, c.yy + q.yy)
     }
 
     /// One prediction step.
@@ -283,8 +279,8 @@ impl CvFilter {
                 mean[axis] += j[0][0] * dp + j[0][1] * dv;
                 mean[axis + 2] += j[1][0] * dp + j[1][1] * dv;
             }
-            let d = next.axis_cov.add(next_prior.axis_cov.scale(-1.0));
-            let axis_cov = post.axis_cov.add(sandwich(j, d));
+            let d = next.axis_cov - next_prior.axis_cov;
+            let axis_cov = post.axis_cov + sandwich(j, d);
             out[k] = State { mean, axis_cov };
         }
         out

@@ -41,7 +41,9 @@ impl std::str::FromStr for Sampler {
         match s {
             "cts" => Ok(Sampler::Cts),
             "ffbs" => Ok(Sampler::Ffbs),
-            other => Err(crate::error::ParamError::Unknown { what: "sampler", value: other.into(), expected: "cts, ffbs" }),
+            other => {
+                Err(crate::error::ParamError::Unknown { what: "sampler", value: other.into(), expected: "cts, ffbs" })
+            }
         }
     }
 }
@@ -79,7 +81,7 @@ pub fn cts_step(filter: &CvFilter, post: &super::State, fx: [f64; 4]) -> ([f64; 
     let (Some(q_inv), Some(p_inv)) = (filter.axis_q().inverse(), post.axis_cov.inverse()) else {
         return (fx, Cov2::ZERO);
     };
-    let Some(sigma) = q_inv.add(p_inv).inverse() else { return (fx, Cov2::ZERO) };
+    let Some(sigma) = (q_inv + p_inv).inverse() else { return (fx, Cov2::ZERO) };
     let mut mean = [0.0; 4];
     for axis in 0..2 {
         let a = q_inv.mul_vec([fx[axis], fx[axis + 2]]);
@@ -126,7 +128,7 @@ fn sample_ffbs<R: Rng + ?Sized>(filter: &CvFilter, run: &FilterRun, rng: &mut R)
             mean[axis] += j[0][0] * dp + j[0][1] * dv;
             mean[axis + 2] += j[1][0] * dp + j[1][1] * dv;
         }
-        let cov = post.axis_cov.add(sandwich(j, next_prior.axis_cov).scale(-1.0));
+        let cov = post.axis_cov - sandwich(j, next_prior.axis_cov);
         out[k] = draw_state(mean, cov, rng);
     }
     out

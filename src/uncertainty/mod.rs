@@ -19,6 +19,20 @@ pub struct Cov2 {
     pub yy: f64,
 }
 
+impl std::ops::Add for Cov2 {
+    type Output = Cov2;
+    fn add(self, o: Cov2) -> Cov2 {
+        Cov2::new(self.xx + o.xx, self.xy + o.xy, self.yy + o.yy)
+    }
+}
+
+impl std::ops::Sub for Cov2 {
+    type Output = Cov2;
+    fn sub(self, o: Cov2) -> Cov2 {
+        Cov2::new(self.xx - o.xx, self.xy - o.xy, self.yy - o.yy)
+    }
+}
+
 /// Principal axes of a covariance: variances along the major and minor axes (m^2)
 /// and the angle of the major axis from +x (radians).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -56,10 +70,6 @@ impl Cov2 {
         self.xx * self.yy - self.xy * self.xy
     }
 
-    pub fn add(self, o: Cov2) -> Cov2 {
-        Cov2::new(self.xx + o.xx, self.xy + o.xy, self.yy + o.yy)
-    }
-
     pub fn scale(self, s: f64) -> Cov2 {
         Cov2::new(self.xx * s, self.xy * s, self.yy * s)
     }
@@ -72,7 +82,7 @@ impl Cov2 {
     /// The inverse, or `None` when the matrix is singular.
     pub fn inverse(self) -> Option<Cov2> {
         let d = self.det();
-        if !(d.abs() > 0.0) || !d.is_finite() {
+        if d == 0.0 || !d.is_finite() {
             return None;
         }
         Some(Cov2::new(self.yy / d, -self.xy / d, self.xx / d))
@@ -92,7 +102,7 @@ impl Cov2 {
     /// singular covariance unless `d` is zero.
     pub fn mahalanobis2(self, d: [f64; 2]) -> f64 {
         let det = self.det();
-        if !(det > 0.0) {
+        if det.is_nan() || det <= 0.0 {
             return if d == [0.0, 0.0] { 0.0 } else { f64::INFINITY };
         }
         (self.yy * d[0] * d[0] - 2.0 * self.xy * d[0] * d[1] + self.xx * d[1] * d[1]) / det
@@ -162,19 +172,16 @@ pub struct MixtureMoments {
 pub fn mixture_moments(means: &[[f64; 2]], covs: &[Cov2]) -> MixtureMoments {
     assert!(!means.is_empty() && means.len() == covs.len(), "mixture needs matching, non-empty members");
     let m = means.len() as f64;
-    let mean = [
-        means.iter().map(|p| p[0]).sum::<f64>() / m,
-        means.iter().map(|p| p[1]).sum::<f64>() / m,
-    ];
-    let aleatoric = covs.iter().fold(Cov2::ZERO, |acc, c| acc.add(*c)).scale(1.0 / m);
+    let mean = [means.iter().map(|p| p[0]).sum::<f64>() / m, means.iter().map(|p| p[1]).sum::<f64>() / m];
+    let aleatoric = covs.iter().fold(Cov2::ZERO, |acc, c| acc + *c).scale(1.0 / m);
     let epistemic = means
         .iter()
         .fold(Cov2::ZERO, |acc, p| {
             let (dx, dy) = (p[0] - mean[0], p[1] - mean[1]);
-            acc.add(Cov2::new(dx * dx, dx * dy, dy * dy))
+            acc + Cov2::new(dx * dx, dx * dy, dy * dy)
         })
         .scale(1.0 / m);
-    MixtureMoments { mean, aleatoric, epistemic, predictive: aleatoric.add(epistemic) }
+    MixtureMoments { mean, aleatoric, epistemic, predictive: aleatoric + epistemic }
 }
 
 /// Support function `h(u) = sqrt(u^T S u) + sqrt(u^T P u)` of the Minkowski sum of
@@ -270,14 +277,14 @@ pub fn minkowski_contains(sensing: Cov2, predictive: Cov2, d: [f64; 2]) -> bool 
 /// `c = sqrt(tr S / tr P)`; `S + P`-free limits when one of them vanishes.
 pub fn outer_ellipse(sensing: Cov2, predictive: Cov2) -> Cov2 {
     let (ts, tp) = (sensing.trace(), predictive.trace());
-    if !(ts > 0.0) {
+    if ts.is_nan() || ts <= 0.0 {
         return predictive;
     }
-    if !(tp > 0.0) {
+    if tp.is_nan() || tp <= 0.0 {
         return sensing;
     }
     let c = (ts / tp).sqrt();
-    sensing.scale(1.0 + 1.0 / c).add(predictive.scale(1.0 + c))
+    sensing.scale(1.0 + 1.0 / c) + predictive.scale(1.0 + c)
 }
 
 #[cfg(test)]
