@@ -16,6 +16,7 @@ pub mod error;
 pub mod filter;
 pub mod forecast;
 pub mod metrics;
+pub mod model;
 pub mod uncertainty;
 
 pub use error::{Error, ParamError, Result};

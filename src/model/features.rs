@@ -1,0 +1,137 @@
+//! From windows and filter states to network inputs and targets, in the frame of the
+//! last observed heading (SPEC 3).
+//!
+//! The heading and speed come from the velocity of the last observed state: the filter's
+//! posterior mean at test time, the sampled state (CTS or FFBS) in training. Offsets are
+//! taken from the last observed position of the same trajectory.
+
+use super::network::{IN_FEATURES, SENSING_SCALE_M2};
+use crate::data::{Window, OBS_LEN, PRED_LEN};
+use crate::filter::{CvFilter, RLevel, Sampler};
+use crate::forecast::Observation;
+use crate::uncertainty::Cov2;
+use rand::Rng;
+
+/// One window as the network sees it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Example {
+    pub feats: [[f32; IN_FEATURES]; OBS_LEN],
+    /// Observed speed (m/s).
+    pub speed: f32,
+    /// `(cos, sin)` of the heading.
+    pub heading: [f64; 2],
+    /// Last observed position (m), the origin of the outputs.
+    pub origin: [f64; 2],
+}
+
+/// Training targets of one example: the clean future in the heading frame (m) and the
+/// filter's sensing covariance of the future steps in units of 0.09 m^2.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Targets {
+    pub future: [[f32; 2]; PRED_LEN],
+    pub sensing: [[f32; 3]; PRED_LEN],
+}
+
+impl Example {
+    /// Builds the inputs from observed positions (m), their sensing covariances and
+    /// the last velocity (m/s).
+    pub fn new(positions: &[[f64; 2]], sensing: &[Cov2], velocity: [f64; 2]) -> Self {
+        let speed = (velocity[0] * velocity[0] + velocity[1] * velocity[1]).sqrt();
+        let heading = if speed > 1e-9 { [velocity[0] / speed, velocity[1] / speed] } else { [1.0, 0.0] };
+        let origin = positions[positions.len() - 1];
+        let mut feats = [[0.0f32; IN_FEATURES]; OBS_LEN];
+        for k in 0..OBS_LEN {
+            let rel = rotate_into(heading, [positions[k][0] - origin[0], positions[k][1] - origin[1]]);
+            let disp = if k == 0 {
+                [0.0, 0.0]
+            } else {
+                rotate_into(heading, [positions[k][0] - positions[k - 1][0], positions[k][1] - positions[k - 1][1]])
+            };
+            let s = rotate_cov_into(heading, sensing[k]).scale(1.0 / SENSING_SCALE_M2);
+            feats[k] = [rel[0], rel[1], disp[0], disp[1], s.xx, s.xy, s.yy].map(|v| v as f32);
+        }
+        Example { feats, speed: speed as f32, heading, origin }
+    }
+
+    /// The inputs at test time: the filter's posterior over the observed samples.
+    pub fn from_observation(obs: &Observation) -> Self {
+        let positions: Vec<[f64; 2]> = obs.run.posterior.iter().map(|s| s.position()).collect();
+        let sensing: Vec<Cov2> = obs.run.posterior.iter().map(|s| s.position_cov()).collect();
+        Example::new(&positions, &sensing, obs.run.posterior[OBS_LEN - 1].velocity())
+    }
+
+    /// A heading-frame offset (m) back to a world position.
+    pub fn to_world(&self, p: [f64; 2]) -> [f64; 2] {
+        let [c, s] = self.heading;
+        [self.origin[0] + c * p[0] - s * p[1], self.origin[1] + s * p[0] + c * p[1]]
+    }
+
+    /// A heading-frame covariance back to the world frame.
+    pub fn cov_to_world(&self, cov: Cov2) -> Cov2 {
+        rotate_cov_into([self.heading[0], -self.heading[1]], cov)
+    }
+}
+
+/// Rotates a world vector into the frame whose x axis is `heading`.
+fn rotate_into(heading: [f64; 2], v: [f64; 2]) -> [f64; 2] {
+    let [c, s] = heading;
+    [c * v[0] + s * v[1], -s * v[0] + c * v[1]]
+}
+
+/// `R^T C R` for the rotation `R` of `heading`.
+fn rotate_cov_into(heading: [f64; 2], cov: Cov2) -> Cov2 {
+    let [c, s] = heading;
+    let j = [[c, s], [-s, c]];
+    crate::filter::sandwich(j, cov)
+}
+
+/// One training example of a window for one member: noisy measurements at a randomised
+/// R level, the filter over all 20 samples, one sampled trajectory of states; the
+/// inputs come from the sample's observed part and the filter's covariances, the
+/// targets are the clean future and the filter's future covariances.
+pub fn training_example<R: Rng + ?Sized>(window: &Window, q: f64, sampler: Sampler, rng: &mut R) -> (Example, Targets) {
+    let r_level: RLevel = crate::filter::draw_training_r_level(rng);
+    let filter = CvFilter::for_r_level(q, r_level).expect("q >= 0 and sigma_R > 0 are checked upstream");
+    let z = crate::filter::simulate_measurements(&window.xy, r_level.simulated_sigma_m(), rng);
+    let run = filter.run(&z);
+    let states = sampler.sample(&filter, &run, rng);
+    let positions: Vec<[f64; 2]> = states[..OBS_LEN].iter().map(|s| [s[0], s[1]]).collect();
+    let sensing: Vec<Cov2> = run.posterior[..OBS_LEN].iter().map(|s| s.position_cov()).collect();
+    let last = states[OBS_LEN - 1];
+    let example = Example::new(&positions, &sensing, [last[2], last[3]]);
+    let mut future = [[0.0f32; 2]; PRED_LEN];
+    let mut sens = [[0.0f32; 3]; PRED_LEN];
+    for k in 0..PRED_LEN {
+        let p = window.xy[OBS_LEN + k];
+        let rel = rotate_into(example.heading, [p[0] - example.origin[0], p[1] - example.origin[1]]);
+        future[k] = [rel[0] as f32, rel[1] as f32];
+        let s =
+            rotate_cov_into(example.heading, run.posterior[OBS_LEN + k].position_cov()).scale(1.0 / SENSING_SCALE_M2);
+        sens[k] = [s.xx as f32, s.xy as f32, s.yy as f32];
+    }
+    (example, Targets { future, sensing: sens })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heading_frame_round_trips() {
+        let positions: Vec<[f64; 2]> = (0..8).map(|k| [1.0 + 0.3 * k as f64, 2.0 + 0.4 * k as f64]).collect();
+        let sensing = vec![Cov2::new(0.02, 0.005, 0.03); 8];
+        let e = Example::new(&positions, &sensing, [0.75, 1.0]);
+        assert!((e.speed - 1.25).abs() < 1e-6);
+        // Along the heading, the observed points lie on the negative x axis.
+        for k in 0..8 {
+            assert!(e.feats[k][1].abs() < 1e-6, "{:?}", e.feats[k]);
+            assert!((e.feats[k][0] + 0.5 * (7 - k) as f32).abs() < 1e-5);
+        }
+        let w = e.to_world([1.0, 0.5]);
+        let back = rotate_into(e.heading, [w[0] - e.origin[0], w[1] - e.origin[1]]);
+        assert!((back[0] - 1.0).abs() < 1e-12 && (back[1] - 0.5).abs() < 1e-12);
+        let c = Cov2::new(0.3, 0.1, 0.2);
+        let round = e.cov_to_world(rotate_cov_into(e.heading, c));
+        assert!((round.xx - c.xx).abs() < 1e-12 && (round.xy - c.xy).abs() < 1e-12 && (round.yy - c.yy).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,7 @@
+//! The forecasting networks (SPEC 3 and 4): the LSTM encoder-decoder in candle, its
+//! loss, and (to come) training, the deep ensemble and MC dropout forecasters and
+//! model files.
+
+pub mod features;
+pub mod loss;
+pub mod network;

@@ -1,0 +1,272 @@
+//! The encoder-decoder network of SPEC 3, for `M` ensemble members at once.
+//!
+//! Every parameter carries the member as its leading dimension (`[M, in, out]`), so one
+//! batched matmul runs all members: an M = 3 ensemble costs one set of tensor ops, not
+//! three. Inputs and outputs live in the frame of the last observed heading:
+//!
+//! - input per observed step (7 features): position relative to the last observed
+//!   position, displacement from the previous step, and the sensing covariance
+//!   `(Sxx, Sxy, Syy) / (0.3 m)^2`;
+//! - output per future step (8 numbers): the mean as a correction to constant
+//!   velocity, `mu_k = (k dt s, 0) + s * (dx_k, dy_k)` with `s` the observed speed (so a
+//!   standing pedestrian stays put, and the untrained network, whose head starts at
+//!   zero, is constant velocity); the predictive covariance from
+//!   `sigma_x = exp(a)`, `sigma_y = exp(b)`, `rho = tanh(c)`; the sensing covariance
+//!   `0.3^2 L L^T`, `L = [[exp(d), 0], [e, exp(f)]]`. Both are positive definite by
+//!   construction.
+//!
+//! Parameters are initialised from a seeded RNG (candle's CPU seed cannot be set), in
+//! the sorted order of their names, member by member.
+
+use candle_core::{DType, Device, Result, Tensor, Var, D};
+use rand::{Rng, SeedableRng};
+use std::collections::BTreeMap;
+
+/// Features per observed step.
+pub const IN_FEATURES: usize = 7;
+/// Numbers per future step.
+pub const OUT_FEATURES: usize = 8;
+/// Scale of the sensing covariance features (m^2).
+pub const SENSING_SCALE_M2: f64 = 0.09;
+/// Initial predictive standard deviation per axis (m): the head's bias.
+pub const INITIAL_SIGMA_M: f64 = 0.5;
+
+/// Sizes of the network.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NetConfig {
+    pub embed: usize,
+    pub hidden: usize,
+    pub members: usize,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        NetConfig { embed: 32, hidden: 64, members: 1 }
+    }
+}
+
+/// The parameters of `members` networks, by name.
+pub struct Params {
+    pub config: NetConfig,
+    pub vars: BTreeMap<String, Var>,
+}
+
+/// Shapes of the parameters of one member, by name.
+fn shapes(c: &NetConfig) -> Vec<(&'static str, Vec<usize>, usize)> {
+    let (e, h) = (c.embed, c.hidden);
+    // (name, per-member shape, fan-in)
+    vec![
+        ("dec_lstm.b", vec![1, 4 * h], h),
+        ("dec_lstm.w_hh", vec![h, 4 * h], h),
+        ("dec_lstm.w_ih", vec![h, 4 * h], h),
+        ("enc_embed.b", vec![1, e], IN_FEATURES),
+        ("enc_embed.w", vec![IN_FEATURES, e], IN_FEATURES),
+        ("enc_lstm.b", vec![1, 4 * h], h),
+        ("enc_lstm.w_hh", vec![h, 4 * h], h),
+        ("enc_lstm.w_ih", vec![e, 4 * h], e),
+        ("head.b", vec![1, OUT_FEATURES], h),
+        ("head.w", vec![h, OUT_FEATURES], h),
+    ]
+}
+
+impl Params {
+    /// Fresh parameters: member `i` is drawn from `seeds[i]`. Uniform
+    /// `(-1/sqrt(fan_in), 1/sqrt(fan_in))` for weights and LSTM biases (forget gate
+    /// bias +1), zero head weights, and a head bias that starts at constant velocity
+    /// with `sigma = 0.5 m` and a sensing sigma of 0.3 m.
+    pub fn init(config: NetConfig, seeds: &[u64], device: &Device) -> Result<Self> {
+        assert_eq!(seeds.len(), config.members, "one seed per member");
+        let h = config.hidden;
+        let mut data: BTreeMap<&'static str, Vec<f32>> = BTreeMap::new();
+        for &seed in seeds {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+            for (name, shape, fan_in) in shapes(&config) {
+                let n: usize = shape.iter().product();
+                let bound = 1.0 / (fan_in as f32).sqrt();
+                let values: Vec<f32> = match name {
+                    "head.w" => vec![0.0; n],
+                    "head.b" => {
+                        let ls = INITIAL_SIGMA_M.ln() as f32;
+                        vec![0.0, 0.0, ls, ls, 0.0, 0.0, 0.0, 0.0]
+                    }
+                    _ => {
+                        let mut v: Vec<f32> = (0..n).map(|_| rng.random_range(-bound..bound)).collect();
+                        if name.ends_with("lstm.b") {
+                            for x in &mut v[h..2 * h] {
+                                *x += 1.0;
+                            }
+                        }
+                        v
+                    }
+                };
+                data.entry(name).or_default().extend(values);
+            }
+        }
+        let mut vars = BTreeMap::new();
+        for (name, shape, _) in shapes(&config) {
+            let mut full = vec![config.members];
+            full.extend(&shape);
+            let t = Tensor::from_vec(data.remove(name).unwrap_or_default(), full, device)?;
+            vars.insert(name.to_string(), Var::from_tensor(&t)?);
+        }
+        Ok(Params { config, vars })
+    }
+
+    /// Wraps loaded tensors, checking names and shapes.
+    pub fn from_tensors(
+        config: NetConfig,
+        mut tensors: std::collections::HashMap<String, Tensor>,
+    ) -> std::result::Result<Self, String> {
+        let mut vars = BTreeMap::new();
+        for (name, shape, _) in shapes(&config) {
+            let mut full = vec![config.members];
+            full.extend(&shape);
+            let t = tensors.remove(name).ok_or_else(|| format!("tensor '{name}' missing"))?;
+            if t.dims() != full.as_slice() {
+                return Err(format!("tensor '{name}' has shape {:?}, settings say {:?}", t.dims(), full));
+            }
+            let t = t.to_dtype(DType::F32).map_err(|e| e.to_string())?;
+            vars.insert(name.to_string(), Var::from_tensor(&t).map_err(|e| e.to_string())?);
+        }
+        if let Some(extra) = tensors.keys().next() {
+            return Err(format!("unexpected tensor '{extra}'"));
+        }
+        Ok(Params { config, vars })
+    }
+
+    pub fn all_vars(&self) -> Vec<Var> {
+        self.vars.values().cloned().collect()
+    }
+
+    fn get(&self, name: &str) -> &Tensor {
+        self.vars.get(name).map(|v| v.as_tensor()).unwrap_or_else(|| panic!("parameter {name} exists by construction"))
+    }
+
+    /// Total number of scalar parameters.
+    pub fn count(&self) -> usize {
+        self.vars.values().map(|v| v.elem_count()).sum()
+    }
+}
+
+/// Variational dropout masks (one per sequence, shared over time), already scaled by
+/// `1 / (1 - p)`: on the embedded input, on the recurrent state of both LSTMs and on
+/// the head's input. Shapes `[M, B, width]`.
+pub struct DropoutMasks {
+    pub embed: Tensor,
+    pub enc_h: Tensor,
+    pub dec_h: Tensor,
+    pub head: Tensor,
+}
+
+impl DropoutMasks {
+    /// Draws masks from our own RNG with keep probability `1 - p`.
+    pub fn draw<R: Rng + ?Sized>(
+        config: &NetConfig,
+        batch: usize,
+        p: f64,
+        rng: &mut R,
+        device: &Device,
+    ) -> Result<Self> {
+        let mut mask = |width: usize| -> Result<Tensor> {
+            let keep = 1.0 - p;
+            let v: Vec<f32> = (0..config.members * batch * width)
+                .map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 })
+                .collect();
+            Tensor::from_vec(v, (config.members, batch, width), device)
+        };
+        Ok(DropoutMasks {
+            embed: mask(config.embed)?,
+            enc_h: mask(config.hidden)?,
+            dec_h: mask(config.hidden)?,
+            head: mask(config.hidden)?,
+        })
+    }
+}
+
+fn lstm_step(
+    x: &Tensor,
+    h: &Tensor,
+    c: &Tensor,
+    w_ih: &Tensor,
+    w_hh: &Tensor,
+    b: &Tensor,
+    hidden: usize,
+) -> Result<(Tensor, Tensor)> {
+    let gates = x.matmul(w_ih)?.add(&h.matmul(w_hh)?)?.broadcast_add(b)?;
+    let i = candle_nn::ops::sigmoid(&gates.narrow(D::Minus1, 0, hidden)?)?;
+    let f = candle_nn::ops::sigmoid(&gates.narrow(D::Minus1, hidden, hidden)?)?;
+    let g = gates.narrow(D::Minus1, 2 * hidden, hidden)?.tanh()?;
+    let o = candle_nn::ops::sigmoid(&gates.narrow(D::Minus1, 3 * hidden, hidden)?)?;
+    let c = f.mul(c)?.add(&i.mul(&g)?)?;
+    let h = o.mul(&c.tanh()?)?;
+    Ok((h, c))
+}
+
+/// Runs the network. `obs` is `[T_obs, M, B, 7]`; returns the raw head outputs
+/// `[T_pred, M, B, 8]`.
+pub fn forward(p: &Params, obs: &Tensor, pred_len: usize, masks: Option<&DropoutMasks>) -> Result<Tensor> {
+    let (t_obs, m, b, _) = obs.dims4()?;
+    let hdim = p.config.hidden;
+    let dev = obs.device();
+    let mut h = Tensor::zeros((m, b, hdim), DType::F32, dev)?;
+    let mut c = h.clone();
+    let (we, be) = (p.get("enc_embed.w"), p.get("enc_embed.b"));
+    let (wi, wh, bl) = (p.get("enc_lstm.w_ih"), p.get("enc_lstm.w_hh"), p.get("enc_lstm.b"));
+    for t in 0..t_obs {
+        let mut x = obs.get(t)?.matmul(we)?.broadcast_add(be)?.relu()?;
+        if let Some(mk) = masks {
+            x = x.mul(&mk.embed)?;
+        }
+        let hin = match masks {
+            Some(mk) => h.mul(&mk.enc_h)?,
+            None => h.clone(),
+        };
+        (h, c) = lstm_step(&x, &hin, &c, wi, wh, bl, hdim)?;
+    }
+    let context = h.clone();
+    let (wi, wh, bl) = (p.get("dec_lstm.w_ih"), p.get("dec_lstm.w_hh"), p.get("dec_lstm.b"));
+    let (wo, bo) = (p.get("head.w"), p.get("head.b"));
+    let mut outs = Vec::with_capacity(pred_len);
+    for _ in 0..pred_len {
+        let hin = match masks {
+            Some(mk) => h.mul(&mk.dec_h)?,
+            None => h.clone(),
+        };
+        (h, c) = lstm_step(&context, &hin, &c, wi, wh, bl, hdim)?;
+        let head_in = match masks {
+            Some(mk) => h.mul(&mk.head)?,
+            None => h.clone(),
+        };
+        outs.push(head_in.matmul(wo)?.broadcast_add(bo)?);
+    }
+    Tensor::stack(&outs, 0)
+}
+
+/// The head outputs turned into the heading-frame forecast:
+/// mean `[P, M, B, 2]` (m), `(log sigma_x, log sigma_y, rho)` `[P, M, B, 3]` and the
+/// sensing covariance entries `(Sxx, Sxy, Syy) / 0.09` `[P, M, B, 3]`.
+pub struct HeadOutputs {
+    pub mean: Tensor,
+    pub log_sx: Tensor,
+    pub log_sy: Tensor,
+    pub rho: Tensor,
+    pub sensing: Tensor,
+}
+
+/// `speed` is `[M, B, 1]` (m/s), `cv` the constant-velocity offsets `[P, 1, 1, 2]`
+/// per unit speed (`(k dt, 0)`).
+pub fn decode(raw: &Tensor, speed: &Tensor, cv: &Tensor) -> Result<HeadOutputs> {
+    let corr = raw.narrow(D::Minus1, 0, 2)?;
+    let mean = cv.broadcast_add(&corr)?.broadcast_mul(speed)?;
+    let log_sx = raw.narrow(D::Minus1, 2, 1)?;
+    let log_sy = raw.narrow(D::Minus1, 3, 1)?;
+    let rho = raw.narrow(D::Minus1, 4, 1)?.tanh()?;
+    let l11 = raw.narrow(D::Minus1, 5, 1)?.exp()?;
+    let l21 = raw.narrow(D::Minus1, 6, 1)?;
+    let l22 = raw.narrow(D::Minus1, 7, 1)?.exp()?;
+    let sxx = l11.sqr()?;
+    let sxy = l11.mul(&l21)?;
+    let syy = l21.sqr()?.add(&l22.sqr()?)?;
+    let sensing = Tensor::cat(&[sxx, sxy, syy], D::Minus1)?;
+    Ok(HeadOutputs { mean, log_sx, log_sy, rho, sensing })
+}
