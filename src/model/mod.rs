@@ -3,5 +3,6 @@
 //! model files.
 
 pub mod features;
+pub mod forecaster;
 pub mod loss;
 pub mod network;
