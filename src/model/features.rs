@@ -1,9 +1,11 @@
 //! From windows and filter states to network inputs and targets, in the frame of the
 //! last observed heading (SPEC 3).
 //!
-//! The heading and speed come from the velocity of the last observed state: the filter's
-//! posterior mean at test time, the sampled state (CTS or FFBS) in training. Offsets are
-//! taken from the last observed position of the same trajectory.
+//! The frame (origin, heading) and the speed come from the filter's last observed
+//! posterior mean, in training and at test time alike. The observed positions fed to
+//! the network are the filter's means at test time and one sampled trajectory (CTS or
+//! FFBS) in training, so that the network learns from the spread of trajectories that
+//! the sensing noise allows.
 
 use super::network::{IN_FEATURES, SENSING_SCALE_M2};
 use crate::data::{Window, OBS_LEN, PRED_LEN};
@@ -33,12 +35,11 @@ pub struct Targets {
 }
 
 impl Example {
-    /// Builds the inputs from observed positions (m), their sensing covariances and
-    /// the last velocity (m/s).
-    pub fn new(positions: &[[f64; 2]], sensing: &[Cov2], velocity: [f64; 2]) -> Self {
+    /// Builds the inputs from observed positions (m), their sensing covariances, and
+    /// the filter's last velocity (m/s) and position (m), which set the frame.
+    pub fn new(positions: &[[f64; 2]], sensing: &[Cov2], velocity: [f64; 2], origin: [f64; 2]) -> Self {
         let speed = (velocity[0] * velocity[0] + velocity[1] * velocity[1]).sqrt();
         let heading = if speed > 1e-9 { [velocity[0] / speed, velocity[1] / speed] } else { [1.0, 0.0] };
-        let origin = positions[positions.len() - 1];
         let mut feats = [[0.0f32; IN_FEATURES]; OBS_LEN];
         for k in 0..OBS_LEN {
             let rel = rotate_into(heading, [positions[k][0] - origin[0], positions[k][1] - origin[1]]);
@@ -57,7 +58,8 @@ impl Example {
     pub fn from_observation(obs: &Observation) -> Self {
         let positions: Vec<[f64; 2]> = obs.run.posterior.iter().map(|s| s.position()).collect();
         let sensing: Vec<Cov2> = obs.run.posterior.iter().map(|s| s.position_cov()).collect();
-        Example::new(&positions, &sensing, obs.run.posterior[OBS_LEN - 1].velocity())
+        let last = obs.run.posterior[OBS_LEN - 1];
+        Example::new(&positions, &sensing, last.velocity(), last.position())
     }
 
     /// A heading-frame offset (m) back to a world position.
@@ -97,8 +99,8 @@ pub fn training_example<R: Rng + ?Sized>(window: &Window, q: f64, sampler: Sampl
     let states = sampler.sample(&filter, &run, rng);
     let positions: Vec<[f64; 2]> = states[..OBS_LEN].iter().map(|s| [s[0], s[1]]).collect();
     let sensing: Vec<Cov2> = run.posterior[..OBS_LEN].iter().map(|s| s.position_cov()).collect();
-    let last = states[OBS_LEN - 1];
-    let example = Example::new(&positions, &sensing, [last[2], last[3]]);
+    let last = run.posterior[OBS_LEN - 1];
+    let example = Example::new(&positions, &sensing, last.velocity(), last.position());
     let mut future = [[0.0f32; 2]; PRED_LEN];
     let mut sens = [[0.0f32; 3]; PRED_LEN];
     for k in 0..PRED_LEN {
@@ -120,7 +122,7 @@ mod tests {
     fn heading_frame_round_trips() {
         let positions: Vec<[f64; 2]> = (0..8).map(|k| [1.0 + 0.3 * k as f64, 2.0 + 0.4 * k as f64]).collect();
         let sensing = vec![Cov2::new(0.02, 0.005, 0.03); 8];
-        let e = Example::new(&positions, &sensing, [0.75, 1.0]);
+        let e = Example::new(&positions, &sensing, [0.75, 1.0], positions[7]);
         assert!((e.speed - 1.25).abs() < 1e-6);
         // Along the heading, the observed points lie on the negative x axis.
         for k in 0..8 {

@@ -163,7 +163,7 @@ mod tests {
 
     fn example(v: [f64; 2]) -> Example {
         let positions: Vec<[f64; 2]> = (0..8).map(|k| [v[0] * 0.4 * k as f64, v[1] * 0.4 * k as f64]).collect();
-        Example::new(&positions, &[Cov2::isotropic(0.1); 8], v)
+        Example::new(&positions, &[Cov2::isotropic(0.1); 8], v, positions[7])
     }
 
     #[test]

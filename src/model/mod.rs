@@ -6,3 +6,4 @@ pub mod features;
 pub mod forecaster;
 pub mod loss;
 pub mod network;
+pub mod train;

@@ -1,0 +1,213 @@
+//! Training (SPEC 3): per member one sampled trajectory of every training window
+//! (domain-randomised R level, filter, CTS or FFBS), then Adam (AdamW with no weight
+//! decay) at 1e-3 on batches of 64, all members in one set of tensors, with early
+//! stopping on the validation NLL.
+//!
+//! Validation uses test-time inputs: the validation windows measured at 5 % with a
+//! fixed seed and filtered, as `pedcast eval` does; its NLL is the ensemble's (the
+//! mixture moments' Gaussian), the number the paper's Table II reports.
+
+use super::features::{training_example, Example, Targets};
+use super::forecaster::{cv_offsets, input_tensors, Method, NetworkForecaster};
+use super::loss::loss;
+use super::network::{decode, forward, DropoutMasks, NetConfig, Params};
+use crate::data::{Window, PRED_LEN};
+use crate::filter::{RLevel, Sampler};
+use crate::forecast::{evaluate, Sensing};
+use candle_core::{Device, Result, Tensor};
+use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+
+/// Training settings.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainConfig {
+    pub net: NetConfig,
+    pub method: Method,
+    pub epochs: usize,
+    pub batch: usize,
+    pub learning_rate: f64,
+    pub beta: f64,
+    pub sensing_weight: f64,
+    /// Epochs without a better validation NLL before stopping.
+    pub patience: usize,
+    pub sampler: Sampler,
+    pub seed: u64,
+    /// The filter's process noise (m^2/s^3).
+    pub q: f64,
+}
+
+impl TrainConfig {
+    pub fn ensemble(members: usize, q: f64) -> Self {
+        TrainConfig {
+            net: NetConfig { members, ..Default::default() },
+            method: Method::Ensemble,
+            epochs: 150,
+            batch: 64,
+            learning_rate: 1e-3,
+            beta: 0.5,
+            sensing_weight: 1.0,
+            patience: 10,
+            sampler: Sampler::Cts,
+            seed: 1,
+            q,
+        }
+    }
+
+    /// Member `i`'s seed.
+    pub fn member_seed(&self, i: usize) -> u64 {
+        crate::data::splitmix64(self.seed.wrapping_mul(1000).wrapping_add(i as u64))
+    }
+}
+
+/// What happened in one epoch.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EpochReport {
+    pub epoch: usize,
+    /// Mean training loss over batches.
+    pub loss: f64,
+    /// Mean sensing MSE over batches ((0.09 m^2)^2 units).
+    pub sensing_mse: f64,
+    pub val_nll: f64,
+    pub seconds: f64,
+}
+
+/// Trains a network on windows; `on_epoch` sees every epoch's report and may stop
+/// training by returning false. Returns the parameters of the best validation epoch.
+pub fn train(
+    cfg: &TrainConfig,
+    train_windows: &[Window],
+    val_windows: &[Window],
+    mut on_epoch: impl FnMut(&EpochReport) -> bool,
+) -> Result<(Params, Vec<EpochReport>)> {
+    let dev = Device::Cpu;
+    let members = cfg.net.members;
+    let seeds: Vec<u64> = (0..members).map(|i| cfg.member_seed(i)).collect();
+    let params = Params::init(cfg.net, &seeds, &dev)?;
+    // One sampled trajectory of every window per member.
+    let data: Vec<Vec<(Example, Targets)>> = (0..members)
+        .map(|m| {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seeds[m] ^ 0x5eed);
+            train_windows.iter().map(|w| training_example(w, cfg.q, cfg.sampler, &mut rng)).collect()
+        })
+        .collect();
+    let mut opt =
+        AdamW::new(params.all_vars(), ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..Default::default() })?;
+    let cv = cv_offsets(&dev)?;
+    let val_sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).expect("5 % is valid"), 7)
+        .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+    let mut order: Vec<usize> = (0..train_windows.len()).collect();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x0bad_cafe);
+    let mut best: Option<(f64, Vec<Tensor>)> = None;
+    let mut since_best = 0;
+    let mut history = Vec::new();
+    for epoch in 1..=cfg.epochs {
+        let start = std::time::Instant::now();
+        order.shuffle(&mut rng);
+        let (mut loss_sum, mut sens_sum, mut n) = (0.0, 0.0, 0usize);
+        for idx in order.chunks(cfg.batch) {
+            let per_member: Vec<Vec<Example>> =
+                data.iter().map(|d| idx.iter().map(|&i| d[i].0.clone()).collect()).collect();
+            let refs: Vec<&[Example]> = per_member.iter().map(|v| v.as_slice()).collect();
+            let (obs, speed) = input_tensors(&refs, &dev)?;
+            let (target, sens_target) = target_tensors(&data, idx, &dev)?;
+            let masks = match cfg.method {
+                Method::Dropout { p, .. } => Some(DropoutMasks::draw(&cfg.net, idx.len(), p, &mut rng, &dev)?),
+                Method::Ensemble => None,
+            };
+            let raw = forward(&params, &obs, PRED_LEN, masks.as_ref())?;
+            let out = decode(&raw, &speed, &cv)?;
+            let parts = loss(&out, &target, &sens_target, cfg.beta, cfg.sensing_weight)?;
+            opt.backward_step(&parts.total)?;
+            loss_sum += parts.total.to_scalar::<f32>()? as f64;
+            sens_sum += parts.sensing_mse.to_scalar::<f32>()? as f64;
+            n += 1;
+        }
+        let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing)?;
+        let report = EpochReport {
+            epoch,
+            loss: loss_sum / n.max(1) as f64,
+            sensing_mse: sens_sum / n.max(1) as f64,
+            val_nll,
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        let keep_going = on_epoch(&report);
+        history.push(report);
+        if best.as_ref().is_none_or(|(b, _)| val_nll < *b) {
+            best = Some((val_nll, params.vars.values().map(|v| v.as_tensor().copy()).collect::<Result<_>>()?));
+            since_best = 0;
+        } else {
+            since_best += 1;
+        }
+        if !keep_going || since_best >= cfg.patience {
+            break;
+        }
+    }
+    if let Some((_, tensors)) = best {
+        for (v, t) in params.vars.values().zip(tensors) {
+            v.set(&t)?;
+        }
+    }
+    Ok((params, history))
+}
+
+fn target_tensors(data: &[Vec<(Example, Targets)>], idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
+    let (m, b) = (data.len(), idx.len());
+    let mut fut = Vec::with_capacity(PRED_LEN * m * b * 2);
+    let mut sens = Vec::with_capacity(PRED_LEN * m * b * 3);
+    for k in 0..PRED_LEN {
+        for d in data {
+            for &i in idx {
+                fut.extend_from_slice(&d[i].1.future[k]);
+                sens.extend_from_slice(&d[i].1.sensing[k]);
+            }
+        }
+    }
+    Ok((Tensor::from_vec(fut, (PRED_LEN, m, b, 2), dev)?, Tensor::from_vec(sens, (PRED_LEN, m, b, 3), dev)?))
+}
+
+/// The forecaster's NLL (nats per point) on validation windows at test-time inputs.
+pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], sensing: &Sensing) -> Result<f64> {
+    if windows.is_empty() {
+        return Ok(f64::NAN);
+    }
+    let vars: Vec<Tensor> = params.vars.values().map(|v| v.as_tensor().copy()).collect::<Result<_>>()?;
+    let mut tensors = std::collections::HashMap::new();
+    for (name, t) in params.vars.keys().zip(vars) {
+        tensors.insert(name.clone(), t);
+    }
+    let snapshot = Params::from_tensors(params.config, tensors).map_err(candle_core::Error::Msg)?;
+    let f = NetworkForecaster { params: snapshot, method: cfg.method, name: "val".into(), mask_seed: 1 };
+    let m = evaluate(&f, windows, sensing, 1).finish();
+    Ok(m.nll.unwrap_or(f64::NAN))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::scenarios::Scenario;
+    use crate::data::windows_of;
+
+    fn small_config(members: usize) -> TrainConfig {
+        TrainConfig {
+            epochs: 3,
+            patience: 5,
+            net: NetConfig { embed: 8, hidden: 16, members },
+            ..TrainConfig::ensemble(members, 0.04)
+        }
+    }
+
+    #[test]
+    fn seeded_training_is_reproducible() {
+        let w = windows_of(&Scenario::TurnLeft.tracks(1));
+        let cfg = small_config(2);
+        let (a, ha) = train(&cfg, &w, &w[..10], |_| true).unwrap();
+        let (b, hb) = train(&cfg, &w, &w[..10], |_| true).unwrap();
+        assert_eq!(ha.iter().map(|r| r.loss).collect::<Vec<_>>(), hb.iter().map(|r| r.loss).collect::<Vec<_>>());
+        for (name, v) in &a.vars {
+            let x: Vec<f32> = v.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+            let y: Vec<f32> = b.vars[name].as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+            assert_eq!(x, y, "{name}");
+        }
+    }
+}
