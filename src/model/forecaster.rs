@@ -89,8 +89,8 @@ impl NetworkForecaster {
             (to4(&out.mean)?, to4(&out.log_sx)?, to4(&out.log_sy)?, to4(&out.rho)?, to4(&out.sensing)?);
         let n_samples = members * reps;
         let mut result: Vec<SampleOutputs> = vec![vec![Vec::with_capacity(PRED_LEN); n_samples]; b];
-        for (w, ex) in examples.iter().enumerate() {
-            for s in 0..n_samples {
+        for (w, (ex, window_samples)) in examples.iter().zip(result.iter_mut()).enumerate() {
+            for (s, sample) in window_samples.iter_mut().enumerate() {
                 let (m, col) = match self.method {
                     Method::Ensemble => (s, w),
                     Method::Dropout { .. } => (0, s * b + w),
@@ -102,7 +102,7 @@ impl NetworkForecaster {
                     let pred = Cov2::new(sx * sx, r * sx * sy, sy * sy);
                     let se = &sens[k][m][col];
                     let sensing = Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2);
-                    result[w][s].push((
+                    sample.push((
                         ex.to_world([mu[0] as f64, mu[1] as f64]),
                         ex.cov_to_world(pred),
                         ex.cov_to_world(sensing),
@@ -171,7 +171,7 @@ mod tests {
         let params = Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &Device::Cpu).unwrap();
         let f = NetworkForecaster { params, method: Method::Ensemble, name: "ensemble".into(), mask_seed: 0 };
         let ex = example([1.0, 0.5]);
-        let out = f.forecast_examples(&[ex.clone()]).unwrap().remove(0);
+        let out = f.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
         for (k, s) in out.steps.iter().enumerate() {
             let t = 0.4 * (k + 1) as f64;
             assert!(

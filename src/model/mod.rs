@@ -3,6 +3,7 @@
 //! model files.
 
 pub mod features;
+pub mod file;
 pub mod forecaster;
 pub mod loss;
 pub mod network;

@@ -1,0 +1,95 @@
+//! Model files (SPEC 3): the parameters as safetensors (`NAME.safetensors`) beside a
+//! JSON of their settings (`NAME.json`: model kind, M or dropout p and B, R range,
+//! protocol, scene, seed, data fingerprint, metrics, the training settings). Both are
+//! written under a temporary name and renamed when complete, so a model on disk is
+//! always whole.
+
+use super::forecaster::{Method, NetworkForecaster};
+use super::network::Params;
+use super::train::TrainConfig;
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Version of the model file layout.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// The settings JSON of a model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelSettings {
+    pub format_version: u32,
+    pub pedcast_version: String,
+    pub train: TrainConfig,
+    /// Range of the domain-randomised R level in training (%).
+    pub r_range_percent: [f64; 2],
+    pub protocol: String,
+    pub scene: String,
+    /// FNV-1a hash of the training windows (source ids and positions).
+    pub data_fingerprint: String,
+    pub train_windows: usize,
+    pub val_windows: usize,
+    pub epochs_run: usize,
+    pub best_val_nll: f64,
+    pub train_seconds: f64,
+}
+
+fn json_path(base: &Path) -> PathBuf {
+    base.with_extension("json")
+}
+
+fn weights_path(base: &Path) -> PathBuf {
+    base.with_extension("safetensors")
+}
+
+fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    write(&tmp)?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+/// Saves a model as `base.safetensors` + `base.json` (weights first, so a settings
+/// file never points at missing weights).
+pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()> {
+    if let Some(dir) = base.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let tensors: std::collections::HashMap<String, candle_core::Tensor> =
+        params.vars.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
+    let wp = weights_path(base);
+    write_atomic(&wp, |tmp| {
+        candle_core::safetensors::save(&tensors, tmp).map_err(|e| Error::data(tmp, e.to_string()))
+    })?;
+    let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(json_path(base), e.to_string()))?;
+    write_atomic(&json_path(base), |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e)))
+}
+
+/// Loads a model saved by [`save`]; `base` may name either file or neither extension.
+pub fn load(base: &Path) -> Result<(NetworkForecaster, ModelSettings)> {
+    let base = base.with_extension("");
+    let jp = json_path(&base);
+    let text = std::fs::read_to_string(&jp)
+        .map_err(|e| Error::data(&jp, format!("{e}: train a model with 'pedcast train' or give --model-file")))?;
+    let settings: ModelSettings = serde_json::from_str(&text).map_err(|e| {
+        Error::parse(&jp, e.line(), format!("not a pedcast model settings file ({e}): retrain the model"))
+    })?;
+    if settings.format_version != FORMAT_VERSION {
+        return Err(Error::data(
+            &jp,
+            format!("model format {} is not {FORMAT_VERSION}: retrain the model", settings.format_version),
+        ));
+    }
+    let wp = weights_path(&base);
+    let tensors = candle_core::safetensors::load(&wp, &candle_core::Device::Cpu).map_err(|e| {
+        Error::data(&wp, format!("cannot read the weights ({e}): the file is corrupt or missing, retrain the model"))
+    })?;
+    let params = Params::from_tensors(settings.train.net, tensors)
+        .map_err(|e| Error::data(&wp, format!("{e}: the weights do not match {}, retrain the model", jp.display())))?;
+    let name = match settings.train.method {
+        Method::Ensemble => "ensemble",
+        Method::Dropout { .. } => "dropout",
+    };
+    Ok((
+        NetworkForecaster { params, method: settings.train.method, name: name.into(), mask_seed: settings.train.seed },
+        settings,
+    ))
+}

@@ -1,0 +1,81 @@
+//! Model files: save then load gives identical forecasts; corrupt or mismatched files
+//! get a clear error.
+
+use pedcast::data::scenarios::Scenario;
+use pedcast::data::windows_of;
+use pedcast::filter::RLevel;
+use pedcast::forecast::{Forecaster, Sensing};
+use pedcast::model::file::{load, save, ModelSettings, FORMAT_VERSION};
+use pedcast::model::forecaster::{Method, NetworkForecaster};
+use pedcast::model::network::NetConfig;
+use pedcast::model::train::{train, TrainConfig};
+
+fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
+    let w = windows_of(&Scenario::WalkNormal.tracks(3));
+    let members = if matches!(method, Method::Ensemble) { 3 } else { 1 };
+    let cfg = TrainConfig {
+        epochs: 2,
+        method,
+        net: NetConfig { embed: 8, hidden: 16, members },
+        ..TrainConfig::ensemble(members, 0.036)
+    };
+    let (params, history) = train(&cfg, &w, &w[..8], |_| true).unwrap();
+    let settings = ModelSettings {
+        format_version: FORMAT_VERSION,
+        pedcast_version: env!("CARGO_PKG_VERSION").into(),
+        train: cfg.clone(),
+        r_range_percent: [2.0, 20.0],
+        protocol: "loo".into(),
+        scene: "walk_normal".into(),
+        data_fingerprint: "test".into(),
+        train_windows: w.len(),
+        val_windows: 8,
+        epochs_run: history.len(),
+        best_val_nll: history[0].val_nll,
+        train_seconds: 0.0,
+    };
+    (NetworkForecaster { params, method, name: "m".into(), mask_seed: cfg.seed }, settings)
+}
+
+#[test]
+fn save_then_load_gives_identical_forecasts() {
+    let dir = tempfile::tempdir().unwrap();
+    for method in [Method::Ensemble, Method::Dropout { p: 0.5, passes: 5 }] {
+        let (f, settings) = trained(method);
+        let base = dir.path().join("models/m");
+        save(&base, &f.params, &settings).unwrap();
+        let (g, s2) = load(&base.with_extension("json")).unwrap();
+        assert_eq!(s2, settings);
+        let sensing = Sensing::new(0.036, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
+        let obs: Vec<_> =
+            windows_of(&Scenario::TurnLeft.tracks(1)).iter().take(4).map(|w| sensing.observe(w)).collect();
+        assert_eq!(f.forecast_batch(&obs), g.forecast_batch(&obs));
+        assert!(!dir.path().join("models/m.safetensors.tmp").exists());
+    }
+}
+
+#[test]
+fn corrupt_or_mismatched_model_files_get_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (f, settings) = trained(Method::Ensemble);
+    let base = dir.path().join("m");
+    save(&base, &f.params, &settings).unwrap();
+    // Corrupt weights.
+    std::fs::write(base.with_extension("safetensors"), b"not a safetensors file").unwrap();
+    let e = load(&base).err().unwrap().to_string();
+    assert!(e.contains("m.safetensors") && e.contains("corrupt"), "{e}");
+    // Weights of another size.
+    save(&base, &f.params, &settings).unwrap();
+    let mut other = settings.clone();
+    other.train.net.hidden = 32;
+    std::fs::write(base.with_extension("json"), serde_json::to_string(&other).unwrap()).unwrap();
+    let e = load(&base).err().unwrap().to_string();
+    assert!(e.contains("do not match") && e.contains("retrain"), "{e}");
+    // Broken settings JSON.
+    std::fs::write(base.with_extension("json"), "{ \"format_version\": 1,\n oops").unwrap();
+    let e = load(&base).err().unwrap().to_string();
+    assert!(e.contains("m.json:2") && e.contains("not a pedcast model settings file"), "{e}");
+    // Missing.
+    let e = load(&dir.path().join("nothing")).err().unwrap().to_string();
+    assert!(e.contains("nothing.json") && e.contains("pedcast train"), "{e}");
+}
