@@ -15,7 +15,11 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10);
     g.throughput(Throughput::Elements(windows.len() as u64));
     for members in [1, 3] {
-        let cfg = TrainConfig { epochs: 1, net: NetConfig { members, ..Default::default() }, ..TrainConfig::ensemble(members, 0.036) };
+        let cfg = TrainConfig {
+            epochs: 1,
+            net: NetConfig { members, ..Default::default() },
+            ..TrainConfig::ensemble(members, 0.036)
+        };
         g.bench_function(format!("reference_m{members}"), |b| b.iter(|| train(&cfg, &windows, &[], |_| true).unwrap()));
     }
     g.finish();

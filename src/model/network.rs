@@ -134,6 +134,16 @@ impl Params {
         Ok(Params { config, vars })
     }
 
+    /// An independent copy of the current values (new `Var`s, same names and config).
+    pub fn snapshot(&self) -> Result<Params> {
+        let vars = self
+            .vars
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), Var::from_tensor(&v.as_tensor().copy()?)?)))
+            .collect::<Result<_>>()?;
+        Ok(Params { config: self.config, vars })
+    }
+
     pub fn all_vars(&self) -> Vec<Var> {
         self.vars.values().cloned().collect()
     }

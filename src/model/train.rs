@@ -98,7 +98,7 @@ pub fn train(
         .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
     let mut order: Vec<usize> = (0..train_windows.len()).collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x0bad_cafe);
-    let mut best: Option<(f64, Vec<Tensor>)> = None;
+    let mut best: Option<(f64, Params)> = None;
     let mut since_best = 0;
     let mut history = Vec::new();
     for epoch in 1..=cfg.epochs {
@@ -134,7 +134,7 @@ pub fn train(
         let keep_going = on_epoch(&report);
         history.push(report);
         if best.as_ref().is_none_or(|(b, _)| val_nll < *b) {
-            best = Some((val_nll, params.vars.values().map(|v| v.as_tensor().copy()).collect::<Result<_>>()?));
+            best = Some((val_nll, params.snapshot()?));
             since_best = 0;
         } else {
             since_best += 1;
@@ -143,12 +143,7 @@ pub fn train(
             break;
         }
     }
-    if let Some((_, tensors)) = best {
-        for (v, t) in params.vars.values().zip(tensors) {
-            v.set(&t)?;
-        }
-    }
-    Ok((params, history))
+    Ok((best.map_or(params, |(_, p)| p), history))
 }
 
 fn target_tensors(data: &[Vec<(Example, Targets)>], idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
@@ -171,13 +166,7 @@ pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], se
     if windows.is_empty() {
         return Ok(f64::NAN);
     }
-    let vars: Vec<Tensor> = params.vars.values().map(|v| v.as_tensor().copy()).collect::<Result<_>>()?;
-    let mut tensors = std::collections::HashMap::new();
-    for (name, t) in params.vars.keys().zip(vars) {
-        tensors.insert(name.clone(), t);
-    }
-    let snapshot = Params::from_tensors(params.config, tensors).map_err(candle_core::Error::Msg)?;
-    let f = NetworkForecaster { params: snapshot, method: cfg.method, name: "val".into(), mask_seed: 1 };
+    let f = NetworkForecaster { params: params.snapshot()?, method: cfg.method, name: "val".into(), mask_seed: 1 };
     let m = evaluate(&f, windows, sensing, 1).finish();
     Ok(m.nll.unwrap_or(f64::NAN))
 }
