@@ -133,13 +133,19 @@ impl Forecaster for KalmanBaseline {
 pub enum ModelKind {
     Cv,
     Kf,
+    /// A deep ensemble (a trained model, found by scene: see `model::store`).
+    Ensemble,
+    /// An MC-dropout network (a trained model).
+    Dropout,
 }
 
 impl ModelKind {
-    pub fn forecaster(self) -> Box<dyn Forecaster> {
+    /// The baselines, which need no trained model; `None` for the networks.
+    pub fn baseline(self) -> Option<Box<dyn Forecaster>> {
         match self {
-            ModelKind::Cv => Box::new(ConstantVelocity),
-            ModelKind::Kf => Box::new(KalmanBaseline),
+            ModelKind::Cv => Some(Box::new(ConstantVelocity)),
+            ModelKind::Kf => Some(Box::new(KalmanBaseline)),
+            ModelKind::Ensemble | ModelKind::Dropout => None,
         }
     }
 }
@@ -150,7 +156,11 @@ impl FromStr for ModelKind {
         match s {
             "cv" => Ok(ModelKind::Cv),
             "kf" => Ok(ModelKind::Kf),
-            other => Err(ParamError::Unknown { what: "model", value: other.into(), expected: "cv, kf" }),
+            "ensemble" => Ok(ModelKind::Ensemble),
+            "dropout" => Ok(ModelKind::Dropout),
+            other => {
+                Err(ParamError::Unknown { what: "model", value: other.into(), expected: "ensemble, dropout, kf, cv" })
+            }
         }
     }
 }
@@ -160,6 +170,8 @@ impl fmt::Display for ModelKind {
         f.write_str(match self {
             ModelKind::Cv => "cv",
             ModelKind::Kf => "kf",
+            ModelKind::Ensemble => "ensemble",
+            ModelKind::Dropout => "dropout",
         })
     }
 }
@@ -241,14 +253,27 @@ pub fn evaluate(
     sensing: &Sensing,
     threads: usize,
 ) -> MetricsAccumulator {
+    evaluate_from(MetricsAccumulator::new(), forecaster, windows, sensing, threads)
+}
+
+/// [`evaluate`] into copies of `start` (an accumulator with recalibration radii, or
+/// one that keeps the points' radii).
+pub fn evaluate_from(
+    start: MetricsAccumulator,
+    forecaster: &dyn Forecaster,
+    windows: &[Window],
+    sensing: &Sensing,
+    threads: usize,
+) -> MetricsAccumulator {
     let threads = threads.clamp(1, 64);
+    let start = &start;
     let chunk = windows.len().div_ceil(threads).max(1);
     std::thread::scope(|s| {
         let handles: Vec<_> = windows
             .chunks(chunk)
             .map(|part| {
                 s.spawn(move || {
-                    let mut acc = MetricsAccumulator::new();
+                    let mut acc = start.clone();
                     for batch in part.chunks(256) {
                         let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
                         for (f, w) in forecaster.forecast_batch(&obs).iter().zip(batch) {
@@ -259,7 +284,7 @@ pub fn evaluate(
                 })
             })
             .collect();
-        let mut total = MetricsAccumulator::new();
+        let mut total = start.clone();
         for h in handles {
             total.merge(&h.join().expect("evaluation thread panicked"));
         }

@@ -8,6 +8,8 @@
 //! - [`data`]: ETH/UCY, VRU, user CSV and built-in scenario tracks; windows; protocols.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE.
 //! - [`forecast`]: the pipeline window -> observation -> forecast, and the baselines.
+//! - [`model`]: the networks, their training, ensembles, MC dropout and model files.
+//! - [`record`]: Rerun recordings of forecasts and training runs.
 //! - [`cli`]: the command-line front end.
 
 pub mod cli;
@@ -17,6 +19,7 @@ pub mod filter;
 pub mod forecast;
 pub mod metrics;
 pub mod model;
+pub mod record;
 pub mod uncertainty;
 
 pub use error::{Error, ParamError, Result};

@@ -33,6 +33,12 @@ pub struct Metrics {
     /// Coverage at each of [`CALIBRATION_LEVELS`].
     pub calibration: Option<[f64; 9]>,
     pub mace: Option<f64>,
+    /// Mean squared position error (m^2), the "MSE" of the paper's Table II.
+    pub mse: f64,
+    /// Coverage at each level with the recalibrated radii, and its MACE (when the
+    /// accumulator was given radii).
+    pub calibration_recal: Option<[f64; 9]>,
+    pub mace_recal: Option<f64>,
 }
 
 /// Sums from which [`Metrics`] are computed; windows can be added in any order and
@@ -49,12 +55,34 @@ pub struct MetricsAccumulator {
     sum_width_major: f64,
     sum_width_minor: f64,
     sum_nll: f64,
+    sum_sq: f64,
     calibration_hits: [usize; 9],
+    /// Squared Mahalanobis radii per level fitted by [`conformal_radii2`].
+    recal_radii2: Option<[f64; 9]>,
+    recal_hits: [usize; 9],
+    /// Squared Mahalanobis radii of the points (kept only by [`Self::keeping_radii`]).
+    radii2: Option<Vec<f64>>,
 }
 
 impl MetricsAccumulator {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// An accumulator that also counts coverage with recalibrated squared radii.
+    pub fn with_recalibration(radii2: [f64; 9]) -> Self {
+        MetricsAccumulator { recal_radii2: Some(radii2), ..Self::default() }
+    }
+
+    /// An accumulator that keeps every point's squared Mahalanobis radius, for
+    /// [`conformal_radii2`].
+    pub fn keeping_radii() -> Self {
+        MetricsAccumulator { radii2: Some(Vec::new()), ..Self::default() }
+    }
+
+    /// The kept squared radii (empty unless made by [`Self::keeping_radii`]).
+    pub fn radii2(&self) -> &[f64] {
+        self.radii2.as_deref().unwrap_or(&[])
     }
 
     /// Adds one window's forecast against its clean future positions (m).
@@ -69,6 +97,7 @@ impl MetricsAccumulator {
             let e = (d[0] * d[0] + d[1] * d[1]).sqrt();
             self.points += 1;
             self.sum_dist += e;
+            self.sum_sq += e * e;
             if k + 1 == n {
                 self.sum_final += e;
             }
@@ -90,6 +119,14 @@ impl MetricsAccumulator {
         for (hits, level) in self.calibration_hits.iter_mut().zip(CALIBRATION_LEVELS) {
             *hits += (m2 <= chi2_2_radius2(level)) as usize;
         }
+        if let Some(r) = self.recal_radii2 {
+            for (hits, r2) in self.recal_hits.iter_mut().zip(r) {
+                *hits += (m2 <= r2) as usize;
+            }
+        }
+        if let Some(v) = &mut self.radii2 {
+            v.push(m2);
+        }
     }
 
     pub fn merge(&mut self, o: &MetricsAccumulator) {
@@ -103,8 +140,15 @@ impl MetricsAccumulator {
         self.sum_width_major += o.sum_width_major;
         self.sum_width_minor += o.sum_width_minor;
         self.sum_nll += o.sum_nll;
+        self.sum_sq += o.sum_sq;
         for (a, b) in self.calibration_hits.iter_mut().zip(o.calibration_hits) {
             *a += b;
+        }
+        for (a, b) in self.recal_hits.iter_mut().zip(o.recal_hits) {
+            *a += b;
+        }
+        if let (Some(a), Some(b)) = (&mut self.radii2, &o.radii2) {
+            a.extend_from_slice(b);
         }
     }
 
@@ -118,6 +162,8 @@ impl MetricsAccumulator {
         let unc = |x: f64| if self.uncertain_points > 0 { Some(x / u) } else { None };
         let calibration = (self.uncertain_points > 0).then(|| self.calibration_hits.map(|h| h as f64 / u));
         let (mpiw_x, mpiw_y) = (unc(self.sum_width_major), unc(self.sum_width_minor));
+        let calibration_recal =
+            self.recal_radii2.filter(|_| self.uncertain_points > 0).map(|_| self.recal_hits.map(|h| h as f64 / u));
         Metrics {
             windows: self.windows,
             ade: per_point(self.sum_dist),
@@ -129,9 +175,33 @@ impl MetricsAccumulator {
             mpiw: mpiw_x.zip(mpiw_y).map(|(x, y)| (x * x / 2.0 + y * y / 2.0).sqrt()),
             nll: unc(self.sum_nll),
             calibration,
-            mace: calibration.map(|c| c.iter().zip(CALIBRATION_LEVELS).map(|(c, a)| (c - a).abs()).sum::<f64>() / 9.0),
+            mace: calibration.map(|c| mace(&c)),
+            mse: per_point(self.sum_sq),
+            calibration_recal,
+            mace_recal: calibration_recal.map(|c| mace(&c)),
         }
     }
+}
+
+/// Mean absolute gap between coverage and the nominal levels.
+fn mace(coverage: &[f64; 9]) -> f64 {
+    coverage.iter().zip(CALIBRATION_LEVELS).map(|(c, a)| (c - a).abs()).sum::<f64>() / 9.0
+}
+
+/// Split-conformal squared radii, one per nominal level: the `ceil((n + 1) a)`-th
+/// smallest of the calibration points' squared Mahalanobis radii (SPEC 3: level by
+/// level, because the errors are heavy-tailed). `None` without points.
+pub fn conformal_radii2(radii2: &[f64]) -> Option<[f64; 9]> {
+    if radii2.is_empty() {
+        return None;
+    }
+    let mut v = radii2.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(CALIBRATION_LEVELS.map(|a| {
+        let k = ((n as f64 + 1.0) * a).ceil() as usize;
+        v[k.clamp(1, n) - 1]
+    }))
 }
 
 #[cfg(test)]
@@ -157,5 +227,35 @@ mod tests {
         let expected = 1.0 - (-0.5f64).exp();
         assert!((m.picp_pred.unwrap() - expected).abs() < 0.01, "{:?}", m.picp_pred);
         assert!(m.mace.unwrap() < 0.01, "{:?}", m.mace);
+    }
+
+    #[test]
+    fn conformal_radii_calibrate_an_over_confident_forecast() {
+        // Truth spread 2x the forecast sigma: chi-square radii under-cover, conformal
+        // radii fitted on one half of the points cover the other half at every level.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let step = StepForecast::gaussian([0.0, 0.0], Cov2::isotropic(1.0), Cov2::isotropic(1e-6));
+        let fc = Forecast { steps: vec![step], has_uncertainty: true };
+        let mut draw = || -> [f64; 2] {
+            let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+            [2.0 * a, 2.0 * b]
+        };
+        let mut cal = MetricsAccumulator::keeping_radii();
+        for _ in 0..20_000 {
+            cal.add(&fc, &[draw()]);
+        }
+        let radii = conformal_radii2(cal.radii2()).unwrap();
+        // Closed form: radius^2 of level a is 4 * (-2 ln(1 - a)).
+        for (r, a) in radii.iter().zip(CALIBRATION_LEVELS) {
+            assert!((r / (4.0 * chi2_2_radius2(a)) - 1.0).abs() < 0.05, "{r} at {a}");
+        }
+        let mut test = MetricsAccumulator::with_recalibration(radii);
+        for _ in 0..20_000 {
+            test.add(&fc, &[draw()]);
+        }
+        let m = test.finish();
+        assert!(m.mace.unwrap() > 0.1, "{:?}", m.mace);
+        assert!(m.mace_recal.unwrap() < 0.01, "{:?}", m.mace_recal);
+        assert!((m.mse - 8.0).abs() < 0.3, "{}", m.mse);
     }
 }

@@ -109,6 +109,7 @@ fn eval_json_rows_have_the_documented_keys() {
         "windows",
         "ade",
         "fde",
+        "mse",
         "picp_pred",
         "picp_total",
         "mpiw_x",
@@ -116,6 +117,9 @@ fn eval_json_rows_have_the_documented_keys() {
         "mpiw",
         "nll",
         "mace",
+        "mace_recal",
+        "calibration",
+        "calibration_recal",
     ];
     for r in &rows {
         let obj = r.as_object().unwrap();
@@ -145,7 +149,7 @@ fn eval_tables_print_for_cv_and_kf() {
         .args(["eval", "--model", "kf", "--scene", "eth", "--format", "csv"])
         .assert()
         .success()
-        .stdout(predicate::str::starts_with("model,scene,protocol,r_level,windows,ade,fde,picp_pred"));
+        .stdout(predicate::str::starts_with("model,scene,protocol,r_level,windows,ade,fde,mse,picp_pred"));
 }
 
 #[test]

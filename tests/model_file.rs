@@ -19,7 +19,7 @@ fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
         net: NetConfig { embed: 8, hidden: 16, members },
         ..TrainConfig::ensemble(members, 0.036)
     };
-    let (params, history) = train(&cfg, &w, &w[..8], |_| true).unwrap();
+    let (params, history) = train(&cfg, &w, &w[..8], false, |_| true).unwrap();
     let settings = ModelSettings {
         format_version: FORMAT_VERSION,
         pedcast_version: env!("CARGO_PKG_VERSION").into(),

@@ -6,17 +6,33 @@ use crate::data::scenarios::{Scenario, DEFAULT_SEED};
 use crate::data::{load_user_csv_dir, load_vru, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Track, Window};
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
-use crate::forecast::{evaluate, fit_q_on_tracks, ModelKind, Sensing, DEFAULT_NOISE_SEED, DEFAULT_Q};
-use crate::metrics::Metrics;
+use crate::forecast::{evaluate_from, fit_q_on_tracks, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED, DEFAULT_Q};
+use crate::metrics::{conformal_radii2, Metrics, MetricsAccumulator};
+use crate::model::forecaster::{Method, NetworkForecaster};
+use crate::model::store::{load_named, model_name, NetKind};
 use clap::Args;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The forecaster: cv or kf.
+    /// The forecaster: ensemble, dropout (trained models: DATA_DIR/models/ or shipped), kf or cv.
     #[arg(long)]
     pub model: ModelKind,
+    /// Use this model file (NAME.json with NAME.safetensors) for every scene instead of
+    /// the scene's own model.
+    #[arg(long)]
+    pub model_file: Option<PathBuf>,
+    /// Use only the first K members of the ensemble.
+    #[arg(long)]
+    pub members: Option<usize>,
+    /// MC-dropout passes (default: the model's, 30).
+    #[arg(long)]
+    pub passes: Option<usize>,
+    /// Also report MACE after split-conformal recalibration on the validation split
+    /// (one Mahalanobis radius per nominal level, at the same R level).
+    #[arg(long)]
+    pub recalibrate: bool,
     /// Scenes (comma-separated or all): ETH/UCY scenes, VRU behaviours or scenario names.
     #[arg(long, default_value = "all")]
     pub scene: String,
@@ -53,6 +69,7 @@ pub struct EvalRow {
     pub windows: usize,
     pub ade: f64,
     pub fde: f64,
+    pub mse: f64,
     pub picp_pred: Option<f64>,
     pub picp_total: Option<f64>,
     pub mpiw_x: Option<f64>,
@@ -60,6 +77,10 @@ pub struct EvalRow {
     pub mpiw: Option<f64>,
     pub nll: Option<f64>,
     pub mace: Option<f64>,
+    pub mace_recal: Option<f64>,
+    /// Coverage at the nominal levels 0.1 ... 0.9 (before and after recalibration).
+    pub calibration: Option<[f64; 9]>,
+    pub calibration_recal: Option<[f64; 9]>,
 }
 
 impl EvalRow {
@@ -72,6 +93,7 @@ impl EvalRow {
             windows: m.windows,
             ade: m.ade,
             fde: m.fde,
+            mse: m.mse,
             picp_pred: m.picp_pred,
             picp_total: m.picp_total,
             mpiw_x: m.mpiw_x,
@@ -79,13 +101,17 @@ impl EvalRow {
             mpiw: m.mpiw,
             nll: m.nll,
             mace: m.mace,
+            mace_recal: m.mace_recal,
+            calibration: m.calibration,
+            calibration_recal: m.calibration_recal,
         }
     }
 
-    fn values(&self) -> [Option<f64>; 9] {
+    fn values(&self) -> [Option<f64>; 11] {
         [
             Some(self.ade),
             Some(self.fde),
+            Some(self.mse),
             self.picp_pred,
             self.picp_total,
             self.mpiw_x,
@@ -93,6 +119,7 @@ impl EvalRow {
             self.mpiw,
             self.nll,
             self.mace,
+            self.mace_recal,
         ]
     }
 }
@@ -107,6 +134,7 @@ impl Row for EvalRow {
             "windows",
             "ade",
             "fde",
+            "mse",
             "picp_pred",
             "picp_total",
             "mpiw_x",
@@ -114,6 +142,7 @@ impl Row for EvalRow {
             "mpiw",
             "nll",
             "mace",
+            "mace_recal",
         ]
     }
     fn cells(&self) -> Vec<String> {
@@ -134,7 +163,23 @@ struct Group {
     scene: String,
     protocol: String,
     windows: Vec<Window>,
+    /// Validation windows for recalibration (empty unless asked for).
+    val: Vec<Window>,
     q: f64,
+}
+
+/// Validation windows of the all-scene models (for data from outside ETH/UCY).
+fn external_val(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Window>, Error> {
+    if !args.recalibrate {
+        return Ok(Vec::new());
+    }
+    if !dir.has_eth_ucy() {
+        return Err(Error::data(
+            dir.eth_ucy(),
+            "--recalibrate needs the ETH/UCY validation tracks: run scripts/fetch-data.sh",
+        ));
+    }
+    Ok(windows_of(&dir.load_all_recordings_split(Split::Val)?))
 }
 
 /// q for data outside ETH/UCY: fitted on all ETH/UCY recordings when they are on disk.
@@ -185,7 +230,7 @@ fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
             let folder =
                 if csv.is_file() { csv.parent().map(Path::to_path_buf).unwrap_or_default() } else { csv.clone() };
             let windows = windows_or_error(&scene, &part, &folder)?;
-            out.push(Group { scene, protocol: "external".into(), windows, q });
+            out.push(Group { scene, protocol: "external".into(), windows, val: external_val(dir, args)?, q });
         }
         return Ok(out);
     }
@@ -196,7 +241,12 @@ fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
                 let folder = dir.eth_ucy().join(scene.name()).join("test");
                 let windows =
                     windows_or_error(scene.name(), &dir.load_split(scene, Split::Test, args.protocol)?, &folder)?;
-                out.push(Group { scene: scene.name().into(), protocol: args.protocol.name().into(), windows, q });
+                let val = if args.recalibrate {
+                    windows_of(&dir.load_split(scene, Split::Val, args.protocol)?)
+                } else {
+                    Vec::new()
+                };
+                out.push(Group { scene: scene.name().into(), protocol: args.protocol.name().into(), windows, val, q });
             }
         }
         SourceArg::Vru => {
@@ -204,7 +254,13 @@ fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
             let q = q_or(&|| external_q(dir))?;
             for b in behaviours {
                 let windows = windows_or_error(b.name(), &load_vru(&dir.vru(), b)?, &dir.vru().join(b.name()))?;
-                out.push(Group { scene: b.name().into(), protocol: "external".into(), windows, q });
+                out.push(Group {
+                    scene: b.name().into(),
+                    protocol: "external".into(),
+                    windows,
+                    val: external_val(dir, args)?,
+                    q,
+                });
             }
         }
         SourceArg::Scenarios => {
@@ -212,11 +268,52 @@ fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
             let q = q_or(&|| external_q(dir))?;
             for sc in scenarios {
                 let windows = windows_of(&sc.tracks(DEFAULT_SEED));
-                out.push(Group { scene: sc.name().into(), protocol: "external".into(), windows, q });
+                out.push(Group {
+                    scene: sc.name().into(),
+                    protocol: "external".into(),
+                    windows,
+                    val: external_val(dir, args)?,
+                    q,
+                });
             }
         }
     }
     Ok(out)
+}
+
+/// The network for a group: `--model-file`, or the group's own model by name.
+fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<NetworkForecaster, Error> {
+    let kind = if args.model == ModelKind::Ensemble { NetKind::Ensemble } else { NetKind::Dropout };
+    let (mut f, settings, origin) = match &args.model_file {
+        Some(p) => {
+            let (f, s) = crate::model::file::load(p)?;
+            (f, s, p.with_extension("json"))
+        }
+        None => {
+            let name = model_name(&g.protocol, &g.scene, kind);
+            let (f, s, origin) = load_named(models_dir, &name)?;
+            (f, s, PathBuf::from(origin.to_string()))
+        }
+    };
+    let is_ensemble = matches!(settings.train.method, Method::Ensemble);
+    if is_ensemble != (kind == NetKind::Ensemble) {
+        return Err(Error::data(
+            &origin,
+            format!("this model is {}, not {}: give --model {}", f.name, kind.name(), f.name),
+        ));
+    }
+    if let Some(k) = args.members {
+        let m = f.params.config.members;
+        if !is_ensemble || k > m {
+            return Err(ParamError::Invalid(format!("--members {k}: the model has {m} member(s)")).into());
+        }
+        f.params = f.params.members(0..k).map_err(|e| Error::data(&origin, e.to_string()))?;
+        f.name = format!("ensemble-m{k}");
+    }
+    if let (Some(b), Method::Dropout { p, .. }) = (args.passes, f.method) {
+        f.method = Method::Dropout { p, passes: b };
+    }
+    Ok(f)
 }
 
 fn threads(arg: Option<usize>) -> usize {
@@ -229,11 +326,29 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
             return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")).into());
         }
     }
-    let forecaster = args.model.forecaster();
+    if args.members == Some(0) || args.passes == Some(0) {
+        return Err(ParamError::Invalid("--members and --passes must be at least 1".into()).into());
+    }
+    let models_dir = dir.root.join("models");
     let mut rows = Vec::new();
+    let threads = threads(args.threads);
     for g in groups(dir, args)? {
         let sensing = Sensing::new(g.q, args.r_level, args.seed)?;
-        let metrics = evaluate(forecaster.as_ref(), &g.windows, &sensing, threads(args.threads)).finish();
+        let forecaster: Box<dyn Forecaster> = match args.model.baseline() {
+            Some(f) => f,
+            None => Box::new(network(args, &models_dir, &g)?),
+        };
+        let start = if args.recalibrate && !g.val.is_empty() {
+            let cal =
+                evaluate_from(MetricsAccumulator::keeping_radii(), forecaster.as_ref(), &g.val, &sensing, threads);
+            match conformal_radii2(cal.radii2()) {
+                Some(r) => MetricsAccumulator::with_recalibration(r),
+                None => MetricsAccumulator::new(),
+            }
+        } else {
+            MetricsAccumulator::new()
+        };
+        let metrics = evaluate_from(start, forecaster.as_ref(), &g.windows, &sensing, threads).finish();
         rows.push(EvalRow::new(forecaster.name(), &g.scene, &g.protocol, args.r_level, &metrics));
     }
     let mut footer = Vec::new();
@@ -245,7 +360,7 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
             format!("{}%", args.r_level.percent()),
         ];
         mean.push(rows.iter().map(|r| r.windows).sum::<usize>().to_string());
-        for i in 0..9 {
+        for i in 0..11 {
             let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
             mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
         }

@@ -3,6 +3,7 @@
 mod data;
 mod eval;
 mod output;
+mod train;
 
 use crate::error::{Error, ParamError};
 use clap::{Parser, Subcommand, ValueEnum};
@@ -32,6 +33,8 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Fit the filter's process noise q by maximum likelihood on training tracks.
     FitQ(eval::FitQArgs),
+    /// Train a deep ensemble or an MC-dropout network and save it.
+    Train(train::TrainArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -65,5 +68,6 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Data { command: DataCommand::Stats(args) }) => data::stats(&data_dir, &args),
         Some(Command::Eval(args)) => eval::eval(&data_dir, &args),
         Some(Command::FitQ(args)) => eval::fit_q(&data_dir, &args),
+        Some(Command::Train(args)) => train::run(&data_dir, &args),
     }
 }

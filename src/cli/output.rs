@@ -20,6 +20,15 @@ pub trait Row: Serialize {
     fn cells(&self) -> Vec<String>;
 }
 
+fn csv_field(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::Null => String::new(),
+        serde_json::Value::String(s) => s.clone(),
+        serde_json::Value::Array(a) => a.iter().map(csv_field).collect::<Vec<_>>().join(";"),
+        other => other.to_string(),
+    }
+}
+
 /// Formats an optional number for a table (`-` when absent).
 pub fn cell(x: Option<f64>, digits: usize) -> String {
     match x {
@@ -43,9 +52,17 @@ pub fn print_rows<R: Row>(rows: &[R], footer: &[Vec<String>], format: Format) ->
             writeln!(out).map_err(stdout_error)?;
         }
         Format::Csv => {
+            // Through JSON values, so that array fields (calibration curves) become one
+            // field each, their numbers joined by ';'.
             let mut w = csv::Writer::from_writer(out);
-            for r in rows {
-                w.serialize(r).map_err(|e| Error::io("<stdout>", std::io::Error::other(e)))?;
+            let csv_err = |e: csv::Error| Error::io("<stdout>", std::io::Error::other(e));
+            for (i, r) in rows.iter().enumerate() {
+                let v = serde_json::to_value(r).map_err(|e| Error::io("<stdout>", std::io::Error::other(e)))?;
+                let obj = v.as_object().cloned().unwrap_or_default();
+                if i == 0 {
+                    w.write_record(obj.keys()).map_err(csv_err)?;
+                }
+                w.write_record(obj.values().map(csv_field)).map_err(csv_err)?;
             }
             w.flush().map_err(stdout_error)?;
         }

@@ -397,6 +397,26 @@ impl DataDir {
         }
         read_txt_folder(&dir)
     }
+
+    /// The whole recordings split by pedestrian for the all-scene models: one in ten
+    /// pedestrians (seeded) is held out for validation (`Split::Val`), the rest is
+    /// `Split::Train`; there is no test part (those models are tested elsewhere).
+    pub fn load_all_recordings_split(&self, split: Split) -> Result<Vec<Track>> {
+        let mut tracks = self.load_all_recordings()?;
+        let mut keys: Vec<(String, String)> = tracks.iter().map(|t| (t.file.clone(), t.ped_id.clone())).collect();
+        keys.sort();
+        keys.dedup();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(PAPER_SPLIT_SEED);
+        keys.shuffle(&mut rng);
+        let n_val = (keys.len() as f64 / 10.0).round() as usize;
+        let chosen: std::collections::HashSet<(String, String)> = match split {
+            Split::Val => keys[..n_val].iter().cloned().collect(),
+            Split::Train => keys[n_val..].iter().cloned().collect(),
+            Split::Test => Default::default(),
+        };
+        tracks.retain(|t| chosen.contains(&(t.file.clone(), t.ped_id.clone())));
+        Ok(tracks)
+    }
 }
 
 /// Reads every `*.txt` in a folder, in file-name order.

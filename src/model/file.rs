@@ -69,21 +69,29 @@ pub fn load(base: &Path) -> Result<(NetworkForecaster, ModelSettings)> {
     let jp = json_path(&base);
     let text = std::fs::read_to_string(&jp)
         .map_err(|e| Error::data(&jp, format!("{e}: train a model with 'pedcast train' or give --model-file")))?;
-    let settings: ModelSettings = serde_json::from_str(&text).map_err(|e| {
-        Error::parse(&jp, e.line(), format!("not a pedcast model settings file ({e}): retrain the model"))
+    let wp = weights_path(&base);
+    let weights = std::fs::read(&wp)
+        .map_err(|e| Error::data(&wp, format!("cannot read the weights ({e}): the file is missing, retrain the model")))?;
+    from_parts(&text, &weights, &jp, &wp)
+}
+
+/// A model from the text of its settings JSON and the bytes of its safetensors;
+/// `jp` and `wp` name them in errors.
+pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(NetworkForecaster, ModelSettings)> {
+    let settings: ModelSettings = serde_json::from_str(text).map_err(|e| {
+        Error::parse(jp, e.line(), format!("not a pedcast model settings file ({e}): retrain the model"))
     })?;
     if settings.format_version != FORMAT_VERSION {
         return Err(Error::data(
-            &jp,
+            jp,
             format!("model format {} is not {FORMAT_VERSION}: retrain the model", settings.format_version),
         ));
     }
-    let wp = weights_path(&base);
-    let tensors = candle_core::safetensors::load(&wp, &candle_core::Device::Cpu).map_err(|e| {
-        Error::data(&wp, format!("cannot read the weights ({e}): the file is corrupt or missing, retrain the model"))
+    let tensors = candle_core::safetensors::load_buffer(weights, &candle_core::Device::Cpu).map_err(|e| {
+        Error::data(wp, format!("cannot read the weights ({e}): the file is corrupt, retrain the model"))
     })?;
     let params = Params::from_tensors(settings.train.net, tensors)
-        .map_err(|e| Error::data(&wp, format!("{e}: the weights do not match {}, retrain the model", jp.display())))?;
+        .map_err(|e| Error::data(wp, format!("{e}: the weights do not match {}, retrain the model", jp.display())))?;
     let name = match settings.train.method {
         Method::Ensemble => "ensemble",
         Method::Dropout { .. } => "dropout",

@@ -35,6 +35,15 @@ pub struct LossParts {
     pub total: Tensor,
     pub beta_nll: Tensor,
     pub sensing_mse: Tensor,
+    /// Per member: the beta-NLL and the sensing MSE, shape `[M]` each (no gradient
+    /// needed; the same graph).
+    pub member_beta_nll: Tensor,
+    pub member_sensing_mse: Tensor,
+}
+
+/// Mean over every dimension but dimension 1 (the member) of a `[P, M, B, k]` tensor.
+fn per_member(t: &Tensor) -> Result<Tensor> {
+    t.mean_keepdim(3)?.mean_keepdim(2)?.mean_keepdim(0)?.flatten_all()
 }
 
 /// `mean(beta-NLL) + sensing_weight * mean((S_pred - S_kf)^2)`, the covariance
@@ -49,9 +58,15 @@ pub fn loss(
     let nll = gaussian_nll(out, target)?;
     let weighted = if beta == 0.0 { nll } else { nll.mul(&beta_weight(out, beta)?)? };
     let beta_nll = weighted.mean_all()?;
-    let sensing_mse = out.sensing.sub(sensing_target)?.sqr()?.mean_all()?;
+    let sq = out.sensing.sub(sensing_target)?.sqr()?;
+    let sensing_mse = sq.mean_all()?;
     let total = beta_nll.add(&sensing_mse.affine(sensing_weight, 0.0)?)?;
-    Ok(LossParts { total, beta_nll, sensing_mse })
+    let (member_beta_nll, member_sensing_mse) = if weighted.rank() == 4 {
+        (per_member(&weighted)?.detach(), per_member(&sq)?.detach())
+    } else {
+        (beta_nll.detach().reshape(1)?, sensing_mse.detach().reshape(1)?)
+    };
+    Ok(LossParts { total, beta_nll, sensing_mse, member_beta_nll, member_sensing_mse })
 }
 
 #[cfg(test)]

@@ -1,10 +1,11 @@
 //! The forecasting networks (SPEC 3 and 4): the LSTM encoder-decoder in candle, its
-//! loss, and (to come) training, the deep ensemble and MC dropout forecasters and
-//! model files.
+//! loss, training, the deep ensemble and MC dropout forecasters, model files and the
+//! store of trained and shipped models.
 
 pub mod features;
 pub mod file;
 pub mod forecaster;
 pub mod loss;
 pub mod network;
+pub mod store;
 pub mod train;

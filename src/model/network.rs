@@ -144,6 +144,17 @@ impl Params {
         Ok(Params { config: self.config, vars })
     }
 
+    /// Members `range` of an ensemble as parameters of their own (copies).
+    pub fn members(&self, range: std::ops::Range<usize>) -> Result<Params> {
+        assert!(range.end <= self.config.members && !range.is_empty(), "member range within the ensemble");
+        let vars = self
+            .vars
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), Var::from_tensor(&v.as_tensor().narrow(0, range.start, range.len())?.copy()?)?)))
+            .collect::<Result<_>>()?;
+        Ok(Params { config: NetConfig { members: range.len(), ..self.config }, vars })
+    }
+
     pub fn all_vars(&self) -> Vec<Var> {
         self.vars.values().cloned().collect()
     }
@@ -193,20 +204,14 @@ impl DropoutMasks {
     }
 }
 
-fn lstm_step(
-    x: &Tensor,
-    h: &Tensor,
-    c: &Tensor,
-    w_ih: &Tensor,
-    w_hh: &Tensor,
-    b: &Tensor,
-    hidden: usize,
-) -> Result<(Tensor, Tensor)> {
-    let gates = x.matmul(w_ih)?.add(&h.matmul(w_hh)?)?.broadcast_add(b)?;
-    let i = candle_nn::ops::sigmoid(&gates.narrow(D::Minus1, 0, hidden)?)?;
-    let f = candle_nn::ops::sigmoid(&gates.narrow(D::Minus1, hidden, hidden)?)?;
+/// One LSTM step from precomputed input gates `xg = x W_ih + b` (`[M, B, 4H]`).
+fn lstm_step(xg: &Tensor, h: &Tensor, c: &Tensor, w_hh: &Tensor, hidden: usize) -> Result<(Tensor, Tensor)> {
+    let gates = xg.add(&h.matmul(w_hh)?)?;
+    let s = candle_nn::ops::sigmoid(&gates)?;
+    let i = s.narrow(D::Minus1, 0, hidden)?;
+    let f = s.narrow(D::Minus1, hidden, hidden)?;
+    let o = s.narrow(D::Minus1, 3 * hidden, hidden)?;
     let g = gates.narrow(D::Minus1, 2 * hidden, hidden)?.tanh()?;
-    let o = candle_nn::ops::sigmoid(&gates.narrow(D::Minus1, 3 * hidden, hidden)?)?;
     let c = f.mul(c)?.add(&i.mul(&g)?)?;
     let h = o.mul(&c.tanh()?)?;
     Ok((h, c))
@@ -214,42 +219,54 @@ fn lstm_step(
 
 /// Runs the network. `obs` is `[T_obs, M, B, 7]`; returns the raw head outputs
 /// `[T_pred, M, B, 8]`.
+///
+/// The input embedding and the encoder's input gates are computed for all observed
+/// steps in one matmul, the decoder's input gates (its input is the constant context)
+/// once, and the head once over all future steps: only the recurrent matmuls run per
+/// step.
 pub fn forward(p: &Params, obs: &Tensor, pred_len: usize, masks: Option<&DropoutMasks>) -> Result<Tensor> {
-    let (t_obs, m, b, _) = obs.dims4()?;
-    let hdim = p.config.hidden;
+    let (t_obs, m, b, nf) = obs.dims4()?;
+    let (edim, hdim) = (p.config.embed, p.config.hidden);
     let dev = obs.device();
     let mut h = Tensor::zeros((m, b, hdim), DType::F32, dev)?;
     let mut c = h.clone();
-    let (we, be) = (p.get("enc_embed.w"), p.get("enc_embed.b"));
-    let (wi, wh, bl) = (p.get("enc_lstm.w_ih"), p.get("enc_lstm.w_hh"), p.get("enc_lstm.b"));
+    // [T, M, B, 7] -> [M, T*B, 7]
+    let x = obs.transpose(0, 1)?.contiguous()?.reshape((m, t_obs * b, nf))?;
+    let mut x = x.matmul(p.get("enc_embed.w"))?.broadcast_add(p.get("enc_embed.b"))?.relu()?;
+    if let Some(mk) = masks {
+        x = x.reshape((m, t_obs, b, edim))?.broadcast_mul(&mk.embed.unsqueeze(1)?)?.reshape((m, t_obs * b, edim))?;
+    }
+    let xg = x.matmul(p.get("enc_lstm.w_ih"))?.broadcast_add(p.get("enc_lstm.b"))?;
+    let wh = p.get("enc_lstm.w_hh");
     for t in 0..t_obs {
-        let mut x = obs.get(t)?.matmul(we)?.broadcast_add(be)?.relu()?;
-        if let Some(mk) = masks {
-            x = x.mul(&mk.embed)?;
-        }
         let hin = match masks {
             Some(mk) => h.mul(&mk.enc_h)?,
             None => h.clone(),
         };
-        (h, c) = lstm_step(&x, &hin, &c, wi, wh, bl, hdim)?;
+        (h, c) = lstm_step(&xg.narrow(1, t * b, b)?, &hin, &c, wh, hdim)?;
     }
-    let context = h.clone();
-    let (wi, wh, bl) = (p.get("dec_lstm.w_ih"), p.get("dec_lstm.w_hh"), p.get("dec_lstm.b"));
-    let (wo, bo) = (p.get("head.w"), p.get("head.b"));
+    let xg = h.matmul(p.get("dec_lstm.w_ih"))?.broadcast_add(p.get("dec_lstm.b"))?;
+    let wh = p.get("dec_lstm.w_hh");
     let mut outs = Vec::with_capacity(pred_len);
     for _ in 0..pred_len {
         let hin = match masks {
             Some(mk) => h.mul(&mk.dec_h)?,
             None => h.clone(),
         };
-        (h, c) = lstm_step(&context, &hin, &c, wi, wh, bl, hdim)?;
-        let head_in = match masks {
-            Some(mk) => h.mul(&mk.head)?,
-            None => h.clone(),
-        };
-        outs.push(head_in.matmul(wo)?.broadcast_add(bo)?);
+        (h, c) = lstm_step(&xg, &hin, &c, wh, hdim)?;
+        outs.push(h.clone());
     }
-    Tensor::stack(&outs, 0)
+    // [M, P, B, H] -> one head matmul -> [P, M, B, 8]
+    let mut hs = Tensor::stack(&outs, 1)?;
+    if let Some(mk) = masks {
+        hs = hs.broadcast_mul(&mk.head.unsqueeze(1)?)?;
+    }
+    let out = hs
+        .reshape((m, pred_len * b, hdim))?
+        .matmul(p.get("head.w"))?
+        .broadcast_add(p.get("head.b"))?
+        .reshape((m, pred_len, b, OUT_FEATURES))?;
+    out.transpose(0, 1)?.contiguous()
 }
 
 /// The head outputs turned into the heading-frame forecast:

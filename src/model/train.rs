@@ -69,15 +69,23 @@ pub struct EpochReport {
     /// Mean sensing MSE over batches ((0.09 m^2)^2 units).
     pub sensing_mse: f64,
     pub val_nll: f64,
+    /// Per member: mean beta-NLL and sensing MSE over batches, and (when asked for)
+    /// the validation NLL of the member alone.
+    pub member_loss: Vec<f64>,
+    pub member_sensing_mse: Vec<f64>,
+    pub member_val_nll: Vec<f64>,
     pub seconds: f64,
 }
 
 /// Trains a network on windows; `on_epoch` sees every epoch's report and may stop
-/// training by returning false. Returns the parameters of the best validation epoch.
+/// training by returning false. `member_validation` adds each member's own validation
+/// NLL to the reports (M more validation passes). Returns the parameters of the best
+/// validation epoch.
 pub fn train(
     cfg: &TrainConfig,
     train_windows: &[Window],
     val_windows: &[Window],
+    member_validation: bool,
     mut on_epoch: impl FnMut(&EpochReport) -> bool,
 ) -> Result<(Params, Vec<EpochReport>)> {
     let dev = Device::Cpu;
@@ -105,6 +113,8 @@ pub fn train(
         let start = std::time::Instant::now();
         order.shuffle(&mut rng);
         let (mut loss_sum, mut sens_sum, mut n) = (0.0, 0.0, 0usize);
+        let mut member_loss = vec![0.0; members];
+        let mut member_sens = vec![0.0; members];
         for idx in order.chunks(cfg.batch) {
             let per_member: Vec<Vec<Example>> =
                 data.iter().map(|d| idx.iter().map(|&i| d[i].0.clone()).collect()).collect();
@@ -121,14 +131,33 @@ pub fn train(
             opt.backward_step(&parts.total)?;
             loss_sum += parts.total.to_scalar::<f32>()? as f64;
             sens_sum += parts.sensing_mse.to_scalar::<f32>()? as f64;
+            for (acc, v) in member_loss.iter_mut().zip(parts.member_beta_nll.to_vec1::<f32>()?) {
+                *acc += v as f64;
+            }
+            for (acc, v) in member_sens.iter_mut().zip(parts.member_sensing_mse.to_vec1::<f32>()?) {
+                *acc += v as f64;
+            }
             n += 1;
         }
         let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing)?;
+        let member_val_nll = if member_validation && members > 1 {
+            (0..members)
+                .map(|i| validation_nll(&params.members(i..i + 1)?, cfg, val_windows, &val_sensing))
+                .collect::<Result<Vec<f64>>>()?
+        } else if member_validation {
+            vec![val_nll]
+        } else {
+            Vec::new()
+        };
+        let per_batch = |v: Vec<f64>| v.into_iter().map(|x| x / n.max(1) as f64).collect();
         let report = EpochReport {
             epoch,
             loss: loss_sum / n.max(1) as f64,
             sensing_mse: sens_sum / n.max(1) as f64,
             val_nll,
+            member_loss: per_batch(member_loss),
+            member_sensing_mse: per_batch(member_sens),
+            member_val_nll,
             seconds: start.elapsed().as_secs_f64(),
         };
         let keep_going = on_epoch(&report);
@@ -190,8 +219,8 @@ mod tests {
     fn seeded_training_is_reproducible() {
         let w = windows_of(&Scenario::TurnLeft.tracks(1));
         let cfg = small_config(2);
-        let (a, ha) = train(&cfg, &w, &w[..10], |_| true).unwrap();
-        let (b, hb) = train(&cfg, &w, &w[..10], |_| true).unwrap();
+        let (a, ha) = train(&cfg, &w, &w[..10], false, |_| true).unwrap();
+        let (b, hb) = train(&cfg, &w, &w[..10], false, |_| true).unwrap();
         assert_eq!(ha.iter().map(|r| r.loss).collect::<Vec<_>>(), hb.iter().map(|r| r.loss).collect::<Vec<_>>());
         for (name, v) in &a.vars {
             let x: Vec<f32> = v.as_tensor().flatten_all().unwrap().to_vec1().unwrap();

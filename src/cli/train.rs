@@ -1,0 +1,312 @@
+//! `pedcast train`: trains an ensemble or an MC-dropout network on one scene's
+//! training split (or on all five scenes' whole recordings), with a progress bar, and
+//! writes the model atomically to `DATA_DIR/models/NAME` or `--out`.
+
+use crate::data::{DataDir, Protocol, Scene, Split, Window};
+use crate::error::{Error, ParamError};
+use crate::filter::Sampler;
+use crate::forecast::fit_q_on_tracks;
+use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
+use crate::model::forecaster::Method;
+use crate::model::network::NetConfig;
+use crate::model::store::{model_name, NetKind};
+use crate::model::train::{train, EpochReport, TrainConfig};
+use crate::record::{training, Recording};
+use clap::{Args, ValueEnum};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum NetArg {
+    Ensemble,
+    Dropout,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SamplerArg {
+    Cts,
+    Ffbs,
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    #[arg(long, value_enum)]
+    pub model: NetArg,
+    /// The held-out scene (eth, hotel, univ, zara1, zara2), or all: the whole
+    /// recordings of all five scenes, one in ten pedestrians held out for validation.
+    #[arg(long)]
+    pub scene: String,
+    #[arg(long, default_value = "loo")]
+    pub protocol: Protocol,
+    /// Ensemble members (1 to 10).
+    #[arg(long, default_value_t = 3)]
+    pub members: usize,
+    /// Dropout probability.
+    #[arg(long, default_value_t = 0.5)]
+    pub p: f64,
+    /// MC-dropout passes at inference.
+    #[arg(long, default_value_t = 30)]
+    pub passes: usize,
+    #[arg(long, default_value_t = 150)]
+    pub epochs: usize,
+    /// Epochs without a better validation NLL before stopping.
+    #[arg(long, default_value_t = 10)]
+    pub patience: usize,
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0.5)]
+    pub beta: f64,
+    #[arg(long, default_value_t = 1.0)]
+    pub sensing_weight: f64,
+    #[arg(long, value_enum, default_value_t = SamplerArg::Cts)]
+    pub sampler: SamplerArg,
+    #[arg(long, default_value_t = 32)]
+    pub embed: usize,
+    #[arg(long, default_value_t = 64)]
+    pub hidden: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Use this process noise q instead of the maximum-likelihood fit on the training tracks.
+    #[arg(long)]
+    pub q: Option<f64>,
+    /// Validation windows used for early stopping: at most this many, evenly spaced
+    /// (0: all).
+    #[arg(long, default_value_t = 2000)]
+    pub val_windows: usize,
+    /// Where to write the model (NAME.json + NAME.safetensors); default
+    /// DATA_DIR/models/PROTOCOL-SCENE-KIND.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Also record the run (loss, validation NLL, sensing MSE per epoch and member) to this .rrd.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+}
+
+fn check(args: &TrainArgs) -> Result<(), ParamError> {
+    let bad = |m: String| Err(ParamError::Invalid(m));
+    if !(1..=10).contains(&args.members) {
+        return bad(format!("--members must be 1 to 10, got {}", args.members));
+    }
+    if !(0.0..1.0).contains(&args.p) {
+        return bad(format!("--p must be in [0, 1), got {}", args.p));
+    }
+    if args.passes == 0 || args.epochs == 0 || args.batch == 0 || args.embed == 0 || args.hidden == 0 {
+        return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
+    }
+    if !(args.lr > 0.0 && args.lr.is_finite()) || !(0.0..=1.0).contains(&args.beta) || args.sensing_weight < 0.0 {
+        return bad("--lr must be > 0, --beta in [0, 1], --sensing-weight >= 0".into());
+    }
+    if let Some(q) = args.q {
+        if !(q.is_finite() && q >= 0.0) {
+            return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
+        }
+    }
+    Ok(())
+}
+
+/// FNV-1a over the windows' ids and positions.
+pub fn fingerprint(windows: &[Window]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h ^= *b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for w in windows {
+        eat(w.id().as_bytes());
+        for p in &w.xy {
+            eat(&p[0].to_le_bytes());
+            eat(&p[1].to_le_bytes());
+        }
+    }
+    format!("{h:016x}")
+}
+
+/// At most `n` windows, evenly spaced (all when `n` is 0 or larger than the set).
+fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
+    if n == 0 || windows.len() <= n {
+        return windows;
+    }
+    let step = windows.len() as f64 / n as f64;
+    (0..n).map(|i| windows[(i as f64 * step) as usize].clone()).collect()
+}
+
+pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
+    check(args)?;
+    let kind = match args.model {
+        NetArg::Ensemble => NetKind::Ensemble,
+        NetArg::Dropout => NetKind::Dropout,
+    };
+    let (scene_name, train_tracks, val_tracks) = if args.scene == "all" {
+        ("all".to_string(), dir.load_all_recordings_split(Split::Train)?, dir.load_all_recordings_split(Split::Val)?)
+    } else {
+        let scenes = Scene::parse_list(&args.scene)?;
+        let [scene] = scenes.as_slice() else {
+            return Err(ParamError::Invalid(format!(
+                "--scene takes one scene or all, got '{}': train one scene at a time",
+                args.scene
+            ))
+            .into());
+        };
+        (
+            scene.name().to_string(),
+            dir.load_split(*scene, Split::Train, args.protocol)?,
+            dir.load_split(*scene, Split::Val, args.protocol)?,
+        )
+    };
+    let protocol = if scene_name == "all" { "all".to_string() } else { args.protocol.name().to_string() };
+    let name = model_name(&protocol, &scene_name, kind);
+    let out = args.out.clone().unwrap_or_else(|| dir.root.join("models").join(&name));
+    let train_w = crate::data::windows_of(&train_tracks);
+    let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
+    if train_w.is_empty() {
+        return Err(Error::data(dir.eth_ucy(), format!("{name}: no training windows: check the data folder")));
+    }
+    let q = match args.q {
+        Some(q) => q,
+        None => fit_q_on_tracks(&train_tracks)?,
+    };
+    let (members, method) = match kind {
+        NetKind::Ensemble => (args.members, Method::Ensemble),
+        NetKind::Dropout => (1, Method::Dropout { p: args.p, passes: args.passes }),
+    };
+    let cfg = TrainConfig {
+        net: NetConfig { embed: args.embed, hidden: args.hidden, members },
+        method,
+        epochs: args.epochs,
+        batch: args.batch,
+        learning_rate: args.lr,
+        beta: args.beta,
+        sensing_weight: args.sensing_weight,
+        patience: args.patience,
+        sampler: match args.sampler {
+            SamplerArg::Cts => Sampler::Cts,
+            SamplerArg::Ffbs => Sampler::Ffbs,
+        },
+        seed: args.seed,
+        q,
+    };
+    let recording = match &args.record {
+        Some(path) => {
+            let rec = Recording::create(path, &format!("pedcast train {name}"), Some(training::blueprint()))?;
+            training::log_summary(&rec, &summary_markdown(&name, &cfg, train_w.len(), val_w.len()))?;
+            Some(rec)
+        }
+        None => None,
+    };
+    eprintln!(
+        "training {name}: {} training windows, {} validation windows, q = {q:.4}, {} parameters per member",
+        train_w.len(),
+        val_w.len(),
+        crate::model::network::Params::init(NetConfig { members: 1, ..cfg.net }, &[0], &candle_core::Device::Cpu)
+            .map(|p| p.count())
+            .unwrap_or(0)
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // Ctrl-C stops after the current epoch; the best model so far is saved.
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
+    let tty = std::io::stderr().is_terminal();
+    let bar = indicatif::ProgressBar::new(cfg.epochs as u64);
+    if tty {
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} epoch {pos}/{len} {msg} [{elapsed} elapsed, {eta} left]")
+                .expect("valid template"),
+        );
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let started = std::time::Instant::now();
+    let mut best = f64::INFINITY;
+    let on_epoch = |r: &EpochReport| {
+        best = best.min(r.val_nll);
+        let msg = format!(
+            "loss {:.3} sensing MSE {:.4} val NLL {:.3} (best {best:.3}) {:.1} s",
+            r.loss, r.sensing_mse, r.val_nll, r.seconds
+        );
+        if tty {
+            bar.set_position(r.epoch as u64);
+            bar.set_message(msg);
+        } else {
+            eprintln!("epoch {}/{} {msg}", r.epoch, cfg.epochs);
+        }
+        if let Some(rec) = &recording {
+            let _ = training::log_epoch(rec, r);
+        }
+        !stop.load(Ordering::SeqCst)
+    };
+    let result = train(&cfg, &train_w, &val_w, recording.is_some(), on_epoch);
+    bar.finish_and_clear();
+    let (params, history) = match result {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(rec) = recording {
+                rec.abandon();
+            }
+            return Err(Error::data(&out, format!("training failed: {e}")));
+        }
+    };
+    let best_val_nll = history.iter().map(|r| r.val_nll).fold(f64::INFINITY, f64::min);
+    let settings = ModelSettings {
+        format_version: FORMAT_VERSION,
+        pedcast_version: env!("CARGO_PKG_VERSION").into(),
+        train: cfg.clone(),
+        r_range_percent: [2.0, 20.0],
+        protocol,
+        scene: scene_name,
+        data_fingerprint: fingerprint(&train_w),
+        train_windows: train_w.len(),
+        val_windows: val_w.len(),
+        epochs_run: history.len(),
+        best_val_nll,
+        train_seconds: started.elapsed().as_secs_f64(),
+    };
+    save(&out, &params, &settings)?;
+    if let Some(rec) = recording {
+        let path = rec.finish()?;
+        eprintln!("recorded the run to {}", path.display());
+    }
+    let why = if stop.load(Ordering::SeqCst) { " (stopped by Ctrl-C)" } else { "" };
+    println!(
+        "wrote {} ({} epochs{why}, best validation NLL {best_val_nll:.3}, {:.0} s)",
+        out.with_extension("json").display(),
+        history.len(),
+        settings.train_seconds
+    );
+    Ok(())
+}
+
+fn summary_markdown(name: &str, cfg: &TrainConfig, n_train: usize, n_val: usize) -> String {
+    format!(
+        "# pedcast train {name}\n\n\
+         pedcast {}\n\n\
+         | setting | value |\n|---|---|\n\
+         | method | {:?} |\n| members | {} |\n| embed / hidden | {} / {} |\n| epochs (max) | {} |\n\
+         | patience | {} |\n| batch | {} |\n| learning rate | {} |\n| beta | {} |\n| sensing weight | {} |\n\
+         | sampler | {:?} |\n| seed | {} |\n| q (m^2/s^3) | {:.4} |\n| training windows | {n_train} |\n\
+         | validation windows | {n_val} |\n\n\
+         Series on the `epoch` timeline: `train/loss` (beta-NLL + sensing term), `train/sensing_mse` \
+         (in (0.09 m^2)^2), `val/nll` (nats per point at R = 5 %), each for the ensemble and per member.\n",
+        env!("CARGO_PKG_VERSION"),
+        cfg.method,
+        cfg.net.members,
+        cfg.net.embed,
+        cfg.net.hidden,
+        cfg.epochs,
+        cfg.patience,
+        cfg.batch,
+        cfg.learning_rate,
+        cfg.beta,
+        cfg.sensing_weight,
+        cfg.sampler,
+        cfg.seed,
+        cfg.q
+    )
+}

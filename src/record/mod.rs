@@ -1,0 +1,60 @@
+//! Rerun recordings (SPEC 6). A [`Recording`] is written under a temporary name
+//! (`NAME.rrd.tmp`) and renamed to `NAME.rrd` by [`Recording::finish`], after the stream
+//! has been disconnected and its footer written; so an `.rrd` on disk is always whole.
+
+pub mod training;
+
+use crate::error::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// Application id of every pedcast recording.
+pub const APP_ID: &str = "pedcast";
+
+/// A recording on its way to `dest`.
+pub struct Recording {
+    pub stream: rerun::RecordingStream,
+    tmp: PathBuf,
+    dest: PathBuf,
+}
+
+fn rerun_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::data(path, format!("cannot write the recording ({e}): check the folder is writable"))
+}
+
+impl Recording {
+    /// Starts a recording that will become `dest`, with an optional default blueprint.
+    pub fn create(dest: &Path, name: &str, blueprint: Option<rerun::blueprint::Blueprint>) -> Result<Self> {
+        if dest.extension().and_then(|e| e.to_str()) != Some("rrd") {
+            return Err(Error::data(dest, "a recording must end in .rrd: give e.g. --out recordings/NAME.rrd"));
+        }
+        if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        }
+        let tmp = dest.with_extension("rrd.tmp");
+        let mut builder = rerun::RecordingStreamBuilder::new(APP_ID).recording_name(name);
+        if let Some(bp) = blueprint {
+            builder = builder.with_blueprint(bp);
+        }
+        let stream = builder.save(&tmp).map_err(|e| rerun_error(&tmp, e))?;
+        Ok(Recording { stream, tmp, dest: dest.to_path_buf() })
+    }
+
+    /// Closes the stream (footer written) and renames the file into place.
+    pub fn finish(self) -> Result<PathBuf> {
+        let Recording { stream, tmp, dest } = self;
+        stream.flush_blocking().map_err(|e| rerun_error(&tmp, e))?;
+        stream.disconnect();
+        drop(stream);
+        std::fs::rename(&tmp, &dest).map_err(|e| Error::io(&dest, e))?;
+        Ok(dest)
+    }
+
+    /// Closes the stream and removes the partial file; returns its would-be name.
+    pub fn abandon(self) -> PathBuf {
+        let Recording { stream, tmp, dest } = self;
+        stream.disconnect();
+        drop(stream);
+        let _ = std::fs::remove_file(&tmp);
+        dest
+    }
+}
