@@ -4,7 +4,8 @@
 #   scripts/test.sh [--from DIR] [cargo test args...]
 #
 # 1. the data (scripts/fetch-data.sh: from a mirror given with --from DIR or
-#    PEDCAST_DATA_MIRROR, else downloaded), 2. the test suite, in the release profile
+#    PEDCAST_DATA_MIRROR, else downloaded), 2. a venv with the Rerun CLI of the
+#    crate's version (PEDCAST_VENV, default ~/.cache/pedcast-venv), 3. the test suite, in the release profile
 #    that `cargo run --release` uses too, so nothing builds twice. The cargo target
 #    folder lives outside the clone (CARGO_TARGET_DIR, default ~/.cache/pedcast-target)
 #    so that later runs build incrementally.
@@ -19,6 +20,14 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"
 
 echo "== data"
 scripts/fetch-data.sh
+
+echo "== Rerun CLI (rerun-sdk==0.36.3, for the recording tests)"
+venv="${PEDCAST_VENV:-$HOME/.cache/pedcast-venv}"
+if ! "$venv/bin/rerun" --version 2>/dev/null | grep -q "0\.36\.3"; then
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install --quiet "rerun-sdk==0.36.3"
+fi
+export PEDCAST_RERUN="$venv/bin/rerun"
 
 echo "== tests"
 cargo test --release --locked "$@"

@@ -4,10 +4,12 @@
 #   scripts/train-shipped.sh [ensembles|dropouts|paper|all]
 #
 # Settings: the reference network (embed 32, hidden 64), M = 3 or p = 0.5, at most
-# 30 epochs with patience 5 (SPEC allows early stopping; 150 epochs of 30k windows
-# do not fit a working session on 2 cores), early stopping on up to 2000 validation
-# windows. One thread per job (RAYON_NUM_THREADS=1 is fastest for this small net):
-# run two groups side by side to use both cores.
+# 12 epochs with patience 3 (SPEC allows early stopping; 150 epochs of 30k windows
+# do not fit a working session on 2 cores: one epoch of an M = 3 ensemble on 30k
+# windows takes about 30 s here), early stopping on up to 2000 validation windows.
+# One thread per job (RAYON_NUM_THREADS=1 is fastest for this small net): run two
+# groups side by side to use both cores. A model already in data/models/shipped/ is
+# kept (delete it to retrain).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 group=${1:-all}
@@ -18,9 +20,10 @@ if [[ -z "$bin" ]]; then
 fi
 out=data/models/shipped
 mkdir -p "$out"
-common=(--epochs 30 --patience 5 --val-windows 2000)
+common=(--epochs 12 --patience 3 --val-windows 2000)
 job() { # name, args...
   local name=$1; shift
+  if [[ -f $out/$name.json ]]; then echo "== $name: already there"; return; fi
   echo "== $name: $bin train $* ${common[*]} --out $out/$name"
   local t0=$SECONDS
   RAYON_NUM_THREADS=1 "$bin" train "$@" "${common[@]}" --out "$out/$name"
@@ -36,7 +39,8 @@ if [[ $group == dropouts || $group == all ]]; then
 fi
 if [[ $group == paper || $group == all ]]; then
   for s in eth hotel; do
-    job "paper-$s-ensemble" --model ensemble --scene "$s" --protocol paper --members 3
+    # M = 5 on the paper protocol: the Table II analogue uses members 1..M of it.
+    job "paper-$s-ensemble" --model ensemble --scene "$s" --protocol paper --members 5
     job "paper-$s-dropout" --model dropout --scene "$s" --protocol paper --p 0.5
   done
 fi

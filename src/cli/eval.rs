@@ -159,13 +159,13 @@ impl Row for EvalRow {
 }
 
 /// A named group of test windows with the filter's q for it.
-struct Group {
-    scene: String,
-    protocol: String,
-    windows: Vec<Window>,
+pub(super) struct Group {
+    pub scene: String,
+    pub protocol: String,
+    pub windows: Vec<Window>,
     /// Validation windows for recalibration (empty unless asked for).
-    val: Vec<Window>,
-    q: f64,
+    pub val: Vec<Window>,
+    pub q: f64,
 }
 
 /// Validation windows of the all-scene models (for data from outside ETH/UCY).
@@ -212,7 +212,7 @@ fn windows_or_error(scene: &str, tracks: &[Track], folder: &Path) -> Result<Vec<
     Ok(windows)
 }
 
-fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
+pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
     let q_or = |fit: &dyn Fn() -> Result<f64, Error>| -> Result<f64, Error> {
         match args.q {
             Some(q) => Ok(q),
@@ -282,7 +282,7 @@ fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
 }
 
 /// The network for a group: `--model-file`, or the group's own model by name.
-fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<NetworkForecaster, Error> {
+pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<NetworkForecaster, Error> {
     let kind = if args.model == ModelKind::Ensemble { NetKind::Ensemble } else { NetKind::Dropout };
     let (mut f, settings, origin) = match &args.model_file {
         Some(p) => {
@@ -316,7 +316,7 @@ fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<NetworkForec
     Ok(f)
 }
 
-fn threads(arg: Option<usize>) -> usize {
+pub(super) fn threads(arg: Option<usize>) -> usize {
     arg.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
 }
 

@@ -2,6 +2,7 @@
 
 mod data;
 mod eval;
+mod log;
 mod output;
 mod train;
 
@@ -35,6 +36,8 @@ pub enum Command {
     FitQ(eval::FitQArgs),
     /// Train a deep ensemble or an MC-dropout network and save it.
     Train(train::TrainArgs),
+    /// Write forecasts of a scene's windows to a Rerun recording (.rrd), or run a plan of such jobs.
+    Log(log::LogArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -69,5 +72,6 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Eval(args)) => eval::eval(&data_dir, &args),
         Some(Command::FitQ(args)) => eval::fit_q(&data_dir, &args),
         Some(Command::Train(args)) => train::run(&data_dir, &args),
+        Some(Command::Log(args)) => log::run(&data_dir, &args),
     }
 }

@@ -2,6 +2,7 @@
 //! (`NAME.rrd.tmp`) and renamed to `NAME.rrd` by [`Recording::finish`], after the stream
 //! has been disconnected and its footer written; so an `.rrd` on disk is always whole.
 
+pub mod forecast;
 pub mod training;
 
 use crate::error::{Error, Result};

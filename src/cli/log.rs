@@ -1,0 +1,365 @@
+//! `pedcast log`: forecasts of a scene's windows written to a Rerun recording, one job
+//! from the command line or many from a plan file (TOML or JSON) run side by side.
+//! Windows are forecast and logged batch by batch, so memory stays bounded; a file is
+//! written under a temporary name and renamed when whole; Ctrl-C stops every job
+//! cleanly, each keeping a valid recording of the windows it had done.
+
+use super::eval::{groups, network, EvalArgs, Group};
+use super::{Format, SourceArg};
+use crate::data::{DataDir, Protocol, Window};
+use crate::error::{Error, ParamError};
+use crate::filter::RLevel;
+use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
+use crate::model::forecaster::Method;
+use crate::record::forecast::{blueprint, log_summary, log_window, Provenance};
+use crate::record::Recording;
+use clap::Args;
+use serde::Deserialize;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+
+#[derive(Debug, Args)]
+pub struct LogArgs {
+    /// A plan file (TOML with [[job]] tables, or JSON: a list of jobs or {"job": [...]})
+    /// with one job per recording; the jobs run side by side across the cores.
+    #[arg(long, conflicts_with_all = ["scene", "model", "out"])]
+    pub plan: Option<PathBuf>,
+    /// One scene: an ETH/UCY scene, a VRU behaviour or a scenario name (see --source).
+    #[arg(long, required_unless_present = "plan")]
+    pub scene: Option<String>,
+    #[arg(long, value_enum, default_value_t = SourceArg::EthUcy)]
+    pub source: SourceArg,
+    /// ensemble, dropout, kf or cv.
+    #[arg(long, required_unless_present = "plan")]
+    pub model: Option<ModelKind>,
+    #[arg(long, default_value = "5")]
+    pub r_level: RLevel,
+    #[arg(long, default_value = "loo")]
+    pub protocol: Protocol,
+    /// Windows by index in the scene's test split: `0..50`, `3,7,10..20` (default all).
+    #[arg(long)]
+    pub windows: Option<String>,
+    /// Only the windows of these pedestrian ids (comma-separated).
+    #[arg(long)]
+    pub tracks: Option<String>,
+    #[arg(long, default_value_t = DEFAULT_NOISE_SEED)]
+    pub seed: u64,
+    /// The recording to write (must end in .rrd).
+    #[arg(long, required_unless_present = "plan")]
+    pub out: Option<PathBuf>,
+}
+
+/// One job of a plan (the same fields as the command line).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JobSpec {
+    scene: String,
+    #[serde(default)]
+    source: Option<String>,
+    model: String,
+    #[serde(default)]
+    r_level: Option<f64>,
+    #[serde(default)]
+    protocol: Option<String>,
+    #[serde(default)]
+    windows: Option<String>,
+    #[serde(default)]
+    tracks: Option<String>,
+    #[serde(default)]
+    seed: Option<u64>,
+    out: PathBuf,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanFile {
+    job: Vec<JobSpec>,
+}
+
+/// A job ready to run: everything resolved and checked.
+struct Job {
+    windows: Vec<Window>,
+    forecaster: Box<dyn Forecaster>,
+    sensing: Sensing,
+    provenance: Provenance,
+    out: PathBuf,
+}
+
+/// Parses `0..50`, `3,7,10..20` into sorted unique indices below `n`.
+fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
+    let bad = |part: &str| {
+        ParamError::Invalid(format!(
+            "--windows: cannot read '{part}': give indices or half-open ranges like 0..50 or 3,7,10..20"
+        ))
+    };
+    let mut out = Vec::new();
+    for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        if let Some((a, b)) = part.split_once("..") {
+            let a: usize = if a.is_empty() { 0 } else { a.parse().map_err(|_| bad(part))? };
+            let b: usize = if b.is_empty() { n } else { b.parse().map_err(|_| bad(part))? };
+            out.extend(a..b.min(n));
+        } else {
+            out.push(part.parse().map_err(|_| bad(part))?);
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    if let Some(&i) = out.iter().find(|&&i| i >= n) {
+        return Err(ParamError::Invalid(format!("--windows: window {i} does not exist: the scene has {n} windows")));
+    }
+    Ok(out)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn resolve(
+    dir: &DataDir,
+    scene: &str,
+    source: SourceArg,
+    model: ModelKind,
+    r_level: RLevel,
+    protocol: Protocol,
+    windows: Option<&str>,
+    tracks: Option<&str>,
+    seed: u64,
+    out: &Path,
+) -> Result<Job, Error> {
+    if scene.contains(',') || scene == "all" {
+        return Err(ParamError::Invalid(format!("--scene takes one scene per recording, got '{scene}'")).into());
+    }
+    if out.extension().and_then(|e| e.to_str()) != Some("rrd") {
+        return Err(Error::data(out, "a recording must end in .rrd: give e.g. --out recordings/NAME.rrd"));
+    }
+    let args = EvalArgs {
+        model,
+        model_file: None,
+        members: None,
+        passes: None,
+        recalibrate: false,
+        scene: scene.into(),
+        source,
+        csv: None,
+        r_level,
+        protocol,
+        format: Format::Table,
+        seed,
+        q: None,
+        threads: Some(1),
+    };
+    let mut gs = groups(dir, &args)?;
+    let g: Group = gs.remove(0);
+    let mut chosen: Vec<Window> = match windows {
+        Some(spec) => parse_indices(spec, g.windows.len())?.into_iter().map(|i| g.windows[i].clone()).collect(),
+        None => g.windows.clone(),
+    };
+    if let Some(ids) = tracks {
+        let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
+        chosen.retain(|w| ids.contains(&w.ped_id.as_str()));
+        if chosen.is_empty() {
+            return Err(ParamError::Invalid(format!("--tracks {}: no windows of these pedestrians in {scene}", ids.join(","))).into());
+        }
+    }
+    let models_dir = dir.root.join("models");
+    let (forecaster, detail): (Box<dyn Forecaster>, String) = match model.baseline() {
+        Some(f) => (f, "-".into()),
+        None => {
+            let f = network(&args, &models_dir, &g)?;
+            let detail = match f.method {
+                Method::Ensemble => format!("M = {}", f.params.config.members),
+                Method::Dropout { p, passes } => format!("p = {p}, B = {passes}"),
+            };
+            (Box::new(f), detail)
+        }
+    };
+    let provenance = Provenance {
+        model: forecaster.name().to_string(),
+        model_detail: detail,
+        r_level_percent: r_level.percent(),
+        seed,
+        scene: g.scene.clone(),
+        source: format!("{source:?}"),
+        windows: chosen.len(),
+    };
+    Ok(Job { windows: chosen, sensing: Sensing::new(g.q, r_level, seed)?, forecaster, provenance, out: out.to_path_buf() })
+}
+
+/// The jobs of a plan file; nothing is written unless every job is valid.
+fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let is_json = path.extension().and_then(|e| e.to_str()) == Some("json");
+    let specs: Vec<JobSpec> = if is_json {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum JsonPlan {
+            List(Vec<JobSpec>),
+            File(PlanFile),
+        }
+        match serde_json::from_str::<JsonPlan>(&text) {
+            Ok(JsonPlan::List(v)) => v,
+            Ok(JsonPlan::File(p)) => p.job,
+            Err(e) => {
+                return Err(Error::parse(path, e.line(), format!("not a pedcast plan ({e}): see 'pedcast log --help'")))
+            }
+        }
+    } else {
+        toml::from_str::<PlanFile>(&text)
+            .map_err(|e| {
+                let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].lines().count().max(1));
+                Error::parse(path, line, format!("not a pedcast plan: {}", e.message()))
+            })?
+            .job
+    };
+    if specs.is_empty() {
+        return Err(Error::data(path, "the plan has no jobs: add [[job]] tables"));
+    }
+    let mut outs = std::collections::HashSet::new();
+    let mut jobs = Vec::new();
+    for (i, s) in specs.iter().enumerate() {
+        let ctx = |e: Error| Error::data(path, format!("job {}: {e}", i + 1));
+        if !outs.insert(s.out.clone()) {
+            return Err(Error::data(path, format!("job {}: {} is the output of an earlier job", i + 1, s.out.display())));
+        }
+        let source = match s.source.as_deref().unwrap_or("eth_ucy") {
+            "eth_ucy" => SourceArg::EthUcy,
+            "vru" => SourceArg::Vru,
+            "scenarios" => SourceArg::Scenarios,
+            other => {
+                return Err(ctx(ParamError::Unknown { what: "source", value: other.into(), expected: "eth_ucy, vru, scenarios" }.into()))
+            }
+        };
+        let model: ModelKind = s.model.parse().map_err(|e: ParamError| ctx(e.into()))?;
+        let r_level = RLevel::from_percent(s.r_level.unwrap_or(5.0)).map_err(|e| ctx(e.into()))?;
+        let protocol: Protocol = s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;
+        let job = resolve(
+            dir,
+            &s.scene,
+            source,
+            model,
+            r_level,
+            protocol,
+            s.windows.as_deref(),
+            s.tracks.as_deref(),
+            s.seed.unwrap_or(DEFAULT_NOISE_SEED),
+            &s.out,
+        )
+        .map_err(ctx)?;
+        jobs.push(job);
+    }
+    Ok(jobs)
+}
+
+/// Windows forecast and logged per batch.
+const BATCH: usize = 64;
+
+/// Runs one job; returns (windows written, total).
+fn run_job(job: &Job, stop: &AtomicBool, bar: &indicatif::ProgressBar) -> Result<(usize, usize), Error> {
+    let rec = Recording::create(&job.out, &format!("pedcast {} {}", job.provenance.model, job.provenance.scene), Some(blueprint()))?;
+    log_summary(&rec, &job.provenance)?;
+    let mut done = 0;
+    for batch in job.windows.chunks(BATCH) {
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let obs: Vec<_> = batch.iter().map(|w| job.sensing.observe(w)).collect();
+        let forecasts = job.forecaster.forecast_batch(&obs);
+        for ((w, o), f) in batch.iter().zip(&obs).zip(&forecasts) {
+            log_window(&rec, done as i64, w, o, f)?;
+            done += 1;
+        }
+        bar.inc(batch.len() as u64);
+    }
+    rec.finish()?;
+    Ok((done, job.windows.len()))
+}
+
+pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
+    let jobs = match &args.plan {
+        Some(plan) => read_plan(dir, plan)?,
+        None => {
+            let (Some(scene), Some(model), Some(out)) = (&args.scene, args.model, &args.out) else {
+                return Err(ParamError::Invalid("give --scene, --model and --out, or --plan FILE".into()).into());
+            };
+            vec![resolve(
+                dir,
+                scene,
+                args.source,
+                model,
+                args.r_level,
+                args.protocol,
+                args.windows.as_deref(),
+                args.tracks.as_deref(),
+                args.seed,
+                out,
+            )?]
+        }
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
+    let multi = indicatif::MultiProgress::new();
+    if !std::io::stderr().is_terminal() {
+        multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    let style = indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} windows {msg} [{eta} left]")
+        .expect("valid template");
+    let bars: Vec<_> = jobs
+        .iter()
+        .map(|j| {
+            let b = multi.add(indicatif::ProgressBar::new(j.windows.len() as u64));
+            b.set_style(style.clone());
+            b.set_message(j.out.display().to_string());
+            b
+        })
+        .collect();
+    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(jobs.len());
+    let next = AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<Result<(usize, usize), Error>>>> =
+        jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= jobs.len() {
+                    break;
+                }
+                let r = run_job(&jobs[i], &stop, &bars[i]);
+                bars[i].finish_and_clear();
+                *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+            });
+        }
+    });
+    let mut first_err = None;
+    for (job, r) in jobs.iter().zip(results) {
+        match r.into_inner().unwrap_or_else(|e| e.into_inner()) {
+            Some(Ok((done, total))) if done == total => println!("wrote {} ({total} windows)", job.out.display()),
+            Some(Ok((done, total))) => {
+                println!("interrupted: wrote {} with {done} of {total} windows", job.out.display())
+            }
+            Some(Err(e)) => {
+                eprintln!("error: {e}");
+                first_err.get_or_insert(e);
+            }
+            None => {}
+        }
+    }
+    match first_err {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_indices;
+
+    #[test]
+    fn window_ranges() {
+        assert_eq!(parse_indices("0..3,5, 2", 10).unwrap(), vec![0, 1, 2, 5]);
+        assert_eq!(parse_indices("8..", 10).unwrap(), vec![8, 9]);
+        assert!(parse_indices("12", 10).unwrap_err().to_string().contains("has 10 windows"));
+        assert!(parse_indices("a..b", 10).is_err());
+    }
+}

@@ -1,0 +1,157 @@
+//! Recordings read back by the Rerun CLI of the crate's version (rerun-sdk 0.36.3, set
+//! up by scripts/test.sh in ~/.cache/pedcast-venv, or given as PEDCAST_RERUN).
+
+use assert_cmd::cargo::cargo_bin;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+mod common;
+
+fn rerun_cli() -> PathBuf {
+    if let Ok(p) = std::env::var("PEDCAST_RERUN") {
+        return PathBuf::from(p);
+    }
+    let p = PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pedcast-venv/bin/rerun");
+    assert!(p.is_file(), "the Rerun CLI is missing: run scripts/test.sh (it installs rerun-sdk==0.36.3) or set PEDCAST_RERUN");
+    p
+}
+
+fn pedcast() -> Command {
+    let mut c = Command::new(cargo_bin("pedcast"));
+    c.current_dir(common::repo()).env_remove("PEDCAST_DATA_DIR");
+    c
+}
+
+fn verify(path: &Path) {
+    let out = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).output().unwrap();
+    assert!(out.status.success(), "rerun rrd verify {}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
+}
+
+/// Rows per entity path, from `rerun rrd print`.
+fn rows_per_entity(path: &Path) -> BTreeMap<String, usize> {
+    let out = Command::new(rerun_cli()).args(["rrd", "print"]).arg(path).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut rows = BTreeMap::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.starts_with("Chunk(")) {
+        // Chunk(ID) with N rows (SIZE) - /entity - data columns: [...]
+        let n: usize = line.split(" with ").nth(1).and_then(|r| r.split(' ').next()).and_then(|n| n.parse().ok()).unwrap();
+        let entity = line.split(" - ").nth(1).unwrap().to_string();
+        *rows.entry(entity).or_default() += n;
+    }
+    rows
+}
+
+/// The entities of the README's layout that get one row per window.
+const PER_WINDOW: [&str; 17] = [
+    "/scene/observed/points",
+    "/scene/observed/line",
+    "/scene/measured",
+    "/scene/truth/points",
+    "/scene/truth/line",
+    "/scene/forecast/points",
+    "/scene/forecast/line",
+    "/scene/ellipses/aleatoric",
+    "/scene/ellipses/epistemic",
+    "/scene/ellipses/sensing",
+    "/scene/ellipses/total",
+    "/metrics/ade",
+    "/metrics/fde",
+    "/metrics/nll",
+    "/metrics/picp_pred",
+    "/metrics/picp_total",
+    "/window_info",
+];
+
+#[test]
+fn a_recording_reads_back_with_every_documented_entity() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("walk.rrd");
+    let status = pedcast()
+        .args(["log", "--scene", "eth", "--model", "ensemble", "--windows", "10..15"])
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    verify(&out);
+    let rows = rows_per_entity(&out);
+    for e in PER_WINDOW {
+        assert_eq!(rows.get(e), Some(&5), "{e}: {rows:?}");
+    }
+    assert_eq!(rows.get("/summary"), Some(&1), "{rows:?}");
+    // The default blueprint: views and containers.
+    assert!(rows.keys().filter(|k| k.starts_with("/view/")).count() >= 4, "{rows:?}");
+    assert!(!dir.path().join("walk.rrd.tmp").exists());
+}
+
+#[test]
+fn a_plan_with_two_jobs_gives_two_recordings_and_a_bad_plan_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a.rrd"), dir.path().join("b.rrd"));
+    let plan = dir.path().join("plan.toml");
+    std::fs::write(
+        &plan,
+        format!(
+            "[[job]]\nsource = \"scenarios\"\nscene = \"walk_slow\"\nmodel = \"kf\"\nr_level = 10\nwindows = \"0..4\"\nout = {:?}\n\n\
+             [[job]]\nscene = \"eth\"\nmodel = \"ensemble\"\nwindows = \"0..3\"\nout = {:?}\n",
+            a, b
+        ),
+    )
+    .unwrap();
+    let out = pedcast().args(["log", "--plan"]).arg(&plan).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    verify(&a);
+    verify(&b);
+    assert_eq!(rows_per_entity(&a).get("/scene/ellipses/total"), Some(&4));
+    assert_eq!(rows_per_entity(&b).get("/scene/forecast/line"), Some(&3));
+
+    // A typo in the second job: a clear error naming the file and line, and no file.
+    let bad = dir.path().join("bad.toml");
+    let c = dir.path().join("c.rrd");
+    std::fs::write(
+        &bad,
+        format!("[[job]]\nscene = \"eth\"\nmodel = \"kf\"\nout = {c:?}\n\n[[job]]\nscene = \"eth\"\nmodle = \"kf\"\nout = \"x.rrd\"\n"),
+    )
+    .unwrap();
+    let out = pedcast().args(["log", "--plan"]).arg(&bad).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("bad.toml:") && err.contains("modle"), "{err}");
+    assert!(!c.exists() && !dir.path().join("c.rrd.tmp").exists());
+}
+
+#[test]
+fn sigint_leaves_a_valid_recording_or_none() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("univ.rrd");
+    let tmp = dir.path().join("univ.rrd.tmp");
+    let mut child = pedcast()
+        .args(["log", "--scene", "univ", "--model", "ensemble", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until it is writing, then interrupt.
+    let start = std::time::Instant::now();
+    while !tmp.exists() && start.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let result = child.wait_with_output().unwrap();
+    assert!(result.status.success(), "{:?}", result.status);
+    assert!(!tmp.exists(), "partial file left behind");
+    let stdout = String::from_utf8_lossy(&result.stdout);
+    if out.exists() {
+        verify(&out);
+        assert!(stdout.contains("interrupted") || stdout.contains("wrote"), "{stdout}");
+        let rows = rows_per_entity(&out);
+        let n = rows["/scene/forecast/line"];
+        assert!(n > 0 && n < 24_334, "{n} windows");
+        assert!(stdout.contains(&format!("{n} of 24334")), "{stdout}");
+    } else {
+        assert!(stdout.contains("removed"), "{stdout}");
+    }
+}
