@@ -20,7 +20,9 @@ fn bench(c: &mut Criterion) {
             net: NetConfig { members, ..Default::default() },
             ..TrainConfig::ensemble(members, 0.036)
         };
-        g.bench_function(format!("reference_m{members}"), |b| b.iter(|| train(&cfg, &windows, &[], false, |_| true).unwrap()));
+        g.bench_function(format!("reference_m{members}"), |b| {
+            b.iter(|| train(&cfg, &windows, &[], false, |_| true).unwrap())
+        });
     }
     g.finish();
 }

@@ -21,12 +21,15 @@ fi
 out=data/models/shipped
 mkdir -p "$out"
 common=(--epochs 12 --patience 3 --val-windows 2000)
+# The paper protocol's training splits are small (288 windows for eth, 822 for hotel):
+# more epochs, and more patience for the noisier validation split.
+paper_common=(--epochs 150 --patience 20 --val-windows 2000)
 job() { # name, args...
   local name=$1; shift
   if [[ -f $out/$name.json ]]; then echo "== $name: already there"; return; fi
-  echo "== $name: $bin train $* ${common[*]} --out $out/$name"
+  echo "== $name: $bin train ${common[*]} $* --out $out/$name"
   local t0=$SECONDS
-  RAYON_NUM_THREADS=1 "$bin" train "$@" "${common[@]}" --out "$out/$name"
+  RAYON_NUM_THREADS=1 "$bin" train "${common[@]}" "$@" --out "$out/$name"
   echo "== $name took $((SECONDS - t0)) s"
 }
 if [[ $group == ensembles || $group == all ]]; then
@@ -40,7 +43,7 @@ fi
 if [[ $group == paper || $group == all ]]; then
   for s in eth hotel; do
     # M = 5 on the paper protocol: the Table II analogue uses members 1..M of it.
-    job "paper-$s-ensemble" --model ensemble --scene "$s" --protocol paper --members 5
-    job "paper-$s-dropout" --model dropout --scene "$s" --protocol paper --p 0.5
+    job "paper-$s-ensemble" --model ensemble --scene "$s" --protocol paper --members 5 "${paper_common[@]}"
+    job "paper-$s-dropout" --model dropout --scene "$s" --protocol paper --p 0.5 "${paper_common[@]}"
   done
 fi

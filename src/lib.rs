@@ -10,6 +10,7 @@
 //! - [`forecast`]: the pipeline window -> observation -> forecast, and the baselines.
 //! - [`model`]: the networks, their training, ensembles, MC dropout and model files.
 //! - [`record`]: Rerun recordings of forecasts and training runs.
+//! - [`tui`]: the terminal app.
 //! - [`cli`]: the command-line front end.
 
 pub mod cli;
@@ -20,6 +21,7 @@ pub mod forecast;
 pub mod metrics;
 pub mod model;
 pub mod record;
+pub mod tui;
 pub mod uncertainty;
 
 pub use error::{Error, ParamError, Result};

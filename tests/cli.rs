@@ -300,3 +300,107 @@ fn default_q_is_the_fit_on_all_recordings() {
         assert!(qs > 0.5 * q && qs < 2.0 * q, "{r}");
     }
 }
+
+#[test]
+fn train_writes_a_model_that_eval_loads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = tmp.path().join("m/paper-eth-ensemble");
+    let rec = tmp.path().join("train.rrd");
+    let out = pedcast()
+        .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "2"])
+        .args(["--epochs", "2", "--embed", "8", "--hidden", "16", "--out"])
+        .arg(&base)
+        .arg("--record")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("paper-eth-ensemble.json") && stdout.contains("2 epochs"), "{stdout}");
+    let settings: Value = serde_json::from_str(&std::fs::read_to_string(base.with_extension("json")).unwrap()).unwrap();
+    assert_eq!(settings["train"]["net"]["members"], 2);
+    assert_eq!(settings["scene"], "eth");
+    assert_eq!(settings["train_windows"], 288);
+    assert!(rec.exists() && !tmp.path().join("train.rrd.tmp").exists());
+    let model = base.with_extension("json");
+    let rows = json_rows(&[
+        "eval",
+        "--model",
+        "ensemble",
+        "--scene",
+        "eth",
+        "--protocol",
+        "paper",
+        "--model-file",
+        model.to_str().unwrap(),
+        "--format",
+        "json",
+    ]);
+    assert_eq!(rows[0]["windows"], 51);
+    assert!(rows[0]["nll"].as_f64().unwrap().is_finite());
+    // The wrong kind, too many members: one-line errors.
+    one_line_error(
+        Path::new("data"),
+        &[
+            "eval",
+            "--model",
+            "dropout",
+            "--scene",
+            "eth",
+            "--protocol",
+            "paper",
+            "--model-file",
+            model.to_str().unwrap(),
+        ],
+        &["paper-eth-ensemble.json", "--model ensemble"],
+    );
+    one_line_error(
+        Path::new("data"),
+        &[
+            "eval",
+            "--model",
+            "ensemble",
+            "--scene",
+            "eth",
+            "--protocol",
+            "paper",
+            "--members",
+            "3",
+            "--model-file",
+            model.to_str().unwrap(),
+        ],
+        &["--members 3", "2 member"],
+    );
+    one_line_error(Path::new("data"), &["train", "--model", "ensemble", "--scene", "eth,hotel"], &["one scene"]);
+    one_line_error(
+        Path::new("data"),
+        &["train", "--model", "ensemble", "--scene", "eth", "--members", "11"],
+        &["1 to 10"],
+    );
+}
+
+#[test]
+fn the_terminal_app_without_a_terminal_says_so() {
+    one_line_error(Path::new("data"), &[], &["needs a terminal", "pedcast eval"]);
+}
+
+#[test]
+fn every_shipped_model_loads() {
+    let names = pedcast::model::store::shipped_names();
+    assert!(!names.is_empty());
+    for n in names {
+        let (f, s) = pedcast::model::store::load_shipped(n).unwrap().unwrap();
+        assert_eq!(
+            pedcast::model::store::model_name(
+                &s.protocol,
+                &s.scene,
+                if f.name == "ensemble" {
+                    pedcast::model::store::NetKind::Ensemble
+                } else {
+                    pedcast::model::store::NetKind::Dropout
+                }
+            ),
+            n
+        );
+    }
+}

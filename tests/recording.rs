@@ -13,7 +13,10 @@ fn rerun_cli() -> PathBuf {
         return PathBuf::from(p);
     }
     let p = PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pedcast-venv/bin/rerun");
-    assert!(p.is_file(), "the Rerun CLI is missing: run scripts/test.sh (it installs rerun-sdk==0.36.3) or set PEDCAST_RERUN");
+    assert!(
+        p.is_file(),
+        "the Rerun CLI is missing: run scripts/test.sh (it installs rerun-sdk==0.36.3) or set PEDCAST_RERUN"
+    );
     p
 }
 
@@ -35,7 +38,8 @@ fn rows_per_entity(path: &Path) -> BTreeMap<String, usize> {
     let mut rows = BTreeMap::new();
     for line in String::from_utf8_lossy(&out.stdout).lines().filter(|l| l.starts_with("Chunk(")) {
         // Chunk(ID) with N rows (SIZE) - /entity - data columns: [...]
-        let n: usize = line.split(" with ").nth(1).and_then(|r| r.split(' ').next()).and_then(|n| n.parse().ok()).unwrap();
+        let n: usize =
+            line.split(" with ").nth(1).and_then(|r| r.split(' ').next()).and_then(|n| n.parse().ok()).unwrap();
         let entity = line.split(" - ").nth(1).unwrap().to_string();
         *rows.entry(entity).or_default() += n;
     }
@@ -127,7 +131,7 @@ fn sigint_leaves_a_valid_recording_or_none() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("univ.rrd");
     let tmp = dir.path().join("univ.rrd.tmp");
-    let mut child = pedcast()
+    let child = pedcast()
         .args(["log", "--scene", "univ", "--model", "ensemble", "--out"])
         .arg(&out)
         .stdout(std::process::Stdio::piped())

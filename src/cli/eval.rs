@@ -183,7 +183,7 @@ fn external_val(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Window>, Error> {
 }
 
 /// q for data outside ETH/UCY: fitted on all ETH/UCY recordings when they are on disk.
-fn external_q(dir: &DataDir) -> Result<f64, Error> {
+pub(crate) fn external_q(dir: &DataDir) -> Result<f64, Error> {
     if dir.has_eth_ucy() {
         Ok(fit_q_on_tracks(&dir.load_all_recordings()?)?)
     } else {

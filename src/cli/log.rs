@@ -157,7 +157,11 @@ fn resolve(
         let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
         chosen.retain(|w| ids.contains(&w.ped_id.as_str()));
         if chosen.is_empty() {
-            return Err(ParamError::Invalid(format!("--tracks {}: no windows of these pedestrians in {scene}", ids.join(","))).into());
+            return Err(ParamError::Invalid(format!(
+                "--tracks {}: no windows of these pedestrians in {scene}",
+                ids.join(",")
+            ))
+            .into());
         }
     }
     let models_dir = dir.root.join("models");
@@ -181,7 +185,13 @@ fn resolve(
         source: format!("{source:?}"),
         windows: chosen.len(),
     };
-    Ok(Job { windows: chosen, sensing: Sensing::new(g.q, r_level, seed)?, forecaster, provenance, out: out.to_path_buf() })
+    Ok(Job {
+        windows: chosen,
+        sensing: Sensing::new(g.q, r_level, seed)?,
+        forecaster,
+        provenance,
+        out: out.to_path_buf(),
+    })
 }
 
 /// The jobs of a plan file; nothing is written unless every job is valid.
@@ -218,19 +228,28 @@ fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
     for (i, s) in specs.iter().enumerate() {
         let ctx = |e: Error| Error::data(path, format!("job {}: {e}", i + 1));
         if !outs.insert(s.out.clone()) {
-            return Err(Error::data(path, format!("job {}: {} is the output of an earlier job", i + 1, s.out.display())));
+            return Err(Error::data(
+                path,
+                format!("job {}: {} is the output of an earlier job", i + 1, s.out.display()),
+            ));
         }
         let source = match s.source.as_deref().unwrap_or("eth_ucy") {
             "eth_ucy" => SourceArg::EthUcy,
             "vru" => SourceArg::Vru,
             "scenarios" => SourceArg::Scenarios,
             other => {
-                return Err(ctx(ParamError::Unknown { what: "source", value: other.into(), expected: "eth_ucy, vru, scenarios" }.into()))
+                return Err(ctx(ParamError::Unknown {
+                    what: "source",
+                    value: other.into(),
+                    expected: "eth_ucy, vru, scenarios",
+                }
+                .into()))
             }
         };
         let model: ModelKind = s.model.parse().map_err(|e: ParamError| ctx(e.into()))?;
         let r_level = RLevel::from_percent(s.r_level.unwrap_or(5.0)).map_err(|e| ctx(e.into()))?;
-        let protocol: Protocol = s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;
+        let protocol: Protocol =
+            s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;
         let job = resolve(
             dir,
             &s.scene,
@@ -254,7 +273,11 @@ const BATCH: usize = 64;
 
 /// Runs one job; returns (windows written, total).
 fn run_job(job: &Job, stop: &AtomicBool, bar: &indicatif::ProgressBar) -> Result<(usize, usize), Error> {
-    let rec = Recording::create(&job.out, &format!("pedcast {} {}", job.provenance.model, job.provenance.scene), Some(blueprint()))?;
+    let rec = Recording::create(
+        &job.out,
+        &format!("pedcast {} {}", job.provenance.model, job.provenance.scene),
+        Some(blueprint()),
+    )?;
     log_summary(&rec, &job.provenance)?;
     let mut done = 0;
     for batch in job.windows.chunks(BATCH) {
@@ -316,8 +339,8 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
         .collect();
     let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(jobs.len());
     let next = AtomicUsize::new(0);
-    let results: Vec<std::sync::Mutex<Option<Result<(usize, usize), Error>>>> =
-        jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
+    type Outcome = std::sync::Mutex<Option<Result<(usize, usize), Error>>>;
+    let results: Vec<Outcome> = jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|s| {
         for _ in 0..workers {
             s.spawn(|| loop {

@@ -6,15 +6,16 @@ mod log;
 mod output;
 mod train;
 
-use crate::error::{Error, ParamError};
+use crate::error::Error;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
+pub(crate) use eval::external_q;
 pub use output::Format;
 
 /// Pedestrian trajectory forecasting under sensing uncertainty.
 #[derive(Debug, Parser)]
-#[command(name = "pedcast", version, about, long_about = None)]
+#[command(name = "pedcast", version, about, long_about = None, args_override_self = true)]
 pub struct Cli {
     /// The data folder (ETH/UCY under eth_ucy/, VRU under real_world/vru/).
     #[arg(long, global = true, env = "PEDCAST_DATA_DIR", default_value = "data")]
@@ -23,8 +24,17 @@ pub struct Cli {
     pub command: Option<Command>,
 }
 
+#[derive(Debug, clap::Args)]
+pub struct TuiArgs {
+    /// Also list the user's CSV tracks in this folder (or file) as sources.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// The terminal app (the default): browse tracks, pick a model and an R level, forecast, record.
+    Tui(TuiArgs),
     /// What data there is: sources, scenes, splits, tracks, windows.
     Data {
         #[command(subcommand)]
@@ -64,9 +74,8 @@ pub enum SourceArg {
 pub fn run(cli: Cli) -> Result<(), Error> {
     let data_dir = crate::data::DataDir::new(&cli.data_dir);
     match cli.command {
-        None => Err(Error::Param(ParamError::Invalid(
-            "no command given: try 'pedcast eval --model kf --source scenarios' or 'pedcast --help'".into(),
-        ))),
+        None => crate::tui::run(data_dir, None),
+        Some(Command::Tui(args)) => crate::tui::run(data_dir, args.csv.as_deref()),
         Some(Command::Data { command: DataCommand::List }) => data::list(&data_dir),
         Some(Command::Data { command: DataCommand::Stats(args) }) => data::stats(&data_dir, &args),
         Some(Command::Eval(args)) => eval::eval(&data_dir, &args),

@@ -97,7 +97,8 @@ fn check(args: &TrainArgs) -> Result<(), ParamError> {
     if args.passes == 0 || args.epochs == 0 || args.batch == 0 || args.embed == 0 || args.hidden == 0 {
         return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
     }
-    if !(args.lr > 0.0 && args.lr.is_finite()) || !(0.0..=1.0).contains(&args.beta) || args.sensing_weight < 0.0 {
+    let lr_ok = args.lr > 0.0 && args.lr.is_finite();
+    if !lr_ok || !(0.0..=1.0).contains(&args.beta) || args.sensing_weight < 0.0 {
         return bad("--lr must be > 0, --beta in [0, 1], --sensing-weight >= 0".into());
     }
     if let Some(q) = args.q {

@@ -70,8 +70,9 @@ pub fn load(base: &Path) -> Result<(NetworkForecaster, ModelSettings)> {
     let text = std::fs::read_to_string(&jp)
         .map_err(|e| Error::data(&jp, format!("{e}: train a model with 'pedcast train' or give --model-file")))?;
     let wp = weights_path(&base);
-    let weights = std::fs::read(&wp)
-        .map_err(|e| Error::data(&wp, format!("cannot read the weights ({e}): the file is missing, retrain the model")))?;
+    let weights = std::fs::read(&wp).map_err(|e| {
+        Error::data(&wp, format!("cannot read the weights ({e}): the file is missing, retrain the model"))
+    })?;
     from_parts(&text, &weights, &jp, &wp)
 }
 

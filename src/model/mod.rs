@@ -2,6 +2,7 @@
 //! loss, training, the deep ensemble and MC dropout forecasters, model files and the
 //! store of trained and shipped models.
 
+pub mod activations;
 pub mod features;
 pub mod file;
 pub mod forecaster;

@@ -150,7 +150,9 @@ impl Params {
         let vars = self
             .vars
             .iter()
-            .map(|(k, v)| Ok((k.clone(), Var::from_tensor(&v.as_tensor().narrow(0, range.start, range.len())?.copy()?)?)))
+            .map(|(k, v)| {
+                Ok((k.clone(), Var::from_tensor(&v.as_tensor().narrow(0, range.start, range.len())?.copy()?)?))
+            })
             .collect::<Result<_>>()?;
         Ok(Params { config: NetConfig { members: range.len(), ..self.config }, vars })
     }
@@ -204,16 +206,17 @@ impl DropoutMasks {
     }
 }
 
-/// One LSTM step from precomputed input gates `xg = x W_ih + b` (`[M, B, 4H]`).
+/// One LSTM step from precomputed input gates `xg = x W_ih + b` (`[M, B, 4H]`), with
+/// the fused gate activations of [`super::activations`].
 fn lstm_step(xg: &Tensor, h: &Tensor, c: &Tensor, w_hh: &Tensor, hidden: usize) -> Result<(Tensor, Tensor)> {
     let gates = xg.add(&h.matmul(w_hh)?)?;
-    let s = candle_nn::ops::sigmoid(&gates)?;
-    let i = s.narrow(D::Minus1, 0, hidden)?;
-    let f = s.narrow(D::Minus1, hidden, hidden)?;
-    let o = s.narrow(D::Minus1, 3 * hidden, hidden)?;
-    let g = gates.narrow(D::Minus1, 2 * hidden, hidden)?.tanh()?;
+    let a = super::activations::lstm_gates(&gates, hidden)?;
+    let i = a.narrow(D::Minus1, 0, hidden)?;
+    let f = a.narrow(D::Minus1, hidden, hidden)?;
+    let g = a.narrow(D::Minus1, 2 * hidden, hidden)?;
+    let o = a.narrow(D::Minus1, 3 * hidden, hidden)?;
     let c = f.mul(c)?.add(&i.mul(&g)?)?;
-    let h = o.mul(&c.tanh()?)?;
+    let h = o.mul(&super::activations::fast_tanh(&c)?)?;
     Ok((h, c))
 }
 

@@ -20,10 +20,10 @@
 //! series view above the summary on the right.
 
 use super::Recording;
+use crate::data::Window;
 use crate::error::Result;
 use crate::forecast::{Forecast, Observation};
 use crate::metrics::MetricsAccumulator;
-use crate::data::Window;
 use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical};
 use rerun::{Color, LineStrips2D, Points2D, Scalars, TextDocument};
 
@@ -141,8 +141,15 @@ pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f:
     let mut acc = MetricsAccumulator::new();
     acc.add(f, w.future());
     let m = acc.finish();
-    let mut lines = vec![format!("**window {index}**: `{}`\n", w.id()), format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde)];
-    for (name, v) in [("ade", Some(m.ade)), ("fde", Some(m.fde)), ("nll", m.nll), ("picp_pred", m.picp_pred), ("picp_total", m.picp_total)] {
+    let mut lines =
+        vec![format!("**window {index}**: `{}`\n", w.id()), format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde)];
+    for (name, v) in [
+        ("ade", Some(m.ade)),
+        ("fde", Some(m.fde)),
+        ("nll", m.nll),
+        ("picp_pred", m.picp_pred),
+        ("picp_total", m.picp_total),
+    ] {
         if let Some(v) = v.filter(|v| v.is_finite()) {
             log(&format!("metrics/{name}"), &Scalars::single(v));
             if name != "ade" && name != "fde" {

@@ -8,7 +8,7 @@
 use super::Recording;
 use crate::error::Result;
 use crate::model::train::EpochReport;
-use rerun::blueprint::{Blueprint, TextDocumentView, TimeSeriesView, Vertical, Horizontal};
+use rerun::blueprint::{Blueprint, Horizontal, TextDocumentView, TimeSeriesView, Vertical};
 
 /// The training run's default layout: the three series side by side, the summary below.
 pub fn blueprint() -> Blueprint {

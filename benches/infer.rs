@@ -1,0 +1,29 @@
+//! Inference time of the reference network as an M = 3 ensemble: one window alone
+//! (batch 1) and 256 windows at once, from the filter's observation to the combined
+//! forecast (mixture moments). Throughput is in windows.
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use pedcast::data::scenarios::all_tracks;
+use pedcast::data::windows_of;
+use pedcast::filter::RLevel;
+use pedcast::forecast::{Forecaster, Sensing};
+use pedcast::model::forecaster::{Method, NetworkForecaster};
+use pedcast::model::network::{NetConfig, Params};
+
+fn bench(c: &mut Criterion) {
+    let windows: Vec<_> = windows_of(&all_tracks(1)).into_iter().cycle().take(256).collect();
+    let sensing = Sensing::new(0.036, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
+    let obs: Vec<_> = windows.iter().map(|w| sensing.observe(w)).collect();
+    let params =
+        Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu).unwrap();
+    let f = NetworkForecaster { params, method: Method::Ensemble, name: "ensemble".into(), mask_seed: 0 };
+    let mut g = c.benchmark_group("infer_m3");
+    for batch in [1usize, 256] {
+        g.throughput(Throughput::Elements(batch as u64));
+        g.bench_function(format!("batch{batch}"), |b| b.iter(|| f.forecast_batch(&obs[..batch])));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,68 @@
+//! The terminal app (pedcast's main job): browse the sources' windows, pick a model and
+//! an R level, look at the forecast and its ellipses, summarise a source, record.
+//!
+//! [`app`] holds the state and runs the background jobs, [`ui`] draws it; [`run_app`]
+//! is generic over ratatui's `Backend` so that the tests drive it on a `TestBackend`.
+
+pub mod app;
+pub mod ui;
+
+use crate::data::DataDir;
+use crate::error::{Error, ParamError};
+use app::App;
+use ratatui::backend::Backend;
+use ratatui::crossterm::event::{self, DisableMouseCapture, EnableMouseCapture};
+use ratatui::crossterm::execute;
+use ratatui::Terminal;
+use std::io::IsTerminal;
+use std::path::Path;
+use std::time::Duration;
+
+/// Draws and handles events until the user quits; `next_event` returns `None` when no
+/// event is waiting.
+pub fn run_app<B: Backend>(
+    terminal: &mut Terminal<B>,
+    app: &mut App,
+    mut next_event: impl FnMut() -> std::io::Result<Option<event::Event>>,
+) -> std::io::Result<()>
+where
+    std::io::Error: From<B::Error>,
+{
+    while !app.quit {
+        app.drain_jobs();
+        terminal.draw(|f| ui::draw(f, app))?;
+        if let Some(ev) = next_event()? {
+            app.on_event(ev);
+        }
+    }
+    Ok(())
+}
+
+/// Opens the app in this terminal, and restores the terminal on quit, error or panic.
+pub fn run(dir: DataDir, csv: Option<&Path>) -> Result<(), Error> {
+    if !std::io::stdout().is_terminal() {
+        return Err(ParamError::Invalid(
+            "the terminal app needs a terminal: run pedcast in one, or use 'pedcast eval' / 'pedcast log' in scripts"
+                .into(),
+        )
+        .into());
+    }
+    let mut app = App::new(dir, csv);
+    let mut terminal = ratatui::try_init().map_err(|e| Error::io("<terminal>", e))?;
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let _ = execute!(std::io::stdout(), DisableMouseCapture);
+        hook(info);
+    }));
+    let _ = execute!(std::io::stdout(), EnableMouseCapture);
+    let result = run_app(&mut terminal, &mut app, || {
+        if event::poll(Duration::from_millis(50))? {
+            event::read().map(Some)
+        } else {
+            Ok(None)
+        }
+    });
+    let _ = execute!(std::io::stdout(), DisableMouseCapture);
+    ratatui::restore();
+    result.map_err(|e| Error::io("<terminal>", e))
+}

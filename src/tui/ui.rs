@@ -1,0 +1,367 @@
+//! Drawing the terminal app: sources and windows on the left, the forecast canvas
+//! (metres, equal aspect) and the window's metrics on the right, a status line, and
+//! the help and summary overlays.
+
+use super::app::{list_offset, App, Areas, Input, Pane, KINDS};
+use crate::data::PRED_LEN;
+use crate::filter::DT_S;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style, Stylize};
+use ratatui::symbols::Marker;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::canvas::{Canvas, Line as CLine, Points};
+use ratatui::widgets::{Block, BorderType, Cell, Clear, Gauge, Paragraph, Row, Table, Wrap};
+use ratatui::Frame;
+
+pub const OBSERVED: Color = Color::Green;
+pub const TRUTH: Color = Color::Red;
+pub const FORECAST: Color = Color::Blue;
+pub const MEASURED: Color = Color::Gray;
+/// aleatoric (olive), epistemic (yellow), sensing (light blue), total (magenta).
+pub const KIND_COLORS: [Color; 4] = [Color::Rgb(128, 128, 0), Color::Yellow, Color::LightBlue, Color::Magenta];
+
+fn pane_block(title: &str, focused: bool) -> Block<'_> {
+    let b = Block::bordered().title(title);
+    if focused {
+        b.border_type(BorderType::Thick).border_style(Style::new().fg(Color::Cyan))
+    } else {
+        b
+    }
+}
+
+pub fn draw(f: &mut Frame, app: &App) {
+    let [main, status] = Layout::vertical([Constraint::Min(10), Constraint::Length(1)]).areas(f.area());
+    let [left, right] = Layout::horizontal([Constraint::Length(34), Constraint::Min(40)]).areas(main);
+    let src_rows = (app.sources.len() as u16 + 2).min(left.height / 2);
+    let [sources, windows] = Layout::vertical([Constraint::Length(src_rows), Constraint::Min(4)]).areas(left);
+    let [canvas, info] = Layout::vertical([Constraint::Min(8), Constraint::Length(8)]).areas(right);
+    app.areas.set(Areas { sources, windows, canvas });
+    draw_sources(f, app, sources);
+    draw_windows(f, app, windows);
+    draw_canvas(f, app, canvas);
+    draw_info(f, app, info);
+    draw_status(f, app, status);
+    if app.show_summary {
+        draw_summary(f, app, centered(f.area(), 76, 12));
+    }
+    if let Some(p) = &app.progress {
+        let area = centered(f.area(), 50, 3);
+        f.render_widget(Clear, area);
+        let ratio = if p.total > 0 { p.done as f64 / p.total as f64 } else { 0.0 };
+        f.render_widget(
+            Gauge::default()
+                .block(Block::bordered().title(format!(" {} (c cancels) ", p.what)))
+                .gauge_style(Style::new().fg(Color::Cyan))
+                .ratio(ratio.clamp(0.0, 1.0))
+                .label(format!("{}/{}", p.done, p.total)),
+            area,
+        );
+    }
+    if app.help {
+        draw_help(f, centered(f.area(), 64, 22));
+    }
+}
+
+fn centered(area: Rect, w: u16, h: u16) -> Rect {
+    let (w, h) = (w.min(area.width), h.min(area.height));
+    Rect { x: area.x + (area.width - w) / 2, y: area.y + (area.height - h) / 2, width: w, height: h }
+}
+
+fn draw_sources(f: &mut Frame, app: &App, area: Rect) {
+    let rows = area.height.saturating_sub(2) as usize;
+    let first = list_offset(app.source_sel, rows);
+    let lines: Vec<Line> = app
+        .sources
+        .iter()
+        .enumerate()
+        .skip(first)
+        .take(rows)
+        .map(|(i, s)| {
+            let open = app.loaded.as_ref().is_some_and(|l| l.entry == *s);
+            let mark = if open { "> " } else { "  " };
+            let mut line = match &s.missing {
+                None => Line::from(format!("{mark}{:<9}{}", s.group, s.name)),
+                Some(_) => Line::from(vec![
+                    Span::raw(format!("{mark}{:<9}{}", s.group, s.name)),
+                    Span::styled(" missing", Style::new().fg(Color::DarkGray)),
+                ]),
+            };
+            if i == app.source_sel {
+                line = line.style(Style::new().add_modifier(Modifier::REVERSED));
+            }
+            line
+        })
+        .collect();
+    f.render_widget(Paragraph::new(lines).block(pane_block(" sources ", app.focus == Pane::Sources)), area);
+}
+
+fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
+    let title = match (&app.loaded, &app.input) {
+        (_, Some(Input::Filter(t))) => format!(" filter: {t}_ "),
+        (Some(l), _) if !app.filter.is_empty() => {
+            format!(" {} [{}] {}/{} ", l.entry.name, app.filter, app.visible.len(), l.windows.len())
+        }
+        (Some(l), _) => format!(" {} windows: {} ", l.entry.name, l.windows.len()),
+        (None, _) => " windows ".to_string(),
+    };
+    let block = pane_block(&title, app.focus == Pane::Windows);
+    let Some(l) = &app.loaded else {
+        f.render_widget(Paragraph::new("Open a source with Enter.").block(block), area);
+        return;
+    };
+    let rows_avail = area.height.saturating_sub(3) as usize;
+    let first = list_offset(app.win_sel, rows_avail);
+    let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+    let rows: Vec<Row> = app
+        .visible
+        .iter()
+        .enumerate()
+        .skip(first)
+        .take(rows_avail)
+        .map(|(vi, &i)| {
+            let w = &l.windows[i];
+            let speed = {
+                let (a, b) = (w.xy[0], w.xy[7]);
+                ((b[0] - a[0]).hypot(b[1] - a[1])) / (7.0 * DT_S)
+            };
+            let m = app.window_metrics.get(&i);
+            let row = Row::new(vec![
+                Cell::from(i.to_string()),
+                Cell::from(w.ped_id.clone()),
+                Cell::from(format!("{speed:.2}")),
+                Cell::from(num(m.map(|m| m.ade))),
+                Cell::from(num(m.map(|m| m.fde))),
+                Cell::from(num(m.and_then(|m| m.coverage))),
+            ]);
+            if vi == app.win_sel {
+                row.style(Style::new().add_modifier(Modifier::REVERSED))
+            } else {
+                row
+            }
+        })
+        .collect();
+    let widths = [
+        Constraint::Length(5),
+        Constraint::Length(5),
+        Constraint::Length(4),
+        Constraint::Length(4),
+        Constraint::Length(4),
+        Constraint::Length(4),
+    ];
+    let table = Table::new(rows, widths)
+        .header(Row::new(["#", "ped", "m/s", "ADE", "FDE", "cov"]).style(Style::new().bold()))
+        .block(block);
+    f.render_widget(table, area);
+}
+
+/// The view in metres: bounds that contain the window (and the shown ellipses),
+/// zoomed and panned, with one metre as long across as up (a braille dot is
+/// half a cell wide and a quarter of a cell, about half a cell width, high).
+pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
+    let cur = app.current.as_ref()?;
+    let l = app.loaded.as_ref()?;
+    let w = &l.windows[cur.index];
+    let mut pts: Vec<[f64; 2]> = w.xy.to_vec();
+    pts.extend(cur.forecast.steps.iter().map(|s| s.mean));
+    if cur.forecast.has_uncertainty && app.show[3] {
+        for s in &cur.forecast.steps {
+            pts.extend(s.total_boundary(16));
+        }
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in &pts {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    let (cols, rows) = (area.width.saturating_sub(2).max(1) as f64, area.height.saturating_sub(2).max(1) as f64);
+    let (dots_x, dots_y) = (2.0 * cols, 4.0 * rows);
+    let m_per_dot = ((x1 - x0 + 1.0) / dots_x).max((y1 - y0 + 1.0) / dots_y) / app.zoom;
+    let (sx, sy) = (m_per_dot * dots_x, m_per_dot * dots_y);
+    let (cx, cy) = (0.5 * (x0 + x1) + app.pan.0 * sx, 0.5 * (y0 + y1) - app.pan.1 * sy);
+    Some(([cx - sx / 2.0, cx + sx / 2.0], [cy - sy / 2.0, cy + sy / 2.0]))
+}
+
+fn polyline(ctx: &mut ratatui::widgets::canvas::Context, pts: &[[f64; 2]], color: Color) {
+    for p in pts.windows(2) {
+        ctx.draw(&CLine::new(p[0][0], p[0][1], p[1][0], p[1][1], color));
+    }
+}
+
+fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
+    let mut legend = vec![
+        Span::raw(" "),
+        Span::styled("observed", Style::new().fg(OBSERVED)),
+        Span::raw(" "),
+        Span::styled("truth", Style::new().fg(TRUTH)),
+        Span::raw(" "),
+        Span::styled("forecast", Style::new().fg(FORECAST)),
+    ];
+    for (i, kind) in KINDS.iter().enumerate() {
+        let style =
+            if app.show[i] { Style::new().fg(KIND_COLORS[i]) } else { Style::new().fg(Color::DarkGray).crossed_out() };
+        legend.push(Span::raw(format!(" {}:", i + 1)));
+        legend.push(Span::styled(&kind[..3], style));
+    }
+    legend.push(Span::raw(" "));
+    let title = format!(" forecast (m) zoom {:.2}x ", app.zoom);
+    let block = pane_block(&title, app.focus == Pane::Canvas).title_bottom(Line::from(legend));
+    let (Some(cur), Some(l), Some((xb, yb))) = (&app.current, &app.loaded, view_bounds(app, area)) else {
+        let msg = if app.loaded.is_some() { "forecasting..." } else { "Open a source, then pick a window." };
+        f.render_widget(Paragraph::new(msg).block(block), area);
+        return;
+    };
+    let w = &l.windows[cur.index];
+    let canvas = Canvas::default().block(block).marker(Marker::Braille).x_bounds(xb).y_bounds(yb).paint(|ctx| {
+        if cur.forecast.has_uncertainty {
+            for (i, kind) in KINDS.iter().enumerate() {
+                if !app.show[i] {
+                    continue;
+                }
+                for s in &cur.forecast.steps {
+                    let pts = match *kind {
+                        "aleatoric" => s.aleatoric.ellipse_polyline(s.mean, 1.0, 32),
+                        "epistemic" => s.epistemic.ellipse_polyline(s.mean, 1.0, 32),
+                        "sensing" => s.sensing.ellipse_polyline(s.mean, 1.0, 32),
+                        _ => s.total_boundary(32),
+                    };
+                    polyline(ctx, &pts, KIND_COLORS[i]);
+                }
+                ctx.layer();
+            }
+        }
+        let last = w.xy[7];
+        let truth: Vec<[f64; 2]> = std::iter::once(last).chain(w.future().iter().copied()).collect();
+        let fc: Vec<[f64; 2]> = std::iter::once(last).chain(cur.forecast.steps.iter().map(|s| s.mean)).collect();
+        polyline(ctx, &truth, TRUTH);
+        polyline(ctx, &fc, FORECAST);
+        polyline(ctx, w.observed(), OBSERVED);
+        let coords = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
+        ctx.draw(&Points { coords: &coords(&cur.obs.measured), color: MEASURED });
+    });
+    f.render_widget(canvas, area);
+}
+
+fn draw_info(f: &mut Frame, app: &App, area: Rect) {
+    let block = Block::bordered().title(" window ");
+    let Some(cur) = &app.current else {
+        f.render_widget(Paragraph::new(app.model_label()).block(block), area);
+        return;
+    };
+    let l = app.loaded.as_ref().expect("a forecast implies an open source");
+    let w = &l.windows[cur.index];
+    let m = &cur.metrics;
+    let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+    let mut lines = vec![
+        Line::from(format!("#{} ped {} frame {}  {}", cur.index, w.ped_id, w.start_frame, app.model_label())),
+        Line::from(format!(
+            "ADE {:.3} FDE {:.3} NLL {} PICP {}/{} (pred/total)",
+            m.ade,
+            m.fde,
+            opt(m.nll),
+            opt(m.picp_pred),
+            opt(m.picp_total)
+        )),
+    ];
+    if cur.forecast.has_uncertainty {
+        let steps = [0usize, 2, 4, 6, 9, PRED_LEN - 1];
+        let mut head = "t (s)     ".to_string();
+        for k in steps {
+            head.push_str(&format!("{:>6.1}", (k + 1) as f64 * DT_S));
+        }
+        lines.push(Line::from(head).bold());
+        let sig = |c: crate::uncertainty::Cov2| c.axes().var_major.max(0.0).sqrt();
+        for (name, get) in [
+            ("sigma pred", &(|s: &crate::forecast::StepForecast| sig(s.predictive)) as &dyn Fn(&_) -> f64),
+            ("sigma sens", &|s: &crate::forecast::StepForecast| sig(s.sensing)),
+            ("sigma tot ", &|s: &crate::forecast::StepForecast| sig(s.total_outer())),
+        ] {
+            let mut row = name.to_string();
+            for k in steps {
+                row.push_str(&format!("{:>6.2}", get(&cur.forecast.steps[k])));
+            }
+            lines.push(Line::from(row));
+        }
+        lines.push(Line::from("(major-axis 1-sigma in m; total: the outer ellipse)").fg(Color::DarkGray));
+    }
+    f.render_widget(Paragraph::new(lines).block(block), area);
+}
+
+fn draw_status(f: &mut Frame, app: &App, area: Rect) {
+    let input = match &app.input {
+        Some(Input::RLevel(t)) => format!(" R level (0-20 %): {t}_ "),
+        _ => String::new(),
+    };
+    let line = Line::from(vec![
+        Span::styled(format!(" {} ", app.model), Style::new().fg(Color::Black).bg(Color::Cyan)),
+        Span::styled(format!(" R {} % ", app.r_level.percent()), Style::new().fg(Color::Black).bg(Color::White)),
+        Span::raw(input),
+        Span::raw(format!(" {} ", app.status)),
+        Span::styled(" ? help  q quit", Style::new().fg(Color::DarkGray)),
+    ]);
+    f.render_widget(Paragraph::new(line), area);
+}
+
+fn draw_summary(f: &mut Frame, app: &App, area: Rect) {
+    f.render_widget(Clear, area);
+    let name = app.loaded.as_ref().map_or(String::new(), |l| format!("{} {}", l.entry.group, l.entry.name));
+    let block = Block::bordered().title(format!(" summary: {name}, R {} % (Esc closes) ", app.r_level.percent()));
+    let Some(rows) = &app.summary else {
+        f.render_widget(Paragraph::new("press s to compute").block(block), area);
+        return;
+    };
+    let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+    let body: Vec<Row> = rows
+        .iter()
+        .map(|(name, m)| {
+            Row::new(vec![
+                name.clone(),
+                m.windows.to_string(),
+                format!("{:.3}", m.ade),
+                format!("{:.3}", m.fde),
+                opt(m.picp_pred),
+                opt(m.picp_total),
+                opt(m.mpiw),
+                opt(m.nll),
+                opt(m.mace),
+            ])
+        })
+        .collect();
+    let widths = [Constraint::Length(9), Constraint::Length(7)].into_iter().chain([Constraint::Length(6); 7]);
+    let table = Table::new(body, widths)
+        .header(Row::new(["model", "windows", "ADE", "FDE", "PICP p", "PICP t", "MPIW", "NLL", "MACE"]).bold())
+        .block(block);
+    f.render_widget(table, area);
+}
+
+pub const HELP: &[(&str, &str)] = &[
+    ("Tab / Shift-Tab", "next / previous pane"),
+    ("Up Down / j k", "move in a list; pan in the canvas"),
+    ("PgUp PgDn Home End", "page, first, last"),
+    ("Enter", "open a source / go to the canvas"),
+    ("Esc", "close, clear the filter, go back"),
+    ("/", "filter windows by pedestrian id"),
+    ("m", "next model: ensemble, dropout, kf, cv"),
+    ("r / R", "next R level (0 2 5 10 15 20 %) / type one"),
+    ("1 2 3 4", "toggle aleatoric, epistemic, sensing, total"),
+    ("+ - 0 / wheel", "zoom in, out, reset (and pan)"),
+    ("Left Right", "pan in the canvas"),
+    ("s / S", "summary of the whole source / show it"),
+    ("w / W", "record this window / the whole source (.rrd)"),
+    ("c", "cancel the running job"),
+    ("mouse", "click a source or window; scroll"),
+    ("? / q / Ctrl-C", "this help / quit"),
+];
+
+fn draw_help(f: &mut Frame, area: Rect) {
+    f.render_widget(Clear, area);
+    let lines: Vec<Line> = HELP
+        .iter()
+        .map(|(k, v)| Line::from(vec![Span::styled(format!("{k:<20}"), Style::new().bold()), Span::raw(*v)]))
+        .collect();
+    f.render_widget(
+        Paragraph::new(lines).wrap(Wrap { trim: false }).block(Block::bordered().title(" keys (any key closes) ")),
+        area,
+    );
+}

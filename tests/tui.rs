@@ -1,0 +1,123 @@
+//! The terminal app on a TestBackend: snapshots of the main screens and checks of the
+//! colours that carry meaning. The data folder is empty, so the ETH/UCY and VRU sources
+//! are listed as missing and the built-in scenarios (with the shipped all-scene models)
+//! are what is shown, the same on every machine.
+
+use pedcast::data::DataDir;
+use pedcast::tui::app::{App, Pane};
+use pedcast::tui::ui::{draw, KIND_COLORS};
+use ratatui::backend::TestBackend;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::style::Color;
+use ratatui::Terminal;
+use std::time::Duration;
+
+fn key(app: &mut App, c: KeyCode) {
+    app.on_key(KeyEvent::new(c, KeyModifiers::NONE));
+    app.wait_jobs(Duration::from_secs(60));
+}
+
+fn screen(app: &App, w: u16, h: u16) -> Terminal<TestBackend> {
+    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
+    t.draw(|f| draw(f, app)).unwrap();
+    t
+}
+
+fn new_app() -> (tempfile::TempDir, App) {
+    let tmp = tempfile::tempdir().unwrap();
+    let app = App::new(DataDir::new(tmp.path().join("data")), None);
+    (tmp, app)
+}
+
+/// Foreground colours of the canvas cells that hold a braille dot.
+fn canvas_colors(t: &Terminal<TestBackend>, app: &App) -> Vec<Color> {
+    let a = app.areas.get().canvas;
+    let buf = t.backend().buffer();
+    let mut out = Vec::new();
+    for y in a.y + 1..a.y + a.height - 1 {
+        for x in a.x + 1..a.x + a.width - 1 {
+            let c = &buf[(x, y)];
+            if c.symbol().chars().next().is_some_and(|ch| ('\u{2801}'..='\u{28ff}').contains(&ch)) {
+                out.push(c.fg);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn start_screen() {
+    let (_t, app) = new_app();
+    insta::assert_snapshot!("start", screen(&app, 100, 30).backend());
+}
+
+#[test]
+fn forecast_with_all_four_ellipse_kinds() {
+    let (_t, mut app) = new_app();
+    // walk_normal is the first source that exists; turn_left is three further down.
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    key(&mut app, KeyCode::Enter);
+    assert_eq!(app.focus, Pane::Windows);
+    for _ in 0..5 {
+        key(&mut app, KeyCode::Down);
+    }
+    let cur = app.current.as_ref().expect("a forecast");
+    assert_eq!(cur.index, 5);
+    let t = screen(&app, 100, 30);
+    insta::assert_snapshot!("forecast", t.backend());
+    let colors = canvas_colors(&t, &app);
+    for (what, c) in [
+        ("observed", Color::Green),
+        ("truth", Color::Red),
+        ("forecast", Color::Blue),
+        ("aleatoric", KIND_COLORS[0]),
+        ("sensing", KIND_COLORS[2]),
+        ("total", KIND_COLORS[3]),
+    ] {
+        assert!(colors.contains(&c), "no {what} ({c:?}) dots on the canvas");
+    }
+    // Toggling a kind off removes its colour.
+    key(&mut app, KeyCode::Char('4'));
+    let colors = canvas_colors(&screen(&app, 100, 30), &app);
+    assert!(!colors.contains(&KIND_COLORS[3]));
+    // The table shows the window's metrics once computed.
+    let text = format!("{}", screen(&app, 100, 30).backend());
+    assert!(text.contains("ADE") && text.contains("sigma pred"), "{text}");
+}
+
+#[test]
+fn help_screen() {
+    let (_t, mut app) = new_app();
+    key(&mut app, KeyCode::Char('?'));
+    insta::assert_snapshot!("help", screen(&app, 100, 30).backend());
+    key(&mut app, KeyCode::Char('x'));
+    assert!(!app.help);
+}
+
+#[test]
+fn summary_table() {
+    let (_t, mut app) = new_app();
+    key(&mut app, KeyCode::Enter);
+    key(&mut app, KeyCode::Char('m'));
+    key(&mut app, KeyCode::Char('m'));
+    assert_eq!(app.model.to_string(), "kf");
+    key(&mut app, KeyCode::Char('s'));
+    let rows = app.summary.as_ref().expect("summary computed");
+    assert_eq!(rows.iter().map(|r| r.0.as_str()).collect::<Vec<_>>(), ["kf", "cv"]);
+    assert!(rows.iter().all(|r| r.1.windows == 66));
+    insta::assert_snapshot!("summary", screen(&app, 100, 30).backend());
+}
+
+#[test]
+fn small_terminals_and_resizes_draw() {
+    let (_t, mut app) = new_app();
+    key(&mut app, KeyCode::Enter);
+    for (w, h) in [(80, 24), (120, 40), (60, 15), (80, 24)] {
+        let text = format!("{}", screen(&app, w, h).backend());
+        assert!(text.contains("sources"), "{w}x{h}\n{text}");
+    }
+    let text = format!("{}", screen(&app, 80, 24).backend());
+    assert!(text.contains("walk_normal") && text.contains("R 5 %"), "{text}");
+}
