@@ -7,4 +7,5 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"
 cargo build --release --locked --quiet
+python3 scripts/models-table.py README.md
 python3 scripts/eval-report.py "$CARGO_TARGET_DIR/release/pedcast" README.md

@@ -29,5 +29,15 @@ if ! "$venv/bin/rerun" --version 2>/dev/null | grep -q "0\.36\.3"; then
 fi
 export PEDCAST_RERUN="$venv/bin/rerun"
 
+echo "== tmux (for the terminal app's end-to-end test)"
+if ! command -v tmux >/dev/null; then
+  if [ "$(id -u)" = 0 ]; then
+    apt-get install -y -qq tmux >/dev/null || (apt-get update -qq && apt-get install -y -qq tmux >/dev/null)
+  else
+    echo "tmux is missing: install it (apt-get install tmux)" >&2
+    exit 1
+  fi
+fi
+
 echo "== tests"
 cargo test --release --locked "$@"

@@ -84,7 +84,7 @@ fn forecast_with_all_four_ellipse_kinds() {
     assert!(!colors.contains(&KIND_COLORS[3]));
     // The table shows the window's metrics once computed.
     let text = format!("{}", screen(&app, 100, 30).backend());
-    assert!(text.contains("ADE") && text.contains("sigma pred"), "{text}");
+    assert!(text.contains("ADE") && text.contains("pred") && text.contains("total"), "{text}");
 }
 
 #[test]

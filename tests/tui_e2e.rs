@@ -44,7 +44,7 @@ fn pick_a_scenario_forecast_record_and_quit() {
     wait_for(&session, "sources");
     tmux(&["send-keys", "-t", &session, "Enter"]);
     wait_for(&session, "walk_normal windows: 66");
-    wait_for(&session, "sigma pred");
+    wait_for(&session, "t (s)");
     tmux(&["send-keys", "-t", &session, "w"]);
     let screen = wait_for(&session, "wrote recordings/");
     assert!(screen.contains("walk_normal-ensemble-r5-w0.rrd"), "{screen}");

@@ -31,7 +31,8 @@ fn pane_block(title: &str, focused: bool) -> Block<'_> {
 
 pub fn draw(f: &mut Frame, app: &App) {
     let [main, status] = Layout::vertical([Constraint::Min(10), Constraint::Length(1)]).areas(f.area());
-    let [left, right] = Layout::horizontal([Constraint::Length(34), Constraint::Min(40)]).areas(main);
+    let left_w = if main.width < 100 { 32 } else { 34 };
+    let [left, right] = Layout::horizontal([Constraint::Length(left_w), Constraint::Min(40)]).areas(main);
     let src_rows = (app.sources.len() as u16 + 2).min(left.height / 2);
     let [sources, windows] = Layout::vertical([Constraint::Length(src_rows), Constraint::Min(4)]).areas(left);
     let [canvas, info] = Layout::vertical([Constraint::Min(8), Constraint::Length(8)]).areas(right);
@@ -142,7 +143,7 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
         .collect();
     let widths = [
         Constraint::Length(5),
-        Constraint::Length(5),
+        Constraint::Length(4),
         Constraint::Length(4),
         Constraint::Length(4),
         Constraint::Length(4),
@@ -192,16 +193,16 @@ fn polyline(ctx: &mut ratatui::widgets::canvas::Context, pts: &[[f64; 2]], color
 fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
     let mut legend = vec![
         Span::raw(" "),
-        Span::styled("observed", Style::new().fg(OBSERVED)),
+        Span::styled("obs", Style::new().fg(OBSERVED)),
         Span::raw(" "),
         Span::styled("truth", Style::new().fg(TRUTH)),
         Span::raw(" "),
-        Span::styled("forecast", Style::new().fg(FORECAST)),
+        Span::styled("mean", Style::new().fg(FORECAST)),
     ];
     for (i, kind) in KINDS.iter().enumerate() {
         let style =
             if app.show[i] { Style::new().fg(KIND_COLORS[i]) } else { Style::new().fg(Color::DarkGray).crossed_out() };
-        legend.push(Span::raw(format!(" {}:", i + 1)));
+        legend.push(Span::raw(format!(" {}", i + 1)));
         legend.push(Span::styled(&kind[..3], style));
     }
     legend.push(Span::raw(" "));
@@ -215,7 +216,9 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
     let w = &l.windows[cur.index];
     let canvas = Canvas::default().block(block).marker(Marker::Braille).x_bounds(xb).y_bounds(yb).paint(|ctx| {
         if cur.forecast.has_uncertainty {
-            for (i, kind) in KINDS.iter().enumerate() {
+            // Largest first, so that the smaller kinds stay visible on top.
+            for i in [3, 0, 2, 1] {
+                let kind = &KINDS[i];
                 if !app.show[i] {
                     continue;
                 }
@@ -244,46 +247,42 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
 }
 
 fn draw_info(f: &mut Frame, app: &App, area: Rect) {
-    let block = Block::bordered().title(" window ");
+    let block = Block::bordered().title(format!(" {} ", app.model_label()));
     let Some(cur) = &app.current else {
-        f.render_widget(Paragraph::new(app.model_label()).block(block), area);
+        f.render_widget(Paragraph::new("no forecast yet").block(block), area);
         return;
     };
     let l = app.loaded.as_ref().expect("a forecast implies an open source");
     let w = &l.windows[cur.index];
     let m = &cur.metrics;
-    let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+    let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     let mut lines = vec![
-        Line::from(format!("#{} ped {} frame {}  {}", cur.index, w.ped_id, w.start_frame, app.model_label())),
         Line::from(format!(
-            "ADE {:.3} FDE {:.3} NLL {} PICP {}/{} (pred/total)",
-            m.ade,
-            m.fde,
-            opt(m.nll),
-            opt(m.picp_pred),
-            opt(m.picp_total)
+            "#{} ped {} frame {}  ADE {:.2} FDE {:.2}",
+            cur.index, w.ped_id, w.start_frame, m.ade, m.fde
         )),
+        Line::from(format!("NLL {}  PICP pred {} total {}", opt(m.nll), opt(m.picp_pred), opt(m.picp_total))),
     ];
     if cur.forecast.has_uncertainty {
         let steps = [0usize, 2, 4, 6, 9, PRED_LEN - 1];
-        let mut head = "t (s)     ".to_string();
+        // Rows: major-axis 1-sigma (m) of the predictive, sensing and total (outer
+        // ellipse) regions at some future times.
+        let mut head = "t (s)".to_string();
         for k in steps {
             head.push_str(&format!("{:>6.1}", (k + 1) as f64 * DT_S));
         }
         lines.push(Line::from(head).bold());
         let sig = |c: crate::uncertainty::Cov2| c.axes().var_major.max(0.0).sqrt();
-        for (name, get) in [
-            ("sigma pred", &(|s: &crate::forecast::StepForecast| sig(s.predictive)) as &dyn Fn(&_) -> f64),
-            ("sigma sens", &|s: &crate::forecast::StepForecast| sig(s.sensing)),
-            ("sigma tot ", &|s: &crate::forecast::StepForecast| sig(s.total_outer())),
-        ] {
+        type Get = fn(&crate::forecast::StepForecast) -> crate::uncertainty::Cov2;
+        let rows: [(&str, Get); 3] =
+            [("pred ", |s| s.predictive), ("sens ", |s| s.sensing), ("total", |s| s.total_outer())];
+        for (name, get) in rows {
             let mut row = name.to_string();
             for k in steps {
-                row.push_str(&format!("{:>6.2}", get(&cur.forecast.steps[k])));
+                row.push_str(&format!("{:>6.2}", sig(get(&cur.forecast.steps[k]))));
             }
             lines.push(Line::from(row));
         }
-        lines.push(Line::from("(major-axis 1-sigma in m; total: the outer ellipse)").fg(Color::DarkGray));
     }
     f.render_widget(Paragraph::new(lines).block(block), area);
 }
@@ -351,6 +350,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("w / W", "record this window / the whole source (.rrd)"),
     ("c", "cancel the running job"),
     ("mouse", "click a source or window; scroll"),
+    ("window panel", "major-axis 1-sigma (m) of pred, sens, total"),
     ("? / q / Ctrl-C", "this help / quit"),
 ];
 
