@@ -3,7 +3,8 @@
 # run, one thread each (RAYON_NUM_THREADS=1 / torch.set_num_threads(1)):
 # training windows per second at batch 64 (M = 1 and M = 3) and inference time per
 # window of an M = 3 ensemble at batch 1 and 256. Sets up its own venv with torch
-# (PEDCAST_TORCH_VENV, default ~/.cache/pedcast-torch). Prints a markdown table.
+# (PEDCAST_TORCH_VENV, default ~/.cache/pedcast-torch). Prints a markdown table;
+# with --readme, also puts it into README.md (the speed section).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"
@@ -15,7 +16,7 @@ fi
 RAYON_NUM_THREADS=1 cargo bench --locked --bench train >/dev/null 2>&1
 RAYON_NUM_THREADS=1 cargo bench --locked --bench infer >/dev/null 2>&1
 torch_json="$("$venv/bin/python" scripts/torch-reference.py 1)"
-python3 - "$CARGO_TARGET_DIR/criterion" "$torch_json" <<'PY'
+table="$(python3 - "$CARGO_TARGET_DIR/criterion" "$torch_json" <<'PY'
 import json, sys
 root, t = sys.argv[1], json.loads(sys.argv[2])
 def ns(path):
@@ -37,3 +38,8 @@ for name, a, b, r in rows:
     fmt = (lambda v: f"{v:,.0f}") if "windows/s" in name else (lambda v: f"{v:.3f}")
     print(f"| {name} | {fmt(a)} | {fmt(b)} | {'-' if r is None else f'{r:.2f}x'} |")
 PY
+)"
+echo "$table"
+if [[ "${1:-}" == --readme ]]; then
+  echo "$table" | python3 scripts/readme-section.py speed scripts/bench-vs-torch.sh
+fi
