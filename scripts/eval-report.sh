@@ -2,7 +2,7 @@
 # Regenerates the README's evaluation tables (between the eval:begin / eval:end
 # markers) from pedcast's own output: the shipped models against kf and cv, per scene,
 # on the paper's protocol, by ensemble size, calibration, out of distribution and over
-# R levels. Needs the data in data/ (scripts/fetch-data.sh). About 10 minutes here.
+# R levels. Needs the data in data/ (scripts/fetch-data.sh). About 2 minutes here.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"

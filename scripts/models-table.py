@@ -16,7 +16,7 @@ for path in sorted(glob.glob("data/models/shipped/*.json")):
     name = os.path.basename(path)[:-5]
     kind = t["method"]["kind"]
     size = f"M = {t['net']['members']}" if kind == "ensemble" else f"p = {t['method']['p']}, B = {t['method']['passes']}"
-    serves = ("ETH/UCY " + s["scene"] + " test split" if s["protocol"] in ("loo", "paper")
+    serves = (f"ETH/UCY {s['scene']} test split ({s['protocol']})" if s["protocol"] in ("loo", "paper")
               else "VRU, scenarios, user CSV")
     total += s["train_seconds"]
     rows.append(f"| `{name}` | {kind} ({size}) | {s['protocol']} | {serves} | {s['train_windows']} | "
