@@ -1,16 +1,18 @@
-//! Fused, vectorisable activations for the LSTM (candle's CPU `tanh` calls libm's scalar
-//! `tanhf`, which was a quarter of the run time of training and inference).
+//! The LSTM cell as one fused, vectorised op for candle's CPU backend.
 //!
-//! - [`lstm_gates`]: one op for the four gate blocks `[i, f, g, o]` of width `H`
-//!   (sigmoid, sigmoid, tanh, sigmoid), in place of four narrows and four activations;
-//! - [`fast_tanh`]: `tanh` elementwise.
+//! [`lstm_cell`] goes from the gates (pre-activation, blocks `i, f, g, o`) and the
+//! previous state `[h | c]` to the new state `[h | c]`, with its gradient written out
+//! by hand. Unfused, the cell was four `narrow`s and five elementwise ops per step:
+//! candle's CPU `tanh` calls libm's scalar `tanhf` (a quarter of the profile), the
+//! backward of a `narrow` zero-fills a tensor of the full width, and every op
+//! allocates its own output.
 //!
-//! Both use [`exp_approx`], `exp` by range reduction (`x = n ln 2 + r`) and a degree-6
-//! polynomial in `r`, relative error under 4e-7, about 2 ulp (a test checks it against libm), written
-//! without calls so that the compiler vectorises the loops. The gradients come from the
-//! results: `s (1 - s)` for sigmoid, `1 - t^2` for tanh.
+//! The activations use [`exp_approx`], `exp` by range reduction (`x = n ln 2 + r`) and
+//! a degree-6 polynomial in `r`, relative error under 4e-7 (about 2 ulp; a test checks
+//! it against libm), written without calls or float-to-int casts so that the loops
+//! vectorise.
 
-use candle_core::{CpuStorage, CustomOp1, DType, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 
 const LN2_HI: f32 = 0.693_359_4;
 const LN2_LO: f32 = -2.121_944_4e-4;
@@ -22,10 +24,13 @@ pub fn exp_approx(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
     // Round x / ln 2 to the nearest integer without a libm call.
     const MAGIC: f32 = 12_582_912.0; // 1.5 * 2^23
-    let n = (x * std::f32::consts::LOG2_E + MAGIC) - MAGIC;
+    let t = x * std::f32::consts::LOG2_E + MAGIC;
+    let n = t - MAGIC;
+    // t's low mantissa bits hold n as an integer (t is in [2^23, 2^24)).
+    let ni = t.to_bits() as i32 - MAGIC.to_bits() as i32;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    p * f32::from_bits(((ni + 127) as u32) << 23)
 }
 
 #[inline(always)]
@@ -48,88 +53,110 @@ fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f
     }
 }
 
-struct LstmGates {
+/// The four gate activations of one row: sigmoid, sigmoid, tanh, sigmoid.
+fn activate(a: &[f32], act: &mut [f32], h: usize) {
+    for (y, x) in act[..2 * h].iter_mut().zip(&a[..2 * h]) {
+        *y = sigmoid(*x);
+    }
+    for (y, x) in act[2 * h..3 * h].iter_mut().zip(&a[2 * h..3 * h]) {
+        *y = tanh(*x);
+    }
+    for (y, x) in act[3 * h..4 * h].iter_mut().zip(&a[3 * h..4 * h]) {
+        *y = sigmoid(*x);
+    }
+}
+
+struct LstmCell {
     hidden: usize,
 }
 
-struct LstmGatesDeriv {
-    hidden: usize,
-}
-
-impl CustomOp1 for LstmGates {
+impl CustomOp2 for LstmCell {
     fn name(&self) -> &'static str {
-        "lstm-gates"
+        "lstm-cell"
     }
 
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(storage, layout)?;
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (gates, state) = (contiguous_f32(s1, l1)?, contiguous_f32(s2, l2)?);
         let h = self.hidden;
-        let mut out = vec![0.0f32; x.len()];
-        for (o, xr) in out.chunks_exact_mut(4 * h).zip(x.chunks_exact(4 * h)) {
-            for (a, b) in o[..2 * h].iter_mut().zip(&xr[..2 * h]) {
-                *a = sigmoid(*b);
+        let mut out = vec![0.0f32; state.len()];
+        // In stages of simple loops over equal-length slices, which the compiler
+        // vectorises: the activations into a scratch row, then c, then h.
+        let mut act = vec![0.0f32; 4 * h];
+        for ((o, a), st) in out.chunks_exact_mut(2 * h).zip(gates.chunks_exact(4 * h)).zip(state.chunks_exact(2 * h)) {
+            activate(a, &mut act, h);
+            let (oh, oc) = o.split_at_mut(h);
+            let (i, rest) = act.split_at(h);
+            let (f, rest) = rest.split_at(h);
+            let (g, og) = rest.split_at(h);
+            let cp = &st[h..];
+            for k in 0..h {
+                oc[k] = f[k] * cp[k] + i[k] * g[k];
             }
-            for (a, b) in o[2 * h..3 * h].iter_mut().zip(&xr[2 * h..3 * h]) {
-                *a = tanh(*b);
-            }
-            for (a, b) in o[3 * h..].iter_mut().zip(&xr[3 * h..]) {
-                *a = sigmoid(*b);
+            for k in 0..h {
+                oh[k] = og[k] * tanh(oc[k]);
             }
         }
-        Ok((CpuStorage::F32(out), layout.shape().clone()))
+        Ok((CpuStorage::F32(out), l2.shape().clone()))
     }
 
-    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
-        let deriv = res.contiguous()?.apply_op1_no_bwd(&LstmGatesDeriv { hidden: self.hidden })?;
-        Ok(Some(grad_res.mul(&deriv)?))
-    }
-}
-
-impl CustomOp1 for LstmGatesDeriv {
-    fn name(&self) -> &'static str {
-        "lstm-gates-deriv"
-    }
-
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let y = contiguous_f32(storage, layout)?;
+    /// With `tc = tanh(c)`: `dc = dc_out + dh o (1 - tc^2)`, `do = dh tc`,
+    /// `di = dc g`, `dg = dc i`, `df = dc c_prev`, `dc_prev = dc f`, then through the
+    /// activations; the `h` half of the previous state gets no gradient from here.
+    fn bwd(
+        &self,
+        gates: &Tensor,
+        state: &Tensor,
+        res: &Tensor,
+        grad_res: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let h = self.hidden;
-        let mut out = vec![0.0f32; y.len()];
-        for (o, yr) in out.chunks_exact_mut(4 * h).zip(y.chunks_exact(4 * h)) {
-            for (k, (a, s)) in o.iter_mut().zip(yr).enumerate() {
-                *a = if (2 * h..3 * h).contains(&k) { 1.0 - s * s } else { s * (1.0 - s) };
+        let a: Vec<f32> = gates.flatten_all()?.to_vec1()?;
+        let st: Vec<f32> = state.flatten_all()?.to_vec1()?;
+        let out: Vec<f32> = res.flatten_all()?.to_vec1()?;
+        let d: Vec<f32> = grad_res.flatten_all()?.to_vec1()?;
+        let mut da = vec![0.0f32; a.len()];
+        let mut dst = vec![0.0f32; st.len()];
+        let mut act = vec![0.0f32; 4 * h];
+        let mut tc = vec![0.0f32; h];
+        for ((((a, st), out), d), (da, dst)) in a
+            .chunks_exact(4 * h)
+            .zip(st.chunks_exact(2 * h))
+            .zip(out.chunks_exact(2 * h))
+            .zip(d.chunks_exact(2 * h))
+            .zip(da.chunks_exact_mut(4 * h).zip(dst.chunks_exact_mut(2 * h)))
+        {
+            activate(a, &mut act, h);
+            let (i, rest) = act.split_at(h);
+            let (f, rest) = rest.split_at(h);
+            let (g, o) = rest.split_at(h);
+            let (cp, c) = (&st[h..], &out[h..]);
+            let (dh, dc_out) = d.split_at(h);
+            let (dai, rest) = da.split_at_mut(h);
+            let (daf, rest) = rest.split_at_mut(h);
+            let (dag, dao) = rest.split_at_mut(h);
+            let dcp = &mut dst[h..];
+            for k in 0..h {
+                tc[k] = tanh(c[k]);
+            }
+            for k in 0..h {
+                let dc = dc_out[k] + dh[k] * o[k] * (1.0 - tc[k] * tc[k]);
+                dai[k] = dc * g[k] * i[k] * (1.0 - i[k]);
+                daf[k] = dc * cp[k] * f[k] * (1.0 - f[k]);
+                dag[k] = dc * i[k] * (1.0 - g[k] * g[k]);
+                dao[k] = dh[k] * tc[k] * o[k] * (1.0 - o[k]);
+                dcp[k] = dc * f[k];
             }
         }
-        Ok((CpuStorage::F32(out), layout.shape().clone()))
+        let da = Tensor::from_vec(da, gates.shape(), gates.device())?;
+        let dst = Tensor::from_vec(dst, state.shape(), state.device())?;
+        Ok((Some(da), Some(dst)))
     }
 }
 
-struct FastTanh;
-
-impl CustomOp1 for FastTanh {
-    fn name(&self) -> &'static str {
-        "fast-tanh"
-    }
-
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(storage, layout)?;
-        Ok((CpuStorage::F32(x.iter().map(|v| tanh(*v)).collect()), layout.shape().clone()))
-    }
-
-    fn bwd(&self, _arg: &Tensor, res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(grad_res.mul(&res.sqr()?.affine(-1.0, 1.0)?)?))
-    }
-}
-
-/// The LSTM gate activations of `gates` (`[..., 4H]`, f32): sigmoid on the `i`, `f`
-/// and `o` blocks, tanh on `g`.
-pub fn lstm_gates(gates: &Tensor, hidden: usize) -> Result<Tensor> {
-    debug_assert_eq!(gates.dtype(), DType::F32);
-    gates.contiguous()?.apply_op1(LstmGates { hidden })
-}
-
-/// `tanh` elementwise (f32).
-pub fn fast_tanh(x: &Tensor) -> Result<Tensor> {
-    x.contiguous()?.apply_op1(FastTanh)
+/// One LSTM cell update: `gates` `[..., 4H]` (pre-activation, blocks i, f, g, o) and
+/// the previous state `[..., 2H]` (`[h | c]`) give the new state `[h | c]` (f32).
+pub fn lstm_cell(gates: &Tensor, state: &Tensor, hidden: usize) -> Result<Tensor> {
+    gates.contiguous()?.apply_op2(&state.contiguous()?, LstmCell { hidden })
 }
 
 #[cfg(test)]
@@ -153,34 +180,31 @@ mod tests {
     }
 
     #[test]
-    fn fused_gates_and_their_gradients_match_candle() {
+    fn the_fused_cell_and_its_gradient_match_the_unfused_cell() {
         let dev = Device::Cpu;
-        let h = 3;
-        let v: Vec<f32> = (0..2 * 4 * h).map(|i| (i as f32 * 0.37).sin() * 3.0).collect();
-        let x = Var::from_tensor(&Tensor::from_vec(v, (2, 4 * h), &dev).unwrap()).unwrap();
-        let w = Tensor::from_vec((0..2 * 4 * h).map(|i| i as f32 * 0.1 - 1.0).collect(), (2, 4 * h), &dev).unwrap();
-        let fused = lstm_gates(x.as_tensor(), h).unwrap();
-        let reference = Tensor::cat(
-            &[
-                candle_nn::ops::sigmoid(&x.narrow(1, 0, 2 * h).unwrap()).unwrap(),
-                x.narrow(1, 2 * h, h).unwrap().tanh().unwrap(),
-                candle_nn::ops::sigmoid(&x.narrow(1, 3 * h, h).unwrap()).unwrap(),
-            ],
-            1,
-        )
-        .unwrap();
+        let h = 4;
+        let gv: Vec<f32> = (0..3 * 4 * h).map(|i| (i as f32 * 0.53).cos() * 2.5).collect();
+        let sv: Vec<f32> = (0..3 * 2 * h).map(|i| (i as f32 * 0.29).sin()).collect();
+        let gates = Var::from_tensor(&Tensor::from_vec(gv, (3, 4 * h), &dev).unwrap()).unwrap();
+        let state = Var::from_tensor(&Tensor::from_vec(sv, (3, 2 * h), &dev).unwrap()).unwrap();
+        let w = Tensor::from_vec((0..3 * 2 * h).map(|i| i as f32 * 0.07 - 0.5).collect(), (3, 2 * h), &dev).unwrap();
+        let fused = lstm_cell(gates.as_tensor(), state.as_tensor(), h).unwrap();
+        // The unfused cell with candle's own ops.
+        let gt = gates.as_tensor();
+        let sig = |t: Tensor| candle_nn::ops::sigmoid(&t).unwrap();
+        let (i, f) = (sig(gt.narrow(1, 0, h).unwrap()), sig(gt.narrow(1, h, h).unwrap()));
+        let (g, o) = (gt.narrow(1, 2 * h, h).unwrap().tanh().unwrap(), sig(gt.narrow(1, 3 * h, h).unwrap()));
+        let c = f.mul(&state.as_tensor().narrow(1, h, h).unwrap()).unwrap().add(&i.mul(&g).unwrap()).unwrap();
+        let hh = o.mul(&c.tanh().unwrap()).unwrap();
+        let reference = Tensor::cat(&[hh, c], 1).unwrap();
         let close = |a: &Tensor, b: &Tensor| {
             let d: f32 = a.sub(b).unwrap().abs().unwrap().max_all().unwrap().to_scalar().unwrap();
-            assert!(d < 1e-6, "{d}");
+            assert!(d < 2e-6, "{d}");
         };
         close(&fused, &reference);
         let g1 = fused.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
         let g2 = reference.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
-        close(g1.get(&x).unwrap(), g2.get(&x).unwrap());
-        let t1 = fast_tanh(x.as_tensor()).unwrap();
-        close(&t1, &x.as_tensor().tanh().unwrap());
-        let g1 = t1.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
-        let g2 = x.as_tensor().tanh().unwrap().mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
-        close(g1.get(&x).unwrap(), g2.get(&x).unwrap());
+        close(g1.get(&gates).unwrap(), g2.get(&gates).unwrap());
+        close(g1.get(&state).unwrap(), g2.get(&state).unwrap());
     }
 }

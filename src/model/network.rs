@@ -206,18 +206,13 @@ impl DropoutMasks {
     }
 }
 
-/// One LSTM step from precomputed input gates `xg = x W_ih + b` (`[M, B, 4H]`), with
-/// the fused gate activations of [`super::activations`].
-fn lstm_step(xg: &Tensor, h: &Tensor, c: &Tensor, w_hh: &Tensor, hidden: usize) -> Result<(Tensor, Tensor)> {
+/// One LSTM step from precomputed input gates `xg = x W_ih + b` (`[M, B, 4H]`), the
+/// recurrent input `h` (the state's first half, after dropout) and the state
+/// `[h | c]` (`[M, B, 2H]`); returns the new state, through the fused cell of
+/// [`super::activations::lstm_cell`].
+fn lstm_step(xg: &Tensor, h: &Tensor, state: &Tensor, w_hh: &Tensor, hidden: usize) -> Result<Tensor> {
     let gates = xg.add(&h.matmul(w_hh)?)?;
-    let a = super::activations::lstm_gates(&gates, hidden)?;
-    let i = a.narrow(D::Minus1, 0, hidden)?;
-    let f = a.narrow(D::Minus1, hidden, hidden)?;
-    let g = a.narrow(D::Minus1, 2 * hidden, hidden)?;
-    let o = a.narrow(D::Minus1, 3 * hidden, hidden)?;
-    let c = f.mul(c)?.add(&i.mul(&g)?)?;
-    let h = o.mul(&super::activations::fast_tanh(&c)?)?;
-    Ok((h, c))
+    super::activations::lstm_cell(&gates, state, hidden)
 }
 
 /// Runs the network. `obs` is `[T_obs, M, B, 7]`; returns the raw head outputs
@@ -231,8 +226,7 @@ pub fn forward(p: &Params, obs: &Tensor, pred_len: usize, masks: Option<&Dropout
     let (t_obs, m, b, nf) = obs.dims4()?;
     let (edim, hdim) = (p.config.embed, p.config.hidden);
     let dev = obs.device();
-    let mut h = Tensor::zeros((m, b, hdim), DType::F32, dev)?;
-    let mut c = h.clone();
+    let mut state = Tensor::zeros((m, b, 2 * hdim), DType::F32, dev)?;
     // [T, M, B, 7] -> [M, T*B, 7]
     let x = obs.transpose(0, 1)?.contiguous()?.reshape((m, t_obs * b, nf))?;
     let mut x = x.matmul(p.get("enc_embed.w"))?.broadcast_add(p.get("enc_embed.b"))?.relu()?;
@@ -241,23 +235,26 @@ pub fn forward(p: &Params, obs: &Tensor, pred_len: usize, masks: Option<&Dropout
     }
     let xg = x.matmul(p.get("enc_lstm.w_ih"))?.broadcast_add(p.get("enc_lstm.b"))?;
     let wh = p.get("enc_lstm.w_hh");
+    let h_of = |state: &Tensor| state.narrow(D::Minus1, 0, hdim);
     for t in 0..t_obs {
+        let h = h_of(&state)?;
         let hin = match masks {
             Some(mk) => h.mul(&mk.enc_h)?,
-            None => h.clone(),
+            None => h,
         };
-        (h, c) = lstm_step(&xg.narrow(1, t * b, b)?, &hin, &c, wh, hdim)?;
+        state = lstm_step(&xg.narrow(1, t * b, b)?, &hin, &state, wh, hdim)?;
     }
-    let xg = h.matmul(p.get("dec_lstm.w_ih"))?.broadcast_add(p.get("dec_lstm.b"))?;
+    let xg = h_of(&state)?.matmul(p.get("dec_lstm.w_ih"))?.broadcast_add(p.get("dec_lstm.b"))?;
     let wh = p.get("dec_lstm.w_hh");
     let mut outs = Vec::with_capacity(pred_len);
     for _ in 0..pred_len {
+        let h = h_of(&state)?;
         let hin = match masks {
             Some(mk) => h.mul(&mk.dec_h)?,
-            None => h.clone(),
+            None => h,
         };
-        (h, c) = lstm_step(&xg, &hin, &c, wh, hdim)?;
-        outs.push(h.clone());
+        state = lstm_step(&xg, &hin, &state, wh, hdim)?;
+        outs.push(h_of(&state)?);
     }
     // [M, P, B, H] -> one head matmul -> [P, M, B, 8]
     let mut hs = Tensor::stack(&outs, 1)?;
