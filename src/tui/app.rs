@@ -31,7 +31,10 @@ pub const KINDS: [&str; 4] = ["aleatoric", "epistemic", "sensing", "total"];
 /// Where a source's windows come from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SourceId {
+    /// The scene's `loo` test split.
     Scene(Scene),
+    /// The scene's whole recordings (`all_data/`), forecast by its `loo` model.
+    Recording(Scene),
     Vru(Behaviour),
     Scenario(Scenario),
     Csv { dir: PathBuf, scene: String },
@@ -163,6 +166,15 @@ pub fn list_sources(dir: &DataDir, csv: Option<&std::path::Path>) -> Vec<SourceE
             missing: (!dir.has_eth_ucy()).then(|| fetch.clone()),
         });
     }
+    let whole = dir.eth_ucy().join("all_data").is_dir();
+    for s in Scene::ALL {
+        out.push(SourceEntry {
+            group: "recording",
+            name: s.name().into(),
+            id: SourceId::Recording(s),
+            missing: (!whole).then(|| fetch.clone()),
+        });
+    }
     for b in Behaviour::ALL {
         out.push(SourceEntry {
             group: "VRU",
@@ -292,6 +304,16 @@ impl App {
                 let test = self.dir.load_split(*s, Split::Test, Protocol::Loo)?;
                 let q = fit_q_on_tracks(&self.dir.load_split(*s, Split::Train, Protocol::Loo)?)?;
                 (windows_of(&test), q, "loo")
+            }
+            SourceId::Recording(s) => {
+                let tracks: Vec<_> = self
+                    .dir
+                    .load_all_recordings()?
+                    .into_iter()
+                    .filter(|t| crate::data::scene_of_file(&t.file) == s.name())
+                    .collect();
+                let q = fit_q_on_tracks(&self.dir.load_split(*s, Split::Train, Protocol::Loo)?)?;
+                (windows_of(&tracks), q, "loo")
             }
             SourceId::Vru(b) => (windows_of(&load_vru(&self.dir.vru(), *b)?), self.external_q()?, "external"),
             SourceId::Scenario(s) => (windows_of(&s.tracks(DEFAULT_SEED)), self.external_q()?, "external"),
@@ -450,9 +472,13 @@ impl App {
     fn recording_name(&self, index: Option<usize>) -> Option<PathBuf> {
         let l = self.loaded.as_ref()?;
         let r = self.r_level.percent();
+        let name = match l.entry.id {
+            SourceId::Recording(_) => format!("{}-whole", l.entry.name),
+            _ => l.entry.name.clone(),
+        };
         let stem = match index {
-            Some(i) => format!("{}-{}-r{r}-w{i}", l.entry.name, self.model),
-            None => format!("{}-{}-r{r}", l.entry.name, self.model),
+            Some(i) => format!("{name}-{}-r{r}-w{i}", self.model),
+            None => format!("{name}-{}-r{r}", self.model),
         };
         Some(self.recordings_dir.join(format!("{stem}.rrd")))
     }

@@ -81,9 +81,9 @@ fn draw_sources(f: &mut Frame, app: &App, area: Rect) {
             let open = app.loaded.as_ref().is_some_and(|l| l.entry == *s);
             let mark = if open { "> " } else { "  " };
             let mut line = match &s.missing {
-                None => Line::from(format!("{mark}{:<9}{}", s.group, s.name)),
+                None => Line::from(format!("{mark}{:<10}{}", s.group, s.name)),
                 Some(_) => Line::from(vec![
-                    Span::raw(format!("{mark}{:<9}{}", s.group, s.name)),
+                    Span::raw(format!("{mark}{:<10}{}", s.group, s.name)),
                     Span::styled(" missing", Style::new().fg(Color::DarkGray)),
                 ]),
             };
