@@ -159,3 +159,33 @@ fn sigint_leaves_a_valid_recording_or_none() {
         assert!(stdout.contains("removed"), "{stdout}");
     }
 }
+
+#[test]
+fn a_training_run_records_loss_and_validation_per_member() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("train.rrd");
+    let out = pedcast()
+        .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "2"])
+        .args(["--epochs", "3", "--patience", "5", "--embed", "8", "--hidden", "16", "--out"])
+        .arg(dir.path().join("m"))
+        .arg("--record")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    verify(&rec);
+    let rows = rows_per_entity(&rec);
+    for e in [
+        "/train/loss/ensemble",
+        "/train/loss/member_0",
+        "/train/loss/member_1",
+        "/train/sensing_mse/ensemble",
+        "/train/sensing_mse/member_1",
+        "/val/nll/ensemble",
+        "/val/nll/member_0",
+        "/val/nll/member_1",
+    ] {
+        assert_eq!(rows.get(e), Some(&3), "{e}: {rows:?}");
+    }
+    assert_eq!(rows.get("/summary"), Some(&1));
+}
