@@ -11,8 +11,7 @@ use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::forecaster::Method;
-use crate::record::forecast::{blueprint, log_summary, log_window, Provenance};
-use crate::record::Recording;
+use crate::record::forecast::{write_windows, Provenance};
 use clap::Args;
 use serde::Deserialize;
 use std::io::IsTerminal;
@@ -268,31 +267,12 @@ fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
     Ok(jobs)
 }
 
-/// Windows forecast and logged per batch.
-const BATCH: usize = 64;
-
 /// Runs one job; returns (windows written, total).
 fn run_job(job: &Job, stop: &AtomicBool, bar: &indicatif::ProgressBar) -> Result<(usize, usize), Error> {
-    let rec = Recording::create(
-        &job.out,
-        &format!("pedcast {} {}", job.provenance.model, job.provenance.scene),
-        Some(blueprint()),
-    )?;
-    log_summary(&rec, &job.provenance)?;
-    let mut done = 0;
-    for batch in job.windows.chunks(BATCH) {
-        if stop.load(Ordering::SeqCst) {
-            break;
-        }
-        let obs: Vec<_> = batch.iter().map(|w| job.sensing.observe(w)).collect();
-        let forecasts = job.forecaster.forecast_batch(&obs);
-        for ((w, o), f) in batch.iter().zip(&obs).zip(&forecasts) {
-            log_window(&rec, done as i64, w, o, f)?;
-            done += 1;
-        }
-        bar.inc(batch.len() as u64);
-    }
-    rec.finish()?;
+    let done =
+        write_windows(&job.out, &job.provenance, &job.windows, job.forecaster.as_ref(), &job.sensing, stop, |d| {
+            bar.set_position(d as u64)
+        })?;
     Ok((done, job.windows.len()))
 }
 

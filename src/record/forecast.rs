@@ -22,8 +22,10 @@
 use super::Recording;
 use crate::data::Window;
 use crate::error::Result;
-use crate::forecast::{Forecast, Observation};
+use crate::forecast::{Forecast, Forecaster, Observation, Sensing};
 use crate::metrics::MetricsAccumulator;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical};
 use rerun::{Color, LineStrips2D, Points2D, Scalars, TextDocument};
 
@@ -159,4 +161,38 @@ pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f:
     }
     log("window_info", &TextDocument::from_markdown(lines.join("\n")));
     Ok(())
+}
+
+/// Windows forecast and logged per batch by [`write_windows`].
+pub const BATCH: usize = 64;
+
+/// Forecasts `windows` and writes them to the recording `path`, batch by batch (memory
+/// stays bounded), calling `progress(done)` after each batch. Stops early when `stop`
+/// is set; the file is whole either way. Returns the number of windows written.
+pub fn write_windows(
+    path: &Path,
+    provenance: &Provenance,
+    windows: &[Window],
+    forecaster: &dyn Forecaster,
+    sensing: &Sensing,
+    stop: &AtomicBool,
+    mut progress: impl FnMut(usize),
+) -> Result<usize> {
+    let rec =
+        Recording::create(path, &format!("pedcast {} {}", provenance.model, provenance.scene), Some(blueprint()))?;
+    log_summary(&rec, provenance)?;
+    let mut done = 0;
+    for batch in windows.chunks(BATCH) {
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
+        for ((w, o), f) in batch.iter().zip(&obs).zip(forecaster.forecast_batch(&obs)) {
+            log_window(&rec, done as i64, w, o, &f)?;
+            done += 1;
+        }
+        progress(done);
+    }
+    rec.finish()?;
+    Ok(done)
 }

@@ -10,8 +10,7 @@ use crate::forecast::{fit_q_on_tracks, Forecast, Forecaster, ModelKind, Observat
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::model::forecaster::Method;
 use crate::model::store::{load_named, model_name, NetKind};
-use crate::record::forecast::{blueprint, log_summary, log_window, Provenance};
-use crate::record::Recording;
+use crate::record::forecast::{write_windows, Provenance};
 use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers, MouseEvent, MouseEventKind};
 use ratatui::layout::Rect;
 use std::cell::Cell;
@@ -37,7 +36,10 @@ pub enum SourceId {
     Recording(Scene),
     Vru(Behaviour),
     Scenario(Scenario),
-    Csv { dir: PathBuf, scene: String },
+    Csv {
+        dir: PathBuf,
+        scene: String,
+    },
 }
 
 /// One entry of the sources list.
@@ -516,26 +518,12 @@ impl App {
         let req = self.start_job("recording", windows.len());
         let (tx, cancel) = (self.tx.clone(), self.cancel.clone());
         std::thread::spawn(move || {
-            let result = (|| -> Result<usize, crate::Error> {
-                let rec = Recording::create(&path, &format!("pedcast {}", provenance.scene), Some(blueprint()))?;
-                log_summary(&rec, &provenance)?;
-                let mut done = 0;
-                for chunk in windows.chunks(64) {
-                    if cancel.load(Ordering::SeqCst) {
-                        break;
-                    }
-                    let obs: Vec<Observation> = chunk.iter().map(|w| sensing.observe(w)).collect();
-                    for ((w, o), fc) in chunk.iter().zip(&obs).zip(f.forecast_batch(&obs)) {
-                        log_window(&rec, done as i64, w, o, &fc)?;
-                        done += 1;
-                    }
-                    let _ = tx.send(JobMsg::Progress { req, done, total: windows.len() });
-                }
-                rec.finish()?;
-                Ok(done)
-            })();
+            let total = windows.len();
+            let result = write_windows(&path, &provenance, &windows, f.as_ref(), &sensing, &cancel, |done| {
+                let _ = tx.send(JobMsg::Progress { req, done, total });
+            });
             let _ = tx.send(match result {
-                Ok(done) => JobMsg::Recorded { req, path, done, total: windows.len() },
+                Ok(done) => JobMsg::Recorded { req, path, done, total },
                 Err(e) => JobMsg::Failed { req, msg: e.to_string() },
             });
         });
@@ -650,7 +638,7 @@ impl App {
 
     pub fn on_event(&mut self, ev: Event) {
         match ev {
-            Event::Key(k) if k.kind != KeyEventKind::Release => self.on_key(k),
+            Event::Key(k) if k.kind == KeyEventKind::Press => self.on_key(k),
             Event::Mouse(m) => self.on_mouse(m),
             _ => {}
         }
