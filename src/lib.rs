@@ -8,6 +8,7 @@
 //! - [`data`]: ETH/UCY, VRU, user CSV and built-in scenario tracks; windows; protocols.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE.
 //! - [`forecast`]: the pipeline window -> observation -> forecast, and the baselines.
+//! - [`source`]: what to forecast: a source's test windows, the filter's q, the protocol.
 //! - [`model`]: the networks, their training, ensembles, MC dropout and model files.
 //! - [`record`]: Rerun recordings of forecasts and training runs.
 //! - [`tui`]: the terminal app.
@@ -21,6 +22,7 @@ pub mod forecast;
 pub mod metrics;
 pub mod model;
 pub mod record;
+pub mod source;
 pub mod tui;
 pub mod uncertainty;
 

@@ -2,14 +2,15 @@
 
 use super::output::{cell, print_rows, Format, Row};
 use super::SourceArg;
-use crate::data::scenarios::{Scenario, DEFAULT_SEED};
-use crate::data::{load_user_csv_dir, load_vru, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Track, Window};
+use crate::data::scenarios::Scenario;
+use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
-use crate::forecast::{evaluate_from, fit_q_on_tracks, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED, DEFAULT_Q};
+use crate::forecast::{evaluate_from, fit_q_on_tracks, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::metrics::{conformal_radii2, Metrics, MetricsAccumulator};
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::store::{load_named, model_name, NetKind};
+use crate::source::{csv_scenes, Source};
 use clap::Args;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -168,115 +169,32 @@ pub(super) struct Group {
     pub q: f64,
 }
 
-/// Validation windows of the all-scene models (for data from outside ETH/UCY).
-fn external_val(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Window>, Error> {
-    if !args.recalibrate {
-        return Ok(Vec::new());
+/// The sources that `--csv`, `--source` and `--scene` name.
+fn sources(args: &EvalArgs) -> Result<Vec<Source>, Error> {
+    if let Some(csv) = &args.csv {
+        return Ok(csv_scenes(csv)?.into_iter().map(|scene| Source::Csv { path: csv.clone(), scene }).collect());
     }
-    if !dir.has_eth_ucy() {
-        return Err(Error::data(
-            dir.eth_ucy(),
-            "--recalibrate needs the ETH/UCY validation tracks: run scripts/fetch-data.sh",
-        ));
-    }
-    Ok(windows_of(&dir.load_all_recordings_split(Split::Val)?))
-}
-
-/// q for data outside ETH/UCY: fitted on all ETH/UCY recordings when they are on disk.
-pub(crate) fn external_q(dir: &DataDir) -> Result<f64, Error> {
-    if dir.has_eth_ucy() {
-        Ok(fit_q_on_tracks(&dir.load_all_recordings()?)?)
-    } else {
-        Ok(DEFAULT_Q)
-    }
-}
-
-/// The windows of a scene's tracks, or an error naming where they came from (the one
-/// file when there is one, else `folder`) when every track is too short.
-fn windows_or_error(scene: &str, tracks: &[Track], folder: &Path) -> Result<Vec<Window>, Error> {
-    let windows = windows_of(tracks);
-    if windows.is_empty() {
-        let mut files: Vec<&str> = tracks.iter().map(|t| t.file.as_str()).collect();
-        files.dedup();
-        let origin = match files.as_slice() {
-            [one] if folder.is_dir() => folder.join(one),
-            _ => folder.to_path_buf(),
-        };
-        return Err(Error::data(
-            origin,
-            format!(
-                "{scene}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"
-            ),
-        ));
-    }
-    Ok(windows)
+    Ok(match args.source {
+        SourceArg::EthUcy => Scene::parse_list(&args.scene)?
+            .into_iter()
+            .map(|scene| Source::Split { scene, protocol: args.protocol })
+            .collect(),
+        SourceArg::Vru => Behaviour::parse_list(&args.scene)?.into_iter().map(Source::Vru).collect(),
+        SourceArg::Scenarios => Scenario::parse_list(&args.scene)?.into_iter().map(Source::Scenario).collect(),
+    })
 }
 
 pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
-    let q_or = |fit: &dyn Fn() -> Result<f64, Error>| -> Result<f64, Error> {
-        match args.q {
-            Some(q) => Ok(q),
-            None => fit(),
-        }
-    };
+    let mut external = None;
     let mut out = Vec::new();
-    if let Some(csv) = &args.csv {
-        let tracks = load_user_csv_dir(csv)?;
-        let q = q_or(&|| external_q(dir))?;
-        let mut scenes: Vec<String> = tracks.iter().map(|t| t.scene.clone()).collect();
-        scenes.dedup();
-        for scene in scenes {
-            let part: Vec<Track> = tracks.iter().filter(|t| t.scene == scene).cloned().collect();
-            let folder =
-                if csv.is_file() { csv.parent().map(Path::to_path_buf).unwrap_or_default() } else { csv.clone() };
-            let windows = windows_or_error(&scene, &part, &folder)?;
-            out.push(Group { scene, protocol: "external".into(), windows, val: external_val(dir, args)?, q });
-        }
-        return Ok(out);
-    }
-    match args.source {
-        SourceArg::EthUcy => {
-            for scene in Scene::parse_list(&args.scene)? {
-                let q = q_or(&|| Ok(fit_q_on_tracks(&dir.load_split(scene, Split::Train, args.protocol)?)?))?;
-                let folder = dir.eth_ucy().join(scene.name()).join("test");
-                let windows =
-                    windows_or_error(scene.name(), &dir.load_split(scene, Split::Test, args.protocol)?, &folder)?;
-                let val = if args.recalibrate {
-                    windows_of(&dir.load_split(scene, Split::Val, args.protocol)?)
-                } else {
-                    Vec::new()
-                };
-                out.push(Group { scene: scene.name().into(), protocol: args.protocol.name().into(), windows, val, q });
-            }
-        }
-        SourceArg::Vru => {
-            let behaviours = Behaviour::parse_list(&args.scene)?;
-            let q = q_or(&|| external_q(dir))?;
-            for b in behaviours {
-                let windows = windows_or_error(b.name(), &load_vru(&dir.vru(), b)?, &dir.vru().join(b.name()))?;
-                out.push(Group {
-                    scene: b.name().into(),
-                    protocol: "external".into(),
-                    windows,
-                    val: external_val(dir, args)?,
-                    q,
-                });
-            }
-        }
-        SourceArg::Scenarios => {
-            let scenarios = Scenario::parse_list(&args.scene)?;
-            let q = q_or(&|| external_q(dir))?;
-            for sc in scenarios {
-                let windows = windows_of(&sc.tracks(DEFAULT_SEED));
-                out.push(Group {
-                    scene: sc.name().into(),
-                    protocol: "external".into(),
-                    windows,
-                    val: external_val(dir, args)?,
-                    q,
-                });
-            }
-        }
+    for src in sources(args)? {
+        let loaded = src.load(dir)?;
+        let q = match args.q {
+            Some(q) => q,
+            None => src.q(dir, &mut external)?,
+        };
+        let val = if args.recalibrate { src.validation(dir)? } else { Vec::new() };
+        out.push(Group { scene: loaded.scene, protocol: loaded.protocol, windows: loaded.windows, val, q });
     }
     Ok(out)
 }

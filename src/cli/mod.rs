@@ -10,7 +10,6 @@ use crate::error::Error;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
 
-pub(crate) use eval::external_q;
 pub use output::Format;
 
 /// Pedestrian trajectory forecasting under sensing uncertainty.

@@ -24,10 +24,10 @@ use crate::data::Window;
 use crate::error::Result;
 use crate::forecast::{Forecast, Forecaster, Observation, Sensing};
 use crate::metrics::MetricsAccumulator;
-use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
 use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical};
 use rerun::{Color, LineStrips2D, Points2D, Scalars, TextDocument};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Colours after the paper's figures.
 pub const OBSERVED: [u8; 3] = [40, 160, 60];

@@ -3,14 +3,15 @@
 //! a thread and reports back over a channel; each request carries a number and only
 //! the latest request's result is shown ("the latest request wins").
 
-use crate::data::scenarios::{Scenario, DEFAULT_SEED};
-use crate::data::{load_user_csv_dir, load_vru, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Window};
+use crate::data::scenarios::Scenario;
+use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
 use crate::filter::RLevel;
-use crate::forecast::{fit_q_on_tracks, Forecast, Forecaster, ModelKind, Observation, Sensing, DEFAULT_NOISE_SEED};
+use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Sensing, DEFAULT_NOISE_SEED};
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::model::forecaster::Method;
 use crate::model::store::{load_named, model_name, NetKind};
 use crate::record::forecast::{write_windows, Provenance};
+use crate::source::{csv_scenes, Source};
 use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers, MouseEvent, MouseEventKind};
 use ratatui::layout::Rect;
 use std::cell::Cell;
@@ -27,27 +28,12 @@ pub const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, Mod
 /// The ellipse kinds that keys 1 to 4 toggle.
 pub const KINDS: [&str; 4] = ["aleatoric", "epistemic", "sensing", "total"];
 
-/// Where a source's windows come from.
-#[derive(Clone, Debug, PartialEq)]
-pub enum SourceId {
-    /// The scene's `loo` test split.
-    Scene(Scene),
-    /// The scene's whole recordings (`all_data/`), forecast by its `loo` model.
-    Recording(Scene),
-    Vru(Behaviour),
-    Scenario(Scenario),
-    Csv {
-        dir: PathBuf,
-        scene: String,
-    },
-}
-
 /// One entry of the sources list.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SourceEntry {
     pub group: &'static str,
     pub name: String,
-    pub id: SourceId,
+    pub id: Source,
     /// Why it cannot be opened, with the command that fixes it.
     pub missing: Option<String>,
 }
@@ -160,52 +146,36 @@ pub struct App {
 pub fn list_sources(dir: &DataDir, csv: Option<&std::path::Path>) -> Vec<SourceEntry> {
     let mut out = Vec::new();
     let fetch = "missing: run scripts/fetch-data.sh".to_string();
+    let entry = |group, name: &str, id, present: bool| SourceEntry {
+        group,
+        name: name.into(),
+        id,
+        missing: (!present).then(|| fetch.clone()),
+    };
     for s in Scene::ALL {
-        out.push(SourceEntry {
-            group: "ETH/UCY",
-            name: s.name().into(),
-            id: SourceId::Scene(s),
-            missing: (!dir.has_eth_ucy()).then(|| fetch.clone()),
-        });
+        out.push(entry("ETH/UCY", s.name(), Source::Split { scene: s, protocol: Protocol::Loo }, dir.has_eth_ucy()));
     }
     let whole = dir.eth_ucy().join("all_data").is_dir();
     for s in Scene::ALL {
-        out.push(SourceEntry {
-            group: "recording",
-            name: s.name().into(),
-            id: SourceId::Recording(s),
-            missing: (!whole).then(|| fetch.clone()),
-        });
+        out.push(entry("recording", s.name(), Source::Recording(s), whole));
     }
     for b in Behaviour::ALL {
-        out.push(SourceEntry {
-            group: "VRU",
-            name: b.name().into(),
-            id: SourceId::Vru(b),
-            missing: (!dir.has_vru()).then(|| fetch.clone()),
-        });
+        out.push(entry("VRU", b.name(), Source::Vru(b), dir.has_vru()));
     }
     for s in Scenario::ALL {
-        out.push(SourceEntry { group: "scenario", name: s.name().into(), id: SourceId::Scenario(s), missing: None });
+        out.push(entry("scenario", s.name(), Source::Scenario(s), true));
     }
     if let Some(csv) = csv {
-        match load_user_csv_dir(csv) {
-            Ok(tracks) => {
-                let mut scenes: Vec<String> = tracks.iter().map(|t| t.scene.clone()).collect();
-                scenes.dedup();
+        match csv_scenes(csv) {
+            Ok(scenes) => {
                 for scene in scenes {
-                    out.push(SourceEntry {
-                        group: "CSV",
-                        name: scene.clone(),
-                        id: SourceId::Csv { dir: csv.to_path_buf(), scene },
-                        missing: None,
-                    });
+                    out.push(entry("CSV", &scene.clone(), Source::Csv { path: csv.to_path_buf(), scene }, true));
                 }
             }
             Err(e) => out.push(SourceEntry {
                 group: "CSV",
                 name: csv.display().to_string(),
-                id: SourceId::Csv { dir: csv.to_path_buf(), scene: String::new() },
+                id: Source::Csv { path: csv.to_path_buf(), scene: String::new() },
                 missing: Some(e.to_string()),
             }),
         }
@@ -291,40 +261,10 @@ impl App {
         }
     }
 
-    fn external_q(&mut self) -> Result<f64, crate::Error> {
-        if let Some(q) = self.external_q {
-            return Ok(q);
-        }
-        let q = crate::cli::external_q(&self.dir)?;
-        self.external_q = Some(q);
-        Ok(q)
-    }
-
     fn load(&mut self, entry: &SourceEntry) -> Result<Loaded, crate::Error> {
-        let (windows, q, protocol) = match &entry.id {
-            SourceId::Scene(s) => {
-                let test = self.dir.load_split(*s, Split::Test, Protocol::Loo)?;
-                let q = fit_q_on_tracks(&self.dir.load_split(*s, Split::Train, Protocol::Loo)?)?;
-                (windows_of(&test), q, "loo")
-            }
-            SourceId::Recording(s) => {
-                let tracks: Vec<_> = self
-                    .dir
-                    .load_all_recordings()?
-                    .into_iter()
-                    .filter(|t| crate::data::scene_of_file(&t.file) == s.name())
-                    .collect();
-                let q = fit_q_on_tracks(&self.dir.load_split(*s, Split::Train, Protocol::Loo)?)?;
-                (windows_of(&tracks), q, "loo")
-            }
-            SourceId::Vru(b) => (windows_of(&load_vru(&self.dir.vru(), *b)?), self.external_q()?, "external"),
-            SourceId::Scenario(s) => (windows_of(&s.tracks(DEFAULT_SEED)), self.external_q()?, "external"),
-            SourceId::Csv { dir, scene } => {
-                let tracks: Vec<_> = load_user_csv_dir(dir)?.into_iter().filter(|t| &t.scene == scene).collect();
-                (windows_of(&tracks), self.external_q()?, "external")
-            }
-        };
-        Ok(Loaded { entry: entry.clone(), windows, q, protocol: protocol.into() })
+        let loaded = entry.id.load(&self.dir)?;
+        let q = entry.id.q(&self.dir, &mut self.external_q)?;
+        Ok(Loaded { entry: entry.clone(), windows: loaded.windows, q, protocol: loaded.protocol })
     }
 
     pub fn apply_filter(&mut self) {
@@ -475,7 +415,7 @@ impl App {
         let l = self.loaded.as_ref()?;
         let r = self.r_level.percent();
         let name = match l.entry.id {
-            SourceId::Recording(_) => format!("{}-whole", l.entry.name),
+            Source::Recording(_) => format!("{}-whole", l.entry.name),
             _ => l.entry.name.clone(),
         };
         let stem = match index {

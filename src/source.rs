@@ -1,0 +1,161 @@
+//! What to forecast: a source's test windows, the filter's `q` for them and the
+//! protocol that picks the trained model (`loo`/`paper` for ETH/UCY scenes, `external`
+//! for everything else, which the all-scene models serve). The batch CLI and the
+//! terminal app both load their windows through [`Source`].
+
+use crate::data::scenarios::{Scenario, DEFAULT_SEED};
+use crate::data::{
+    load_user_csv_dir, load_vru, scene_of_file, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Track, Window,
+};
+use crate::error::{Error, Result};
+use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
+use std::path::{Path, PathBuf};
+
+/// One group of windows to forecast.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Source {
+    /// An ETH/UCY scene's test split under a protocol.
+    Split { scene: Scene, protocol: Protocol },
+    /// An ETH/UCY scene's whole recordings (`all_data/`), forecast by its `loo` model.
+    Recording(Scene),
+    /// The VRU tracks of one behaviour.
+    Vru(Behaviour),
+    /// A built-in scenario.
+    Scenario(Scenario),
+    /// One scene (file stem) of the user's CSV tracks under `path` (a file or folder).
+    Csv { path: PathBuf, scene: String },
+}
+
+/// A source's windows.
+#[derive(Clone, Debug)]
+pub struct SourceWindows {
+    pub scene: String,
+    /// `loo`, `paper` or `external`.
+    pub protocol: String,
+    pub windows: Vec<Window>,
+}
+
+/// q for data outside ETH/UCY: fitted on all ETH/UCY recordings when they are on
+/// disk, else [`DEFAULT_Q`] (that fit, as a constant).
+pub fn external_q(dir: &DataDir) -> Result<f64> {
+    if dir.has_eth_ucy() {
+        Ok(fit_q_on_tracks(&dir.load_all_recordings()?)?)
+    } else {
+        Ok(DEFAULT_Q)
+    }
+}
+
+/// The scenes of the user's CSV tracks under `path`, in file order.
+pub fn csv_scenes(path: &Path) -> Result<Vec<String>> {
+    let mut scenes: Vec<String> = load_user_csv_dir(path)?.iter().map(|t| t.scene.clone()).collect();
+    scenes.dedup();
+    Ok(scenes)
+}
+
+/// The windows of a scene's tracks, or an error naming where they came from (the one
+/// file when there is one, else `folder`) when every track is too short.
+fn windows_or_error(scene: &str, tracks: &[Track], folder: &Path) -> Result<Vec<Window>> {
+    let windows = windows_of(tracks);
+    if windows.is_empty() {
+        let mut files: Vec<&str> = tracks.iter().map(|t| t.file.as_str()).collect();
+        files.dedup();
+        let origin = match files.as_slice() {
+            [one] if folder.is_dir() => folder.join(one),
+            _ => folder.to_path_buf(),
+        };
+        return Err(Error::data(
+            origin,
+            format!(
+                "{scene}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"
+            ),
+        ));
+    }
+    Ok(windows)
+}
+
+impl Source {
+    /// The scene name (also the model's scene).
+    pub fn scene(&self) -> String {
+        match self {
+            Source::Split { scene, .. } | Source::Recording(scene) => scene.name().into(),
+            Source::Vru(b) => b.name().into(),
+            Source::Scenario(s) => s.name().into(),
+            Source::Csv { scene, .. } => scene.clone(),
+        }
+    }
+
+    /// `loo` / `paper` for ETH/UCY, `external` otherwise.
+    pub fn protocol(&self) -> &'static str {
+        match self {
+            Source::Split { protocol, .. } => protocol.name(),
+            Source::Recording(_) => "loo",
+            _ => "external",
+        }
+    }
+
+    /// Loads the windows; an error when there are none.
+    pub fn load(&self, dir: &DataDir) -> Result<SourceWindows> {
+        let scene = self.scene();
+        let windows = match self {
+            Source::Split { scene: s, protocol } => windows_or_error(
+                &scene,
+                &dir.load_split(*s, Split::Test, *protocol)?,
+                &dir.eth_ucy().join(s.name()).join("test"),
+            )?,
+            Source::Recording(s) => {
+                let tracks: Vec<Track> =
+                    dir.load_all_recordings()?.into_iter().filter(|t| scene_of_file(&t.file) == s.name()).collect();
+                windows_or_error(&scene, &tracks, &dir.eth_ucy().join("all_data"))?
+            }
+            Source::Vru(b) => windows_or_error(&scene, &load_vru(&dir.vru(), *b)?, &dir.vru().join(b.name()))?,
+            Source::Scenario(s) => windows_of(&s.tracks(DEFAULT_SEED)),
+            Source::Csv { path, scene: sc } => {
+                let tracks: Vec<Track> = load_user_csv_dir(path)?.into_iter().filter(|t| &t.scene == sc).collect();
+                let folder = if path.is_file() {
+                    path.parent().map(Path::to_path_buf).unwrap_or_default()
+                } else {
+                    path.clone()
+                };
+                windows_or_error(&scene, &tracks, &folder)?
+            }
+        };
+        Ok(SourceWindows { scene, protocol: self.protocol().into(), windows })
+    }
+
+    /// The filter's q: fitted on the scene's training split for ETH/UCY, else the
+    /// external q (computed once into `external`).
+    pub fn q(&self, dir: &DataDir, external: &mut Option<f64>) -> Result<f64> {
+        match self {
+            Source::Split { scene, protocol } => {
+                Ok(fit_q_on_tracks(&dir.load_split(*scene, Split::Train, *protocol)?)?)
+            }
+            Source::Recording(scene) => Ok(fit_q_on_tracks(&dir.load_split(*scene, Split::Train, Protocol::Loo)?)?),
+            _ => match external {
+                Some(q) => Ok(*q),
+                None => {
+                    let q = external_q(dir)?;
+                    *external = Some(q);
+                    Ok(q)
+                }
+            },
+        }
+    }
+
+    /// The validation windows of the model that serves this source (for
+    /// recalibration): the scene's validation split, or the all-scene models' one.
+    pub fn validation(&self, dir: &DataDir) -> Result<Vec<Window>> {
+        match self {
+            Source::Split { scene, protocol } => Ok(windows_of(&dir.load_split(*scene, Split::Val, *protocol)?)),
+            Source::Recording(scene) => Ok(windows_of(&dir.load_split(*scene, Split::Val, Protocol::Loo)?)),
+            _ => {
+                if !dir.has_eth_ucy() {
+                    return Err(Error::data(
+                        dir.eth_ucy(),
+                        "recalibration needs the ETH/UCY validation tracks: run scripts/fetch-data.sh",
+                    ));
+                }
+                Ok(windows_of(&dir.load_all_recordings_split(Split::Val)?))
+            }
+        }
+    }
+}
