@@ -80,6 +80,7 @@ pub struct Progress {
 
 /// Messages from jobs.
 pub enum JobMsg {
+    Loaded { req: u64, result: Result<Box<Loaded>, String>, external: Option<f64> },
     Forecast { req: u64, index: usize, obs: Box<Observation>, forecast: Forecast },
     Progress { req: u64, done: usize, total: usize },
     Summary { req: u64, rows: Vec<(String, Metrics)>, per_window: Vec<(usize, WinMetrics)> },
@@ -131,6 +132,7 @@ pub struct App {
     pub quit: bool,
     pub areas: Cell<Areas>,
     forecast_req: u64,
+    load_req: u64,
     job_req: u64,
     /// Jobs started and not yet reported (for tests that wait).
     pending: usize,
@@ -223,6 +225,7 @@ impl App {
             quit: false,
             areas: Cell::new(Areas::default()),
             forecast_req: 0,
+            load_req: 0,
             job_req: 0,
             pending: 0,
             cancel: Arc::new(AtomicBool::new(false)),
@@ -239,32 +242,38 @@ impl App {
     }
 
     /// Opens the selected source; a missing one only gets a status line.
+    /// Opens the selected source in the background (reading univ and fitting its q
+    /// takes a noticeable moment); a missing one only gets a status line.
     pub fn open_source(&mut self) {
         let entry = self.sources[self.source_sel].clone();
         if let Some(why) = &entry.missing {
             self.status = format!("{} {}: {why}", entry.group, entry.name);
             return;
         }
-        match self.load(&entry) {
-            Ok(loaded) => {
-                self.status = format!("{} {}: {} windows", entry.group, entry.name, loaded.windows.len());
-                self.loaded = Some(loaded);
-                self.filter.clear();
-                self.apply_filter();
-                self.window_metrics.clear();
-                self.summary = None;
-                self.current = None;
-                self.focus = Pane::Windows;
-                self.request_forecast();
-            }
-            Err(e) => self.status = format!("error: {e}"),
-        }
+        self.status = format!("loading {} {}...", entry.group, entry.name);
+        self.load_req += 1;
+        self.pending += 1;
+        let (req, tx, dir, cached) = (self.load_req, self.tx.clone(), self.dir.clone(), self.external_q);
+        std::thread::spawn(move || {
+            let mut external = cached;
+            let result = entry.id.load(&dir).and_then(|l| {
+                let q = entry.id.q(&dir, &mut external)?;
+                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol })
+            });
+            let _ = tx.send(JobMsg::Loaded { req, result: result.map(Box::new).map_err(|e| e.to_string()), external });
+        });
     }
 
-    fn load(&mut self, entry: &SourceEntry) -> Result<Loaded, crate::Error> {
-        let loaded = entry.id.load(&self.dir)?;
-        let q = entry.id.q(&self.dir, &mut self.external_q)?;
-        Ok(Loaded { entry: entry.clone(), windows: loaded.windows, q, protocol: loaded.protocol })
+    fn on_loaded(&mut self, loaded: Loaded) {
+        self.status = format!("{} {}: {} windows", loaded.entry.group, loaded.entry.name, loaded.windows.len());
+        self.loaded = Some(loaded);
+        self.filter.clear();
+        self.apply_filter();
+        self.window_metrics.clear();
+        self.summary = None;
+        self.current = None;
+        self.focus = Pane::Windows;
+        self.request_forecast();
     }
 
     pub fn apply_filter(&mut self) {
@@ -472,6 +481,19 @@ impl App {
     /// Applies one job message; stale results are dropped.
     pub fn on_job(&mut self, msg: JobMsg) {
         match msg {
+            JobMsg::Loaded { req, result, external } => {
+                self.pending = self.pending.saturating_sub(1);
+                if external.is_some() {
+                    self.external_q = external;
+                }
+                if req != self.load_req {
+                    return;
+                }
+                match result {
+                    Ok(l) => self.on_loaded(*l),
+                    Err(e) => self.status = format!("error: {e}"),
+                }
+            }
             JobMsg::Forecast { req, index, obs, forecast } => {
                 self.pending = self.pending.saturating_sub(1);
                 let Some(l) = &self.loaded else { return };
@@ -783,6 +805,8 @@ mod tests {
     fn selection_toggles_and_inputs() {
         let (_t, mut app) = app_on_scenarios();
         app.on_key(key(KeyCode::Enter));
+        assert!(app.status.starts_with("loading"), "{}", app.status);
+        app.wait_jobs(std::time::Duration::from_secs(10));
         assert_eq!(app.focus, Pane::Windows);
         assert_eq!(app.visible.len(), 66);
         app.on_key(key(KeyCode::Down));
@@ -840,6 +864,10 @@ mod tests {
         app.on_job(JobMsg::Forecast { req: 1, index: 0, obs: Box::new(sensing.observe(&w0)), forecast: f0 });
         assert_eq!(app.current.as_ref().unwrap().index, 5);
         assert_eq!(app.current.as_ref().unwrap().forecast, f5);
+        // A source that finished loading after another was asked for is dropped.
+        app.load_req = 7;
+        app.on_job(JobMsg::Loaded { req: 6, result: Err("stale".into()), external: None });
+        assert!(!app.status.contains("stale"));
         // A stale summary is dropped too.
         app.job_req = 3;
         app.on_job(JobMsg::Summary { req: 2, rows: vec![], per_window: vec![] });
