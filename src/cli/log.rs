@@ -195,7 +195,8 @@ fn resolve(
 
 /// The jobs of a plan file; nothing is written unless every job is valid.
 fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::data(path, format!("cannot read the plan ({e}): give a TOML or JSON plan file")))?;
     let is_json = path.extension().and_then(|e| e.to_str()) == Some("json");
     let specs: Vec<JobSpec> = if is_json {
         #[derive(Deserialize)]

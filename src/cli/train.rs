@@ -275,10 +275,13 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         eprintln!("recorded the run to {}", path.display());
     }
     let why = if stop.load(Ordering::SeqCst) { " (stopped by Ctrl-C)" } else { "" };
+    let epochs = match history.len() {
+        1 => "1 epoch".to_string(),
+        n => format!("{n} epochs"),
+    };
     println!(
-        "wrote {} ({} epochs{why}, best validation NLL {best_val_nll:.3}, {:.0} s)",
+        "wrote {} ({epochs}{why}, best validation NLL {best_val_nll:.3}, {:.0} s)",
         out.with_extension("json").display(),
-        history.len(),
         settings.train_seconds
     );
     Ok(())
