@@ -53,7 +53,108 @@ fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f
     }
 }
 
+/// The forward pass over rows: in stages of simple loops over equal-length slices,
+/// which the compiler vectorises: the activations into a scratch row, then c, then h.
+#[inline(always)]
+fn cell_forward(gates: &[f32], state: &[f32], out: &mut [f32], h: usize) {
+    let mut act = vec![0.0f32; 4 * h];
+    for ((o, a), st) in out.chunks_exact_mut(2 * h).zip(gates.chunks_exact(4 * h)).zip(state.chunks_exact(2 * h)) {
+        activate(a, &mut act, h);
+        let (oh, oc) = o.split_at_mut(h);
+        let (i, rest) = act.split_at(h);
+        let (f, rest) = rest.split_at(h);
+        let (g, og) = rest.split_at(h);
+        let cp = &st[h..];
+        for k in 0..h {
+            oc[k] = f[k] * cp[k] + i[k] * g[k];
+        }
+        for k in 0..h {
+            oh[k] = og[k] * tanh(oc[k]);
+        }
+    }
+}
+
+/// The backward pass over rows (see [`LstmCell::bwd`]).
+#[inline(always)]
+fn cell_backward(a: &[f32], st: &[f32], out: &[f32], d: &[f32], da: &mut [f32], dst: &mut [f32], h: usize) {
+    let mut act = vec![0.0f32; 4 * h];
+    let mut tc = vec![0.0f32; h];
+    for ((((a, st), out), d), (da, dst)) in a
+        .chunks_exact(4 * h)
+        .zip(st.chunks_exact(2 * h))
+        .zip(out.chunks_exact(2 * h))
+        .zip(d.chunks_exact(2 * h))
+        .zip(da.chunks_exact_mut(4 * h).zip(dst.chunks_exact_mut(2 * h)))
+    {
+        activate(a, &mut act, h);
+        let (i, rest) = act.split_at(h);
+        let (f, rest) = rest.split_at(h);
+        let (g, o) = rest.split_at(h);
+        let (cp, c) = (&st[h..], &out[h..]);
+        let (dh, dc_out) = d.split_at(h);
+        let (dai, rest) = da.split_at_mut(h);
+        let (daf, rest) = rest.split_at_mut(h);
+        let (dag, dao) = rest.split_at_mut(h);
+        let dcp = &mut dst[h..];
+        for k in 0..h {
+            tc[k] = tanh(c[k]);
+        }
+        for k in 0..h {
+            let dc = dc_out[k] + dh[k] * o[k] * (1.0 - tc[k] * tc[k]);
+            dai[k] = dc * g[k] * i[k] * (1.0 - i[k]);
+            daf[k] = dc * cp[k] * f[k] * (1.0 - f[k]);
+            dag[k] = dc * i[k] * (1.0 - g[k] * g[k]);
+            dao[k] = dh[k] * tc[k] * o[k] * (1.0 - o[k]);
+            dcp[k] = dc * f[k];
+        }
+    }
+}
+
+/// The row loops compiled twice: with AVX2 and FMA (8 lanes, fused multiply-add)
+/// where the CPU has them, checked at run time, and for the baseline x86-64 (SSE2).
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn cell_forward(gates: &[f32], state: &[f32], out: &mut [f32], h: usize) {
+        super::cell_forward(gates, state, out, h)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn cell_backward(
+        a: &[f32],
+        st: &[f32],
+        out: &[f32],
+        d: &[f32],
+        da: &mut [f32],
+        dst: &mut [f32],
+        h: usize,
+    ) {
+        super::cell_backward(a, st, out, d, da, dst, h)
+    }
+}
+
+/// Calls the AVX2 + FMA build of a row loop when the CPU has both, else the baseline.
+macro_rules! dispatch {
+    ($f:ident($($arg:expr),*)) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU supports the features the function was compiled for.
+                unsafe { wide::$f($($arg),*) }
+            } else {
+                $f($($arg),*)
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            $f($($arg),*)
+        }
+    }};
+}
+
 /// The four gate activations of one row: sigmoid, sigmoid, tanh, sigmoid.
+#[inline(always)]
 fn activate(a: &[f32], act: &mut [f32], h: usize) {
     for (y, x) in act[..2 * h].iter_mut().zip(&a[..2 * h]) {
         *y = sigmoid(*x);
@@ -79,23 +180,7 @@ impl CustomOp2 for LstmCell {
         let (gates, state) = (contiguous_f32(s1, l1)?, contiguous_f32(s2, l2)?);
         let h = self.hidden;
         let mut out = vec![0.0f32; state.len()];
-        // In stages of simple loops over equal-length slices, which the compiler
-        // vectorises: the activations into a scratch row, then c, then h.
-        let mut act = vec![0.0f32; 4 * h];
-        for ((o, a), st) in out.chunks_exact_mut(2 * h).zip(gates.chunks_exact(4 * h)).zip(state.chunks_exact(2 * h)) {
-            activate(a, &mut act, h);
-            let (oh, oc) = o.split_at_mut(h);
-            let (i, rest) = act.split_at(h);
-            let (f, rest) = rest.split_at(h);
-            let (g, og) = rest.split_at(h);
-            let cp = &st[h..];
-            for k in 0..h {
-                oc[k] = f[k] * cp[k] + i[k] * g[k];
-            }
-            for k in 0..h {
-                oh[k] = og[k] * tanh(oc[k]);
-            }
-        }
+        dispatch!(cell_forward(gates, state, &mut out, h));
         Ok((CpuStorage::F32(out), l2.shape().clone()))
     }
 
@@ -116,37 +201,7 @@ impl CustomOp2 for LstmCell {
         let d: Vec<f32> = grad_res.flatten_all()?.to_vec1()?;
         let mut da = vec![0.0f32; a.len()];
         let mut dst = vec![0.0f32; st.len()];
-        let mut act = vec![0.0f32; 4 * h];
-        let mut tc = vec![0.0f32; h];
-        for ((((a, st), out), d), (da, dst)) in a
-            .chunks_exact(4 * h)
-            .zip(st.chunks_exact(2 * h))
-            .zip(out.chunks_exact(2 * h))
-            .zip(d.chunks_exact(2 * h))
-            .zip(da.chunks_exact_mut(4 * h).zip(dst.chunks_exact_mut(2 * h)))
-        {
-            activate(a, &mut act, h);
-            let (i, rest) = act.split_at(h);
-            let (f, rest) = rest.split_at(h);
-            let (g, o) = rest.split_at(h);
-            let (cp, c) = (&st[h..], &out[h..]);
-            let (dh, dc_out) = d.split_at(h);
-            let (dai, rest) = da.split_at_mut(h);
-            let (daf, rest) = rest.split_at_mut(h);
-            let (dag, dao) = rest.split_at_mut(h);
-            let dcp = &mut dst[h..];
-            for k in 0..h {
-                tc[k] = tanh(c[k]);
-            }
-            for k in 0..h {
-                let dc = dc_out[k] + dh[k] * o[k] * (1.0 - tc[k] * tc[k]);
-                dai[k] = dc * g[k] * i[k] * (1.0 - i[k]);
-                daf[k] = dc * cp[k] * f[k] * (1.0 - f[k]);
-                dag[k] = dc * i[k] * (1.0 - g[k] * g[k]);
-                dao[k] = dh[k] * tc[k] * o[k] * (1.0 - o[k]);
-                dcp[k] = dc * f[k];
-            }
-        }
+        dispatch!(cell_backward(&a, &st, &out, &d, &mut da, &mut dst, h));
         let da = Tensor::from_vec(da, gates.shape(), gates.device())?;
         let dst = Tensor::from_vec(dst, state.shape(), state.device())?;
         Ok((Some(da), Some(dst)))
