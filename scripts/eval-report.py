@@ -6,6 +6,7 @@ Every figure comes from a `pedcast eval ... --format json` command, listed above
 table it feeds. The paper's figures are copied from its Tables II and III and marked
 as such."""
 import json
+import math
 import re
 import subprocess
 import sys
@@ -54,19 +55,29 @@ md.append("### Per scene, leave-one-scene-out, R = 5 %\n")
 md.append(cmd_block(c0))
 md.append("\nADE, FDE, MPIW in m; PICP at 1 sigma (a calibrated Gaussian gives 0.393 for the "
           "predictive ellipse); NLL in nats per point; MACE over the nominal levels 0.1 ... 0.9, "
-          "before and after split-conformal recalibration on the validation split.\n")
-hdr = ["scene", "model", "ADE", "FDE", "PICP pred", "PICP total", "MPIW", "NLL", "MACE", "MACE recal"]
+          "before and after split-conformal recalibration on the validation split. Perception RMSE: the square "
+          "root of SPEC 5's perception error, the predicted sensing covariance against the filter's had the "
+          "future been measured (zero for kf, whose prediction is that covariance).\n")
+hdr = ["scene", "model", "ADE", "FDE", "PICP pred", "PICP total", "MPIW", "NLL", "MACE", "MACE recal",
+       "perception RMSE (cm^2)"]
+
+
+def prmse(r):
+    return None if r.get("sensing_mse") is None else math.sqrt(r["sensing_mse"]) * 1e4
+
 rows = []
 for s in SCENES + ["mean"]:
     for m, rs in loo.items():
         r = next((x for x in rs if x["scene"] == s), None)
         if s == "mean":
             vals = {k: mean(rs, k) for k in ["ade", "fde", "picp_pred", "picp_total", "mpiw", "nll", "mace", "mace_recal"]}
+            pr = [prmse(x) for x in rs]
+            vals["prmse"] = None if any(p is None for p in pr) else sum(pr) / len(pr)
         else:
-            vals = r
+            vals = dict(r, prmse=prmse(r))
         name = f"**{s}**" if s == "mean" else s
         rows.append([name, m, f(vals["ade"]), f(vals["fde"]), f(vals["picp_pred"]), f(vals["picp_total"]),
-                     f(vals["mpiw"]), f(vals["nll"]), f(vals["mace"]), f(vals["mace_recal"])])
+                     f(vals["mpiw"]), f(vals["nll"]), f(vals["mace"]), f(vals["mace_recal"]), f(vals["prmse"], 1)])
 md.append(table(hdr, rows))
 
 # Aim: >= 10 % lower mean ADE and FDE than cv.
@@ -133,6 +144,19 @@ md.append("\nMembers 1..K of one ensemble (M = 5 on the paper protocol, M = 3 un
           "squared position error (m^2).\n")
 md.append(table(["M", "NLL (paper protocol)", "MSE (paper protocol)", "NLL (loo)", "MSE (loo)",
                  "paper NLL (copied)", "paper MSE (copied)"], t2))
+
+# --- C2. CTS against FFBS
+c0 = len(commands)
+ffbs_model = "data/models/experiments/loo-zara1-ensemble-ffbs.json"
+rows = []
+for label, extra in [("CTS (shipped loo-zara1-ensemble)", []), ("FFBS (" + ffbs_model + ")", ["--model-file", ffbs_model])]:
+    r = ev("--model", "ensemble", "--scene", "zara1", "--r-level", "5", *extra)[0]
+    rows.append([label, f(r["ade"]), f(r["fde"]), f(r["picp_pred"]), f(r["picp_total"]), f(r["nll"]), f(r["mace"])])
+md.append("\n### Trajectory sampling for training: CTS against FFBS (zara1, ensemble M = 3, R = 5 %)\n")
+md.append(cmd_block(c0))
+md.append("\nThe same settings, seed and data, trained with `--sampler cts` (the paper's, the default) and "
+          "`--sampler ffbs` (exact joint smoothing samples):\n")
+md.append(table(["training samples", "ADE", "FDE", "PICP pred", "PICP total", "NLL", "MACE"], rows))
 
 # --- D. calibration
 md.append("\n### Calibration of the ensemble (loo, R = 5 %, mean over scenes)\n")

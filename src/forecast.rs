@@ -276,8 +276,10 @@ pub fn evaluate_from(
                     let mut acc = start.clone();
                     for batch in part.chunks(256) {
                         let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
-                        for (f, w) in forecaster.forecast_batch(&obs).iter().zip(batch) {
+                        for ((f, w), o) in forecaster.forecast_batch(&obs).iter().zip(batch).zip(&obs) {
                             acc.add(f, w.future());
+                            let last = o.run.posterior[o.run.posterior.len() - 1];
+                            acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
                         }
                     }
                     acc

@@ -39,6 +39,10 @@ pub struct Metrics {
     /// accumulator was given radii).
     pub calibration_recal: Option<[f64; 9]>,
     pub mace_recal: Option<f64>,
+    /// Perception error (SPEC 5): the mean over future points of the squared
+    /// differences of the three entries (xx, xy, yy) of the predicted sensing
+    /// covariance against the filter's had the future been measured (m^4).
+    pub sensing_mse: Option<f64>,
 }
 
 /// Sums from which [`Metrics`] are computed; windows can be added in any order and
@@ -56,6 +60,8 @@ pub struct MetricsAccumulator {
     sum_width_minor: f64,
     sum_nll: f64,
     sum_sq: f64,
+    sensing_points: usize,
+    sum_sensing_sq: f64,
     calibration_hits: [usize; 9],
     /// Squared Mahalanobis radii per level fitted by [`conformal_radii2`].
     recal_radii2: Option<[f64; 9]>,
@@ -67,6 +73,19 @@ pub struct MetricsAccumulator {
 impl MetricsAccumulator {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Adds the perception error of one window's forecast against the reference
+    /// sensing covariances of its future steps (m^2).
+    pub fn add_sensing_reference(&mut self, forecast: &Forecast, reference: &[Cov2]) {
+        if !forecast.has_uncertainty {
+            return;
+        }
+        for (step, r) in forecast.steps.iter().zip(reference) {
+            let s = step.sensing;
+            self.sum_sensing_sq += ((s.xx - r.xx).powi(2) + (s.xy - r.xy).powi(2) + (s.yy - r.yy).powi(2)) / 3.0;
+            self.sensing_points += 1;
+        }
     }
 
     /// An accumulator that also counts coverage with recalibrated squared radii.
@@ -141,6 +160,8 @@ impl MetricsAccumulator {
         self.sum_width_minor += o.sum_width_minor;
         self.sum_nll += o.sum_nll;
         self.sum_sq += o.sum_sq;
+        self.sensing_points += o.sensing_points;
+        self.sum_sensing_sq += o.sum_sensing_sq;
         for (a, b) in self.calibration_hits.iter_mut().zip(o.calibration_hits) {
             *a += b;
         }
@@ -179,6 +200,7 @@ impl MetricsAccumulator {
             mse: per_point(self.sum_sq),
             calibration_recal,
             mace_recal: calibration_recal.map(|c| mace(&c)),
+            sensing_mse: (self.sensing_points > 0).then(|| self.sum_sensing_sq / self.sensing_points as f64),
         }
     }
 }

@@ -118,6 +118,7 @@ fn eval_json_rows_have_the_documented_keys() {
         "nll",
         "mace",
         "mace_recal",
+        "sensing_mse",
         "calibration",
         "calibration_recal",
     ];

@@ -79,6 +79,8 @@ pub struct EvalRow {
     pub nll: Option<f64>,
     pub mace: Option<f64>,
     pub mace_recal: Option<f64>,
+    /// Perception error (m^4); the table shows its square root in cm^2.
+    pub sensing_mse: Option<f64>,
     /// Coverage at the nominal levels 0.1 ... 0.9 (before and after recalibration).
     pub calibration: Option<[f64; 9]>,
     pub calibration_recal: Option<[f64; 9]>,
@@ -103,12 +105,13 @@ impl EvalRow {
             nll: m.nll,
             mace: m.mace,
             mace_recal: m.mace_recal,
+            sensing_mse: m.sensing_mse,
             calibration: m.calibration,
             calibration_recal: m.calibration_recal,
         }
     }
 
-    fn values(&self) -> [Option<f64>; 11] {
+    fn values(&self) -> [Option<f64>; 12] {
         [
             Some(self.ade),
             Some(self.fde),
@@ -121,6 +124,7 @@ impl EvalRow {
             self.nll,
             self.mace,
             self.mace_recal,
+            self.sensing_mse.map(|v| v.sqrt() * 1e4),
         ]
     }
 }
@@ -144,6 +148,7 @@ impl Row for EvalRow {
             "nll",
             "mace",
             "mace_recal",
+            "sens_rmse_cm2",
         ]
     }
     fn cells(&self) -> Vec<String> {
@@ -278,7 +283,7 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
             format!("{}%", args.r_level.percent()),
         ];
         mean.push(rows.iter().map(|r| r.windows).sum::<usize>().to_string());
-        for i in 0..11 {
+        for i in 0..12 {
             let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
             mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
         }
