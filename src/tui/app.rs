@@ -285,10 +285,10 @@ impl App {
         self.win_sel = 0;
     }
 
-    fn model_key(&self) -> Option<String> {
+    fn model_key(&self, model: ModelKind) -> Option<String> {
         let l = self.loaded.as_ref()?;
-        Some(match self.model {
-            ModelKind::Cv | ModelKind::Kf => self.model.to_string(),
+        Some(match model {
+            ModelKind::Cv | ModelKind::Kf => model.to_string(),
             ModelKind::Ensemble => model_name(&l.protocol, &l.entry.name, NetKind::Ensemble),
             ModelKind::Dropout => model_name(&l.protocol, &l.entry.name, NetKind::Dropout),
         })
@@ -296,11 +296,16 @@ impl App {
 
     /// The forecaster of the current model for the open source (loaded once).
     fn forecaster(&mut self) -> Result<Arc<dyn Forecaster>, String> {
-        let key = self.model_key().ok_or("open a source first")?;
+        self.forecaster_of(self.model)
+    }
+
+    /// The forecaster of `model` for the open source (loaded once).
+    fn forecaster_of(&mut self, model: ModelKind) -> Result<Arc<dyn Forecaster>, String> {
+        let key = self.model_key(model).ok_or("open a source first")?;
         if let Some((f, _)) = self.forecasters.get(&key) {
             return Ok(f.clone());
         }
-        let (f, label): (Arc<dyn Forecaster>, String) = match self.model.baseline() {
+        let (f, label): (Arc<dyn Forecaster>, String) = match model.baseline() {
             Some(b) => (Arc::from(b), key.clone()),
             None => {
                 let (f, _, origin) = load_named(&self.models_dir, &key).map_err(|e| e.to_string())?;
@@ -317,7 +322,7 @@ impl App {
 
     /// The current model with its name and size once loaded: `loo-eth-ensemble (M = 3, shipped)`.
     pub fn model_label(&self) -> String {
-        match self.model_key().and_then(|k| self.forecasters.get(&k)) {
+        match self.model_key(self.model).and_then(|k| self.forecasters.get(&k)) {
             Some((_, label)) => label.clone(),
             None => self.model.to_string(),
         }
@@ -365,13 +370,11 @@ impl App {
         let mut models: Vec<(String, Arc<dyn Forecaster>)> = Vec::new();
         let current = self.model;
         for m in std::iter::once(current).chain([ModelKind::Kf, ModelKind::Cv].into_iter().filter(|m| *m != current)) {
-            self.model = m;
-            match self.forecaster() {
+            match self.forecaster_of(m) {
                 Ok(f) => models.push((m.to_string(), f)),
                 Err(e) => self.status = format!("error: {e}"),
             }
         }
-        self.model = current;
         let req = self.start_job("summary", windows.len() * models.len());
         let (tx, cancel) = (self.tx.clone(), self.cancel.clone());
         std::thread::spawn(move || {
