@@ -405,3 +405,29 @@ fn every_shipped_model_loads() {
         );
     }
 }
+
+#[test]
+fn a_trained_model_in_the_data_folder_takes_precedence_over_the_shipped_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let eval = |dir: &Path| {
+        let out = pedcast()
+            .arg("--data-dir")
+            .arg(dir)
+            .args(["eval", "--model", "ensemble", "--source", "scenarios", "--scene", "walk_slow", "--format", "json"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<Value>(&out.stdout).unwrap()[0]["ade"].as_f64().unwrap()
+    };
+    let shipped = eval(tmp.path());
+    // Train a tiny all-scene-named model from the repository's data into the empty data folder.
+    let out = pedcast()
+        .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "1"])
+        .args(["--epochs", "1", "--embed", "4", "--hidden", "4", "--out"])
+        .arg(tmp.path().join("models/all-ensemble"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let local = eval(tmp.path());
+    assert!((local - shipped).abs() > 1e-6, "the local model was not used: {local} vs {shipped}");
+}
