@@ -11,7 +11,7 @@ use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::forecaster::Method;
-use crate::record::forecast::{write_windows, Provenance};
+use crate::record::forecast::{windows_text, write_windows, Provenance};
 use clap::Args;
 use serde::Deserialize;
 use std::io::IsTerminal;
@@ -338,7 +338,9 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
     let mut first_err = None;
     for (job, r) in jobs.iter().zip(results) {
         match r.into_inner().unwrap_or_else(|e| e.into_inner()) {
-            Some(Ok((done, total))) if done == total => println!("wrote {} ({total} windows)", job.out.display()),
+            Some(Ok((done, total))) if done == total => {
+                println!("wrote {} ({})", job.out.display(), windows_text(total))
+            }
             Some(Ok((done, total))) => {
                 println!("interrupted: wrote {} with {done} of {total} windows", job.out.display())
             }

@@ -163,6 +163,15 @@ pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f:
     Ok(())
 }
 
+/// "1 window", "5 windows".
+pub fn windows_text(n: usize) -> String {
+    if n == 1 {
+        "1 window".into()
+    } else {
+        format!("{n} windows")
+    }
+}
+
 /// Windows forecast and logged per batch by [`write_windows`].
 pub const BATCH: usize = 64;
 

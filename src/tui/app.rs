@@ -10,7 +10,7 @@ use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Sensing, DEF
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::model::forecaster::Method;
 use crate::model::store::{load_named, model_name, NetKind};
-use crate::record::forecast::{write_windows, Provenance};
+use crate::record::forecast::{windows_text, write_windows, Provenance};
 use crate::source::{csv_scenes, Source};
 use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers, MouseEvent, MouseEventKind};
 use ratatui::layout::Rect;
@@ -531,7 +531,7 @@ impl App {
                     self.progress = None;
                 }
                 self.status = if done == total {
-                    format!("wrote {} ({total} windows)", path.display())
+                    format!("wrote {} ({})", path.display(), windows_text(total))
                 } else {
                     format!("stopped: wrote {} with {done} of {total} windows", path.display())
                 };
