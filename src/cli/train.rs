@@ -58,6 +58,9 @@ pub struct TrainArgs {
     pub batch: usize,
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
+    /// Multiply the learning rate by this after every epoch without a better validation NLL.
+    #[arg(long, default_value_t = 1.0)]
+    pub lr_plateau_factor: f64,
     #[arg(long, default_value_t = 0.5)]
     pub beta: f64,
     #[arg(long, default_value_t = 1.0)]
@@ -97,9 +100,9 @@ fn check(args: &TrainArgs) -> Result<(), ParamError> {
     if args.passes == 0 || args.epochs == 0 || args.batch == 0 || args.embed == 0 || args.hidden == 0 {
         return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
     }
-    let lr_ok = args.lr > 0.0 && args.lr.is_finite();
+    let lr_ok = args.lr > 0.0 && args.lr.is_finite() && args.lr_plateau_factor > 0.0 && args.lr_plateau_factor <= 1.0;
     if !lr_ok || !(0.0..=1.0).contains(&args.beta) || args.sensing_weight < 0.0 {
-        return bad("--lr must be > 0, --beta in [0, 1], --sensing-weight >= 0".into());
+        return bad("--lr must be > 0, --lr-plateau-factor in (0, 1], --beta in [0, 1], --sensing-weight >= 0".into());
     }
     if let Some(q) = args.q {
         if !(q.is_finite() && q >= 0.0) {
@@ -191,6 +194,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         },
         seed: args.seed,
         q,
+        lr_plateau_factor: args.lr_plateau_factor,
     };
     let recording = match &args.record {
         Some(path) => {

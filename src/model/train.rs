@@ -35,6 +35,14 @@ pub struct TrainConfig {
     pub seed: u64,
     /// The filter's process noise (m^2/s^3).
     pub q: f64,
+    /// The learning rate is multiplied by this after every epoch without a better
+    /// validation NLL (1 keeps it constant).
+    #[serde(default = "no_decay")]
+    pub lr_plateau_factor: f64,
+}
+
+fn no_decay() -> f64 {
+    1.0
 }
 
 impl TrainConfig {
@@ -51,6 +59,7 @@ impl TrainConfig {
             sampler: Sampler::Cts,
             seed: 1,
             q,
+            lr_plateau_factor: 1.0,
         }
     }
 
@@ -167,6 +176,9 @@ pub fn train(
             since_best = 0;
         } else {
             since_best += 1;
+            if cfg.lr_plateau_factor != 1.0 {
+                opt.set_learning_rate(opt.learning_rate() * cfg.lr_plateau_factor);
+            }
         }
         if !keep_going || since_best >= cfg.patience {
             break;
