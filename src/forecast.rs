@@ -51,6 +51,39 @@ impl StepForecast {
     pub fn total_boundary(&self, n: usize) -> Vec<[f64; 2]> {
         minkowski_boundary(self.sensing, self.predictive, self.mean, n)
     }
+
+    /// The 1-sigma boundary of one kind of region as a closed polyline of about `n`
+    /// points (m): an ellipse, or the exact Minkowski boundary for the total.
+    pub fn region_boundary(&self, region: Region, n: usize) -> Vec<[f64; 2]> {
+        match region {
+            Region::Aleatoric => self.aleatoric.ellipse_polyline(self.mean, 1.0, n),
+            Region::Epistemic => self.epistemic.ellipse_polyline(self.mean, 1.0, n),
+            Region::Sensing => self.sensing.ellipse_polyline(self.mean, 1.0, n),
+            Region::Total => self.total_boundary(n),
+        }
+    }
+}
+
+/// The kinds of uncertainty region drawn per future step (SPEC 4 and 6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Region {
+    Aleatoric,
+    Epistemic,
+    Sensing,
+    Total,
+}
+
+impl Region {
+    pub const ALL: [Region; 4] = [Region::Aleatoric, Region::Epistemic, Region::Sensing, Region::Total];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Region::Aleatoric => "aleatoric",
+            Region::Epistemic => "epistemic",
+            Region::Sensing => "sensing",
+            Region::Total => "total",
+        }
+    }
 }
 
 /// A forecast of the 12 future steps of one window.

@@ -205,6 +205,13 @@ impl MetricsAccumulator {
     }
 }
 
+/// The metrics of one window's forecast against its clean future positions (m).
+pub fn window_metrics(forecast: &Forecast, future: &[[f64; 2]]) -> Metrics {
+    let mut acc = MetricsAccumulator::new();
+    acc.add(forecast, future);
+    acc.finish()
+}
+
 /// Mean absolute gap between coverage and the nominal levels.
 fn mace(coverage: &[f64; 9]) -> f64 {
     coverage.iter().zip(CALIBRATION_LEVELS).map(|(c, a)| (c - a).abs()).sum::<f64>() / 9.0

@@ -2,7 +2,7 @@
 //! training split (or on all five scenes' whole recordings), with a progress bar, and
 //! writes the model atomically to `DATA_DIR/models/NAME` or `--out`.
 
-use crate::data::{DataDir, Protocol, Scene, Split, Window};
+use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Window, FNV_OFFSET};
 use crate::error::{Error, ParamError};
 use crate::filter::Sampler;
 use crate::forecast::fit_q_on_tracks;
@@ -114,18 +114,12 @@ fn check(args: &TrainArgs) -> Result<(), ParamError> {
 
 /// FNV-1a over the windows' ids and positions.
 pub fn fingerprint(windows: &[Window]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |bytes: &[u8]| {
-        for b in bytes {
-            h ^= *b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    };
+    let mut h = FNV_OFFSET;
     for w in windows {
-        eat(w.id().as_bytes());
+        h = fnv1a(h, w.id().as_bytes());
         for p in &w.xy {
-            eat(&p[0].to_le_bytes());
-            eat(&p[1].to_le_bytes());
+            h = fnv1a(h, &p[0].to_le_bytes());
+            h = fnv1a(h, &p[1].to_le_bytes());
         }
     }
     format!("{h:016x}")

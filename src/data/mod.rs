@@ -175,13 +175,20 @@ impl Window {
     /// A seed derived from the window's identity and a base seed (FNV-1a then
     /// SplitMix64), so that every model sees the same simulated noise for a window.
     pub fn noise_seed(&self, base_seed: u64) -> u64 {
-        let mut h: u64 = 0xcbf29ce484222325;
-        for b in self.id().bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x100000001b3);
-        }
-        splitmix64(h ^ splitmix64(base_seed))
+        splitmix64(fnv1a(FNV_OFFSET, self.id().as_bytes()) ^ splitmix64(base_seed))
     }
+}
+
+/// The FNV-1a offset basis: the hash of no bytes.
+pub const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a (64 bit) of `bytes`, continuing from the hash `h` (start from [`FNV_OFFSET`]).
+pub fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
 }
 
 pub(crate) fn splitmix64(mut z: u64) -> u64 {

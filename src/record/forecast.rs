@@ -22,8 +22,8 @@
 use super::Recording;
 use crate::data::Window;
 use crate::error::Result;
-use crate::forecast::{Forecast, Forecaster, Observation, Sensing};
-use crate::metrics::MetricsAccumulator;
+use crate::forecast::{Forecast, Forecaster, Observation, Region, Sensing};
+use crate::metrics::window_metrics;
 use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical};
 use rerun::{Color, LineStrips2D, Points2D, Scalars, TextDocument};
 use std::path::Path;
@@ -39,9 +39,8 @@ pub const EPISTEMIC: [u8; 3] = [230, 200, 0];
 pub const SENSING: [u8; 3] = [90, 170, 255];
 pub const TOTAL: [u8; 3] = [200, 0, 200];
 
-/// The ellipse kinds, their entities and colours.
-pub const ELLIPSE_KINDS: [(&str, [u8; 3]); 4] =
-    [("aleatoric", ALEATORIC), ("epistemic", EPISTEMIC), ("sensing", SENSING), ("total", TOTAL)];
+/// The colour of each region kind, in the order of [`Region::ALL`].
+pub const REGION_COLORS: [[u8; 3]; 4] = [ALEATORIC, EPISTEMIC, SENSING, TOTAL];
 
 /// Vertices per ellipse.
 const ELLIPSE_POINTS: usize = 48;
@@ -124,25 +123,13 @@ pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f:
     let fc_line: Vec<[f32; 2]> = std::iter::once(last).chain(forecast).collect();
     log("scene/forecast/line", &LineStrips2D::new([fc_line]).with_colors([color(FORECAST)]));
     if f.has_uncertainty {
-        for (kind, c) in ELLIPSE_KINDS {
-            let strips: Vec<Vec<[f32; 2]>> = f
-                .steps
-                .iter()
-                .map(|st| {
-                    pts(&match kind {
-                        "aleatoric" => st.aleatoric.ellipse_polyline(st.mean, 1.0, ELLIPSE_POINTS),
-                        "epistemic" => st.epistemic.ellipse_polyline(st.mean, 1.0, ELLIPSE_POINTS),
-                        "sensing" => st.sensing.ellipse_polyline(st.mean, 1.0, ELLIPSE_POINTS),
-                        _ => st.total_boundary(ELLIPSE_POINTS),
-                    })
-                })
-                .collect();
-            log(&format!("scene/ellipses/{kind}"), &LineStrips2D::new(strips).with_colors([color(c)]));
+        for (region, c) in Region::ALL.into_iter().zip(REGION_COLORS) {
+            let strips: Vec<Vec<[f32; 2]>> =
+                f.steps.iter().map(|st| pts(&st.region_boundary(region, ELLIPSE_POINTS))).collect();
+            log(&format!("scene/ellipses/{}", region.name()), &LineStrips2D::new(strips).with_colors([color(c)]));
         }
     }
-    let mut acc = MetricsAccumulator::new();
-    acc.add(f, w.future());
-    let m = acc.finish();
+    let m = window_metrics(f, w.future());
     let mut lines =
         vec![format!("**window {index}**: `{}`\n", w.id()), format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde)];
     for (name, v) in [

@@ -25,8 +25,6 @@ use std::sync::Arc;
 pub const R_LEVELS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 15.0, 20.0];
 /// The models that `m` steps through.
 pub const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
-/// The ellipse kinds that keys 1 to 4 toggle.
-pub const KINDS: [&str; 4] = ["aleatoric", "epistemic", "sensing", "total"];
 
 /// One entry of the sources list.
 #[derive(Clone, Debug, PartialEq)]
@@ -186,9 +184,7 @@ pub fn list_sources(dir: &DataDir, csv: Option<&std::path::Path>) -> Vec<SourceE
 }
 
 fn window_metrics(f: &Forecast, w: &Window) -> (Metrics, WinMetrics) {
-    let mut acc = MetricsAccumulator::new();
-    acc.add(f, w.future());
-    let m = acc.finish();
+    let m = crate::metrics::window_metrics(f, w.future());
     let wm = WinMetrics { ade: m.ade, fde: m.fde, coverage: m.picp_total };
     (m, wm)
 }

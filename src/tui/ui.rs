@@ -2,9 +2,10 @@
 //! (metres, equal aspect) and the window's metrics on the right, a status line, and
 //! the help and summary overlays.
 
-use super::app::{list_offset, App, Areas, Input, Pane, KINDS};
+use super::app::{list_offset, App, Areas, Input, Pane};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
+use crate::forecast::Region;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style, Stylize};
 use ratatui::symbols::Marker;
@@ -199,11 +200,11 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         Span::raw(" "),
         Span::styled("mean", Style::new().fg(FORECAST)),
     ];
-    for (i, kind) in KINDS.iter().enumerate() {
+    for (i, region) in Region::ALL.iter().enumerate() {
         let style =
             if app.show[i] { Style::new().fg(KIND_COLORS[i]) } else { Style::new().fg(Color::DarkGray).crossed_out() };
         legend.push(Span::raw(format!(" {}", i + 1)));
-        legend.push(Span::styled(&kind[..3], style));
+        legend.push(Span::styled(&region.name()[..3], style));
     }
     legend.push(Span::raw(" "));
     let title = format!(" forecast (m) zoom {:.2}x ", app.zoom);
@@ -218,18 +219,11 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         if cur.forecast.has_uncertainty {
             // Largest first, so that the smaller kinds stay visible on top.
             for i in [3, 0, 2, 1] {
-                let kind = &KINDS[i];
                 if !app.show[i] {
                     continue;
                 }
                 for s in &cur.forecast.steps {
-                    let pts = match *kind {
-                        "aleatoric" => s.aleatoric.ellipse_polyline(s.mean, 1.0, 32),
-                        "epistemic" => s.epistemic.ellipse_polyline(s.mean, 1.0, 32),
-                        "sensing" => s.sensing.ellipse_polyline(s.mean, 1.0, 32),
-                        _ => s.total_boundary(32),
-                    };
-                    polyline(ctx, &pts, KIND_COLORS[i]);
+                    polyline(ctx, &s.region_boundary(Region::ALL[i], 32), KIND_COLORS[i]);
                 }
                 ctx.layer();
             }
