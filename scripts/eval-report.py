@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Writes the README's evaluation section (between <!-- eval:begin --> and
-<!-- eval:end -->) from pedcast's own output. Run by scripts/eval-report.sh.
+"""Prints the README's evaluation section (scripts/eval-report.sh puts it between
+<!-- eval:begin --> and <!-- eval:end -->) from pedcast's own output.
 
 Every figure comes from a `pedcast eval ... --format json` command, listed above the
 table it feeds. The paper's figures are copied from its Tables II and III and marked
@@ -12,7 +12,7 @@ import subprocess
 import sys
 import time
 
-BIN, README = sys.argv[1], sys.argv[2]
+BIN = sys.argv[1]
 SCENES = ["eth", "hotel", "univ", "zara1", "zara2"]
 LEVELS = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
 commands = []
@@ -199,10 +199,5 @@ md.append("\n### How the metrics move with the R level (loo, mean over the five 
 md.append(cmd_block(c0) + "\n\n(and the R = 0 % and 5 % commands above)\n")
 md.append(table(["R level", "model", "ADE", "FDE", "PICP pred", "PICP total", "NLL", "MACE"], rows))
 
-section = "<!-- eval:begin (made by scripts/eval-report.sh) -->\n" + "\n".join(md) + "\n<!-- eval:end -->"
-text = open(README).read()
-if "<!-- eval:begin" not in text:
-    sys.exit("README.md has no <!-- eval:begin --> ... <!-- eval:end --> markers")
-text = re.sub(r"<!-- eval:begin.*?<!-- eval:end -->", lambda _: section, text, flags=re.S)
-open(README, "w").write(text)
-print(f"wrote the evaluation section of {README} ({len(commands)} commands)", file=sys.stderr)
+print("\n".join(md))
+print(f"made the evaluation section ({len(commands)} commands)", file=sys.stderr)

@@ -7,5 +7,8 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"
 cargo build --release --locked --quiet
-python3 scripts/models-table.py README.md
-python3 scripts/eval-report.py "$CARGO_TARGET_DIR/release/pedcast" README.md
+# Each section is made in full before README.md is touched.
+models="$(python3 scripts/models-table.py)"
+evaluation="$(python3 scripts/eval-report.py "$CARGO_TARGET_DIR/release/pedcast")"
+printf '%s\n' "$models" | python3 scripts/readme-section.py models "scripts/models-table.py from data/models/shipped/*.json"
+printf '%s\n' "$evaluation" | python3 scripts/readme-section.py eval scripts/eval-report.sh
