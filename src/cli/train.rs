@@ -202,9 +202,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         "training {name}: {} training windows, {} validation windows, q = {q:.4}, {} parameters per member",
         train_w.len(),
         val_w.len(),
-        crate::model::network::Params::init(NetConfig { members: 1, ..cfg.net }, &[0], &candle_core::Device::Cpu)
-            .map(|p| p.count())
-            .unwrap_or(0)
+        cfg.net.params_per_member()
     );
     let stop = Arc::new(AtomicBool::new(false));
     {

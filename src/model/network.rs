@@ -39,6 +39,13 @@ pub struct NetConfig {
     pub members: usize,
 }
 
+impl NetConfig {
+    /// Scalar parameters of one member.
+    pub fn params_per_member(&self) -> usize {
+        shapes(self).iter().map(|(_, shape, _)| shape.iter().product::<usize>()).sum()
+    }
+}
+
 impl Default for NetConfig {
     fn default() -> Self {
         NetConfig { embed: 32, hidden: 64, members: 1 }
@@ -165,7 +172,7 @@ impl Params {
         self.vars.get(name).map(|v| v.as_tensor()).unwrap_or_else(|| panic!("parameter {name} exists by construction"))
     }
 
-    /// Total number of scalar parameters.
+    /// Total number of scalar parameters (`members * config.params_per_member()`).
     pub fn count(&self) -> usize {
         self.vars.values().map(|v| v.elem_count()).sum()
     }

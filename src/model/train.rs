@@ -228,6 +228,14 @@ mod tests {
     }
 
     #[test]
+    fn parameter_count_per_member_matches_the_parameters() {
+        let cfg = NetConfig { members: 3, ..Default::default() };
+        let p = Params::init(cfg, &[1, 2, 3], &candle_core::Device::Cpu).unwrap();
+        assert_eq!(p.count(), 3 * cfg.params_per_member());
+        assert_eq!(cfg.params_per_member(), 58_632);
+    }
+
+    #[test]
     fn seeded_training_is_reproducible() {
         let w = windows_of(&Scenario::TurnLeft.tracks(1));
         let cfg = small_config(2);
