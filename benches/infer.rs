@@ -16,7 +16,7 @@ fn bench(c: &mut Criterion) {
     let obs: Vec<_> = windows.iter().map(|w| sensing.observe(w)).collect();
     let params =
         Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu).unwrap();
-    let f = NetworkForecaster { params, method: Method::Ensemble, name: "ensemble".into(), mask_seed: 0 };
+    let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
     let mut g = c.benchmark_group("infer_m3");
     for batch in [1usize, 256] {
         g.throughput(Throughput::Elements(batch as u64));

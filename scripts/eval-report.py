@@ -49,17 +49,20 @@ def cmd_block(start):
 md = []
 # --- A. per scene, loo, R = 5 %
 c0 = len(commands)
-loo = {m: ev("--model", m, "--scene", "all", "--r-level", "5", *(["--recalibrate"] if m != "cv" else []))
+loo = {m: ev("--model", m, "--scene", "all", "--r-level", "5", *(["--calibration", "both"] if m != "cv" else []))
        for m in ["ensemble", "dropout", "kf", "cv"]}
 md.append("### Per scene, leave-one-scene-out, R = 5 %\n")
 md.append(cmd_block(c0))
 md.append("\nADE, FDE, MPIW in m; PICP at 1 sigma (a calibrated Gaussian gives 0.393 for the "
           "predictive ellipse); NLL in nats per point; MACE over the nominal levels 0.1 ... 0.9, "
-          "before and after split-conformal recalibration on the validation split. Perception RMSE: the square "
+          "before and after offline recalibration on the validation split of the model's training data (never the "
+          "test scene; per horizon step, under matched and mismatched noise), and under online recalibration "
+          "(adaptive conformal inference along the test stream, gamma 0.02). PICP, MPIW and NLL are those of the "
+          "offline-recalibrated regions. Perception RMSE: the square "
           "root of SPEC 5's perception error, the predicted sensing covariance against the filter's had the "
           "future been measured (zero for kf, whose prediction is that covariance).\n")
 hdr = ["scene", "model", "ADE", "FDE", "PICP pred", "PICP total", "MPIW", "NLL", "MACE", "MACE recal",
-       "perception RMSE (cm^2)"]
+       "MACE online", "perception RMSE (cm^2)"]
 
 
 def prmse(r):
@@ -70,14 +73,16 @@ for s in SCENES + ["mean"]:
     for m, rs in loo.items():
         r = next((x for x in rs if x["scene"] == s), None)
         if s == "mean":
-            vals = {k: mean(rs, k) for k in ["ade", "fde", "picp_pred", "picp_total", "mpiw", "nll", "mace", "mace_recal"]}
+            vals = {k: mean(rs, k) for k in ["ade", "fde", "picp_pred", "picp_total", "mpiw", "nll", "mace", "mace_recal",
+                                             "mace_online"]}
             pr = [prmse(x) for x in rs]
             vals["prmse"] = None if any(p is None for p in pr) else sum(pr) / len(pr)
         else:
             vals = dict(r, prmse=prmse(r))
         name = f"**{s}**" if s == "mean" else s
         rows.append([name, m, f(vals["ade"]), f(vals["fde"]), f(vals["picp_pred"]), f(vals["picp_total"]),
-                     f(vals["mpiw"]), f(vals["nll"]), f(vals["mace"]), f(vals["mace_recal"]), f(vals["prmse"], 1)])
+                     f(vals["mpiw"]), f(vals["nll"]), f(vals["mace"]), f(vals["mace_recal"]), f(vals["mace_online"]),
+                     f(vals["prmse"], 1)])
 md.append(table(hdr, rows))
 
 # Aim: >= 10 % lower mean ADE and FDE than cv.
@@ -160,31 +165,122 @@ md.append(table(["training samples", "ADE", "FDE", "PICP pred", "PICP total", "N
 
 # --- D. calibration
 md.append("\n### Calibration of the ensemble (loo, R = 5 %, mean over scenes)\n")
-md.append("From the per-scene rows above (`calibration`, `calibration_recal` in the JSON): the fraction of "
-          "ground-truth points inside the chi-square(2) ellipse of each nominal level of the predictive "
-          "covariance, before and after recalibration.\n")
+md.append("From the per-scene rows above (`calibration`, `calibration_recal`, `calibration_online` in the JSON): "
+          "the fraction of ground-truth points inside the chi-square(2) ellipse of each nominal level of the "
+          "predictive covariance, before and after recalibration.\n")
+
+
+def curve(rs, key):
+    return [sum(r[key][i] for r in rs) / len(rs) for i in range(9)]
+
+
 ens = loo["ensemble"]
-cal = [sum(r["calibration"][i] for r in ens) / len(ens) for i in range(9)]
-rec = [sum(r["calibration_recal"][i] for r in ens) / len(ens) for i in range(9)]
 md.append(table(["nominal"] + [f"{l:.1f}" for l in LEVELS],
-                [["coverage"] + [f(c, 3) for c in cal], ["recalibrated"] + [f(c, 3) for c in rec]]))
+                [["coverage"] + [f(c, 3) for c in curve(ens, "calibration")],
+                 ["offline recalibration"] + [f(c, 3) for c in curve(ens, "calibration_recal")],
+                 ["online recalibration"] + [f(c, 3) for c in curve(ens, "calibration_online")]]))
+
+
+def svg(path, panels):
+    w, h, pad = 300, 300, 40
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w * len(panels)}" height="{h + 60}" '
+           'font-family="sans-serif" font-size="11">', f'<rect width="100%" height="100%" fill="white"/>']
+    for i, (title, curves) in enumerate(panels):
+        x0 = i * w
+        sx = lambda v: x0 + pad + v * (w - 2 * pad)
+        sy = lambda v: h - pad + 20 - v * (h - 2 * pad)
+        out.append(f'<text x="{x0 + w / 2}" y="16" text-anchor="middle" font-size="13">{title}</text>')
+        out.append(f'<rect x="{sx(0)}" y="{sy(1)}" width="{sx(1) - sx(0)}" height="{sy(0) - sy(1)}" fill="none" stroke="#888"/>')
+        for t in [0, 0.25, 0.5, 0.75, 1]:
+            out.append(f'<text x="{sx(t)}" y="{sy(0) + 14}" text-anchor="middle">{t:g}</text>')
+            out.append(f'<text x="{sx(0) - 4}" y="{sy(t) + 4}" text-anchor="end">{t:g}</text>')
+        out.append(f'<text x="{x0 + w / 2}" y="{h + 30}" text-anchor="middle">nominal level</text>')
+        out.append(f'<line x1="{sx(0)}" y1="{sy(0)}" x2="{sx(1)}" y2="{sy(1)}" stroke="#bbb" stroke-dasharray="3,3"/>')
+        for j, (label, colour, dash, pts) in enumerate(curves):
+            xy = " ".join(f"{sx(a):.1f},{sy(c):.1f}" for a, c in zip([0] + LEVELS + [1], [0] + pts + [1]))
+            out.append(f'<polyline points="{xy}" fill="none" stroke="{colour}" stroke-width="2" stroke-dasharray="{dash}"/>')
+            out.append(f'<text x="{sx(0.04)}" y="{sy(0.96) + 13 * j}" fill="{colour}">{label}</text>')
+        out.append(f'<text x="{x0 + 12}" y="{sy(0.5)}" transform="rotate(-90 {x0 + 12} {sy(0.5)})" '
+                   'text-anchor="middle">coverage</text>')
+    out.append("</svg>")
+    open(path, "w").write("\n".join(out) + "\n")
+
 
 # --- E. out of distribution
 c0 = len(commands)
 ood = {}
 for src in ["vru", "scenarios"]:
     for m in ["ensemble", "dropout", "kf", "cv"]:
-        ood[(src, m)] = ev("--model", m, "--source", src, "--scene", "all", "--r-level", "5")
+        ood[(src, m)] = ev("--model", m, "--source", src, "--scene", "all", "--r-level", "5",
+                           *(["--calibration", "both"] if m != "cv" else []))
 md.append("\n### Out of distribution: the all-scene models on VRU tracks and built-in scenarios\n")
 md.append(cmd_block(c0))
 md.append("\nThe VRU tracks are used as recorded (their own sensor noise; the R level sets only the "
-          "filter's R); the scenarios get simulated noise at 5 %.\n")
+          "filter's R); the scenarios get simulated noise at 5 %. Offline recalibration is fitted on the all-scene "
+          "models' ETH/UCY validation pedestrians; PICP and NLL are those of the recalibrated regions.\n")
 rows = []
 for (src, m), rs in ood.items():
     for r in rs:
         rows.append([src, r["scene"], m, r["windows"], f(r["ade"]), f(r["fde"]), f(r["picp_total"]), f(r["nll"]),
-                     f(r["mace"])])
-md.append(table(["source", "scene", "model", "windows", "ADE", "FDE", "PICP total", "NLL", "MACE"], rows))
+                     f(r["mace"]), f(r["mace_recal"]), f(r["mace_online"])])
+md.append(table(["source", "scene", "model", "windows", "ADE", "FDE", "PICP total", "NLL", "MACE", "MACE recal",
+                 "MACE online"], rows))
+
+# --- E2. never worse than the filter, per source
+c0 = len(commands)
+clean = {m: ev("--model", m, "--source", "scenarios", "--scene", "all", "--r-level", "5", "--sim-r-level", "0")
+         for m in ["ensemble", "dropout", "kf"]}
+clean_loo = {m: ev("--model", m, "--scene", "all", "--r-level", "5", "--sim-r-level", "0")
+             for m in ["ensemble", "dropout", "kf"]}
+auto_vru = {m: ev("--model", m, "--source", "vru", "--scene", "all", "--r-level", "auto")
+            for m in ["ensemble", "dropout", "kf", "cv"]}
+md.append("\n### Against the filter, per source (ADE over kf's ADE; below 1 beats the filter)\n")
+md.append(cmd_block(c0))
+md.append("\n(and the R = 5 % commands above). `clean, told 5 %`: the tracks without added noise, the filter "
+          "told 5 % (a sensor better than the user says); `auto`: the R level and q estimated from the observed "
+          "samples.\n")
+rows = []
+def ratio_rows(label, by_model):
+    for r_kf in by_model["kf"]:
+        cells = [label, r_kf["scene"]]
+        for m in ["ensemble", "dropout"]:
+            r = next(x for x in by_model[m] if x["scene"] == r_kf["scene"])
+            cells += [f(r["ade"] / r_kf["ade"]), f(r["fde"] / r_kf["fde"])]
+        rows.append(cells)
+ratio_rows("ETH/UCY loo, 5 %", loo)
+ratio_rows("ETH/UCY loo, clean, told 5 %", clean_loo)
+ratio_rows("VRU, told 5 %", {m: ood[("vru", m)] for m in ["ensemble", "dropout", "kf"]})
+ratio_rows("VRU, auto", auto_vru)
+ratio_rows("scenarios, 5 %", {m: ood[("scenarios", m)] for m in ["ensemble", "dropout", "kf"]})
+ratio_rows("scenarios, clean, told 5 %", clean)
+md.append(table(["source", "scene", "ensemble ADE / kf", "ensemble FDE / kf", "dropout ADE / kf",
+                 "dropout FDE / kf"], rows))
+
+# --- E3. the sensor's noise, estimated
+c0 = len(commands)
+sim = {p: ev("--model", "kf", "--scene", "all", "--r-level", "auto", "--sim-r-level", p) for p in ["2", "5", "10"]}
+fixed_vru = {p: ev("--model", "kf", "--source", "vru", "--scene", "all", "--r-level", p) for p in ["0", "2", "10"]}
+md.append("\n### The sensor's noise, estimated (`--r-level auto`)\n")
+md.append(cmd_block(c0))
+md.append("\n(and the VRU commands above). The R level and q that maximise the filter's innovation likelihood "
+          "on the observed samples of the test windows. On ETH/UCY with simulated noise at a known level:\n")
+rows = []
+for p, rs in sim.items():
+    rows.append([f"{p} %"] + [f"{r['r_level']:.2f} %" for r in rs] +
+                [f"{max(abs(r['r_level'] / float(p) - 1) for r in rs) * 100:.1f} %"])
+md.append(table(["simulated"] + [f"estimated, {s}" for s in SCENES] + ["largest error"], rows))
+md.append("\nOn the VRU behaviours (their own sensor noise), with kf's and the ensemble's ADE at `auto` and at "
+          "fixed told levels:\n")
+rows = []
+for r in auto_vru["kf"]:
+    s = r["scene"]
+    pick = lambda rs: next(x for x in rs if x["scene"] == s)
+    e = pick(auto_vru["ensemble"])
+    rows.append([s, f"{r['r_level']:.2f} %", f(r["q"], 4), f(r["ade"]), f(e["ade"])] +
+                [f(pick(fixed_vru[p])["ade"]) for p in ["0", "2"]] + [f(pick(ood[("vru", "kf")])["ade"])] +
+                [f(pick(fixed_vru["10"])["ade"])])
+md.append(table(["behaviour", "estimated R level", "estimated q", "kf ADE at auto", "ensemble ADE at auto",
+                 "kf ADE at 0 %", "kf ADE at 2 %", "kf ADE at 5 %", "kf ADE at 10 %"], rows))
 
 # --- F. R sweep
 c0 = len(commands)
@@ -199,5 +295,22 @@ md.append("\n### How the metrics move with the R level (loo, mean over the five 
 md.append(cmd_block(c0) + "\n\n(and the R = 0 % and 5 % commands above)\n")
 md.append(table(["R level", "model", "ADE", "FDE", "PICP pred", "PICP total", "NLL", "MACE"], rows))
 
+vru_e, vru_k = ood[("vru", "ensemble")], ood[("vru", "kf")]
+svg("docs/calibration.svg", [
+    ("ETH/UCY loo, R = 5 %, mean of 5 scenes", [
+        ("ensemble", "#1f4fd1", "", curve(loo["ensemble"], "calibration")),
+        ("ensemble, offline recal.", "#1f9d55", "", curve(loo["ensemble"], "calibration_recal")),
+        ("ensemble, online recal.", "#c0392b", "5,3", curve(loo["ensemble"], "calibration_online")),
+        ("kf", "#777", "2,2", curve(loo["kf"], "calibration"))]),
+    ("VRU (all-scene models), told 5 %", [
+        ("ensemble", "#1f4fd1", "", curve(vru_e, "calibration")),
+        ("ensemble, offline recal.", "#1f9d55", "", curve(vru_e, "calibration_recal")),
+        ("ensemble, online recal.", "#c0392b", "5,3", curve(vru_e, "calibration_online")),
+        ("kf", "#777", "2,2", curve(vru_k, "calibration"))]),
+])
+md.insert(md.index(next(x for x in md if x.startswith("\n### Out of distribution"))),
+          "\n![Calibration curves: coverage against nominal level, before and after recalibration]"
+          "(docs/calibration.svg)\n\n`docs/calibration.svg`, drawn by scripts/eval-report.py from the rows of the "
+          "tables above and below (means of the `calibration*` arrays).\n")
 print("\n".join(md))
 print(f"made the evaluation section ({len(commands)} commands)", file=sys.stderr)

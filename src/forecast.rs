@@ -8,7 +8,7 @@
 
 use crate::data::{SourceKind, Track, Window, OBS_LEN, PRED_LEN};
 use crate::error::{ParamError, Result};
-use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, RLevel};
+use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, MeasurementNoise, RLevel};
 use crate::metrics::MetricsAccumulator;
 use crate::uncertainty::{minkowski_boundary, minkowski_contains, outer_ellipse, Cov2};
 use rand::SeedableRng;
@@ -104,6 +104,26 @@ pub struct Observation {
     /// The filter over the 8 measured samples.
     pub run: FilterRun,
     pub r_level: RLevel,
+    /// The window's identity as a hash (seeds per-window randomness such as MC-dropout
+    /// masks, so that a window's forecast does not depend on its batch).
+    pub id: u64,
+}
+
+impl Observation {
+    /// The filter's consistency over the observed samples: the mean normalised
+    /// innovation squared per axis, `|nu_k|^2 / (2 S_k)` over samples 2.. (sample 1's
+    /// innovation is dominated by the velocity prior). About 1 when the measurements
+    /// are as noisy as the filter is told, well below 1 when they are cleaner (a
+    /// better sensor than the told R level, or tracks already smoothed).
+    pub fn nis(&self) -> f64 {
+        let all = crate::filter::normalised_innovations(&self.filter, &self.run, &self.measured);
+        let terms = all.get(2..).unwrap_or(&[]);
+        if terms.is_empty() {
+            1.0
+        } else {
+            terms.iter().sum::<f64>() / terms.len() as f64
+        }
+    }
 }
 
 /// A forecaster: anything that turns an observation into a forecast.
@@ -234,13 +254,38 @@ pub fn fit_q_on_tracks(tracks: &[Track]) -> Result<f64, ParamError> {
     fit_q(&runs, r.sigma_r_m())
 }
 
-/// How test windows are measured: the filter's `q`, the R level and the base seed of
-/// the simulated noise (one draw per window, the same for every model).
+/// At most this many windows (evenly spaced) feed the sensor-noise estimate.
+pub const NOISE_FIT_WINDOWS: usize = 3000;
+
+/// Estimates the sensor noise and q (SPEC 7, `--r-level auto`) from the observed
+/// samples of windows as `sensing` measures them (as recorded for real tracks; with
+/// its simulated noise otherwise): never from the future samples.
+pub fn estimate_noise(windows: &[Window], sensing: &Sensing) -> Result<crate::filter::NoiseEstimate, ParamError> {
+    let step = (windows.len() / NOISE_FIT_WINDOWS).max(1);
+    let tracks: Vec<Vec<[f64; 2]>> = windows
+        .iter()
+        .step_by(step)
+        .map(|w| {
+            let mut z = sensing.measure(w);
+            z.truncate(OBS_LEN);
+            z
+        })
+        .collect();
+    crate::filter::fit_noise(&tracks)
+}
+
+/// How test windows are measured: the filter's `q`, the R level it is told, the base
+/// seed of the simulated noise (one draw per window, the same for every model), and
+/// how the simulated noise relates to the told level (by default white noise at it).
 #[derive(Clone, Copy, Debug)]
 pub struct Sensing {
     pub q: f64,
     pub r_level: RLevel,
     pub noise_seed: u64,
+    /// The kind of simulated noise, relative to `sim_level`.
+    pub noise: MeasurementNoise,
+    /// The level of the simulated noise (`None`: the told `r_level`).
+    pub sim_level: Option<RLevel>,
 }
 
 /// Default base seed of the evaluation noise.
@@ -249,7 +294,18 @@ pub const DEFAULT_NOISE_SEED: u64 = 42;
 impl Sensing {
     pub fn new(q: f64, r_level: RLevel, noise_seed: u64) -> Result<Self, ParamError> {
         CvFilter::for_r_level(q, r_level)?;
-        Ok(Sensing { q, r_level, noise_seed })
+        Ok(Sensing { q, r_level, noise_seed, noise: MeasurementNoise::Matched, sim_level: None })
+    }
+
+    /// The same sensing with another kind of simulated noise.
+    pub fn with_noise(self, noise: MeasurementNoise) -> Self {
+        Sensing { noise, ..self }
+    }
+
+    /// The same sensing with the simulated noise at `level` while the filter is told
+    /// `r_level` (a mismatched sensor).
+    pub fn with_sim_level(self, level: RLevel) -> Self {
+        Sensing { sim_level: Some(level), ..self }
     }
 
     pub fn filter(&self) -> CvFilter {
@@ -263,7 +319,8 @@ impl Sensing {
             SourceKind::Vru | SourceKind::UserCsv => window.xy.to_vec(),
             SourceKind::EthUcy | SourceKind::Scenario => {
                 let mut rng = rand::rngs::StdRng::seed_from_u64(window.noise_seed(self.noise_seed));
-                simulate_measurements(&window.xy, self.r_level.simulated_sigma_m(), &mut rng)
+                let level = self.sim_level.unwrap_or(self.r_level);
+                self.noise.measure(&window.xy, level.simulated_sigma_m(), &mut rng)
             }
         }
     }
@@ -275,7 +332,7 @@ impl Sensing {
         measured.truncate(OBS_LEN);
         let filter = self.filter();
         let run = filter.run(&measured);
-        Observation { measured, filter, run, r_level: self.r_level }
+        Observation { measured, filter, run, r_level: self.r_level, id: window.noise_seed(0) }
     }
 }
 
@@ -324,6 +381,37 @@ pub fn evaluate_from(
             total.merge(&h.join().expect("evaluation thread panicked"));
         }
         total
+    })
+}
+
+/// Forecasts every window on up to `threads` threads and maps each (window,
+/// observation, forecast) through `per`; the results come in window order.
+pub fn map_forecasts<T: Send>(
+    forecaster: &dyn Forecaster,
+    windows: &[Window],
+    sensing: &Sensing,
+    threads: usize,
+    per: impl Fn(&Window, &Observation, &Forecast) -> T + Sync,
+) -> Vec<T> {
+    let chunk = windows.len().div_ceil(threads.clamp(1, 64)).max(1);
+    let per = &per;
+    std::thread::scope(|s| {
+        let handles: Vec<_> = windows
+            .chunks(chunk)
+            .map(|part| {
+                s.spawn(move || {
+                    let mut out = Vec::with_capacity(part.len());
+                    for batch in part.chunks(256) {
+                        let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
+                        for ((f, w), o) in forecaster.forecast_batch(&obs).iter().zip(batch).zip(&obs) {
+                            out.push(per(w, o, f));
+                        }
+                    }
+                    out
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("forecast thread panicked")).collect()
     })
 }
 

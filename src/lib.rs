@@ -14,6 +14,7 @@
 //! - [`tui`]: the terminal app.
 //! - [`cli`]: the command-line front end.
 
+pub mod calibration;
 pub mod cli;
 pub mod data;
 pub mod error;

@@ -63,8 +63,9 @@ pub struct MetricsAccumulator {
     sensing_points: usize,
     sum_sensing_sq: f64,
     calibration_hits: [usize; 9],
-    /// Squared Mahalanobis radii per level fitted by [`conformal_radii2`].
-    recal_radii2: Option<[f64; 9]>,
+    /// Squared Mahalanobis radii per future step and level ([`conformal_radii2`]; one
+    /// row for every step, or one per step).
+    recal_radii2: Option<Vec<[f64; 9]>>,
     recal_hits: [usize; 9],
     /// Squared Mahalanobis radii of the points (kept only by [`Self::keeping_radii`]).
     radii2: Option<Vec<f64>>,
@@ -88,8 +89,15 @@ impl MetricsAccumulator {
         }
     }
 
-    /// An accumulator that also counts coverage with recalibrated squared radii.
+    /// An accumulator that also counts coverage with recalibrated squared radii (one
+    /// set for every step).
     pub fn with_recalibration(radii2: [f64; 9]) -> Self {
+        MetricsAccumulator { recal_radii2: Some(vec![radii2]), ..Self::default() }
+    }
+
+    /// An accumulator that counts coverage with recalibrated squared radii per future
+    /// step (Mondrian split conformal by horizon step).
+    pub fn with_step_recalibration(radii2: Vec<[f64; 9]>) -> Self {
         MetricsAccumulator { recal_radii2: Some(radii2), ..Self::default() }
     }
 
@@ -121,12 +129,12 @@ impl MetricsAccumulator {
                 self.sum_final += e;
             }
             if forecast.has_uncertainty {
-                self.add_uncertain_point(step.predictive, step.sensing, d);
+                self.add_uncertain_point(k, step.predictive, step.sensing, d);
             }
         }
     }
 
-    fn add_uncertain_point(&mut self, predictive: Cov2, sensing: Cov2, d: [f64; 2]) {
+    fn add_uncertain_point(&mut self, step: usize, predictive: Cov2, sensing: Cov2, d: [f64; 2]) {
         self.uncertain_points += 1;
         let m2 = predictive.mahalanobis2(d);
         self.inside_pred += (m2 <= 1.0) as usize;
@@ -138,8 +146,8 @@ impl MetricsAccumulator {
         for (hits, level) in self.calibration_hits.iter_mut().zip(CALIBRATION_LEVELS) {
             *hits += (m2 <= chi2_2_radius2(level)) as usize;
         }
-        if let Some(r) = self.recal_radii2 {
-            for (hits, r2) in self.recal_hits.iter_mut().zip(r) {
+        if let Some(r) = &self.recal_radii2 {
+            for (hits, r2) in self.recal_hits.iter_mut().zip(r[step.min(r.len() - 1)]) {
                 *hits += (m2 <= r2) as usize;
             }
         }
@@ -183,8 +191,11 @@ impl MetricsAccumulator {
         let unc = |x: f64| if self.uncertain_points > 0 { Some(x / u) } else { None };
         let calibration = (self.uncertain_points > 0).then(|| self.calibration_hits.map(|h| h as f64 / u));
         let (mpiw_x, mpiw_y) = (unc(self.sum_width_major), unc(self.sum_width_minor));
-        let calibration_recal =
-            self.recal_radii2.filter(|_| self.uncertain_points > 0).map(|_| self.recal_hits.map(|h| h as f64 / u));
+        let calibration_recal = self
+            .recal_radii2
+            .as_ref()
+            .filter(|_| self.uncertain_points > 0)
+            .map(|_| self.recal_hits.map(|h| h as f64 / u));
         Metrics {
             windows: self.windows,
             ade: per_point(self.sum_dist),
@@ -213,7 +224,7 @@ pub fn window_metrics(forecast: &Forecast, future: &[[f64; 2]]) -> Metrics {
 }
 
 /// Mean absolute gap between coverage and the nominal levels.
-fn mace(coverage: &[f64; 9]) -> f64 {
+pub fn mace(coverage: &[f64; 9]) -> f64 {
     coverage.iter().zip(CALIBRATION_LEVELS).map(|(c, a)| (c - a).abs()).sum::<f64>() / 9.0
 }
 
@@ -231,6 +242,66 @@ pub fn conformal_radii2(radii2: &[f64]) -> Option<[f64; 9]> {
         let k = ((n as f64 + 1.0) * a).ceil() as usize;
         v[k.clamp(1, n) - 1]
     }))
+}
+
+/// One forecast in a stream for online recalibration: where and when it was made
+/// (a stream, e.g. a recording, and its frame), and the squared Mahalanobis radius of
+/// the truth at each future step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StreamPoint {
+    pub stream: usize,
+    pub frame: i64,
+    pub radii2: Vec<f64>,
+}
+
+/// Coverage at the nominal levels under online recalibration by adaptive conformal
+/// inference (SPEC 7), per horizon step `h` and level `a`: the region drawn is the
+/// chi-square(2) ellipse of level `1 - alpha_t`; when the truth of a forecast made `h`
+/// steps (`h * frame_step` frames) earlier arrives, `alpha_{t+1} = alpha_t + gamma
+/// (alpha - err_t)` with `alpha = 1 - a`, clipped to [0, 1]. Points must come in
+/// stream order and, within a stream, by frame; a stream's pending truths all arrive
+/// before the next stream starts. Returns the coverage of the regions as drawn.
+pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> Option<[f64; 9]> {
+    let steps = points.first()?.radii2.len();
+    if steps == 0 {
+        return None;
+    }
+    let mut hits = [0usize; 9];
+    let mut total = 0usize;
+    for (li, level) in CALIBRATION_LEVELS.iter().enumerate() {
+        let target = 1.0 - level;
+        for h in 0..steps {
+            let mut alpha = target;
+            // Forecasts whose step-h truth has not arrived: (arrival frame, radius^2 drawn, radius^2 of the truth).
+            let mut pending: std::collections::VecDeque<(i64, f64, f64)> = std::collections::VecDeque::new();
+            let mut stream = points[0].stream;
+            let mut settle = |pending: &mut std::collections::VecDeque<(i64, f64, f64)>, upto: Option<i64>, alpha: &mut f64| {
+                while let Some(&(arrive, drawn, truth)) = pending.front() {
+                    if upto.is_some_and(|f| arrive > f) {
+                        break;
+                    }
+                    pending.pop_front();
+                    let err = if truth <= drawn { 0.0 } else { 1.0 };
+                    hits[li] += (err == 0.0) as usize;
+                    *alpha = (*alpha + gamma * (target - err)).clamp(0.0, 1.0);
+                }
+            };
+            for p in points {
+                if p.stream != stream {
+                    settle(&mut pending, None, &mut alpha);
+                    stream = p.stream;
+                }
+                settle(&mut pending, Some(p.frame), &mut alpha);
+                let drawn = if alpha <= 0.0 { f64::INFINITY } else { chi2_2_radius2(1.0 - alpha) };
+                pending.push_back((p.frame + (h as i64 + 1) * frame_step, drawn, p.radii2[h]));
+            }
+            settle(&mut pending, None, &mut alpha);
+            if li == 0 {
+                total += points.len();
+            }
+        }
+    }
+    Some(hits.map(|h| h as f64 / total as f64))
 }
 
 #[cfg(test)]
@@ -286,5 +357,36 @@ mod tests {
         assert!(m.mace.unwrap() > 0.1, "{:?}", m.mace);
         assert!(m.mace_recal.unwrap() < 0.01, "{:?}", m.mace_recal);
         assert!((m.mse - 8.0).abs() < 0.3, "{}", m.mse);
+    }
+
+    #[test]
+    fn online_recalibration_widens_an_over_confident_forecast_to_nominal() {
+        // Truths spread 1.3x the forecast sigma: fixed chi-square regions under-cover at
+        // every level; ACI's working levels move until the coverage is nominal. (Far
+        // more over-confident regions need working miss rates near 0, where the clip
+        // of alpha at 0 costs coverage.)
+        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+        let points: Vec<StreamPoint> = (0..40_000)
+            .map(|i| {
+                let radii2 = (0..3)
+                    .map(|_| {
+                        let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+                        1.69 * (a * a + b * b)
+                    })
+                    .collect();
+                StreamPoint { stream: i / 20_000, frame: 10 * (i % 20_000) as i64, radii2 }
+            })
+            .collect();
+        let online = online_coverage(&points, 10, 0.005).unwrap();
+        for (c, a) in online.iter().zip(CALIBRATION_LEVELS) {
+            assert!((c - a).abs() < 0.01, "online coverage {c} at {a}");
+        }
+        // Without adaptation (gamma tiny) the coverage is that of the fixed regions:
+        // P(1.69 chi2 <= r) = 1 - (1 - a)^(1/1.69).
+        let fixed = online_coverage(&points, 10, 1e-9).unwrap();
+        for (c, a) in fixed.iter().zip(CALIBRATION_LEVELS) {
+            let want = 1.0 - (1.0f64 - a).powf(1.0 / 1.69);
+            assert!((c - want).abs() < 0.01, "fixed coverage {c}, closed form {want}");
+        }
     }
 }

@@ -121,6 +121,10 @@ fn eval_json_rows_have_the_documented_keys() {
         "sensing_mse",
         "calibration",
         "calibration_recal",
+        "mace_online",
+        "calibration_online",
+        "q",
+        "r_level_estimated",
     ];
     for r in &rows {
         let obj = r.as_object().unwrap();
@@ -265,6 +269,9 @@ fn user_csv_tracks_and_their_errors() {
         ("back.csv", "id,t,x,y\na,0,0,0\na,0.4,1,0\na,0.2,2,0\n", "back.csv:4", "time must increase"),
         ("hdr.csv", "who,when,x,y\na,0,0,0\n", "hdr.csv:1", "id,t,x,y"),
         ("short.csv", "id,t,x,y\na,0,0,0\na,0.4,1,0\n", "short.csv", "too short"),
+        ("empty.csv", "id,t,x,y\n", "empty.csv", "no tracks"),
+        ("far.csv", "id,t,x,y\na,0,0,0\na,0.4,1e300,0\n", "far.csv:3", "beyond"),
+        ("late.csv", "id,t,x,y\na,0,0,0\na,1e20,1,0\n", "late.csv:3", "seconds"),
     ];
     for (name, body, place, what) in cases {
         let p = tmp.path().join(name);
@@ -274,6 +281,42 @@ fn user_csv_tracks_and_their_errors() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(err.trim_end().lines().count(), 1, "{err}");
         assert!(err.contains(place) && err.contains(what), "{name}: {err}");
+    }
+}
+
+#[test]
+fn a_huge_time_gap_costs_no_more_than_its_samples() {
+    // 30 samples, then one 10^12 s later (a timestamp in ms read as seconds): the
+    // resampler must skip the gap at once, not walk it in 0.4 s steps.
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("gap.csv");
+    let mut text = String::from("id,t,x,y\n");
+    for k in 0..30 {
+        text.push_str(&format!("a,{},{},0\n", k as f64 * 0.4, k as f64 * 0.5));
+    }
+    text.push_str("a,1e12,20,0\n");
+    std::fs::write(&p, text).unwrap();
+    let t0 = std::time::Instant::now();
+    let rows: Value = serde_json::from_slice(
+        &pedcast().args(["eval", "--model", "kf", "--format", "json", "--csv"]).arg(&p).output().unwrap().stdout,
+    )
+    .unwrap();
+    assert_eq!(rows[0]["windows"], 11);
+    assert!(t0.elapsed().as_secs() < 60, "took {:?}", t0.elapsed());
+}
+
+#[test]
+fn negative_numbers_get_the_range_error_not_a_parse_error() {
+    for args in [
+        &["eval", "--model", "kf", "--r-level", "-1"][..],
+        &["eval", "--model", "kf", "--q", "-1"],
+        &["train", "--model", "ensemble", "--scene", "eth", "--lr", "-1"],
+    ] {
+        let out = pedcast().args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("unexpected argument"), "{args:?}: {err}");
+        assert!(err.contains("-1"), "{args:?}: {err}");
     }
 }
 
@@ -321,7 +364,9 @@ fn train_writes_a_model_that_eval_loads() {
     let settings: Value = serde_json::from_str(&std::fs::read_to_string(base.with_extension("json")).unwrap()).unwrap();
     assert_eq!(settings["train"]["net"]["members"], 2);
     assert_eq!(settings["scene"], "eth");
-    assert_eq!(settings["train_windows"], 288);
+    // The paper's ETH set: the eth and hotel recordings pooled, split by pedestrian.
+    assert_eq!(settings["train_windows"], 1108);
+    assert!(settings["shrink"]["factors"].as_array().unwrap().len() == 6, "the shrink is fitted after training");
     assert!(rec.exists() && !tmp.path().join("train.rrd.tmp").exists());
     let model = base.with_extension("json");
     let rows = json_rows(&[
@@ -337,7 +382,7 @@ fn train_writes_a_model_that_eval_loads() {
         "--format",
         "json",
     ]);
-    assert_eq!(rows[0]["windows"], 51);
+    assert_eq!(rows[0]["windows"], 280);
     assert!(rows[0]["nll"].as_f64().unwrap().is_finite());
     // The wrong kind, too many members: one-line errors.
     one_line_error(

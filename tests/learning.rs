@@ -19,7 +19,7 @@ fn short_training_lowers_validation_nll() {
         windows_of(&dir.load_split(Scene::Zara1, Split::Val, Protocol::Loo).unwrap()).into_iter().step_by(10).collect();
     let cfg = TrainConfig {
         epochs: 6,
-        net: NetConfig { embed: 16, hidden: 32, members: 2 },
+        net: NetConfig { embed: 16, hidden: 32, members: 2, nis_input: false },
         ..TrainConfig::ensemble(2, 0.036)
     };
     let seeds: Vec<u64> = (0..2).map(|i| cfg.member_seed(i)).collect();

@@ -16,7 +16,7 @@ fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
     let cfg = TrainConfig {
         epochs: 2,
         method,
-        net: NetConfig { embed: 8, hidden: 16, members },
+        net: NetConfig { embed: 8, hidden: 16, members, nis_input: false },
         ..TrainConfig::ensemble(members, 0.036)
     };
     let (params, history) = train(&cfg, &w, &w[..8], false, |_| true).unwrap();
@@ -33,8 +33,9 @@ fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
         epochs_run: history.len(),
         best_val_nll: history[0].val_nll,
         train_seconds: 0.0,
+        shrink: None,
     };
-    (NetworkForecaster { params, method, name: "m".into(), mask_seed: cfg.seed }, settings)
+    (NetworkForecaster::new(params, method, "m", cfg.seed), settings)
 }
 
 #[test]

@@ -5,9 +5,12 @@ use super::SourceArg;
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Error, ParamError};
-use crate::filter::RLevel;
-use crate::forecast::{evaluate_from, fit_q_on_tracks, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
-use crate::metrics::{conformal_radii2, Metrics, MetricsAccumulator};
+use crate::calibration::{fit_calibration, Calibrated};
+use crate::filter::{RLevel, RLevelChoice};
+use crate::forecast::{
+    estimate_noise, evaluate_from, fit_q_on_tracks, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
+};
+use crate::metrics::{mace, online_coverage, Metrics, MetricsAccumulator, StreamPoint};
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::store::{load_named, model_name, NetKind};
 use crate::source::{csv_scenes, Source};
@@ -15,7 +18,29 @@ use clap::Args;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CalibrationArg {
+    /// The model's regions as they are.
+    None,
+    /// Fitted on the validation split of the model's training data.
+    Offline,
+    /// Adaptive conformal inference along the test stream.
+    Online,
+    /// Offline and online.
+    Both,
+}
+
+impl CalibrationArg {
+    fn offline(self) -> bool {
+        matches!(self, CalibrationArg::Offline | CalibrationArg::Both)
+    }
+    fn online(self) -> bool {
+        matches!(self, CalibrationArg::Online | CalibrationArg::Both)
+    }
+}
+
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct EvalArgs {
     /// The forecaster: ensemble, dropout (trained models: DATA_DIR/models/ or shipped), kf or cv.
     #[arg(long)]
@@ -30,10 +55,22 @@ pub struct EvalArgs {
     /// MC-dropout passes (default: the model's, 30).
     #[arg(long)]
     pub passes: Option<usize>,
-    /// Also report MACE after split-conformal recalibration on the validation split
-    /// (one Mahalanobis radius per nominal level, at the same R level).
+    /// Same as --calibration offline.
     #[arg(long)]
     pub recalibrate: bool,
+    /// Recalibration of the regions: none; offline (fitted on the validation split of
+    /// the model's training data under matched and mismatched noise at the same told R
+    /// level: a covariance scale per horizon step, which the PICP, MPIW and NLL then
+    /// use, and split-conformal radii per step and level for `mace_recal`); online
+    /// (adaptive conformal inference along the test stream, `mace_online`); both.
+    #[arg(long, value_enum, default_value_t = CalibrationArg::None)]
+    pub calibration: CalibrationArg,
+    /// Step size gamma of the online recalibration.
+    #[arg(long, default_value_t = 0.02)]
+    pub aci_gamma: f64,
+    /// Forecast with the network as trained, without its fitted shrink toward the filter.
+    #[arg(long)]
+    pub no_shrink: bool,
     /// Scenes (comma-separated or all): ETH/UCY scenes, VRU behaviours or scenario names.
     #[arg(long, default_value = "all")]
     pub scene: String,
@@ -42,9 +79,15 @@ pub struct EvalArgs {
     /// Evaluate the user's own CSV tracks (a file or a folder) instead of --source.
     #[arg(long)]
     pub csv: Option<PathBuf>,
-    /// Sensor noise level in percent (0 to 20).
+    /// Sensor noise level the filter is told, in percent (0 to 20), or auto: estimated
+    /// with q by maximum likelihood on the observed samples of the test windows.
     #[arg(long, default_value = "5")]
-    pub r_level: RLevel,
+    pub r_level: RLevelChoice,
+    /// Level (percent) of the simulated noise of ETH/UCY and scenario windows, when it
+    /// is not the told level (a mismatched sensor; 0: the clean tracks). Default: the
+    /// told level, or 5 with --r-level auto.
+    #[arg(long)]
+    pub sim_r_level: Option<RLevel>,
     #[arg(long, default_value = "loo")]
     pub protocol: Protocol,
     #[arg(long, value_enum, default_value_t = Format::Table)]
@@ -84,6 +127,14 @@ pub struct EvalRow {
     /// Coverage at the nominal levels 0.1 ... 0.9 (before and after recalibration).
     pub calibration: Option<[f64; 9]>,
     pub calibration_recal: Option<[f64; 9]>,
+    /// MACE and coverage under online recalibration (adaptive conformal inference).
+    pub mace_online: Option<f64>,
+    pub calibration_online: Option<[f64; 9]>,
+    /// The filter's q for this scene (m^2/s^3): fitted on training tracks, or
+    /// estimated with the R level under --r-level auto.
+    pub q: f64,
+    /// Whether `r_level` and `q` were estimated from the test windows.
+    pub r_level_estimated: bool,
 }
 
 impl EvalRow {
@@ -108,10 +159,14 @@ impl EvalRow {
             sensing_mse: m.sensing_mse,
             calibration: m.calibration,
             calibration_recal: m.calibration_recal,
+            mace_online: None,
+            calibration_online: None,
+            q: f64::NAN,
+            r_level_estimated: false,
         }
     }
 
-    fn values(&self) -> [Option<f64>; 12] {
+    fn values(&self) -> [Option<f64>; 13] {
         [
             Some(self.ade),
             Some(self.fde),
@@ -124,6 +179,7 @@ impl EvalRow {
             self.nll,
             self.mace,
             self.mace_recal,
+            self.mace_online,
             self.sensing_mse.map(|v| v.sqrt() * 1e4),
         ]
     }
@@ -148,6 +204,7 @@ impl Row for EvalRow {
             "nll",
             "mace",
             "mace_recal",
+            "mace_online",
             "sens_rmse_cm2",
         ]
     }
@@ -156,7 +213,7 @@ impl Row for EvalRow {
             self.model.clone(),
             self.scene.clone(),
             self.protocol.clone(),
-            format!("{}%", self.r_level),
+            if self.r_level_estimated { format!("auto {:.2}%", self.r_level) } else { format!("{}%", self.r_level) },
             self.windows.to_string(),
         ];
         c.extend(self.values().iter().map(|v| cell(*v, 3)));
@@ -198,7 +255,7 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
             Some(q) => q,
             None => src.q(dir, &mut external)?,
         };
-        let val = if args.recalibrate { src.validation(dir)? } else { Vec::new() };
+        let val = if args.recalibrate || args.calibration.offline() { src.validation(dir)? } else { Vec::new() };
         out.push(Group { scene: loaded.scene, protocol: loaded.protocol, windows: loaded.windows, val, q });
     }
     Ok(out)
@@ -236,11 +293,83 @@ pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<N
     if let (Some(b), Method::Dropout { p, .. }) = (args.passes, f.method) {
         f.method = Method::Dropout { p, passes: b };
     }
+    if args.no_shrink {
+        f.shrink = None;
+    }
     Ok(f)
 }
 
 pub(super) fn threads(arg: Option<usize>) -> usize {
     arg.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+}
+
+/// The sensing of a group: the told R level and q (estimated under `auto`) and the
+/// simulated noise level.
+pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool), Error> {
+    let sim = args.sim_r_level;
+    match args.r_level {
+        RLevelChoice::Fixed(r) => {
+            let s = Sensing::new(g.q, r, args.seed)?;
+            Ok((sim.map_or(s, |l| s.with_sim_level(l)), false))
+        }
+        RLevelChoice::Auto => {
+            let level = sim.unwrap_or(RLevel::from_percent(5.0)?);
+            let probe = Sensing::new(g.q, level, args.seed)?;
+            let est = estimate_noise(&g.windows, &probe)?;
+            eprintln!(
+                "{}: estimated sensor noise {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
+                g.scene,
+                100.0 * est.sigma_r_m / crate::filter::D_REF_M,
+                est.sigma_r_m,
+                est.q
+            );
+            Ok((Sensing::new(est.q, est.r_level(), args.seed)?.with_sim_level(level), true))
+        }
+    }
+}
+
+/// The windows of a group as streams for online recalibration: ordered by recording
+/// (file) and frame, each recording one stream.
+fn stream_order(windows: &[Window]) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..windows.len()).collect();
+    idx.sort_by(|&a, &b| {
+        let (wa, wb) = (&windows[a], &windows[b]);
+        (wa.file.as_str(), wa.start_frame, wa.ped_id.as_str()).cmp(&(wb.file.as_str(), wb.start_frame, wb.ped_id.as_str()))
+    });
+    idx
+}
+
+/// Coverage under online recalibration of `forecaster` over the group's test stream.
+fn online(forecaster: &dyn Forecaster, windows: &[Window], sensing: &Sensing, threads: usize, gamma: f64) -> Option<[f64; 9]> {
+    let order = stream_order(windows);
+    let ordered: Vec<Window> = order.iter().map(|&i| windows[i].clone()).collect();
+    let mut files: Vec<String> = Vec::new();
+    let points = crate::forecast::map_forecasts(forecaster, &ordered, sensing, threads, |w, _, f| {
+        let radii2 = f
+            .steps
+            .iter()
+            .zip(w.future())
+            .map(|(s, t)| s.predictive.mahalanobis2([t[0] - s.mean[0], t[1] - s.mean[1]]))
+            .collect::<Vec<f64>>();
+        (w.file.clone(), w.start_frame + (crate::data::OBS_LEN as i64 - 1) * crate::data::FRAME_STEP, radii2, f.has_uncertainty)
+    });
+    if !points.first()?.3 {
+        return None;
+    }
+    let stream: Vec<StreamPoint> = points
+        .into_iter()
+        .map(|(file, frame, radii2, _)| {
+            let id = match files.iter().position(|f| *f == file) {
+                Some(i) => i,
+                None => {
+                    files.push(file);
+                    files.len() - 1
+                }
+            };
+            StreamPoint { stream: id, frame, radii2 }
+        })
+        .collect();
+    online_coverage(&stream, crate::data::FRAME_STEP, gamma)
 }
 
 pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
@@ -252,38 +381,54 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
     if args.members == Some(0) || args.passes == Some(0) {
         return Err(ParamError::Invalid("--members and --passes must be at least 1".into()).into());
     }
+    if !(args.aci_gamma > 0.0 && args.aci_gamma <= 1.0) {
+        return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {}", args.aci_gamma)).into());
+    }
+    let offline = args.recalibrate || args.calibration.offline();
     let models_dir = dir.root.join("models");
     let mut rows = Vec::new();
     let threads = threads(args.threads);
     for g in groups(dir, args)? {
-        let sensing = Sensing::new(g.q, args.r_level, args.seed)?;
+        let (sensing, estimated) = group_sensing(args, &g)?;
         let forecaster: Box<dyn Forecaster> = match args.model.baseline() {
             Some(f) => f,
             None => Box::new(network(args, &models_dir, &g)?),
         };
-        let start = if args.recalibrate && !g.val.is_empty() {
-            let cal =
-                evaluate_from(MetricsAccumulator::keeping_radii(), forecaster.as_ref(), &g.val, &sensing, threads);
-            match conformal_radii2(cal.radii2()) {
-                Some(r) => MetricsAccumulator::with_recalibration(r),
-                None => MetricsAccumulator::new(),
-            }
+        let calibration = if offline && !g.val.is_empty() {
+            fit_calibration(forecaster.as_ref(), &g.val, &sensing, threads)
         } else {
-            MetricsAccumulator::new()
+            None
         };
-        let metrics = evaluate_from(start, forecaster.as_ref(), &g.windows, &sensing, threads).finish();
-        rows.push(EvalRow::new(forecaster.name(), &g.scene, &g.protocol, args.r_level, &metrics));
+        let metrics = match &calibration {
+            Some(cal) => {
+                let calibrated = Calibrated { inner: forecaster.as_ref(), calibration: cal.clone() };
+                let m = evaluate_from(cal.accumulator(), &calibrated, &g.windows, &sensing, threads).finish();
+                // The raw curve and MACE are the model's own, before recalibration.
+                let raw = evaluate_from(MetricsAccumulator::new(), forecaster.as_ref(), &g.windows, &sensing, threads)
+                    .finish();
+                Metrics { calibration: raw.calibration, mace: raw.mace, ..m }
+            }
+            None => evaluate_from(MetricsAccumulator::new(), forecaster.as_ref(), &g.windows, &sensing, threads).finish(),
+        };
+        let mut row = EvalRow::new(forecaster.name(), &g.scene, &g.protocol, sensing.r_level, &metrics);
+        row.q = sensing.q;
+        row.r_level_estimated = estimated;
+        if args.calibration.online() {
+            row.calibration_online = online(forecaster.as_ref(), &g.windows, &sensing, threads, args.aci_gamma);
+            row.mace_online = row.calibration_online.map(|c| mace(&c));
+        }
+        rows.push(row);
     }
     let mut footer = Vec::new();
     if rows.len() > 1 {
-        let mut mean = vec![
-            rows[0].model.clone(),
-            "mean".into(),
-            rows[0].protocol.clone(),
-            format!("{}%", args.r_level.percent()),
-        ];
+        let level = if rows.iter().all(|r| r.r_level == rows[0].r_level) {
+            format!("{}%", rows[0].r_level)
+        } else {
+            "-".into()
+        };
+        let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), level];
         mean.push(rows.iter().map(|r| r.windows).sum::<usize>().to_string());
-        for i in 0..12 {
+        for i in 0..13 {
             let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
             mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
         }
@@ -293,6 +438,7 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
 }
 
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct FitQArgs {
     /// ETH/UCY scenes (comma-separated or all), or all-recordings for the whole
     /// recordings in all_data/.

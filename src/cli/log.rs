@@ -4,11 +4,11 @@
 //! written under a temporary name and renamed when whole; Ctrl-C stops every job
 //! cleanly, each keeping a valid recording of the windows it had done.
 
-use super::eval::{groups, network, EvalArgs, Group};
+use super::eval::{group_sensing, groups, network, EvalArgs, Group};
 use super::{Format, SourceArg};
 use crate::data::{DataDir, Protocol, Window};
 use crate::error::{Error, ParamError};
-use crate::filter::RLevel;
+use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::forecaster::Method;
 use crate::record::forecast::{windows_text, write_windows, Provenance};
@@ -20,6 +20,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct LogArgs {
     /// A plan file (TOML with [[job]] tables, or JSON: a list of jobs or {"job": [...]})
     /// with one job per recording; the jobs run side by side across the cores.
@@ -33,8 +34,9 @@ pub struct LogArgs {
     /// ensemble, dropout, kf or cv.
     #[arg(long, required_unless_present = "plan")]
     pub model: Option<ModelKind>,
+    /// Sensor noise level in percent (0 to 20), or auto (estimated from the windows).
     #[arg(long, default_value = "5")]
-    pub r_level: RLevel,
+    pub r_level: RLevelChoice,
     #[arg(long, default_value = "loo")]
     pub protocol: Protocol,
     /// Windows by index in the scene's test split: `0..50`, `3,7,10..20` (default all).
@@ -98,13 +100,26 @@ fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
         if let Some((a, b)) = part.split_once("..") {
             let a: usize = if a.is_empty() { 0 } else { a.parse().map_err(|_| bad(part))? };
             let b: usize = if b.is_empty() { n } else { b.parse().map_err(|_| bad(part))? };
-            out.extend(a..b.min(n));
+            if a >= b {
+                return Err(ParamError::Invalid(format!(
+                    "--windows: {part} is an empty range: give START..END with START < END (half-open)"
+                )));
+            }
+            if b > n {
+                return Err(ParamError::Invalid(format!(
+                    "--windows: {part} runs past the last window: the scene has {n} windows (0..{n})"
+                )));
+            }
+            out.extend(a..b);
         } else {
             out.push(part.parse().map_err(|_| bad(part))?);
         }
     }
     out.sort_unstable();
     out.dedup();
+    if out.is_empty() {
+        return Err(ParamError::Invalid(format!("--windows '{spec}' names no window: give e.g. 0..50")));
+    }
     if let Some(&i) = out.iter().find(|&&i| i >= n) {
         return Err(ParamError::Invalid(format!("--windows: window {i} does not exist: the scene has {n} windows")));
     }
@@ -117,7 +132,7 @@ fn resolve(
     scene: &str,
     source: SourceArg,
     model: ModelKind,
-    r_level: RLevel,
+    r_level: RLevelChoice,
     protocol: Protocol,
     windows: Option<&str>,
     tracks: Option<&str>,
@@ -136,10 +151,14 @@ fn resolve(
         members: None,
         passes: None,
         recalibrate: false,
+        calibration: super::eval::CalibrationArg::None,
+        aci_gamma: 0.02,
+        no_shrink: false,
         scene: scene.into(),
         source,
         csv: None,
         r_level,
+        sim_r_level: None,
         protocol,
         format: Format::Table,
         seed,
@@ -148,6 +167,7 @@ fn resolve(
     };
     let mut gs = groups(dir, &args)?;
     let g: Group = gs.remove(0);
+    let (sensing, _) = group_sensing(&args, &g)?;
     let mut chosen: Vec<Window> = match windows {
         Some(spec) => parse_indices(spec, g.windows.len())?.into_iter().map(|i| g.windows[i].clone()).collect(),
         None => g.windows.clone(),
@@ -178,7 +198,7 @@ fn resolve(
     let provenance = Provenance {
         model: forecaster.name().to_string(),
         model_detail: detail,
-        r_level_percent: r_level.percent(),
+        r_level_percent: sensing.r_level.percent(),
         seed,
         scene: g.scene.clone(),
         source: format!("{source:?}"),
@@ -186,7 +206,7 @@ fn resolve(
     };
     Ok(Job {
         windows: chosen,
-        sensing: Sensing::new(g.q, r_level, seed)?,
+        sensing,
         forecaster,
         provenance,
         out: out.to_path_buf(),
@@ -247,7 +267,7 @@ fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
             }
         };
         let model: ModelKind = s.model.parse().map_err(|e: ParamError| ctx(e.into()))?;
-        let r_level = RLevel::from_percent(s.r_level.unwrap_or(5.0)).map_err(|e| ctx(e.into()))?;
+        let r_level = RLevelChoice::Fixed(RLevel::from_percent(s.r_level.unwrap_or(5.0)).map_err(|e| ctx(e.into()))?);
         let protocol: Protocol =
             s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;
         let job = resolve(
@@ -367,5 +387,8 @@ mod tests {
         assert_eq!(parse_indices("8..", 10).unwrap(), vec![8, 9]);
         assert!(parse_indices("12", 10).unwrap_err().to_string().contains("has 10 windows"));
         assert!(parse_indices("a..b", 10).is_err());
+        assert!(parse_indices("5..2", 10).unwrap_err().to_string().contains("empty range"));
+        assert!(parse_indices("0..99999999", 1197).unwrap_err().to_string().contains("has 1197 windows"));
+        assert!(parse_indices(",", 10).unwrap_err().to_string().contains("names no window"));
     }
 }

@@ -1,7 +1,7 @@
 //! The command-line front end: one file per subcommand, over the library.
 
 mod data;
-mod eval;
+pub(crate) mod eval;
 mod log;
 mod output;
 mod train;
@@ -45,6 +45,8 @@ pub enum Command {
     FitQ(eval::FitQArgs),
     /// Train a deep ensemble or an MC-dropout network and save it.
     Train(train::TrainArgs),
+    /// Fit a trained model's shrink toward the filter on its validation windows and rewrite its JSON.
+    Tune(train::TuneArgs),
     /// Write forecasts of a scene's windows to a Rerun recording (.rrd), or run a plan of such jobs.
     Log(log::LogArgs),
 }
@@ -80,6 +82,7 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Eval(args)) => eval::eval(&data_dir, &args),
         Some(Command::FitQ(args)) => eval::fit_q(&data_dir, &args),
         Some(Command::Train(args)) => train::run(&data_dir, &args),
+        Some(Command::Tune(args)) => train::tune(&data_dir, &args),
         Some(Command::Log(args)) => log::run(&data_dir, &args),
     }
 }

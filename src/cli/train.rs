@@ -2,12 +2,14 @@
 //! training split (or on all five scenes' whole recordings), with a progress bar, and
 //! writes the model atomically to `DATA_DIR/models/NAME` or `--out`.
 
-use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Window, FNV_OFFSET};
+use crate::calibration::fit_shrink;
+use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Track, Window, FNV_OFFSET};
 use crate::error::{Error, ParamError};
 use crate::filter::Sampler;
 use crate::forecast::fit_q_on_tracks;
 use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
-use crate::model::forecaster::Method;
+use crate::model::features::ExampleRecipe;
+use crate::model::forecaster::{Method, NetworkForecaster, Shrink};
 use crate::model::network::NetConfig;
 use crate::model::store::{model_name, NetKind};
 use crate::model::train::{train, EpochReport, TrainConfig};
@@ -31,6 +33,7 @@ pub enum SamplerArg {
 }
 
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct TrainArgs {
     #[arg(long, value_enum)]
     pub model: NetArg,
@@ -87,6 +90,51 @@ pub struct TrainArgs {
     /// Also record the run (loss, validation NLL, sensing MSE per epoch and member) to this .rrd.
     #[arg(long)]
     pub record: Option<PathBuf>,
+    /// Training noise: matched (the paper's: white noise at the filter's assumed level)
+    /// or robust (per window matched, clean, weaker or stronger white, or correlated
+    /// AR(1) noise, the filter told the drawn level regardless).
+    #[arg(long, value_enum, default_value_t = NoiseArg::Matched)]
+    pub noise: NoiseArg,
+    /// Fraction of examples fed the filter's means (as at test time) instead of a
+    /// sampled trajectory.
+    #[arg(long, default_value_t = 0.0)]
+    pub mean_inputs: f64,
+    /// Mirror half of the training windows.
+    #[arg(long)]
+    pub mirror: bool,
+    /// Rescale training windows about their last observed position by a log-uniform
+    /// factor in LO..HI (e.g. 0.5..2.5).
+    #[arg(long)]
+    pub scale: Option<String>,
+    /// Draw every training example anew each epoch.
+    #[arg(long)]
+    pub redraw: bool,
+    /// Scene balance of the batches, 0 (none) to 1 (every scene equally often).
+    #[arg(long, default_value_t = 0.0)]
+    pub scene_balance: f64,
+    /// Feed the network the filter's normalised innovation at each observed step.
+    #[arg(long)]
+    pub nis_input: bool,
+    /// Do not fit the shrink toward the filter after training.
+    #[arg(long)]
+    pub no_shrink: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum NoiseArg {
+    Matched,
+    Robust,
+}
+
+/// `LO..HI` with 0 < LO <= HI.
+fn parse_scale(s: &str) -> Result<[f64; 2], ParamError> {
+    let bad = || ParamError::Invalid(format!("--scale takes LO..HI with 0 < LO <= HI (e.g. 0.5..2.5), got '{s}'"));
+    let (lo, hi) = s.split_once("..").ok_or_else(bad)?;
+    let (lo, hi): (f64, f64) = (lo.trim().parse().map_err(|_| bad())?, hi.trim().parse().map_err(|_| bad())?);
+    if !(lo > 0.0 && hi >= lo && hi.is_finite()) {
+        return Err(bad());
+    }
+    Ok([lo, hi])
 }
 
 fn check(args: &TrainArgs) -> Result<(), ParamError> {
@@ -100,14 +148,31 @@ fn check(args: &TrainArgs) -> Result<(), ParamError> {
     if args.passes == 0 || args.epochs == 0 || args.batch == 0 || args.embed == 0 || args.hidden == 0 {
         return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
     }
-    let lr_ok = args.lr > 0.0 && args.lr.is_finite() && args.lr_plateau_factor > 0.0 && args.lr_plateau_factor <= 1.0;
-    if !lr_ok || !(0.0..=1.0).contains(&args.beta) || args.sensing_weight < 0.0 {
-        return bad("--lr must be > 0, --lr-plateau-factor in (0, 1], --beta in [0, 1], --sensing-weight >= 0".into());
+    if !(args.lr > 0.0 && args.lr.is_finite()) {
+        return bad(format!("--lr must be a number > 0, got {}", args.lr));
+    }
+    if !(args.lr_plateau_factor > 0.0 && args.lr_plateau_factor <= 1.0) {
+        return bad(format!("--lr-plateau-factor must be in (0, 1], got {}", args.lr_plateau_factor));
+    }
+    if !(0.0..=1.0).contains(&args.beta) {
+        return bad(format!("--beta must be in [0, 1], got {}", args.beta));
+    }
+    if !(args.sensing_weight >= 0.0 && args.sensing_weight.is_finite()) {
+        return bad(format!("--sensing-weight must be a number >= 0, got {}", args.sensing_weight));
     }
     if let Some(q) = args.q {
         if !(q.is_finite() && q >= 0.0) {
             return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
         }
+    }
+    if !(0.0..=1.0).contains(&args.mean_inputs) || !(0.0..=1.0).contains(&args.scene_balance) {
+        return bad(format!(
+            "--mean-inputs and --scene-balance must be in [0, 1], got {} and {}",
+            args.mean_inputs, args.scene_balance
+        ));
+    }
+    if let Some(s) = &args.scale {
+        parse_scale(s)?;
     }
     Ok(())
 }
@@ -140,23 +205,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         NetArg::Ensemble => NetKind::Ensemble,
         NetArg::Dropout => NetKind::Dropout,
     };
-    let (scene_name, train_tracks, val_tracks) = if args.scene == "all" {
-        ("all".to_string(), dir.load_all_recordings_split(Split::Train)?, dir.load_all_recordings_split(Split::Val)?)
-    } else {
-        let scenes = Scene::parse_list(&args.scene)?;
-        let [scene] = scenes.as_slice() else {
-            return Err(ParamError::Invalid(format!(
-                "--scene takes one scene or all, got '{}': train one scene at a time",
-                args.scene
-            ))
-            .into());
-        };
-        (
-            scene.name().to_string(),
-            dir.load_split(*scene, Split::Train, args.protocol)?,
-            dir.load_split(*scene, Split::Val, args.protocol)?,
-        )
-    };
+    let (scene_name, train_tracks, val_tracks) = load_tracks(dir, &args.scene, args.protocol)?;
     let protocol = if scene_name == "all" { "all".to_string() } else { args.protocol.name().to_string() };
     let name = model_name(&protocol, &scene_name, kind);
     let out = args.out.clone().unwrap_or_else(|| dir.root.join("models").join(&name));
@@ -174,7 +223,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         NetKind::Dropout => (1, Method::Dropout { p: args.p, passes: args.passes }),
     };
     let cfg = TrainConfig {
-        net: NetConfig { embed: args.embed, hidden: args.hidden, members },
+        net: NetConfig { embed: args.embed, hidden: args.hidden, members, nis_input: args.nis_input },
         method,
         epochs: args.epochs,
         batch: args.batch,
@@ -189,6 +238,14 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         seed: args.seed,
         q,
         lr_plateau_factor: args.lr_plateau_factor,
+        recipe: ExampleRecipe {
+            robust_noise: args.noise == NoiseArg::Robust,
+            mean_inputs: args.mean_inputs,
+            mirror: args.mirror,
+            scale: args.scale.as_deref().map(parse_scale).transpose()?,
+        },
+        redraw: args.redraw,
+        scene_balance: args.scene_balance,
     };
     let recording = match &args.record {
         Some(path) => {
@@ -251,6 +308,14 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         }
     };
     let best_val_nll = history.iter().map(|r| r.val_nll).fold(f64::INFINITY, f64::min);
+    let shrink = if args.no_shrink {
+        None
+    } else {
+        let net = NetworkForecaster::new(params.snapshot().map_err(|e| Error::data(&out, e.to_string()))?, cfg.method, "net", cfg.seed);
+        let s = fit_shrink(&net, &val_w, q, super::eval::threads(None));
+        eprintln!("shrink toward the filter per step (fitted on the validation windows):\n{}", fmt_shrink(&s));
+        Some(s)
+    };
     let settings = ModelSettings {
         format_version: FORMAT_VERSION,
         pedcast_version: env!("CARGO_PKG_VERSION").into(),
@@ -264,6 +329,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         epochs_run: history.len(),
         best_val_nll,
         train_seconds: started.elapsed().as_secs_f64(),
+        shrink,
     };
     save(&out, &params, &settings)?;
     if let Some(rec) = recording {
@@ -281,6 +347,75 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         settings.train_seconds
     );
     Ok(())
+}
+
+/// The training and validation tracks of a scene (or `all`) under a protocol.
+fn load_tracks(dir: &DataDir, scene: &str, protocol: Protocol) -> Result<(String, Vec<Track>, Vec<Track>), Error> {
+    if scene == "all" {
+        return Ok((
+            "all".to_string(),
+            dir.load_all_recordings_split(Split::Train)?,
+            dir.load_all_recordings_split(Split::Val)?,
+        ));
+    }
+    let scenes = Scene::parse_list(scene)?;
+    let [one] = scenes.as_slice() else {
+        return Err(ParamError::Invalid(format!("--scene takes one scene or all, got '{scene}': train one scene at a time"))
+            .into());
+    };
+    Ok((one.name().to_string(), dir.load_split(*one, Split::Train, protocol)?, dir.load_split(*one, Split::Val, protocol)?))
+}
+
+/// The shrink as lines: per consistency bin, its windows and factors per step.
+fn fmt_shrink(s: &Shrink) -> String {
+    let mut lo = 0.0;
+    let mut out = Vec::new();
+    for (b, (f, n)) in s.factors.iter().zip(&s.windows).enumerate() {
+        let hi = s.nis_edges.get(b).copied().unwrap_or(f64::INFINITY);
+        let factors: Vec<String> = f.iter().map(|v| format!("{v:.2}")).collect();
+        out.push(format!("  NIS {lo}..{hi} ({n} forecasts): {}", factors.join(" ")));
+        lo = hi;
+    }
+    out.join("\n")
+}
+
+#[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
+pub struct TuneArgs {
+    /// The model to tune (NAME.json beside NAME.safetensors); its JSON is rewritten.
+    #[arg(long)]
+    pub model_file: PathBuf,
+    /// Validation windows: at most this many, evenly spaced (0: all).
+    #[arg(long, default_value_t = 2000)]
+    pub val_windows: usize,
+    /// Remove the shrink instead of fitting it.
+    #[arg(long)]
+    pub clear: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// `pedcast tune`: fits a trained model's shrink toward the filter on the validation
+/// windows of its own training data (never its test scene) and rewrites its JSON.
+pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
+    let (net, mut settings) = crate::model::file::load(&args.model_file)?;
+    let json = args.model_file.with_extension("json");
+    if args.clear {
+        settings.shrink = None;
+    } else {
+        let protocol = match settings.protocol.as_str() {
+            "all" => Protocol::Loo,
+            p => p.parse::<Protocol>().map_err(|e| Error::data(&json, format!("{e}: not a protocol pedcast knows")))?,
+        };
+        let (_, _, val_tracks) = load_tracks(dir, &settings.scene, protocol)?;
+        let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
+        let net = NetworkForecaster { shrink: None, ..net };
+        let s = fit_shrink(&net, &val_w, settings.train.q, super::eval::threads(args.threads));
+        println!("{}: shrink toward the filter ({} validation windows):\n{}", json.display(), val_w.len(), fmt_shrink(&s));
+        settings.shrink = Some(s);
+    }
+    crate::model::file::save_settings(&args.model_file, &settings)
 }
 
 fn summary_markdown(name: &str, cfg: &TrainConfig, n_train: usize, n_val: usize) -> String {

@@ -47,6 +47,10 @@ pub fn read_eth_ucy_file(path: &Path) -> Result<Vec<Track>> {
         if v[0].fract() != 0.0 || v[1].fract() != 0.0 {
             return Err(Error::parse(path, line_no, "frame and pedestrian id must be whole numbers"));
         }
+        super::vru::check_position(path, line_no, v[2], v[3])?;
+        if v[0].abs() > 1e15 || v[1].abs() > 1e15 {
+            return Err(Error::parse(path, line_no, "frame and pedestrian id must be whole numbers below 1e15"));
+        }
         let (frame, ped) = (v[0] as i64, v[1] as i64);
         let entry = peds.entry(ped).or_default();
         if let Some(&last) = entry.0.last() {

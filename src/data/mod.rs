@@ -304,7 +304,14 @@ pub enum Protocol {
     Loo,
     /// Within one scene: pedestrians split 80/20 into train and test with a fixed
     /// seed; one in eight of the training pedestrians is held out for validation.
+    /// Scene `eth` is the paper's ETH set, the eth and hotel recordings pooled.
     Paper,
+    /// The paper's split as the paper made it: the windows of the scene's recording
+    /// (eth and hotel pooled for `eth`) shuffled with a fixed seed and split 80/20,
+    /// one in eight training windows held out for validation. Overlapping windows of
+    /// one walk fall on both sides, which flatters the test figures.
+    #[serde(rename = "paper-windows")]
+    PaperWindows,
 }
 
 impl Protocol {
@@ -312,6 +319,7 @@ impl Protocol {
         match self {
             Protocol::Loo => "loo",
             Protocol::Paper => "paper",
+            Protocol::PaperWindows => "paper-windows",
         }
     }
 }
@@ -328,7 +336,12 @@ impl FromStr for Protocol {
         match s {
             "loo" => Ok(Protocol::Loo),
             "paper" => Ok(Protocol::Paper),
-            other => Err(ParamError::Unknown { what: "protocol", value: other.into(), expected: "loo, paper" }),
+            "paper-windows" => Ok(Protocol::PaperWindows),
+            other => Err(ParamError::Unknown {
+                what: "protocol",
+                value: other.into(),
+                expected: "loo, paper, paper-windows",
+            }),
         }
     }
 }
@@ -376,24 +389,45 @@ impl DataDir {
         match protocol {
             Protocol::Loo => read_txt_folder(&self.eth_ucy().join(scene.name()).join(split.name())),
             Protocol::Paper => {
-                let mut tracks = read_txt_folder(&self.eth_ucy().join(scene.name()).join("test"))?;
+                let mut tracks = self.paper_recording(scene)?;
                 let mut keys: Vec<(String, String)> =
                     tracks.iter().map(|t| (t.file.clone(), t.ped_id.clone())).collect();
                 keys.sort();
                 keys.dedup();
-                let mut rng = rand::rngs::StdRng::seed_from_u64(PAPER_SPLIT_SEED);
-                keys.shuffle(&mut rng);
-                let n_test = (keys.len() as f64 * 0.2).round() as usize;
-                let n_val = ((keys.len() - n_test) as f64 / 8.0).round() as usize;
-                let chosen: std::collections::HashSet<(String, String)> = match split {
-                    Split::Test => keys[..n_test].iter().cloned().collect(),
-                    Split::Val => keys[n_test..n_test + n_val].iter().cloned().collect(),
-                    Split::Train => keys[n_test + n_val..].iter().cloned().collect(),
-                };
+                let chosen: std::collections::HashSet<(String, String)> =
+                    paper_part(keys, split).into_iter().collect();
                 tracks.retain(|t| chosen.contains(&(t.file.clone(), t.ped_id.clone())));
                 Ok(tracks)
             }
+            Protocol::PaperWindows => {
+                // Each window becomes a track of its own 20 samples.
+                let windows: Vec<Track> = self
+                    .paper_recording(scene)?
+                    .iter()
+                    .flat_map(|t| {
+                        t.windows().map(|w| Track {
+                            source: t.source,
+                            scene: t.scene.clone(),
+                            file: t.file.clone(),
+                            ped_id: t.ped_id.clone(),
+                            frames: (0..WINDOW_LEN as i64).map(|k| w.start_frame + k * FRAME_STEP).collect(),
+                            xy: w.xy.to_vec(),
+                        })
+                    })
+                    .collect();
+                Ok(paper_part(windows, split))
+            }
         }
+    }
+
+    /// The recording a `paper` protocol splits: the scene's whole recording (its `loo`
+    /// test split), eth and hotel pooled for `eth` (the paper's "ETH hotel" set).
+    fn paper_recording(&self, scene: Scene) -> Result<Vec<Track>> {
+        let mut tracks = read_txt_folder(&self.eth_ucy().join(scene.name()).join("test"))?;
+        if scene == Scene::Eth {
+            tracks.extend(read_txt_folder(&self.eth_ucy().join(Scene::Hotel.name()).join("test"))?);
+        }
+        Ok(tracks)
     }
 
     /// The whole recordings of `all_data/` (used to train the all-scene models).
@@ -423,6 +457,25 @@ impl DataDir {
         };
         tracks.retain(|t| chosen.contains(&(t.file.clone(), t.ped_id.clone())));
         Ok(tracks)
+    }
+}
+
+/// The part of `items` (pedestrians or windows) that a `paper` protocol gives to a
+/// split: shuffled with [`PAPER_SPLIT_SEED`], 20 % test, one in eight of the rest
+/// validation, the rest training.
+fn paper_part<T>(mut items: Vec<T>, split: Split) -> Vec<T> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(PAPER_SPLIT_SEED);
+    items.shuffle(&mut rng);
+    let n_test = (items.len() as f64 * 0.2).round() as usize;
+    let n_val = ((items.len() - n_test) as f64 / 8.0).round() as usize;
+    let mut rest = items.split_off(n_test);
+    match split {
+        Split::Test => items,
+        Split::Val => {
+            rest.truncate(n_val);
+            rest
+        }
+        Split::Train => rest.split_off(n_val),
     }
 }
 
@@ -480,6 +533,10 @@ pub fn resample(times_s: &[f64], xy: &[[f64; 2]], max_gap_s: f64) -> (Vec<i64>, 
                 let w = ((t - ta) / (tb - ta)).clamp(0.0, 1.0);
                 Some([xy[j][0] + w * (xy[j + 1][0] - xy[j][0]), xy[j][1] + w * (xy[j + 1][1] - xy[j][1])])
             } else {
+                // In a gap: jump to the last grid time before its end in one step, so
+                // that the work is bounded by the samples, not the gap's length.
+                let next = ((tb - t0) / dt - 1e-9).ceil() as i64 - 1;
+                k = k.max(next);
                 None
             }
         } else {

@@ -7,7 +7,7 @@
 //! times of one pedestrian must increase. Tracks are resampled to 0.4 s by linear
 //! interpolation in time; raw samples more than 0.5 s apart make a gap.
 
-use super::vru::{read_timed_rows, MAX_GAP_S};
+use super::vru::{check_sample, read_timed_rows, MAX_GAP_S};
 use super::{resample, SourceKind, Track};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
@@ -44,6 +44,7 @@ pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
             return Err(Error::parse(path, line, "empty pedestrian id: give every row an id"));
         }
         let v = read_timed_rows(path, &rec, line, &numeric)?;
+        check_sample(path, line, v[0], v[1], v[2])?;
         let entry = peds.entry(id.clone()).or_default();
         if let Some(&last) = entry.0.last() {
             if v[0] <= last {
@@ -57,6 +58,10 @@ pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
         entry.0.push(v[0]);
         entry.1.push([v[1], v[2]]);
     }
+    if peds.is_empty() {
+        return Err(Error::data(path, "no tracks in this file: add rows 'id,t,x,y' below the header"));
+    }
+    warn_on_time_unit(path, &peds);
     let file = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let scene = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     Ok(peds
@@ -66,6 +71,27 @@ pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
             Track { source: SourceKind::UserCsv, scene: scene.clone(), file: file.clone(), ped_id: id, frames, xy }
         })
         .collect())
+}
+
+/// Raw time steps above this (s) look like timestamps in milliseconds or nanoseconds.
+const SUSPICIOUS_STEP_S: f64 = 30.0;
+
+/// Warns when the median time step between a pedestrian's rows is implausibly long
+/// for a tracker (times in milliseconds or nanoseconds read as seconds).
+fn warn_on_time_unit(path: &Path, peds: &BTreeMap<String, (Vec<f64>, Vec<[f64; 2]>)>) {
+    let mut steps: Vec<f64> = peds.values().flat_map(|(t, _)| t.windows(2).map(|w| w[1] - w[0])).collect();
+    if steps.is_empty() {
+        return;
+    }
+    steps.sort_by(f64::total_cmp);
+    let median = steps[steps.len() / 2];
+    if median > SUSPICIOUS_STEP_S {
+        eprintln!(
+            "warning: {}: the median time step is {median} s: column t must be seconds (milliseconds or \
+             nanoseconds would explain this)",
+            path.display()
+        );
+    }
 }
 
 /// Every `*.csv` in `dir` (or `dir` itself when it is a file), by file name.

@@ -56,6 +56,37 @@ impl FromStr for Behaviour {
     }
 }
 
+/// Positions beyond this many metres from the origin are taken for a unit or parsing
+/// mistake, not a pedestrian.
+pub const MAX_COORD_M: f64 = 1e6;
+
+/// Times beyond this many seconds (300,000 years) cannot be seconds.
+pub const MAX_TIME_S: f64 = 1e13;
+
+/// Checks that a time (s) and a position `x`, `y` (m) are plausible.
+pub(crate) fn check_sample(path: &Path, line: usize, t: f64, x: f64, y: f64) -> Result<()> {
+    if t.abs() > MAX_TIME_S {
+        return Err(Error::parse(
+            path,
+            line,
+            format!("time {t} is beyond {MAX_TIME_S} s: times must be seconds; convert them or fix this line"),
+        ));
+    }
+    check_position(path, line, x, y)
+}
+
+/// Checks that `x` and `y` (m) are plausible positions.
+pub(crate) fn check_position(path: &Path, line: usize, x: f64, y: f64) -> Result<()> {
+    if x.abs() > MAX_COORD_M || y.abs() > MAX_COORD_M {
+        return Err(Error::parse(
+            path,
+            line,
+            format!("position ({x}, {y}) is beyond {MAX_COORD_M} m: positions must be metres; fix or remove this line"),
+        ));
+    }
+    Ok(())
+}
+
 /// Reads a timed CSV with the given column names for time, x and y, checking each
 /// value; returns times and positions.
 pub(crate) fn read_timed_rows(
@@ -94,6 +125,7 @@ pub fn read_vru_file(path: &Path, behaviour: Behaviour) -> Result<Track> {
         let line = i + 2;
         let rec = rec.map_err(|e| Error::parse(path, line, e.to_string()))?;
         let v = read_timed_rows(path, &rec, line, &[ct, cx, cy])?;
+        check_sample(path, line, v[0], v[1], v[2])?;
         if let Some(&last) = times.last() {
             if v[0] <= last {
                 return Err(Error::parse(

@@ -13,7 +13,7 @@
 
 mod sampling;
 
-pub use sampling::{draw_training_r_level, simulate_measurements, Sampler};
+pub use sampling::{draw_training_r_level, simulate_ar1_measurements, simulate_measurements, MeasurementNoise, Sampler};
 
 use crate::error::ParamError;
 use crate::uncertainty::Cov2;
@@ -85,6 +85,34 @@ impl FromStr for RLevel {
         let t = s.trim().trim_end_matches('%').trim();
         let p: f64 = t.parse().map_err(|_| ParamError::RLevel(s.to_string()))?;
         RLevel::from_percent(p)
+    }
+}
+
+/// An R level as a user gives it: a fixed percentage, or `auto` (estimated from the
+/// data by maximum likelihood, [`fit_noise`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RLevelChoice {
+    Fixed(RLevel),
+    Auto,
+}
+
+impl FromStr for RLevelChoice {
+    type Err = ParamError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.trim().eq_ignore_ascii_case("auto") {
+            Ok(RLevelChoice::Auto)
+        } else {
+            s.parse().map(RLevelChoice::Fixed)
+        }
+    }
+}
+
+impl fmt::Display for RLevelChoice {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RLevelChoice::Fixed(r) => r.fmt(f),
+            RLevelChoice::Auto => f.write_str("auto"),
+        }
     }
 }
 
@@ -327,26 +355,93 @@ pub fn fit_q(tracks: &[Vec<[f64; 2]>], sigma_r_m: f64) -> Result<f64, ParamError
     let n = 24;
     let grid: Vec<f64> = (0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect();
     let best = (0..=n).max_by(|&a, &b| total(grid[a]).total_cmp(&total(grid[b]))).unwrap_or(0);
-    let (mut a, mut b) = (grid[best.saturating_sub(1)], grid[(best + 1).min(n)]);
+    Ok(golden_max(total, grid[best.saturating_sub(1)], grid[(best + 1).min(n)], 1e-6).exp())
+}
+
+/// Per sample of a run over measurements `z`, the normalised innovation squared per
+/// axis, `|nu_k|^2 / (2 S_k)` (1 on average when the noise is as the filter is told);
+/// 1 for the first sample, which has no innovation.
+pub fn normalised_innovations(filter: &CvFilter, run: &FilterRun, z: &[[f64; 2]]) -> Vec<f64> {
+    let r = filter.sigma_r_m * filter.sigma_r_m;
+    z.iter()
+        .zip(&run.prior)
+        .enumerate()
+        .map(|(k, (zk, p))| {
+            if k == 0 {
+                return 1.0;
+            }
+            let s = p.axis_cov.xx + r;
+            let (ix, iy) = (zk[0] - p.mean[0], zk[1] - p.mean[1]);
+            (ix * ix + iy * iy) / (2.0 * s)
+        })
+        .collect()
+}
+
+/// Golden-section maximisation of `f` over `[a, b]` to a bracket of `tol`.
+fn golden_max(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, tol: f64) -> f64 {
     let g = (5f64.sqrt() - 1.0) / 2.0;
     let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
-    let (mut fc, mut fd) = (total(c), total(d));
-    while b - a > 1e-6 {
+    let (mut fc, mut fd) = (f(c), f(d));
+    while b - a > tol {
         if fc > fd {
             b = d;
             d = c;
             fd = fc;
             c = b - g * (b - a);
-            fc = total(c);
+            fc = f(c);
         } else {
             a = c;
             c = d;
             fc = fd;
             d = a + g * (b - a);
-            fd = total(d);
+            fd = f(d);
         }
     }
-    Ok((0.5 * (a + b)).exp())
+    0.5 * (a + b)
+}
+
+/// The sensor's noise and the process noise estimated together (SPEC 7,
+/// `--r-level auto`): the `(q, sigma_R)` that maximise the summed innovation
+/// log-likelihood of the measured tracks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NoiseEstimate {
+    pub q: f64,
+    pub sigma_r_m: f64,
+    /// The summed log-likelihood at the estimate.
+    pub log_likelihood: f64,
+}
+
+impl NoiseEstimate {
+    /// `sigma_R` as an R level, clamped to the valid 0 to 20 %.
+    pub fn r_level(&self) -> RLevel {
+        let p = (100.0 * self.sigma_r_m / D_REF_M).clamp(0.0, MAX_R_LEVEL_PERCENT);
+        RLevel::from_percent(p).expect("clamped to the valid range")
+    }
+}
+
+/// Estimates `(q, sigma_R)` by maximum likelihood: a grid in `log sigma_R` over 1 mm
+/// to 0.75 m (25 % of 3 m) with `q` fitted at each point ([`fit_q`]), then
+/// golden-section refinement of `log sigma_R` around the best grid point.
+pub fn fit_noise(tracks: &[Vec<[f64; 2]>]) -> Result<NoiseEstimate, ParamError> {
+    if tracks.iter().all(|t| t.len() < 3) {
+        return Err(ParamError::Filter("no track with three or more samples to estimate the sensor noise on".into()));
+    }
+    let profile = |log_sigma: f64| -> f64 {
+        let sigma = log_sigma.exp();
+        let q = fit_q(tracks, sigma).unwrap_or(1.0);
+        let f = CvFilter { dt_s: DT_S, q, sigma_r_m: sigma };
+        tracks.iter().map(|t| f.log_likelihood(t)).sum()
+    };
+    let (lo, hi) = (1e-3f64.ln(), 0.75f64.ln());
+    let n = 20;
+    let grid: Vec<f64> = (0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect();
+    let values: Vec<f64> = grid.iter().map(|&g| profile(g)).collect();
+    let best = (0..=n).max_by(|&a, &b| values[a].total_cmp(&values[b])).unwrap_or(0);
+    let log_sigma = golden_max(&profile, grid[best.saturating_sub(1)], grid[(best + 1).min(n)], 1e-4);
+    let sigma_r_m = log_sigma.exp();
+    let q = fit_q(tracks, sigma_r_m)?;
+    let f = CvFilter { dt_s: DT_S, q, sigma_r_m };
+    Ok(NoiseEstimate { q, sigma_r_m, log_likelihood: tracks.iter().map(|t| f.log_likelihood(t)).sum() })
 }
 
 #[cfg(test)]

@@ -17,6 +17,102 @@ pub fn simulate_measurements<R: Rng + ?Sized>(clean: &[[f64; 2]], sigma_m: f64, 
         .collect()
 }
 
+/// Clean positions plus AR(1) noise per axis (m): `e_0 ~ N(0, sigma^2)`,
+/// `e_k = rho e_{k-1} + sqrt(1 - rho^2) sigma xi_k`, so every sample has standard
+/// deviation `sigma` and consecutive samples correlation `rho` (a tracker's smoothed,
+/// coloured error rather than white noise).
+pub fn simulate_ar1_measurements<R: Rng + ?Sized>(
+    clean: &[[f64; 2]],
+    sigma_m: f64,
+    rho: f64,
+    rng: &mut R,
+) -> Vec<[f64; 2]> {
+    let innovation = (1.0 - rho * rho).max(0.0).sqrt();
+    let mut e = [0.0f64; 2];
+    clean
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let (a, b): (f64, f64) = (StandardNormal.sample(rng), StandardNormal.sample(rng));
+            e = if k == 0 {
+                [sigma_m * a, sigma_m * b]
+            } else {
+                [rho * e[0] + innovation * sigma_m * a, rho * e[1] + innovation * sigma_m * b]
+            };
+            [p[0] + e[0], p[1] + e[1]]
+        })
+        .collect()
+}
+
+/// How simulated measurements relate to the noise level the filter is told (SPEC 7:
+/// real sensors do not give white noise at exactly the assumed level).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum MeasurementNoise {
+    /// White Gaussian noise at the assumed level (the paper's simulation).
+    Matched,
+    /// No added noise: the tracks as annotated, filtered at the assumed level.
+    Clean,
+    /// White noise with `factor` times the assumed standard deviation.
+    White { factor: f64 },
+    /// AR(1) noise with `factor` times the assumed standard deviation and correlation
+    /// `rho` between consecutive samples.
+    Ar1 { factor: f64, rho: f64 },
+}
+
+impl MeasurementNoise {
+    /// The measured positions of a clean track when the filter assumes `assumed_sigma_m`.
+    pub fn measure<R: Rng + ?Sized>(self, clean: &[[f64; 2]], assumed_sigma_m: f64, rng: &mut R) -> Vec<[f64; 2]> {
+        match self {
+            MeasurementNoise::Matched => simulate_measurements(clean, assumed_sigma_m, rng),
+            MeasurementNoise::Clean => clean.to_vec(),
+            MeasurementNoise::White { factor } => simulate_measurements(clean, factor * assumed_sigma_m, rng),
+            MeasurementNoise::Ar1 { factor, rho } => {
+                simulate_ar1_measurements(clean, factor * assumed_sigma_m, rho, rng)
+            }
+        }
+    }
+
+    /// A short name for tables and model files.
+    pub fn label(self) -> String {
+        match self {
+            MeasurementNoise::Matched => "matched".into(),
+            MeasurementNoise::Clean => "clean".into(),
+            MeasurementNoise::White { factor } => format!("white x{factor}"),
+            MeasurementNoise::Ar1 { factor, rho } => format!("ar1 x{factor} rho {rho}"),
+        }
+    }
+
+    /// Robust training noise (SPEC 7): per window, the paper's matched white noise
+    /// (30 %), the clean track (20 %), white noise at 0.25 to 2 times the assumed
+    /// level (log-uniform, 25 %), or AR(1) noise at 0.25 to 1.5 times it with
+    /// correlation 0.5 to 0.95 (25 %).
+    pub fn draw_robust<R: Rng + ?Sized>(rng: &mut R) -> Self {
+        let u: f64 = rng.random();
+        let log_uniform = |rng: &mut R, lo: f64, hi: f64| (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp();
+        if u < 0.30 {
+            MeasurementNoise::Matched
+        } else if u < 0.50 {
+            MeasurementNoise::Clean
+        } else if u < 0.75 {
+            MeasurementNoise::White { factor: log_uniform(rng, 0.25, 2.0) }
+        } else {
+            let factor = log_uniform(rng, 0.25, 1.5);
+            MeasurementNoise::Ar1 { factor, rho: rng.random_range(0.5..0.95) }
+        }
+    }
+
+    /// The fixed conditions on which post-training tuning (shrink toward the filter)
+    /// and offline recalibration are fitted: the paper's matched noise and three kinds
+    /// of mismatch, so that neither is fitted to the simulation alone.
+    pub const TUNING: [MeasurementNoise; 4] = [
+        MeasurementNoise::Matched,
+        MeasurementNoise::Clean,
+        MeasurementNoise::White { factor: 0.5 },
+        MeasurementNoise::Ar1 { factor: 0.7, rho: 0.8 },
+    ];
+}
+
 /// Domain randomisation: an R level drawn uniformly from [2 %, 20 %].
 pub fn draw_training_r_level<R: Rng + ?Sized>(rng: &mut R) -> RLevel {
     let p = rng.random_range(2.0..=20.0);

@@ -7,23 +7,34 @@
 //! FFBS) in training, so that the network learns from the spread of trajectories that
 //! the sensing noise allows.
 
-use super::network::{IN_FEATURES, SENSING_SCALE_M2};
+use super::network::{MAX_IN_FEATURES, SENSING_SCALE_M2};
 use crate::data::{Window, OBS_LEN, PRED_LEN};
-use crate::filter::{CvFilter, RLevel, Sampler};
+use crate::filter::{CvFilter, MeasurementNoise, RLevel, Sampler};
 use crate::forecast::Observation;
 use crate::uncertainty::Cov2;
 use rand::Rng;
 
+/// Index of the innovation feature in [`Example::feats`].
+const IN_NIS: usize = MAX_IN_FEATURES - 1;
+
 /// One window as the network sees it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Example {
-    pub feats: [[f32; IN_FEATURES]; OBS_LEN],
+    /// Per observed step: position and displacement in the heading frame, the sensing
+    /// covariance, and the filter's normalised innovation (used when the network has
+    /// `nis_input`).
+    pub feats: [[f32; MAX_IN_FEATURES]; OBS_LEN],
     /// Observed speed (m/s).
     pub speed: f32,
     /// `(cos, sin)` of the heading.
     pub heading: [f64; 2],
     /// Last observed position (m), the origin of the outputs.
     pub origin: [f64; 2],
+    /// The window's identity (a hash; 0 in training), which seeds its dropout masks.
+    pub id: u64,
+    /// The filter's consistency over the observed samples ([`Observation::nis`]; 1 in
+    /// training), which picks the shrink toward the filter.
+    pub nis: f64,
 }
 
 /// Training targets of one example: the clean future in the heading frame (m) and the
@@ -40,7 +51,7 @@ impl Example {
     pub fn new(positions: &[[f64; 2]], sensing: &[Cov2], velocity: [f64; 2], origin: [f64; 2]) -> Self {
         let speed = (velocity[0] * velocity[0] + velocity[1] * velocity[1]).sqrt();
         let heading = if speed > 1e-9 { [velocity[0] / speed, velocity[1] / speed] } else { [1.0, 0.0] };
-        let mut feats = [[0.0f32; IN_FEATURES]; OBS_LEN];
+        let mut feats = [[0.0f32; MAX_IN_FEATURES]; OBS_LEN];
         for k in 0..OBS_LEN {
             let rel = rotate_into(heading, [positions[k][0] - origin[0], positions[k][1] - origin[1]]);
             let disp = if k == 0 {
@@ -49,9 +60,9 @@ impl Example {
                 rotate_into(heading, [positions[k][0] - positions[k - 1][0], positions[k][1] - positions[k - 1][1]])
             };
             let s = rotate_cov_into(heading, sensing[k]).scale(1.0 / SENSING_SCALE_M2);
-            feats[k] = [rel[0], rel[1], disp[0], disp[1], s.xx, s.xy, s.yy].map(|v| v as f32);
+            feats[k] = [rel[0], rel[1], disp[0], disp[1], s.xx, s.xy, s.yy, 1.0].map(|v| v as f32);
         }
-        Example { feats, speed: speed as f32, heading, origin }
+        Example { feats, speed: speed as f32, heading, origin, id: 0, nis: 1.0 }
     }
 
     /// The inputs at test time: the filter's posterior over the observed samples.
@@ -59,7 +70,16 @@ impl Example {
         let positions: Vec<[f64; 2]> = obs.run.posterior.iter().map(|s| s.position()).collect();
         let sensing: Vec<Cov2> = obs.run.posterior.iter().map(|s| s.position_cov()).collect();
         let last = obs.run.posterior[OBS_LEN - 1];
-        Example::new(&positions, &sensing, last.velocity(), last.position())
+        let mut e = Example { id: obs.id, nis: obs.nis(), ..Example::new(&positions, &sensing, last.velocity(), last.position()) };
+        e.set_innovations(&crate::filter::normalised_innovations(&obs.filter, &obs.run, &obs.measured));
+        e
+    }
+
+    /// Sets the innovation feature of each step (clipped to [0, 10]).
+    pub fn set_innovations(&mut self, innovations: &[f64]) {
+        for (f, v) in self.feats.iter_mut().zip(innovations) {
+            f[IN_NIS] = v.clamp(0.0, 10.0) as f32;
+        }
     }
 
     /// A heading-frame offset (m) back to a world position.
@@ -87,24 +107,81 @@ fn rotate_cov_into(heading: [f64; 2], cov: Cov2) -> Cov2 {
     crate::filter::sandwich(j, cov)
 }
 
+/// How training examples depart from the paper's recipe (SPEC 7). The default is the
+/// paper's: matched white noise, sampled trajectories as inputs, no augmentation.
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct ExampleRecipe {
+    /// Draw the simulated noise apart from the filter's assumed level
+    /// ([`MeasurementNoise::draw_robust`]) instead of matching it.
+    #[serde(default)]
+    pub robust_noise: bool,
+    /// Fraction of examples whose inputs are the filter's means, as at test time,
+    /// instead of a sampled trajectory.
+    #[serde(default)]
+    pub mean_inputs: f64,
+    /// Mirror half of the windows (x -> -x in the world frame).
+    #[serde(default)]
+    pub mirror: bool,
+    /// Rescale each window about its last observed position by a factor drawn
+    /// log-uniformly from this range (the same walk slower or faster).
+    #[serde(default)]
+    pub scale: Option<[f64; 2]>,
+}
+
+impl ExampleRecipe {
+    /// Whether examples differ from the paper's recipe at all.
+    pub fn is_paper(&self) -> bool {
+        *self == ExampleRecipe::default()
+    }
+}
+
+/// A window's clean positions after the recipe's mirroring and rescaling.
+fn augmented<R: Rng + ?Sized>(window: &Window, recipe: &ExampleRecipe, rng: &mut R) -> Vec<[f64; 2]> {
+    let mut xy = window.xy.to_vec();
+    if recipe.mirror && rng.random::<bool>() {
+        xy.iter_mut().for_each(|p| p[0] = -p[0]);
+    }
+    if let Some([lo, hi]) = recipe.scale {
+        let f = (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp();
+        let o = xy[OBS_LEN - 1];
+        xy.iter_mut().for_each(|p| *p = [o[0] + f * (p[0] - o[0]), o[1] + f * (p[1] - o[1])]);
+    }
+    xy
+}
+
 /// One training example of a window for one member: noisy measurements at a randomised
 /// R level, the filter over all 20 samples, one sampled trajectory of states; the
-/// inputs come from the sample's observed part and the filter's covariances, the
-/// targets are the clean future and the filter's future covariances.
-pub fn training_example<R: Rng + ?Sized>(window: &Window, q: f64, sampler: Sampler, rng: &mut R) -> (Example, Targets) {
+/// inputs come from the sample's observed part (or the filter's means, per the recipe)
+/// and the filter's covariances, the targets are the clean future and the filter's
+/// future covariances.
+pub fn training_example<R: Rng + ?Sized>(
+    window: &Window,
+    q: f64,
+    sampler: Sampler,
+    recipe: &ExampleRecipe,
+    rng: &mut R,
+) -> (Example, Targets) {
     let r_level: RLevel = crate::filter::draw_training_r_level(rng);
     let filter = CvFilter::for_r_level(q, r_level).expect("q >= 0 and sigma_R > 0 are checked upstream");
-    let z = crate::filter::simulate_measurements(&window.xy, r_level.simulated_sigma_m(), rng);
+    let clean = if recipe.is_paper() { window.xy.to_vec() } else { augmented(window, recipe, rng) };
+    let noise = if recipe.robust_noise { MeasurementNoise::draw_robust(rng) } else { MeasurementNoise::Matched };
+    let z = noise.measure(&clean, r_level.simulated_sigma_m(), rng);
     let run = filter.run(&z);
-    let states = sampler.sample(&filter, &run, rng);
-    let positions: Vec<[f64; 2]> = states[..OBS_LEN].iter().map(|s| [s[0], s[1]]).collect();
+    let use_means = recipe.mean_inputs > 0.0 && rng.random::<f64>() < recipe.mean_inputs;
+    let positions: Vec<[f64; 2]> = if use_means {
+        run.posterior[..OBS_LEN].iter().map(|s| s.position()).collect()
+    } else {
+        let states = sampler.sample(&filter, &run, rng);
+        states[..OBS_LEN].iter().map(|s| [s[0], s[1]]).collect()
+    };
     let sensing: Vec<Cov2> = run.posterior[..OBS_LEN].iter().map(|s| s.position_cov()).collect();
     let last = run.posterior[OBS_LEN - 1];
-    let example = Example::new(&positions, &sensing, last.velocity(), last.position());
+    let mut example = Example::new(&positions, &sensing, last.velocity(), last.position());
+    example.set_innovations(&crate::filter::normalised_innovations(&filter, &run, &z[..OBS_LEN]));
     let mut future = [[0.0f32; 2]; PRED_LEN];
     let mut sens = [[0.0f32; 3]; PRED_LEN];
     for k in 0..PRED_LEN {
-        let p = window.xy[OBS_LEN + k];
+        let p = clean[OBS_LEN + k];
         let rel = rotate_into(example.heading, [p[0] - example.origin[0], p[1] - example.origin[1]]);
         future[k] = [rel[0] as f32, rel[1] as f32];
         let s =

@@ -31,6 +31,10 @@ pub struct ModelSettings {
     pub epochs_run: usize,
     pub best_val_nll: f64,
     pub train_seconds: f64,
+    /// Per future step, the shrink of the network's correction toward the filter's
+    /// forecast, fitted on the validation split (`pedcast tune`); absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shrink: Option<super::forecaster::Shrink>,
 }
 
 fn json_path(base: &Path) -> PathBuf {
@@ -61,6 +65,14 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
     })?;
     let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(json_path(base), e.to_string()))?;
     write_atomic(&json_path(base), |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e)))
+}
+
+/// Rewrites the settings JSON of a saved model (after `pedcast tune`), atomically; the
+/// weights are left as they are.
+pub fn save_settings(base: &Path, settings: &ModelSettings) -> Result<()> {
+    let base = base.with_extension("");
+    let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(json_path(&base), e.to_string()))?;
+    write_atomic(&json_path(&base), |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e)))
 }
 
 /// Loads a model saved by [`save`]; `base` may name either file or neither extension.
@@ -98,7 +110,7 @@ pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(N
         Method::Dropout { .. } => "dropout",
     };
     Ok((
-        NetworkForecaster { params, method: settings.train.method, name: name.into(), mask_seed: settings.train.seed },
+        NetworkForecaster { shrink: settings.shrink.clone(), ..NetworkForecaster::new(params, settings.train.method, name, settings.train.seed) },
         settings,
     ))
 }

@@ -9,7 +9,6 @@ use crate::filter::DT_S;
 use crate::forecast::{Forecast, Forecaster, Observation, StepForecast};
 use crate::uncertainty::{mixture_moments, Cov2};
 use candle_core::{Device, Result, Tensor};
-use rand::SeedableRng;
 
 /// How the network's uncertainty over its own weights is sampled.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -27,21 +26,22 @@ pub fn cv_offsets(device: &Device) -> Result<Tensor> {
     Tensor::from_vec(v, (PRED_LEN, 1, 1, 2), device)
 }
 
-/// Stacks examples into `[T_obs, M, B, 7]` inputs and `[M, B, 1]` speeds. `per_member`
-/// holds one example list per member (all of the same length).
-pub fn input_tensors(per_member: &[&[Example]], device: &Device) -> Result<(Tensor, Tensor)> {
+/// Stacks examples into `[T_obs, M, B, nf]` inputs (the first `nf` features of each
+/// step) and `[M, B, 1]` speeds. `per_member` holds one example list per member (all of
+/// the same length).
+pub fn input_tensors(per_member: &[&[Example]], nf: usize, device: &Device) -> Result<(Tensor, Tensor)> {
     let m = per_member.len();
     let b = per_member.first().map_or(0, |e| e.len());
-    let mut obs = Vec::with_capacity(OBS_LEN * m * b * 7);
+    let mut obs = Vec::with_capacity(OBS_LEN * m * b * nf);
     for t in 0..OBS_LEN {
         for member in per_member {
             for e in member.iter() {
-                obs.extend_from_slice(&e.feats[t]);
+                obs.extend_from_slice(&e.feats[t][..nf]);
             }
         }
     }
     let speed: Vec<f32> = per_member.iter().flat_map(|mem| mem.iter().map(|e| e.speed)).collect();
-    Ok((Tensor::from_vec(obs, (OBS_LEN, m, b, 7), device)?, Tensor::from_vec(speed, (m, b, 1), device)?))
+    Ok((Tensor::from_vec(obs, (OBS_LEN, m, b, nf), device)?, Tensor::from_vec(speed, (m, b, 1), device)?))
 }
 
 /// A trained network that forecasts.
@@ -49,29 +49,82 @@ pub struct NetworkForecaster {
     pub params: Params,
     pub method: Method,
     pub name: String,
-    /// Seed of the MC-dropout masks (each batch of forecasts restarts from it).
+    /// Base seed of the MC-dropout masks; each window's masks are drawn from it and the
+    /// window's identity, so a forecast does not depend on the batch it is in.
     pub mask_seed: u64,
+    /// The factors applied to the network's correction to the filter's forecast (1:
+    /// the network as trained, 0: the filter's mean), fitted on validation windows
+    /// after training (`calibration::fit_shrink`); `None`: the network as trained.
+    pub shrink: Option<Shrink>,
+}
+
+/// Upper edges of the bins of the filter's consistency ([`Observation::nis`], 1 when
+/// the noise is as told) that the shrink toward the filter is fitted in.
+pub const NIS_EDGES: [f64; 5] = [0.25, 0.5, 0.75, 1.0, 1.5];
+
+/// The shrink of a network's correction toward the filter's forecast: per bin of the
+/// filter's consistency over the observed samples, a factor per future step. A gate:
+/// where the measurements are cleaner than the filter is told (a better sensor, or
+/// smoothed tracks) the correction learned on noisy data may not help, and the
+/// validation windows say by how much to keep it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Shrink {
+    /// Upper edges of the bins (the last bin is open above).
+    pub nis_edges: Vec<f64>,
+    /// Per bin (one more than the edges), the factor per step.
+    pub factors: Vec<[f64; PRED_LEN]>,
+    /// Validation forecasts per bin when it was fitted.
+    pub windows: Vec<usize>,
+}
+
+impl Shrink {
+    /// One factor per step for every window.
+    pub fn uniform(factors: [f64; PRED_LEN]) -> Self {
+        Shrink { nis_edges: Vec::new(), factors: vec![factors], windows: vec![0] }
+    }
+
+    /// The bin of a consistency value.
+    pub fn bin(&self, nis: f64) -> usize {
+        self.nis_edges.iter().position(|&e| nis < e).unwrap_or(self.nis_edges.len())
+    }
+
+    /// The factors per step for a window with consistency `nis`.
+    pub fn factors_for(&self, nis: f64) -> &[f64; PRED_LEN] {
+        &self.factors[self.bin(nis).min(self.factors.len() - 1)]
+    }
+}
+
+/// The seed of the dropout masks of pass `pass` for the window with identity `id`.
+pub fn dropout_row_seed(mask_seed: u64, id: u64, pass: usize) -> u64 {
+    crate::data::splitmix64(mask_seed ^ crate::data::splitmix64(id ^ crate::data::splitmix64(pass as u64 + 1)))
 }
 
 /// Per-sample outputs in the world frame: `[sample][step] -> (mean, predictive, sensing)`.
 type SampleOutputs = Vec<Vec<([f64; 2], Cov2, Cov2)>>;
 
 impl NetworkForecaster {
+    /// A forecaster with the network as trained (no shrink toward the filter).
+    pub fn new(params: Params, method: Method, name: impl Into<String>, mask_seed: u64) -> Self {
+        NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None }
+    }
+
     fn samples(&self, examples: &[Example]) -> Result<Vec<SampleOutputs>> {
         let dev = Device::Cpu;
         let b = examples.len();
         let (members, masks, reps) = match self.method {
             Method::Ensemble => (self.params.config.members, None, 1),
             Method::Dropout { p, passes } => {
-                let mut rng = rand::rngs::StdRng::seed_from_u64(self.mask_seed);
                 let cfg = NetConfig { members: 1, ..self.params.config };
-                (1, Some(DropoutMasks::draw(&cfg, b * passes, p, &mut rng, &dev)?), passes)
+                let seeds: Vec<u64> = (0..passes)
+                    .flat_map(|s| examples.iter().map(move |e| dropout_row_seed(self.mask_seed, e.id, s)))
+                    .collect();
+                (1, Some(DropoutMasks::draw_per_row(&cfg, &seeds, p, &dev)?), passes)
             }
         };
         // Dropout passes are laid out along the batch: pass-major.
         let repeated: Vec<Example> = (0..reps).flat_map(|_| examples.iter().cloned()).collect();
         let per_member: Vec<&[Example]> = (0..members).map(|_| repeated.as_slice()).collect();
-        let (obs, speed) = input_tensors(&per_member, &dev)?;
+        let (obs, speed) = input_tensors(&per_member, self.params.config.in_features(), &dev)?;
         let raw = forward(&self.params, &obs, PRED_LEN, masks.as_ref())?;
         let out = decode(&raw, &speed, &cv_offsets(&dev)?)?;
         let to4 = |t: &Tensor| -> Result<Vec<Vec<Vec<Vec<f32>>>>> {
@@ -95,15 +148,21 @@ impl NetworkForecaster {
                     Method::Ensemble => (s, w),
                     Method::Dropout { .. } => (0, s * b + w),
                 };
+                let shrink = self.shrink.as_ref().map(|s| s.factors_for(ex.nis));
                 for k in 0..PRED_LEN {
-                    let mu = mean[k][m][col].clone();
+                    let mut mu = [mean[k][m][col][0] as f64, mean[k][m][col][1] as f64];
+                    if let Some(shrink) = shrink {
+                        // The filter's forecast in the heading frame is (speed k dt, 0).
+                        let cv = ex.speed as f64 * (k + 1) as f64 * DT_S;
+                        mu = [cv + shrink[k] * (mu[0] - cv), shrink[k] * mu[1]];
+                    }
                     let (sx, sy, r) =
                         ((lsx[k][m][col][0] as f64).exp(), (lsy[k][m][col][0] as f64).exp(), rho[k][m][col][0] as f64);
                     let pred = Cov2::new(sx * sx, r * sx * sy, sy * sy);
                     let se = &sens[k][m][col];
                     let sensing = Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2);
                     sample.push((
-                        ex.to_world([mu[0] as f64, mu[1] as f64]),
+                        ex.to_world(mu),
                         ex.cov_to_world(pred),
                         ex.cov_to_world(sensing),
                     ));
@@ -169,7 +228,7 @@ mod tests {
     #[test]
     fn untrained_networks_forecast_constant_velocity() {
         let params = Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &Device::Cpu).unwrap();
-        let f = NetworkForecaster { params, method: Method::Ensemble, name: "ensemble".into(), mask_seed: 0 };
+        let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
         let ex = example([1.0, 0.5]);
         let out = f.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
         for (k, s) in out.steps.iter().enumerate() {
@@ -190,12 +249,7 @@ mod tests {
         let w = params.vars["head.w"].as_tensor().ones_like().unwrap().affine(0.05, 0.0).unwrap();
         params.vars.get_mut("head.w").unwrap().set(&w).unwrap();
         let ex = [example([1.0, 0.0]), example([0.3, -0.8])];
-        let f0 = NetworkForecaster {
-            params,
-            method: Method::Dropout { p: 0.0, passes: 8 },
-            name: "dropout".into(),
-            mask_seed: 1,
-        };
+        let f0 = NetworkForecaster::new(params, Method::Dropout { p: 0.0, passes: 8 }, "dropout", 1);
         for fc in f0.forecast_examples(&ex).unwrap() {
             for s in &fc.steps {
                 assert!(s.epistemic.trace() < 1e-10, "{:?}", s.epistemic);
@@ -212,15 +266,60 @@ mod tests {
         let cfg3 = NetConfig { members: 3, ..Default::default() };
         let all = Params::init(cfg3, &[10, 11, 12], &dev).unwrap();
         let ex = vec![example([1.0, 0.2]), example([-0.4, 0.9])];
-        let (obs, _) = input_tensors(&[&ex, &ex, &ex], &dev).unwrap();
+        let (obs, _) = input_tensors(&[&ex, &ex, &ex], 7, &dev).unwrap();
         let together = forward(&all, &obs, PRED_LEN, None).unwrap();
         for m in 0..3 {
             let one = Params::init(NetConfig { members: 1, ..Default::default() }, &[10 + m as u64], &dev).unwrap();
-            let (obs1, _) = input_tensors(&[&ex], &dev).unwrap();
+            let (obs1, _) = input_tensors(&[&ex], 7, &dev).unwrap();
             let alone: Vec<f32> =
                 forward(&one, &obs1, PRED_LEN, None).unwrap().flatten_all().unwrap().to_vec1().unwrap();
             let part: Vec<f32> = together.narrow(1, m, 1).unwrap().flatten_all().unwrap().to_vec1().unwrap();
             assert_eq!(alone, part, "member {m}");
         }
+    }
+
+    #[test]
+    fn a_window_s_dropout_forecast_does_not_depend_on_its_batch() {
+        let mut params = Params::init(NetConfig::default(), &[5], &Device::Cpu).unwrap();
+        let w = params.vars["head.w"].as_tensor().ones_like().unwrap().affine(0.05, 0.0).unwrap();
+        params.vars.get_mut("head.w").unwrap().set(&w).unwrap();
+        let f = NetworkForecaster::new(params, Method::Dropout { p: 0.5, passes: 6 }, "dropout", 3);
+        let mut a = example([1.0, 0.0]);
+        a.id = 11;
+        let mut b = example([0.3, -0.8]);
+        b.id = 12;
+        let alone = f.forecast_examples(std::slice::from_ref(&b)).unwrap().remove(0);
+        let second = f.forecast_examples(&[a.clone(), b.clone()]).unwrap().remove(1);
+        let first = f.forecast_examples(&[b.clone(), a]).unwrap().remove(0);
+        assert_eq!(alone, second);
+        assert_eq!(alone, first);
+        // Another identity draws other masks.
+        b.id = 13;
+        assert_ne!(alone, f.forecast_examples(std::slice::from_ref(&b)).unwrap().remove(0));
+    }
+
+    #[test]
+    fn shrink_zero_gives_the_filter_s_mean_and_one_the_network_s() {
+        let mut params = Params::init(NetConfig { members: 2, ..Default::default() }, &[1, 2], &Device::Cpu).unwrap();
+        let w = params.vars["head.w"].as_tensor().ones_like().unwrap().affine(0.05, 0.0).unwrap();
+        params.vars.get_mut("head.w").unwrap().set(&w).unwrap();
+        let ex = example([1.0, 0.5]);
+        let raw = NetworkForecaster::new(params.snapshot().unwrap(), Method::Ensemble, "e", 0);
+        let net = raw.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
+        let zero = NetworkForecaster { shrink: Some(Shrink::uniform([0.0; PRED_LEN])), ..NetworkForecaster::new(params.snapshot().unwrap(), Method::Ensemble, "e", 0) };
+        let z = zero.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
+        let half = NetworkForecaster { shrink: Some(Shrink::uniform([0.5; PRED_LEN])), ..NetworkForecaster::new(params, Method::Ensemble, "e", 0) };
+        let h = half.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
+        for k in 0..PRED_LEN {
+            let t = 0.4 * (k + 1) as f64;
+            let kf = [ex.origin[0] + t, ex.origin[1] + 0.5 * t];
+            assert!((z.steps[k].mean[0] - kf[0]).abs() < 1e-5 && (z.steps[k].mean[1] - kf[1]).abs() < 1e-5);
+            assert!(z.steps[k].epistemic.trace() < 1e-12, "members agree once shrunk to the filter");
+            for i in 0..2 {
+                let want = kf[i] + 0.5 * (net.steps[k].mean[i] - kf[i]);
+                assert!((h.steps[k].mean[i] - want).abs() < 1e-5);
+            }
+        }
+        assert!((net.steps[11].mean[1] - (ex.origin[1] + 0.5 * 4.8)).abs() > 1e-3, "the head moves the mean");
     }
 }

@@ -24,6 +24,8 @@ use std::collections::BTreeMap;
 
 /// Features per observed step.
 pub const IN_FEATURES: usize = 7;
+/// Inputs per observed step with the filter's innovation feature ([`NetConfig::nis_input`]).
+pub const MAX_IN_FEATURES: usize = IN_FEATURES + 1;
 /// Numbers per future step.
 pub const OUT_FEATURES: usize = 8;
 /// Scale of the sensing covariance features (m^2).
@@ -37,9 +39,22 @@ pub struct NetConfig {
     pub embed: usize,
     pub hidden: usize,
     pub members: usize,
+    /// Also feed the filter's normalised innovation at each observed step (the
+    /// evidence of how noisy the measurements really are, against the told R level).
+    #[serde(default)]
+    pub nis_input: bool,
 }
 
 impl NetConfig {
+    /// Inputs per observed step.
+    pub fn in_features(&self) -> usize {
+        if self.nis_input {
+            MAX_IN_FEATURES
+        } else {
+            IN_FEATURES
+        }
+    }
+
     /// Scalar parameters of one member.
     pub fn params_per_member(&self) -> usize {
         shapes(self).iter().map(|(_, shape, _)| shape.iter().product::<usize>()).sum()
@@ -48,7 +63,7 @@ impl NetConfig {
 
 impl Default for NetConfig {
     fn default() -> Self {
-        NetConfig { embed: 32, hidden: 64, members: 1 }
+        NetConfig { embed: 32, hidden: 64, members: 1, nis_input: false }
     }
 }
 
@@ -60,14 +75,14 @@ pub struct Params {
 
 /// Shapes of the parameters of one member, by name.
 fn shapes(c: &NetConfig) -> Vec<(&'static str, Vec<usize>, usize)> {
-    let (e, h) = (c.embed, c.hidden);
+    let (e, h, nf) = (c.embed, c.hidden, c.in_features());
     // (name, per-member shape, fan-in)
     vec![
         ("dec_lstm.b", vec![1, 4 * h], h),
         ("dec_lstm.w_hh", vec![h, 4 * h], h),
         ("dec_lstm.w_ih", vec![h, 4 * h], h),
-        ("enc_embed.b", vec![1, e], IN_FEATURES),
-        ("enc_embed.w", vec![IN_FEATURES, e], IN_FEATURES),
+        ("enc_embed.b", vec![1, e], nf),
+        ("enc_embed.w", vec![nf, e], nf),
         ("enc_lstm.b", vec![1, 4 * h], h),
         ("enc_lstm.w_hh", vec![h, 4 * h], h),
         ("enc_lstm.w_ih", vec![e, 4 * h], e),
@@ -209,6 +224,30 @@ impl DropoutMasks {
             enc_h: mask(config.hidden)?,
             dec_h: mask(config.hidden)?,
             head: mask(config.hidden)?,
+        })
+    }
+}
+
+impl DropoutMasks {
+    /// Masks whose batch row `i` is drawn from its own RNG seeded with `row_seeds[i]`
+    /// (one member), so that a row's masks do not depend on its place in the batch.
+    pub fn draw_per_row(config: &NetConfig, row_seeds: &[u64], p: f64, device: &Device) -> Result<Self> {
+        let keep = 1.0 - p;
+        let widths = [config.embed, config.hidden, config.hidden, config.hidden];
+        let mut flat: [Vec<f32>; 4] = Default::default();
+        for &seed in row_seeds {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+            for (v, &width) in flat.iter_mut().zip(&widths) {
+                v.extend((0..width).map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 }));
+            }
+        }
+        let b = row_seeds.len();
+        let [embed, enc_h, dec_h, head] = flat;
+        Ok(DropoutMasks {
+            embed: Tensor::from_vec(embed, (1, b, config.embed), device)?,
+            enc_h: Tensor::from_vec(enc_h, (1, b, config.hidden), device)?,
+            dec_h: Tensor::from_vec(dec_h, (1, b, config.hidden), device)?,
+            head: Tensor::from_vec(head, (1, b, config.hidden), device)?,
         })
     }
 }

@@ -7,7 +7,7 @@
 //! fixed seed and filtered, as `pedcast eval` does; its NLL is the ensemble's (the
 //! mixture moments' Gaussian), the number the paper's Table II reports.
 
-use super::features::{training_example, Example, Targets};
+use super::features::{training_example, Example, ExampleRecipe, Targets};
 use super::forecaster::{cv_offsets, input_tensors, Method, NetworkForecaster};
 use super::loss::loss;
 use super::network::{decode, forward, DropoutMasks, NetConfig, Params};
@@ -16,6 +16,7 @@ use crate::filter::{RLevel, Sampler};
 use crate::forecast::{evaluate, Sensing};
 use candle_core::{Device, Result, Tensor};
 use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
+use rand::distr::Distribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
@@ -39,6 +40,18 @@ pub struct TrainConfig {
     /// validation NLL (1 keeps it constant).
     #[serde(default = "no_decay")]
     pub lr_plateau_factor: f64,
+    /// How the examples are made (noise, inputs, augmentation); the paper's by default.
+    #[serde(default)]
+    pub recipe: ExampleRecipe,
+    /// Draw every example anew each epoch (fresh noise, samples and augmentation)
+    /// instead of once before training.
+    #[serde(default)]
+    pub redraw: bool,
+    /// Scene balance of the batches: each epoch draws as many windows as there are,
+    /// with replacement, window weights `n_scene^-balance` (0: every window once, in
+    /// a shuffled order; 1: every scene equally often).
+    #[serde(default)]
+    pub scene_balance: f64,
 }
 
 fn no_decay() -> f64 {
@@ -60,6 +73,9 @@ impl TrainConfig {
             seed: 1,
             q,
             lr_plateau_factor: 1.0,
+            recipe: ExampleRecipe::default(),
+            redraw: false,
+            scene_balance: 0.0,
         }
     }
 
@@ -101,13 +117,19 @@ pub fn train(
     let members = cfg.net.members;
     let seeds: Vec<u64> = (0..members).map(|i| cfg.member_seed(i)).collect();
     let params = Params::init(cfg.net, &seeds, &dev)?;
-    // One sampled trajectory of every window per member.
-    let data: Vec<Vec<(Example, Targets)>> = (0..members)
-        .map(|m| {
-            let mut rng = rand::rngs::StdRng::seed_from_u64(seeds[m] ^ 0x5eed);
-            train_windows.iter().map(|w| training_example(w, cfg.q, cfg.sampler, &mut rng)).collect()
-        })
-        .collect();
+    // One sampled trajectory of every window per member (drawn anew each epoch when
+    // `redraw` is set).
+    let draw = |epoch: u64| -> Vec<Vec<(Example, Targets)>> {
+        (0..members)
+            .map(|m| {
+                let seed = if epoch == 0 { seeds[m] ^ 0x5eed } else { crate::data::splitmix64(seeds[m] ^ (epoch << 32)) };
+                let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+                train_windows.iter().map(|w| training_example(w, cfg.q, cfg.sampler, &cfg.recipe, &mut rng)).collect()
+            })
+            .collect()
+    };
+    let mut data = draw(0);
+    let weights = scene_weights(train_windows, cfg.scene_balance);
     let mut opt =
         AdamW::new(params.all_vars(), ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..Default::default() })?;
     let cv = cv_offsets(&dev)?;
@@ -120,7 +142,13 @@ pub fn train(
     let mut history = Vec::new();
     for epoch in 1..=cfg.epochs {
         let start = std::time::Instant::now();
-        order.shuffle(&mut rng);
+        if cfg.redraw && epoch > 1 {
+            data = draw(epoch as u64);
+        }
+        match &weights {
+            Some(w) => order = (0..train_windows.len()).map(|_| w.sample(&mut rng)).collect(),
+            None => order.shuffle(&mut rng),
+        }
         let (mut loss_sum, mut sens_sum, mut n) = (0.0, 0.0, 0usize);
         let mut member_loss = vec![0.0; members];
         let mut member_sens = vec![0.0; members];
@@ -128,7 +156,7 @@ pub fn train(
             let per_member: Vec<Vec<Example>> =
                 data.iter().map(|d| idx.iter().map(|&i| d[i].0.clone()).collect()).collect();
             let refs: Vec<&[Example]> = per_member.iter().map(|v| v.as_slice()).collect();
-            let (obs, speed) = input_tensors(&refs, &dev)?;
+            let (obs, speed) = input_tensors(&refs, cfg.net.in_features(), &dev)?;
             let (target, sens_target) = target_tensors(&data, idx, &dev)?;
             let masks = match cfg.method {
                 Method::Dropout { p, .. } => Some(DropoutMasks::draw(&cfg.net, idx.len(), p, &mut rng, &dev)?),
@@ -187,6 +215,19 @@ pub fn train(
     Ok((best.map_or(params, |(_, p)| p), history))
 }
 
+/// Window weights `n_scene^-balance` for scene-balanced batches (`None` for 0).
+fn scene_weights(windows: &[Window], balance: f64) -> Option<rand::distr::weighted::WeightedIndex<f64>> {
+    if balance == 0.0 || windows.is_empty() {
+        return None;
+    }
+    let mut counts = std::collections::HashMap::new();
+    for w in windows {
+        *counts.entry(crate::data::scene_of_file(&w.file)).or_insert(0usize) += 1;
+    }
+    let weights = windows.iter().map(|w| (counts[crate::data::scene_of_file(&w.file)] as f64).powf(-balance));
+    rand::distr::weighted::WeightedIndex::new(weights).ok()
+}
+
 fn target_tensors(data: &[Vec<(Example, Targets)>], idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
     let (m, b) = (data.len(), idx.len());
     let mut fut = Vec::with_capacity(PRED_LEN * m * b * 2);
@@ -207,7 +248,7 @@ pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], se
     if windows.is_empty() {
         return Ok(f64::NAN);
     }
-    let f = NetworkForecaster { params: params.snapshot()?, method: cfg.method, name: "val".into(), mask_seed: 1 };
+    let f = NetworkForecaster::new(params.snapshot()?, cfg.method, "val", 1);
     let m = evaluate(&f, windows, sensing, 1).finish();
     Ok(m.nll.unwrap_or(f64::NAN))
 }
@@ -222,7 +263,7 @@ mod tests {
         TrainConfig {
             epochs: 3,
             patience: 5,
-            net: NetConfig { embed: 8, hidden: 16, members },
+            net: NetConfig { embed: 8, hidden: 16, members, nis_input: false },
             ..TrainConfig::ensemble(members, 0.04)
         }
     }

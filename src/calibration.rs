@@ -1,0 +1,288 @@
+//! Fitting a forecaster to data it was not trained on, on validation windows only
+//! (SPEC 3 and 7): the shrink of a network's correction toward the filter's forecast
+//! ("never worse than the filter"), and offline recalibration per horizon step (a
+//! covariance scale that makes the 1-sigma region cover 39.3 %, then split-conformal
+//! radii per nominal level).
+//!
+//! Both are fitted over several sensing conditions at once
+//! ([`MeasurementNoise::TUNING`]: the paper's matched white noise, clean tracks,
+//! weaker white noise and correlated noise), because real sensors do not give the
+//! white noise at the told level that the simulation gives.
+
+use crate::data::{Window, PRED_LEN};
+use crate::filter::{MeasurementNoise, RLevel};
+use crate::forecast::{map_forecasts, Forecast, Forecaster, KalmanBaseline, Observation, Sensing};
+use crate::metrics::{conformal_radii2, MetricsAccumulator};
+use crate::model::forecaster::{Shrink, NIS_EDGES};
+
+/// Base seed of the noise of the tuning conditions (apart from evaluation's).
+pub const TUNING_SEED: u64 = 9;
+
+/// The R levels the filter is told when the shrink is fitted.
+pub const SHRINK_R_PERCENT: [f64; 3] = [2.0, 5.0, 10.0];
+
+/// The sensing conditions for fitting: each of [`MeasurementNoise::TUNING`] at the told level.
+pub fn tuning_conditions(q: f64, r_level: RLevel) -> Vec<Sensing> {
+    MeasurementNoise::TUNING
+        .iter()
+        .map(|&noise| {
+            Sensing::new(q, r_level, TUNING_SEED).expect("q and R level checked by the caller").with_noise(noise)
+        })
+        .collect()
+}
+
+/// Fewer validation forecasts than this in a consistency bin: the bin takes the factors
+/// fitted on all bins together.
+pub const MIN_BIN_WINDOWS: usize = 200;
+
+/// Fewer forecasts than this in a (scene, condition) group of a bin: the group does not
+/// count in that bin's worst case.
+pub const MIN_GROUP_WINDOWS: usize = 50;
+
+/// Per group, per step: `[sum d.e, sum d.d, sum e.e]` with `d` the network's correction
+/// to the filter's forecast and `e` the filter's error.
+type GroupSums = Vec<[[f64; 3]; PRED_LEN]>;
+
+/// The factor in [0, 1] (to 0.01) that minimises the largest ratio of squared error to
+/// the filter's over groups with sums `[d.e, d.d, e.e]` (`mse(s) = ee - 2 s de + s^2 dd`).
+fn minimax_factor(groups: &[[f64; 3]]) -> f64 {
+    if groups.is_empty() {
+        return 0.0;
+    }
+    let worst = |s: f64| {
+        groups.iter().map(|[de, dd, ee]| (ee - 2.0 * s * de + s * s * dd) / ee.max(1e-12)).fold(f64::MIN, f64::max)
+    };
+    (0..=100).map(|i| i as f64 / 100.0).min_by(|a, b| worst(*a).total_cmp(&worst(*b))).unwrap_or(0.0)
+}
+
+/// The shrink toward the filter ("never worse than the filter"): per bin of the
+/// filter's consistency ([`Observation::nis`], edges [`NIS_EDGES`]) and per future
+/// step, the factor `s` in [0, 1] for `mean = kf + s (network - kf)` (`kf` the filter's
+/// own forecast) that minimises the worst ratio of squared error to the filter's over
+/// the validation groups: each scene of the windows under each tuning condition, the
+/// filter told 2, 5 and 10 %. Where the correction hurts in some group at every `s`,
+/// the factor is 0 and the forecast is the filter's. `network` must forecast without a
+/// shrink.
+pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads: usize) -> Shrink {
+    let bins = NIS_EDGES.len() + 1;
+    let binning = Shrink { nis_edges: NIS_EDGES.to_vec(), factors: vec![[1.0; PRED_LEN]; bins], windows: vec![0; bins] };
+    let mut scenes: Vec<&str> = windows.iter().map(|w| crate::data::scene_of_file(&w.file)).collect();
+    scenes.sort_unstable();
+    scenes.dedup();
+    let conditions = MeasurementNoise::TUNING.len();
+    let n_groups = scenes.len() * conditions;
+    // Per bin (the last entry: all bins together), per group: the sums and the count.
+    let mut sums: Vec<GroupSums> = vec![vec![[[0.0; 3]; PRED_LEN]; n_groups]; bins + 1];
+    let mut counts = vec![vec![0usize; n_groups]; bins + 1];
+    for p in SHRINK_R_PERCENT {
+        let level = RLevel::from_percent(p).expect("valid level");
+        for (c, sensing) in tuning_conditions(q, level).iter().enumerate() {
+            let per = map_forecasts(network, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
+                let kf = KalmanBaseline.forecast(o);
+                let mut nd = [[0.0f64; 3]; PRED_LEN];
+                for (k, ((net, base), truth)) in f.steps.iter().zip(&kf.steps).zip(w.future()).enumerate() {
+                    let d = [net.mean[0] - base.mean[0], net.mean[1] - base.mean[1]];
+                    let e = [truth[0] - base.mean[0], truth[1] - base.mean[1]];
+                    nd[k] = [d[0] * e[0] + d[1] * e[1], d[0] * d[0] + d[1] * d[1], e[0] * e[0] + e[1] * e[1]];
+                }
+                let scene = crate::data::scene_of_file(&w.file);
+                (binning.bin(o.nis()), scenes.iter().position(|s| *s == scene).unwrap_or(0), nd)
+            });
+            for (b, scene, nd) in per {
+                let g = scene * conditions + c;
+                for i in [b, bins] {
+                    counts[i][g] += 1;
+                    for (acc, v) in sums[i][g].iter_mut().zip(&nd) {
+                        for j in 0..3 {
+                            acc[j] += v[j];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let factors_of = |i: usize| -> [f64; PRED_LEN] {
+        std::array::from_fn(|k| {
+            let groups: Vec<[f64; 3]> =
+                (0..n_groups).filter(|&g| counts[i][g] >= MIN_GROUP_WINDOWS).map(|g| sums[i][g][k]).collect();
+            minimax_factor(&groups)
+        })
+    };
+    let pooled = factors_of(bins);
+    let windows: Vec<usize> = (0..bins).map(|b| counts[b].iter().sum()).collect();
+    let factors = (0..bins).map(|b| if windows[b] >= MIN_BIN_WINDOWS { factors_of(b) } else { pooled }).collect();
+    Shrink { factors, windows, ..binning }
+}
+
+/// Offline recalibration of a forecaster at one told R level.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Calibration {
+    /// Per step, the factor on the predictive covariance (aleatoric and epistemic alike)
+    /// that makes its 1-sigma ellipse cover 39.3 % of the calibration points.
+    pub scale: [f64; PRED_LEN],
+    /// Per step, split-conformal squared radii per nominal level, relative to the
+    /// scaled covariance.
+    pub radii2: Vec<[f64; 9]>,
+}
+
+/// The squared Mahalanobis radius of every future point under the predictive
+/// covariance, window by window (`None` for a forecaster without uncertainty).
+fn step_radii2(forecaster: &dyn Forecaster, windows: &[Window], sensing: &Sensing, threads: usize) -> Vec<[f64; PRED_LEN]> {
+    map_forecasts(forecaster, windows, sensing, threads, |w: &Window, _o: &Observation, f: &Forecast| {
+        let mut r = [f64::NAN; PRED_LEN];
+        for (k, (step, truth)) in f.steps.iter().zip(w.future()).enumerate() {
+            r[k] = step.predictive.mahalanobis2([truth[0] - step.mean[0], truth[1] - step.mean[1]]);
+        }
+        r
+    })
+}
+
+/// Fits the offline recalibration of `forecaster` at the told level of `sensing` on
+/// validation windows under every tuning condition; `None` without windows or
+/// uncertainty.
+pub fn fit_calibration(
+    forecaster: &dyn Forecaster,
+    windows: &[Window],
+    sensing: &Sensing,
+    threads: usize,
+) -> Option<Calibration> {
+    let mut per_step: Vec<Vec<f64>> = vec![Vec::new(); PRED_LEN];
+    for cond in tuning_conditions(sensing.q, sensing.r_level) {
+        for r in step_radii2(forecaster, windows, &cond, threads) {
+            for (k, v) in r.iter().enumerate().filter(|(_, v)| v.is_finite()) {
+                per_step[k].push(*v);
+            }
+        }
+    }
+    let one_sigma = 1.0 - (-0.5f64).exp();
+    let mut scale = [1.0; PRED_LEN];
+    let mut radii2 = Vec::with_capacity(PRED_LEN);
+    for (k, v) in per_step.iter_mut().enumerate() {
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n == 0 {
+            return None;
+        }
+        let q = v[(((n + 1) as f64 * one_sigma).ceil() as usize).clamp(1, n) - 1];
+        // The 1-sigma radius^2 of a calibrated Gaussian is 1.
+        scale[k] = if q > 0.0 { q } else { 1.0 };
+        let scaled: Vec<f64> = v.iter().map(|x| x / scale[k]).collect();
+        radii2.push(conformal_radii2(&scaled)?);
+    }
+    Some(Calibration { scale, radii2 })
+}
+
+impl Calibration {
+    /// A metrics accumulator that counts coverage with these radii.
+    pub fn accumulator(&self) -> MetricsAccumulator {
+        MetricsAccumulator::with_step_recalibration(self.radii2.clone())
+    }
+
+    /// The calibrated forecast: predictive covariances scaled per step.
+    pub fn apply(&self, mut f: Forecast) -> Forecast {
+        if f.has_uncertainty {
+            for (step, c) in f.steps.iter_mut().zip(self.scale) {
+                step.aleatoric = step.aleatoric.scale(c);
+                step.epistemic = step.epistemic.scale(c);
+                step.predictive = step.predictive.scale(c);
+            }
+        }
+        f
+    }
+}
+
+/// A forecaster with its offline recalibration applied.
+pub struct Calibrated<'a> {
+    pub inner: &'a dyn Forecaster,
+    pub calibration: Calibration,
+}
+
+impl Forecaster for Calibrated<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn forecast(&self, obs: &Observation) -> Forecast {
+        self.calibration.apply(self.inner.forecast(obs))
+    }
+
+    fn forecast_batch(&self, obs: &[Observation]) -> Vec<Forecast> {
+        self.inner.forecast_batch(obs).into_iter().map(|f| self.calibration.apply(f)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::scenarios::Scenario;
+    use crate::data::windows_of;
+    use crate::forecast::StepForecast;
+    use crate::uncertainty::Cov2;
+
+    /// The filter's mean with a fixed, far too small isotropic covariance.
+    struct Overconfident;
+    impl Forecaster for Overconfident {
+        fn name(&self) -> &str {
+            "overconfident"
+        }
+        fn forecast(&self, obs: &Observation) -> Forecast {
+            let kf = KalmanBaseline.forecast(obs);
+            let steps = kf.steps.iter().map(|s| StepForecast::gaussian(s.mean, Cov2::isotropic(1e-4), s.sensing)).collect();
+            Forecast { steps, has_uncertainty: true }
+        }
+    }
+
+    #[test]
+    fn calibration_makes_one_sigma_cover_39_percent_on_its_own_points() {
+        let w = windows_of(&Scenario::TurnLeft.tracks(3));
+        let sensing = Sensing::new(0.04, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
+        let cal = fit_calibration(&Overconfident, &w, &sensing, 2).unwrap();
+        // Errors of metres against a 1 cm sigma: the scale is large and grows with the horizon.
+        assert!(cal.scale[0] > 10.0 && cal.scale[11] > cal.scale[0], "{:?}", cal.scale);
+        // On the tuning conditions themselves, the calibrated 1-sigma coverage is 39.3 %
+        // up to the conformal rank rounding, and the recalibrated levels are nominal.
+        let calibrated = Calibrated { inner: &Overconfident, calibration: cal.clone() };
+        let mut acc = cal.accumulator();
+        for cond in tuning_conditions(sensing.q, sensing.r_level) {
+            for r in map_forecasts(&calibrated, &w, &cond, 1, |w, _, f| (f.clone(), w.future().to_vec())) {
+                acc.add(&r.0, &r.1);
+            }
+        }
+        let m = acc.finish();
+        assert!((m.picp_pred.unwrap() - 0.393).abs() < 0.03, "{:?}", m.picp_pred);
+        assert!(m.mace_recal.unwrap() < 0.02, "{:?}", m.mace_recal);
+        assert!(m.mace.unwrap() > 0.0);
+    }
+
+    #[test]
+    fn shrink_is_near_zero_for_a_correction_that_does_not_help() {
+        struct Offset(f64);
+        impl Forecaster for Offset {
+            fn name(&self) -> &str {
+                "offset"
+            }
+            fn forecast(&self, obs: &Observation) -> Forecast {
+                let mut kf = KalmanBaseline.forecast(obs);
+                kf.steps.iter_mut().for_each(|s| s.mean[1] += self.0);
+                kf
+            }
+        }
+        let w = windows_of(&Scenario::WalkNormal.tracks(3));
+        // A constant sideways offset does not correlate with the filter's errors on
+        // straight walks: the fitted shrink is near 0.
+        let s = fit_shrink(&Offset(0.5), &w, 0.04, 2);
+        assert!(s.factors.iter().flatten().all(|&x| x < 0.2), "{s:?}");
+        assert_eq!(s.windows.iter().sum::<usize>(), w.len() * SHRINK_R_PERCENT.len() * MeasurementNoise::TUNING.len());
+    }
+
+    #[test]
+    fn the_minimax_factor_protects_the_worst_group() {
+        // One group gains from the whole correction, one loses from any of it: the
+        // factor is 0. Two groups that both gain most near s = 0.5 and 1: in between.
+        assert_eq!(minimax_factor(&[[1.0, 1.0, 4.0], [-0.5, 1.0, 4.0]]), 0.0);
+        // mse_a(s) = 4 - 2s + s^2 (best at 1), mse_b(s) = 4 - s + s^2 (best at 0.5).
+        let s = minimax_factor(&[[1.0, 1.0, 4.0], [0.5, 1.0, 4.0]]);
+        assert!((s - 0.5).abs() < 0.011, "{s}");
+        assert_eq!(minimax_factor(&[[2.0, 1.0, 4.0]]), 1.0);
+    }
+}
