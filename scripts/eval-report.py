@@ -106,12 +106,17 @@ for s in SCENES:
 md.append("\nPer scene at R = 0 %:\n")
 md.append(table(["scene", "ensemble ADE", "cv ADE", "change", "ensemble FDE", "cv FDE", "change"], per_scene))
 
-# --- B. paper protocol, eth and hotel, with the paper's Table III
+# --- B. both paper protocols, eth (ETH-hotel pooled) and hotel, with the paper's Table III
 c0 = len(commands)
-paper = {m: ev("--model", m, "--scene", "eth,hotel", "--protocol", "paper", "--r-level", "5")
-         for m in ["ensemble", "dropout", "kf", "cv"]}
-md.append("\n### The paper's protocol (eth, hotel), R = 5 %, beside the paper's Table III\n")
+paper = {(p, m): ev("--model", m, "--scene", "eth,hotel", "--protocol", p, "--r-level", "5")
+         for p in ["paper", "paper-windows"] for m in ["ensemble", "dropout", "kf", "cv"]}
+md.append("\n### The paper's protocols (eth, hotel), R = 5 %, beside the paper's Table III\n")
 md.append(cmd_block(c0))
+md.append("\nTwo within-scene protocols. `paper`: pedestrians split 80/20 (no walk on both sides); "
+          "`paper-windows`: the paper's own split, sliding windows cut first and then split at random, so "
+          "overlapping windows of one walk fall on both sides. `eth` is the paper's ETH set, the eth and hotel "
+          "recordings pooled (1561 windows here against the paper's 1597). The difference between the two "
+          "rows of a model is how much the overlap flatters the test figures.\n")
 table3 = {  # copied from the paper's Table III: ADE, FDE, PICP (total), MPIW
     ("ensemble", "eth"): (0.60, 1.11, 0.80, 2.23), ("ensemble", "hotel"): (0.40, 0.67, 0.88, 1.44),
     ("ensemble", "zara1"): (0.53, 0.97, 0.81, 1.82), ("ensemble", "zara2"): (0.56, 1.12, 0.87, 2.08),
@@ -121,46 +126,51 @@ table3 = {  # copied from the paper's Table III: ADE, FDE, PICP (total), MPIW
     ("dropout", "univ"): (0.27, 0.54, 0.94, 1.59),
 }
 rows = []
-for s in ["eth", "hotel"]:
-    for m, rs in paper.items():
-        r = next(x for x in rs if x["scene"] == s)
-        rows.append([s, m, "ours", r["windows"], f(r["ade"]), f(r["fde"]), f(r["picp_total"]), f(r["mpiw"]),
-                     f(r["nll"]), f(r["mace"])])
-        if (m, s) in table3:
-            a, b, c, d = table3[(m, s)]
-            rows.append([s, m, "paper (copied)", "-", f(a, 2), f(b, 2), f(c, 2), f(d, 2), "-", "-"])
-md.append(table(["scene", "model", "from", "windows", "ADE", "FDE", "PICP total", "MPIW", "NLL", "MACE"], rows))
-md.append("\nThe paper's Table III for the other scenes (copied; its protocol differs from ours): " + "; ".join(
+for s_ in ["eth", "hotel"]:
+    for m in ["ensemble", "dropout", "kf", "cv"]:
+        for p in ["paper", "paper-windows"]:
+            r = next(x for x in paper[(p, m)] if x["scene"] == s_)
+            rows.append([s_, m, p, r["windows"], f(r["ade"]), f(r["fde"]), f(r["picp_total"]), f(r["mpiw"]),
+                         f(r["nll"]), f(r["mace"])])
+        if (m, s_) in table3:
+            a, b, c, d = table3[(m, s_)]
+            rows.append([s_, m, "paper's Table III (copied)", "-", f(a, 2), f(b, 2), f(c, 2), f(d, 2), "-", "-"])
+md.append(table(["scene", "model", "protocol", "windows", "ADE", "FDE", "PICP total", "MPIW", "NLL", "MACE"], rows))
+md.append("\nThe paper's Table III for the other scenes (copied): " + "; ".join(
     f"{m} {s} {a:.2f}/{b:.2f}/{c:.2f}/{d:.2f}" for (m, s), (a, b, c, d) in table3.items() if s not in ("eth", "hotel"))
     + " (ADE/FDE/PICP/MPIW).")
 
-# --- C. Table II analogue
+# --- C. Table II: separately trained ensembles
 c0 = len(commands)
 t2 = []
 paper_t2 = {1: (-0.335, 0.214), 2: (-0.362, 0.205), 3: (-0.377, 0.205), 4: (-0.371, 0.208), 5: (-0.379, 0.200)}
 for k in range(1, 6):
-    r = ev("--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", str(k))[0]
-    lr = ev("--model", "ensemble", "--scene", "eth", "--members", str(k))[0] if k <= 3 else None
-    t2.append([k, f(r["nll"]), f(r["mse"]), f(lr["nll"]) if lr else "-", f(lr["mse"]) if lr else "-",
-               f(paper_t2[k][0]), f(paper_t2[k][1])])
-md.append("\n### Ensemble size on eth (the paper's Table II analogue), R = 5 %\n")
+    extra = [] if k == 5 else ["--model-file", f"data/models/experiments/table2-paper-windows-eth-m{k}.json"]
+    r = ev("--model", "ensemble", "--scene", "eth", "--protocol", "paper-windows", *extra)[0]
+    t2.append([k, f(r["nll"]), f(r["mse"]), f(r["ade"]), f(r["mace"]), f(paper_t2[k][0]), f(paper_t2[k][1])])
+kf2 = ev("--model", "kf", "--scene", "eth", "--protocol", "paper-windows")[0]
+t2.append(["kf", f(kf2["nll"]), f(kf2["mse"]), f(kf2["ade"]), f(kf2["mace"]), "-", "-"])
+md.append("\n### Ensemble size (the paper's Table II), ETH-hotel, paper-windows protocol, R = 5 %\n")
 md.append(cmd_block(c0))
-md.append("\nMembers 1..K of one ensemble (M = 5 on the paper protocol, M = 3 under loo). MSE is the mean "
-          "squared position error (m^2).\n")
-md.append(table(["M", "NLL (paper protocol)", "MSE (paper protocol)", "NLL (loo)", "MSE (loo)",
-                 "paper NLL (copied)", "paper MSE (copied)"], t2))
+md.append("\nAn ensemble of each size trained on its own (seed 10 + M, `scripts/train-shipped.sh table2`; M = 5 "
+          "is the shipped `paper-windows-eth-ensemble`), as the paper did. MSE is the mean squared position "
+          "error (m^2).\n")
+md.append(table(["M", "NLL", "MSE", "ADE", "MACE", "paper NLL (copied)", "paper MSE (copied)"], t2))
 
 # --- C2. CTS against FFBS
 c0 = len(commands)
 ffbs_model = "data/models/experiments/loo-zara1-ensemble-ffbs.json"
+cts_model = "data/models/experiments/ablation-zara1-paper.json"
 rows = []
-for label, extra in [("CTS (shipped loo-zara1-ensemble)", []), ("FFBS (" + ffbs_model + ")", ["--model-file", ffbs_model])]:
-    r = ev("--model", "ensemble", "--scene", "zara1", "--r-level", "5", *extra)[0]
+for label, model in [("CTS (" + cts_model + ")", cts_model), ("FFBS (" + ffbs_model + ")", ffbs_model)]:
+    r = ev("--model", "ensemble", "--scene", "zara1", "--r-level", "5", "--model-file", model, "--no-shrink")[0]
     rows.append([label, f(r["ade"]), f(r["fde"]), f(r["picp_pred"]), f(r["picp_total"]), f(r["nll"]), f(r["mace"])])
 md.append("\n### Trajectory sampling for training: CTS against FFBS (zara1, ensemble M = 3, R = 5 %)\n")
 md.append(cmd_block(c0))
-md.append("\nThe same settings, seed and data, trained with `--sampler cts` (the paper's, the default) and "
-          "`--sampler ffbs` (exact joint smoothing samples):\n")
+md.append("\nThe paper's recipe (matched white noise, sampled inputs) with `--sampler cts` (the paper's, the "
+          "default) and `--sampler ffbs` (exact joint smoothing samples), same seed and data, both without a "
+          "shrink toward the filter; the CTS model ran 8 epochs, the FFBS model stopped after its best, the "
+          "first (see the choices below).\n")
 md.append(table(["training samples", "ADE", "FDE", "PICP pred", "PICP total", "NLL", "MACE"], rows))
 
 # --- D. calibration

@@ -14,16 +14,25 @@ for path in sorted(glob.glob("data/models/shipped/*.json")):
     name = os.path.basename(path)[:-5]
     kind = t["method"]["kind"]
     size = f"M = {t['net']['members']}" if kind == "ensemble" else f"p = {t['method']['p']}, B = {t['method']['passes']}"
-    serves = (f"ETH/UCY {s['scene']} test split ({s['protocol']})" if s["protocol"] in ("loo", "paper")
+    scene = "ETH-hotel (eth + hotel)" if s["scene"] == "eth" and s["protocol"].startswith("paper") else s["scene"]
+    serves = (f"ETH/UCY {scene} test split ({s['protocol']})" if s["protocol"] != "all"
               else "VRU, scenarios, user CSV")
+    r = t.get("recipe", {})
+    recipe = ("robust noise" if r.get("robust_noise") else "matched noise") + \
+        (f", {r['mean_inputs']:g} mean inputs" if r.get("mean_inputs") else "") + \
+        (", innovation input" if t["net"].get("nis_input") else "") + \
+        (", redrawn" if t.get("redraw") else "")
+    shrink = "yes" if s.get("shrink") else "no"
     total += s["train_seconds"]
-    rows.append(f"| `{name}` | {kind} ({size}) | {s['protocol']} | {serves} | {s['train_windows']} | "
-                f"{s['epochs_run']} of {t['epochs']} (patience {t['patience']}) | {s['best_val_nll']:.3f} | "
-                f"{s['train_seconds'] / 60:.1f} |")
+    rows.append(f"| `{name}` | {kind} ({size}) | {s['protocol']} | {serves} | {recipe} | {shrink} | "
+                f"{s['train_windows']} | {s['epochs_run']} of {t['epochs']} (patience {t['patience']}) | "
+                f"{s['best_val_nll']:.3f} | {s['train_seconds'] / 60:.1f} |")
 print("\n".join([
-    "| model | kind | protocol | serves | training windows | epochs run | best validation NLL | minutes |",
-    "|---|---|---|---|---|---|---|---|",
+    "| model | kind | protocol | serves | training recipe | shrink | training windows | epochs run | "
+    "best validation NLL | minutes |",
+    "|---|---|---|---|---|---|---|---|---|---|",
     *rows,
     "",
-    f"{len(rows)} models, {total / 60:.0f} minutes of training in all (two at a time, one core each).",
+    f"{len(rows)} models, {total / 60:.0f} minutes of training in all (two or three at a time, one core each; "
+    "the minutes include fitting the shrink).",
 ]))

@@ -1,49 +1,68 @@
 #!/usr/bin/env bash
-# Trains the shipped models into data/models/shipped/ (embedded in the binary).
+# Trains the shipped models into data/models/shipped/ (embedded in the binary), and the
+# separately trained ensembles of the Table II analogue into data/models/experiments/.
 #
-#   scripts/train-shipped.sh [ensembles|dropouts|paper|all]
+#   scripts/train-shipped.sh [ensembles|dropouts|paper|table2|all]...
 #
-# Settings: the reference network (embed 32, hidden 64), M = 3 or p = 0.5, at most
-# 12 epochs with patience 3 (SPEC allows early stopping; 150 epochs of 30k windows
-# do not fit a working session on 2 cores: one epoch of an M = 3 ensemble on 30k
-# windows takes about 30 s here), early stopping on up to 2000 validation windows.
+# Every model is made here exactly as its JSON says (the settings below, the
+# reference network: embed 32, hidden 64, M = 3 or p = 0.5):
+# - the training recipe chosen by the ablation (scripts/ablation.py): robust noise
+#   (matched, clean, weaker or stronger white, AR(1); the filter told the drawn R level),
+#   drawn anew each epoch, half the inputs filter means as at test time, and the filter's
+#   normalised innovations as an input;
+# - at most 20 epochs, patience 4, the learning rate halved after each epoch without a
+#   better validation NLL; early stopping on up to 2000 validation windows;
+# - after training, the shrink toward the filter fitted on the validation windows.
 # One thread per job (RAYON_NUM_THREADS=1 is fastest for this small net): run two
-# groups side by side to use both cores. A model already in data/models/shipped/ is
-# kept (delete it to retrain).
+# groups side by side to use both cores. A model already there is kept (delete it to
+# retrain).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-group=${1:-all}
+groups=("${@:-all}")
 bin=${PEDCAST_BIN:-}
 if [[ -z "$bin" ]]; then
   cargo build --release --locked
   bin="${CARGO_TARGET_DIR:-target}/release/pedcast"
 fi
 out=data/models/shipped
-mkdir -p "$out"
-common=(--epochs 12 --patience 3 --val-windows 2000)
-# The paper protocol's training splits are small (288 windows for eth, 822 for hotel):
-# more epochs, and more patience for the noisier validation split.
-paper_common=(--epochs 150 --patience 20 --val-windows 2000)
-job() { # name, args...
-  local name=$1; shift
-  if [[ -f $out/$name.json ]]; then echo "== $name: already there"; return; fi
-  echo "== $name: $bin train ${common[*]} $* --out $out/$name"
+mkdir -p "$out" data/models/experiments
+recipe=(--noise robust --redraw --mean-inputs 0.5 --nis-input --lr-plateau-factor 0.5 --val-windows 2000)
+common=(--epochs 20 --patience 4 "${recipe[@]}")
+# The paper protocols' training splits are small (about 1000 windows): more epochs,
+# and more patience for their noisier validation splits.
+paper_common=(--epochs 150 --patience 20 "${recipe[@]}")
+job() { # path, args...
+  local path=$1; shift
+  if [[ -f $path.json ]]; then echo "== $path: already there"; return; fi
+  echo "== $path: $bin train $* --out $path"
   local t0=$SECONDS
-  RAYON_NUM_THREADS=1 "$bin" train "${common[@]}" "$@" --out "$out/$name"
-  echo "== $name took $((SECONDS - t0)) s"
+  RAYON_NUM_THREADS=1 "$bin" train "$@" --out "$path"
+  echo "== $path took $((SECONDS - t0)) s"
 }
-if [[ $group == ensembles || $group == all ]]; then
-  for s in univ eth hotel zara1 zara2; do job "loo-$s-ensemble" --model ensemble --scene "$s" --members 3; done
-  job all-ensemble --model ensemble --scene all --members 3
+want() { local g; for g in "${groups[@]}"; do [[ $g == "$1" || $g == all ]] && return 0; done; return 1; }
+if want ensembles; then
+  for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-ensemble" --model ensemble --scene "$s" --members 3 "${common[@]}"; done
+  job "$out/all-ensemble" --model ensemble --scene all --members 3 "${common[@]}"
 fi
-if [[ $group == dropouts || $group == all ]]; then
-  for s in univ eth hotel zara1 zara2; do job "loo-$s-dropout" --model dropout --scene "$s" --p 0.5; done
-  job all-dropout --model dropout --scene all --p 0.5
+if want dropouts; then
+  for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 "${common[@]}"; done
+  job "$out/all-dropout" --model dropout --scene all --p 0.5 "${common[@]}"
 fi
-if [[ $group == paper || $group == all ]]; then
-  for s in eth hotel; do
-    # M = 5 on the paper protocol: the Table II analogue uses members 1..M of it.
-    job "paper-$s-ensemble" --model ensemble --scene "$s" --protocol paper --members 5 "${paper_common[@]}"
-    job "paper-$s-dropout" --model dropout --scene "$s" --protocol paper --p 0.5 "${paper_common[@]}"
+if want paper; then
+  # Both paper protocols: by pedestrian (paper) and the paper's own random window
+  # split (paper-windows); M = 5 as in the paper's Table III. eth is ETH-hotel pooled.
+  for p in paper paper-windows; do
+    for s in eth hotel; do
+      job "$out/$p-$s-ensemble" --model ensemble --scene "$s" --protocol "$p" --members 5 "${paper_common[@]}"
+      job "$out/$p-$s-dropout" --model dropout --scene "$s" --protocol "$p" --p 0.5 "${paper_common[@]}"
+    done
+  done
+fi
+if want table2; then
+  # Table II as the paper did it: an ensemble of each size trained on its own (seed
+  # 10 + M); M = 5 is the shipped paper-windows-eth-ensemble.
+  for m in 1 2 3 4; do
+    job "data/models/experiments/table2-paper-windows-eth-m$m" --model ensemble --scene eth --protocol paper-windows \
+      --members "$m" --seed $((10 + m)) "${paper_common[@]}"
   done
 fi

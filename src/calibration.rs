@@ -43,26 +43,32 @@ pub const MIN_GROUP_WINDOWS: usize = 50;
 /// to the filter's forecast and `e` the filter's error.
 type GroupSums = Vec<[[f64; 3]; PRED_LEN]>;
 
-/// The factor in [0, 1] (to 0.01) that minimises the largest ratio of squared error to
-/// the filter's over groups with sums `[d.e, d.d, e.e]` (`mse(s) = ee - 2 s de + s^2 dd`).
-fn minimax_factor(groups: &[[f64; 3]]) -> f64 {
-    if groups.is_empty() {
+/// The factor `s` in [0, 1] with the lowest pooled squared error among those that
+/// leave no group worse than the filter, for groups with sums `[d.e, d.d, e.e]`
+/// (`mse_g(s) = ee - 2 s de + s^2 dd`, the filter's at `s = 0`). Each group allows
+/// `[0, 2 de / dd]`, so the answer is the pooled least-squares factor `sum de / sum dd`
+/// clipped to the smallest of those bounds (0 where some group loses at every `s`).
+fn constrained_factor(groups: &[[f64; 3]]) -> f64 {
+    let (de, dd): (f64, f64) = groups.iter().fold((0.0, 0.0), |(a, b), g| (a + g[0], b + g[1]));
+    if groups.is_empty() || dd <= 0.0 {
         return 0.0;
     }
-    let worst = |s: f64| {
-        groups.iter().map(|[de, dd, ee]| (ee - 2.0 * s * de + s * s * dd) / ee.max(1e-12)).fold(f64::MIN, f64::max)
-    };
-    (0..=100).map(|i| i as f64 / 100.0).min_by(|a, b| worst(*a).total_cmp(&worst(*b))).unwrap_or(0.0)
+    let bound = groups
+        .iter()
+        .filter(|g| g[1] > 0.0)
+        .map(|[de, dd, _]| (2.0 * de / dd).max(0.0))
+        .fold(1.0f64, f64::min);
+    (de / dd).clamp(0.0, bound)
 }
 
 /// The shrink toward the filter ("never worse than the filter"): per bin of the
 /// filter's consistency ([`Observation::nis`], edges [`NIS_EDGES`]) and per future
 /// step, the factor `s` in [0, 1] for `mean = kf + s (network - kf)` (`kf` the filter's
-/// own forecast) that minimises the worst ratio of squared error to the filter's over
-/// the validation groups: each scene of the windows under each tuning condition, the
-/// filter told 2, 5 and 10 %. Where the correction hurts in some group at every `s`,
-/// the factor is 0 and the forecast is the filter's. `network` must forecast without a
-/// shrink.
+/// own forecast) with the lowest squared error over the validation windows among the
+/// factors that leave no validation group worse than the filter (a group: one scene of
+/// the windows under one tuning condition, the filter told 2, 5 and 10 %). Where the
+/// correction hurts some group at every `s`, the factor is 0 and the forecast is the
+/// filter's. `network` must forecast without a shrink.
 pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads: usize) -> Shrink {
     let bins = NIS_EDGES.len() + 1;
     let binning = Shrink { nis_edges: NIS_EDGES.to_vec(), factors: vec![[1.0; PRED_LEN]; bins], windows: vec![0; bins] };
@@ -105,7 +111,7 @@ pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads:
         std::array::from_fn(|k| {
             let groups: Vec<[f64; 3]> =
                 (0..n_groups).filter(|&g| counts[i][g] >= MIN_GROUP_WINDOWS).map(|g| sums[i][g][k]).collect();
-            minimax_factor(&groups)
+            constrained_factor(&groups)
         })
     };
     let pooled = factors_of(bins);
@@ -276,13 +282,15 @@ mod tests {
     }
 
     #[test]
-    fn the_minimax_factor_protects_the_worst_group() {
-        // One group gains from the whole correction, one loses from any of it: the
-        // factor is 0. Two groups that both gain most near s = 0.5 and 1: in between.
-        assert_eq!(minimax_factor(&[[1.0, 1.0, 4.0], [-0.5, 1.0, 4.0]]), 0.0);
-        // mse_a(s) = 4 - 2s + s^2 (best at 1), mse_b(s) = 4 - s + s^2 (best at 0.5).
-        let s = minimax_factor(&[[1.0, 1.0, 4.0], [0.5, 1.0, 4.0]]);
-        assert!((s - 0.5).abs() < 0.011, "{s}");
-        assert_eq!(minimax_factor(&[[2.0, 1.0, 4.0]]), 1.0);
+    fn the_factor_leaves_no_group_worse_than_the_filter() {
+        // One group gains from the whole correction, one loses from any of it: 0.
+        assert_eq!(constrained_factor(&[[1.0, 1.0, 4.0], [-0.5, 1.0, 4.0]]), 0.0);
+        // mse_a(s) = 4 - 2s + s^2 (no worse than 4 up to s = 2), mse_b(s) = 4 - s + s^2
+        // (up to s = 1): the pooled optimum 1.5 / 2 = 0.75 is allowed.
+        assert!((constrained_factor(&[[1.0, 1.0, 4.0], [0.5, 1.0, 4.0]]) - 0.75).abs() < 1e-12);
+        // mse_b(s) = 4 - 0.4 s + s^2 allows only s <= 0.4, below the pooled 0.7.
+        assert!((constrained_factor(&[[1.0, 1.0, 4.0], [0.2, 1.0, 4.0]]) - 0.4).abs() < 1e-12);
+        assert_eq!(constrained_factor(&[[2.0, 1.0, 4.0]]), 1.0);
+        assert_eq!(constrained_factor(&[]), 0.0);
     }
 }

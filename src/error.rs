@@ -30,6 +30,9 @@ pub enum Error {
     Data { path: PathBuf, msg: String },
     #[error("{}: {source}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
+    /// Stopped by Ctrl-C after keeping what was done (exit code 130, as shells use).
+    #[error("interrupted by Ctrl-C: {0}")]
+    Interrupted(String),
 }
 
 impl Error {

@@ -11,6 +11,7 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             match e {
                 pedcast::Error::Param(_) => ExitCode::from(2),
+                pedcast::Error::Interrupted(_) => ExitCode::from(130),
                 _ => ExitCode::FAILURE,
             }
         }

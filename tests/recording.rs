@@ -145,19 +145,18 @@ fn sigint_leaves_a_valid_recording_or_none() {
     std::thread::sleep(std::time::Duration::from_millis(1500));
     Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
     let result = child.wait_with_output().unwrap();
-    assert!(result.status.success(), "{:?}", result.status);
+    // Exit 130 as shells do, so that a script can tell an interrupted run from a whole one.
+    assert_eq!(result.status.code(), Some(130), "{:?}", result.status);
     assert!(!tmp.exists(), "partial file left behind");
     let stdout = String::from_utf8_lossy(&result.stdout);
-    if out.exists() {
-        verify(&out);
-        assert!(stdout.contains("interrupted") || stdout.contains("wrote"), "{stdout}");
-        let rows = rows_per_entity(&out);
-        let n = rows["/scene/forecast/line"];
-        assert!(n > 0 && n < 24_334, "{n} windows");
-        assert!(stdout.contains(&format!("{n} of 24334")), "{stdout}");
-    } else {
-        assert!(stdout.contains("removed"), "{stdout}");
-    }
+    // It had been writing for 1.5 s: the recording holds the windows done, whole.
+    assert!(out.exists(), "no recording after an interrupt: {stdout}");
+    verify(&out);
+    assert!(stdout.contains("interrupted"), "{stdout}");
+    let rows = rows_per_entity(&out);
+    let n = rows["/scene/forecast/line"];
+    assert!(n > 0 && n < 24_334, "{n} windows");
+    assert!(stdout.contains(&format!("{n} of 24334")), "{stdout}");
 }
 
 #[test]

@@ -130,8 +130,10 @@ fn cts_draws_match_their_closed_form_marginals() {
     }
     let covs: Vec<Cov2> = cov.iter().map(|c| Cov2::from_rows(*c)).collect();
     check(&draws, &mean, &covs, "cts");
-    // At the first sample the CTS marginal is the filter's posterior.
-    assert_eq!(covs[0], r.posterior[0].axis_cov);
+    // At the first sample the CTS marginal is the filter's first posterior, the
+    // measurement with the velocity prior: per axis diag(sigma_R^2, (1.5 m/s)^2).
+    let first = Cov2::new(0.3 * 0.3, 0.0, 1.5 * 1.5);
+    assert!((covs[0].xx - first.xx).abs() < 1e-12 && covs[0].xy.abs() < 1e-12 && (covs[0].yy - first.yy).abs() < 1e-12);
 }
 
 #[test]

@@ -373,6 +373,9 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
     }
     match first_err {
         Some(e) => Err(e),
+        None if stop.load(Ordering::SeqCst) => {
+            Err(Error::Interrupted("the recordings above hold the windows done before it".into()))
+        }
         None => Ok(()),
     }
 }

@@ -1,5 +1,6 @@
 //! The command-line front end: one file per subcommand, over the library.
 
+mod bench;
 mod data;
 pub(crate) mod eval;
 mod log;
@@ -47,6 +48,8 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Fit a trained model's shrink toward the filter on its validation windows and rewrite its JSON.
     Tune(train::TuneArgs),
+    /// Measure training and inference speed of the reference network on this machine (under a minute).
+    Bench(bench::BenchArgs),
     /// Write forecasts of a scene's windows to a Rerun recording (.rrd), or run a plan of such jobs.
     Log(log::LogArgs),
 }
@@ -83,6 +86,7 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::FitQ(args)) => eval::fit_q(&data_dir, &args),
         Some(Command::Train(args)) => train::run(&data_dir, &args),
         Some(Command::Tune(args)) => train::tune(&data_dir, &args),
+        Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::Log(args)) => log::run(&data_dir, &args),
     }
 }

@@ -292,7 +292,9 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
             eprintln!("epoch {}/{} {msg}", r.epoch, cfg.epochs);
         }
         if let Some(rec) = &recording {
-            let _ = training::log_epoch(rec, r);
+            if let Err(e) = training::log_epoch(rec, r) {
+                eprintln!("warning: {e}");
+            }
         }
         !stop.load(Ordering::SeqCst)
     };
@@ -336,7 +338,8 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         let path = rec.finish()?;
         eprintln!("recorded the run to {}", path.display());
     }
-    let why = if stop.load(Ordering::SeqCst) { " (stopped by Ctrl-C)" } else { "" };
+    let interrupted = stop.load(Ordering::SeqCst);
+    let why = if interrupted { " (stopped by Ctrl-C)" } else { "" };
     let epochs = match history.len() {
         1 => "1 epoch".to_string(),
         n => format!("{n} epochs"),
@@ -346,6 +349,9 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         out.with_extension("json").display(),
         settings.train_seconds
     );
+    if interrupted {
+        return Err(Error::Interrupted(format!("{} holds the best model so far", out.with_extension("json").display())));
+    }
     Ok(())
 }
 

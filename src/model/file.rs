@@ -51,6 +51,18 @@ fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
+/// Gives `path` the permissions of a file created the ordinary way (0666 less the
+/// umask), as the JSON beside it gets: the safetensors writer creates its file 0600.
+fn usual_permissions(path: &Path) -> Result<()> {
+    let probe = path.with_extension("perm.tmp");
+    let perms = std::fs::File::create(&probe)
+        .and_then(|f| f.metadata())
+        .map(|m| m.permissions())
+        .map_err(|e| Error::io(&probe, e))?;
+    let _ = std::fs::remove_file(&probe);
+    std::fs::set_permissions(path, perms).map_err(|e| Error::io(path, e))
+}
+
 /// Saves a model as `base.safetensors` + `base.json` (weights first, so a settings
 /// file never points at missing weights).
 pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()> {
@@ -61,7 +73,8 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
         params.vars.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
     let wp = weights_path(base);
     write_atomic(&wp, |tmp| {
-        candle_core::safetensors::save(&tensors, tmp).map_err(|e| Error::data(tmp, e.to_string()))
+        candle_core::safetensors::save(&tensors, tmp).map_err(|e| Error::data(tmp, e.to_string()))?;
+        usual_permissions(tmp)
     })?;
     let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(json_path(base), e.to_string()))?;
     write_atomic(&json_path(base), |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e)))

@@ -97,36 +97,32 @@ pub fn log_summary(rec: &Recording, p: &Provenance) -> Result<()> {
         p.windows,
         env!("CARGO_PKG_VERSION")
     );
-    let _ = rec.stream.log_static("summary", &TextDocument::from_markdown(md));
-    Ok(())
+    rec.log_static("summary", &TextDocument::from_markdown(md))
 }
 
 /// Logs one window's forecast at step `index` of the `window` timeline.
 pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f: &Forecast) -> Result<()> {
-    let s = &rec.stream;
-    s.set_time_sequence("window", index);
-    let log = |path: &str, a: &dyn rerun::AsComponents| {
-        let _ = s.log(path, a);
-    };
+    rec.stream.set_time_sequence("window", index);
+    let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
     let observed = pts(w.observed());
     let truth = pts(w.future());
     let mean: Vec<[f64; 2]> = f.steps.iter().map(|st| st.mean).collect();
     let forecast = pts(&mean);
     let last = observed[observed.len() - 1];
-    log("scene/observed/points", &Points2D::new(observed.clone()).with_colors([color(OBSERVED)]).with_radii([0.04]));
-    log("scene/observed/line", &LineStrips2D::new([observed]).with_colors([color(OBSERVED)]));
-    log("scene/measured", &Points2D::new(pts(&obs.measured)).with_colors([color(MEASURED)]).with_radii([0.03]));
-    log("scene/truth/points", &Points2D::new(truth.clone()).with_colors([color(TRUTH)]).with_radii([0.04]));
+    log("scene/observed/points", &Points2D::new(observed.clone()).with_colors([color(OBSERVED)]).with_radii([0.04]))?;
+    log("scene/observed/line", &LineStrips2D::new([observed]).with_colors([color(OBSERVED)]))?;
+    log("scene/measured", &Points2D::new(pts(&obs.measured)).with_colors([color(MEASURED)]).with_radii([0.03]))?;
+    log("scene/truth/points", &Points2D::new(truth.clone()).with_colors([color(TRUTH)]).with_radii([0.04]))?;
     let truth_line: Vec<[f32; 2]> = std::iter::once(last).chain(truth).collect();
-    log("scene/truth/line", &LineStrips2D::new([truth_line]).with_colors([color(TRUTH)]));
-    log("scene/forecast/points", &Points2D::new(forecast.clone()).with_colors([color(FORECAST)]).with_radii([0.04]));
+    log("scene/truth/line", &LineStrips2D::new([truth_line]).with_colors([color(TRUTH)]))?;
+    log("scene/forecast/points", &Points2D::new(forecast.clone()).with_colors([color(FORECAST)]).with_radii([0.04]))?;
     let fc_line: Vec<[f32; 2]> = std::iter::once(last).chain(forecast).collect();
-    log("scene/forecast/line", &LineStrips2D::new([fc_line]).with_colors([color(FORECAST)]));
+    log("scene/forecast/line", &LineStrips2D::new([fc_line]).with_colors([color(FORECAST)]))?;
     if f.has_uncertainty {
         for (region, c) in Region::ALL.into_iter().zip(REGION_COLORS) {
             let strips: Vec<Vec<[f32; 2]>> =
                 f.steps.iter().map(|st| pts(&st.region_boundary(region, ELLIPSE_POINTS))).collect();
-            log(&format!("scene/ellipses/{}", region.name()), &LineStrips2D::new(strips).with_colors([color(c)]));
+            log(&format!("scene/ellipses/{}", region.name()), &LineStrips2D::new(strips).with_colors([color(c)]))?;
         }
     }
     let m = window_metrics(f, w.future());
@@ -140,13 +136,13 @@ pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f:
         ("picp_total", m.picp_total),
     ] {
         if let Some(v) = v.filter(|v| v.is_finite()) {
-            log(&format!("metrics/{name}"), &Scalars::single(v));
+            log(&format!("metrics/{name}"), &Scalars::single(v))?;
             if name != "ade" && name != "fde" {
                 lines.push(format!("- {name} {v:.3}"));
             }
         }
     }
-    log("window_info", &TextDocument::from_markdown(lines.join("\n")));
+    log("window_info", &TextDocument::from_markdown(lines.join("\n")))?;
     Ok(())
 }
 

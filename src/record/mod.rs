@@ -32,12 +32,27 @@ impl Recording {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
         let tmp = dest.with_extension("rrd.tmp");
+        if tmp.exists() {
+            // A run killed outright (no chance to clean up) left it; it is never whole.
+            std::fs::remove_file(&tmp).map_err(|e| Error::io(&tmp, e))?;
+            eprintln!("note: removed {}, a partial recording left by an earlier run", tmp.display());
+        }
         let mut builder = rerun::RecordingStreamBuilder::new(APP_ID).recording_name(name);
         if let Some(bp) = blueprint {
             builder = builder.with_blueprint(bp);
         }
         let stream = builder.save(&tmp).map_err(|e| rerun_error(&tmp, e))?;
         Ok(Recording { stream, tmp, dest: dest.to_path_buf() })
+    }
+
+    /// Logs an archetype at `path` on the current time; an error names the file.
+    pub fn log(&self, path: impl Into<rerun::EntityPath>, what: &dyn rerun::AsComponents) -> Result<()> {
+        self.stream.log(path, what).map_err(|e| rerun_error(&self.tmp, e))
+    }
+
+    /// Logs a static archetype at `path`; an error names the file.
+    pub fn log_static(&self, path: impl Into<rerun::EntityPath>, what: &dyn rerun::AsComponents) -> Result<()> {
+        self.stream.log_static(path, what).map_err(|e| rerun_error(&self.tmp, e))
     }
 
     /// Closes the stream (footer written) and renames the file into place.

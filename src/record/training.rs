@@ -25,30 +25,24 @@ pub fn blueprint() -> Blueprint {
 
 /// Logs one epoch.
 pub fn log_epoch(rec: &Recording, r: &EpochReport) -> Result<()> {
-    let s = &rec.stream;
-    s.set_time_sequence("epoch", r.epoch as i64);
-    let log = |path: String, v: f64| {
-        if v.is_finite() {
-            let _ = s.log(path, &rerun::Scalars::single(v));
-        }
-    };
-    log("train/loss/ensemble".into(), r.loss);
-    log("train/sensing_mse/ensemble".into(), r.sensing_mse);
-    log("val/nll/ensemble".into(), r.val_nll);
+    rec.stream.set_time_sequence("epoch", r.epoch as i64);
+    let log = |path: String, v: f64| if v.is_finite() { rec.log(path, &rerun::Scalars::single(v)) } else { Ok(()) };
+    log("train/loss/ensemble".into(), r.loss)?;
+    log("train/sensing_mse/ensemble".into(), r.sensing_mse)?;
+    log("val/nll/ensemble".into(), r.val_nll)?;
     for (i, v) in r.member_loss.iter().enumerate() {
-        log(format!("train/loss/member_{i}"), *v);
+        log(format!("train/loss/member_{i}"), *v)?;
     }
     for (i, v) in r.member_sensing_mse.iter().enumerate() {
-        log(format!("train/sensing_mse/member_{i}"), *v);
+        log(format!("train/sensing_mse/member_{i}"), *v)?;
     }
     for (i, v) in r.member_val_nll.iter().enumerate() {
-        log(format!("val/nll/member_{i}"), *v);
+        log(format!("val/nll/member_{i}"), *v)?;
     }
     Ok(())
 }
 
 /// Logs the run's settings as markdown.
 pub fn log_summary(rec: &Recording, markdown: &str) -> Result<()> {
-    let _ = rec.stream.log_static("summary", &rerun::TextDocument::from_markdown(markdown));
-    Ok(())
+    rec.log_static("summary", &rerun::TextDocument::from_markdown(markdown))
 }

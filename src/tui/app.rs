@@ -23,6 +23,9 @@ use std::sync::Arc;
 
 /// The R levels that `r` steps through.
 pub const R_LEVELS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 15.0, 20.0];
+/// Level of the simulated noise of ETH/UCY and scenario windows under R level `auto`
+/// (the estimate then sets only what the filter is told), as `pedcast eval` does.
+pub const AUTO_SIM_PERCENT: f64 = 5.0;
 /// The models that `m` steps through.
 pub const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
 
@@ -43,6 +46,9 @@ pub struct Loaded {
     pub q: f64,
     /// "loo" for ETH/UCY test splits, "external" otherwise (picks the model).
     pub protocol: String,
+    /// The sensor noise and q estimated from the observed samples (for R level
+    /// `auto`; simulated sources measured at 5 %).
+    pub estimate: Option<crate::filter::NoiseEstimate>,
 }
 
 /// A window's metrics in the table.
@@ -114,7 +120,10 @@ pub struct App {
     pub win_sel: usize,
     pub focus: Pane,
     pub model: ModelKind,
+    /// The R level the filter is told (the estimate's when `r_auto`).
     pub r_level: RLevel,
+    /// R level `auto`: estimated from the open source's observed samples.
+    pub r_auto: bool,
     pub input: Option<Input>,
     pub show: [bool; 4],
     pub zoom: f64,
@@ -207,6 +216,7 @@ impl App {
             focus: Pane::Sources,
             model: ModelKind::Ensemble,
             r_level: RLevel::from_percent(5.0).expect("5 % is valid"),
+            r_auto: false,
             input: None,
             show: [true; 4],
             zoom: 1.0,
@@ -254,7 +264,9 @@ impl App {
             let mut external = cached;
             let result = entry.id.load(&dir).and_then(|l| {
                 let q = entry.id.q(&dir, &mut external)?;
-                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol })
+                let probe = Sensing::new(q, RLevel::from_percent(AUTO_SIM_PERCENT)?, DEFAULT_NOISE_SEED)?;
+                let estimate = crate::forecast::estimate_noise(&l.windows, &probe).ok();
+                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol, estimate })
             });
             let _ = tx.send(JobMsg::Loaded { req, result: result.map(Box::new).map_err(|e| e.to_string()), external });
         });
@@ -326,7 +338,23 @@ impl App {
 
     fn sensing(&self) -> Option<Sensing> {
         let l = self.loaded.as_ref()?;
+        if self.r_auto {
+            let e = l.estimate?;
+            let sim = RLevel::from_percent(AUTO_SIM_PERCENT).ok()?;
+            return Sensing::new(e.q, e.r_level(), DEFAULT_NOISE_SEED).ok().map(|s| s.with_sim_level(sim));
+        }
         Sensing::new(l.q, self.r_level, DEFAULT_NOISE_SEED).ok()
+    }
+
+    /// The R level as shown: `5 %`, or `auto 1.19 %` with the estimate.
+    pub fn r_level_label(&self) -> String {
+        if !self.r_auto {
+            return format!("{} %", self.r_level.percent());
+        }
+        match self.loaded.as_ref().and_then(|l| l.estimate) {
+            Some(e) => format!("auto {:.2} %", e.r_level().percent()),
+            None => "auto".into(),
+        }
     }
 
     /// Forecasts the selected window in the background.
@@ -421,7 +449,7 @@ impl App {
 
     fn recording_name(&self, index: Option<usize>) -> Option<PathBuf> {
         let l = self.loaded.as_ref()?;
-        let r = self.r_level.percent();
+        let r = if self.r_auto { "auto".to_string() } else { self.r_level.percent().to_string() };
         let name = match l.entry.id {
             Source::Recording(_) => format!("{}-whole", l.entry.name),
             _ => l.entry.name.clone(),
@@ -457,7 +485,7 @@ impl App {
         let provenance = Provenance {
             model: f.name().to_string(),
             model_detail: self.model_label(),
-            r_level_percent: self.r_level.percent(),
+            r_level_percent: sensing.r_level.percent(),
             seed: DEFAULT_NOISE_SEED,
             scene: l.entry.name.clone(),
             source: l.entry.group.to_string(),
@@ -568,11 +596,23 @@ impl App {
         self.request_forecast();
     }
 
-    fn set_r_level(&mut self, r: RLevel) {
-        self.r_level = r;
+    fn set_r_level(&mut self, r: Option<RLevel>) {
+        self.r_auto = r.is_none();
+        if let Some(r) = r {
+            self.r_level = r;
+        }
         self.window_metrics.clear();
         self.summary = None;
-        self.status = format!("R level {} %", r.percent());
+        self.status = match (self.r_auto, self.loaded.as_ref().and_then(|l| l.estimate)) {
+            (true, Some(e)) => format!(
+                "R level auto: estimated {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
+                e.r_level().percent(),
+                e.sigma_r_m,
+                e.q
+            ),
+            (true, None) => "R level auto: open a source to estimate it".into(),
+            (false, _) => format!("R level {}", self.r_level_label()),
+        };
         self.request_forecast();
     }
 
@@ -670,9 +710,16 @@ impl App {
                 self.set_model(MODELS[(i + 1) % MODELS.len()]);
             }
             KeyCode::Char('r') => {
+                // 0, 2, 5, 10, 15, 20 %, then auto, then round again.
                 let i = R_LEVELS.iter().position(|r| (*r - self.r_level.percent()).abs() < 1e-9);
-                let next = R_LEVELS[i.map_or(0, |i| (i + 1) % R_LEVELS.len())];
-                self.set_r_level(RLevel::from_percent(next).expect("listed levels are valid"));
+                match i {
+                    _ if self.r_auto => self.set_r_level(Some(RLevel::from_percent(R_LEVELS[0]).expect("valid"))),
+                    Some(i) if i + 1 == R_LEVELS.len() => self.set_r_level(None),
+                    _ => {
+                        let next = R_LEVELS[i.map_or(0, |i| i + 1)];
+                        self.set_r_level(Some(RLevel::from_percent(next).expect("listed levels are valid")));
+                    }
+                }
             }
             KeyCode::Char('R') => self.input = Some(Input::RLevel(String::new())),
             KeyCode::Char('/') => self.input = Some(Input::Filter(self.filter.clone())),
@@ -712,8 +759,9 @@ impl App {
                     self.apply_filter();
                     self.request_forecast();
                 } else {
-                    match text.parse::<RLevel>() {
-                        Ok(r) => self.set_r_level(r),
+                    match text.parse::<crate::filter::RLevelChoice>() {
+                        Ok(crate::filter::RLevelChoice::Fixed(r)) => self.set_r_level(Some(r)),
+                        Ok(crate::filter::RLevelChoice::Auto) => self.set_r_level(None),
                         Err(e) => self.status = e.to_string(),
                     }
                 }
@@ -832,6 +880,18 @@ mod tests {
         app.on_key(key(KeyCode::Enter));
         assert_eq!(app.r_level.percent(), 7.5);
         assert!(app.status.contains("0 to 20"), "{}", app.status);
+        // R level auto: the estimate of the open source (simulated at 5 %).
+        app.on_key(key(KeyCode::Char('R')));
+        for c in "auto".chars() {
+            app.on_key(key(KeyCode::Char(c)));
+        }
+        app.on_key(key(KeyCode::Enter));
+        assert!(app.r_auto && app.status.contains("estimated"), "{}", app.status);
+        let est = app.loaded.as_ref().unwrap().estimate.unwrap().r_level().percent();
+        assert!((est / 5.0 - 1.0).abs() < 0.25, "estimated {est} % of simulated 5 %");
+        assert!(app.r_level_label().starts_with("auto "), "{}", app.r_level_label());
+        app.on_key(key(KeyCode::Char('r')));
+        assert!(!app.r_auto && app.r_level.percent() == 0.0);
         // Filter by pedestrian id.
         app.on_key(key(KeyCode::Char('/')));
         app.on_key(key(KeyCode::Char('3')));

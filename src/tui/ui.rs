@@ -283,12 +283,12 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
 
 fn draw_status(f: &mut Frame, app: &App, area: Rect) {
     let input = match &app.input {
-        Some(Input::RLevel(t)) => format!(" R level (0-20 %): {t}_ "),
+        Some(Input::RLevel(t)) => format!(" R level (0-20 % or auto): {t}_ "),
         _ => String::new(),
     };
     let line = Line::from(vec![
         Span::styled(format!(" {} ", app.model), Style::new().fg(Color::Black).bg(Color::Cyan)),
-        Span::styled(format!(" R {} % ", app.r_level.percent()), Style::new().fg(Color::Black).bg(Color::White)),
+        Span::styled(format!(" R {} ", app.r_level_label()), Style::new().fg(Color::Black).bg(Color::White)),
         Span::raw(input),
         Span::raw(format!(" {} ", app.status)),
         Span::styled(" ? help  q quit", Style::new().fg(Color::DarkGray)),
@@ -299,7 +299,7 @@ fn draw_status(f: &mut Frame, app: &App, area: Rect) {
 fn draw_summary(f: &mut Frame, app: &App, area: Rect) {
     f.render_widget(Clear, area);
     let name = app.loaded.as_ref().map_or(String::new(), |l| format!("{} {}", l.entry.group, l.entry.name));
-    let block = Block::bordered().title(format!(" summary: {name}, R {} % (Esc closes) ", app.r_level.percent()));
+    let block = Block::bordered().title(format!(" summary: {name}, R {} (Esc closes) ", app.r_level_label()));
     let Some(rows) = &app.summary else {
         f.render_widget(Paragraph::new("press s to compute").block(block), area);
         return;
@@ -336,7 +336,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("Esc", "close, clear the filter, go back"),
     ("/", "filter windows by pedestrian id"),
     ("m", "next model: ensemble, dropout, kf, cv"),
-    ("r / R", "next R level (0 2 5 10 15 20 %) / type one"),
+    ("r / R", "next R level (0 2 5 10 15 20 %, auto) / type one"),
     ("1 2 3 4", "toggle aleatoric, epistemic, sensing, total"),
     ("+ - 0 / wheel", "zoom in, out, reset (and pan)"),
     ("Left Right", "pan in the canvas"),

@@ -21,6 +21,9 @@ pub fn reference_dirs() -> Vec<PathBuf> {
     let golden = repo().join("../shared/golden");
     if golden.is_dir() {
         dirs.push(golden);
+    } else if std::env::var_os("CI").is_some() {
+        // In CI the reference values are always checked: a missing folder is a failure.
+        panic!("CI is set but {} is missing: the golden reference values must be checked", golden.display());
     } else {
         eprintln!("note: ../shared/golden not found; checking tests/fixtures only");
     }

@@ -1,0 +1,130 @@
+//! `pedcast bench`: the speed of the reference network on this machine in well under a
+//! minute, with the same work as the criterion benches (`benches/train.rs`,
+//! `benches/infer.rs`): training windows per second (one epoch over 640 scenario
+//! windows at batch 64, the filter and trajectory sampling included, for one network
+//! and an M = 3 ensemble) and the inference time per window of an M = 3 ensemble at
+//! batch 1 and 256. The median of several repetitions after a warm-up.
+
+use super::output::Format;
+use crate::data::scenarios::all_tracks;
+use crate::data::windows_of;
+use crate::error::{Error, ParamError};
+use crate::filter::RLevel;
+use crate::forecast::{Forecaster, Sensing};
+use crate::model::forecaster::{Method, NetworkForecaster};
+use crate::model::network::{NetConfig, Params};
+use crate::model::train::{train, TrainConfig};
+use clap::Args;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Worker threads of the tensor kernels (sets RAYON_NUM_THREADS); default 1.
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+}
+
+/// What `pedcast bench` measures.
+#[derive(Debug, Serialize)]
+pub struct BenchReport {
+    pub threads: usize,
+    pub train_windows_per_s_m1: f64,
+    pub train_windows_per_s_m3: f64,
+    pub infer_ms_per_window_m3_b1: f64,
+    pub infer_ms_per_window_m3_b256: f64,
+    pub pedcast_version: &'static str,
+}
+
+/// The median of `reps` timings of `f` (seconds), after one warm-up run.
+fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    let mut t: Vec<f64> = (0..reps)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+pub fn measure() -> Result<BenchReport, Error> {
+    let bench_err = |e: candle_core::Error| Error::data("<bench>", e.to_string());
+    let all = windows_of(&all_tracks(1));
+    let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
+    let mut train_rate = [0.0; 2];
+    for (slot, members) in [1usize, 3].into_iter().enumerate() {
+        let cfg = TrainConfig {
+            epochs: 1,
+            net: NetConfig { members, ..Default::default() },
+            ..TrainConfig::ensemble(members, 0.036)
+        };
+        let mut result = Ok(());
+        let t = median_seconds(5, || {
+            if let Err(e) = train(&cfg, &windows, &[], false, |_| true) {
+                result = Err(e);
+            }
+        });
+        result.map_err(bench_err)?;
+        train_rate[slot] = windows.len() as f64 / t;
+    }
+    let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
+    let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
+    let params =
+        Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
+            .map_err(bench_err)?;
+    let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
+    let b1 = median_seconds(5, || {
+        for o in obs.iter().take(200) {
+            std::hint::black_box(f.forecast(o));
+        }
+    }) / 200.0;
+    let b256 = median_seconds(5, || {
+        std::hint::black_box(f.forecast_batch(&obs));
+    }) / 256.0;
+    Ok(BenchReport {
+        threads: 0,
+        train_windows_per_s_m1: train_rate[0],
+        train_windows_per_s_m3: train_rate[1],
+        infer_ms_per_window_m3_b1: b1 * 1e3,
+        infer_ms_per_window_m3_b256: b256 * 1e3,
+        pedcast_version: env!("CARGO_PKG_VERSION"),
+    })
+}
+
+pub fn run(args: &BenchArgs) -> Result<(), Error> {
+    if args.threads == 0 || args.threads > 256 {
+        return Err(ParamError::Invalid(format!("--threads must be 1 to 256, got {}", args.threads)).into());
+    }
+    // Read by the kernels' thread pool when it starts, which is after this point.
+    std::env::set_var("RAYON_NUM_THREADS", args.threads.to_string());
+    let report = BenchReport { threads: args.threads, ..measure()? };
+    match args.format {
+        Format::Json => {
+            let text = serde_json::to_string_pretty(&report).map_err(|e| Error::io("<stdout>", e.into()))?;
+            println!("{text}");
+        }
+        Format::Table | Format::Csv => {
+            let rows = [
+                ("train_windows_per_s_m1", format!("{:.0}", report.train_windows_per_s_m1), "windows/s"),
+                ("train_windows_per_s_m3", format!("{:.0}", report.train_windows_per_s_m3), "windows/s"),
+                ("infer_ms_per_window_m3_b1", format!("{:.4}", report.infer_ms_per_window_m3_b1), "ms"),
+                ("infer_ms_per_window_m3_b256", format!("{:.4}", report.infer_ms_per_window_m3_b256), "ms"),
+                ("threads", report.threads.to_string(), ""),
+            ];
+            let sep = if args.format == Format::Csv { "," } else { "  " };
+            for (k, v, unit) in rows {
+                if args.format == Format::Csv {
+                    println!("{k}{sep}{v}");
+                } else {
+                    println!("{k:<28}{sep}{v:>10} {unit}");
+                }
+            }
+        }
+    }
+    Ok(())
+}
