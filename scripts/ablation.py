@@ -16,7 +16,8 @@ import json
 import os
 import subprocess
 import sys
-import time
+
+from evaltools import Runner, mean
 
 BIN = sys.argv[1]
 TRAIN = "--train" in sys.argv
@@ -36,7 +37,8 @@ VARIANTS = [
      ["--noise", "robust", "--redraw", "--mean-inputs", "0.5", "--nis-input"]),
 ]
 COMMON = ["--model", "ensemble", "--scene", "zara1", "--members", "3", "--epochs", "8", "--patience", "3"]
-commands = []
+runner = Runner(BIN)
+ev, commands = runner.ev, runner.commands
 
 
 def path(name):
@@ -57,20 +59,6 @@ def train_all():
         for p in procs:
             if p.wait() != 0:
                 sys.exit("training failed")
-
-
-def ev(*args):
-    cmd = ["eval", *args, "--format", "json"]
-    commands.append("pedcast " + " ".join(cmd))
-    t0 = time.time()
-    out = subprocess.run([BIN, *cmd], check=True, capture_output=True, text=True).stdout
-    print(f"{time.time() - t0:6.1f} s  pedcast {' '.join(cmd)}", file=sys.stderr)
-    return json.loads(out)
-
-
-def mean(rows, key):
-    vals = [r[key] for r in rows]
-    return None if any(v is None for v in vals) else sum(vals) / len(vals)
 
 
 CONDITIONS = [

@@ -5,45 +5,19 @@
 Every figure comes from a `pedcast eval ... --format json` command, listed above the
 table it feeds. The paper's figures are copied from its Tables II and III and marked
 as such."""
-import json
 import math
-import re
-import subprocess
 import sys
-import time
 
-BIN = sys.argv[1]
+from evaltools import Runner, f, mean, table
+
 SCENES = ["eth", "hotel", "univ", "zara1", "zara2"]
 LEVELS = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
-commands = []
-
-
-def ev(*args):
-    cmd = ["eval", *args, "--format", "json"]
-    commands.append("pedcast " + " ".join(cmd))
-    t0 = time.time()
-    out = subprocess.run([BIN, *cmd], check=True, capture_output=True, text=True).stdout
-    print(f"{time.time() - t0:6.1f} s  pedcast {' '.join(cmd)}", file=sys.stderr)
-    return json.loads(out)
-
-
-def f(x, d=3):
-    return "-" if x is None else f"{x:.{d}f}"
-
-
-def mean(rows, key):
-    vals = [r[key] for r in rows]
-    return None if any(v is None for v in vals) else sum(vals) / len(vals)
-
-
-def table(header, rows):
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(out)
+runner = Runner(sys.argv[1])
+ev, commands = runner.ev, runner.commands
 
 
 def cmd_block(start):
-    return "```\n" + "\n".join(commands[start:]) + "\n```"
+    return runner.block(start)
 
 
 md = []

@@ -10,9 +10,15 @@
 #   (matched, clean, weaker or stronger white, AR(1); the filter told the drawn R level),
 #   drawn anew each epoch, half the inputs filter means as at test time, and the filter's
 #   normalised innovations as an input;
-# - at most 20 epochs, patience 4, the learning rate halved after each epoch without a
-#   better validation NLL; early stopping on up to 2000 validation windows;
-# - after training, the shrink toward the filter fitted on the validation windows.
+# - loo and all-scene models: at most 20 epochs, patience 4, the learning rate halved
+#   after each epoch without a better validation NLL; the paper protocols' models: at
+#   most 150 epochs, patience 20, a constant learning rate (halving it after each of 20
+#   epochs on their small, noisy validation splits froze them); early stopping on up to
+#   2000 validation windows;
+# - after training, the shrink toward the filter fitted on the validation windows; for
+#   the all-scene models (which serve places they never saw) it is then fitted anew
+#   leave-one-scene-out (`pedcast tune --cross-fit`: each loo model on its own test
+#   scene), which needs the loo models of the same kind first.
 # One thread per job (RAYON_NUM_THREADS=1 is fastest for this small net): run two
 # groups side by side to use both cores. A model already there is kept (delete it to
 # retrain).
@@ -26,8 +32,8 @@ if [[ -z "$bin" ]]; then
 fi
 out=data/models/shipped
 mkdir -p "$out" data/models/experiments
-recipe=(--noise robust --redraw --mean-inputs 0.5 --nis-input --lr-plateau-factor 0.5 --val-windows 2000)
-common=(--epochs 20 --patience 4 "${recipe[@]}")
+recipe=(--noise robust --redraw --mean-inputs 0.5 --nis-input --val-windows 2000)
+common=(--epochs 20 --patience 4 --lr-plateau-factor 0.5 "${recipe[@]}")
 # The paper protocols' training splits are small (about 1000 windows): more epochs,
 # and more patience for their noisier validation splits.
 paper_common=(--epochs 150 --patience 20 "${recipe[@]}")
@@ -43,10 +49,12 @@ want() { local g; for g in "${groups[@]}"; do [[ $g == "$1" || $g == all ]] && r
 if want ensembles; then
   for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-ensemble" --model ensemble --scene "$s" --members 3 "${common[@]}"; done
   job "$out/all-ensemble" --model ensemble --scene all --members 3 "${common[@]}"
+  "$bin" tune --model-file "$out/all-ensemble.json" --cross-fit --val-windows 10000
 fi
 if want dropouts; then
   for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 "${common[@]}"; done
   job "$out/all-dropout" --model dropout --scene all --p 0.5 "${common[@]}"
+  "$bin" tune --model-file "$out/all-dropout.json" --cross-fit --val-windows 10000
 fi
 if want paper; then
   # Both paper protocols: by pedestrian (paper) and the paper's own random window

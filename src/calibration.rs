@@ -70,9 +70,18 @@ fn constrained_factor(groups: &[[f64; 3]]) -> f64 {
 /// correction hurts some group at every `s`, the factor is 0 and the forecast is the
 /// filter's. `network` must forecast without a shrink.
 pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads: usize) -> Shrink {
+    fit_shrink_parts(&[(network, windows)], q, threads)
+}
+
+/// [`fit_shrink`] over several (network, windows) parts at once, every scene of every
+/// part a group: for cross-fitting, each part a network on a scene it never saw (a
+/// `loo` model on its own test scene), so that the factors say how much of a
+/// correction carries over to a new place.
+pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads: usize) -> Shrink {
     let bins = NIS_EDGES.len() + 1;
     let binning = Shrink { nis_edges: NIS_EDGES.to_vec(), factors: vec![[1.0; PRED_LEN]; bins], windows: vec![0; bins] };
-    let mut scenes: Vec<&str> = windows.iter().map(|w| crate::data::scene_of_file(&w.file)).collect();
+    let mut scenes: Vec<&str> =
+        parts.iter().flat_map(|(_, ws)| ws.iter().map(|w| crate::data::scene_of_file(&w.file))).collect();
     scenes.sort_unstable();
     scenes.dedup();
     let conditions = MeasurementNoise::TUNING.len();
@@ -82,8 +91,10 @@ pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads:
     let mut counts = vec![vec![0usize; n_groups]; bins + 1];
     for p in SHRINK_R_PERCENT {
         let level = RLevel::from_percent(p).expect("valid level");
-        for (c, sensing) in tuning_conditions(q, level).iter().enumerate() {
-            let per = map_forecasts(network, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
+        for ((c, sensing), (network, windows)) in
+            tuning_conditions(q, level).iter().enumerate().flat_map(|c| parts.iter().map(move |p| (c, p)))
+        {
+            let per = map_forecasts(*network, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
                 let kf = KalmanBaseline.forecast(o);
                 let mut nd = [[0.0f64; 3]; PRED_LEN];
                 for (k, ((net, base), truth)) in f.steps.iter().zip(&kf.steps).zip(w.future()).enumerate() {
@@ -120,27 +131,42 @@ pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads:
     Shrink { factors, windows, ..binning }
 }
 
-/// Offline recalibration of a forecaster at one told R level.
+/// Offline recalibration of a forecaster at one told R level: Mondrian by the filter's
+/// consistency bin ([`NIS_EDGES`]) and horizon step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
-    /// Per step, the factor on the predictive covariance (aleatoric and epistemic alike)
-    /// that makes its 1-sigma ellipse cover 39.3 % of the calibration points.
-    pub scale: [f64; PRED_LEN],
+    /// Upper edges of the consistency bins (the last bin is open above).
+    pub nis_edges: Vec<f64>,
+    /// Per bin and step, the factor on the predictive covariance (aleatoric and
+    /// epistemic alike) that makes its 1-sigma ellipse cover 39.3 % of the calibration
+    /// points of that bin (bins with few points take the factor of all bins).
+    pub scale: Vec<[f64; PRED_LEN]>,
     /// Per step, split-conformal squared radii per nominal level, relative to the
     /// scaled covariance.
     pub radii2: Vec<[f64; 9]>,
 }
 
-/// The squared Mahalanobis radius of every future point under the predictive
-/// covariance, window by window (`None` for a forecaster without uncertainty).
-fn step_radii2(forecaster: &dyn Forecaster, windows: &[Window], sensing: &Sensing, threads: usize) -> Vec<[f64; PRED_LEN]> {
-    map_forecasts(forecaster, windows, sensing, threads, |w: &Window, _o: &Observation, f: &Forecast| {
+/// Per window: its consistency and the squared Mahalanobis radius of every future point
+/// under the predictive covariance.
+fn step_radii2(
+    forecaster: &dyn Forecaster,
+    windows: &[Window],
+    sensing: &Sensing,
+    threads: usize,
+) -> Vec<(f64, [f64; PRED_LEN])> {
+    map_forecasts(forecaster, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
         let mut r = [f64::NAN; PRED_LEN];
         for (k, (step, truth)) in f.steps.iter().zip(w.future()).enumerate() {
             r[k] = step.predictive.mahalanobis2([truth[0] - step.mean[0], truth[1] - step.mean[1]]);
         }
-        r
+        (o.nis(), r)
     })
+}
+
+/// The `ceil((n + 1) a)`-th smallest of sorted values.
+fn quantile_sorted(v: &[f64], a: f64) -> f64 {
+    let n = v.len();
+    v[(((n + 1) as f64 * a).ceil() as usize).clamp(1, n) - 1]
 }
 
 /// Fits the offline recalibration of `forecaster` at the told level of `sensing` on
@@ -152,30 +178,39 @@ pub fn fit_calibration(
     sensing: &Sensing,
     threads: usize,
 ) -> Option<Calibration> {
-    let mut per_step: Vec<Vec<f64>> = vec![Vec::new(); PRED_LEN];
+    let bins = NIS_EDGES.len() + 1;
+    let binning = Shrink { nis_edges: NIS_EDGES.to_vec(), factors: Vec::new(), windows: Vec::new() };
+    // Per step: (bin, radius^2) of every calibration point.
+    let mut points: Vec<Vec<(usize, f64)>> = vec![Vec::new(); PRED_LEN];
     for cond in tuning_conditions(sensing.q, sensing.r_level) {
-        for r in step_radii2(forecaster, windows, &cond, threads) {
+        for (nis, r) in step_radii2(forecaster, windows, &cond, threads) {
+            let b = binning.bin(nis);
             for (k, v) in r.iter().enumerate().filter(|(_, v)| v.is_finite()) {
-                per_step[k].push(*v);
+                points[k].push((b, *v));
             }
         }
     }
     let one_sigma = 1.0 - (-0.5f64).exp();
-    let mut scale = [1.0; PRED_LEN];
+    let mut scale = vec![[1.0; PRED_LEN]; bins];
     let mut radii2 = Vec::with_capacity(PRED_LEN);
-    for (k, v) in per_step.iter_mut().enumerate() {
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        if n == 0 {
+    for (k, pts) in points.iter().enumerate() {
+        if pts.is_empty() {
             return None;
         }
-        let q = v[(((n + 1) as f64 * one_sigma).ceil() as usize).clamp(1, n) - 1];
-        // The 1-sigma radius^2 of a calibrated Gaussian is 1.
-        scale[k] = if q > 0.0 { q } else { 1.0 };
-        let scaled: Vec<f64> = v.iter().map(|x| x / scale[k]).collect();
+        let mut all: Vec<f64> = pts.iter().map(|p| p.1).collect();
+        all.sort_by(f64::total_cmp);
+        let pooled = quantile_sorted(&all, one_sigma);
+        for (b, row) in scale.iter_mut().enumerate() {
+            let mut v: Vec<f64> = pts.iter().filter(|p| p.0 == b).map(|p| p.1).collect();
+            v.sort_by(f64::total_cmp);
+            // The 1-sigma radius^2 of a calibrated Gaussian is 1.
+            let q = if v.len() >= MIN_BIN_WINDOWS { quantile_sorted(&v, one_sigma) } else { pooled };
+            row[k] = if q > 0.0 { q } else { 1.0 };
+        }
+        let scaled: Vec<f64> = pts.iter().map(|(b, x)| x / scale[*b][k]).collect();
         radii2.push(conformal_radii2(&scaled)?);
     }
-    Some(Calibration { scale, radii2 })
+    Some(Calibration { nis_edges: NIS_EDGES.to_vec(), scale, radii2 })
 }
 
 impl Calibration {
@@ -184,10 +219,13 @@ impl Calibration {
         MetricsAccumulator::with_step_recalibration(self.radii2.clone())
     }
 
-    /// The calibrated forecast: predictive covariances scaled per step.
-    pub fn apply(&self, mut f: Forecast) -> Forecast {
+    /// The calibrated forecast of an observation: predictive covariances scaled per
+    /// step by the factors of the observation's consistency bin.
+    pub fn apply(&self, obs: &Observation, mut f: Forecast) -> Forecast {
         if f.has_uncertainty {
-            for (step, c) in f.steps.iter_mut().zip(self.scale) {
+            let nis = obs.nis();
+            let b = self.nis_edges.iter().position(|&e| nis < e).unwrap_or(self.nis_edges.len());
+            for (step, c) in f.steps.iter_mut().zip(self.scale[b.min(self.scale.len() - 1)]) {
                 step.aleatoric = step.aleatoric.scale(c);
                 step.epistemic = step.epistemic.scale(c);
                 step.predictive = step.predictive.scale(c);
@@ -209,11 +247,11 @@ impl Forecaster for Calibrated<'_> {
     }
 
     fn forecast(&self, obs: &Observation) -> Forecast {
-        self.calibration.apply(self.inner.forecast(obs))
+        self.calibration.apply(obs, self.inner.forecast(obs))
     }
 
     fn forecast_batch(&self, obs: &[Observation]) -> Vec<Forecast> {
-        self.inner.forecast_batch(obs).into_iter().map(|f| self.calibration.apply(f)).collect()
+        self.inner.forecast_batch(obs).into_iter().zip(obs).map(|(f, o)| self.calibration.apply(o, f)).collect()
     }
 }
 
@@ -244,7 +282,9 @@ mod tests {
         let sensing = Sensing::new(0.04, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
         let cal = fit_calibration(&Overconfident, &w, &sensing, 2).unwrap();
         // Errors of metres against a 1 cm sigma: the scale is large and grows with the horizon.
-        assert!(cal.scale[0] > 10.0 && cal.scale[11] > cal.scale[0], "{:?}", cal.scale);
+        for row in &cal.scale {
+            assert!(row[0] > 10.0 && row[11] > row[0], "{:?}", cal.scale);
+        }
         // On the tuning conditions themselves, the calibrated 1-sigma coverage is 39.3 %
         // up to the conformal rank rounding, and the recalibrated levels are nominal.
         let calibrated = Calibrated { inner: &Overconfident, calibration: cal.clone() };

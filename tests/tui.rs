@@ -4,6 +4,9 @@
 //! are what is shown, the same on every machine.
 
 use pedcast::data::DataDir;
+use pedcast::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, StepForecast};
+use pedcast::uncertainty::Cov2;
+use std::sync::Arc;
 use pedcast::tui::app::{App, Pane};
 use pedcast::tui::ui::{draw, KIND_COLORS};
 use ratatui::backend::TestBackend;
@@ -51,9 +54,35 @@ fn start_screen() {
     insta::assert_snapshot!("start", screen(&app, 100, 30).backend());
 }
 
+/// A fixed forecaster with every kind of uncertainty: the filter's mean and sensing,
+/// half its predictive covariance as aleatoric, and an epistemic spread that grows
+/// with the horizon. No trained model, so retraining changes no snapshot.
+struct Fixed;
+
+impl Forecaster for Fixed {
+    fn name(&self) -> &str {
+        "ensemble"
+    }
+    fn forecast(&self, obs: &Observation) -> Forecast {
+        let kf = KalmanBaseline.forecast(obs);
+        let steps = kf
+            .steps
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let aleatoric = s.predictive.scale(0.5);
+                let epistemic = Cov2::new(0.02 * (k + 1) as f64, 0.0, 0.005 * (k + 1) as f64);
+                StepForecast { mean: s.mean, aleatoric, epistemic, predictive: aleatoric + epistemic, sensing: s.sensing }
+            })
+            .collect();
+        Forecast { steps, has_uncertainty: true }
+    }
+}
+
 #[test]
 fn forecast_with_all_four_ellipse_kinds() {
     let (_t, mut app) = new_app();
+    app.set_forecaster("all-ensemble", Arc::new(Fixed), "all-ensemble (fixed test forecaster)");
     // walk_normal is the first source that exists; turn_left is three further down.
     for _ in 0..3 {
         key(&mut app, KeyCode::Down);
@@ -73,6 +102,7 @@ fn forecast_with_all_four_ellipse_kinds() {
         ("truth", Color::Red),
         ("forecast", Color::Blue),
         ("aleatoric", KIND_COLORS[0]),
+        ("epistemic", KIND_COLORS[1]),
         ("sensing", KIND_COLORS[2]),
         ("total", KIND_COLORS[3]),
     ] {

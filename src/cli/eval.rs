@@ -103,6 +103,10 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
+/// At most this many validation windows (evenly spaced) fit the offline recalibration,
+/// as many as early stopping uses.
+pub const CALIBRATION_WINDOWS: usize = 2000;
+
 /// One row of `pedcast eval`.
 #[derive(Debug, Serialize)]
 pub struct EvalRow {
@@ -255,7 +259,11 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
             Some(q) => q,
             None => src.q(dir, &mut external)?,
         };
-        let val = if args.recalibrate || args.calibration.offline() { src.validation(dir)? } else { Vec::new() };
+        let val = if args.recalibrate || args.calibration.offline() {
+            super::train::thin(src.validation(dir)?, CALIBRATION_WINDOWS)
+        } else {
+            Vec::new()
+        };
         out.push(Group { scene: loaded.scene, protocol: loaded.protocol, windows: loaded.windows, val, q });
     }
     Ok(out)

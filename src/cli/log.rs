@@ -55,7 +55,7 @@ pub struct LogArgs {
 /// One job of a plan (the same fields as the command line).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct JobSpec {
+pub struct JobSpec {
     scene: String,
     #[serde(default)]
     source: Option<String>,
@@ -89,7 +89,9 @@ struct Job {
 }
 
 /// Parses `0..50`, `3,7,10..20` into sorted unique indices below `n`.
-fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
+/// Window indices from `--windows` syntax (`0..50`, `3,7,10..20`) for a scene of `n`
+/// windows.
+pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
     let bad = |part: &str| {
         ParamError::Invalid(format!(
             "--windows: cannot read '{part}': give indices or half-open ranges like 0..50 or 3,7,10..20"
@@ -217,6 +219,13 @@ fn resolve(
 fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| Error::data(path, format!("cannot read the plan ({e}): give a TOML or JSON plan file")))?;
+    let specs = parse_plan(path, &text)?;
+    resolve_plan(dir, path, &specs)
+}
+
+/// Parses a plan's text (JSON when `path` ends in `.json`, else TOML) into its jobs'
+/// fields, checked for shape only; `path` names it in errors.
+pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<JobSpec>, Error> {
     let is_json = path.extension().and_then(|e| e.to_str()) == Some("json");
     let specs: Vec<JobSpec> = if is_json {
         #[derive(Deserialize)]
@@ -243,6 +252,11 @@ fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
     if specs.is_empty() {
         return Err(Error::data(path, "the plan has no jobs: add [[job]] tables"));
     }
+    Ok(specs)
+}
+
+/// The jobs of a parsed plan, each checked against the data; nothing is written.
+fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job>, Error> {
     let mut outs = std::collections::HashSet::new();
     let mut jobs = Vec::new();
     for (i, s) in specs.iter().enumerate() {

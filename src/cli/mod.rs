@@ -3,7 +3,7 @@
 mod bench;
 mod data;
 pub(crate) mod eval;
-mod log;
+pub mod log;
 mod output;
 mod train;
 

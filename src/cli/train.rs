@@ -2,7 +2,7 @@
 //! training split (or on all five scenes' whole recordings), with a progress bar, and
 //! writes the model atomically to `DATA_DIR/models/NAME` or `--out`.
 
-use crate::calibration::fit_shrink;
+use crate::calibration::{fit_shrink, fit_shrink_parts};
 use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Track, Window, FNV_OFFSET};
 use crate::error::{Error, ParamError};
 use crate::filter::Sampler;
@@ -191,7 +191,7 @@ pub fn fingerprint(windows: &[Window]) -> String {
 }
 
 /// At most `n` windows, evenly spaced (all when `n` is 0 or larger than the set).
-fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
+pub(super) fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
     if n == 0 || windows.len() <= n {
         return windows;
     }
@@ -397,6 +397,12 @@ pub struct TuneArgs {
     /// Remove the shrink instead of fitting it.
     #[arg(long)]
     pub clear: bool,
+    /// For an all-scene model: fit the shrink leave-one-scene-out instead, each scene's
+    /// loo model of the same kind on that scene's test split (never seen by it), so that
+    /// the factors say how much of the correction carries over to a place the network
+    /// never saw (the all-scene models serve VRU, scenarios and user tracks).
+    #[arg(long)]
+    pub cross_fit: bool,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -409,6 +415,40 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
     let json = args.model_file.with_extension("json");
     if args.clear {
         settings.shrink = None;
+    } else if args.cross_fit {
+        if settings.protocol != "all" {
+            return Err(ParamError::Invalid(format!(
+                "--cross-fit is for all-scene models; {} is a {} model",
+                json.display(),
+                settings.protocol
+            ))
+            .into());
+        }
+        let kind = match settings.train.method {
+            Method::Ensemble => crate::model::store::NetKind::Ensemble,
+            Method::Dropout { .. } => crate::model::store::NetKind::Dropout,
+        };
+        let models_dir = dir.root.join("models");
+        let mut nets = Vec::new();
+        let mut tests = Vec::new();
+        for scene in Scene::ALL {
+            let name = crate::model::store::model_name("loo", scene.name(), kind);
+            let (f, _, origin) = crate::model::store::load_named(&models_dir, &name)?;
+            eprintln!("cross-fit: {name} ({origin}) on the {} test split", scene.name());
+            nets.push(NetworkForecaster { shrink: None, ..f });
+            let n = args.val_windows / Scene::ALL.len();
+            tests.push(thin(crate::data::windows_of(&dir.load_split(scene, Split::Test, Protocol::Loo)?), n));
+        }
+        let parts: Vec<(&dyn crate::forecast::Forecaster, &[Window])> =
+            nets.iter().zip(&tests).map(|(f, w)| (f as &dyn crate::forecast::Forecaster, w.as_slice())).collect();
+        let s = fit_shrink_parts(&parts, settings.train.q, super::eval::threads(args.threads));
+        let n: usize = tests.iter().map(Vec::len).sum();
+        println!(
+            "{}: shrink toward the filter, cross-fitted ({n} test windows of the loo models' own scenes):\n{}",
+            json.display(),
+            fmt_shrink(&s)
+        );
+        settings.shrink = Some(s);
     } else {
         let protocol = match settings.protocol.as_str() {
             "all" => Protocol::Loo,

@@ -15,6 +15,11 @@ type PedRows = (Vec<i64>, Vec<[f64; 2]>, usize);
 /// backwards or repeat.
 pub fn read_eth_ucy_file(path: &Path) -> Result<Vec<Track>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_eth_ucy(path, &text)
+}
+
+/// Parses the text of an ETH/UCY file; `path` names it in errors and gives the scene.
+pub fn parse_eth_ucy(path: &Path, text: &str) -> Result<Vec<Track>> {
     let file = path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
     let scene = scene_of_file(&file).to_string();
     let mut peds: BTreeMap<i64, PedRows> = BTreeMap::new();

@@ -11,9 +11,9 @@ pub mod scenarios;
 mod user_csv;
 mod vru;
 
-pub use eth_ucy::read_eth_ucy_file;
-pub use user_csv::{load_user_csv_dir, read_user_csv};
-pub use vru::{load_vru, read_vru_file, Behaviour};
+pub use eth_ucy::{parse_eth_ucy, read_eth_ucy_file};
+pub use user_csv::{load_user_csv_dir, parse_user_csv, read_user_csv};
+pub use vru::{load_vru, parse_vru, read_vru_file, Behaviour};
 
 use crate::error::{Error, ParamError, Result};
 use rand::seq::SliceRandom;

@@ -15,11 +15,13 @@ use std::path::{Path, PathBuf};
 
 /// Reads one user CSV file into one track per pedestrian id (ordered by id).
 pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .trim(csv::Trim::All)
-        .from_path(path)
-        .map_err(|e| Error::data(path, e.to_string()))?;
+    let file = std::fs::File::open(path).map_err(|e| Error::data(path, e.to_string()))?;
+    parse_user_csv(path, file)
+}
+
+/// Parses user CSV from any reader; `path` names it in errors and gives the scene.
+pub fn parse_user_csv(path: &Path, input: impl std::io::Read) -> Result<Vec<Track>> {
+    let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(input);
     let headers = rdr.headers().map_err(|e| Error::parse(path, 1, e.to_string()))?.clone();
     let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
     let (Some(ci), Some(ct), Some(cx), Some(cy)) = (col("id"), col("t"), col("x"), col("y")) else {

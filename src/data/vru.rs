@@ -112,8 +112,13 @@ pub(crate) fn read_timed_rows(
 
 /// Reads one VRU file and resamples it to 0.4 s (linear interpolation in time).
 pub fn read_vru_file(path: &Path, behaviour: Behaviour) -> Result<Track> {
-    let mut rdr =
-        csv::ReaderBuilder::new().has_headers(true).from_path(path).map_err(|e| Error::data(path, e.to_string()))?;
+    let file = std::fs::File::open(path).map_err(|e| Error::data(path, e.to_string()))?;
+    parse_vru(path, behaviour, file)
+}
+
+/// Parses one VRU CSV from any reader; `path` names it in errors.
+pub fn parse_vru(path: &Path, behaviour: Behaviour, input: impl std::io::Read) -> Result<Track> {
+    let mut rdr = csv::ReaderBuilder::new().has_headers(true).from_reader(input);
     let headers = rdr.headers().map_err(|e| Error::parse(path, 1, e.to_string()))?.clone();
     let col = |name: &str| headers.iter().position(|h| h.trim() == name);
     let (Some(ct), Some(cx), Some(cy)) = (col("timestamp"), col("x"), col("y")) else {

@@ -328,6 +328,13 @@ impl App {
         Ok(f)
     }
 
+    /// Serves `name` (e.g. `all-ensemble`) with this forecaster instead of loading the
+    /// model of that name (tests use a fixed forecaster, so that retraining the shipped
+    /// models does not change a UI snapshot).
+    pub fn set_forecaster(&mut self, name: &str, f: Arc<dyn Forecaster>, label: &str) {
+        self.forecasters.insert(name.to_string(), (f, label.to_string()));
+    }
+
     /// The current model with its name and size once loaded: `loo-eth-ensemble (M = 3, shipped)`.
     pub fn model_label(&self) -> String {
         match self.model_key(self.model).and_then(|k| self.forecasters.get(&k)) {

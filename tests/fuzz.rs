@@ -1,0 +1,180 @@
+//! Fuzzed parsers of untrusted input: every reader gets generated inputs (random
+//! bytes, and mutations of a valid file: flipped and inserted bytes, tokens such as
+//! `1e308`, `nan`, `-`, separators, cut and repeated lines) and must return a result
+//! or an error for each, never panic, within bounded time per input. A seeded
+//! generator, so a failure reproduces; `PEDCAST_FUZZ_CASES` sets the inputs per parser
+//! (100,000 by default, as in CI; `scripts/fuzz.sh` runs longer).
+
+use pedcast::data::{parse_eth_ucy, parse_user_csv, parse_vru, Behaviour};
+use rand::{Rng, SeedableRng};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+fn cases() -> usize {
+    std::env::var("PEDCAST_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000)
+}
+
+const TOKENS: &[&str] = &[
+    "0", "1", "-1", "10", "0.4", "1e308", "-1e308", "1e-320", "nan", "inf", "-inf", "1e12", "99999999999999999999",
+    ".", "-", "e", ",", "\t", " ", "\n", "\r\n", "\"", "[", "]", "{", "}", "=", ":", "#", "..", "\u{feff}", "\u{0}",
+    "é", "job", "[[job]]", "scene", "out", "true", "null",
+];
+
+/// One generated input: random bytes, or a mutation of `seed_text`.
+fn generate(rng: &mut rand::rngs::StdRng, seed_text: &str) -> Vec<u8> {
+    if rng.random_ratio(1, 5) {
+        let n = rng.random_range(0..200);
+        return (0..n).map(|_| rng.random()).collect();
+    }
+    let mut b = seed_text.as_bytes().to_vec();
+    for _ in 0..rng.random_range(1..6) {
+        let at = if b.is_empty() { 0 } else { rng.random_range(0..=b.len()) };
+        match rng.random_range(0..5) {
+            0 if at < b.len() => b[at] = rng.random(),
+            1 => {
+                let t = TOKENS[rng.random_range(0..TOKENS.len())];
+                b.splice(at..at, t.bytes());
+            }
+            2 if at < b.len() => {
+                let end = (at + rng.random_range(1..20)).min(b.len());
+                b.drain(at..end);
+            }
+            3 => {
+                // Repeat a line.
+                let text = String::from_utf8_lossy(&b).into_owned();
+                let lines: Vec<&str> = text.lines().collect();
+                if !lines.is_empty() {
+                    let l = lines[rng.random_range(0..lines.len())].to_string();
+                    b.splice(at..at, format!("{l}\n").into_bytes());
+                }
+            }
+            _ => b.truncate(at),
+        }
+    }
+    b
+}
+
+/// Runs `parse` on generated inputs; fails on a panic or on an input slower than 2 s.
+fn fuzz(name: &str, seed_text: &str, seed: u64, parse: impl Fn(&[u8]) -> bool) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let (mut ok, mut err) = (0usize, 0usize);
+    let mut slowest = Duration::ZERO;
+    let n = cases();
+    for i in 0..n {
+        let input = generate(&mut rng, seed_text);
+        let t = Instant::now();
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| parse(&input)));
+        let dt = t.elapsed();
+        slowest = slowest.max(dt);
+        match r {
+            Ok(true) => ok += 1,
+            Ok(false) => err += 1,
+            Err(_) => panic!("{name}: input {i} panicked: {:?}", String::from_utf8_lossy(&input)),
+        }
+        assert!(dt < Duration::from_secs(2), "{name}: input {i} took {dt:?}: {:?}", String::from_utf8_lossy(&input));
+    }
+    eprintln!("{name}: {n} inputs, {ok} parsed, {err} errors, slowest {slowest:?}");
+    assert_eq!(ok + err, n);
+}
+
+fn eth_ucy_text() -> String {
+    (0..25).map(|k| format!("{}\t{}.0\t{:.2}\t{:.2}\n", k * 10, 1 + k % 2, k as f64 * 0.5, 0.3 * k as f64)).collect()
+}
+
+#[test]
+fn eth_ucy_txt() {
+    fuzz("eth_ucy", &eth_ucy_text(), 1, |b| {
+        parse_eth_ucy(Path::new("biwi_eth.txt"), &String::from_utf8_lossy(b)).is_ok()
+    });
+}
+
+#[test]
+fn user_csv() {
+    let mut text = String::from("id,t,x,y,u,v\n");
+    for k in 0..30 {
+        text.push_str(&format!("a,{},{},0.5,1,0\nb,{},0,{},0,1\n", k as f64 * 0.4, k as f64 * 0.5, k as f64 * 0.4, k));
+    }
+    fuzz("user_csv", &text, 2, |b| parse_user_csv(Path::new("walk.csv"), b).is_ok());
+}
+
+#[test]
+fn vru_csv() {
+    let mut text = String::from(",timestamp,x,y\n");
+    for k in 0..60 {
+        text.push_str(&format!("{k},{},{},{}\n", 1.7e9 + k as f64 * 0.02, k as f64 * 0.03, 0.1));
+    }
+    fuzz("vru_csv", &text, 3, |b| parse_vru(Path::new("moving/0001.csv"), Behaviour::Moving, b).is_ok());
+}
+
+#[test]
+fn plan_files_toml_and_json() {
+    let toml = "[[job]]\nscene = \"eth\"\nmodel = \"ensemble\"\nr_level = 5\nwindows = \"0..100\"\nout = \"a.rrd\"\n\n\
+                [[job]]\nsource = \"scenarios\"\nscene = \"turn_left\"\nmodel = \"kf\"\nout = \"b.rrd\"\n";
+    fuzz("plan_toml", toml, 4, |b| {
+        pedcast::cli::log::parse_plan(Path::new("plan.toml"), &String::from_utf8_lossy(b)).is_ok()
+    });
+    let json = r#"[{"scene": "eth", "model": "ensemble", "r_level": 5, "windows": "0..100", "out": "a.rrd"},
+                   {"source": "vru", "scene": "moving", "model": "kf", "out": "b.rrd"}]"#;
+    fuzz("plan_json", json, 5, |b| {
+        pedcast::cli::log::parse_plan(Path::new("plan.json"), &String::from_utf8_lossy(b)).is_ok()
+    });
+}
+
+#[test]
+fn windows_syntax() {
+    fuzz("windows", "0..50,3,7,10..20,..5,8..", 6, |b| {
+        pedcast::cli::log::parse_indices(&String::from_utf8_lossy(b), 1000).is_ok()
+    });
+}
+
+/// A small model's settings JSON and safetensors bytes.
+fn small_model() -> (String, Vec<u8>) {
+    use pedcast::model::file::{save, ModelSettings, FORMAT_VERSION};
+    use pedcast::model::forecaster::Method;
+    use pedcast::model::network::{NetConfig, Params};
+    use pedcast::model::train::TrainConfig;
+    let net = NetConfig { embed: 4, hidden: 4, members: 1, nis_input: true };
+    let params = Params::init(net, &[1], &candle_core::Device::Cpu).unwrap();
+    let settings = ModelSettings {
+        format_version: FORMAT_VERSION,
+        pedcast_version: "test".into(),
+        train: TrainConfig { net, method: Method::Ensemble, ..TrainConfig::ensemble(1, 0.036) },
+        r_range_percent: [2.0, 20.0],
+        protocol: "loo".into(),
+        scene: "eth".into(),
+        data_fingerprint: "x".into(),
+        train_windows: 1,
+        val_windows: 1,
+        epochs_run: 1,
+        best_val_nll: 1.0,
+        train_seconds: 0.0,
+        shrink: Some(pedcast::model::forecaster::Shrink::uniform([0.5; 12])),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let base = dir.path().join("m");
+    save(&base, &params, &settings).unwrap();
+    (std::fs::read_to_string(base.with_extension("json")).unwrap(), std::fs::read(base.with_extension("safetensors")).unwrap())
+}
+
+#[test]
+fn model_settings_json_and_safetensors() {
+    let (json, weights) = small_model();
+    let (jp, wp) = (Path::new("m.json"), Path::new("m.safetensors"));
+    assert!(pedcast::model::file::from_parts(&json, &weights, jp, wp).is_ok());
+    fuzz("settings_json", &json, 7, |b| {
+        pedcast::model::file::from_parts(&String::from_utf8_lossy(b), &weights, jp, wp).is_ok()
+    });
+    // The safetensors header (a length, then JSON) and the bytes after it, mutated as
+    // text of the header part: the lossy text round trip keeps the tensor bytes for
+    // most inputs and breaks them for the rest.
+    let header_len = u64::from_le_bytes(weights[..8].try_into().unwrap()) as usize;
+    let header = String::from_utf8_lossy(&weights[8..8 + header_len]).into_owned();
+    let body = weights[8 + header_len..].to_vec();
+    fuzz("safetensors_header", &header, 8, |b| {
+        let mut bytes = (b.len() as u64).to_le_bytes().to_vec();
+        bytes.extend_from_slice(b);
+        bytes.extend_from_slice(&body);
+        pedcast::model::file::from_parts(&json, &bytes, jp, wp).is_ok()
+    });
+    fuzz("safetensors_bytes", "", 9, |b| pedcast::model::file::from_parts(&json, b, jp, wp).is_ok());
+}
