@@ -71,7 +71,7 @@ impl Forecaster for Fixed {
             .enumerate()
             .map(|(k, s)| {
                 let aleatoric = s.predictive.scale(0.5);
-                let epistemic = Cov2::new(0.02 * (k + 1) as f64, 0.0, 0.005 * (k + 1) as f64);
+                let epistemic = Cov2::new(0.004 * (k + 1) as f64, 0.0, 0.001 * (k + 1) as f64);
                 StepForecast { mean: s.mean, aleatoric, epistemic, predictive: aleatoric + epistemic, sensing: s.sensing }
             })
             .collect();
