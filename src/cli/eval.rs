@@ -5,10 +5,10 @@ use super::SourceArg;
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Error, ParamError};
-use crate::calibration::{fit_calibration, Calibrated};
+use crate::calibration::{fit_calibration, Calibration};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
-    estimate_noise, evaluate_from, fit_q_on_tracks, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
+    estimate_noise, fit_q_on_tracks, map_forecasts, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
 };
 use crate::metrics::{mace, online_coverage, Metrics, MetricsAccumulator, StreamPoint};
 use crate::model::forecaster::{Method, NetworkForecaster};
@@ -347,37 +347,81 @@ fn stream_order(windows: &[Window]) -> Vec<usize> {
     idx
 }
 
-/// Coverage under online recalibration of `forecaster` over the group's test stream.
-fn online(forecaster: &dyn Forecaster, windows: &[Window], sensing: &Sensing, threads: usize, gamma: f64) -> Option<[f64; 9]> {
-    let order = stream_order(windows);
-    let ordered: Vec<Window> = order.iter().map(|&i| windows[i].clone()).collect();
-    let mut files: Vec<String> = Vec::new();
-    let points = crate::forecast::map_forecasts(forecaster, &ordered, sensing, threads, |w, _, f| {
-        let radii2 = f
-            .steps
-            .iter()
-            .zip(w.future())
-            .map(|(s, t)| s.predictive.mahalanobis2([t[0] - s.mean[0], t[1] - s.mean[1]]))
-            .collect::<Vec<f64>>();
-        (w.file.clone(), w.start_frame + (crate::data::OBS_LEN as i64 - 1) * crate::data::FRAME_STEP, radii2, f.has_uncertainty)
-    });
-    if !points.first()?.3 {
-        return None;
+/// Coverage under online recalibration over a group's test stream, from each window's
+/// squared Mahalanobis radii per step (`None` for a forecaster without uncertainty).
+fn online(windows: &[Window], radii2: &[Option<Vec<f64>>], gamma: f64) -> Option<[f64; 9]> {
+    let mut files: Vec<&str> = Vec::new();
+    let mut stream = Vec::with_capacity(windows.len());
+    for i in stream_order(windows) {
+        let w = &windows[i];
+        let id = match files.iter().position(|f| *f == w.file) {
+            Some(k) => k,
+            None => {
+                files.push(&w.file);
+                files.len() - 1
+            }
+        };
+        let frame = w.start_frame + (crate::data::OBS_LEN as i64 - 1) * crate::data::FRAME_STEP;
+        stream.push(StreamPoint { stream: id, frame, radii2: radii2[i].clone()? });
     }
-    let stream: Vec<StreamPoint> = points
-        .into_iter()
-        .map(|(file, frame, radii2, _)| {
-            let id = match files.iter().position(|f| *f == file) {
-                Some(i) => i,
-                None => {
-                    files.push(file);
-                    files.len() - 1
-                }
-            };
-            StreamPoint { stream: id, frame, radii2 }
-        })
-        .collect();
     online_coverage(&stream, crate::data::FRAME_STEP, gamma)
+}
+
+/// A group's metrics (raw, and with the offline recalibration when given) and the
+/// coverage under online recalibration (when asked for), from one forecast per window.
+fn group_metrics(
+    forecaster: &dyn Forecaster,
+    g: &Group,
+    sensing: &Sensing,
+    calibration: Option<&Calibration>,
+    online_gamma: Option<f64>,
+    threads: usize,
+) -> (Metrics, Option<[f64; 9]>) {
+    struct Out {
+        raw: MetricsAccumulator,
+        calibrated: Option<MetricsAccumulator>,
+        radii2: Option<Vec<f64>>,
+    }
+    let outs = map_forecasts(forecaster, &g.windows, sensing, threads, |w, o, f| {
+        let last = o.run.posterior[o.run.posterior.len() - 1];
+        let reference = o.filter.future_sensing_cov(&last, w.future().len());
+        let mut raw = MetricsAccumulator::new();
+        raw.add(f, w.future());
+        raw.add_sensing_reference(f, &reference);
+        let calibrated = calibration.map(|c| {
+            let cf = c.apply(o, f.clone());
+            let mut acc = c.accumulator();
+            acc.add(&cf, w.future());
+            acc.add_sensing_reference(&cf, &reference);
+            acc
+        });
+        let radii2 = (online_gamma.is_some() && f.has_uncertainty).then(|| {
+            f.steps
+                .iter()
+                .zip(w.future())
+                .map(|(s, t)| s.predictive.mahalanobis2([t[0] - s.mean[0], t[1] - s.mean[1]]))
+                .collect()
+        });
+        Out { raw, calibrated, radii2 }
+    });
+    let mut raw = MetricsAccumulator::new();
+    let mut cal = calibration.map(|c| c.accumulator());
+    let mut radii2 = Vec::with_capacity(outs.len());
+    for o in outs {
+        raw.merge(&o.raw);
+        if let (Some(a), Some(b)) = (cal.as_mut(), o.calibrated.as_ref()) {
+            a.merge(b);
+        }
+        radii2.push(o.radii2);
+    }
+    let raw = raw.finish();
+    let metrics = match cal {
+        // The raw curve and MACE are the model's own, before recalibration.
+        Some(c) => Metrics { calibration: raw.calibration, mace: raw.mace, ..c.finish() },
+        None => raw,
+    };
+    let online = online_gamma.and_then(|gamma| online(&g.windows, &radii2, gamma));
+    (metrics, online)
 }
 
 pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
@@ -407,24 +451,14 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
         } else {
             None
         };
-        let metrics = match &calibration {
-            Some(cal) => {
-                let calibrated = Calibrated { inner: forecaster.as_ref(), calibration: cal.clone() };
-                let m = evaluate_from(cal.accumulator(), &calibrated, &g.windows, &sensing, threads).finish();
-                // The raw curve and MACE are the model's own, before recalibration.
-                let raw = evaluate_from(MetricsAccumulator::new(), forecaster.as_ref(), &g.windows, &sensing, threads)
-                    .finish();
-                Metrics { calibration: raw.calibration, mace: raw.mace, ..m }
-            }
-            None => evaluate_from(MetricsAccumulator::new(), forecaster.as_ref(), &g.windows, &sensing, threads).finish(),
-        };
+        let gamma = args.calibration.online().then_some(args.aci_gamma);
+        let (metrics, online) =
+            group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads);
         let mut row = EvalRow::new(forecaster.name(), &g.scene, &g.protocol, sensing.r_level, &metrics);
         row.q = sensing.q;
         row.r_level_estimated = estimated;
-        if args.calibration.online() {
-            row.calibration_online = online(forecaster.as_ref(), &g.windows, &sensing, threads, args.aci_gamma);
-            row.mace_online = row.calibration_online.map(|c| mace(&c));
-        }
+        row.calibration_online = online;
+        row.mace_online = online.map(|c| mace(&c));
         rows.push(row);
     }
     let mut footer = Vec::new();
