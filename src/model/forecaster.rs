@@ -60,7 +60,7 @@ pub struct NetworkForecaster {
 
 /// Upper edges of the bins of the filter's consistency ([`Observation::nis`], 1 when
 /// the noise is as told) that the shrink toward the filter is fitted in.
-pub const NIS_EDGES: [f64; 5] = [0.25, 0.5, 0.75, 1.0, 1.5];
+pub const NIS_EDGES: [f64; 7] = [0.05, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5];
 
 /// The shrink of a network's correction toward the filter's forecast: per bin of the
 /// filter's consistency over the observed samples, a factor per future step. A gate:
