@@ -366,7 +366,8 @@ fn train_writes_a_model_that_eval_loads() {
     assert_eq!(settings["scene"], "eth");
     // The paper's ETH set: the eth and hotel recordings pooled, split by pedestrian.
     assert_eq!(settings["train_windows"], 1108);
-    assert!(settings["shrink"]["factors"].as_array().unwrap().len() == 6, "the shrink is fitted after training");
+    let bins = pedcast::model::forecaster::NIS_EDGES.len() + 1;
+    assert_eq!(settings["shrink"]["factors"].as_array().unwrap().len(), bins, "the shrink is fitted after training");
     assert!(rec.exists() && !tmp.path().join("train.rrd.tmp").exists());
     let model = base.with_extension("json");
     let rows = json_rows(&[
