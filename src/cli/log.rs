@@ -234,7 +234,7 @@ pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<JobSpec>, Error> {
             List(Vec<JobSpec>),
             File(PlanFile),
         }
-        match serde_json::from_str::<JsonPlan>(&text) {
+        match serde_json::from_str::<JsonPlan>(text) {
             Ok(JsonPlan::List(v)) => v,
             Ok(JsonPlan::File(p)) => p.job,
             Err(e) => {
@@ -242,7 +242,7 @@ pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<JobSpec>, Error> {
             }
         }
     } else {
-        toml::from_str::<PlanFile>(&text)
+        toml::from_str::<PlanFile>(text)
             .map_err(|e| {
                 let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].lines().count().max(1));
                 Error::parse(path, line, format!("not a pedcast plan: {}", e.message()))

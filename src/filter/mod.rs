@@ -437,7 +437,7 @@ pub fn fit_noise(tracks: &[Vec<[f64; 2]>]) -> Result<NoiseEstimate, ParamError> 
     let grid: Vec<f64> = (0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect();
     let values: Vec<f64> = grid.iter().map(|&g| profile(g)).collect();
     let best = (0..=n).max_by(|&a, &b| values[a].total_cmp(&values[b])).unwrap_or(0);
-    let log_sigma = golden_max(&profile, grid[best.saturating_sub(1)], grid[(best + 1).min(n)], 1e-4);
+    let log_sigma = golden_max(profile, grid[best.saturating_sub(1)], grid[(best + 1).min(n)], 1e-4);
     let sigma_r_m = log_sigma.exp();
     let q = fit_q(tracks, sigma_r_m)?;
     let f = CvFilter { dt_s: DT_S, q, sigma_r_m };

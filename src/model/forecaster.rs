@@ -315,8 +315,8 @@ mod tests {
             let kf = [ex.origin[0] + t, ex.origin[1] + 0.5 * t];
             assert!((z.steps[k].mean[0] - kf[0]).abs() < 1e-5 && (z.steps[k].mean[1] - kf[1]).abs() < 1e-5);
             assert!(z.steps[k].epistemic.trace() < 1e-12, "members agree once shrunk to the filter");
-            for i in 0..2 {
-                let want = kf[i] + 0.5 * (net.steps[k].mean[i] - kf[i]);
+            for (i, base) in kf.iter().enumerate() {
+                let want = base + 0.5 * (net.steps[k].mean[i] - base);
                 assert!((h.steps[k].mean[i] - want).abs() < 1e-5);
             }
         }
