@@ -203,7 +203,7 @@ fn resolve(
         r_level_percent: sensing.r_level.percent(),
         seed,
         scene: g.scene.clone(),
-        source: format!("{source:?}"),
+        source: source.to_string(),
         windows: chosen.len(),
     };
     Ok(Job {

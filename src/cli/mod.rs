@@ -74,6 +74,17 @@ pub enum SourceArg {
     Scenarios,
 }
 
+impl std::fmt::Display for SourceArg {
+    /// The names the terminal app shows.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SourceArg::EthUcy => "ETH/UCY",
+            SourceArg::Vru => "VRU",
+            SourceArg::Scenarios => "scenario",
+        })
+    }
+}
+
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<(), Error> {
     let data_dir = crate::data::DataDir::new(&cli.data_dir);
@@ -88,5 +99,17 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Tune(args)) => train::tune(&data_dir, &args),
         Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::Log(args)) => log::run(&data_dir, &args),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SourceArg;
+
+    #[test]
+    fn sources_are_named_as_the_terminal_app_names_them() {
+        assert_eq!(SourceArg::EthUcy.to_string(), "ETH/UCY");
+        assert_eq!(SourceArg::Vru.to_string(), "VRU");
+        assert_eq!(SourceArg::Scenarios.to_string(), "scenario");
     }
 }
