@@ -47,7 +47,8 @@ pub struct Loaded {
     /// "loo" for ETH/UCY test splits, "external" otherwise (picks the model).
     pub protocol: String,
     /// The sensor noise and q estimated from the observed samples (for R level
-    /// `auto`; simulated sources measured at 5 %).
+    /// `auto`; simulated sources measured at 5 %), computed in the background the
+    /// first time `auto` is used on the source.
     pub estimate: Option<crate::filter::NoiseEstimate>,
 }
 
@@ -90,6 +91,8 @@ pub enum JobMsg {
     Summary { req: u64, rows: Vec<(String, Metrics)>, per_window: Vec<(usize, WinMetrics)> },
     Recorded { req: u64, path: PathBuf, done: usize, total: usize },
     Failed { req: u64, msg: String },
+    /// The sensor-noise estimate of the source of load request `req` (R level auto).
+    Estimated { req: u64, result: Result<crate::filter::NoiseEstimate, String> },
 }
 
 /// Text being typed: a filter or an R level.
@@ -264,9 +267,7 @@ impl App {
             let mut external = cached;
             let result = entry.id.load(&dir).and_then(|l| {
                 let q = entry.id.q(&dir, &mut external)?;
-                let probe = Sensing::new(q, RLevel::from_percent(AUTO_SIM_PERCENT)?, DEFAULT_NOISE_SEED)?;
-                let estimate = crate::forecast::estimate_noise(&l.windows, &probe).ok();
-                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol, estimate })
+                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol, estimate: None })
             });
             let _ = tx.send(JobMsg::Loaded { req, result: result.map(Box::new).map_err(|e| e.to_string()), external });
         });
@@ -281,7 +282,36 @@ impl App {
         self.summary = None;
         self.current = None;
         self.focus = Pane::Windows;
+        if self.r_auto {
+            self.request_estimate();
+        }
         self.request_forecast();
+    }
+
+    /// Estimates the open source's sensor noise in the background (R level auto); the
+    /// forecasts wait for it.
+    fn request_estimate(&mut self) {
+        let Some(l) = self.loaded.as_ref().filter(|l| l.estimate.is_none()) else { return };
+        self.status = format!("R level auto: estimating the sensor noise of {} {}...", l.entry.group, l.entry.name);
+        self.pending += 1;
+        let (req, tx, windows, q) = (self.load_req, self.tx.clone(), l.windows.clone(), l.q);
+        std::thread::spawn(move || {
+            let result = RLevel::from_percent(AUTO_SIM_PERCENT)
+                .and_then(|sim| Sensing::new(q, sim, DEFAULT_NOISE_SEED))
+                .and_then(|probe| crate::forecast::estimate_noise(&windows, &probe))
+                .map_err(|e| e.to_string());
+            let _ = tx.send(JobMsg::Estimated { req, result });
+        });
+    }
+
+    /// The status line of R level auto, once estimated.
+    fn auto_status(e: &crate::filter::NoiseEstimate) -> String {
+        format!(
+            "R level auto: estimated {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
+            e.r_level().percent(),
+            e.sigma_r_m,
+            e.q
+        )
     }
 
     pub fn apply_filter(&mut self) {
@@ -528,6 +558,26 @@ impl App {
                     Err(e) => self.status = format!("error: {e}"),
                 }
             }
+            JobMsg::Estimated { req, result } => {
+                self.pending = self.pending.saturating_sub(1);
+                if req != self.load_req {
+                    return;
+                }
+                match result {
+                    Ok(e) => {
+                        if let Some(l) = self.loaded.as_mut() {
+                            l.estimate = Some(e);
+                        }
+                        if self.r_auto {
+                            self.status = Self::auto_status(&e);
+                            self.window_metrics.clear();
+                            self.summary = None;
+                            self.request_forecast();
+                        }
+                    }
+                    Err(e) => self.status = format!("R level auto: {e}"),
+                }
+            }
             JobMsg::Forecast { req, index, obs, forecast } => {
                 self.pending = self.pending.saturating_sub(1);
                 let Some(l) = &self.loaded else { return };
@@ -611,15 +661,13 @@ impl App {
         self.window_metrics.clear();
         self.summary = None;
         self.status = match (self.r_auto, self.loaded.as_ref().and_then(|l| l.estimate)) {
-            (true, Some(e)) => format!(
-                "R level auto: estimated {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
-                e.r_level().percent(),
-                e.sigma_r_m,
-                e.q
-            ),
+            (true, Some(e)) => Self::auto_status(&e),
             (true, None) => "R level auto: open a source to estimate it".into(),
             (false, _) => format!("R level {}", self.r_level_label()),
         };
+        if self.r_auto {
+            self.request_estimate();
+        }
         self.request_forecast();
     }
 
@@ -893,6 +941,7 @@ mod tests {
             app.on_key(key(KeyCode::Char(c)));
         }
         app.on_key(key(KeyCode::Enter));
+        app.wait_jobs(std::time::Duration::from_secs(30));
         assert!(app.r_auto && app.status.contains("estimated"), "{}", app.status);
         let est = app.loaded.as_ref().unwrap().estimate.unwrap().r_level().percent();
         assert!((est / 5.0 - 1.0).abs() < 0.25, "estimated {est} % of simulated 5 %");
