@@ -53,11 +53,7 @@ fn constrained_factor(groups: &[[f64; 3]]) -> f64 {
     if groups.is_empty() || dd <= 0.0 {
         return 0.0;
     }
-    let bound = groups
-        .iter()
-        .filter(|g| g[1] > 0.0)
-        .map(|[de, dd, _]| (2.0 * de / dd).max(0.0))
-        .fold(1.0f64, f64::min);
+    let bound = groups.iter().filter(|g| g[1] > 0.0).map(|[de, dd, _]| (2.0 * de / dd).max(0.0)).fold(1.0f64, f64::min);
     (de / dd).clamp(0.0, bound)
 }
 
@@ -79,7 +75,8 @@ pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads:
 /// correction carries over to a new place.
 pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads: usize) -> Shrink {
     let bins = NIS_EDGES.len() + 1;
-    let binning = Shrink { nis_edges: NIS_EDGES.to_vec(), factors: vec![[1.0; PRED_LEN]; bins], windows: vec![0; bins] };
+    let binning =
+        Shrink { nis_edges: NIS_EDGES.to_vec(), factors: vec![[1.0; PRED_LEN]; bins], windows: vec![0; bins] };
     let mut scenes: Vec<&str> =
         parts.iter().flat_map(|(_, ws)| ws.iter().map(|w| crate::data::scene_of_file(&w.file))).collect();
     scenes.sort_unstable();
@@ -94,17 +91,18 @@ pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads:
         for ((c, sensing), (network, windows)) in
             tuning_conditions(q, level).iter().enumerate().flat_map(|c| parts.iter().map(move |p| (c, p)))
         {
-            let per = map_forecasts(*network, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
-                let kf = KalmanBaseline.forecast(o);
-                let mut nd = [[0.0f64; 3]; PRED_LEN];
-                for (k, ((net, base), truth)) in f.steps.iter().zip(&kf.steps).zip(w.future()).enumerate() {
-                    let d = [net.mean[0] - base.mean[0], net.mean[1] - base.mean[1]];
-                    let e = [truth[0] - base.mean[0], truth[1] - base.mean[1]];
-                    nd[k] = [d[0] * e[0] + d[1] * e[1], d[0] * d[0] + d[1] * d[1], e[0] * e[0] + e[1] * e[1]];
-                }
-                let scene = crate::data::scene_of_file(&w.file);
-                (binning.bin(o.nis()), scenes.iter().position(|s| *s == scene).unwrap_or(0), nd)
-            });
+            let per =
+                map_forecasts(*network, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
+                    let kf = KalmanBaseline.forecast(o);
+                    let mut nd = [[0.0f64; 3]; PRED_LEN];
+                    for (k, ((net, base), truth)) in f.steps.iter().zip(&kf.steps).zip(w.future()).enumerate() {
+                        let d = [net.mean[0] - base.mean[0], net.mean[1] - base.mean[1]];
+                        let e = [truth[0] - base.mean[0], truth[1] - base.mean[1]];
+                        nd[k] = [d[0] * e[0] + d[1] * e[1], d[0] * d[0] + d[1] * d[1], e[0] * e[0] + e[1] * e[1]];
+                    }
+                    let scene = crate::data::scene_of_file(&w.file);
+                    (binning.bin(o.nis()), scenes.iter().position(|s| *s == scene).unwrap_or(0), nd)
+                });
             for (b, scene, nd) in per {
                 let g = scene * conditions + c;
                 for i in [b, bins] {
@@ -271,7 +269,8 @@ mod tests {
         }
         fn forecast(&self, obs: &Observation) -> Forecast {
             let kf = KalmanBaseline.forecast(obs);
-            let steps = kf.steps.iter().map(|s| StepForecast::gaussian(s.mean, Cov2::isotropic(1e-4), s.sensing)).collect();
+            let steps =
+                kf.steps.iter().map(|s| StepForecast::gaussian(s.mean, Cov2::isotropic(1e-4), s.sensing)).collect();
             Forecast { steps, has_uncertainty: true }
         }
     }

@@ -275,17 +275,18 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
             // Forecasts whose step-h truth has not arrived: (arrival frame, radius^2 drawn, radius^2 of the truth).
             let mut pending: std::collections::VecDeque<(i64, f64, f64)> = std::collections::VecDeque::new();
             let mut stream = points[0].stream;
-            let mut settle = |pending: &mut std::collections::VecDeque<(i64, f64, f64)>, upto: Option<i64>, alpha: &mut f64| {
-                while let Some(&(arrive, drawn, truth)) = pending.front() {
-                    if upto.is_some_and(|f| arrive > f) {
-                        break;
+            let mut settle =
+                |pending: &mut std::collections::VecDeque<(i64, f64, f64)>, upto: Option<i64>, alpha: &mut f64| {
+                    while let Some(&(arrive, drawn, truth)) = pending.front() {
+                        if upto.is_some_and(|f| arrive > f) {
+                            break;
+                        }
+                        pending.pop_front();
+                        let err = if truth <= drawn { 0.0 } else { 1.0 };
+                        hits[li] += (err == 0.0) as usize;
+                        *alpha = (*alpha + gamma * (target - err)).clamp(0.0, 1.0);
                     }
-                    pending.pop_front();
-                    let err = if truth <= drawn { 0.0 } else { 1.0 };
-                    hits[li] += (err == 0.0) as usize;
-                    *alpha = (*alpha + gamma * (target - err)).clamp(0.0, 1.0);
-                }
-            };
+                };
             for p in points {
                 if p.stream != stream {
                     settle(&mut pending, None, &mut alpha);

@@ -15,9 +15,45 @@ fn cases() -> usize {
 }
 
 const TOKENS: &[&str] = &[
-    "0", "1", "-1", "10", "0.4", "1e308", "-1e308", "1e-320", "nan", "inf", "-inf", "1e12", "99999999999999999999",
-    ".", "-", "e", ",", "\t", " ", "\n", "\r\n", "\"", "[", "]", "{", "}", "=", ":", "#", "..", "\u{feff}", "\u{0}",
-    "é", "job", "[[job]]", "scene", "out", "true", "null",
+    "0",
+    "1",
+    "-1",
+    "10",
+    "0.4",
+    "1e308",
+    "-1e308",
+    "1e-320",
+    "nan",
+    "inf",
+    "-inf",
+    "1e12",
+    "99999999999999999999",
+    ".",
+    "-",
+    "e",
+    ",",
+    "\t",
+    " ",
+    "\n",
+    "\r\n",
+    "\"",
+    "[",
+    "]",
+    "{",
+    "}",
+    "=",
+    ":",
+    "#",
+    "..",
+    "\u{feff}",
+    "\u{0}",
+    "é",
+    "job",
+    "[[job]]",
+    "scene",
+    "out",
+    "true",
+    "null",
 ];
 
 /// One generated input: random bytes, or a mutation of `seed_text`.
@@ -153,7 +189,10 @@ fn small_model() -> (String, Vec<u8>) {
     let dir = tempfile::tempdir().unwrap();
     let base = dir.path().join("m");
     save(&base, &params, &settings).unwrap();
-    (std::fs::read_to_string(base.with_extension("json")).unwrap(), std::fs::read(base.with_extension("safetensors")).unwrap())
+    (
+        std::fs::read_to_string(base.with_extension("json")).unwrap(),
+        std::fs::read(base.with_extension("safetensors")).unwrap(),
+    )
 }
 
 #[test]

@@ -5,14 +5,14 @@
 
 use pedcast::data::DataDir;
 use pedcast::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, StepForecast};
-use pedcast::uncertainty::Cov2;
-use std::sync::Arc;
 use pedcast::tui::app::{App, Pane};
 use pedcast::tui::ui::{draw, KIND_COLORS};
+use pedcast::uncertainty::Cov2;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use ratatui::style::Color;
 use ratatui::Terminal;
+use std::sync::Arc;
 use std::time::Duration;
 
 fn key(app: &mut App, c: KeyCode) {
@@ -72,7 +72,13 @@ impl Forecaster for Fixed {
             .map(|(k, s)| {
                 let aleatoric = s.predictive.scale(0.5);
                 let epistemic = Cov2::new(0.004 * (k + 1) as f64, 0.0, 0.001 * (k + 1) as f64);
-                StepForecast { mean: s.mean, aleatoric, epistemic, predictive: aleatoric + epistemic, sensing: s.sensing }
+                StepForecast {
+                    mean: s.mean,
+                    aleatoric,
+                    epistemic,
+                    predictive: aleatoric + epistemic,
+                    sensing: s.sensing,
+                }
             })
             .collect();
         Forecast { steps, has_uncertainty: true }

@@ -74,9 +74,8 @@ pub fn measure() -> Result<BenchReport, Error> {
     }
     let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
     let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
-    let params =
-        Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
-            .map_err(bench_err)?;
+    let params = Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
+        .map_err(bench_err)?;
     let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
     let b1 = median_seconds(5, || {
         for o in obs.iter().take(200) {

@@ -2,10 +2,10 @@
 
 use super::output::{cell, print_rows, Format, Row};
 use super::SourceArg;
+use crate::calibration::{fit_calibration, Calibration};
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Error, ParamError};
-use crate::calibration::{fit_calibration, Calibration};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
     estimate_noise, fit_q_on_tracks, map_forecasts, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
@@ -342,7 +342,11 @@ fn stream_order(windows: &[Window]) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..windows.len()).collect();
     idx.sort_by(|&a, &b| {
         let (wa, wb) = (&windows[a], &windows[b]);
-        (wa.file.as_str(), wa.start_frame, wa.ped_id.as_str()).cmp(&(wb.file.as_str(), wb.start_frame, wb.ped_id.as_str()))
+        (wa.file.as_str(), wa.start_frame, wa.ped_id.as_str()).cmp(&(
+            wb.file.as_str(),
+            wb.start_frame,
+            wb.ped_id.as_str(),
+        ))
     });
     idx
 }
@@ -452,8 +456,7 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
             None
         };
         let gamma = args.calibration.online().then_some(args.aci_gamma);
-        let (metrics, online) =
-            group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads);
+        let (metrics, online) = group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads);
         let mut row = EvalRow::new(forecaster.name(), &g.scene, &g.protocol, sensing.r_level, &metrics);
         row.q = sensing.q;
         row.r_level_estimated = estimated;

@@ -206,13 +206,7 @@ fn resolve(
         source: source.to_string(),
         windows: chosen.len(),
     };
-    Ok(Job {
-        windows: chosen,
-        sensing,
-        forecaster,
-        provenance,
-        out: out.to_path_buf(),
-    })
+    Ok(Job { windows: chosen, sensing, forecaster, provenance, out: out.to_path_buf() })
 }
 
 /// The jobs of a plan file; nothing is written unless every job is valid.

@@ -7,8 +7,8 @@ use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Track, Window, FNV_OFF
 use crate::error::{Error, ParamError};
 use crate::filter::Sampler;
 use crate::forecast::fit_q_on_tracks;
-use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
 use crate::model::features::ExampleRecipe;
+use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
 use crate::model::forecaster::{Method, NetworkForecaster, Shrink};
 use crate::model::network::NetConfig;
 use crate::model::store::{model_name, NetKind};
@@ -313,7 +313,12 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     let shrink = if args.no_shrink {
         None
     } else {
-        let net = NetworkForecaster::new(params.snapshot().map_err(|e| Error::data(&out, e.to_string()))?, cfg.method, "net", cfg.seed);
+        let net = NetworkForecaster::new(
+            params.snapshot().map_err(|e| Error::data(&out, e.to_string()))?,
+            cfg.method,
+            "net",
+            cfg.seed,
+        );
         let s = fit_shrink(&net, &val_w, q, super::eval::threads(None));
         eprintln!("shrink toward the filter per step (fitted on the validation windows):\n{}", fmt_shrink(&s));
         Some(s)
@@ -350,7 +355,10 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         settings.train_seconds
     );
     if interrupted {
-        return Err(Error::Interrupted(format!("{} holds the best model so far", out.with_extension("json").display())));
+        return Err(Error::Interrupted(format!(
+            "{} holds the best model so far",
+            out.with_extension("json").display()
+        )));
     }
     Ok(())
 }
@@ -366,10 +374,16 @@ fn load_tracks(dir: &DataDir, scene: &str, protocol: Protocol) -> Result<(String
     }
     let scenes = Scene::parse_list(scene)?;
     let [one] = scenes.as_slice() else {
-        return Err(ParamError::Invalid(format!("--scene takes one scene or all, got '{scene}': train one scene at a time"))
-            .into());
+        return Err(ParamError::Invalid(format!(
+            "--scene takes one scene or all, got '{scene}': train one scene at a time"
+        ))
+        .into());
     };
-    Ok((one.name().to_string(), dir.load_split(*one, Split::Train, protocol)?, dir.load_split(*one, Split::Val, protocol)?))
+    Ok((
+        one.name().to_string(),
+        dir.load_split(*one, Split::Train, protocol)?,
+        dir.load_split(*one, Split::Val, protocol)?,
+    ))
 }
 
 /// The shrink as lines: per consistency bin, its windows and factors per step.
@@ -458,7 +472,12 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
         let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
         let net = NetworkForecaster { shrink: None, ..net };
         let s = fit_shrink(&net, &val_w, settings.train.q, super::eval::threads(args.threads));
-        println!("{}: shrink toward the filter ({} validation windows):\n{}", json.display(), val_w.len(), fmt_shrink(&s));
+        println!(
+            "{}: shrink toward the filter ({} validation windows):\n{}",
+            json.display(),
+            val_w.len(),
+            fmt_shrink(&s)
+        );
         settings.shrink = Some(s);
     }
     crate::model::file::save_settings(&args.model_file, &settings)

@@ -394,8 +394,7 @@ impl DataDir {
                     tracks.iter().map(|t| (t.file.clone(), t.ped_id.clone())).collect();
                 keys.sort();
                 keys.dedup();
-                let chosen: std::collections::HashSet<(String, String)> =
-                    paper_part(keys, split).into_iter().collect();
+                let chosen: std::collections::HashSet<(String, String)> = paper_part(keys, split).into_iter().collect();
                 tracks.retain(|t| chosen.contains(&(t.file.clone(), t.ped_id.clone())));
                 Ok(tracks)
             }

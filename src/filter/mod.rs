@@ -13,7 +13,9 @@
 
 mod sampling;
 
-pub use sampling::{draw_training_r_level, simulate_ar1_measurements, simulate_measurements, MeasurementNoise, Sampler};
+pub use sampling::{
+    draw_training_r_level, simulate_ar1_measurements, simulate_measurements, MeasurementNoise, Sampler,
+};
 
 use crate::error::ParamError;
 use crate::uncertainty::Cov2;

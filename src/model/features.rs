@@ -70,7 +70,11 @@ impl Example {
         let positions: Vec<[f64; 2]> = obs.run.posterior.iter().map(|s| s.position()).collect();
         let sensing: Vec<Cov2> = obs.run.posterior.iter().map(|s| s.position_cov()).collect();
         let last = obs.run.posterior[OBS_LEN - 1];
-        let mut e = Example { id: obs.id, nis: obs.nis(), ..Example::new(&positions, &sensing, last.velocity(), last.position()) };
+        let mut e = Example {
+            id: obs.id,
+            nis: obs.nis(),
+            ..Example::new(&positions, &sensing, last.velocity(), last.position())
+        };
         e.set_innovations(&crate::filter::normalised_innovations(&obs.filter, &obs.run, &obs.measured));
         e
     }

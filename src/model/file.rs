@@ -123,7 +123,10 @@ pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(N
         Method::Dropout { .. } => "dropout",
     };
     Ok((
-        NetworkForecaster { shrink: settings.shrink.clone(), ..NetworkForecaster::new(params, settings.train.method, name, settings.train.seed) },
+        NetworkForecaster {
+            shrink: settings.shrink.clone(),
+            ..NetworkForecaster::new(params, settings.train.method, name, settings.train.seed)
+        },
         settings,
     ))
 }

@@ -161,11 +161,7 @@ impl NetworkForecaster {
                     let pred = Cov2::new(sx * sx, r * sx * sy, sy * sy);
                     let se = &sens[k][m][col];
                     let sensing = Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2);
-                    sample.push((
-                        ex.to_world(mu),
-                        ex.cov_to_world(pred),
-                        ex.cov_to_world(sensing),
-                    ));
+                    sample.push((ex.to_world(mu), ex.cov_to_world(pred), ex.cov_to_world(sensing)));
                 }
             }
         }
@@ -306,9 +302,15 @@ mod tests {
         let ex = example([1.0, 0.5]);
         let raw = NetworkForecaster::new(params.snapshot().unwrap(), Method::Ensemble, "e", 0);
         let net = raw.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
-        let zero = NetworkForecaster { shrink: Some(Shrink::uniform([0.0; PRED_LEN])), ..NetworkForecaster::new(params.snapshot().unwrap(), Method::Ensemble, "e", 0) };
+        let zero = NetworkForecaster {
+            shrink: Some(Shrink::uniform([0.0; PRED_LEN])),
+            ..NetworkForecaster::new(params.snapshot().unwrap(), Method::Ensemble, "e", 0)
+        };
         let z = zero.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
-        let half = NetworkForecaster { shrink: Some(Shrink::uniform([0.5; PRED_LEN])), ..NetworkForecaster::new(params, Method::Ensemble, "e", 0) };
+        let half = NetworkForecaster {
+            shrink: Some(Shrink::uniform([0.5; PRED_LEN])),
+            ..NetworkForecaster::new(params, Method::Ensemble, "e", 0)
+        };
         let h = half.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
         for k in 0..PRED_LEN {
             let t = 0.4 * (k + 1) as f64;

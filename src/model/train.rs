@@ -122,7 +122,8 @@ pub fn train(
     let draw = |epoch: u64| -> Vec<Vec<(Example, Targets)>> {
         (0..members)
             .map(|m| {
-                let seed = if epoch == 0 { seeds[m] ^ 0x5eed } else { crate::data::splitmix64(seeds[m] ^ (epoch << 32)) };
+                let seed =
+                    if epoch == 0 { seeds[m] ^ 0x5eed } else { crate::data::splitmix64(seeds[m] ^ (epoch << 32)) };
                 let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
                 train_windows.iter().map(|w| training_example(w, cfg.q, cfg.sampler, &cfg.recipe, &mut rng)).collect()
             })

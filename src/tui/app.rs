@@ -85,14 +85,42 @@ pub struct Progress {
 
 /// Messages from jobs.
 pub enum JobMsg {
-    Loaded { req: u64, result: Result<Box<Loaded>, String>, external: Option<f64> },
-    Forecast { req: u64, index: usize, obs: Box<Observation>, forecast: Forecast },
-    Progress { req: u64, done: usize, total: usize },
-    Summary { req: u64, rows: Vec<(String, Metrics)>, per_window: Vec<(usize, WinMetrics)> },
-    Recorded { req: u64, path: PathBuf, done: usize, total: usize },
-    Failed { req: u64, msg: String },
+    Loaded {
+        req: u64,
+        result: Result<Box<Loaded>, String>,
+        external: Option<f64>,
+    },
+    Forecast {
+        req: u64,
+        index: usize,
+        obs: Box<Observation>,
+        forecast: Forecast,
+    },
+    Progress {
+        req: u64,
+        done: usize,
+        total: usize,
+    },
+    Summary {
+        req: u64,
+        rows: Vec<(String, Metrics)>,
+        per_window: Vec<(usize, WinMetrics)>,
+    },
+    Recorded {
+        req: u64,
+        path: PathBuf,
+        done: usize,
+        total: usize,
+    },
+    Failed {
+        req: u64,
+        msg: String,
+    },
     /// The sensor-noise estimate of the source of load request `req` (R level auto).
-    Estimated { req: u64, result: Result<crate::filter::NoiseEstimate, String> },
+    Estimated {
+        req: u64,
+        result: Result<crate::filter::NoiseEstimate, String>,
+    },
 }
 
 /// Text being typed: a filter or an R level.
