@@ -13,7 +13,7 @@ use crate::data::{Window, PRED_LEN};
 use crate::filter::{MeasurementNoise, RLevel};
 use crate::forecast::{map_forecasts, Forecast, Forecaster, KalmanBaseline, Observation, Sensing};
 use crate::metrics::{conformal_radii2, MetricsAccumulator};
-use crate::model::forecaster::{Shrink, NIS_EDGES};
+use crate::model::forecaster::{nis_bin, Shrink, NIS_EDGES};
 
 /// Base seed of the noise of the tuning conditions (apart from evaluation's).
 pub const TUNING_SEED: u64 = 9;
@@ -75,8 +75,6 @@ pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads:
 /// correction carries over to a new place.
 pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads: usize) -> Shrink {
     let bins = NIS_EDGES.len() + 1;
-    let binning =
-        Shrink { nis_edges: NIS_EDGES.to_vec(), factors: vec![[1.0; PRED_LEN]; bins], windows: vec![0; bins] };
     let mut scenes: Vec<&str> =
         parts.iter().flat_map(|(_, ws)| ws.iter().map(|w| crate::data::scene_of_file(&w.file))).collect();
     scenes.sort_unstable();
@@ -101,7 +99,7 @@ pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads:
                         nd[k] = [d[0] * e[0] + d[1] * e[1], d[0] * d[0] + d[1] * d[1], e[0] * e[0] + e[1] * e[1]];
                     }
                     let scene = crate::data::scene_of_file(&w.file);
-                    (binning.bin(o.nis()), scenes.iter().position(|s| *s == scene).unwrap_or(0), nd)
+                    (nis_bin(&NIS_EDGES, o.nis()), scenes.iter().position(|s| *s == scene).unwrap_or(0), nd)
                 });
             for (b, scene, nd) in per {
                 let g = scene * conditions + c;
@@ -126,7 +124,7 @@ pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads:
     let pooled = factors_of(bins);
     let windows: Vec<usize> = (0..bins).map(|b| counts[b].iter().sum()).collect();
     let factors = (0..bins).map(|b| if windows[b] >= MIN_BIN_WINDOWS { factors_of(b) } else { pooled }).collect();
-    Shrink { factors, windows, ..binning }
+    Shrink { nis_edges: NIS_EDGES.to_vec(), factors, windows }
 }
 
 /// Offline recalibration of a forecaster at one told R level: Mondrian by the filter's
@@ -154,8 +152,8 @@ fn step_radii2(
 ) -> Vec<(f64, [f64; PRED_LEN])> {
     map_forecasts(forecaster, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
         let mut r = [f64::NAN; PRED_LEN];
-        for (k, (step, truth)) in f.steps.iter().zip(w.future()).enumerate() {
-            r[k] = step.predictive.mahalanobis2([truth[0] - step.mean[0], truth[1] - step.mean[1]]);
+        for (k, v) in f.radii2(w.future()).into_iter().enumerate() {
+            r[k] = v;
         }
         (o.nis(), r)
     })
@@ -177,12 +175,11 @@ pub fn fit_calibration(
     threads: usize,
 ) -> Option<Calibration> {
     let bins = NIS_EDGES.len() + 1;
-    let binning = Shrink { nis_edges: NIS_EDGES.to_vec(), factors: Vec::new(), windows: Vec::new() };
     // Per step: (bin, radius^2) of every calibration point.
     let mut points: Vec<Vec<(usize, f64)>> = vec![Vec::new(); PRED_LEN];
     for cond in tuning_conditions(sensing.q, sensing.r_level) {
         for (nis, r) in step_radii2(forecaster, windows, &cond, threads) {
-            let b = binning.bin(nis);
+            let b = nis_bin(&NIS_EDGES, nis);
             for (k, v) in r.iter().enumerate().filter(|(_, v)| v.is_finite()) {
                 points[k].push((b, *v));
             }
@@ -221,8 +218,7 @@ impl Calibration {
     /// step by the factors of the observation's consistency bin.
     pub fn apply(&self, obs: &Observation, mut f: Forecast) -> Forecast {
         if f.has_uncertainty {
-            let nis = obs.nis();
-            let b = self.nis_edges.iter().position(|&e| nis < e).unwrap_or(self.nis_edges.len());
+            let b = nis_bin(&self.nis_edges, obs.nis());
             for (step, c) in f.steps.iter_mut().zip(self.scale[b.min(self.scale.len() - 1)]) {
                 step.aleatoric = step.aleatoric.scale(c);
                 step.epistemic = step.epistemic.scale(c);
@@ -230,26 +226,6 @@ impl Calibration {
             }
         }
         f
-    }
-}
-
-/// A forecaster with its offline recalibration applied.
-pub struct Calibrated<'a> {
-    pub inner: &'a dyn Forecaster,
-    pub calibration: Calibration,
-}
-
-impl Forecaster for Calibrated<'_> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-
-    fn forecast(&self, obs: &Observation) -> Forecast {
-        self.calibration.apply(obs, self.inner.forecast(obs))
-    }
-
-    fn forecast_batch(&self, obs: &[Observation]) -> Vec<Forecast> {
-        self.inner.forecast_batch(obs).into_iter().zip(obs).map(|(f, o)| self.calibration.apply(o, f)).collect()
     }
 }
 
@@ -286,10 +262,11 @@ mod tests {
         }
         // On the tuning conditions themselves, the calibrated 1-sigma coverage is 39.3 %
         // up to the conformal rank rounding, and the recalibrated levels are nominal.
-        let calibrated = Calibrated { inner: &Overconfident, calibration: cal.clone() };
         let mut acc = cal.accumulator();
         for cond in tuning_conditions(sensing.q, sensing.r_level) {
-            for r in map_forecasts(&calibrated, &w, &cond, 1, |w, _, f| (f.clone(), w.future().to_vec())) {
+            for r in
+                map_forecasts(&Overconfident, &w, &cond, 1, |w, o, f| (cal.apply(o, f.clone()), w.future().to_vec()))
+            {
                 acc.add(&r.0, &r.1);
             }
         }

@@ -94,6 +94,18 @@ pub struct Forecast {
     pub has_uncertainty: bool,
 }
 
+impl Forecast {
+    /// Per step, the squared Mahalanobis radius of the truth under the predictive
+    /// covariance (what calibration and recalibration count).
+    pub fn radii2(&self, future: &[[f64; 2]]) -> Vec<f64> {
+        self.steps
+            .iter()
+            .zip(future)
+            .map(|(s, t)| s.predictive.mahalanobis2([t[0] - s.mean[0], t[1] - s.mean[1]]))
+            .collect()
+    }
+}
+
 /// What a forecaster sees of a window: the measured observed positions and the
 /// filter's run over them.
 #[derive(Clone, Debug)]
@@ -343,44 +355,56 @@ pub fn evaluate(
     sensing: &Sensing,
     threads: usize,
 ) -> MetricsAccumulator {
-    evaluate_from(MetricsAccumulator::new(), forecaster, windows, sensing, threads)
+    let parts = fold_forecasts(forecaster, windows, sensing, threads, MetricsAccumulator::new, |acc, w, o, f| {
+        add_forecast(acc, w, o, f)
+    });
+    let mut total = MetricsAccumulator::new();
+    for p in &parts {
+        total.merge(p);
+    }
+    total
 }
 
-/// [`evaluate`] into copies of `start` (an accumulator with recalibration radii, or
-/// one that keeps the points' radii).
-pub fn evaluate_from(
-    start: MetricsAccumulator,
+/// Adds one window's forecast to an accumulator: the metrics against its clean
+/// future, and the perception error against the filter's covariance had the future
+/// been measured.
+pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) {
+    acc.add(f, w.future());
+    let last = o.run.posterior[o.run.posterior.len() - 1];
+    acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
+}
+
+/// The one forecasting loop: observes and forecasts the windows in batches of 256, on
+/// up to `threads` threads (one contiguous chunk each), folding each (window,
+/// observation, forecast) into a state made by `init`. Returns the chunks' states in
+/// window order.
+pub fn fold_forecasts<A: Send>(
     forecaster: &dyn Forecaster,
     windows: &[Window],
     sensing: &Sensing,
     threads: usize,
-) -> MetricsAccumulator {
-    let threads = threads.clamp(1, 64);
-    let start = &start;
-    let chunk = windows.len().div_ceil(threads).max(1);
+    init: impl Fn() -> A + Sync,
+    step: impl Fn(&mut A, &Window, &Observation, &Forecast) + Sync,
+) -> Vec<A> {
+    let chunk = windows.len().div_ceil(threads.clamp(1, 64)).max(1);
+    let (init, step) = (&init, &step);
     std::thread::scope(|s| {
         let handles: Vec<_> = windows
             .chunks(chunk)
             .map(|part| {
                 s.spawn(move || {
-                    let mut acc = start.clone();
+                    let mut state = init();
                     for batch in part.chunks(256) {
                         let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
                         for ((f, w), o) in forecaster.forecast_batch(&obs).iter().zip(batch).zip(&obs) {
-                            acc.add(f, w.future());
-                            let last = o.run.posterior[o.run.posterior.len() - 1];
-                            acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
+                            step(&mut state, w, o, f);
                         }
                     }
-                    acc
+                    state
                 })
             })
             .collect();
-        let mut total = start.clone();
-        for h in handles {
-            total.merge(&h.join().expect("evaluation thread panicked"));
-        }
-        total
+        handles.into_iter().map(|h| h.join().expect("forecast thread panicked")).collect()
     })
 }
 
@@ -393,26 +417,10 @@ pub fn map_forecasts<T: Send>(
     threads: usize,
     per: impl Fn(&Window, &Observation, &Forecast) -> T + Sync,
 ) -> Vec<T> {
-    let chunk = windows.len().div_ceil(threads.clamp(1, 64)).max(1);
-    let per = &per;
-    std::thread::scope(|s| {
-        let handles: Vec<_> = windows
-            .chunks(chunk)
-            .map(|part| {
-                s.spawn(move || {
-                    let mut out = Vec::with_capacity(part.len());
-                    for batch in part.chunks(256) {
-                        let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
-                        for ((f, w), o) in forecaster.forecast_batch(&obs).iter().zip(batch).zip(&obs) {
-                            out.push(per(w, o, f));
-                        }
-                    }
-                    out
-                })
-            })
-            .collect();
-        handles.into_iter().flat_map(|h| h.join().expect("forecast thread panicked")).collect()
-    })
+    fold_forecasts(forecaster, windows, sensing, threads, Vec::new, |out, w, o, f| out.push(per(w, o, f)))
+        .into_iter()
+        .flatten()
+        .collect()
 }
 
 #[cfg(test)]

@@ -63,12 +63,9 @@ pub struct MetricsAccumulator {
     sensing_points: usize,
     sum_sensing_sq: f64,
     calibration_hits: [usize; 9],
-    /// Squared Mahalanobis radii per future step and level ([`conformal_radii2`]; one
-    /// row for every step, or one per step).
+    /// Squared Mahalanobis radii per future step and level ([`conformal_radii2`]).
     recal_radii2: Option<Vec<[f64; 9]>>,
     recal_hits: [usize; 9],
-    /// Squared Mahalanobis radii of the points (kept only by [`Self::keeping_radii`]).
-    radii2: Option<Vec<f64>>,
 }
 
 impl MetricsAccumulator {
@@ -89,27 +86,10 @@ impl MetricsAccumulator {
         }
     }
 
-    /// An accumulator that also counts coverage with recalibrated squared radii (one
-    /// set for every step).
-    pub fn with_recalibration(radii2: [f64; 9]) -> Self {
-        MetricsAccumulator { recal_radii2: Some(vec![radii2]), ..Self::default() }
-    }
-
     /// An accumulator that counts coverage with recalibrated squared radii per future
     /// step (Mondrian split conformal by horizon step).
     pub fn with_step_recalibration(radii2: Vec<[f64; 9]>) -> Self {
         MetricsAccumulator { recal_radii2: Some(radii2), ..Self::default() }
-    }
-
-    /// An accumulator that keeps every point's squared Mahalanobis radius, for
-    /// [`conformal_radii2`].
-    pub fn keeping_radii() -> Self {
-        MetricsAccumulator { radii2: Some(Vec::new()), ..Self::default() }
-    }
-
-    /// The kept squared radii (empty unless made by [`Self::keeping_radii`]).
-    pub fn radii2(&self) -> &[f64] {
-        self.radii2.as_deref().unwrap_or(&[])
     }
 
     /// Adds one window's forecast against its clean future positions (m).
@@ -151,9 +131,6 @@ impl MetricsAccumulator {
                 *hits += (m2 <= r2) as usize;
             }
         }
-        if let Some(v) = &mut self.radii2 {
-            v.push(m2);
-        }
     }
 
     pub fn merge(&mut self, o: &MetricsAccumulator) {
@@ -175,9 +152,6 @@ impl MetricsAccumulator {
         }
         for (a, b) in self.recal_hits.iter_mut().zip(o.recal_hits) {
             *a += b;
-        }
-        if let (Some(a), Some(b)) = (&mut self.radii2, &o.radii2) {
-            a.extend_from_slice(b);
         }
     }
 
@@ -267,7 +241,6 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
         return None;
     }
     let mut hits = [0usize; 9];
-    let mut total = 0usize;
     for (li, level) in CALIBRATION_LEVELS.iter().enumerate() {
         let target = 1.0 - level;
         for h in 0..steps {
@@ -297,12 +270,10 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
                 pending.push_back((p.frame + (h as i64 + 1) * frame_step, drawn, p.radii2[h]));
             }
             settle(&mut pending, None, &mut alpha);
-            if li == 0 {
-                total += points.len();
-            }
         }
     }
-    Some(hits.map(|h| h as f64 / total as f64))
+    let total = (points.len() * steps) as f64;
+    Some(hits.map(|h| h as f64 / total))
 }
 
 #[cfg(test)]
@@ -341,16 +312,14 @@ mod tests {
             let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
             [2.0 * a, 2.0 * b]
         };
-        let mut cal = MetricsAccumulator::keeping_radii();
-        for _ in 0..20_000 {
-            cal.add(&fc, &[draw()]);
-        }
-        let radii = conformal_radii2(cal.radii2()).unwrap();
+        // The calibration points' squared Mahalanobis radii under the unit covariance.
+        let cal: Vec<f64> = (0..20_000).map(|_| draw()).map(|d| step.predictive.mahalanobis2(d)).collect();
+        let radii = conformal_radii2(&cal).unwrap();
         // Closed form: radius^2 of level a is 4 * (-2 ln(1 - a)).
         for (r, a) in radii.iter().zip(CALIBRATION_LEVELS) {
             assert!((r / (4.0 * chi2_2_radius2(a)) - 1.0).abs() < 0.05, "{r} at {a}");
         }
-        let mut test = MetricsAccumulator::with_recalibration(radii);
+        let mut test = MetricsAccumulator::with_step_recalibration(vec![radii]);
         for _ in 0..20_000 {
             test.add(&fc, &[draw()]);
         }

@@ -8,7 +8,7 @@ use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
-    estimate_noise, fit_q_on_tracks, map_forecasts, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
+    add_forecast, estimate_noise, fit_q_on_tracks, fold_forecasts, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
 };
 use crate::metrics::{mace, online_coverage, Metrics, MetricsAccumulator, StreamPoint};
 use crate::model::forecaster::{Method, NetworkForecaster};
@@ -381,42 +381,33 @@ fn group_metrics(
     online_gamma: Option<f64>,
     threads: usize,
 ) -> (Metrics, Option<[f64; 9]>) {
-    struct Out {
+    /// One chunk's sums, and per window its squared radii for online recalibration.
+    struct Part {
         raw: MetricsAccumulator,
         calibrated: Option<MetricsAccumulator>,
-        radii2: Option<Vec<f64>>,
+        radii2: Vec<Option<Vec<f64>>>,
     }
-    let outs = map_forecasts(forecaster, &g.windows, sensing, threads, |w, o, f| {
-        let last = o.run.posterior[o.run.posterior.len() - 1];
-        let reference = o.filter.future_sensing_cov(&last, w.future().len());
-        let mut raw = MetricsAccumulator::new();
-        raw.add(f, w.future());
-        raw.add_sensing_reference(f, &reference);
-        let calibrated = calibration.map(|c| {
-            let cf = c.apply(o, f.clone());
-            let mut acc = c.accumulator();
-            acc.add(&cf, w.future());
-            acc.add_sensing_reference(&cf, &reference);
-            acc
-        });
-        let radii2 = (online_gamma.is_some() && f.has_uncertainty).then(|| {
-            f.steps
-                .iter()
-                .zip(w.future())
-                .map(|(s, t)| s.predictive.mahalanobis2([t[0] - s.mean[0], t[1] - s.mean[1]]))
-                .collect()
-        });
-        Out { raw, calibrated, radii2 }
+    let init = || Part {
+        raw: MetricsAccumulator::new(),
+        calibrated: calibration.map(|c| c.accumulator()),
+        radii2: Vec::new(),
+    };
+    let parts = fold_forecasts(forecaster, &g.windows, sensing, threads, init, |p, w, o, f| {
+        add_forecast(&mut p.raw, w, o, f);
+        if let (Some(c), Some(acc)) = (calibration, p.calibrated.as_mut()) {
+            add_forecast(acc, w, o, &c.apply(o, f.clone()));
+        }
+        p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then(|| f.radii2(w.future())));
     });
     let mut raw = MetricsAccumulator::new();
     let mut cal = calibration.map(|c| c.accumulator());
-    let mut radii2 = Vec::with_capacity(outs.len());
-    for o in outs {
-        raw.merge(&o.raw);
-        if let (Some(a), Some(b)) = (cal.as_mut(), o.calibrated.as_ref()) {
+    let mut radii2 = Vec::with_capacity(g.windows.len());
+    for p in parts {
+        raw.merge(&p.raw);
+        if let (Some(a), Some(b)) = (cal.as_mut(), p.calibrated.as_ref()) {
             a.merge(b);
         }
-        radii2.push(o.radii2);
+        radii2.extend(p.radii2);
     }
     let raw = raw.finish();
     let metrics = match cal {

@@ -132,14 +132,8 @@ pub struct ExampleRecipe {
     pub scale: Option<[f64; 2]>,
 }
 
-impl ExampleRecipe {
-    /// Whether examples differ from the paper's recipe at all.
-    pub fn is_paper(&self) -> bool {
-        *self == ExampleRecipe::default()
-    }
-}
-
-/// A window's clean positions after the recipe's mirroring and rescaling.
+/// A window's clean positions after the recipe's mirroring and rescaling (no random
+/// draws when both are off, so the paper's recipe draws what it always drew).
 fn augmented<R: Rng + ?Sized>(window: &Window, recipe: &ExampleRecipe, rng: &mut R) -> Vec<[f64; 2]> {
     let mut xy = window.xy.to_vec();
     if recipe.mirror && rng.random::<bool>() {
@@ -167,7 +161,7 @@ pub fn training_example<R: Rng + ?Sized>(
 ) -> (Example, Targets) {
     let r_level: RLevel = crate::filter::draw_training_r_level(rng);
     let filter = CvFilter::for_r_level(q, r_level).expect("q >= 0 and sigma_R > 0 are checked upstream");
-    let clean = if recipe.is_paper() { window.xy.to_vec() } else { augmented(window, recipe, rng) };
+    let clean = augmented(window, recipe, rng);
     let noise = if recipe.robust_noise { MeasurementNoise::draw_robust(rng) } else { MeasurementNoise::Matched };
     let z = noise.measure(&clean, r_level.simulated_sigma_m(), rng);
     let run = filter.run(&z);

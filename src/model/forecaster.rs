@@ -77,20 +77,21 @@ pub struct Shrink {
     pub windows: Vec<usize>,
 }
 
+/// The bin of a consistency value among bins with upper `edges` (the last bin is open
+/// above): the binning of the shrink and of the offline recalibration.
+pub fn nis_bin(edges: &[f64], nis: f64) -> usize {
+    edges.iter().position(|&e| nis < e).unwrap_or(edges.len())
+}
+
 impl Shrink {
     /// One factor per step for every window.
     pub fn uniform(factors: [f64; PRED_LEN]) -> Self {
         Shrink { nis_edges: Vec::new(), factors: vec![factors], windows: vec![0] }
     }
 
-    /// The bin of a consistency value.
-    pub fn bin(&self, nis: f64) -> usize {
-        self.nis_edges.iter().position(|&e| nis < e).unwrap_or(self.nis_edges.len())
-    }
-
     /// The factors per step for a window with consistency `nis`.
     pub fn factors_for(&self, nis: f64) -> &[f64; PRED_LEN] {
-        &self.factors[self.bin(nis).min(self.factors.len() - 1)]
+        &self.factors[nis_bin(&self.nis_edges, nis).min(self.factors.len() - 1)]
     }
 }
 
