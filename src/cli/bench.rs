@@ -52,7 +52,8 @@ fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
     t[t.len() / 2]
 }
 
-pub fn measure() -> Result<BenchReport, Error> {
+/// Measures on the kernels' thread pool of `threads` threads (set before it starts).
+pub fn measure(threads: usize) -> Result<BenchReport, Error> {
     let bench_err = |e: candle_core::Error| Error::data("<bench>", e.to_string());
     let all = windows_of(&all_tracks(1));
     let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
@@ -86,7 +87,7 @@ pub fn measure() -> Result<BenchReport, Error> {
         std::hint::black_box(f.forecast_batch(&obs));
     }) / 256.0;
     Ok(BenchReport {
-        threads: 0,
+        threads,
         train_windows_per_s_m1: train_rate[0],
         train_windows_per_s_m3: train_rate[1],
         infer_ms_per_window_m3_b1: b1 * 1e3,
@@ -101,7 +102,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     }
     // Read by the kernels' thread pool when it starts, which is after this point.
     std::env::set_var("RAYON_NUM_THREADS", args.threads.to_string());
-    let report = BenchReport { threads: args.threads, ..measure()? };
+    let report = measure(args.threads)?;
     match args.format {
         Format::Json => {
             let text = serde_json::to_string_pretty(&report).map_err(|e| Error::io("<stdout>", e.into()))?;

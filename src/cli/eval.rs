@@ -324,13 +324,7 @@ pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool
             let level = sim.unwrap_or(RLevel::from_percent(5.0)?);
             let probe = Sensing::new(g.q, level, args.seed)?;
             let est = estimate_noise(&g.windows, &probe)?;
-            eprintln!(
-                "{}: estimated sensor noise {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
-                g.scene,
-                100.0 * est.sigma_r_m / crate::filter::D_REF_M,
-                est.sigma_r_m,
-                est.q
-            );
+            eprintln!("{}: sensor noise {est}", g.scene);
             Ok((Sensing::new(est.q, est.r_level(), args.seed)?.with_sim_level(level), true))
         }
     }

@@ -109,15 +109,6 @@ impl FromStr for RLevelChoice {
     }
 }
 
-impl fmt::Display for RLevelChoice {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            RLevelChoice::Fixed(r) => r.fmt(f),
-            RLevelChoice::Auto => f.write_str("auto"),
-        }
-    }
-}
-
 /// Filter state at one sample: mean `[x, y, u, v]` and the per-axis covariance.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct State {
@@ -409,8 +400,19 @@ fn golden_max(f: impl Fn(f64) -> f64, mut a: f64, mut b: f64, tol: f64) -> f64 {
 pub struct NoiseEstimate {
     pub q: f64,
     pub sigma_r_m: f64,
-    /// The summed log-likelihood at the estimate.
-    pub log_likelihood: f64,
+}
+
+impl fmt::Display for NoiseEstimate {
+    /// `estimated 1.19 % (sigma_R 0.036 m), q 0.0131 m^2/s^3`, as eval and the terminal app say it.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "estimated {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
+            self.r_level().percent(),
+            self.sigma_r_m,
+            self.q
+        )
+    }
 }
 
 impl NoiseEstimate {
@@ -441,9 +443,7 @@ pub fn fit_noise(tracks: &[Vec<[f64; 2]>]) -> Result<NoiseEstimate, ParamError> 
     let best = (0..=n).max_by(|&a, &b| values[a].total_cmp(&values[b])).unwrap_or(0);
     let log_sigma = golden_max(profile, grid[best.saturating_sub(1)], grid[(best + 1).min(n)], 1e-4);
     let sigma_r_m = log_sigma.exp();
-    let q = fit_q(tracks, sigma_r_m)?;
-    let f = CvFilter { dt_s: DT_S, q, sigma_r_m };
-    Ok(NoiseEstimate { q, sigma_r_m, log_likelihood: tracks.iter().map(|t| f.log_likelihood(t)).sum() })
+    Ok(NoiseEstimate { q: fit_q(tracks, sigma_r_m)?, sigma_r_m })
 }
 
 #[cfg(test)]

@@ -213,10 +213,7 @@ impl DropoutMasks {
         device: &Device,
     ) -> Result<Self> {
         let mut mask = |width: usize| -> Result<Tensor> {
-            let keep = 1.0 - p;
-            let v: Vec<f32> = (0..config.members * batch * width)
-                .map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 })
-                .collect();
+            let v = mask_values(rng, 1.0 - p, config.members * batch * width);
             Tensor::from_vec(v, (config.members, batch, width), device)
         };
         Ok(DropoutMasks {
@@ -226,6 +223,11 @@ impl DropoutMasks {
             head: mask(config.hidden)?,
         })
     }
+}
+
+/// `n` inverted-dropout mask values: `1 / keep` with probability `keep`, else 0.
+fn mask_values<R: Rng + ?Sized>(rng: &mut R, keep: f64, n: usize) -> Vec<f32> {
+    (0..n).map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 }).collect()
 }
 
 impl DropoutMasks {
@@ -238,7 +240,7 @@ impl DropoutMasks {
         for &seed in row_seeds {
             let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
             for (v, &width) in flat.iter_mut().zip(&widths) {
-                v.extend((0..width).map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 }));
+                v.extend(mask_values(&mut rng, keep, width));
             }
         }
         let b = row_seeds.len();

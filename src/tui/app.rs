@@ -334,12 +334,7 @@ impl App {
 
     /// The status line of R level auto, once estimated.
     fn auto_status(e: &crate::filter::NoiseEstimate) -> String {
-        format!(
-            "R level auto: estimated {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
-            e.r_level().percent(),
-            e.sigma_r_m,
-            e.q
-        )
+        format!("R level auto: {e}")
     }
 
     pub fn apply_filter(&mut self) {
