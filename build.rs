@@ -18,16 +18,19 @@ fn main() {
         })
         .collect();
     names.sort();
-    let root = std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR");
+    // Paths relative to the crate being compiled (`env!` expands then), not absolute
+    // paths of the checkout that ran this script: a target folder shared by several
+    // checkouts (CI's clone and the working tree) may reuse this output.
     let mut code = String::from("/// (name, settings JSON, safetensors) of every shipped model.\n");
     code.push_str("pub static SHIPPED: &[(&str, &str, &[u8])] = &[\n");
     for n in &names {
-        let base = Path::new(&root).join(dir).join(n);
+        let base = format!("/{}/{n}", dir.display());
         let _ = writeln!(
             code,
-            "    ({n:?}, include_str!({:?}), include_bytes!({:?})),",
-            base.with_extension("json"),
-            base.with_extension("safetensors")
+            "    ({n:?}, include_str!(concat!(env!(\"CARGO_MANIFEST_DIR\"), {:?})), \
+             include_bytes!(concat!(env!(\"CARGO_MANIFEST_DIR\"), {:?}))),",
+            format!("{base}.json"),
+            format!("{base}.safetensors")
         );
     }
     code.push_str("];\n");
