@@ -110,6 +110,74 @@ fn cell_backward(a: &[f32], st: &[f32], out: &[f32], d: &[f32], da: &mut [f32], 
     }
 }
 
+/// One LSTM step over rows, in place: `acts` (`[rows, 4H]`, the gates before
+/// activation) become the activated gates `i, f, g, o`; then `c = f c_prev + i g`,
+/// `tc = tanh(c)` and `h = o tc` (`[rows, H]` each). The forward of
+/// [`super::kernels`], which keeps the activated gates and `tanh(c)` for the backward.
+#[inline(always)]
+fn step_forward(acts: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], hout: &mut [f32], h: usize) {
+    for ((((a, cp), c), tc), ho) in acts
+        .chunks_exact_mut(4 * h)
+        .zip(c_prev.chunks_exact(h))
+        .zip(c.chunks_exact_mut(h))
+        .zip(tc.chunks_exact_mut(h))
+        .zip(hout.chunks_exact_mut(h))
+    {
+        for x in &mut a[..2 * h] {
+            *x = sigmoid(*x);
+        }
+        for x in &mut a[2 * h..3 * h] {
+            *x = tanh(*x);
+        }
+        for x in &mut a[3 * h..] {
+            *x = sigmoid(*x);
+        }
+        let (i, rest) = a.split_at(h);
+        let (f, rest) = rest.split_at(h);
+        let (g, o) = rest.split_at(h);
+        for k in 0..h {
+            c[k] = f[k] * cp[k] + i[k] * g[k];
+        }
+        for k in 0..h {
+            tc[k] = tanh(c[k]);
+        }
+        for k in 0..h {
+            ho[k] = o[k] * tc[k];
+        }
+    }
+}
+
+/// The backward of [`step_forward`] over rows: from the activated gates, `c_prev`,
+/// `tanh(c)` and the gradient `dh` of `h`, with `dc` holding the gradient of `c` from
+/// later steps on entry and that of `c_prev` on return; writes the gradient of the
+/// gates before activation into `dg` (`[rows, 4H]`).
+#[inline(always)]
+fn step_backward(acts: &[f32], c_prev: &[f32], tc: &[f32], dh: &[f32], dc: &mut [f32], dg: &mut [f32], h: usize) {
+    for (((((a, cp), tc), dh), dc), dg) in acts
+        .chunks_exact(4 * h)
+        .zip(c_prev.chunks_exact(h))
+        .zip(tc.chunks_exact(h))
+        .zip(dh.chunks_exact(h))
+        .zip(dc.chunks_exact_mut(h))
+        .zip(dg.chunks_exact_mut(4 * h))
+    {
+        let (i, rest) = a.split_at(h);
+        let (f, rest) = rest.split_at(h);
+        let (g, o) = rest.split_at(h);
+        let (di, rest) = dg.split_at_mut(h);
+        let (df, rest) = rest.split_at_mut(h);
+        let (dgg, dout) = rest.split_at_mut(h);
+        for k in 0..h {
+            let d = dc[k] + dh[k] * o[k] * (1.0 - tc[k] * tc[k]);
+            di[k] = d * g[k] * i[k] * (1.0 - i[k]);
+            df[k] = d * cp[k] * f[k] * (1.0 - f[k]);
+            dgg[k] = d * i[k] * (1.0 - g[k] * g[k]);
+            dout[k] = dh[k] * tc[k] * o[k] * (1.0 - o[k]);
+            dc[k] = d * f[k];
+        }
+    }
+}
+
 /// The row loops compiled twice: with AVX2 and FMA (8 lanes, fused multiply-add)
 /// where the CPU has them, checked at run time, and for the baseline x86-64 (SSE2).
 #[cfg(target_arch = "x86_64")]
@@ -131,6 +199,31 @@ mod wide {
         h: usize,
     ) {
         super::cell_backward(a, st, out, d, da, dst, h)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn step_forward(
+        acts: &mut [f32],
+        c_prev: &[f32],
+        c: &mut [f32],
+        tc: &mut [f32],
+        hout: &mut [f32],
+        h: usize,
+    ) {
+        super::step_forward(acts, c_prev, c, tc, hout, h)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn step_backward(
+        acts: &[f32],
+        c_prev: &[f32],
+        tc: &[f32],
+        dh: &[f32],
+        dc: &mut [f32],
+        dg: &mut [f32],
+        h: usize,
+    ) {
+        super::step_backward(acts, c_prev, tc, dh, dc, dg, h)
     }
 }
 
@@ -165,6 +258,31 @@ fn activate(a: &[f32], act: &mut [f32], h: usize) {
     for (y, x) in act[3 * h..4 * h].iter_mut().zip(&a[3 * h..4 * h]) {
         *y = sigmoid(*x);
     }
+}
+
+/// [`step_forward`], with AVX2 and FMA where the CPU has them.
+pub(crate) fn lstm_step_forward(
+    acts: &mut [f32],
+    c_prev: &[f32],
+    c: &mut [f32],
+    tc: &mut [f32],
+    hout: &mut [f32],
+    h: usize,
+) {
+    dispatch!(step_forward(acts, c_prev, c, tc, hout, h))
+}
+
+/// [`step_backward`], with AVX2 and FMA where the CPU has them.
+pub(crate) fn lstm_step_backward(
+    acts: &[f32],
+    c_prev: &[f32],
+    tc: &[f32],
+    dh: &[f32],
+    dc: &mut [f32],
+    dg: &mut [f32],
+    h: usize,
+) {
+    dispatch!(step_backward(acts, c_prev, tc, dh, dc, dg, h))
 }
 
 struct LstmCell {

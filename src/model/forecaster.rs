@@ -3,7 +3,8 @@
 //! mixture moments into mean, aleatoric, epistemic, predictive and sensing covariances.
 
 use super::features::Example;
-use super::network::{decode, forward, DropoutMasks, NetConfig, Params, SENSING_SCALE_M2};
+use super::kernels;
+use super::network::{Masks, NetConfig, Params, OUT_FEATURES, SENSING_SCALE_M2};
 use crate::data::{OBS_LEN, PRED_LEN};
 use crate::filter::DT_S;
 use crate::forecast::{Forecast, Forecaster, Observation, StepForecast};
@@ -42,6 +43,31 @@ pub fn input_tensors(per_member: &[&[Example]], nf: usize, device: &Device) -> R
     }
     let speed: Vec<f32> = per_member.iter().flat_map(|mem| mem.iter().map(|e| e.speed)).collect();
     Ok((Tensor::from_vec(obs, (OBS_LEN, m, b, nf), device)?, Tensor::from_vec(speed, (m, b, 1), device)?))
+}
+
+/// One point of the head's outputs decoded as [`super::network::decode`] does (in
+/// `f32`, the same operations): the heading-frame mean (m), `log sigma_x`,
+/// `log sigma_y`, `rho`, and the sensing covariance entries `/ 0.09`.
+pub struct PointOutputs {
+    pub mean: [f32; 2],
+    pub log_sx: f32,
+    pub log_sy: f32,
+    pub rho: f32,
+    pub sensing: [f32; 3],
+}
+
+/// Decodes the head outputs `raw` (8 numbers) of future step `k` (0-based) of a
+/// window observed at `speed` (m/s).
+pub fn decode_point(raw: &[f32], speed: f32, k: usize) -> PointOutputs {
+    let cv = ((k + 1) as f64 * DT_S) as f32;
+    let (l11, l21, l22) = (raw[5].exp(), raw[6], raw[7].exp());
+    PointOutputs {
+        mean: [(cv + raw[0]) * speed, raw[1] * speed],
+        log_sx: raw[2],
+        log_sy: raw[3],
+        rho: raw[4].tanh(),
+        sensing: [l11 * l11, l11 * l21, l21 * l21 + l22 * l22],
+    }
 }
 
 /// A trained network that forecasts.
@@ -110,7 +136,6 @@ impl NetworkForecaster {
     }
 
     fn samples(&self, examples: &[Example]) -> Result<Vec<SampleOutputs>> {
-        let dev = Device::Cpu;
         let b = examples.len();
         let (members, masks, reps) = match self.method {
             Method::Ensemble => (self.params.config.members, None, 1),
@@ -119,28 +144,20 @@ impl NetworkForecaster {
                 let seeds: Vec<u64> = (0..passes)
                     .flat_map(|s| examples.iter().map(move |e| dropout_row_seed(self.mask_seed, e.id, s)))
                     .collect();
-                (1, Some(DropoutMasks::draw_per_row(&cfg, &seeds, p, &dev)?), passes)
+                (1, Some(Masks::draw_per_row(&cfg, &seeds, p)), passes)
             }
         };
         // Dropout passes are laid out along the batch: pass-major.
-        let repeated: Vec<Example> = (0..reps).flat_map(|_| examples.iter().cloned()).collect();
-        let per_member: Vec<&[Example]> = (0..members).map(|_| repeated.as_slice()).collect();
-        let (obs, speed) = input_tensors(&per_member, self.params.config.in_features(), &dev)?;
-        let raw = forward(&self.params, &obs, PRED_LEN, masks.as_ref())?;
-        let out = decode(&raw, &speed, &cv_offsets(&dev)?)?;
-        let to4 = |t: &Tensor| -> Result<Vec<Vec<Vec<Vec<f32>>>>> {
-            let (p, m, bb, k) = t.dims4()?;
-            let flat: Vec<f32> = t.flatten_all()?.to_vec1()?;
-            Ok((0..p)
-                .map(|i| {
-                    (0..m)
-                        .map(|j| (0..bb).map(|l| flat[((i * m + j) * bb + l) * k..][..k].to_vec()).collect())
-                        .collect()
-                })
-                .collect())
+        let repeated: Vec<Example> = if reps == 1 {
+            Vec::new()
+        } else {
+            (0..reps).flat_map(|_| examples.iter().cloned()).collect()
         };
-        let (mean, lsx, lsy, rho, sens) =
-            (to4(&out.mean)?, to4(&out.log_sx)?, to4(&out.log_sy)?, to4(&out.rho)?, to4(&out.sensing)?);
+        let rows = if reps == 1 { examples } else { repeated.as_slice() };
+        let per_member: Vec<&[Example]> = (0..members).map(|_| rows).collect();
+        // [P, M, rows, 8]
+        let raw = kernels::forward(&self.params, &per_member, masks.as_ref())?;
+        let n_rows = rows.len();
         let n_samples = members * reps;
         let mut result: Vec<SampleOutputs> = vec![vec![Vec::with_capacity(PRED_LEN); n_samples]; b];
         for (w, (ex, window_samples)) in examples.iter().zip(result.iter_mut()).enumerate() {
@@ -151,16 +168,17 @@ impl NetworkForecaster {
                 };
                 let shrink = self.shrink.as_ref().map(|s| s.factors_for(ex.nis));
                 for k in 0..PRED_LEN {
-                    let mut mu = [mean[k][m][col][0] as f64, mean[k][m][col][1] as f64];
+                    let r = &raw[((k * members + m) * n_rows + col) * OUT_FEATURES..][..OUT_FEATURES];
+                    let out = decode_point(r, ex.speed, k);
+                    let mut mu = out.mean.map(|v| v as f64);
                     if let Some(shrink) = shrink {
                         // The filter's forecast in the heading frame is (speed k dt, 0).
                         let cv = ex.speed as f64 * (k + 1) as f64 * DT_S;
                         mu = [cv + shrink[k] * (mu[0] - cv), shrink[k] * mu[1]];
                     }
-                    let (sx, sy, r) =
-                        ((lsx[k][m][col][0] as f64).exp(), (lsy[k][m][col][0] as f64).exp(), rho[k][m][col][0] as f64);
+                    let (sx, sy, r) = ((out.log_sx as f64).exp(), (out.log_sy as f64).exp(), out.rho as f64);
                     let pred = Cov2::new(sx * sx, r * sx * sy, sy * sy);
-                    let se = &sens[k][m][col];
+                    let se = out.sensing;
                     let sensing = Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2);
                     sample.push((ex.to_world(mu), ex.cov_to_world(pred), ex.cov_to_world(sensing)));
                 }
@@ -215,6 +233,7 @@ impl Forecaster for NetworkForecaster {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::network::forward;
     use crate::uncertainty::Cov2;
 
     fn example(v: [f64; 2]) -> Example {

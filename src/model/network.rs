@@ -74,7 +74,7 @@ pub struct Params {
 }
 
 /// Shapes of the parameters of one member, by name.
-fn shapes(c: &NetConfig) -> Vec<(&'static str, Vec<usize>, usize)> {
+pub(crate) fn shapes(c: &NetConfig) -> Vec<(&'static str, Vec<usize>, usize)> {
     let (e, h, nf) = (c.embed, c.hidden, c.in_features());
     // (name, per-member shape, fan-in)
     vec![
@@ -195,45 +195,35 @@ impl Params {
 
 /// Variational dropout masks (one per sequence, shared over time), already scaled by
 /// `1 / (1 - p)`: on the embedded input, on the recurrent state of both LSTMs and on
-/// the head's input. Shapes `[M, B, width]`.
-pub struct DropoutMasks {
-    pub embed: Tensor,
-    pub enc_h: Tensor,
-    pub dec_h: Tensor,
-    pub head: Tensor,
+/// the head's input, as plain buffers `[M, rows, width]` (what the kernels of
+/// [`super::kernels`] read).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Masks {
+    pub embed: Vec<f32>,
+    pub enc_h: Vec<f32>,
+    pub dec_h: Vec<f32>,
+    pub head: Vec<f32>,
+    /// Batch rows per member.
+    pub rows: usize,
 }
 
-impl DropoutMasks {
-    /// Draws masks from our own RNG with keep probability `1 - p`.
-    pub fn draw<R: Rng + ?Sized>(
-        config: &NetConfig,
-        batch: usize,
-        p: f64,
-        rng: &mut R,
-        device: &Device,
-    ) -> Result<Self> {
-        let mut mask = |width: usize| -> Result<Tensor> {
-            let v = mask_values(rng, 1.0 - p, config.members * batch * width);
-            Tensor::from_vec(v, (config.members, batch, width), device)
-        };
-        Ok(DropoutMasks {
-            embed: mask(config.embed)?,
-            enc_h: mask(config.hidden)?,
-            dec_h: mask(config.hidden)?,
-            head: mask(config.hidden)?,
-        })
+impl Masks {
+    /// Draws masks for `batch` rows of every member from our own RNG with keep
+    /// probability `1 - p`.
+    pub fn draw<R: Rng + ?Sized>(config: &NetConfig, batch: usize, p: f64, rng: &mut R) -> Self {
+        let n = config.members * batch;
+        Masks {
+            embed: mask_values(rng, 1.0 - p, n * config.embed),
+            enc_h: mask_values(rng, 1.0 - p, n * config.hidden),
+            dec_h: mask_values(rng, 1.0 - p, n * config.hidden),
+            head: mask_values(rng, 1.0 - p, n * config.hidden),
+            rows: batch,
+        }
     }
-}
 
-/// `n` inverted-dropout mask values: `1 / keep` with probability `keep`, else 0.
-fn mask_values<R: Rng + ?Sized>(rng: &mut R, keep: f64, n: usize) -> Vec<f32> {
-    (0..n).map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 }).collect()
-}
-
-impl DropoutMasks {
-    /// Masks whose batch row `i` is drawn from its own RNG seeded with `row_seeds[i]`
-    /// (one member), so that a row's masks do not depend on its place in the batch.
-    pub fn draw_per_row(config: &NetConfig, row_seeds: &[u64], p: f64, device: &Device) -> Result<Self> {
+    /// Masks of one member whose row `i` is drawn from its own RNG seeded with
+    /// `row_seeds[i]`, so that a row's masks do not depend on its place in the batch.
+    pub fn draw_per_row(config: &NetConfig, row_seeds: &[u64], p: f64) -> Self {
         let keep = 1.0 - p;
         let widths = [config.embed, config.hidden, config.hidden, config.hidden];
         let mut flat: [Vec<f32>; 4] = Default::default();
@@ -243,15 +233,34 @@ impl DropoutMasks {
                 v.extend(mask_values(&mut rng, keep, width));
             }
         }
-        let b = row_seeds.len();
         let [embed, enc_h, dec_h, head] = flat;
+        Masks { embed, enc_h, dec_h, head, rows: row_seeds.len() }
+    }
+
+    /// The masks as tensors `[M, rows, width]`, for [`forward`].
+    pub fn to_tensors(&self, config: &NetConfig, device: &Device) -> Result<DropoutMasks> {
+        let m = self.embed.len() / (self.rows * config.embed).max(1);
+        let t = |v: &Vec<f32>, w: usize| Tensor::from_vec(v.clone(), (m, self.rows, w), device);
         Ok(DropoutMasks {
-            embed: Tensor::from_vec(embed, (1, b, config.embed), device)?,
-            enc_h: Tensor::from_vec(enc_h, (1, b, config.hidden), device)?,
-            dec_h: Tensor::from_vec(dec_h, (1, b, config.hidden), device)?,
-            head: Tensor::from_vec(head, (1, b, config.hidden), device)?,
+            embed: t(&self.embed, config.embed)?,
+            enc_h: t(&self.enc_h, config.hidden)?,
+            dec_h: t(&self.dec_h, config.hidden)?,
+            head: t(&self.head, config.hidden)?,
         })
     }
+}
+
+/// [`Masks`] as candle tensors `[M, B, width]`, for the reference graph [`forward`].
+pub struct DropoutMasks {
+    pub embed: Tensor,
+    pub enc_h: Tensor,
+    pub dec_h: Tensor,
+    pub head: Tensor,
+}
+
+/// `n` inverted-dropout mask values: `1 / keep` with probability `keep`, else 0.
+fn mask_values<R: Rng + ?Sized>(rng: &mut R, keep: f64, n: usize) -> Vec<f32> {
+    (0..n).map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 }).collect()
 }
 
 /// One LSTM step from precomputed input gates `xg = x W_ih + b` (`[M, B, 4H]`), the

@@ -1,21 +1,20 @@
 //! Training (SPEC 3): per member one sampled trajectory of every training window
-//! (domain-randomised R level, filter, CTS or FFBS), then Adam (AdamW with no weight
-//! decay) at 1e-3 on batches of 64, all members in one set of tensors, with early
-//! stopping on the validation NLL.
+//! (domain-randomised R level, filter, CTS or FFBS), then Adam at 1e-3 on batches of
+//! 64 with the hand-written forward and backward of [`super::kernels`] (all members
+//! and row blocks as parallel jobs), with early stopping on the validation NLL.
 //!
 //! Validation uses test-time inputs: the validation windows measured at 5 % with a
 //! fixed seed and filtered, as `pedcast eval` does; its NLL is the ensemble's (the
 //! mixture moments' Gaussian), the number the paper's Table II reports.
 
 use super::features::{training_example, Example, ExampleRecipe, Targets};
-use super::forecaster::{cv_offsets, input_tensors, Method, NetworkForecaster};
-use super::loss::loss;
-use super::network::{decode, forward, DropoutMasks, NetConfig, Params};
-use crate::data::{Window, PRED_LEN};
+use super::forecaster::{Method, NetworkForecaster};
+use super::kernels::{Batch, Trainer, Weights};
+use super::network::{Masks, NetConfig, Params};
+use crate::data::Window;
 use crate::filter::{RLevel, Sampler};
 use crate::forecast::{evaluate, Sensing};
-use candle_core::{Device, Result, Tensor};
-use candle_nn::optim::{AdamW, Optimizer, ParamsAdamW};
+use candle_core::{Device, Result};
 use rand::distr::Distribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -116,7 +115,7 @@ pub fn train(
     let dev = Device::Cpu;
     let members = cfg.net.members;
     let seeds: Vec<u64> = (0..members).map(|i| cfg.member_seed(i)).collect();
-    let params = Params::init(cfg.net, &seeds, &dev)?;
+    let mut trainer = Trainer::new(Weights::from_params(&Params::init(cfg.net, &seeds, &dev)?)?);
     // One sampled trajectory of every window per member (drawn anew each epoch when
     // `redraw` is set).
     let draw = |epoch: u64| -> Vec<Vec<(Example, Targets)>> {
@@ -131,9 +130,7 @@ pub fn train(
     };
     let mut data = draw(0);
     let weights = scene_weights(train_windows, cfg.scene_balance);
-    let mut opt =
-        AdamW::new(params.all_vars(), ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..Default::default() })?;
-    let cv = cv_offsets(&dev)?;
+    let mut lr = cfg.learning_rate;
     let val_sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).expect("5 % is valid"), 7)
         .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
     let mut order: Vec<usize> = (0..train_windows.len()).collect();
@@ -154,29 +151,27 @@ pub fn train(
         let mut member_loss = vec![0.0; members];
         let mut member_sens = vec![0.0; members];
         for idx in order.chunks(cfg.batch) {
-            let per_member: Vec<Vec<Example>> =
-                data.iter().map(|d| idx.iter().map(|&i| d[i].0.clone()).collect()).collect();
-            let refs: Vec<&[Example]> = per_member.iter().map(|v| v.as_slice()).collect();
-            let (obs, speed) = input_tensors(&refs, cfg.net.in_features(), &dev)?;
-            let (target, sens_target) = target_tensors(&data, idx, &dev)?;
+            let batch = Batch {
+                examples: data.iter().map(|d| idx.iter().map(|&i| &d[i].0).collect()).collect(),
+                targets: data.iter().map(|d| idx.iter().map(|&i| &d[i].1).collect()).collect(),
+            };
             let masks = match cfg.method {
-                Method::Dropout { p, .. } => Some(DropoutMasks::draw(&cfg.net, idx.len(), p, &mut rng, &dev)?),
+                Method::Dropout { p, .. } => Some(Masks::draw(&cfg.net, idx.len(), p, &mut rng)),
                 Method::Ensemble => None,
             };
-            let raw = forward(&params, &obs, PRED_LEN, masks.as_ref())?;
-            let out = decode(&raw, &speed, &cv)?;
-            let parts = loss(&out, &target, &sens_target, cfg.beta, cfg.sensing_weight)?;
-            opt.backward_step(&parts.total)?;
-            loss_sum += parts.total.to_scalar::<f32>()? as f64;
-            sens_sum += parts.sensing_mse.to_scalar::<f32>()? as f64;
-            for (acc, v) in member_loss.iter_mut().zip(parts.member_beta_nll.to_vec1::<f32>()?) {
-                *acc += v as f64;
+            let parts = trainer.loss_and_grad(&batch, masks.as_ref(), cfg.beta, cfg.sensing_weight);
+            trainer.adam_step(lr);
+            loss_sum += parts.total;
+            sens_sum += parts.sensing_mse;
+            for (acc, v) in member_loss.iter_mut().zip(&parts.member_beta_nll) {
+                *acc += v;
             }
-            for (acc, v) in member_sens.iter_mut().zip(parts.member_sensing_mse.to_vec1::<f32>()?) {
-                *acc += v as f64;
+            for (acc, v) in member_sens.iter_mut().zip(&parts.member_sensing_mse) {
+                *acc += v;
             }
             n += 1;
         }
+        let params = trainer.weights.to_params()?;
         let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing)?;
         let member_val_nll = if member_validation && members > 1 {
             (0..members)
@@ -201,19 +196,20 @@ pub fn train(
         let keep_going = on_epoch(&report);
         history.push(report);
         if best.as_ref().is_none_or(|(b, _)| val_nll < *b) {
-            best = Some((val_nll, params.snapshot()?));
+            best = Some((val_nll, params));
             since_best = 0;
         } else {
             since_best += 1;
-            if cfg.lr_plateau_factor != 1.0 {
-                opt.set_learning_rate(opt.learning_rate() * cfg.lr_plateau_factor);
-            }
+            lr *= cfg.lr_plateau_factor;
         }
         if !keep_going || since_best >= cfg.patience {
             break;
         }
     }
-    Ok((best.map_or(params, |(_, p)| p), history))
+    match best {
+        Some((_, p)) => Ok((p, history)),
+        None => Ok((trainer.weights.to_params()?, history)),
+    }
 }
 
 /// Window weights `n_scene^-balance` for scene-balanced batches (`None` for 0).
@@ -227,21 +223,6 @@ fn scene_weights(windows: &[Window], balance: f64) -> Option<rand::distr::weight
     }
     let weights = windows.iter().map(|w| (counts[crate::data::scene_of_file(&w.file)] as f64).powf(-balance));
     rand::distr::weighted::WeightedIndex::new(weights).ok()
-}
-
-fn target_tensors(data: &[Vec<(Example, Targets)>], idx: &[usize], dev: &Device) -> Result<(Tensor, Tensor)> {
-    let (m, b) = (data.len(), idx.len());
-    let mut fut = Vec::with_capacity(PRED_LEN * m * b * 2);
-    let mut sens = Vec::with_capacity(PRED_LEN * m * b * 3);
-    for k in 0..PRED_LEN {
-        for d in data {
-            for &i in idx {
-                fut.extend_from_slice(&d[i].1.future[k]);
-                sens.extend_from_slice(&d[i].1.sensing[k]);
-            }
-        }
-    }
-    Ok((Tensor::from_vec(fut, (PRED_LEN, m, b, 2), dev)?, Tensor::from_vec(sens, (PRED_LEN, m, b, 3), dev)?))
 }
 
 /// The forecaster's NLL (nats per point) on validation windows at test-time inputs.
