@@ -1,13 +1,16 @@
 //! Inference time of the reference network as an M = 3 ensemble: one window alone
 //! (batch 1) and 256 windows at once, from the filter's observation to the combined
-//! forecast (mixture moments). Throughput is in windows.
+//! forecast (mixture moments), and the parts of the batch of 256. Throughput is in
+//! windows.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use pedcast::data::scenarios::all_tracks;
 use pedcast::data::windows_of;
 use pedcast::filter::RLevel;
 use pedcast::forecast::{Forecaster, Sensing};
+use pedcast::model::features::Example;
 use pedcast::model::forecaster::{Method, NetworkForecaster};
+use pedcast::model::kernels;
 use pedcast::model::network::{NetConfig, Params};
 
 fn bench(c: &mut Criterion) {
@@ -22,6 +25,16 @@ fn bench(c: &mut Criterion) {
         g.throughput(Throughput::Elements(batch as u64));
         g.bench_function(format!("batch{batch}"), |b| b.iter(|| f.forecast_batch(&obs[..batch])));
     }
+    g.finish();
+    // Where the time of a batch of 256 goes: the network inputs from the filter's
+    // observations (its innovations included), the network alone, the whole forecast.
+    let mut g = c.benchmark_group("infer_m3_b256_parts");
+    g.throughput(Throughput::Elements(256));
+    g.bench_function("inputs", |b| b.iter(|| obs.iter().map(Example::from_observation).collect::<Vec<_>>()));
+    let examples: Vec<Example> = obs.iter().map(Example::from_observation).collect();
+    g.bench_function("network", |b| {
+        b.iter(|| kernels::forward(&f.params, &[&examples, &examples, &examples], None).unwrap())
+    });
     g.finish();
 }
 

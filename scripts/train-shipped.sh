@@ -10,8 +10,9 @@
 #   (matched, clean, weaker or stronger white, AR(1); the filter told the drawn R level),
 #   drawn anew each epoch, half the inputs filter means as at test time, and the filter's
 #   normalised innovations as an input;
-# - loo and all-scene models: at most 20 epochs, patience 4, the learning rate halved
-#   after each epoch without a better validation NLL; the paper protocols' models: at
+# - loo and all-scene models: at most 40 epochs, patience 6, the learning rate halved
+#   after each epoch without a better validation NLL (the budget the kernels' speed
+#   bought: it was 20 epochs, patience 4, which the ensembles ran out of); the paper protocols' models: at
 #   most 150 epochs, patience 20, a constant learning rate (halving it after each of 20
 #   epochs on their small, noisy validation splits froze them); early stopping on up to
 #   2000 validation windows;
@@ -33,7 +34,7 @@ fi
 out=data/models/shipped
 mkdir -p "$out" data/models/experiments
 recipe=(--noise robust --redraw --mean-inputs 0.5 --nis-input --val-windows 2000)
-common=(--epochs 20 --patience 4 --lr-plateau-factor 0.5 "${recipe[@]}")
+common=(--epochs 40 --patience 6 --lr-plateau-factor 0.5 "${recipe[@]}")
 # The paper protocols' training splits are small (about 1000 windows): more epochs,
 # and more patience for their noisier validation splits.
 paper_common=(--epochs 150 --patience 20 "${recipe[@]}")

@@ -209,6 +209,12 @@ fn gemm(
     // The furthest element each operand is read at must lie inside it.
     assert!(lhs.len() > (m - 1) * lhs_rs + (k - 1) * lhs_cs, "gemm: lhs too small");
     assert!(rhs.len() > (k - 1) * rhs_rs + (n - 1) * rhs_cs, "gemm: rhs too small");
+    #[cfg(target_arch = "x86_64")]
+    if rhs_cs == 1 && rhs_rs == n && super::gemm512::available() {
+        // SAFETY: the CPU has AVX-512F; the asserts above bound every access.
+        unsafe { super::gemm512::gemm((m, k, n), dst.as_mut_ptr(), lhs.as_ptr(), (lhs_rs, lhs_cs), rhs.as_ptr(), accumulate) };
+        return;
+    }
     // SAFETY: the asserts above keep every read and write inside the slices; the
     // destination does not alias the operands (a `&mut` and two `&`).
     unsafe {
@@ -246,9 +252,14 @@ fn mm_tn(dst: &mut [f32], a: &[f32], b: &[f32], (m, k, n): (usize, usize, usize)
     gemm((m, k, n), dst, a, (1, m), b, (n, 1), accumulate)
 }
 
-/// `dst (+)= a b^T`, `a` `[m, k]`, `b` `[n, k]`.
-fn mm_nt(dst: &mut [f32], a: &[f32], b: &[f32], (m, k, n): (usize, usize, usize), accumulate: bool) {
-    gemm((m, k, n), dst, a, (k, 1), b, (1, k), accumulate)
+/// `dst = src^T` for `src` `[rows, cols]`.
+fn transpose(dst: &mut Vec<f32>, src: &[f32], rows: usize, cols: usize) {
+    dst.resize(rows * cols, 0.0);
+    for (i, row) in src.chunks_exact(cols).enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            dst[j * rows + i] = *v;
+        }
+    }
 }
 
 /// Every row of `dst` (`[rows, n]`) set to `bias` (`[n]`).
@@ -325,6 +336,12 @@ pub struct Workspace {
     tmp: Vec<f32>,
     dxgd: Vec<f32>,
     d_emb: Vec<f32>,
+    /// The transposed weights that the backward multiplies by.
+    t_head_w: Vec<f32>,
+    t_dec_w_hh: Vec<f32>,
+    t_dec_w_ih: Vec<f32>,
+    t_enc_w_hh: Vec<f32>,
+    t_enc_w_ih: Vec<f32>,
 }
 
 impl Workspace {
@@ -521,12 +538,17 @@ fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Wor
     let (g, bh, bg) = (4 * h, b * h, b * 4 * h);
     let (tb, pb) = (OBS_LEN * b, PRED_LEN * b);
     ws.size_backward(c, b);
+    transpose(&mut ws.t_head_w, w.head_w, h, OUT_FEATURES);
+    transpose(&mut ws.t_dec_w_hh, w.dec_w_hh, h, g);
+    transpose(&mut ws.t_dec_w_ih, w.dec_w_ih, h, g);
+    transpose(&mut ws.t_enc_w_hh, w.enc_w_hh, h, g);
+    transpose(&mut ws.t_enc_w_ih, w.enc_w_ih, e, g);
     let [g_embed_w, g_embed_b, g_enc_w_ih, g_enc_w_hh, g_enc_b, g_dec_w_ih, g_dec_w_hh, g_dec_b, g_head_w, g_head_b] =
         &mut grad.data;
     // The head.
     mm_tn(g_head_w, &ws.head_in, &ws.d_raw, (h, pb, OUT_FEATURES), true);
     add_column_sums(g_head_b, &ws.d_raw);
-    mm_nt(&mut ws.d_dec_h, &ws.d_raw, w.head_w, (pb, OUT_FEATURES, h), false);
+    mm(&mut ws.d_dec_h, &ws.d_raw, &ws.t_head_w, (pb, OUT_FEATURES, h), false);
     apply_mask(&mut ws.d_dec_h, masks.map(|m| m.head));
     // The decoder, backward through time.
     ws.dc.fill(0.0);
@@ -543,7 +565,7 @@ fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Wor
             h,
         );
         // The gradient of the previous hidden state through the recurrent product.
-        mm_nt(&mut ws.tmp, &ws.dec_dg[k * bg..(k + 1) * bg], w.dec_w_hh, (b, g, h), false);
+        mm(&mut ws.tmp, &ws.dec_dg[k * bg..(k + 1) * bg], &ws.t_dec_w_hh, (b, g, h), false);
         let target = if k == 0 { &mut ws.dh[..] } else { &mut ws.d_dec_h[(k - 1) * bh..k * bh] };
         match masks {
             Some(mk) => {
@@ -568,7 +590,7 @@ fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Wor
     }
     mm_tn(g_dec_w_ih, &ws.enc_h[last.clone()], &ws.dxgd, (h, b, g), true);
     // The encoder's last hidden state feeds the decoder's input gates too.
-    mm_nt(&mut ws.dh, &ws.dxgd, w.dec_w_ih, (b, g, h), true);
+    mm(&mut ws.dh, &ws.dxgd, &ws.t_dec_w_ih, (b, g, h), true);
     // The encoder, backward through time (`ws.dc` holds the gradient of its last c).
     for t in (0..OBS_LEN).rev() {
         let c_prev = if t == 0 { &ws.zeros[..] } else { &ws.enc_c[(t - 1) * bh..t * bh] };
@@ -582,7 +604,7 @@ fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Wor
             h,
         );
         if t > 0 {
-            mm_nt(&mut ws.tmp, &ws.enc_dg[t * bg..(t + 1) * bg], w.enc_w_hh, (b, g, h), false);
+            mm(&mut ws.tmp, &ws.enc_dg[t * bg..(t + 1) * bg], &ws.t_enc_w_hh, (b, g, h), false);
             mask_rows(&mut ws.dh, &ws.tmp, masks.map(|m| m.enc_h));
         }
     }
@@ -590,7 +612,7 @@ fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Wor
     add_column_sums(g_enc_b, &ws.enc_dg);
     mm_tn(g_enc_w_ih, &ws.emb, &ws.enc_dg, (e, tb, g), true);
     // The embedding: through the mask and the ReLU.
-    mm_nt(&mut ws.d_emb, &ws.enc_dg, w.enc_w_ih, (tb, g, e), false);
+    mm(&mut ws.d_emb, &ws.enc_dg, &ws.t_enc_w_ih, (tb, g, e), false);
     apply_mask(&mut ws.d_emb, masks.map(|m| m.embed));
     for (d, r) in ws.d_emb.iter_mut().zip(&ws.relu) {
         if *r <= 0.0 {
@@ -622,6 +644,9 @@ fn blocks_per_member(members: usize, rows: usize, threads: usize) -> usize {
     (threads / gcd(members.max(1), threads)).min(rows / 8).max(1)
 }
 
+/// The most batch rows of one inference job.
+const INFER_BLOCK: usize = 64;
+
 /// The raw head outputs `[P, M, B, 8]` of the networks on `per_member` examples (one
 /// list per member, all of the same length), with dropout `masks` when given (rows
 /// per member = the batch).
@@ -632,17 +657,22 @@ pub fn forward(params: &Params, per_member: &[&[Example]], masks: Option<&Masks>
 fn forward_slices(c: &NetConfig, data: [&[f32]; 10], per_member: &[&[Example]], masks: Option<&Masks>) -> Vec<f32> {
     let members = c.members;
     let b = per_member.first().map_or(0, |e| e.len());
-    let parts = blocks_per_member(members, b, rayon::current_num_threads());
+    // Blocks of at most INFER_BLOCK rows keep a step's working set in the caches.
+    let parts = blocks_per_member(members, b, rayon::current_num_threads()).max(b.div_ceil(INFER_BLOCK));
     let jobs: Vec<(usize, std::ops::Range<usize>)> =
         (0..members).flat_map(|m| blocks(b, parts).into_iter().map(move |r| (m, r))).collect();
+    thread_local! {
+        static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
+    }
     let outs: Vec<Vec<f32>> = jobs
         .par_iter()
         .map(|(m, range)| {
             let ex: Vec<&Example> = per_member[*m][range.clone()].iter().collect();
-            let mut ws = Workspace::default();
             let w = member(c, data, *m);
-            forward_job(&w, c, &ex, masks.map(|mk| mask_rows_of(mk, c, *m, range)), &mut ws);
-            ws.raw
+            WORKSPACE.with_borrow_mut(|ws| {
+                forward_job(&w, c, &ex, masks.map(|mk| mask_rows_of(mk, c, *m, range)), ws);
+                ws.raw.clone()
+            })
         })
         .collect();
     let mut raw = vec![0.0f32; PRED_LEN * members * b * OUT_FEATURES];
@@ -781,34 +811,50 @@ impl Trainer {
 mod tests {
     use super::*;
 
-    #[test]
-    fn gemm_wrappers_match_the_naive_products() {
-        let (m, k, n) = (5, 3, 4);
-        let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
-        let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.61).cos()).collect();
-        let naive = |ta: bool, tb: bool| -> Vec<f32> {
-            let mut out = vec![0.0; m * n];
-            for i in 0..m {
-                for j in 0..n {
-                    for p in 0..k {
-                        let x = if ta { a[p * m + i] } else { a[i * k + p] };
-                        let y = if tb { b[j * k + p] } else { b[p * n + j] };
-                        out[i * n + j] += x * y;
-                    }
+    /// `a` `[m, k]` (or `[k, m]` when `ta`) times `b` `[k, n]`, by the definition.
+    fn naive(a: &[f32], b: &[f32], (m, k, n): (usize, usize, usize), ta: bool) -> Vec<f32> {
+        let mut out = vec![0.0; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                for p in 0..k {
+                    let x = if ta { a[p * m + i] } else { a[i * k + p] };
+                    out[i * n + j] += x * b[p * n + j];
                 }
             }
-            out
-        };
-        let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(a, b)| (a - b).abs() < 1e-5);
-        let mut d = vec![1.0; m * n];
-        mm(&mut d, &a, &b, (m, k, n), false);
-        assert!(close(&d, &naive(false, false)));
-        mm(&mut d, &a, &b, (m, k, n), true);
-        assert!(close(&d, &naive(false, false).iter().map(|v| 2.0 * v).collect::<Vec<_>>()));
-        mm_tn(&mut d, &a, &b, (m, k, n), false);
-        assert!(close(&d, &naive(true, false)));
-        mm_nt(&mut d, &a, &b, (m, k, n), false);
-        assert!(close(&d, &naive(false, true)));
+        }
+        out
+    }
+
+    /// Both products (the gemm crate's and the AVX-512 one where the CPU has it) on
+    /// shapes with row and column tails, plain and transposed, written and accumulated.
+    #[test]
+    fn products_match_the_naive_products() {
+        let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(a, b)| (a - b).abs() < 1e-4 * (1.0 + b.abs()));
+        for (m, k, n) in [(5, 3, 4), (13, 7, 70), (6, 64, 256), (64, 12, 8), (7, 33, 33), (1, 1, 1), (20, 9, 129)] {
+            let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
+            let b: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.61).cos()).collect();
+            let want = naive(&a, &b, (m, k, n), false);
+            let mut d = vec![1.0; m * n];
+            mm(&mut d, &a, &b, (m, k, n), false);
+            assert!(close(&d, &want), "{m}x{k}x{n}");
+            mm(&mut d, &a, &b, (m, k, n), true);
+            assert!(close(&d, &want.iter().map(|v| 2.0 * v).collect::<Vec<_>>()), "{m}x{k}x{n} accumulated");
+            mm_tn(&mut d, &a, &b, (m, k, n), false);
+            assert!(close(&d, &naive(&a, &b, (m, k, n), true)), "{m}x{k}x{n} transposed");
+            // The gemm crate alone (the path of CPUs without AVX-512).
+            let mut e = vec![0.0; m * n];
+            // SAFETY: the sizes are the slices' own.
+            unsafe {
+                gemm::gemm(
+                    m, n, k, e.as_mut_ptr(), 1, n as isize, false, a.as_ptr(), 1, k as isize, b.as_ptr(), 1,
+                    n as isize, 1.0, 1.0, false, false, false, gemm::Parallelism::None,
+                )
+            };
+            assert!(close(&e, &want), "gemm crate {m}x{k}x{n}");
+        }
+        let mut t = Vec::new();
+        transpose(&mut t, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 2, 3);
+        assert_eq!(t, [1.0, 4.0, 2.0, 5.0, 3.0, 6.0]);
     }
 
     #[test]

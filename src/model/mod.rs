@@ -6,6 +6,7 @@ pub mod activations;
 pub mod features;
 pub mod file;
 pub mod forecaster;
+mod gemm512;
 pub mod kernels;
 pub mod loss;
 pub mod network;

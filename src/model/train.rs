@@ -1,5 +1,6 @@
 //! Training (SPEC 3): per member one sampled trajectory of every training window
-//! (domain-randomised R level, filter, CTS or FFBS), then Adam at 1e-3 on batches of
+//! (domain-randomised R level, filter, CTS or FFBS; made batch by batch from an RNG
+//! per member, window and draw), then Adam at 1e-3 on batches of
 //! 64 with the hand-written forward and backward of [`super::kernels`] (all members
 //! and row blocks as parallel jobs), with early stopping on the validation NLL.
 //!
@@ -18,6 +19,7 @@ use candle_core::{Device, Result};
 use rand::distr::Distribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rayon::prelude::*;
 
 /// Training settings.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -43,7 +45,7 @@ pub struct TrainConfig {
     #[serde(default)]
     pub recipe: ExampleRecipe,
     /// Draw every example anew each epoch (fresh noise, samples and augmentation)
-    /// instead of once before training.
+    /// instead of the same draw every epoch.
     #[serde(default)]
     pub redraw: bool,
     /// Scene balance of the batches: each epoch draws as many windows as there are,
@@ -116,19 +118,16 @@ pub fn train(
     let members = cfg.net.members;
     let seeds: Vec<u64> = (0..members).map(|i| cfg.member_seed(i)).collect();
     let mut trainer = Trainer::new(Weights::from_params(&Params::init(cfg.net, &seeds, &dev)?)?);
-    // One sampled trajectory of every window per member (drawn anew each epoch when
-    // `redraw` is set).
-    let draw = |epoch: u64| -> Vec<Vec<(Example, Targets)>> {
-        (0..members)
-            .map(|m| {
-                let seed =
-                    if epoch == 0 { seeds[m] ^ 0x5eed } else { crate::data::splitmix64(seeds[m] ^ (epoch << 32)) };
-                let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-                train_windows.iter().map(|w| training_example(w, cfg.q, cfg.sampler, &cfg.recipe, &mut rng)).collect()
-            })
-            .collect()
+    // Member m's example of window i: one sampled trajectory (and noise, inputs and
+    // augmentation) from an RNG of its own, the same every epoch, or drawn anew each
+    // epoch when `redraw` is set. Made batch by batch, so that memory is bounded by the
+    // batch and not by the data set, and on every thread.
+    let example = |m: usize, i: usize, epoch: u64| -> (Example, Targets) {
+        let draw = if cfg.redraw { epoch } else { 0 };
+        let mix = crate::data::splitmix64;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(mix(seeds[m] ^ mix(i as u64 ^ mix(draw ^ 0x5eed))));
+        training_example(&train_windows[i], cfg.q, cfg.sampler, &cfg.recipe, &mut rng)
     };
-    let mut data = draw(0);
     let weights = scene_weights(train_windows, cfg.scene_balance);
     let mut lr = cfg.learning_rate;
     let val_sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).expect("5 % is valid"), 7)
@@ -140,9 +139,6 @@ pub fn train(
     let mut history = Vec::new();
     for epoch in 1..=cfg.epochs {
         let start = std::time::Instant::now();
-        if cfg.redraw && epoch > 1 {
-            data = draw(epoch as u64);
-        }
         match &weights {
             Some(w) => order = (0..train_windows.len()).map(|_| w.sample(&mut rng)).collect(),
             None => order.shuffle(&mut rng),
@@ -151,9 +147,11 @@ pub fn train(
         let mut member_loss = vec![0.0; members];
         let mut member_sens = vec![0.0; members];
         for idx in order.chunks(cfg.batch) {
+            let data: Vec<Vec<(Example, Targets)>> =
+                (0..members).map(|m| idx.par_iter().map(|&i| example(m, i, epoch as u64)).collect()).collect();
             let batch = Batch {
-                examples: data.iter().map(|d| idx.iter().map(|&i| &d[i].0).collect()).collect(),
-                targets: data.iter().map(|d| idx.iter().map(|&i| &d[i].1).collect()).collect(),
+                examples: data.iter().map(|d| d.iter().map(|e| &e.0).collect()).collect(),
+                targets: data.iter().map(|d| d.iter().map(|e| &e.1).collect()).collect(),
             };
             let masks = match cfg.method {
                 Method::Dropout { p, .. } => Some(Masks::draw(&cfg.net, idx.len(), p, &mut rng)),
