@@ -5,6 +5,7 @@
 //! A calibrated 2-D Gaussian puts 39.3 % (`1 - e^-1/2`) of its mass inside its 1-sigma
 //! ellipse: a PICP near 1 at 1 sigma means over-wide regions, not better ones.
 
+use crate::data::Window;
 use crate::forecast::Forecast;
 use crate::uncertainty::{minkowski_contains, Cov2};
 use serde::Serialize;
@@ -274,6 +275,41 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
     }
     let total = (points.len() * steps) as f64;
     Some(hits.map(|h| h as f64 / total))
+}
+
+/// The windows of a group as streams for online recalibration: ordered by recording
+/// (file) and frame, each recording one stream.
+pub fn stream_order(windows: &[Window]) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..windows.len()).collect();
+    idx.sort_by(|&a, &b| {
+        let (wa, wb) = (&windows[a], &windows[b]);
+        (wa.file.as_str(), wa.start_frame, wa.ped_id.as_str()).cmp(&(
+            wb.file.as_str(),
+            wb.start_frame,
+            wb.ped_id.as_str(),
+        ))
+    });
+    idx
+}
+
+/// Coverage under online recalibration over a group's test stream, from each window's
+/// squared Mahalanobis radii per step (`None` for a forecaster without uncertainty).
+pub fn online_window_coverage(windows: &[Window], radii2: &[Option<Vec<f64>>], gamma: f64) -> Option<[f64; 9]> {
+    let mut files: Vec<&str> = Vec::new();
+    let mut stream = Vec::with_capacity(windows.len());
+    for i in stream_order(windows) {
+        let w = &windows[i];
+        let id = match files.iter().position(|f| *f == w.file) {
+            Some(k) => k,
+            None => {
+                files.push(&w.file);
+                files.len() - 1
+            }
+        };
+        let frame = w.start_frame + (crate::data::OBS_LEN as i64 - 1) * crate::data::FRAME_STEP;
+        stream.push(StreamPoint { stream: id, frame, radii2: radii2[i].clone()? });
+    }
+    online_coverage(&stream, crate::data::FRAME_STEP, gamma)
 }
 
 #[cfg(test)]

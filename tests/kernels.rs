@@ -168,7 +168,11 @@ fn the_gradient_matches_finite_differences() {
             };
             let fd = (at(eps) - at(-eps)) / (2.0 * eps as f64);
             let g = grad.data[i][j] as f64;
-            assert!((fd - g).abs() < 2e-3 + 2e-2 * g.abs(), "{}[{j}]: finite difference {fd}, gradient {g}", kernels::NAMES[i]);
+            assert!(
+                (fd - g).abs() < 2e-3 + 2e-2 * g.abs(),
+                "{}[{j}]: finite difference {fd}, gradient {g}",
+                kernels::NAMES[i]
+            );
             checked += 1;
         }
     }
@@ -183,8 +187,8 @@ fn adam_matches_candle_adamw() {
     let data = examples(2, 5, 6);
     let mut trainer = Trainer::new(Weights::from_params(&p).unwrap());
     let reference = p.snapshot().unwrap();
-    let mut opt = AdamW::new(reference.all_vars(), ParamsAdamW { lr: 1e-2, weight_decay: 0.0, ..Default::default() })
-        .unwrap();
+    let mut opt =
+        AdamW::new(reference.all_vars(), ParamsAdamW { lr: 1e-2, weight_decay: 0.0, ..Default::default() }).unwrap();
     for _ in 0..3 {
         trainer.loss_and_grad(&batch_of(&data), None, BETA, SENSING_WEIGHT);
         trainer.adam_step(1e-2);
@@ -229,9 +233,11 @@ fn one_seeded_epoch_gives_the_candle_validation_nll() {
     }
     // Candle.
     let reference = p0.snapshot().unwrap();
-    let mut opt =
-        AdamW::new(reference.all_vars(), ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..Default::default() })
-            .unwrap();
+    let mut opt = AdamW::new(
+        reference.all_vars(),
+        ParamsAdamW { lr: cfg.learning_rate, weight_decay: 0.0, ..Default::default() },
+    )
+    .unwrap();
     for start in (0..train_w.len()).step_by(64) {
         let chunk: Vec<Vec<(Example, Targets)>> =
             data.iter().map(|d| d[start..(start + 64).min(d.len())].to_vec()).collect();

@@ -46,8 +46,27 @@ fn rows_per_entity(path: &Path) -> BTreeMap<String, usize> {
     rows
 }
 
+/// The cells of every row of `entity`'s chunks, from `rerun rrd print -vvv` (the first
+/// line of each cell).
+fn rows_of(path: &Path, entity: &str) -> Vec<Vec<String>> {
+    let out = Command::new(rerun_cli()).args(["rrd", "print", "-vvv"]).arg(path).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut rows = Vec::new();
+    let mut inside = false;
+    for line in text.lines() {
+        if line.starts_with("Chunk(") {
+            inside = line.split(" - ").nth(1) == Some(entity);
+        } else if inside && line.trim_start_matches(['│', ' ']).starts_with("row_") {
+            let cells = line.trim_matches(['│', ' ']).split('┆').map(|c| c.trim().to_string()).collect();
+            rows.push(cells);
+        }
+    }
+    rows
+}
+
 /// The entities of the README's layout that get one row per window.
-const PER_WINDOW: [&str; 17] = [
+const PER_WINDOW: [&str; 23] = [
     "/scene/observed/points",
     "/scene/observed/line",
     "/scene/measured",
@@ -65,7 +84,16 @@ const PER_WINDOW: [&str; 17] = [
     "/metrics/picp_pred",
     "/metrics/picp_total",
     "/window_info",
+    "/scene/crowd/tracks",
+    "/scene/crowd/positions",
+    "/identity/scene",
+    "/identity/pedestrian",
+    "/identity/start_frame",
+    "/identity/observed_speed",
 ];
+
+/// Static entities: the summary and the calibration panel.
+const STATIC: [&str; 4] = ["/summary", "/calibration/before", "/calibration/after", "/horizon/error"];
 
 #[test]
 fn a_recording_reads_back_with_every_documented_entity() {
@@ -83,10 +111,49 @@ fn a_recording_reads_back_with_every_documented_entity() {
     for e in PER_WINDOW {
         assert_eq!(rows.get(e), Some(&5), "{e}: {rows:?}");
     }
-    assert_eq!(rows.get("/summary"), Some(&1), "{rows:?}");
+    for e in STATIC {
+        assert_eq!(rows.get(e), Some(&1), "{e}: {rows:?}");
+    }
     // The default blueprint: views and containers.
-    assert!(rows.keys().filter(|k| k.starts_with("/view/")).count() >= 4, "{rows:?}");
+    assert!(rows.keys().filter(|k| k.starts_with("/view/")).count() >= 6, "{rows:?}");
     assert!(!dir.path().join("walk.rrd.tmp").exists());
+}
+
+/// Each window's identity columns say which pedestrian and frame it is (what its
+/// `window_info` text names), and the `time` timeline is its last observed second.
+#[test]
+fn identity_columns_and_the_time_timeline_read_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("hotel.rrd");
+    let status = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..30"])
+        .arg("--out")
+        .arg(&out)
+        .status();
+    assert!(status.unwrap().success());
+    // Columns: row id, log_time, time, window, then the data.
+    let info = rows_of(&out, "/window_info");
+    let peds = rows_of(&out, "/identity/pedestrian");
+    let frames = rows_of(&out, "/identity/start_frame");
+    let scenes = rows_of(&out, "/identity/scene");
+    assert_eq!((info.len(), peds.len(), frames.len(), scenes.len()), (30, 30, 30, 30));
+    for i in 0..30 {
+        // `[**window 3**: `eth_ucy/hotel/biwi_hotel.txt/5/30``
+        let id = info[i].last().unwrap().split('`').nth(1).unwrap().to_string();
+        let parts: Vec<&str> = id.split('/').collect();
+        let (ped, start): (&str, i64) = (parts[3], parts[4].parse().unwrap());
+        assert_eq!(peds[i][3], info[i][3], "the same window index");
+        assert_eq!(peds[i].last().unwrap(), &format!("[{ped}]"), "row {i}");
+        assert_eq!(scenes[i].last().unwrap(), "[hotel]");
+        let frame: f64 = frames[i].last().unwrap().trim_matches(['[', ']']).parse().unwrap();
+        assert_eq!(frame, start as f64);
+        let secs: f64 = info[i][2].trim_start_matches("PT").trim_end_matches('S').parse().unwrap();
+        assert!((secs - (start + 70) as f64 * 0.04).abs() < 1e-9, "time {secs} for frame {start}");
+    }
+    // Somebody else is around in the hotel's first windows.
+    let crowd = rows_of(&out, "/scene/crowd/positions");
+    assert_eq!(crowd.len(), 30);
+    assert!(crowd.iter().any(|r| r.iter().any(|c| c.starts_with("[[") && c.contains("], ["))), "{crowd:?}");
 }
 
 #[test]

@@ -3,7 +3,8 @@
 //! `benches/infer.rs`): training windows per second (one epoch over 640 scenario
 //! windows at batch 64, the filter and trajectory sampling included, for one network
 //! and an M = 3 ensemble) and the inference time per window of an M = 3 ensemble at
-//! batch 1 and 256. The median of several repetitions after a warm-up.
+//! batch 1 and 256. The median of several repetitions after a warm-up. `--part`
+//! measures one of the two (what `scripts/profile.sh` profiles).
 
 use super::output::Format;
 use crate::data::scenarios::all_tracks;
@@ -12,6 +13,7 @@ use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecaster, Sensing};
 use crate::model::forecaster::{Method, NetworkForecaster};
+use crate::model::kernels;
 use crate::model::network::{NetConfig, Params};
 use crate::model::train::{train, TrainConfig};
 use clap::Args;
@@ -25,16 +27,30 @@ pub struct BenchArgs {
     pub threads: usize,
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
+    /// Measure only training or only inference (for a profile of one of them).
+    #[arg(long, value_enum, default_value_t = Part::All)]
+    pub part: Part,
 }
 
 /// What `pedcast bench` measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Part {
+    All,
+    Train,
+    Infer,
+}
+
+/// What `pedcast bench` measured (a part left out is `null`).
 #[derive(Debug, Serialize)]
 pub struct BenchReport {
     pub threads: usize,
-    pub train_windows_per_s_m1: f64,
-    pub train_windows_per_s_m3: f64,
-    pub infer_ms_per_window_m3_b1: f64,
-    pub infer_ms_per_window_m3_b256: f64,
+    pub train_windows_per_s_m1: Option<f64>,
+    pub train_windows_per_s_m3: Option<f64>,
+    pub infer_ms_per_window_m3_b1: Option<f64>,
+    pub infer_ms_per_window_m3_b256: Option<f64>,
+    /// Floating-point operations per second of training one network (forward,
+    /// backward and Adam over the whole epoch, sampling included), in GFLOP/s.
+    pub train_gflops_m1: Option<f64>,
     pub pedcast_version: &'static str,
 }
 
@@ -53,45 +69,59 @@ fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 /// Measures on the kernels' thread pool of `threads` threads (set before it starts).
-pub fn measure(threads: usize) -> Result<BenchReport, Error> {
+pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
     let bench_err = |e: candle_core::Error| Error::data("<bench>", e.to_string());
     let all = windows_of(&all_tracks(1));
     let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
-    let mut train_rate = [0.0; 2];
-    for (slot, members) in [1usize, 3].into_iter().enumerate() {
-        let cfg = TrainConfig {
-            epochs: 1,
-            net: NetConfig { members, ..Default::default() },
-            ..TrainConfig::ensemble(members, 0.036)
-        };
-        let mut result = Ok(());
-        let t = median_seconds(5, || {
-            if let Err(e) = train(&cfg, &windows, &[], false, |_| true) {
-                result = Err(e);
-            }
-        });
-        result.map_err(bench_err)?;
-        train_rate[slot] = windows.len() as f64 / t;
-    }
-    let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
-    let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
-    let params = Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
-        .map_err(bench_err)?;
-    let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
-    let b1 = median_seconds(5, || {
-        for o in obs.iter().take(200) {
-            std::hint::black_box(f.forecast(o));
+    let mut train_rate = [None; 2];
+    if part != Part::Infer {
+        for (slot, members) in [1usize, 3].into_iter().enumerate() {
+            let cfg = TrainConfig {
+                epochs: 1,
+                net: NetConfig { members, ..Default::default() },
+                ..TrainConfig::ensemble(members, 0.036)
+            };
+            let mut result = Ok(());
+            let t = median_seconds(5, || {
+                if let Err(e) = train(&cfg, &windows, &[], false, |_| true) {
+                    result = Err(e);
+                }
+            });
+            result.map_err(bench_err)?;
+            train_rate[slot] = Some(windows.len() as f64 / t);
         }
-    }) / 200.0;
-    let b256 = median_seconds(5, || {
-        std::hint::black_box(f.forecast_batch(&obs));
-    }) / 256.0;
+    }
+    let (mut b1, mut b256) = (None, None);
+    if part != Part::Train {
+        let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
+        let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
+        let params =
+            Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
+                .map_err(bench_err)?;
+        let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
+        b1 = Some(
+            median_seconds(5, || {
+                for o in obs.iter().take(200) {
+                    std::hint::black_box(f.forecast(o));
+                }
+            }) / 200.0
+                * 1e3,
+        );
+        b256 = Some(
+            median_seconds(5, || {
+                std::hint::black_box(f.forecast_batch(&obs));
+            }) / 256.0
+                * 1e3,
+        );
+    }
+    let flops = kernels::training_flops_per_window(&NetConfig::default()) as f64;
     Ok(BenchReport {
         threads,
         train_windows_per_s_m1: train_rate[0],
         train_windows_per_s_m3: train_rate[1],
-        infer_ms_per_window_m3_b1: b1 * 1e3,
-        infer_ms_per_window_m3_b256: b256 * 1e3,
+        infer_ms_per_window_m3_b1: b1,
+        infer_ms_per_window_m3_b256: b256,
+        train_gflops_m1: train_rate[0].map(|r| r * flops / 1e9),
         pedcast_version: env!("CARGO_PKG_VERSION"),
     })
 }
@@ -102,18 +132,20 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     }
     // Read by the kernels' thread pool when it starts, which is after this point.
     std::env::set_var("RAYON_NUM_THREADS", args.threads.to_string());
-    let report = measure(args.threads)?;
+    let report = measure(args.threads, args.part)?;
     match args.format {
         Format::Json => {
             let text = serde_json::to_string_pretty(&report).map_err(|e| Error::io("<stdout>", e.into()))?;
             println!("{text}");
         }
         Format::Table | Format::Csv => {
+            let num = |v: Option<f64>, digits: usize| v.map_or("-".to_string(), |v| format!("{v:.digits$}"));
             let rows = [
-                ("train_windows_per_s_m1", format!("{:.0}", report.train_windows_per_s_m1), "windows/s"),
-                ("train_windows_per_s_m3", format!("{:.0}", report.train_windows_per_s_m3), "windows/s"),
-                ("infer_ms_per_window_m3_b1", format!("{:.4}", report.infer_ms_per_window_m3_b1), "ms"),
-                ("infer_ms_per_window_m3_b256", format!("{:.4}", report.infer_ms_per_window_m3_b256), "ms"),
+                ("train_windows_per_s_m1", num(report.train_windows_per_s_m1, 0), "windows/s"),
+                ("train_windows_per_s_m3", num(report.train_windows_per_s_m3, 0), "windows/s"),
+                ("infer_ms_per_window_m3_b1", num(report.infer_ms_per_window_m3_b1, 4), "ms"),
+                ("infer_ms_per_window_m3_b256", num(report.infer_ms_per_window_m3_b256, 4), "ms"),
+                ("train_gflops_m1", num(report.train_gflops_m1, 1), "GFLOP/s"),
                 ("threads", report.threads.to_string(), ""),
             ];
             let sep = if args.format == Format::Csv { "," } else { "  " };

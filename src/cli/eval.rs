@@ -10,7 +10,7 @@ use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
     add_forecast, estimate_noise, fit_q_on_tracks, fold_forecasts, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
 };
-use crate::metrics::{mace, online_coverage, Metrics, MetricsAccumulator, StreamPoint};
+use crate::metrics::{mace, online_window_coverage, Metrics, MetricsAccumulator};
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::store::{load_named, model_name, NetKind};
 use crate::source::{csv_scenes, Source};
@@ -330,41 +330,6 @@ pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool
     }
 }
 
-/// The windows of a group as streams for online recalibration: ordered by recording
-/// (file) and frame, each recording one stream.
-fn stream_order(windows: &[Window]) -> Vec<usize> {
-    let mut idx: Vec<usize> = (0..windows.len()).collect();
-    idx.sort_by(|&a, &b| {
-        let (wa, wb) = (&windows[a], &windows[b]);
-        (wa.file.as_str(), wa.start_frame, wa.ped_id.as_str()).cmp(&(
-            wb.file.as_str(),
-            wb.start_frame,
-            wb.ped_id.as_str(),
-        ))
-    });
-    idx
-}
-
-/// Coverage under online recalibration over a group's test stream, from each window's
-/// squared Mahalanobis radii per step (`None` for a forecaster without uncertainty).
-fn online(windows: &[Window], radii2: &[Option<Vec<f64>>], gamma: f64) -> Option<[f64; 9]> {
-    let mut files: Vec<&str> = Vec::new();
-    let mut stream = Vec::with_capacity(windows.len());
-    for i in stream_order(windows) {
-        let w = &windows[i];
-        let id = match files.iter().position(|f| *f == w.file) {
-            Some(k) => k,
-            None => {
-                files.push(&w.file);
-                files.len() - 1
-            }
-        };
-        let frame = w.start_frame + (crate::data::OBS_LEN as i64 - 1) * crate::data::FRAME_STEP;
-        stream.push(StreamPoint { stream: id, frame, radii2: radii2[i].clone()? });
-    }
-    online_coverage(&stream, crate::data::FRAME_STEP, gamma)
-}
-
 /// A group's metrics (raw, and with the offline recalibration when given) and the
 /// coverage under online recalibration (when asked for), from one forecast per window.
 fn group_metrics(
@@ -409,7 +374,7 @@ fn group_metrics(
         Some(c) => Metrics { calibration: raw.calibration, mace: raw.mace, ..c.finish() },
         None => raw,
     };
-    let online = online_gamma.and_then(|gamma| online(&g.windows, &radii2, gamma));
+    let online = online_gamma.and_then(|gamma| online_window_coverage(&g.windows, &radii2, gamma));
     (metrics, online)
 }
 

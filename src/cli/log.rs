@@ -6,6 +6,7 @@
 
 use super::eval::{group_sensing, groups, network, EvalArgs, Group};
 use super::{Format, SourceArg};
+use crate::data::crowd::Crowd;
 use crate::data::{DataDir, Protocol, Window};
 use crate::error::{Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
@@ -82,6 +83,8 @@ struct PlanFile {
 /// A job ready to run: everything resolved and checked.
 struct Job {
     windows: Vec<Window>,
+    /// Every pedestrian of the scene's split, drawn around the windows.
+    crowd: Crowd,
     forecaster: Box<dyn Forecaster>,
     sensing: Sensing,
     provenance: Provenance,
@@ -206,7 +209,8 @@ fn resolve(
         source: source.to_string(),
         windows: chosen.len(),
     };
-    Ok(Job { windows: chosen, sensing, forecaster, provenance, out: out.to_path_buf() })
+    let crowd = Crowd::from_windows(&g.windows);
+    Ok(Job { windows: chosen, crowd, sensing, forecaster, provenance, out: out.to_path_buf() })
 }
 
 /// The jobs of a plan file; nothing is written unless every job is valid.
@@ -298,10 +302,16 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
 
 /// Runs one job; returns (windows written, total).
 fn run_job(job: &Job, stop: &AtomicBool, bar: &indicatif::ProgressBar) -> Result<(usize, usize), Error> {
-    let done =
-        write_windows(&job.out, &job.provenance, &job.windows, job.forecaster.as_ref(), &job.sensing, stop, |d| {
-            bar.set_position(d as u64)
-        })?;
+    let done = write_windows(
+        &job.out,
+        &job.provenance,
+        &job.windows,
+        &job.crowd,
+        job.forecaster.as_ref(),
+        &job.sensing,
+        stop,
+        |d| bar.set_position(d as u64),
+    )?;
     Ok((done, job.windows.len()))
 }
 

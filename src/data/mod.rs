@@ -6,6 +6,7 @@
 //! consecutive samples are 10 frames apart). Real-world and user tracks are resampled
 //! to that grid by linear interpolation in time ([`resample`]).
 
+pub mod crowd;
 mod eth_ucy;
 pub mod scenarios;
 mod user_csv;

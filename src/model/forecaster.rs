@@ -148,11 +148,8 @@ impl NetworkForecaster {
             }
         };
         // Dropout passes are laid out along the batch: pass-major.
-        let repeated: Vec<Example> = if reps == 1 {
-            Vec::new()
-        } else {
-            (0..reps).flat_map(|_| examples.iter().cloned()).collect()
-        };
+        let repeated: Vec<Example> =
+            if reps == 1 { Vec::new() } else { (0..reps).flat_map(|_| examples.iter().cloned()).collect() };
         let rows = if reps == 1 { examples } else { repeated.as_slice() };
         let per_member: Vec<&[Example]> = (0..members).map(|_| rows).collect();
         // [P, M, rows, 8]

@@ -133,7 +133,8 @@ impl Tile {
             for (v, value) in acc_r.iter().enumerate() {
                 let at = self.dst.add(r * self.dst_rs + 16 * v);
                 let mask = if v + 1 == V { self.last_mask } else { 0xffff };
-                let value = if self.accumulate { _mm512_add_ps(*value, _mm512_maskz_loadu_ps(mask, at)) } else { *value };
+                let value =
+                    if self.accumulate { _mm512_add_ps(*value, _mm512_maskz_loadu_ps(mask, at)) } else { *value };
                 _mm512_mask_storeu_ps(at, mask, value);
             }
         }

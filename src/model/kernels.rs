@@ -212,7 +212,9 @@ fn gemm(
     #[cfg(target_arch = "x86_64")]
     if rhs_cs == 1 && rhs_rs == n && super::gemm512::available() {
         // SAFETY: the CPU has AVX-512F; the asserts above bound every access.
-        unsafe { super::gemm512::gemm((m, k, n), dst.as_mut_ptr(), lhs.as_ptr(), (lhs_rs, lhs_cs), rhs.as_ptr(), accumulate) };
+        unsafe {
+            super::gemm512::gemm((m, k, n), dst.as_mut_ptr(), lhs.as_ptr(), (lhs_rs, lhs_cs), rhs.as_ptr(), accumulate)
+        };
         return;
     }
     // SAFETY: the asserts above keep every read and write inside the slices; the
@@ -513,8 +515,7 @@ fn loss_job(
             d[3] = gw * (1.0 - z2 * (z2 - rho * z1) / omr);
             // d nll / d rho, the clamp's gradient zero where it holds.
             let inside = raw_omr > 1e-6 && raw_omr < 1.0;
-            let d_rho =
-                if inside { -rho / omr - z1 * z2 / omr + q * rho / (omr * omr) } else { -z1 * z2 / omr };
+            let d_rho = if inside { -rho / omr - z1 * z2 / omr + q * rho / (omr * omr) } else { -z1 * z2 / omr };
             d[4] = gw * d_rho * (1.0 - rho * rho);
             // The sensing covariance from its Cholesky factor.
             let (l11, l21, l22) = (r[5].exp(), r[6], r[7].exp());
@@ -642,6 +643,21 @@ fn blocks_per_member(members: usize, rows: usize, threads: usize) -> usize {
     }
     let threads = threads.max(1);
     (threads / gcd(members.max(1), threads)).min(rows / 8).max(1)
+}
+
+/// Floating-point operations (a multiply-add counts two) of the matrix products of
+/// one window's forward and backward pass through one network, as the kernels run
+/// them: the encoder's first recurrent product is skipped (its state is zero), the
+/// decoder's input gates are computed once. The cell, the loss and Adam are left out.
+pub fn training_flops_per_window(c: &NetConfig) -> u64 {
+    let (nf, e, h) = (c.in_features() as u64, c.embed as u64, c.hidden as u64);
+    let (t, p, g) = (OBS_LEN as u64, PRED_LEN as u64, 4 * h);
+    let forward = t * nf * e + t * e * g + (t - 1) * h * g + h * g + p * h * g + p * h * OUT_FEATURES as u64;
+    // Backward: per product, one for the input's gradient and one for the weight's
+    // (none for the observed inputs' gradient); the recurrent products run again for
+    // every step.
+    let backward = 2 * forward - t * nf * e + h * g;
+    2 * (forward + backward)
 }
 
 /// The most batch rows of one inference job.
@@ -797,7 +813,9 @@ impl Trainer {
         let (b1, b2, lr, eps) = (beta1 as f32, beta2 as f32, lr as f32, eps as f32);
         let (c1, c2) = ((1.0 - beta1) as f32, (1.0 - beta2) as f32);
         let (m1, m2) = &mut self.moments;
-        for (((theta, g), m), v) in self.weights.data.iter_mut().zip(&self.grad.data).zip(&mut m1.data).zip(&mut m2.data) {
+        for (((theta, g), m), v) in
+            self.weights.data.iter_mut().zip(&self.grad.data).zip(&mut m1.data).zip(&mut m2.data)
+        {
             for (((t, g), m), v) in theta.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 *m = *m * b1 + g * c1;
                 *v = *v * b2 + g * g * c2;
@@ -846,8 +864,25 @@ mod tests {
             // SAFETY: the sizes are the slices' own.
             unsafe {
                 gemm::gemm(
-                    m, n, k, e.as_mut_ptr(), 1, n as isize, false, a.as_ptr(), 1, k as isize, b.as_ptr(), 1,
-                    n as isize, 1.0, 1.0, false, false, false, gemm::Parallelism::None,
+                    m,
+                    n,
+                    k,
+                    e.as_mut_ptr(),
+                    1,
+                    n as isize,
+                    false,
+                    a.as_ptr(),
+                    1,
+                    k as isize,
+                    b.as_ptr(),
+                    1,
+                    n as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm::Parallelism::None,
                 )
             };
             assert!(close(&e, &want), "gemm crate {m}x{k}x{n}");

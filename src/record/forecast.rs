@@ -1,4 +1,6 @@
-//! Forecast recordings (SPEC 6): one window per step of the `window` timeline.
+//! Forecast recordings (SPEC 6): one window per step of the `window` timeline, and at
+//! its last observed second on the `time` timeline (the recording's own clock: scrub a
+//! scene in real time).
 //!
 //! Entity layout (all positions in metres, world frame of the scene):
 //!
@@ -12,20 +14,29 @@
 //! | `scene/ellipses/epistemic` | LineStrips2D | 12 closed 1-sigma ellipses of E (yellow) |
 //! | `scene/ellipses/sensing` | LineStrips2D | 12 closed 1-sigma ellipses of S (light blue) |
 //! | `scene/ellipses/total` | LineStrips2D | 12 exact Minkowski boundaries of S + Sigma* (magenta) |
+//! | `scene/crowd/tracks`, `scene/crowd/positions` | LineStrips2D, Points2D | the other pedestrians present at the window's last observed frame: their observed tracks and where they are then, labelled by id (faint) |
 //! | `metrics/{ade,fde,nll,picp_pred,picp_total}` | Scalars | the window's metrics |
+//! | `identity/{scene,pedestrian}` | TextDocument | which scene and pedestrian the window is (a query can group by them) |
+//! | `identity/{start_frame,observed_speed}` | Scalars | its first observed frame and its mean observed speed (m/s) |
+//! | `calibration/{ideal,before,after}` | LineStrips2D, Points2D (static) | coverage against nominal level over the logged windows: the ideal diagonal, as forecast, and under online recalibration (ACI, gamma 0.02), labelled with their MACE; y is drawn upward as -coverage |
+//! | `horizon/error` | BarChart (static) | mean displacement error (m) per future step, 0.4 to 4.8 s |
 //! | `summary` | TextDocument (static) | model, M or p and B, R level, seed, scene, pedcast version, colours |
 //! | `window_info` | TextDocument | the current window's id and metrics |
 //!
-//! The default blueprint shows the 2D scene on the left, and the metrics in one time
-//! series view above the summary on the right.
+//! The default blueprint shows the 2D scene on the left; on the right the metrics in one
+//! time series view, the calibration curve beside the error per horizon step, the
+//! summary and the current window.
 
 use super::Recording;
-use crate::data::Window;
+use crate::data::crowd::{Crowd, Neighbour};
+use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN, PRED_LEN};
 use crate::error::Result;
 use crate::forecast::{Forecast, Forecaster, Observation, Region, Sensing};
-use crate::metrics::window_metrics;
-use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical};
-use rerun::{Color, LineStrips2D, Points2D, Scalars, TextDocument};
+use crate::metrics::{mace, online_window_coverage, window_metrics, MetricsAccumulator, CALIBRATION_LEVELS};
+use rerun::blueprint::{
+    BarChartView, Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical,
+};
+use rerun::{BarChart, Color, LineStrips2D, Points2D, Scalars, TextDocument};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -38,6 +49,12 @@ pub const ALEATORIC: [u8; 3] = [128, 128, 0];
 pub const EPISTEMIC: [u8; 3] = [230, 200, 0];
 pub const SENSING: [u8; 3] = [90, 170, 255];
 pub const TOTAL: [u8; 3] = [200, 0, 200];
+/// The other pedestrians: faint grey.
+pub const CROWD: [u8; 4] = [160, 160, 160, 110];
+/// The calibration curve before and after recalibration, and the ideal diagonal.
+pub const BEFORE: [u8; 3] = [230, 120, 30];
+pub const AFTER: [u8; 3] = [40, 90, 220];
+pub const IDEAL: [u8; 3] = [150, 150, 150];
 
 /// The colour of each region kind, in the order of [`Region::ALL`].
 pub const REGION_COLORS: [[u8; 3]; 4] = [ALEATORIC, EPISTEMIC, SENSING, TOTAL];
@@ -51,6 +68,11 @@ pub fn blueprint() -> Blueprint {
         Spatial2DView::new("scene (m)").with_origin("/scene").into(),
         Vertical::new([
             TimeSeriesView::new("window metrics").with_origin("/metrics").into(),
+            Horizontal::new([
+                Spatial2DView::new("calibration: coverage against nominal level").with_origin("/calibration").into(),
+                BarChartView::new("error per horizon step (m)").with_origin("/horizon/error").into(),
+            ])
+            .into(),
             TextDocumentView::new("summary").with_origin("/summary").into(),
             TextDocumentView::new("window").with_origin("/window_info").into(),
         ])
@@ -100,9 +122,30 @@ pub fn log_summary(rec: &Recording, p: &Provenance) -> Result<()> {
     rec.log_static("summary", &TextDocument::from_markdown(md))
 }
 
-/// Logs one window's forecast at step `index` of the `window` timeline.
-pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f: &Forecast) -> Result<()> {
+/// The window's last observed frame in seconds (the recording's `time`).
+pub fn last_observed_seconds(w: &Window) -> f64 {
+    (w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP) as f64 * FRAME_S
+}
+
+/// The mean speed over the observed clean positions (m/s).
+pub fn observed_speed(w: &Window) -> f64 {
+    let o = w.observed();
+    let path: f64 = o.windows(2).map(|p| ((p[1][0] - p[0][0]).powi(2) + (p[1][1] - p[0][1]).powi(2)).sqrt()).sum();
+    path / ((o.len() - 1) as f64 * FRAME_STEP as f64 * FRAME_S)
+}
+
+/// Logs one window's forecast at step `index` of the `window` timeline (and its last
+/// observed second on `time`), with the pedestrians around it.
+pub fn log_window(
+    rec: &Recording,
+    index: i64,
+    w: &Window,
+    obs: &Observation,
+    f: &Forecast,
+    crowd: &[Neighbour],
+) -> Result<()> {
     rec.stream.set_time_sequence("window", index);
+    rec.stream.set_duration_secs("time", last_observed_seconds(w));
     let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
     let observed = pts(w.observed());
     let truth = pts(w.future());
@@ -125,6 +168,19 @@ pub fn log_window(rec: &Recording, index: i64, w: &Window, obs: &Observation, f:
             log(&format!("scene/ellipses/{}", region.name()), &LineStrips2D::new(strips).with_colors([color(c)]))?;
         }
     }
+    let crowd_color = Color::from_unmultiplied_rgba(CROWD[0], CROWD[1], CROWD[2], CROWD[3]);
+    let strips: Vec<Vec<[f32; 2]>> = crowd.iter().map(|n| pts(&n.track)).collect();
+    log("scene/crowd/tracks", &LineStrips2D::new(strips).with_colors([crowd_color]))?;
+    let (at, ids): (Vec<[f32; 2]>, Vec<String>) =
+        crowd.iter().filter_map(|n| Some((pts(&[*n.track.last()?])[0], n.ped_id.clone()))).unzip();
+    log(
+        "scene/crowd/positions",
+        &Points2D::new(at).with_colors([crowd_color]).with_radii([0.05]).with_labels(ids).with_show_labels(false),
+    )?;
+    log("identity/scene", &TextDocument::new(w.scene.clone()))?;
+    log("identity/pedestrian", &TextDocument::new(w.ped_id.clone()))?;
+    log("identity/start_frame", &Scalars::single(w.start_frame as f64))?;
+    log("identity/observed_speed", &Scalars::single(observed_speed(w)))?;
     let m = window_metrics(f, w.future());
     let mut lines =
         vec![format!("**window {index}**: `{}`\n", w.id()), format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde)];
@@ -158,13 +214,73 @@ pub fn windows_text(n: usize) -> String {
 /// Windows forecast and logged per batch by [`write_windows`].
 pub const BATCH: usize = 64;
 
+/// What a recording's windows add up to, for its calibration panel.
+struct Totals {
+    metrics: MetricsAccumulator,
+    radii2: Vec<Option<Vec<f64>>>,
+    step_error: [f64; PRED_LEN],
+}
+
+/// Logs the calibration panel and the error per horizon step (static): coverage of the
+/// logged windows against nominal level as forecast and under online recalibration.
+fn log_calibration(rec: &Recording, windows: &[Window], t: &Totals) -> Result<()> {
+    let n = t.radii2.len().max(1) as f64;
+    let errors: Vec<f64> = t.step_error.iter().map(|e| e / n).collect();
+    rec.log_static("horizon/error", &BarChart::new(errors))?;
+    let m = t.metrics.finish();
+    let Some(before) = m.calibration else { return Ok(()) };
+    let after = online_window_coverage(windows, &t.radii2, 0.02);
+    // y upward: the 2D view draws +y down.
+    let curve = |cov: &[f64; 9]| -> Vec<[f32; 2]> {
+        std::iter::once([0.0, 0.0])
+            .chain(CALIBRATION_LEVELS.iter().zip(cov).map(|(l, c)| [*l as f32, -(*c as f32)]))
+            .chain(std::iter::once([1.0, -1.0]))
+            .collect()
+    };
+    rec.log_static(
+        "calibration/ideal",
+        &LineStrips2D::new([
+            vec![[0.0, 0.0], [1.0, -1.0]],
+            vec![[0.0, 0.0], [1.0, 0.0], [1.0, -1.0], [0.0, -1.0], [0.0, 0.0]],
+        ])
+        .with_colors([color(IDEAL)]),
+    )?;
+    rec.log_static(
+        "calibration/ideal/ticks",
+        &Points2D::new([[0.0, 0.0], [1.0, 0.0], [0.0, -1.0]])
+            .with_colors([color(IDEAL)])
+            .with_radii([0.01])
+            .with_labels(["0", "1 (nominal)", "1"]),
+    )?;
+    for (name, cov, c) in [("before", Some(before), BEFORE), ("after", after, AFTER)] {
+        let Some(cov) = cov else { continue };
+        let label = match name {
+            "before" => format!("as forecast: MACE {:.3}", mace(&cov)),
+            _ => format!("online recalibration: MACE {:.3}", mace(&cov)),
+        };
+        let points = curve(&cov);
+        rec.log_static(format!("calibration/{name}"), &LineStrips2D::new([points.clone()]).with_colors([color(c)]))?;
+        // Labels apart: the raw curve's at level 0.2, the recalibrated one's at 0.8.
+        let mid = if name == "before" { points[2] } else { points[8] };
+        rec.log_static(
+            format!("calibration/{name}/label"),
+            &Points2D::new([mid]).with_colors([color(c)]).with_radii([0.015]).with_labels([label]),
+        )?;
+    }
+    Ok(())
+}
+
 /// Forecasts `windows` and writes them to the recording `path`, batch by batch (memory
-/// stays bounded), calling `progress(done)` after each batch. Stops early when `stop`
-/// is set; the file is whole either way. Returns the number of windows written.
+/// stays bounded), with the pedestrians of `crowd` around each, calling
+/// `progress(done)` after each batch. Stops early when `stop` is set; the file is whole
+/// either way, its calibration panel over the windows written. Returns the number of
+/// windows written.
+#[allow(clippy::too_many_arguments)]
 pub fn write_windows(
     path: &Path,
     provenance: &Provenance,
     windows: &[Window],
+    crowd: &Crowd,
     forecaster: &dyn Forecaster,
     sensing: &Sensing,
     stop: &AtomicBool,
@@ -173,6 +289,7 @@ pub fn write_windows(
     let rec =
         Recording::create(path, &format!("pedcast {} {}", provenance.model, provenance.scene), Some(blueprint()))?;
     log_summary(&rec, provenance)?;
+    let mut totals = Totals { metrics: MetricsAccumulator::new(), radii2: Vec::new(), step_error: [0.0; PRED_LEN] };
     let mut done = 0;
     for batch in windows.chunks(BATCH) {
         if stop.load(Ordering::SeqCst) {
@@ -180,11 +297,17 @@ pub fn write_windows(
         }
         let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
         for ((w, o), f) in batch.iter().zip(&obs).zip(forecaster.forecast_batch(&obs)) {
-            log_window(&rec, done as i64, w, o, &f)?;
+            log_window(&rec, done as i64, w, o, &f, &crowd.around(w))?;
+            totals.metrics.add(&f, w.future());
+            totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
+            for (e, (s, t)) in totals.step_error.iter_mut().zip(f.steps.iter().zip(w.future())) {
+                *e += ((s.mean[0] - t[0]).powi(2) + (s.mean[1] - t[1]).powi(2)).sqrt();
+            }
             done += 1;
         }
         progress(done);
     }
+    log_calibration(&rec, &windows[..done], &totals)?;
     rec.finish()?;
     Ok(done)
 }

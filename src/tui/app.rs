@@ -3,6 +3,7 @@
 //! a thread and reports back over a channel; each request carries a number and only
 //! the latest request's result is shown ("the latest request wins").
 
+use crate::data::crowd::Crowd;
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
 use crate::filter::RLevel;
@@ -542,6 +543,7 @@ impl App {
             Some(i) => vec![l.windows[i].clone()],
             None => l.windows.clone(),
         };
+        let all = l.windows.clone();
         let provenance = Provenance {
             model: f.name().to_string(),
             model_detail: self.model_label(),
@@ -555,7 +557,8 @@ impl App {
         let (tx, cancel) = (self.tx.clone(), self.cancel.clone());
         std::thread::spawn(move || {
             let total = windows.len();
-            let result = write_windows(&path, &provenance, &windows, f.as_ref(), &sensing, &cancel, |done| {
+            let crowd = Crowd::from_windows(&all);
+            let result = write_windows(&path, &provenance, &windows, &crowd, f.as_ref(), &sensing, &cancel, |done| {
                 let _ = tx.send(JobMsg::Progress { req, done, total });
             });
             let _ = tx.send(match result {
