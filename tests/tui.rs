@@ -6,7 +6,7 @@
 use pedcast::data::DataDir;
 use pedcast::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, StepForecast};
 use pedcast::tui::app::{App, Pane};
-use pedcast::tui::ui::{draw, KIND_COLORS};
+use pedcast::tui::ui::{draw, CROWD, FORECAST, KIND_COLORS};
 use pedcast::uncertainty::Cov2;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
@@ -106,7 +106,8 @@ fn forecast_with_all_four_ellipse_kinds() {
     for (what, c) in [
         ("observed", Color::Green),
         ("truth", Color::Red),
-        ("forecast", Color::Blue),
+        ("forecast", FORECAST),
+        ("crowd", CROWD),
         ("aleatoric", KIND_COLORS[0]),
         ("epistemic", KIND_COLORS[1]),
         ("sensing", KIND_COLORS[2]),
@@ -114,10 +115,12 @@ fn forecast_with_all_four_ellipse_kinds() {
     ] {
         assert!(colors.contains(&c), "no {what} ({c:?}) dots on the canvas");
     }
-    // Toggling a kind off removes its colour.
+    // Toggling a kind off removes its colour, and so does hiding the crowd.
     key(&mut app, KeyCode::Char('4'));
+    key(&mut app, KeyCode::Char('o'));
     let colors = canvas_colors(&screen(&app, 100, 30), &app);
     assert!(!colors.contains(&KIND_COLORS[3]));
+    assert!(!colors.contains(&CROWD));
     // The table shows the window's metrics once computed.
     let text = format!("{}", screen(&app, 100, 30).backend());
     assert!(text.contains("ADE") && text.contains("pred") && text.contains("total"), "{text}");

@@ -51,6 +51,8 @@ pub struct Loaded {
     /// `auto`; simulated sources measured at 5 %), computed in the background the
     /// first time `auto` is used on the source.
     pub estimate: Option<crate::filter::NoiseEstimate>,
+    /// Every pedestrian of the source, drawn around the current window.
+    pub crowd: Crowd,
 }
 
 /// A window's metrics in the table.
@@ -158,6 +160,8 @@ pub struct App {
     pub r_auto: bool,
     pub input: Option<Input>,
     pub show: [bool; 4],
+    /// Draw the other pedestrians present at the window's last observed frame.
+    pub show_crowd: bool,
     pub zoom: f64,
     /// Pan in fractions of the view's span.
     pub pan: (f64, f64),
@@ -251,6 +255,7 @@ impl App {
             r_auto: false,
             input: None,
             show: [true; 4],
+            show_crowd: true,
             zoom: 1.0,
             pan: (0.0, 0.0),
             current: None,
@@ -296,7 +301,8 @@ impl App {
             let mut external = cached;
             let result = entry.id.load(&dir).and_then(|l| {
                 let q = entry.id.q(&dir, &mut external)?;
-                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol, estimate: None })
+                let crowd = Crowd::from_windows(&l.windows);
+                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol, estimate: None, crowd })
             });
             let _ = tx.send(JobMsg::Loaded { req, result: result.map(Box::new).map_err(|e| e.to_string()), external });
         });
@@ -808,6 +814,7 @@ impl App {
                 let i = c as usize - '1' as usize;
                 self.show[i] = !self.show[i];
             }
+            KeyCode::Char('o') => self.show_crowd = !self.show_crowd,
             KeyCode::Char('+') | KeyCode::Char('=') => self.zoom = (self.zoom * 1.25).min(50.0),
             KeyCode::Char('-') => self.zoom = (self.zoom / 1.25).max(0.1),
             KeyCode::Char('0') => {

@@ -16,10 +16,13 @@ use ratatui::Frame;
 
 pub const OBSERVED: Color = Color::Green;
 pub const TRUTH: Color = Color::Red;
-pub const FORECAST: Color = Color::Blue;
+/// Light enough to read on a dark terminal (dark blue is not).
+pub const FORECAST: Color = Color::Rgb(110, 150, 255);
+/// The other pedestrians, dimmed.
+pub const CROWD: Color = Color::DarkGray;
 pub const MEASURED: Color = Color::Gray;
 /// aleatoric (olive), epistemic (yellow), sensing (light blue), total (magenta).
-pub const KIND_COLORS: [Color; 4] = [Color::Rgb(128, 128, 0), Color::Yellow, Color::LightBlue, Color::Magenta];
+pub const KIND_COLORS: [Color; 4] = [Color::Rgb(160, 160, 40), Color::Yellow, Color::Rgb(90, 210, 230), Color::Magenta];
 
 fn pane_block(title: &str, focused: bool) -> Block<'_> {
     let b = Block::bordered().title(title);
@@ -60,7 +63,9 @@ pub fn draw(f: &mut Frame, app: &App) {
         );
     }
     if app.help {
-        draw_help(f, centered(f.area(), 64, 22));
+        // Sized to its lines: the key column (20) and the longest text, inside a border.
+        let width = HELP.iter().map(|(_, v)| 20 + v.chars().count()).max().unwrap_or(40) as u16 + 2;
+        draw_help(f, centered(f.area(), width, HELP.len() as u16 + 2));
     }
 }
 
@@ -165,9 +170,11 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     let w = &l.windows[cur.index];
     let mut pts: Vec<[f64; 2]> = w.xy.to_vec();
     pts.extend(cur.forecast.steps.iter().map(|s| s.mean));
-    if cur.forecast.has_uncertainty && app.show[3] {
-        for s in &cur.forecast.steps {
-            pts.extend(s.total_boundary(16));
+    if cur.forecast.has_uncertainty {
+        for (_, region) in Region::ALL.iter().enumerate().filter(|(i, _)| app.show[*i]) {
+            for s in &cur.forecast.steps {
+                pts.extend(s.region_boundary(*region, 16));
+            }
         }
     }
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -206,6 +213,9 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         legend.push(Span::raw(format!(" {}", i + 1)));
         legend.push(Span::styled(&region.name()[..3], style));
     }
+    let crowd_style = if app.show_crowd { Style::new().fg(Color::Gray) } else { Style::new().fg(CROWD).crossed_out() };
+    legend.push(Span::raw(" o "));
+    legend.push(Span::styled("crowd", crowd_style));
     legend.push(Span::raw(" "));
     let title = format!(" forecast (m) zoom {:.2}x ", app.zoom);
     let block = pane_block(&title, app.focus == Pane::Canvas).title_bottom(Line::from(legend));
@@ -215,7 +225,15 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         return;
     };
     let w = &l.windows[cur.index];
+    let crowd = if app.show_crowd { l.crowd.around(w) } else { Vec::new() };
     let canvas = Canvas::default().block(block).marker(Marker::Braille).x_bounds(xb).y_bounds(yb).paint(|ctx| {
+        for n in &crowd {
+            polyline(ctx, &n.track, CROWD);
+            if let Some(p) = n.track.last() {
+                ctx.draw(&Points { coords: &[(p[0], p[1])], color: Color::Gray });
+            }
+        }
+        ctx.layer();
         if cur.forecast.has_uncertainty {
             // Largest first, so that the smaller kinds stay visible on top.
             for i in [3, 0, 2, 1] {
@@ -338,6 +356,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("m", "next model: ensemble, dropout, kf, cv"),
     ("r / R", "next / type an R level (0-20 %, auto)"),
     ("1 2 3 4", "toggle: aleatoric epistemic sensing total"),
+    ("o", "toggle the other pedestrians (the crowd)"),
     ("+ - 0 / wheel", "zoom in, out, reset (and pan)"),
     ("Left Right", "pan in the canvas"),
     ("s / S", "summary of the whole source / show it"),
