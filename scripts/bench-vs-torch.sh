@@ -30,7 +30,7 @@ rows = [
     ("inference M = 3, batch 1 (ms per window)", b1, t["infer_ms_per_window_m3_b1"], t["infer_ms_per_window_m3_b1"] / b1),
     ("inference M = 3, batch 256 (ms per window)", b256, t["infer_ms_per_window_m3_b256"], t["infer_ms_per_window_m3_b256"] / b256),
 ]
-print(f"| benchmark | pedcast (candle) | PyTorch {t['torch']} | pedcast speed-up |")
+print(f"| benchmark | pedcast | PyTorch {t['torch']} | pedcast speed-up |")
 print("|---|---|---|---|")
 for name, a, b, r in rows:
     fmt = (lambda v: f"{v:,.0f}") if "windows/s" in name else (lambda v: f"{v:.3f}")
@@ -38,7 +38,9 @@ for name, a, b, r in rows:
 print()
 print(f"Two threads (`pedcast bench --threads 2`) over one: training M = 1 "
       f"{o2['train_windows_per_s_m1'] / m1:.2f}x, M = 3 {o2['train_windows_per_s_m3'] / m3:.2f}x, "
-      f"inference batch 256 {b256 / o2['infer_ms_per_window_m3_b256']:.2f}x.")
+      f"inference batch 256 {b256 / o2['infer_ms_per_window_m3_b256']:.2f}x. "
+      f"Training one network runs the matrix products at {o['train_gflops_m1']:.1f} GFLOP/s "
+      f"(the whole epoch, sampling included, over the FLOPs of its products).")
 PY
 )"
 echo "$table"

@@ -680,17 +680,21 @@ fn forward_slices(c: &NetConfig, data: [&[f32]; 10], per_member: &[&[Example]], 
     thread_local! {
         static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
     }
-    let outs: Vec<Vec<f32>> = jobs
-        .par_iter()
-        .map(|(m, range)| {
-            let ex: Vec<&Example> = per_member[*m][range.clone()].iter().collect();
-            let w = member(c, data, *m);
-            WORKSPACE.with_borrow_mut(|ws| {
-                forward_job(&w, c, &ex, masks.map(|mk| mask_rows_of(mk, c, *m, range)), ws);
-                ws.raw.clone()
-            })
+    let run = |(m, range): &(usize, std::ops::Range<usize>)| {
+        let ex: Vec<&Example> = per_member[*m][range.clone()].iter().collect();
+        let w = member(c, data, *m);
+        WORKSPACE.with_borrow_mut(|ws| {
+            forward_job(&w, c, &ex, masks.map(|mk| mask_rows_of(mk, c, *m, range)), ws);
+            ws.raw.clone()
         })
-        .collect();
+    };
+    // One thread: on the caller's, without a hand-off to the pool (which costs a
+    // forecast of one window more than its arithmetic).
+    let outs: Vec<Vec<f32>> = if rayon::current_num_threads() > 1 {
+        jobs.par_iter().map(run).collect()
+    } else {
+        jobs.iter().map(run).collect()
+    };
     let mut raw = vec![0.0f32; PRED_LEN * members * b * OUT_FEATURES];
     for ((m, range), out) in jobs.iter().zip(&outs) {
         let rows = range.len();
@@ -759,30 +763,30 @@ impl Trainer {
         }
         let points = (PRED_LEN * members * b) as f32;
         let data = self.weights.slices();
-        let sums: Vec<LossSums> = self
-            .jobs
-            .par_iter_mut()
-            .zip(&jobs)
-            .map(|((ws, grad), (m, range))| {
-                let w = member(&c, data, *m);
-                let ex = &batch.examples[*m][range.clone()];
-                let mk = masks.map(|mk| mask_rows_of(mk, &c, *m, range));
-                forward_job(&w, &c, ex, mk, ws);
-                ws.size_backward(&c, range.len());
-                let sums = loss_job(
-                    &ws.raw,
-                    ex,
-                    &batch.targets[*m][range.clone()],
-                    beta as f32,
-                    sensing_weight as f32,
-                    points,
-                    &mut ws.d_raw,
-                );
-                grad.fill(0.0);
-                backward_job(&w, &c, mk, ws, grad);
-                sums
-            })
-            .collect();
+        let run = |((ws, grad), (m, range)): (&mut (Workspace, Weights), &(usize, std::ops::Range<usize>))| {
+            let w = member(&c, data, *m);
+            let ex = &batch.examples[*m][range.clone()];
+            let mk = masks.map(|mk| mask_rows_of(mk, &c, *m, range));
+            forward_job(&w, &c, ex, mk, ws);
+            ws.size_backward(&c, range.len());
+            let sums = loss_job(
+                &ws.raw,
+                ex,
+                &batch.targets[*m][range.clone()],
+                beta as f32,
+                sensing_weight as f32,
+                points,
+                &mut ws.d_raw,
+            );
+            grad.fill(0.0);
+            backward_job(&w, &c, mk, ws, grad);
+            sums
+        };
+        let sums: Vec<LossSums> = if rayon::current_num_threads() > 1 {
+            self.jobs.par_iter_mut().zip(&jobs).map(run).collect()
+        } else {
+            self.jobs.iter_mut().zip(&jobs).map(run).collect()
+        };
         self.grad.fill(0.0);
         let mut member_nll = vec![0.0; members];
         let mut member_sq = vec![0.0; members];

@@ -147,8 +147,16 @@ pub fn train(
         let mut member_loss = vec![0.0; members];
         let mut member_sens = vec![0.0; members];
         for idx in order.chunks(cfg.batch) {
-            let data: Vec<Vec<(Example, Targets)>> =
-                (0..members).map(|m| idx.par_iter().map(|&i| example(m, i, epoch as u64)).collect()).collect();
+            let data: Vec<Vec<(Example, Targets)>> = (0..members)
+                .map(|m| {
+                    let draw = |&i: &usize| example(m, i, epoch as u64);
+                    if rayon::current_num_threads() > 1 {
+                        idx.par_iter().map(draw).collect()
+                    } else {
+                        idx.iter().map(draw).collect()
+                    }
+                })
+                .collect();
             let batch = Batch {
                 examples: data.iter().map(|d| d.iter().map(|e| &e.0).collect()).collect(),
                 targets: data.iter().map(|d| d.iter().map(|e| &e.1).collect()).collect(),
