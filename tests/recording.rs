@@ -255,3 +255,64 @@ fn a_training_run_records_loss_and_validation_per_member() {
     }
     assert_eq!(rows.get("/summary"), Some(&1));
 }
+
+/// `--connect` streams to a Rerun process listening on loopback (started here, saving
+/// what arrives) while the file is written: the same entities arrive, and the file is
+/// whole.
+#[test]
+fn connect_streams_to_a_local_viewer_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let received = dir.path().join("received.rrd");
+    // A free port: bind, read it, release it for the viewer process.
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut viewer = Command::new(rerun_cli())
+        .args(["--port", &port.to_string(), "--save"])
+        .arg(&received)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until it listens.
+    let start = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(start.elapsed().as_secs() < 60, "the rerun process never listened on {port}");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let out = dir.path().join("hotel.rrd");
+    let status = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..6", "--connect"])
+        .arg(format!("rerun+http://127.0.0.1:{port}/proxy"))
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    verify(&out);
+    // Give the server a moment to write what it got, then stop it.
+    let written = rows_per_entity(&out);
+    let start = std::time::Instant::now();
+    loop {
+        let got = if received.exists() { rows_per_entity(&received) } else { BTreeMap::new() };
+        if got.get("/scene/forecast/line") == Some(&6) && got.get("/calibration/before") == Some(&1) {
+            for e in PER_WINDOW {
+                assert_eq!(got.get(e), written.get(e), "{e}");
+            }
+            break;
+        }
+        assert!(start.elapsed().as_secs() < 30, "the viewer received {got:?}");
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    let _ = viewer.kill();
+    let _ = viewer.wait();
+    // A malformed address is a one-line parameter error, and nothing is written.
+    let bad = dir.path().join("bad.rrd");
+    let out = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..2", "--connect", "localhost:1"])
+        .arg("--out")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a viewer address"));
+    assert!(!bad.exists());
+}

@@ -13,6 +13,7 @@ use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::forecaster::Method;
 use crate::record::forecast::{windows_text, write_windows, Provenance};
+use crate::record::DEFAULT_VIEWER_URL;
 use clap::Args;
 use serde::Deserialize;
 use std::io::IsTerminal;
@@ -51,6 +52,14 @@ pub struct LogArgs {
     /// The recording to write (must end in .rrd).
     #[arg(long, required_unless_present = "plan")]
     pub out: Option<PathBuf>,
+    /// Also stream to a running Rerun viewer while the file is written: alone, to one
+    /// on this machine (rerun+http://127.0.0.1:9876/proxy), or to the URL given.
+    #[arg(long, num_args = 0..=1, default_missing_value = DEFAULT_VIEWER_URL, value_name = "URL")]
+    pub connect: Option<String>,
+    /// Start the Rerun viewer (the `rerun` on PATH: pip install rerun-sdk==0.36.3) and
+    /// stream to it while the file is written.
+    #[arg(long, conflicts_with = "connect")]
+    pub spawn: bool,
 }
 
 /// One job of a plan (the same fields as the command line).
@@ -301,9 +310,15 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
 }
 
 /// Runs one job; returns (windows written, total).
-fn run_job(job: &Job, stop: &AtomicBool, bar: &indicatif::ProgressBar) -> Result<(usize, usize), Error> {
+fn run_job(
+    job: &Job,
+    connect: Option<&str>,
+    stop: &AtomicBool,
+    bar: &indicatif::ProgressBar,
+) -> Result<(usize, usize), Error> {
     let done = write_windows(
         &job.out,
+        connect,
         &job.provenance,
         &job.windows,
         &job.crowd,
@@ -336,6 +351,17 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
             )?]
         }
     };
+    let connect = if args.spawn {
+        rerun::spawn(&rerun::SpawnOptions::default()).map_err(|e| {
+            Error::data(
+                "rerun",
+                format!("cannot start the Rerun viewer ({e}): install it with pip install rerun-sdk==0.36.3"),
+            )
+        })?;
+        Some(DEFAULT_VIEWER_URL.to_string())
+    } else {
+        args.connect.clone()
+    };
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
@@ -367,7 +393,7 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
                 if i >= jobs.len() {
                     break;
                 }
-                let r = run_job(&jobs[i], &stop, &bars[i]);
+                let r = run_job(&jobs[i], connect.as_deref(), &stop, &bars[i]);
                 bars[i].finish_and_clear();
                 *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
             });

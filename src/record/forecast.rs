@@ -270,14 +270,16 @@ fn log_calibration(rec: &Recording, windows: &[Window], t: &Totals) -> Result<()
     Ok(())
 }
 
-/// Forecasts `windows` and writes them to the recording `path`, batch by batch (memory
-/// stays bounded), with the pedestrians of `crowd` around each, calling
+/// Forecasts `windows` and writes them to the recording `path` (streaming them to the
+/// viewer at `connect` too, when given), batch by batch (memory stays bounded), with
+/// the pedestrians of `crowd` around each, calling
 /// `progress(done)` after each batch. Stops early when `stop` is set; the file is whole
 /// either way, its calibration panel over the windows written. Returns the number of
 /// windows written.
 #[allow(clippy::too_many_arguments)]
 pub fn write_windows(
     path: &Path,
+    connect: Option<&str>,
     provenance: &Provenance,
     windows: &[Window],
     crowd: &Crowd,
@@ -286,8 +288,8 @@ pub fn write_windows(
     stop: &AtomicBool,
     mut progress: impl FnMut(usize),
 ) -> Result<usize> {
-    let rec =
-        Recording::create(path, &format!("pedcast {} {}", provenance.model, provenance.scene), Some(blueprint()))?;
+    let name = format!("pedcast {} {}", provenance.model, provenance.scene);
+    let rec = Recording::create_live(path, &name, Some(blueprint()), connect)?;
     log_summary(&rec, provenance)?;
     let mut totals = Totals { metrics: MetricsAccumulator::new(), radii2: Vec::new(), step_error: [0.0; PRED_LEN] };
     let mut done = 0;

@@ -22,9 +22,23 @@ fn rerun_error(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::data(path, format!("cannot write the recording ({e}): check the folder is writable"))
 }
 
+/// The address `--connect` uses when given no URL: a viewer on this machine.
+pub const DEFAULT_VIEWER_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
 impl Recording {
     /// Starts a recording that will become `dest`, with an optional default blueprint.
     pub fn create(dest: &Path, name: &str, blueprint: Option<rerun::blueprint::Blueprint>) -> Result<Self> {
+        Self::create_live(dest, name, blueprint, None)
+    }
+
+    /// As [`Recording::create`], also streaming to the Rerun viewer (or server) at
+    /// `connect` (a `rerun+http://HOST:PORT/proxy` URL) while the file is written.
+    pub fn create_live(
+        dest: &Path,
+        name: &str,
+        blueprint: Option<rerun::blueprint::Blueprint>,
+        connect: Option<&str>,
+    ) -> Result<Self> {
         if dest.extension().and_then(|e| e.to_str()) != Some("rrd") {
             return Err(Error::data(dest, "a recording must end in .rrd: give e.g. --out recordings/NAME.rrd"));
         }
@@ -41,7 +55,22 @@ impl Recording {
         if let Some(bp) = blueprint {
             builder = builder.with_blueprint(bp);
         }
-        let stream = builder.save(&tmp).map_err(|e| rerun_error(&tmp, e))?;
+        let stream = match connect {
+            None => builder.save(&tmp).map_err(|e| rerun_error(&tmp, e))?,
+            Some(url) => {
+                let uri = match url.parse::<rerun::external::re_uri::RedapUri>() {
+                    Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) => uri,
+                    _ => {
+                        return Err(crate::error::ParamError::Invalid(format!(
+                            "--connect {url}: not a viewer address; give e.g. {DEFAULT_VIEWER_URL}"
+                        ))
+                        .into())
+                    }
+                };
+                let file = rerun::sink::FileSink::new(&tmp).map_err(|e| rerun_error(&tmp, e))?;
+                builder.set_sinks((file, rerun::sink::GrpcSink::new(uri))).map_err(|e| rerun_error(&tmp, e))?
+            }
+        };
         Ok(Recording { stream, tmp, dest: dest.to_path_buf() })
     }
 

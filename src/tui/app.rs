@@ -564,9 +564,10 @@ impl App {
         std::thread::spawn(move || {
             let total = windows.len();
             let crowd = Crowd::from_windows(&all);
-            let result = write_windows(&path, &provenance, &windows, &crowd, f.as_ref(), &sensing, &cancel, |done| {
-                let _ = tx.send(JobMsg::Progress { req, done, total });
-            });
+            let result =
+                write_windows(&path, None, &provenance, &windows, &crowd, f.as_ref(), &sensing, &cancel, |done| {
+                    let _ = tx.send(JobMsg::Progress { req, done, total });
+                });
             let _ = tx.send(match result {
                 Ok(done) => JobMsg::Recorded { req, path, done, total },
                 Err(e) => JobMsg::Failed { req, msg: e.to_string() },
