@@ -5,7 +5,7 @@
 //! A calibrated 2-D Gaussian puts 39.3 % (`1 - e^-1/2`) of its mass inside its 1-sigma
 //! ellipse: a PICP near 1 at 1 sigma means over-wide regions, not better ones.
 
-use crate::data::Window;
+use crate::data::{Window, PRED_LEN};
 use crate::forecast::Forecast;
 use crate::uncertainty::{minkowski_contains, Cov2};
 use serde::Serialize;
@@ -44,6 +44,11 @@ pub struct Metrics {
     /// differences of the three entries (xx, xy, yy) of the predicted sensing
     /// covariance against the filter's had the future been measured (m^4).
     pub sensing_mse: Option<f64>,
+    /// Per future step (0.4 to 4.8 s): the mean displacement error (m).
+    pub step_error: Vec<f64>,
+    /// Per future step: the mean 1-sigma major semi-axis of the total region (sensing
+    /// plus predictive covariance, m), the size of what is drawn.
+    pub step_sigma: Option<Vec<f64>>,
 }
 
 /// Sums from which [`Metrics`] are computed; windows can be added in any order and
@@ -67,6 +72,10 @@ pub struct MetricsAccumulator {
     /// Squared Mahalanobis radii per future step and level ([`conformal_radii2`]).
     recal_radii2: Option<Vec<[f64; 9]>>,
     recal_hits: [usize; 9],
+    /// Per future step: points, summed displacement error, summed total-region sigma.
+    step_points: [usize; PRED_LEN],
+    step_dist: [f64; PRED_LEN],
+    step_sigma: [f64; PRED_LEN],
 }
 
 impl MetricsAccumulator {
@@ -108,6 +117,11 @@ impl MetricsAccumulator {
             self.sum_sq += e * e;
             if k + 1 == n {
                 self.sum_final += e;
+            }
+            if k < PRED_LEN {
+                self.step_points[k] += 1;
+                self.step_dist[k] += e;
+                self.step_sigma[k] += (step.predictive + step.sensing).axes().var_major.sqrt();
             }
             if forecast.has_uncertainty {
                 self.add_uncertain_point(k, step.predictive, step.sensing, d);
@@ -154,10 +168,20 @@ impl MetricsAccumulator {
         for (a, b) in self.recal_hits.iter_mut().zip(o.recal_hits) {
             *a += b;
         }
+        for k in 0..PRED_LEN {
+            self.step_points[k] += o.step_points[k];
+            self.step_dist[k] += o.step_dist[k];
+            self.step_sigma[k] += o.step_sigma[k];
+        }
     }
 
     pub fn windows(&self) -> usize {
         self.windows
+    }
+
+    /// Means per future step of `sums`, over the steps that have points.
+    fn per_step(&self, sums: &[f64; PRED_LEN]) -> Vec<f64> {
+        sums.iter().zip(&self.step_points).take_while(|(_, &n)| n > 0).map(|(s, &n)| s / n as f64).collect()
     }
 
     pub fn finish(&self) -> Metrics {
@@ -187,6 +211,8 @@ impl MetricsAccumulator {
             calibration_recal,
             mace_recal: calibration_recal.map(|c| mace(&c)),
             sensing_mse: (self.sensing_points > 0).then(|| self.sum_sensing_sq / self.sensing_points as f64),
+            step_error: self.per_step(&self.step_dist),
+            step_sigma: (self.uncertain_points > 0).then(|| self.per_step(&self.step_sigma)),
         }
     }
 }
@@ -315,6 +341,41 @@ pub fn online_window_coverage(windows: &[Window], radii2: &[Option<Vec<f64>>], g
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn per_step_error_and_region_size_are_means_over_windows() {
+        // Two windows whose step k misses by (k + 1) 0.1 m and (k + 1) 0.3 m, with
+        // isotropic predictive and sensing sigmas 0.04 and 0.01 m: the total sigma is
+        // sqrt(0.04^2 + 0.01^2).
+        let future: Vec<[f64; 2]> = (0..PRED_LEN).map(|k| [k as f64, 0.0]).collect();
+        let forecast = |miss: f64| Forecast {
+            steps: future
+                .iter()
+                .enumerate()
+                .map(|(k, t)| {
+                    crate::forecast::StepForecast::gaussian(
+                        [t[0], t[1] + miss * (k + 1) as f64],
+                        Cov2::isotropic(0.04),
+                        Cov2::isotropic(0.01),
+                    )
+                })
+                .collect(),
+            has_uncertainty: true,
+        };
+        let mut acc = MetricsAccumulator::new();
+        acc.add(&forecast(0.1), &future);
+        let mut other = MetricsAccumulator::new();
+        other.add(&forecast(0.3), &future);
+        acc.merge(&other);
+        let m = acc.finish();
+        assert_eq!(m.step_error.len(), PRED_LEN);
+        for (k, e) in m.step_error.iter().enumerate() {
+            assert!((e - 0.2 * (k + 1) as f64).abs() < 1e-12, "step {k}: {e}");
+        }
+        for s in m.step_sigma.unwrap() {
+            assert!((s - 0.0017f64.sqrt()).abs() < 1e-12, "{s}");
+        }
+    }
     use crate::forecast::{Forecast, StepForecast};
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};

@@ -146,7 +146,11 @@ fn summary_table() {
     let rows = app.summary.as_ref().expect("summary computed");
     assert_eq!(rows.iter().map(|r| r.0.as_str()).collect::<Vec<_>>(), ["kf", "cv"]);
     assert!(rows.iter().all(|r| r.1.windows == 66));
-    insta::assert_snapshot!("summary", screen(&app, 100, 30).backend());
+    assert!(rows.iter().all(|r| r.1.step_error.len() == 12), "an error per horizon step");
+    let t = screen(&app, 100, 30);
+    let text = format!("{}", t.backend());
+    assert!(text.contains("error per horizon step") && text.contains("coverage against nominal"), "{text}");
+    insta::assert_snapshot!("summary", t.backend());
 }
 
 #[test]

@@ -29,7 +29,7 @@
 
 use super::Recording;
 use crate::data::crowd::{Crowd, Neighbour};
-use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN, PRED_LEN};
+use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN};
 use crate::error::Result;
 use crate::forecast::{Forecast, Forecaster, Observation, Region, Sensing};
 use crate::metrics::{mace, online_window_coverage, window_metrics, MetricsAccumulator, CALIBRATION_LEVELS};
@@ -218,16 +218,13 @@ pub const BATCH: usize = 64;
 struct Totals {
     metrics: MetricsAccumulator,
     radii2: Vec<Option<Vec<f64>>>,
-    step_error: [f64; PRED_LEN],
 }
 
 /// Logs the calibration panel and the error per horizon step (static): coverage of the
 /// logged windows against nominal level as forecast and under online recalibration.
 fn log_calibration(rec: &Recording, windows: &[Window], t: &Totals) -> Result<()> {
-    let n = t.radii2.len().max(1) as f64;
-    let errors: Vec<f64> = t.step_error.iter().map(|e| e / n).collect();
-    rec.log_static("horizon/error", &BarChart::new(errors))?;
     let m = t.metrics.finish();
+    rec.log_static("horizon/error", &BarChart::new(m.step_error.clone()))?;
     let Some(before) = m.calibration else { return Ok(()) };
     let after = online_window_coverage(windows, &t.radii2, 0.02);
     // y upward: the 2D view draws +y down.
@@ -291,7 +288,7 @@ pub fn write_windows(
     let name = format!("pedcast {} {}", provenance.model, provenance.scene);
     let rec = Recording::create_live(path, &name, Some(blueprint()), connect)?;
     log_summary(&rec, provenance)?;
-    let mut totals = Totals { metrics: MetricsAccumulator::new(), radii2: Vec::new(), step_error: [0.0; PRED_LEN] };
+    let mut totals = Totals { metrics: MetricsAccumulator::new(), radii2: Vec::new() };
     let mut done = 0;
     for batch in windows.chunks(BATCH) {
         if stop.load(Ordering::SeqCst) {
@@ -302,9 +299,6 @@ pub fn write_windows(
             log_window(&rec, done as i64, w, o, &f, &crowd.around(w))?;
             totals.metrics.add(&f, w.future());
             totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
-            for (e, (s, t)) in totals.step_error.iter_mut().zip(f.steps.iter().zip(w.future())) {
-                *e += ((s.mean[0] - t[0]).powi(2) + (s.mean[1] - t[1]).powi(2)).sqrt();
-            }
             done += 1;
         }
         progress(done);

@@ -11,7 +11,9 @@ use ratatui::style::{Color, Modifier, Style, Stylize};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Line as CLine, Points};
-use ratatui::widgets::{Block, BorderType, Cell, Clear, Gauge, Paragraph, Row, Table, Wrap};
+use ratatui::widgets::{
+    Axis, Block, BorderType, Cell, Chart, Clear, Dataset, Gauge, GraphType, Paragraph, Row, Table, Wrap,
+};
 use ratatui::Frame;
 
 pub const OBSERVED: Color = Color::Green;
@@ -47,7 +49,7 @@ pub fn draw(f: &mut Frame, app: &App) {
     draw_info(f, app, info);
     draw_status(f, app, status);
     if app.show_summary {
-        draw_summary(f, app, centered(f.area(), 76, 12));
+        draw_summary(f, app, centered(f.area(), 76, 26));
     }
     if let Some(p) = &app.progress {
         let area = centered(f.area(), 50, 3);
@@ -341,9 +343,80 @@ fn draw_summary(f: &mut Frame, app: &App, area: Rect) {
         .collect();
     let widths = [Constraint::Length(9), Constraint::Length(7)].into_iter().chain([Constraint::Length(6); 7]);
     let table = Table::new(body, widths)
-        .header(Row::new(["model", "windows", "ADE", "FDE", "PICP p", "PICP t", "MPIW", "NLL", "MACE"]).bold())
-        .block(block);
-    f.render_widget(table, area);
+        .header(Row::new(["model", "windows", "ADE", "FDE", "PICP p", "PICP t", "MPIW", "NLL", "MACE"]).bold());
+    let inner = block.inner(area);
+    f.render_widget(block, area);
+    let [top, charts] =
+        Layout::vertical([Constraint::Length(rows.len() as u16 + 1), Constraint::Min(0)]).spacing(1).areas(inner);
+    f.render_widget(table, top);
+    if charts.height >= 6 {
+        let [left, right] = Layout::horizontal([Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)]).areas(charts);
+        draw_summary_charts(f, rows, left, right);
+    }
+}
+
+/// Line colours of the summary's models, in their order (current model, kf, cv).
+const SUMMARY_COLORS: [Color; 3] = [FORECAST, Color::Rgb(230, 120, 30), Color::Gray];
+
+/// The error per horizon step of every model, and the calibration curve (coverage
+/// against nominal level, beside the ideal diagonal) of those with regions.
+fn draw_summary_charts(f: &mut Frame, rows: &[(String, crate::metrics::Metrics)], left: Rect, right: Rect) {
+    let steps: Vec<Vec<(f64, f64)>> = rows
+        .iter()
+        .map(|(_, m)| m.step_error.iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, *e)).collect())
+        .collect();
+    let top = steps.iter().flatten().map(|p| p.1).fold(0.0f64, f64::max).max(0.1);
+    let datasets: Vec<Dataset> = rows
+        .iter()
+        .zip(&steps)
+        .zip(SUMMARY_COLORS.iter().cycle())
+        .map(|(((name, _), data), c)| {
+            Dataset::default()
+                .name(name.clone())
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::new().fg(*c))
+                .data(data)
+        })
+        .collect();
+    let error = Chart::new(datasets)
+        .block(Block::new().title(" error per horizon step (m) "))
+        .x_axis(Axis::default().bounds([0.4, 4.8]).labels(["0.4 s", "4.8 s"]))
+        .y_axis(Axis::default().bounds([0.0, top]).labels(["0".to_string(), format!("{top:.1}")]))
+        .legend_position(Some(ratatui::widgets::LegendPosition::TopLeft));
+    f.render_widget(error, left);
+    let levels = crate::metrics::CALIBRATION_LEVELS;
+    let curves: Vec<(String, Vec<(f64, f64)>)> = rows
+        .iter()
+        .filter_map(|(name, m)| {
+            let c = m.calibration?;
+            let pts = std::iter::once((0.0, 0.0)).chain(levels.iter().zip(c).map(|(l, v)| (*l, v))).chain([(1.0, 1.0)]);
+            Some((name.clone(), pts.collect()))
+        })
+        .collect();
+    let ideal = [(0.0, 0.0), (1.0, 1.0)];
+    let mut datasets = vec![Dataset::default()
+        .name("ideal")
+        .marker(Marker::Braille)
+        .graph_type(GraphType::Line)
+        .style(Style::new().fg(Color::DarkGray))
+        .data(&ideal)];
+    for ((name, data), c) in curves.iter().zip(SUMMARY_COLORS.iter()) {
+        datasets.push(
+            Dataset::default()
+                .name(name.clone())
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::new().fg(*c))
+                .data(data),
+        );
+    }
+    let calibration = Chart::new(datasets)
+        .block(Block::new().title(" coverage against nominal level "))
+        .x_axis(Axis::default().bounds([0.0, 1.0]).labels(["0", "1"]))
+        .y_axis(Axis::default().bounds([0.0, 1.0]).labels(["0", "1"]))
+        .legend_position(Some(ratatui::widgets::LegendPosition::TopLeft));
+    f.render_widget(calibration, right);
 }
 
 pub const HELP: &[(&str, &str)] = &[
