@@ -2,7 +2,8 @@
 # Regenerates the README's evaluation tables (between the eval:begin / eval:end
 # markers) from pedcast's own output: the shipped models against kf and cv, per scene,
 # on the paper's protocol, by ensemble size, calibration, out of distribution and over
-# R levels, and the ablation (scripts/ablation.py). Needs the data in data/
+# R levels, and the ablation (scripts/ablation.py); then the figures (`pedcast report`,
+# docs/figures/). Needs the data in data/
 # (scripts/fetch-data.sh). About 10 minutes here.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -15,3 +16,5 @@ ablation="$(python3 scripts/ablation.py "$CARGO_TARGET_DIR/release/pedcast")"
 printf '%s\n' "$models" | python3 scripts/readme-section.py models "scripts/models-table.py from data/models/shipped/*.json"
 printf '%s\n' "$evaluation" | python3 scripts/readme-section.py eval scripts/eval-report.sh
 printf '%s\n' "$ablation" | python3 scripts/readme-section.py ablation scripts/ablation.py
+# The figures the README embeds (docs/figures/*.svg and .png), from the same evaluations.
+"$CARGO_TARGET_DIR/release/pedcast" report --out docs/figures

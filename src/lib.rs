@@ -18,6 +18,7 @@ pub mod calibration;
 pub mod cli;
 pub mod data;
 pub mod error;
+pub mod figure;
 pub mod filter;
 pub mod forecast;
 pub mod metrics;

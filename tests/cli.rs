@@ -477,3 +477,41 @@ fn a_trained_model_in_the_data_folder_takes_precedence_over_the_shipped_one() {
     let local = eval(tmp.path());
     assert!((local - shipped).abs() > 1e-6, "the local model was not used: {local} vs {shipped}");
 }
+
+/// `pedcast report` renders every figure, as SVG and PNG, from a small evaluation.
+#[test]
+fn report_writes_every_figure_as_svg_and_png() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("figures");
+    pedcast()
+        .args(["report", "--source", "scenarios", "--scene", "walk_normal,turn_left", "--r-levels", "0,5"])
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let stems = [
+        "calibration",
+        "scenes_ade",
+        "scenes_fde",
+        "r_level_ade",
+        "r_level_nll",
+        "ensemble_size",
+        "horizon_error",
+        "horizon_sigma",
+    ];
+    for stem in stems {
+        let svg = std::fs::read_to_string(out.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{stem}");
+        assert!(svg.contains("<polyline") || svg.contains("<rect x"), "{stem} draws something");
+        let png = std::fs::read(out.join(format!("{stem}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{stem}.png");
+    }
+    // The per-scene figures name the scenes and every model; the calibration figure both curves.
+    let scenes = std::fs::read_to_string(out.join("scenes_ade.svg")).unwrap();
+    for name in ["walk_normal", "turn_left", "ensemble", "dropout", "kf", "cv"] {
+        assert!(scenes.contains(name), "{name}");
+    }
+    let cal = std::fs::read_to_string(out.join("calibration.svg")).unwrap();
+    assert!(cal.contains("ensemble, as forecast") && cal.contains("ensemble, online recalibration"));
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 2 * stems.len(), "no temporary files left");
+}

@@ -108,7 +108,7 @@ pub struct EvalArgs {
 pub const CALIBRATION_WINDOWS: usize = 2000;
 
 /// One row of `pedcast eval`.
-#[derive(Debug, Serialize)]
+#[derive(Clone, Debug, Serialize)]
 pub struct EvalRow {
     pub model: String,
     pub scene: String,
@@ -139,6 +139,10 @@ pub struct EvalRow {
     pub q: f64,
     /// Whether `r_level` and `q` were estimated from the test windows.
     pub r_level_estimated: bool,
+    /// Per future step: the mean displacement error (m) and the mean 1-sigma size of
+    /// the total region (m).
+    pub step_error: Vec<f64>,
+    pub step_sigma: Option<Vec<f64>>,
 }
 
 impl EvalRow {
@@ -167,6 +171,8 @@ impl EvalRow {
             calibration_online: None,
             q: f64::NAN,
             r_level_estimated: false,
+            step_error: m.step_error.clone(),
+            step_sigma: m.step_sigma.clone(),
         }
     }
 
@@ -379,6 +385,28 @@ fn group_metrics(
 }
 
 pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
+    let rows = eval_rows(dir, args)?;
+    let mut footer = Vec::new();
+    if rows.len() > 1 {
+        let level = if rows.iter().all(|r| r.r_level == rows[0].r_level) {
+            format!("{}%", rows[0].r_level)
+        } else {
+            "-".into()
+        };
+        let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), level];
+        mean.push(rows.iter().map(|r| r.windows).sum::<usize>().to_string());
+        for i in 0..13 {
+            let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
+            mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
+        }
+        footer.push(mean);
+    }
+    print_rows(&rows, &footer, args.format)
+}
+
+/// The rows of `pedcast eval`: one per group of test windows (scene), as the JSON has
+/// them; what `pedcast report` draws.
+pub fn eval_rows(dir: &DataDir, args: &EvalArgs) -> Result<Vec<EvalRow>, Error> {
     if let Some(q) = args.q {
         if !(q.is_finite() && q >= 0.0) {
             return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")).into());
@@ -414,22 +442,7 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
         row.mace_online = online.map(|c| mace(&c));
         rows.push(row);
     }
-    let mut footer = Vec::new();
-    if rows.len() > 1 {
-        let level = if rows.iter().all(|r| r.r_level == rows[0].r_level) {
-            format!("{}%", rows[0].r_level)
-        } else {
-            "-".into()
-        };
-        let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), level];
-        mean.push(rows.iter().map(|r| r.windows).sum::<usize>().to_string());
-        for i in 0..13 {
-            let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
-            mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
-        }
-        footer.push(mean);
-    }
-    print_rows(&rows, &footer, args.format)
+    Ok(rows)
 }
 
 #[derive(Debug, Args)]

@@ -5,6 +5,7 @@ mod data;
 pub(crate) mod eval;
 pub mod log;
 mod output;
+mod report;
 mod train;
 
 use crate::error::Error;
@@ -52,6 +53,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Write forecasts of a scene's windows to a Rerun recording (.rrd), or run a plan of such jobs.
     Log(log::LogArgs),
+    /// Write the figures of an evaluation (SVG and PNG): calibration, per scene, against the R level, ensemble size, per horizon step.
+    Report(report::ReportArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -99,6 +102,7 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Tune(args)) => train::tune(&data_dir, &args),
         Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::Log(args)) => log::run(&data_dir, &args),
+        Some(Command::Report(args)) => report::run(&data_dir, &args),
     }
 }
 

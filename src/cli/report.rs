@@ -1,0 +1,270 @@
+//! `pedcast report`: the figures of an evaluation, as SVG and PNG: calibration curves
+//! per model (as forecast and under online recalibration), ADE and FDE per scene
+//! against kf and cv, ADE and NLL against the R level, NLL and ADE against the
+//! ensemble size, and the error and region size per horizon step. Every number comes
+//! from `pedcast eval`'s rows ([`super::eval::eval_rows`]), means over the scenes.
+
+use super::eval::{eval_rows, CalibrationArg, EvalArgs, EvalRow};
+use super::{Format, SourceArg};
+use crate::data::{DataDir, Protocol};
+use crate::error::{Error, ParamError};
+use crate::figure::{Figure, Series, Style, COLORS};
+use crate::filter::{RLevel, RLevelChoice};
+use crate::forecast::{ModelKind, DEFAULT_NOISE_SEED};
+use crate::metrics::CALIBRATION_LEVELS;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// The folder the figures are written to (created if missing).
+    #[arg(long, default_value = "docs/figures")]
+    pub out: PathBuf,
+    /// Scenes, as `pedcast eval --scene` takes them (all, or a comma-separated list).
+    #[arg(long, default_value = "all")]
+    pub scene: String,
+    #[arg(long, value_enum, default_value_t = SourceArg::EthUcy)]
+    pub source: SourceArg,
+    /// The R levels (percent) of the figures against the R level.
+    #[arg(long, default_value = "0,2,5,10,20", value_delimiter = ',')]
+    pub r_levels: Vec<f64>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
+
+fn color(m: ModelKind) -> &'static str {
+    COLORS[MODELS.iter().position(|x| *x == m).unwrap_or(5)]
+}
+
+/// The mean over rows of `f`, where every row has it.
+fn mean(rows: &[EvalRow], f: impl Fn(&EvalRow) -> Option<f64>) -> Option<f64> {
+    let v: Option<Vec<f64>> = rows.iter().map(f).collect();
+    v.filter(|v| !v.is_empty()).map(|v| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// The mean over rows of a per-step or per-level vector.
+fn mean_vec(rows: &[EvalRow], f: impl Fn(&EvalRow) -> Option<Vec<f64>>) -> Option<Vec<f64>> {
+    let all: Option<Vec<Vec<f64>>> = rows.iter().map(f).collect();
+    let all = all.filter(|a| !a.is_empty())?;
+    let n = all.iter().map(|v| v.len()).min()?;
+    Some((0..n).map(|i| all.iter().map(|v| v[i]).sum::<f64>() / all.len() as f64).collect())
+}
+
+pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
+    if args.r_levels.is_empty() {
+        return Err(ParamError::Invalid("--r-levels needs at least one level".into()).into());
+    }
+    let levels: Vec<RLevel> = args.r_levels.iter().map(|p| RLevel::from_percent(*p)).collect::<Result<_, _>>()?;
+    let five = RLevel::from_percent(5.0)?;
+    let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<usize>| {
+        eprintln!(
+            "report: {model} at R = {} %{}",
+            r.percent(),
+            members.map_or(String::new(), |m| format!(", M = {m}"))
+        );
+        let a = EvalArgs {
+            model,
+            model_file: None,
+            members,
+            passes: None,
+            recalibrate: false,
+            calibration: if model == ModelKind::Cv { CalibrationArg::None } else { calibration },
+            aci_gamma: 0.02,
+            no_shrink: false,
+            scene: args.scene.clone(),
+            source: args.source,
+            csv: None,
+            r_level: RLevelChoice::Fixed(r),
+            sim_r_level: None,
+            protocol: Protocol::Loo,
+            format: Format::Json,
+            seed: DEFAULT_NOISE_SEED,
+            q: None,
+            threads: args.threads,
+        };
+        eval_rows(dir, &a)
+    };
+    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    // At 5 %, with both recalibrations.
+    let at5: Vec<(ModelKind, Vec<EvalRow>)> =
+        MODELS.iter().map(|&m| Ok((m, eval(m, five, CalibrationArg::Both, None)?))).collect::<Result<_, Error>>()?;
+    let scenes: Vec<String> = at5[0].1.iter().map(|r| r.scene.clone()).collect();
+    let where_ =
+        format!("{} {}", args.source, if args.scene == "all" { "(every scene)".into() } else { args.scene.clone() });
+    let mut written = Vec::new();
+
+    // Calibration curves.
+    let mut series = vec![Series {
+        name: "ideal".into(),
+        color: "#bbbbbb",
+        points: vec![(0.0, 0.0), (1.0, 1.0)],
+        style: Style::Line,
+    }];
+    for (m, rows) in &at5 {
+        let curve = |cov: Vec<f64>| -> Vec<(f64, f64)> {
+            std::iter::once((0.0, 0.0))
+                .chain(CALIBRATION_LEVELS.iter().zip(cov).map(|(l, c)| (*l, c)))
+                .chain([(1.0, 1.0)])
+                .collect()
+        };
+        if let Some(c) = mean_vec(rows, |r| r.calibration.map(|c| c.to_vec())) {
+            series.push(Series {
+                name: format!("{m}, as forecast"),
+                color: color(*m),
+                points: curve(c),
+                style: Style::Line,
+            });
+        }
+        if let Some(c) = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec())) {
+            series.push(Series {
+                name: format!("{m}, online recalibration"),
+                color: color(*m),
+                points: curve(c),
+                style: Style::Dashed,
+            });
+        }
+    }
+    let fig = Figure {
+        title: format!("Calibration at R = 5 %, {where_}"),
+        x_label: "nominal level".into(),
+        y_label: "coverage".into(),
+        x_range: Some((0.0, 1.0)),
+        y_range: Some((0.0, 1.0)),
+        categories: Vec::new(),
+        series,
+    };
+    fig.write(&args.out, "calibration")?;
+    written.push("calibration");
+
+    // ADE and FDE per scene.
+    for (stem, what, get) in [("scenes_ade", "ADE", 0usize), ("scenes_fde", "FDE", 1)] {
+        let series = at5
+            .iter()
+            .map(|(m, rows)| Series {
+                name: m.to_string(),
+                color: color(*m),
+                points: rows
+                    .iter()
+                    .enumerate()
+                    .map(|(i, r)| (i as f64, if get == 0 { r.ade } else { r.fde }))
+                    .collect(),
+                style: Style::Bars,
+            })
+            .collect();
+        Figure {
+            title: format!("{what} per scene at R = 5 %, {}", args.source),
+            x_label: "scene".into(),
+            y_label: format!("{what} (m)"),
+            x_range: None,
+            y_range: None,
+            categories: scenes.clone(),
+            series,
+        }
+        .write(&args.out, stem)?;
+        written.push(stem);
+    }
+
+    // Against the R level.
+    // Per model, the rows at each R level (percent).
+    type ByLevel = Vec<(f64, Vec<EvalRow>)>;
+    let mut by_level: Vec<(ModelKind, ByLevel)> = Vec::new();
+    for m in MODELS {
+        let mut rows = Vec::new();
+        for r in &levels {
+            let rs = if r.percent() == 5.0 {
+                at5.iter().find(|(k, _)| *k == m).map(|(_, rs)| rs.clone()).unwrap_or_default()
+            } else {
+                eval(m, *r, CalibrationArg::None, None)?
+            };
+            rows.push((r.percent(), rs));
+        }
+        by_level.push((m, rows));
+    }
+    for (stem, what, unit) in [("r_level_ade", "ADE", " (m)"), ("r_level_nll", "NLL", " (nats per point)")] {
+        let series = by_level
+            .iter()
+            .filter_map(|(m, rows)| {
+                let points: Option<Vec<(f64, f64)>> = rows
+                    .iter()
+                    .map(|(p, rs)| mean(rs, |r| if what == "ADE" { Some(r.ade) } else { r.nll }).map(|v| (*p, v)))
+                    .collect();
+                Some(Series { name: m.to_string(), color: color(*m), points: points?, style: Style::Line })
+            })
+            .collect();
+        Figure {
+            title: format!("{what} against the R level, {where_}"),
+            x_label: "R level (%)".into(),
+            y_label: format!("{what}{unit}"),
+            x_range: None,
+            y_range: None,
+            categories: Vec::new(),
+            series,
+        }
+        .write(&args.out, stem)?;
+        written.push(stem);
+    }
+
+    // Ensemble size: the first M members of the shipped ensemble.
+    let members = 3;
+    let mut nll = Vec::new();
+    let mut ade = Vec::new();
+    for m in 1..=members {
+        let rows = eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?;
+        nll.extend(mean(&rows, |r| r.nll).map(|v| (m as f64, v)));
+        ade.extend(mean(&rows, |r| Some(r.ade)).map(|v| (m as f64, v)));
+    }
+    Figure {
+        title: format!("Ensemble size at R = 5 %, {where_}"),
+        x_label: "members M (the first M of the ensemble)".into(),
+        y_label: "NLL (nats per point), ADE (m)".into(),
+        x_range: Some((1.0, members as f64)),
+        y_range: None,
+        categories: Vec::new(),
+        series: vec![
+            Series { name: "NLL".into(), color: COLORS[0], points: nll, style: Style::Line },
+            Series { name: "ADE".into(), color: COLORS[1], points: ade, style: Style::Dashed },
+        ],
+    }
+    .write(&args.out, "ensemble_size")?;
+    written.push("ensemble_size");
+
+    // Per horizon step.
+    let step = |v: Vec<f64>| -> Vec<(f64, f64)> {
+        v.into_iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, e)).collect()
+    };
+    for (stem, what, sigma) in [
+        ("horizon_error", "mean displacement error (m)", false),
+        ("horizon_sigma", "1-sigma size of the total region (m)", true),
+    ] {
+        let series = at5
+            .iter()
+            .filter_map(|(m, rows)| {
+                let v = if sigma {
+                    mean_vec(rows, |r| r.step_sigma.clone())
+                } else {
+                    mean_vec(rows, |r| Some(r.step_error.clone()))
+                };
+                Some(Series { name: m.to_string(), color: color(*m), points: step(v?), style: Style::Line })
+            })
+            .collect();
+        Figure {
+            title: format!("Per horizon step at R = 5 %, {where_}"),
+            x_label: "horizon (s)".into(),
+            y_label: what.into(),
+            x_range: Some((0.4, 4.8)),
+            y_range: None,
+            categories: Vec::new(),
+            series,
+        }
+        .write(&args.out, stem)?;
+        written.push(stem);
+    }
+    for stem in written {
+        println!("wrote {}", args.out.join(format!("{stem}.svg")).display());
+        println!("wrote {}", args.out.join(format!("{stem}.png")).display());
+    }
+    Ok(())
+}

@@ -1,0 +1,305 @@
+//! Figures of an evaluation as SVG (written here: axes, ticks, lines, grouped bars, a
+//! legend) and PNG (the SVG rendered by `resvg`, with the system's fonts).
+
+use crate::error::{Error, Result};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// How a series is drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Style {
+    Line,
+    Dashed,
+    /// One bar per category (the x values are category indices).
+    Bars,
+}
+
+/// One named series of points.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    pub name: String,
+    /// An SVG colour (`#rrggbb`).
+    pub color: &'static str,
+    pub points: Vec<(f64, f64)>,
+    pub style: Style,
+}
+
+/// A single-panel figure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Figure {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    /// Axis ranges; `None` fits the data (y from 0 when the data are positive).
+    pub x_range: Option<(f64, f64)>,
+    pub y_range: Option<(f64, f64)>,
+    /// Category names on the x axis (for bars), in place of numeric ticks.
+    pub categories: Vec<String>,
+    pub series: Vec<Series>,
+}
+
+/// Model colours used across figures.
+pub const COLORS: [&str; 6] = ["#2857d6", "#e07820", "#7a7a7a", "#2ca02c", "#9467bd", "#d62728"];
+
+const W: f64 = 640.0;
+const H: f64 = 400.0;
+const LEFT: f64 = 64.0;
+const RIGHT: f64 = 16.0;
+const TOP: f64 = 36.0;
+const BOTTOM: f64 = 52.0;
+
+/// About five round tick values covering `[lo, hi]`.
+pub fn ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let span = (hi - lo).abs().max(1e-12);
+    let raw = span / 5.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * mag).find(|s| span / s <= 6.0).unwrap_or(10.0 * mag);
+    let first = (lo / step).ceil() * step;
+    (0..=20).map(|i| first + i as f64 * step).take_while(|v| *v <= hi + step * 1e-9).collect()
+}
+
+fn fmt_tick(v: f64) -> String {
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" {
+        "0".into()
+    } else {
+        s.into()
+    }
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+impl Figure {
+    fn ranges(&self) -> ((f64, f64), (f64, f64)) {
+        let pts = || self.series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+        let bars = self.series.iter().any(|s| s.style == Style::Bars);
+        let x = self.x_range.unwrap_or_else(|| {
+            if bars {
+                (-0.5, self.categories.len().max(1) as f64 - 0.5)
+            } else {
+                let (lo, hi) = pts().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+                if lo <= hi {
+                    (lo, hi)
+                } else {
+                    (0.0, 1.0)
+                }
+            }
+        });
+        let y = self.y_range.unwrap_or_else(|| {
+            let (lo, hi) = pts().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+            if lo > hi {
+                (0.0, 1.0)
+            } else {
+                let lo = if lo >= 0.0 { 0.0 } else { lo - 0.05 * (hi - lo) };
+                (lo, hi + 0.08 * (hi - lo).max(1e-9))
+            }
+        });
+        (x, y)
+    }
+
+    /// The figure as an SVG document.
+    pub fn svg(&self) -> String {
+        let ((x0, x1), (y0, y1)) = self.ranges();
+        let (pw, ph) = (W - LEFT - RIGHT, H - TOP - BOTTOM);
+        let sx = |x: f64| LEFT + (x - x0) / (x1 - x0).max(1e-12) * pw;
+        let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0).max(1e-12) * ph;
+        let mut o = String::new();
+        let _ = writeln!(
+            o,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" viewBox="0 0 {W} {H}" font-family="DejaVu Sans, Arial, sans-serif" font-size="12">"#
+        );
+        let _ = writeln!(o, r#"<rect width="{W}" height="{H}" fill="white"/>"#);
+        let _ = writeln!(
+            o,
+            r#"<text x="{}" y="22" font-size="14" text-anchor="middle">{}</text>"#,
+            W / 2.0,
+            escape(&self.title)
+        );
+        // Grid and ticks.
+        for t in ticks(y0, y1) {
+            let y = sy(t);
+            let _ =
+                writeln!(o, r##"<line x1="{LEFT}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#e4e4e4"/>"##, LEFT + pw);
+            let _ = writeln!(
+                o,
+                r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{}</text>"#,
+                LEFT - 6.0,
+                y + 4.0,
+                fmt_tick(t)
+            );
+        }
+        if self.categories.is_empty() {
+            for t in ticks(x0, x1) {
+                let x = sx(t);
+                let _ = writeln!(
+                    o,
+                    r##"<line x1="{x:.1}" y1="{TOP}" x2="{x:.1}" y2="{:.1}" stroke="#f0f0f0"/>"##,
+                    TOP + ph
+                );
+                let _ = writeln!(
+                    o,
+                    r#"<text x="{x:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+                    TOP + ph + 16.0,
+                    fmt_tick(t)
+                );
+            }
+        } else {
+            for (i, c) in self.categories.iter().enumerate() {
+                let _ = writeln!(
+                    o,
+                    r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+                    sx(i as f64),
+                    TOP + ph + 16.0,
+                    escape(c)
+                );
+            }
+        }
+        let _ =
+            writeln!(o, r##"<rect x="{LEFT}" y="{TOP}" width="{pw:.1}" height="{ph:.1}" fill="none" stroke="#444"/>"##);
+        let _ = writeln!(
+            o,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+            LEFT + pw / 2.0,
+            H - 12.0,
+            escape(&self.x_label)
+        );
+        let _ = writeln!(
+            o,
+            r#"<text transform="translate(16 {:.1}) rotate(-90)" text-anchor="middle">{}</text>"#,
+            TOP + ph / 2.0,
+            escape(&self.y_label)
+        );
+        // Series.
+        let bar_series: Vec<&Series> = self.series.iter().filter(|s| s.style == Style::Bars).collect();
+        let group = 0.8 / bar_series.len().max(1) as f64;
+        for s in &self.series {
+            match s.style {
+                Style::Bars => {
+                    let j = bar_series.iter().position(|b| std::ptr::eq(*b, s)).unwrap_or(0) as f64;
+                    for &(x, y) in s.points.iter().filter(|p| p.1.is_finite()) {
+                        let left = sx(x - 0.4 + j * group);
+                        let right = sx(x - 0.4 + (j + 1.0) * group);
+                        let (top, base) = (sy(y.max(y0)), sy(y0.max(0.0)));
+                        let _ = writeln!(
+                            o,
+                            r#"<rect x="{left:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="{}"/>"#,
+                            top.min(base),
+                            (right - left - 1.0).max(0.5),
+                            (base - top).abs(),
+                            s.color
+                        );
+                    }
+                }
+                Style::Line | Style::Dashed => {
+                    let path: Vec<String> = s
+                        .points
+                        .iter()
+                        .filter(|p| p.0.is_finite() && p.1.is_finite())
+                        .map(|&(x, y)| format!("{:.1},{:.1}", sx(x), sy(y)))
+                        .collect();
+                    let dash = if s.style == Style::Dashed { r#" stroke-dasharray="6 4""# } else { "" };
+                    let _ = writeln!(
+                        o,
+                        r#"<polyline points="{}" fill="none" stroke="{}" stroke-width="2"{dash}/>"#,
+                        path.join(" "),
+                        s.color
+                    );
+                    for p in &path {
+                        let (x, y) = p.split_once(',').unwrap_or(("0", "0"));
+                        let _ = writeln!(o, r#"<circle cx="{x}" cy="{y}" r="2.5" fill="{}"/>"#, s.color);
+                    }
+                }
+            }
+        }
+        // Legend, top left inside the plot.
+        for (i, s) in self.series.iter().enumerate() {
+            let y = TOP + 14.0 + 16.0 * i as f64;
+            let dash = if s.style == Style::Dashed { r#" stroke-dasharray="6 4""# } else { "" };
+            let _ = writeln!(
+                o,
+                r#"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{}" stroke-width="{}"{dash}/>"#,
+                LEFT + 10.0,
+                y - 4.0,
+                LEFT + 30.0,
+                y - 4.0,
+                s.color,
+                if s.style == Style::Bars { 8 } else { 2 }
+            );
+            let _ = writeln!(o, r#"<text x="{:.1}" y="{y:.1}">{}</text>"#, LEFT + 36.0, escape(&s.name));
+        }
+        o.push_str("</svg>\n");
+        o
+    }
+
+    /// Writes `STEM.svg` and `STEM.png` into `dir` (each atomically: a temporary name,
+    /// then renamed).
+    pub fn write(&self, dir: &Path, stem: &str) -> Result<()> {
+        let svg = self.svg();
+        write_atomic(&dir.join(format!("{stem}.svg")), svg.as_bytes())?;
+        let png = render_png(&svg).map_err(|e| Error::data(dir.join(format!("{stem}.png")), e))?;
+        write_atomic(&dir.join(format!("{stem}.png")), &png)
+    }
+}
+
+/// An SVG document rendered to PNG at its own size.
+pub fn render_png(svg: &str) -> std::result::Result<Vec<u8>, String> {
+    let mut opt = resvg::usvg::Options::default();
+    opt.fontdb_mut().load_system_fonts();
+    let tree = resvg::usvg::Tree::from_str(svg, &opt).map_err(|e| format!("cannot read the figure's SVG ({e})"))?;
+    let size = tree.size().to_int_size();
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height()).ok_or("empty figure")?;
+    resvg::render(&tree, resvg::tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    pixmap.encode_png().map_err(|e| format!("cannot encode the PNG ({e})"))
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_and_cover_the_range() {
+        assert_eq!(ticks(0.0, 1.0), vec![0.0, 0.2, 0.4, 0.6000000000000001, 0.8, 1.0]);
+        let t = ticks(0.4, 4.8);
+        assert!(t.first().unwrap() >= &0.4 && t.last().unwrap() <= &4.8 && t.len() >= 4, "{t:?}");
+        assert_eq!(fmt_tick(0.30000000000000004), "0.3");
+    }
+
+    #[test]
+    fn a_figure_renders_to_svg_and_png() {
+        let f = Figure {
+            title: "t & <u>".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            x_range: None,
+            y_range: None,
+            categories: vec!["a".into(), "b".into()],
+            series: vec![
+                Series {
+                    name: "one".into(),
+                    color: COLORS[0],
+                    points: vec![(0.0, 1.0), (1.0, 2.0)],
+                    style: Style::Bars,
+                },
+                Series {
+                    name: "two".into(),
+                    color: COLORS[1],
+                    points: vec![(0.0, 0.5), (1.0, 1.5)],
+                    style: Style::Line,
+                },
+            ],
+        };
+        let svg = f.svg();
+        assert!(svg.contains("t &amp; &lt;u&gt;") && svg.contains("<polyline") && svg.matches("<rect").count() >= 4);
+        let png = render_png(&svg).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+    }
+}
