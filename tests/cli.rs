@@ -125,6 +125,8 @@ fn eval_json_rows_have_the_documented_keys() {
         "calibration_online",
         "q",
         "r_level_estimated",
+        "step_error",
+        "step_sigma",
     ];
     for r in &rows {
         let obj = r.as_object().unwrap();

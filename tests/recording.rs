@@ -92,8 +92,9 @@ const PER_WINDOW: [&str; 23] = [
     "/identity/observed_speed",
 ];
 
-/// Static entities: the summary and the calibration panel.
-const STATIC: [&str; 4] = ["/summary", "/calibration/before", "/calibration/after", "/horizon/error"];
+/// Static entities: the calibration panel (the summary is static too, logged at the
+/// start and again with the calibration of the windows written at the end).
+const STATIC: [&str; 3] = ["/calibration/before", "/calibration/after", "/horizon/error"];
 
 #[test]
 fn a_recording_reads_back_with_every_documented_entity() {
@@ -113,6 +114,16 @@ fn a_recording_reads_back_with_every_documented_entity() {
     }
     for e in STATIC {
         assert_eq!(rows.get(e), Some(&1), "{e}: {rows:?}");
+    }
+    assert_eq!(rows.get("/summary"), Some(&2), "{rows:?}");
+    // Each forecast played out over its 12 steps on the horizon timeline.
+    for e in ["/scene/horizon/mean", "/scene/horizon/total"] {
+        assert_eq!(rows.get(e), Some(&(5 * 12)), "{e}: {rows:?}");
+    }
+    let playout = rows_of(&out, "/scene/horizon/mean");
+    for (i, h) in ["PT0.4S", "PT4.8S"].iter().enumerate() {
+        let n = playout.iter().filter(|r| r.iter().any(|c| c == h)).count();
+        assert!(n >= 5, "{} windows at horizon {h} (row {i}): {playout:?}", n);
     }
     // The default blueprint: views and containers.
     assert!(rows.keys().filter(|k| k.starts_with("/view/")).count() >= 6, "{rows:?}");

@@ -60,3 +60,54 @@ fn pick_a_scenario_forecast_record_and_quit() {
     let out = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(&rrd).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// `pedcast tui --connect URL`: `w` also streams the recording to a Rerun process on
+/// loopback (started here, saving what arrives).
+#[test]
+fn record_streams_to_a_connected_viewer() {
+    let dir = tempfile::tempdir().unwrap();
+    let received = dir.path().join("received.rrd");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let mut viewer = Command::new(rerun_cli())
+        .args(["--port", &port.to_string(), "--save"])
+        .arg(&received)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(start.elapsed() < Duration::from_secs(60), "the rerun process never listened on {port}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let session = format!("pedcast-e2e-connect-{}", std::process::id());
+    let cmd = format!(
+        "cd {} && {} --data-dir {} tui --connect rerun+http://127.0.0.1:{port}/proxy",
+        dir.path().display(),
+        cargo_bin("pedcast").display(),
+        dir.path().join("data").display(),
+    );
+    tmux(&["new-session", "-d", "-s", &session, "-x", "100", "-y", "30", &cmd]);
+    wait_for(&session, "sources");
+    tmux(&["send-keys", "-t", &session, "Enter"]);
+    wait_for(&session, "walk_normal windows: 66");
+    wait_for(&session, "t (s)");
+    tmux(&["send-keys", "-t", &session, "w"]);
+    wait_for(&session, "wrote recordings/");
+    tmux(&["send-keys", "-t", &session, "q"]);
+    // What arrived: one window's forecast.
+    let start = Instant::now();
+    let rows = loop {
+        let out = Command::new(rerun_cli()).args(["rrd", "print"]).arg(&received).output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        if text.contains("/scene/forecast/line") && text.contains("/calibration/before") {
+            break text;
+        }
+        assert!(start.elapsed() < Duration::from_secs(30), "the viewer received:\n{text}");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let _ = Command::new("tmux").args(["kill-session", "-t", &session]).output();
+    let _ = viewer.kill();
+    let _ = viewer.wait();
+    assert!(rows.contains("/scene/crowd/tracks") && rows.contains("/identity/pedestrian"), "{rows}");
+}

@@ -30,6 +30,10 @@ pub struct TuiArgs {
     /// Also list the user's CSV tracks in this folder (or file) as sources.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// `w` / `W` also stream the recording to a running Rerun viewer: alone, to one on
+    /// this machine (rerun+http://127.0.0.1:9876/proxy), or to the URL given.
+    #[arg(long, num_args = 0..=1, default_missing_value = crate::record::DEFAULT_VIEWER_URL, value_name = "URL")]
+    pub connect: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -92,8 +96,8 @@ impl std::fmt::Display for SourceArg {
 pub fn run(cli: Cli) -> Result<(), Error> {
     let data_dir = crate::data::DataDir::new(&cli.data_dir);
     match cli.command {
-        None => crate::tui::run(data_dir, None),
-        Some(Command::Tui(args)) => crate::tui::run(data_dir, args.csv.as_deref()),
+        None => crate::tui::run(data_dir, None, None),
+        Some(Command::Tui(args)) => crate::tui::run(data_dir, args.csv.as_deref(), args.connect),
         Some(Command::Data { command: DataCommand::List }) => data::list(&data_dir),
         Some(Command::Data { command: DataCommand::Stats(args) }) => data::stats(&data_dir, &args),
         Some(Command::Eval(args)) => eval::eval(&data_dir, &args),

@@ -1,6 +1,7 @@
 //! Forecast recordings (SPEC 6): one window per step of the `window` timeline, and at
 //! its last observed second on the `time` timeline (the recording's own clock: scrub a
-//! scene in real time).
+//! scene in real time); each forecast also played out step by step on the `horizon`
+//! timeline (0.4 to 4.8 s) and at each step's own second on `time`.
 //!
 //! Entity layout (all positions in metres, world frame of the scene):
 //!
@@ -14,6 +15,7 @@
 //! | `scene/ellipses/epistemic` | LineStrips2D | 12 closed 1-sigma ellipses of E (yellow) |
 //! | `scene/ellipses/sensing` | LineStrips2D | 12 closed 1-sigma ellipses of S (light blue) |
 //! | `scene/ellipses/total` | LineStrips2D | 12 exact Minkowski boundaries of S + Sigma* (magenta) |
+//! | `scene/horizon/mean`, `scene/horizon/total` | Points2D, LineStrips2D | the forecast step by step: its mean and total region at each `horizon` step (and at that step's second on `time`; on `window`, the 4.8 s step) |
 //! | `scene/crowd/tracks`, `scene/crowd/positions` | LineStrips2D, Points2D | the other pedestrians present at the window's last observed frame: their observed tracks and where they are then, labelled by id (faint) |
 //! | `metrics/{ade,fde,nll,picp_pred,picp_total}` | Scalars | the window's metrics |
 //! | `identity/{scene,pedestrian}` | TextDocument | which scene and pedestrian the window is (a query can group by them) |
@@ -31,6 +33,7 @@ use super::Recording;
 use crate::data::crowd::{Crowd, Neighbour};
 use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN};
 use crate::error::Result;
+use crate::filter::DT_S;
 use crate::forecast::{Forecast, Forecaster, Observation, Region, Sensing};
 use crate::metrics::{mace, online_window_coverage, window_metrics, MetricsAccumulator, CALIBRATION_LEVELS};
 use rerun::blueprint::{
@@ -103,13 +106,21 @@ pub struct Provenance {
 
 /// Logs the summary (static).
 pub fn log_summary(rec: &Recording, p: &Provenance) -> Result<()> {
+    log_summary_with(rec, p, "")
+}
+
+/// The summary with `extra` markdown after it (the calibration of the windows written,
+/// once they are).
+fn log_summary_with(rec: &Recording, p: &Provenance, extra: &str) -> Result<()> {
     let md = format!(
         "# pedcast forecasts\n\n\
          | | |\n|---|---|\n| model | {} ({}) |\n| R level | {} % |\n| noise seed | {} |\n| source / scene | {} / {} |\n\
          | windows | {} |\n| pedcast | {} |\n\n\
-         Timeline `window`: one forecast per step. Colours: observed green, ground truth red, \
-         mean forecast blue, measured grey; ellipses (1 sigma, one per future step): aleatoric olive, \
-         epistemic yellow, sensing light blue, total (exact Minkowski sum of sensing and predictive) magenta.\n",
+         Timelines: `window`, one forecast per step; `time`, each window at its last observed second; \
+         `horizon`, each forecast step by step (0.4 to 4.8 s). Colours: observed green, ground truth red, \
+         mean forecast blue, measured grey, other pedestrians faint grey; ellipses (1 sigma, one per future \
+         step): aleatoric olive, epistemic yellow, sensing light blue, total (exact Minkowski sum of sensing \
+         and predictive) magenta.\n{extra}",
         p.model,
         p.model_detail,
         p.r_level_percent,
@@ -199,6 +210,20 @@ pub fn log_window(
         }
     }
     log("window_info", &TextDocument::from_markdown(lines.join("\n")))?;
+    // The forecast played out step by step: on `horizon` (0.4 to 4.8 s) and at each
+    // step's own second on `time`; on `window` the last step (4.8 s) stays.
+    let t = last_observed_seconds(w);
+    for (k, st) in f.steps.iter().enumerate() {
+        let h = (k + 1) as f64 * DT_S;
+        rec.stream.set_duration_secs("horizon", h);
+        rec.stream.set_duration_secs("time", t + h);
+        log("scene/horizon/mean", &Points2D::new(pts(&[st.mean])).with_colors([color(FORECAST)]).with_radii([0.08]))?;
+        if f.has_uncertainty {
+            let ring = pts(&st.region_boundary(Region::Total, ELLIPSE_POINTS));
+            log("scene/horizon/total", &LineStrips2D::new([ring]).with_colors([color(TOTAL)]))?;
+        }
+    }
+    rec.stream.disable_timeline("horizon");
     Ok(())
 }
 
@@ -222,11 +247,21 @@ struct Totals {
 
 /// Logs the calibration panel and the error per horizon step (static): coverage of the
 /// logged windows against nominal level as forecast and under online recalibration.
-fn log_calibration(rec: &Recording, windows: &[Window], t: &Totals) -> Result<()> {
+fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window], t: &Totals) -> Result<()> {
     let m = t.metrics.finish();
     rec.log_static("horizon/error", &BarChart::new(m.step_error.clone()))?;
     let Some(before) = m.calibration else { return Ok(()) };
     let after = online_window_coverage(windows, &t.radii2, 0.02);
+    let mut extra = format!(
+        "\n**Calibration of the {} windows** (the calibration panel): MACE {:.3} as forecast (orange)",
+        windows.len(),
+        mace(&before)
+    );
+    if let Some(a) = &after {
+        extra.push_str(&format!(", {:.3} under online recalibration (blue)", mace(a)));
+    }
+    extra.push_str(".\n");
+    log_summary_with(rec, provenance, &extra)?;
     // y upward: the 2D view draws +y down.
     let curve = |cov: &[f64; 9]| -> Vec<[f32; 2]> {
         std::iter::once([0.0, 0.0])
@@ -261,7 +296,11 @@ fn log_calibration(rec: &Recording, windows: &[Window], t: &Totals) -> Result<()
         let mid = if name == "before" { points[2] } else { points[8] };
         rec.log_static(
             format!("calibration/{name}/label"),
-            &Points2D::new([mid]).with_colors([color(c)]).with_radii([0.015]).with_labels([label]),
+            &Points2D::new([mid])
+                .with_colors([color(c)])
+                .with_radii([0.015])
+                .with_labels([label])
+                .with_show_labels(false),
         )?;
     }
     Ok(())
@@ -303,7 +342,7 @@ pub fn write_windows(
         }
         progress(done);
     }
-    log_calibration(&rec, &windows[..done], &totals)?;
+    log_calibration(&rec, provenance, &windows[..done], &totals)?;
     rec.finish()?;
     Ok(done)
 }

@@ -162,6 +162,8 @@ pub struct App {
     pub show: [bool; 4],
     /// Draw the other pedestrians present at the window's last observed frame.
     pub show_crowd: bool,
+    /// The Rerun viewer that recordings (`w`, `W`) also stream to.
+    pub connect: Option<String>,
     pub zoom: f64,
     /// Pan in fractions of the view's span.
     pub pan: (f64, f64),
@@ -256,6 +258,7 @@ impl App {
             input: None,
             show: [true; 4],
             show_crowd: true,
+            connect: None,
             zoom: 1.0,
             pan: (0.0, 0.0),
             current: None,
@@ -550,6 +553,7 @@ impl App {
             None => l.windows.clone(),
         };
         let all = l.windows.clone();
+        let connect = self.connect.clone();
         let provenance = Provenance {
             model: f.name().to_string(),
             model_detail: self.model_label(),
@@ -564,10 +568,19 @@ impl App {
         std::thread::spawn(move || {
             let total = windows.len();
             let crowd = Crowd::from_windows(&all);
-            let result =
-                write_windows(&path, None, &provenance, &windows, &crowd, f.as_ref(), &sensing, &cancel, |done| {
+            let result = write_windows(
+                &path,
+                connect.as_deref(),
+                &provenance,
+                &windows,
+                &crowd,
+                f.as_ref(),
+                &sensing,
+                &cancel,
+                |done| {
                     let _ = tx.send(JobMsg::Progress { req, done, total });
-                });
+                },
+            );
             let _ = tx.send(match result {
                 Ok(done) => JobMsg::Recorded { req, path, done, total },
                 Err(e) => JobMsg::Failed { req, msg: e.to_string() },

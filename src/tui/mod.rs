@@ -39,7 +39,7 @@ where
 }
 
 /// Opens the app in this terminal, and restores the terminal on quit, error or panic.
-pub fn run(dir: DataDir, csv: Option<&Path>) -> Result<(), Error> {
+pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>) -> Result<(), Error> {
     if !std::io::stdout().is_terminal() {
         return Err(ParamError::Invalid(
             "the terminal app needs a terminal: run pedcast in one, or use 'pedcast eval' / 'pedcast log' in scripts"
@@ -48,6 +48,7 @@ pub fn run(dir: DataDir, csv: Option<&Path>) -> Result<(), Error> {
         .into());
     }
     let mut app = App::new(dir, csv);
+    app.connect = connect;
     let mut terminal = ratatui::try_init().map_err(|e| Error::io("<terminal>", e))?;
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
