@@ -21,11 +21,13 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"
 echo "== data"
 scripts/fetch-data.sh
 
-echo "== Rerun CLI (rerun-sdk==0.36.3, for the recording tests)"
+echo "== Rerun CLI and SDK (rerun-sdk[datafusion]==0.36.3, for the recording tests)"
 venv="${PEDCAST_VENV:-$HOME/.cache/pedcast-venv}"
-if ! "$venv/bin/rerun" --version 2>/dev/null | grep -q "0\.36\.3"; then
+if ! "$venv/bin/rerun" --version 2>/dev/null | grep -q "0\.36\.3" \
+  || ! "$venv/bin/python" -c "import datafusion" 2>/dev/null; then
   python3 -m venv "$venv"
-  "$venv/bin/pip" install --quiet "rerun-sdk==0.36.3"
+  # datafusion: for reading a recording back as a dataframe (scripts/query-recording.py).
+  "$venv/bin/pip" install --quiet "rerun-sdk[datafusion]==0.36.3"
 fi
 export PEDCAST_RERUN="$venv/bin/rerun"
 

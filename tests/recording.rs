@@ -3,22 +3,12 @@
 
 use assert_cmd::cargo::cargo_bin;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 mod common;
 
-fn rerun_cli() -> PathBuf {
-    if let Ok(p) = std::env::var("PEDCAST_RERUN") {
-        return PathBuf::from(p);
-    }
-    let p = PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pedcast-venv/bin/rerun");
-    assert!(
-        p.is_file(),
-        "the Rerun CLI is missing: run scripts/test.sh (it installs rerun-sdk==0.36.3) or set PEDCAST_RERUN"
-    );
-    p
-}
+use common::rerun_cli;
 
 fn pedcast() -> Command {
     let mut c = Command::new(cargo_bin("pedcast"));
@@ -167,6 +157,51 @@ fn identity_columns_and_the_time_timeline_read_back() {
     assert!(crowd.iter().any(|r| r.iter().any(|c| c.starts_with("[[") && c.contains("], ["))), "{crowd:?}");
 }
 
+/// The same recording read back as a dataframe with the Rerun Python API (a local
+/// catalog server over the file, `reader(index="window")`, scripts/query-recording.py):
+/// one row per window, whose identity columns a query can group by.
+#[test]
+fn identity_columns_read_back_as_a_dataframe() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("hotel.rrd");
+    let status = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..30"])
+        .arg("--out")
+        .arg(&out)
+        .status();
+    assert!(status.unwrap().success());
+    let python = rerun_cli().with_file_name("python");
+    let query = |extra: &[&str]| -> serde_json::Value {
+        let o = Command::new(&python)
+            .arg(common::repo().join("scripts/query-recording.py"))
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let rows = query(&[]);
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 30);
+    // The same pedestrians and frames as the identity columns read by the Rerun CLI.
+    let peds = rows_of(&out, "/identity/pedestrian");
+    let frames = rows_of(&out, "/identity/start_frame");
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r["window"], i as i64);
+        assert_eq!(r["scene"], "hotel");
+        assert_eq!(format!("[{}]", r["pedestrian"].as_str().unwrap()), *peds[i].last().unwrap());
+        let frame: f64 = frames[i].last().unwrap().trim_matches(['[', ']']).parse().unwrap();
+        assert_eq!(r["start_frame"].as_f64().unwrap(), frame);
+        assert!(r["ade"].as_f64().unwrap() >= 0.0);
+    }
+    // Grouped by pedestrian: every window counted once.
+    let groups = query(&["--group"]);
+    let total: u64 = groups.as_object().unwrap().values().map(|g| g["windows"].as_u64().unwrap()).sum();
+    assert_eq!(total, 30);
+    assert!(groups.as_object().unwrap().len() >= 2, "{groups}");
+}
+
 #[test]
 fn a_plan_with_two_jobs_gives_two_recordings_and_a_bad_plan_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
@@ -274,25 +309,11 @@ fn a_training_run_records_loss_and_validation_per_member() {
 fn connect_streams_to_a_local_viewer_process() {
     let dir = tempfile::tempdir().unwrap();
     let received = dir.path().join("received.rrd");
-    // A free port: bind, read it, release it for the viewer process.
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let mut viewer = Command::new(rerun_cli())
-        .args(["--port", &port.to_string(), "--save"])
-        .arg(&received)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    // Wait until it listens.
-    let start = std::time::Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(start.elapsed().as_secs() < 60, "the rerun process never listened on {port}");
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    }
+    let viewer = common::SavingViewer::start(&received);
     let out = dir.path().join("hotel.rrd");
     let status = pedcast()
         .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..6", "--connect"])
-        .arg(format!("rerun+http://127.0.0.1:{port}/proxy"))
+        .arg(viewer.url())
         .arg("--out")
         .arg(&out)
         .status()
@@ -313,8 +334,7 @@ fn connect_streams_to_a_local_viewer_process() {
         assert!(start.elapsed().as_secs() < 30, "the viewer received {got:?}");
         std::thread::sleep(std::time::Duration::from_millis(200));
     }
-    let _ = viewer.kill();
-    let _ = viewer.wait();
+    drop(viewer);
     // A malformed address is a one-line parameter error, and nothing is written.
     let bad = dir.path().join("bad.rrd");
     let out = pedcast()

@@ -1,8 +1,10 @@
 //! The real binary in a terminal (tmux): pick a built-in scenario, forecast, record the
 //! window, quit; the recording verifies with the Rerun CLI.
 
+mod common;
+
 use assert_cmd::cargo::cargo_bin;
-use std::path::PathBuf;
+use common::rerun_cli;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -21,12 +23,6 @@ fn wait_for(session: &str, text: &str) -> String {
         assert!(start.elapsed() < Duration::from_secs(60), "'{text}' never appeared:\n{screen}");
         std::thread::sleep(Duration::from_millis(100));
     }
-}
-
-fn rerun_cli() -> PathBuf {
-    std::env::var("PEDCAST_RERUN").map(PathBuf::from).unwrap_or_else(|_| {
-        PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pedcast-venv/bin/rerun")
-    })
 }
 
 #[test]
@@ -67,25 +63,14 @@ fn pick_a_scenario_forecast_record_and_quit() {
 fn record_streams_to_a_connected_viewer() {
     let dir = tempfile::tempdir().unwrap();
     let received = dir.path().join("received.rrd");
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let mut viewer = Command::new(rerun_cli())
-        .args(["--port", &port.to_string(), "--save"])
-        .arg(&received)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(start.elapsed() < Duration::from_secs(60), "the rerun process never listened on {port}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    let viewer = common::SavingViewer::start(&received);
     let session = format!("pedcast-e2e-connect-{}", std::process::id());
     let cmd = format!(
-        "cd {} && {} --data-dir {} tui --connect rerun+http://127.0.0.1:{port}/proxy",
+        "cd {} && {} --data-dir {} tui --connect {}",
         dir.path().display(),
         cargo_bin("pedcast").display(),
         dir.path().join("data").display(),
+        viewer.url(),
     );
     tmux(&["new-session", "-d", "-s", &session, "-x", "100", "-y", "30", &cmd]);
     wait_for(&session, "sources");
@@ -107,7 +92,6 @@ fn record_streams_to_a_connected_viewer() {
         std::thread::sleep(Duration::from_millis(200));
     };
     let _ = Command::new("tmux").args(["kill-session", "-t", &session]).output();
-    let _ = viewer.kill();
-    let _ = viewer.wait();
+    drop(viewer);
     assert!(rows.contains("/scene/crowd/tracks") && rows.contains("/identity/pedestrian"), "{rows}");
 }

@@ -1,4 +1,5 @@
-//! Helpers shared by the integration tests: reading reference JSON files.
+//! Helpers shared by the integration tests: reading reference JSON files, the Rerun
+//! CLI, and a Rerun process that saves what it receives.
 #![allow(dead_code)]
 
 use pedcast::uncertainty::Cov2;
@@ -57,4 +58,56 @@ pub fn mat(v: &Value) -> Vec<Vec<f64>> {
 pub fn assert_close(a: f64, b: f64, tol: f64, what: &str) {
     let scale = 1.0f64.max(a.abs()).max(b.abs());
     assert!((a - b).abs() <= tol * scale, "{what}: {a} vs {b} (tol {tol})");
+}
+
+/// The Rerun CLI of the recording tests (`PEDCAST_RERUN`, else the venv that
+/// scripts/test.sh makes).
+pub fn rerun_cli() -> PathBuf {
+    if let Ok(p) = std::env::var("PEDCAST_RERUN") {
+        return PathBuf::from(p);
+    }
+    let p = PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/pedcast-venv/bin/rerun");
+    assert!(
+        p.is_file(),
+        "the Rerun CLI is missing: run scripts/test.sh (it installs rerun-sdk==0.36.3) or set PEDCAST_RERUN"
+    );
+    p
+}
+
+/// A Rerun process listening on a free loopback port that saves everything it receives
+/// to `path`; killed when dropped.
+pub struct SavingViewer {
+    pub port: u16,
+    child: std::process::Child,
+}
+
+impl SavingViewer {
+    pub fn start(path: &Path) -> Self {
+        // A free port: bind, read it, release it for the viewer process.
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let child = std::process::Command::new(rerun_cli())
+            .args(["--port", &port.to_string(), "--save"])
+            .arg(path)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+            assert!(start.elapsed().as_secs() < 60, "the rerun process never listened on {port}");
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        SavingViewer { port, child }
+    }
+
+    pub fn url(&self) -> String {
+        format!("rerun+http://127.0.0.1:{}/proxy", self.port)
+    }
+}
+
+impl Drop for SavingViewer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
