@@ -120,18 +120,24 @@ fn a_recording_reads_back_with_every_documented_entity() {
     assert!(!dir.path().join("walk.rrd.tmp").exists());
 }
 
+/// Logs hotel's windows `range` with kf into `dir`/hotel.rrd.
+fn log_hotel(dir: &Path, range: &str) -> std::path::PathBuf {
+    let out = dir.join("hotel.rrd");
+    let status = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", range])
+        .arg("--out")
+        .arg(&out)
+        .status();
+    assert!(status.unwrap().success());
+    out
+}
+
 /// Each window's identity columns say which pedestrian and frame it is (what its
 /// `window_info` text names), and the `time` timeline is its last observed second.
 #[test]
 fn identity_columns_and_the_time_timeline_read_back() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("hotel.rrd");
-    let status = pedcast()
-        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..30"])
-        .arg("--out")
-        .arg(&out)
-        .status();
-    assert!(status.unwrap().success());
+    let out = log_hotel(dir.path(), "0..30");
     // Columns: row id, log_time, time, window, then the data.
     let info = rows_of(&out, "/window_info");
     let peds = rows_of(&out, "/identity/pedestrian");
@@ -163,13 +169,7 @@ fn identity_columns_and_the_time_timeline_read_back() {
 #[test]
 fn identity_columns_read_back_as_a_dataframe() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("hotel.rrd");
-    let status = pedcast()
-        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..30"])
-        .arg("--out")
-        .arg(&out)
-        .status();
-    assert!(status.unwrap().success());
+    let out = log_hotel(dir.path(), "0..30");
     let python = rerun_cli().with_file_name("python");
     let query = |extra: &[&str]| -> serde_json::Value {
         let o = Command::new(&python)
