@@ -29,8 +29,3 @@ pub mod tui;
 pub mod uncertainty;
 
 pub use error::{Error, ParamError, Result};
-
-/// mimalloc: candle allocates a fresh buffer for every op; glibc's malloc returned the
-/// larger ones to the OS and page-faulted them back (a fifth of the training profile).
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
