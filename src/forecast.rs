@@ -205,6 +205,16 @@ pub enum ModelKind {
 }
 
 impl ModelKind {
+    /// The network kind of a network model; `None` for the baselines.
+    pub fn net(self) -> Option<crate::model::store::NetKind> {
+        use crate::model::store::NetKind;
+        match self {
+            ModelKind::Ensemble => Some(NetKind::Ensemble),
+            ModelKind::Dropout => Some(NetKind::Dropout),
+            ModelKind::Cv | ModelKind::Kf => None,
+        }
+    }
+
     /// The baselines, which need no trained model; `None` for the networks.
     pub fn baseline(self) -> Option<Box<dyn Forecaster>> {
         match self {

@@ -277,7 +277,9 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
 
 /// The network for a group: `--model-file`, or the group's own model by name.
 pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<NetworkForecaster, Error> {
-    let kind = if args.model == ModelKind::Ensemble { NetKind::Ensemble } else { NetKind::Dropout };
+    let Some(kind) = args.model.net() else {
+        return Err(ParamError::Invalid(format!("--model {}: a baseline has no trained network", args.model)).into());
+    };
     let (mut f, settings, origin) = match &args.model_file {
         Some(p) => {
             let (f, s) = crate::model::file::load(p)?;
@@ -290,7 +292,7 @@ pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<N
         }
     };
     let is_ensemble = matches!(settings.train.method, Method::Ensemble);
-    if is_ensemble != (kind == NetKind::Ensemble) {
+    if NetKind::of(&settings.train.method) != kind {
         return Err(Error::data(
             &origin,
             format!("this model is {}, not {}: give --model {}", f.name, kind.name(), f.name),

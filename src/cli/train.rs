@@ -21,12 +21,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum NetArg {
-    Ensemble,
-    Dropout,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum SamplerArg {
     Cts,
     Ffbs,
@@ -36,7 +30,7 @@ pub enum SamplerArg {
 #[command(allow_negative_numbers = true)]
 pub struct TrainArgs {
     #[arg(long, value_enum)]
-    pub model: NetArg,
+    pub model: NetKind,
     /// The held-out scene (eth, hotel, univ, zara1, zara2), or all: the whole
     /// recordings of all five scenes, one in ten pedestrians held out for validation.
     #[arg(long)]
@@ -201,10 +195,7 @@ pub(super) fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
 
 pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     check(args)?;
-    let kind = match args.model {
-        NetArg::Ensemble => NetKind::Ensemble,
-        NetArg::Dropout => NetKind::Dropout,
-    };
+    let kind = args.model;
     let (scene_name, train_tracks, val_tracks) = load_tracks(dir, &args.scene, args.protocol)?;
     let protocol = if scene_name == "all" { "all".to_string() } else { args.protocol.name().to_string() };
     let name = model_name(&protocol, &scene_name, kind);
@@ -438,10 +429,7 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
             ))
             .into());
         }
-        let kind = match settings.train.method {
-            Method::Ensemble => crate::model::store::NetKind::Ensemble,
-            Method::Dropout { .. } => crate::model::store::NetKind::Dropout,
-        };
+        let kind = NetKind::of(&settings.train.method);
         let models_dir = dir.root.join("models");
         let mut nets = Vec::new();
         let mut tests = Vec::new();

@@ -6,14 +6,15 @@
 //! `data/models/shipped/`).
 
 use super::file::{from_parts, load, ModelSettings};
-use super::forecaster::NetworkForecaster;
+use super::forecaster::{Method, NetworkForecaster};
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
 include!(concat!(env!("OUT_DIR"), "/shipped_models.rs"));
 
-/// The kinds of network.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The kinds of network (the networks of [`crate::forecast::ModelKind`]; `--model` of
+/// `pedcast train`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum NetKind {
     Ensemble,
     Dropout,
@@ -25,6 +26,20 @@ impl NetKind {
             NetKind::Ensemble => "ensemble",
             NetKind::Dropout => "dropout",
         }
+    }
+
+    /// The kind of a trained network's method.
+    pub fn of(method: &Method) -> Self {
+        match method {
+            Method::Ensemble => NetKind::Ensemble,
+            Method::Dropout { .. } => NetKind::Dropout,
+        }
+    }
+}
+
+impl std::fmt::Display for NetKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 

@@ -10,7 +10,7 @@ use crate::filter::RLevel;
 use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Sensing, DEFAULT_NOISE_SEED};
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::model::forecaster::Method;
-use crate::model::store::{load_named, model_name, NetKind};
+use crate::model::store::{load_named, model_name};
 use crate::record::forecast::{windows_text, write_windows, Provenance};
 use crate::source::{csv_scenes, Source};
 use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers, MouseEvent, MouseEventKind};
@@ -358,10 +358,9 @@ impl App {
 
     fn model_key(&self, model: ModelKind) -> Option<String> {
         let l = self.loaded.as_ref()?;
-        Some(match model {
-            ModelKind::Cv | ModelKind::Kf => model.to_string(),
-            ModelKind::Ensemble => model_name(&l.protocol, &l.entry.name, NetKind::Ensemble),
-            ModelKind::Dropout => model_name(&l.protocol, &l.entry.name, NetKind::Dropout),
+        Some(match model.net() {
+            None => model.to_string(),
+            Some(kind) => model_name(&l.protocol, &l.entry.name, kind),
         })
     }
 
