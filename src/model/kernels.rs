@@ -25,9 +25,9 @@
 use super::activations::lstm_step_backward as step_backward;
 use super::activations::lstm_step_forward as step_forward;
 use super::features::{Example, Targets};
+use super::forecaster::decode_point;
 use super::network::{Masks, NetConfig, Params, OUT_FEATURES};
 use crate::data::{OBS_LEN, PRED_LEN};
-use crate::filter::DT_S;
 use candle_core::{Result, Storage, Tensor, Var};
 use rayon::prelude::*;
 
@@ -488,16 +488,15 @@ fn loss_job(
     let ln_2pi = (2.0 * std::f32::consts::PI).ln();
     let (mut sums, inv_n, inv_3n) = (LossSums::default(), 1.0 / points, 1.0 / (3.0 * points));
     for k in 0..PRED_LEN {
-        let cv = ((k + 1) as f64 * DT_S) as f32;
         for j in 0..b {
             let r = &raw[(k * b + j) * OUT_FEATURES..][..OUT_FEATURES];
             let d = &mut d_raw[(k * b + j) * OUT_FEATURES..][..OUT_FEATURES];
             let s = ex[j].speed;
             let (target, sens) = (targets[j].future[k], targets[j].sensing[k]);
-            // The Gaussian NLL of the offsets.
-            let (mx, my) = ((cv + r[0]) * s, r[1] * s);
-            let (dx, dy) = (target[0] - mx, target[1] - my);
-            let (sx, sy, rho) = (r[2].exp(), r[3].exp(), r[4].tanh());
+            let out = decode_point(r, s, k);
+            // The Gaussian NLL of the offsets (mean = (cv + r0, r1) s).
+            let (dx, dy) = (target[0] - out.mean[0], target[1] - out.mean[1]);
+            let (sx, sy, rho) = (r[2].exp(), r[3].exp(), out.rho);
             let (z1, z2) = (dx / sx, dy / sy);
             let raw_omr = 1.0 - rho * rho;
             let omr = raw_omr.clamp(1e-6, 1.0);
@@ -519,7 +518,7 @@ fn loss_job(
             d[4] = gw * d_rho * (1.0 - rho * rho);
             // The sensing covariance from its Cholesky factor.
             let (l11, l21, l22) = (r[5].exp(), r[6], r[7].exp());
-            let pred = [l11 * l11, l11 * l21, l21 * l21 + l22 * l22];
+            let pred = out.sensing;
             let e = [pred[0] - sens[0], pred[1] - sens[1], pred[2] - sens[2]];
             sums.sensing_sq += (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) as f64;
             let ge = e.map(|x| 2.0 * sensing_weight * x * inv_3n);
@@ -532,13 +531,12 @@ fn loss_job(
 }
 
 /// The backward pass of one member after [`forward_job`] and [`loss_job`] (the
-/// gradient of the head's outputs in `ws.d_raw`): adds the parameter gradients to
-/// `grad` (one member).
+/// gradient of the head's outputs in `ws.d_raw`, sized by [`Workspace::size_backward`]):
+/// adds the parameter gradients to `grad` (one member).
 fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Workspace, grad: &mut Weights) {
     let (b, nf, e, h) = (ws.rows, c.in_features(), c.embed, c.hidden);
     let (g, bh, bg) = (4 * h, b * h, b * 4 * h);
     let (tb, pb) = (OBS_LEN * b, PRED_LEN * b);
-    ws.size_backward(c, b);
     transpose(&mut ws.t_head_w, w.head_w, h, OUT_FEATURES);
     transpose(&mut ws.t_dec_w_hh, w.dec_w_hh, h, g);
     transpose(&mut ws.t_dec_w_ih, w.dec_w_ih, h, g);
@@ -567,17 +565,14 @@ fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Wor
         );
         // The gradient of the previous hidden state through the recurrent product.
         mm(&mut ws.tmp, &ws.dec_dg[k * bg..(k + 1) * bg], &ws.t_dec_w_hh, (b, g, h), false);
-        let target = if k == 0 { &mut ws.dh[..] } else { &mut ws.d_dec_h[(k - 1) * bh..k * bh] };
-        match masks {
-            Some(mk) => {
-                for ((t, d), m) in target.iter_mut().zip(&ws.tmp).zip(mk.dec_h) {
-                    *t = if k == 0 { d * m } else { *t + d * m };
-                }
-            }
-            None => {
-                for (t, d) in target.iter_mut().zip(&ws.tmp) {
-                    *t = if k == 0 { *d } else { *t + d };
-                }
+        // Step 0's previous state is the encoder's last (in `ws.dh`, written here);
+        // a later step's is the decoder's own, which the head's gradient reached too.
+        apply_mask(&mut ws.tmp, masks.map(|m| m.dec_h));
+        if k == 0 {
+            ws.dh.copy_from_slice(&ws.tmp);
+        } else {
+            for (t, d) in ws.d_dec_h[(k - 1) * bh..k * bh].iter_mut().zip(&ws.tmp) {
+                *t += d;
             }
         }
     }
@@ -622,6 +617,22 @@ fn backward_job(w: &Member, c: &NetConfig, masks: Option<MaskRows>, ws: &mut Wor
     }
     mm_tn(g_embed_w, &ws.x, &ws.d_emb, (nf, tb, e), true);
     add_column_sums(g_embed_b, &ws.d_emb);
+}
+
+/// The jobs of a pass: every member's row blocks (`parts` per member of `rows` rows).
+fn jobs(members: usize, rows: usize, parts: usize) -> Vec<(usize, std::ops::Range<usize>)> {
+    (0..members).flat_map(|m| blocks(rows, parts).into_iter().map(move |r| (m, r))).collect()
+}
+
+/// `f` over `items` on rayon's pool, or on the caller's thread when the pool has one
+/// thread: the hand-off to the pool costs a forecast of one window more than its
+/// arithmetic.
+pub(crate) fn map_on_pool<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync + Send) -> Vec<R> {
+    if rayon::current_num_threads() > 1 {
+        items.par_iter().map(f).collect()
+    } else {
+        items.iter().map(f).collect()
+    }
 }
 
 /// Splits `rows` batch rows into `parts` contiguous blocks of near-equal size.
@@ -675,8 +686,7 @@ fn forward_slices(c: &NetConfig, data: [&[f32]; 10], per_member: &[&[Example]], 
     let b = per_member.first().map_or(0, |e| e.len());
     // Blocks of at most INFER_BLOCK rows keep a step's working set in the caches.
     let parts = blocks_per_member(members, b, rayon::current_num_threads()).max(b.div_ceil(INFER_BLOCK));
-    let jobs: Vec<(usize, std::ops::Range<usize>)> =
-        (0..members).flat_map(|m| blocks(b, parts).into_iter().map(move |r| (m, r))).collect();
+    let jobs = jobs(members, b, parts);
     thread_local! {
         static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
     }
@@ -688,13 +698,7 @@ fn forward_slices(c: &NetConfig, data: [&[f32]; 10], per_member: &[&[Example]], 
             ws.raw.clone()
         })
     };
-    // One thread: on the caller's, without a hand-off to the pool (which costs a
-    // forecast of one window more than its arithmetic).
-    let outs: Vec<Vec<f32>> = if rayon::current_num_threads() > 1 {
-        jobs.par_iter().map(run).collect()
-    } else {
-        jobs.iter().map(run).collect()
-    };
+    let outs: Vec<Vec<f32>> = map_on_pool(&jobs, run);
     let mut raw = vec![0.0f32; PRED_LEN * members * b * OUT_FEATURES];
     for ((m, range), out) in jobs.iter().zip(&outs) {
         let rows = range.len();
@@ -753,10 +757,7 @@ impl Trainer {
         let c = self.weights.config;
         let members = c.members;
         let b = batch.examples.first().map_or(0, |e| e.len());
-        let parts = blocks_per_member(members, b, rayon::current_num_threads());
-        let ranges = blocks(b, parts);
-        let jobs: Vec<(usize, std::ops::Range<usize>)> =
-            (0..members).flat_map(|m| ranges.iter().map(move |r| (m, r.clone()))).collect();
+        let jobs = jobs(members, b, blocks_per_member(members, b, rayon::current_num_threads()));
         let one = NetConfig { members: 1, ..c };
         while self.jobs.len() < jobs.len() {
             self.jobs.push((Workspace::default(), Weights::zeros(one)));
@@ -782,6 +783,7 @@ impl Trainer {
             backward_job(&w, &c, mk, ws, grad);
             sums
         };
+        // As [`map_on_pool`], each job with its own workspace and gradient buffer.
         let sums: Vec<LossSums> = if rayon::current_num_threads() > 1 {
             self.jobs.par_iter_mut().zip(&jobs).map(run).collect()
         } else {

@@ -10,7 +10,7 @@
 
 use super::features::{training_example, Example, ExampleRecipe, Targets};
 use super::forecaster::{Method, NetworkForecaster};
-use super::kernels::{Batch, Trainer, Weights};
+use super::kernels::{map_on_pool, Batch, Trainer, Weights};
 use super::network::{Masks, NetConfig, Params};
 use crate::data::Window;
 use crate::filter::{RLevel, Sampler};
@@ -19,7 +19,6 @@ use candle_core::{Device, Result};
 use rand::distr::Distribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
-use rayon::prelude::*;
 
 /// Training settings.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -147,16 +146,8 @@ pub fn train(
         let mut member_loss = vec![0.0; members];
         let mut member_sens = vec![0.0; members];
         for idx in order.chunks(cfg.batch) {
-            let data: Vec<Vec<(Example, Targets)>> = (0..members)
-                .map(|m| {
-                    let draw = |&i: &usize| example(m, i, epoch as u64);
-                    if rayon::current_num_threads() > 1 {
-                        idx.par_iter().map(draw).collect()
-                    } else {
-                        idx.iter().map(draw).collect()
-                    }
-                })
-                .collect();
+            let data: Vec<Vec<(Example, Targets)>> =
+                (0..members).map(|m| map_on_pool(idx, |&i| example(m, i, epoch as u64))).collect();
             let batch = Batch {
                 examples: data.iter().map(|d| d.iter().map(|e| &e.0).collect()).collect(),
                 targets: data.iter().map(|d| d.iter().map(|e| &e.1).collect()).collect(),
