@@ -238,9 +238,9 @@ impl Figure {
     /// then renamed).
     pub fn write(&self, dir: &Path, stem: &str) -> Result<()> {
         let svg = self.svg();
-        write_atomic(&dir.join(format!("{stem}.svg")), svg.as_bytes())?;
+        write_file(&dir.join(format!("{stem}.svg")), svg.as_bytes())?;
         let png = render_png(&svg).map_err(|e| Error::data(dir.join(format!("{stem}.png")), e))?;
-        write_atomic(&dir.join(format!("{stem}.png")), &png)
+        write_file(&dir.join(format!("{stem}.png")), &png)
     }
 }
 
@@ -255,10 +255,8 @@ pub fn render_png(svg: &str) -> std::result::Result<Vec<u8>, String> {
     pixmap.encode_png().map_err(|e| format!("cannot encode the PNG ({e})"))
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    crate::model::file::write_atomic(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| Error::io(tmp, e)))
 }
 
 #[cfg(test)]

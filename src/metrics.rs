@@ -224,6 +224,15 @@ pub fn window_metrics(forecast: &Forecast, future: &[[f64; 2]]) -> Metrics {
     acc.finish()
 }
 
+/// The calibration curve of a coverage vector: `(nominal level, coverage)` at each of
+/// [`CALIBRATION_LEVELS`], from (0, 0) to (1, 1).
+pub fn calibration_curve(coverage: &[f64]) -> Vec<(f64, f64)> {
+    std::iter::once((0.0, 0.0))
+        .chain(CALIBRATION_LEVELS.iter().zip(coverage).map(|(l, c)| (*l, *c)))
+        .chain([(1.0, 1.0)])
+        .collect()
+}
+
 /// Mean absolute gap between coverage and the nominal levels.
 pub fn mace(coverage: &[f64; 9]) -> f64 {
     coverage.iter().zip(CALIBRATION_LEVELS).map(|(c, a)| (c - a).abs()).sum::<f64>() / 9.0

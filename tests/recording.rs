@@ -120,11 +120,12 @@ fn a_recording_reads_back_with_every_documented_entity() {
     assert!(!dir.path().join("walk.rrd.tmp").exists());
 }
 
-/// Logs hotel's windows `range` with kf into `dir`/hotel.rrd.
-fn log_hotel(dir: &Path, range: &str) -> std::path::PathBuf {
+/// Logs hotel's windows `range` with kf into `dir`/hotel.rrd, with `extra` arguments.
+fn log_hotel(dir: &Path, range: &str, extra: &[&str]) -> std::path::PathBuf {
     let out = dir.join("hotel.rrd");
     let status = pedcast()
         .args(["log", "--scene", "hotel", "--model", "kf", "--windows", range])
+        .args(extra)
         .arg("--out")
         .arg(&out)
         .status();
@@ -137,7 +138,7 @@ fn log_hotel(dir: &Path, range: &str) -> std::path::PathBuf {
 #[test]
 fn identity_columns_and_the_time_timeline_read_back() {
     let dir = tempfile::tempdir().unwrap();
-    let out = log_hotel(dir.path(), "0..30");
+    let out = log_hotel(dir.path(), "0..30", &[]);
     // Columns: row id, log_time, time, window, then the data.
     let info = rows_of(&out, "/window_info");
     let peds = rows_of(&out, "/identity/pedestrian");
@@ -169,7 +170,7 @@ fn identity_columns_and_the_time_timeline_read_back() {
 #[test]
 fn identity_columns_read_back_as_a_dataframe() {
     let dir = tempfile::tempdir().unwrap();
-    let out = log_hotel(dir.path(), "0..30");
+    let out = log_hotel(dir.path(), "0..30", &[]);
     let python = rerun_cli().with_file_name("python");
     let query = |extra: &[&str]| -> serde_json::Value {
         let o = Command::new(&python)
@@ -310,15 +311,7 @@ fn connect_streams_to_a_local_viewer_process() {
     let dir = tempfile::tempdir().unwrap();
     let received = dir.path().join("received.rrd");
     let viewer = common::SavingViewer::start(&received);
-    let out = dir.path().join("hotel.rrd");
-    let status = pedcast()
-        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..6", "--connect"])
-        .arg(viewer.url())
-        .arg("--out")
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    let out = log_hotel(dir.path(), "0..6", &["--connect", &viewer.url()]);
     verify(&out);
     // Give the server a moment to write what it got, then stop it.
     let written = rows_per_entity(&out);

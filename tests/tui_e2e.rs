@@ -25,6 +25,19 @@ fn wait_for(session: &str, text: &str) -> String {
     }
 }
 
+/// Starts `cmd` (the terminal app) in a tmux session, opens the first source (a
+/// built-in scenario), waits for the forecast, records the window with `w`; returns
+/// the screen that says it was written.
+fn start_open_and_record(session: &str, cmd: &str) -> String {
+    tmux(&["new-session", "-d", "-s", session, "-x", "100", "-y", "30", cmd]);
+    wait_for(session, "sources");
+    tmux(&["send-keys", "-t", session, "Enter"]);
+    wait_for(session, "walk_normal windows: 66");
+    wait_for(session, "t (s)");
+    tmux(&["send-keys", "-t", session, "w"]);
+    wait_for(session, "wrote recordings/")
+}
+
 #[test]
 fn pick_a_scenario_forecast_record_and_quit() {
     let dir = tempfile::tempdir().unwrap();
@@ -36,13 +49,7 @@ fn pick_a_scenario_forecast_record_and_quit() {
         dir.path().join("data").display(),
         dir.path().join("exit").display()
     );
-    tmux(&["new-session", "-d", "-s", &session, "-x", "100", "-y", "30", &cmd]);
-    wait_for(&session, "sources");
-    tmux(&["send-keys", "-t", &session, "Enter"]);
-    wait_for(&session, "walk_normal windows: 66");
-    wait_for(&session, "t (s)");
-    tmux(&["send-keys", "-t", &session, "w"]);
-    let screen = wait_for(&session, "wrote recordings/");
+    let screen = start_open_and_record(&session, &cmd);
     assert!(screen.contains("walk_normal-ensemble-r5-w0.rrd"), "{screen}");
     tmux(&["send-keys", "-t", &session, "q"]);
     let exit = dir.path().join("exit");
@@ -72,13 +79,7 @@ fn record_streams_to_a_connected_viewer() {
         dir.path().join("data").display(),
         viewer.url(),
     );
-    tmux(&["new-session", "-d", "-s", &session, "-x", "100", "-y", "30", &cmd]);
-    wait_for(&session, "sources");
-    tmux(&["send-keys", "-t", &session, "Enter"]);
-    wait_for(&session, "walk_normal windows: 66");
-    wait_for(&session, "t (s)");
-    tmux(&["send-keys", "-t", &session, "w"]);
-    wait_for(&session, "wrote recordings/");
+    start_open_and_record(&session, &cmd);
     tmux(&["send-keys", "-t", &session, "q"]);
     // What arrived: one window's forecast.
     let start = Instant::now();

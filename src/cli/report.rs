@@ -11,7 +11,7 @@ use crate::error::{Error, ParamError};
 use crate::figure::{Figure, Series, Style, COLORS};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{ModelKind, DEFAULT_NOISE_SEED};
-use crate::metrics::CALIBRATION_LEVELS;
+use crate::metrics::calibration_curve;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -104,27 +104,19 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         style: Style::Line,
     }];
     for (m, rows) in &at5 {
-        let curve = |cov: Vec<f64>| -> Vec<(f64, f64)> {
-            std::iter::once((0.0, 0.0))
-                .chain(CALIBRATION_LEVELS.iter().zip(cov).map(|(l, c)| (*l, c)))
-                .chain([(1.0, 1.0)])
-                .collect()
-        };
-        if let Some(c) = mean_vec(rows, |r| r.calibration.map(|c| c.to_vec())) {
-            series.push(Series {
-                name: format!("{m}, as forecast"),
-                color: color(*m),
-                points: curve(c),
-                style: Style::Line,
-            });
-        }
-        if let Some(c) = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec())) {
-            series.push(Series {
-                name: format!("{m}, online recalibration"),
-                color: color(*m),
-                points: curve(c),
-                style: Style::Dashed,
-            });
+        let as_forecast = mean_vec(rows, |r| r.calibration.map(|c| c.to_vec()));
+        let online = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec()));
+        for (what, cov, style) in
+            [("as forecast", as_forecast, Style::Line), ("online recalibration", online, Style::Dashed)]
+        {
+            if let Some(c) = cov {
+                series.push(Series {
+                    name: format!("{m}, {what}"),
+                    color: color(*m),
+                    points: calibration_curve(&c),
+                    style,
+                });
+            }
         }
     }
     let fig = Figure {

@@ -168,6 +168,13 @@ impl Window {
         &self.xy[OBS_LEN..]
     }
 
+    /// The observed speed (m/s): the displacement from the first to the last observed
+    /// position over the observed span.
+    pub fn observed_speed(&self) -> f64 {
+        let (a, b) = (self.xy[0], self.xy[OBS_LEN - 1]);
+        dist(a, b) / ((OBS_LEN - 1) as f64 * FRAME_STEP as f64 * FRAME_S)
+    }
+
     /// A stable identifier: `source/scene/file/ped/start_frame`.
     pub fn id(&self) -> String {
         format!("{}/{}/{}/{}/{}", self.source, self.scene, self.file, self.ped_id, self.start_frame)

@@ -19,7 +19,7 @@
 //! | `scene/crowd/tracks`, `scene/crowd/positions` | LineStrips2D, Points2D | the other pedestrians present at the window's last observed frame: their observed tracks and where they are then, labelled by id (faint) |
 //! | `metrics/{ade,fde,nll,picp_pred,picp_total}` | Scalars | the window's metrics |
 //! | `identity/{scene,pedestrian}` | TextDocument | which scene and pedestrian the window is (a query can group by them) |
-//! | `identity/{start_frame,observed_speed}` | Scalars | its first observed frame and its mean observed speed (m/s) |
+//! | `identity/{start_frame,observed_speed}` | Scalars | its first observed frame and its observed speed (m/s, first to last observed position) |
 //! | `calibration/{ideal,before,after}` | LineStrips2D, Points2D (static) | coverage against nominal level over the logged windows: the ideal diagonal, as forecast, and under online recalibration (ACI, gamma 0.02), labelled with their MACE; y is drawn upward as -coverage |
 //! | `horizon/error` | BarChart (static) | mean displacement error (m) per future step, 0.4 to 4.8 s |
 //! | `summary` | TextDocument (static) | model, M or p and B, R level, seed, scene, pedcast version, colours |
@@ -35,7 +35,7 @@ use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN};
 use crate::error::Result;
 use crate::filter::DT_S;
 use crate::forecast::{Forecast, Forecaster, Observation, Region, Sensing};
-use crate::metrics::{mace, online_window_coverage, window_metrics, MetricsAccumulator, CALIBRATION_LEVELS};
+use crate::metrics::{calibration_curve, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use rerun::blueprint::{
     BarChartView, Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical,
 };
@@ -138,25 +138,21 @@ pub fn last_observed_seconds(w: &Window) -> f64 {
     (w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP) as f64 * FRAME_S
 }
 
-/// The mean speed over the observed clean positions (m/s).
-pub fn observed_speed(w: &Window) -> f64 {
-    let o = w.observed();
-    let path: f64 = o.windows(2).map(|p| ((p[1][0] - p[0][0]).powi(2) + (p[1][1] - p[0][1]).powi(2)).sqrt()).sum();
-    path / ((o.len() - 1) as f64 * FRAME_STEP as f64 * FRAME_S)
-}
-
 /// Logs one window's forecast at step `index` of the `window` timeline (and its last
-/// observed second on `time`), with the pedestrians around it.
+/// observed second on `time`), with its metrics `m` and the pedestrians around it.
+#[allow(clippy::too_many_arguments)]
 pub fn log_window(
     rec: &Recording,
     index: i64,
     w: &Window,
     obs: &Observation,
     f: &Forecast,
+    m: &Metrics,
     crowd: &[Neighbour],
 ) -> Result<()> {
+    let t = last_observed_seconds(w);
     rec.stream.set_time_sequence("window", index);
-    rec.stream.set_duration_secs("time", last_observed_seconds(w));
+    rec.stream.set_duration_secs("time", t);
     let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
     let observed = pts(w.observed());
     let truth = pts(w.future());
@@ -191,8 +187,7 @@ pub fn log_window(
     log("identity/scene", &TextDocument::new(w.scene.clone()))?;
     log("identity/pedestrian", &TextDocument::new(w.ped_id.clone()))?;
     log("identity/start_frame", &Scalars::single(w.start_frame as f64))?;
-    log("identity/observed_speed", &Scalars::single(observed_speed(w)))?;
-    let m = window_metrics(f, w.future());
+    log("identity/observed_speed", &Scalars::single(w.observed_speed()))?;
     let mut lines =
         vec![format!("**window {index}**: `{}`\n", w.id()), format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde)];
     for (name, v) in [
@@ -212,7 +207,6 @@ pub fn log_window(
     log("window_info", &TextDocument::from_markdown(lines.join("\n")))?;
     // The forecast played out step by step: on `horizon` (0.4 to 4.8 s) and at each
     // step's own second on `time`; on `window` the last step (4.8 s) stays.
-    let t = last_observed_seconds(w);
     for (k, st) in f.steps.iter().enumerate() {
         let h = (k + 1) as f64 * DT_S;
         rec.stream.set_duration_secs("horizon", h);
@@ -264,10 +258,7 @@ fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window],
     log_summary_with(rec, provenance, &extra)?;
     // y upward: the 2D view draws +y down.
     let curve = |cov: &[f64; 9]| -> Vec<[f32; 2]> {
-        std::iter::once([0.0, 0.0])
-            .chain(CALIBRATION_LEVELS.iter().zip(cov).map(|(l, c)| [*l as f32, -(*c as f32)]))
-            .chain(std::iter::once([1.0, -1.0]))
-            .collect()
+        calibration_curve(cov).into_iter().map(|(l, c)| [l as f32, -(c as f32)]).collect()
     };
     rec.log_static(
         "calibration/ideal",
@@ -335,8 +326,10 @@ pub fn write_windows(
         }
         let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
         for ((w, o), f) in batch.iter().zip(&obs).zip(forecaster.forecast_batch(&obs)) {
-            log_window(&rec, done as i64, w, o, &f, &crowd.around(w))?;
-            totals.metrics.add(&f, w.future());
+            let mut one = MetricsAccumulator::new();
+            one.add(&f, w.future());
+            log_window(&rec, done as i64, w, o, &f, &one.finish(), &crowd.around(w))?;
+            totals.metrics.merge(&one);
             totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
             done += 1;
         }

@@ -129,10 +129,7 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
         .take(rows_avail)
         .map(|(vi, &i)| {
             let w = &l.windows[i];
-            let speed = {
-                let (a, b) = (w.xy[0], w.xy[7]);
-                ((b[0] - a[0]).hypot(b[1] - a[1])) / (7.0 * DT_S)
-            };
+            let speed = w.observed_speed();
             let m = app.window_metrics.get(&i);
             let row = Row::new(vec![
                 Cell::from(i.to_string()),
@@ -358,6 +355,16 @@ fn draw_summary(f: &mut Frame, app: &App, area: Rect) {
 /// Line colours of the summary's models, in their order (current model, kf, cv).
 const SUMMARY_COLORS: [Color; 3] = [FORECAST, Color::Rgb(230, 120, 30), Color::Gray];
 
+/// A named braille line of a chart.
+fn line(name: String, color: Color, data: &[(f64, f64)]) -> Dataset<'_> {
+    Dataset::default()
+        .name(name)
+        .marker(Marker::Braille)
+        .graph_type(GraphType::Line)
+        .style(Style::new().fg(color))
+        .data(data)
+}
+
 /// The error per horizon step of every model, and the calibration curve (coverage
 /// against nominal level, beside the ideal diagonal) of those with regions.
 fn draw_summary_charts(f: &mut Frame, rows: &[(String, crate::metrics::Metrics)], left: Rect, right: Rect) {
@@ -370,14 +377,7 @@ fn draw_summary_charts(f: &mut Frame, rows: &[(String, crate::metrics::Metrics)]
         .iter()
         .zip(&steps)
         .zip(SUMMARY_COLORS.iter().cycle())
-        .map(|(((name, _), data), c)| {
-            Dataset::default()
-                .name(name.clone())
-                .marker(Marker::Braille)
-                .graph_type(GraphType::Line)
-                .style(Style::new().fg(*c))
-                .data(data)
-        })
+        .map(|(((name, _), data), c)| line(name.clone(), *c, data))
         .collect();
     let error = Chart::new(datasets)
         .block(Block::new().title(" error per horizon step (m) "))
@@ -385,31 +385,14 @@ fn draw_summary_charts(f: &mut Frame, rows: &[(String, crate::metrics::Metrics)]
         .y_axis(Axis::default().bounds([0.0, top]).labels(["0".to_string(), format!("{top:.1}")]))
         .legend_position(Some(ratatui::widgets::LegendPosition::TopLeft));
     f.render_widget(error, left);
-    let levels = crate::metrics::CALIBRATION_LEVELS;
     let curves: Vec<(String, Vec<(f64, f64)>)> = rows
         .iter()
-        .filter_map(|(name, m)| {
-            let c = m.calibration?;
-            let pts = std::iter::once((0.0, 0.0)).chain(levels.iter().zip(c).map(|(l, v)| (*l, v))).chain([(1.0, 1.0)]);
-            Some((name.clone(), pts.collect()))
-        })
+        .filter_map(|(name, m)| Some((name.clone(), crate::metrics::calibration_curve(&m.calibration?))))
         .collect();
     let ideal = [(0.0, 0.0), (1.0, 1.0)];
-    let mut datasets = vec![Dataset::default()
-        .name("ideal")
-        .marker(Marker::Braille)
-        .graph_type(GraphType::Line)
-        .style(Style::new().fg(Color::DarkGray))
-        .data(&ideal)];
+    let mut datasets = vec![line("ideal".into(), Color::DarkGray, &ideal)];
     for ((name, data), c) in curves.iter().zip(SUMMARY_COLORS.iter()) {
-        datasets.push(
-            Dataset::default()
-                .name(name.clone())
-                .marker(Marker::Braille)
-                .graph_type(GraphType::Line)
-                .style(Style::new().fg(*c))
-                .data(data),
-        );
+        datasets.push(line(name.clone(), *c, data));
     }
     let calibration = Chart::new(datasets)
         .block(Block::new().title(" coverage against nominal level "))
