@@ -266,17 +266,23 @@ for r in auto_vru["kf"]:
 md.append(table(["behaviour", "estimated R level", "estimated q", "kf ADE at auto", "ensemble ADE at auto",
                  "kf ADE at 0 %", "kf ADE at 2 %", "kf ADE at 5 %", "kf ADE at 10 %"], rows))
 
-# --- F. R sweep
+# --- F. R sweep: every level as forecast (no recalibration), so that PICP and NLL
+# compare across levels; cv at 5 % has no regions, so the 5 % table's rows serve it.
 c0 = len(commands)
 rows = []
 for p in ["0", "2", "5", "10", "20"]:
     for m in ["ensemble", "kf", "cv"]:
-        rs = loo[m] if p == "5" else (ens0 if (p == "0" and m == "ensemble") else (cv0 if (p == "0" and m == "cv")
-                                                                                  else ev("--model", m, "--scene", "all", "--r-level", p)))
+        if p == "0" and m in ("ensemble", "cv"):
+            rs = ens0 if m == "ensemble" else cv0
+        elif p == "5" and m == "cv":
+            rs = loo[m]
+        else:
+            rs = ev("--model", m, "--scene", "all", "--r-level", p)
         rows.append([f"{p} %", m, f(mean(rs, "ade")), f(mean(rs, "fde")), f(mean(rs, "picp_pred")),
                      f(mean(rs, "picp_total")), f(mean(rs, "nll")), f(mean(rs, "mace"))])
 md.append("\n### How the metrics move with the R level (loo, mean over the five scenes)\n")
-md.append(cmd_block(c0) + "\n\n(and the R = 0 % and 5 % commands above)\n")
+md.append(cmd_block(c0) + "\n\n(and the R = 0 % commands above; every level without recalibration, unlike the "
+          "5 % tables above, whose PICP and NLL are those of the offline-recalibrated regions)\n")
 md.append(table(["R level", "model", "ADE", "FDE", "PICP pred", "PICP total", "NLL", "MACE"], rows))
 
 vru_e, vru_k = ood[("vru", "ensemble")], ood[("vru", "kf")]

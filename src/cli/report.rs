@@ -88,9 +88,13 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         eval_rows(dir, &a)
     };
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
-    // At 5 %, with both recalibrations.
+    // At 5 %: with both recalibrations for the calibration figure (ADE and FDE do
+    // not depend on them), and as forecast for the figures of NLL and region size,
+    // which the offline recalibration would change.
     let at5: Vec<(ModelKind, Vec<EvalRow>)> =
         MODELS.iter().map(|&m| Ok((m, eval(m, five, CalibrationArg::Both, None)?))).collect::<Result<_, Error>>()?;
+    let raw5: Vec<(ModelKind, Vec<EvalRow>)> =
+        MODELS.iter().map(|&m| Ok((m, eval(m, five, CalibrationArg::None, None)?))).collect::<Result<_, Error>>()?;
     let scenes: Vec<String> = at5[0].1.iter().map(|r| r.scene.clone()).collect();
     let where_ =
         format!("{} {}", args.source, if args.scene == "all" { "(every scene)".into() } else { args.scene.clone() });
@@ -167,7 +171,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         let mut rows = Vec::new();
         for r in &levels {
             let rs = if r.percent() == 5.0 {
-                at5.iter().find(|(k, _)| *k == m).map(|(_, rs)| rs.clone()).unwrap_or_default()
+                raw5.iter().find(|(k, _)| *k == m).map(|(_, rs)| rs.clone()).unwrap_or_default()
             } else {
                 eval(m, *r, CalibrationArg::None, None)?
             };
@@ -231,7 +235,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         ("horizon_error", "mean displacement error (m)", false),
         ("horizon_sigma", "1-sigma size of the total region (m)", true),
     ] {
-        let series = at5
+        let series = raw5
             .iter()
             .filter_map(|(m, rows)| {
                 let v = if sigma {
