@@ -5,6 +5,7 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use pedcast::data::scenarios::all_tracks;
 use pedcast::data::windows_of;
+use pedcast::error::Check;
 use pedcast::model::network::NetConfig;
 use pedcast::model::train::{train, TrainConfig};
 
@@ -19,7 +20,9 @@ fn bench(c: &mut Criterion) {
             epochs: 1,
             net: NetConfig { members, ..Default::default() },
             ..TrainConfig::ensemble(members, 0.036)
-        };
+        }
+        .check()
+        .unwrap();
         g.bench_function(format!("reference_m{members}"), |b| {
             b.iter(|| train(&cfg, &windows, &[], false, |_| true).unwrap())
         });

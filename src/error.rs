@@ -17,6 +17,38 @@ pub enum ParamError {
     Invalid(String),
 }
 
+/// Settings that passed their [`Check`]: the only way to make one, so what takes a
+/// `Checked<T>` (training takes `Checked<TrainConfig>`, evaluation `Checked<EvalArgs>`)
+/// runs on valid settings only, whoever built them (the command line, a plan file, a
+/// test).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checked<T>(T);
+
+impl<T> Checked<T> {
+    /// The settings, to change and check again.
+    pub fn into_inner(self) -> T {
+        self.0
+    }
+}
+
+impl<T> std::ops::Deref for Checked<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+/// Settings with ranges to check before any work is done.
+pub trait Check: Sized {
+    /// The first setting out of range, as a parameter error (exit code 2).
+    fn problems(&self) -> Result<(), ParamError>;
+
+    fn check(self) -> Result<Checked<Self>, ParamError> {
+        self.problems()?;
+        Ok(Checked(self))
+    }
+}
+
 /// Any error of a pedcast run.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {

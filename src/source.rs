@@ -1,6 +1,6 @@
 //! What to forecast: a source's test windows, the filter's `q` for them and the
-//! protocol that picks the trained model (`loo`/`paper` for ETH/UCY scenes, `external`
-//! for everything else, which the all-scene models serve). The batch CLI and the
+//! [`ModelScope`] whose trained models serve them (an ETH/UCY scene's models under its
+//! protocol; the all-scene models for everything else). The batch CLI and the
 //! terminal app both load their windows through [`Source`].
 
 use crate::data::scenarios::{Scenario, DEFAULT_SEED};
@@ -9,6 +9,7 @@ use crate::data::{
 };
 use crate::error::{Error, Result};
 use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
+use crate::model::store::ModelScope;
 use std::path::{Path, PathBuf};
 
 /// One group of windows to forecast.
@@ -30,8 +31,8 @@ pub enum Source {
 #[derive(Clone, Debug)]
 pub struct SourceWindows {
     pub scene: String,
-    /// `loo`, `paper` or `external`.
-    pub protocol: String,
+    /// Whose trained models serve them.
+    pub scope: ModelScope,
     pub windows: Vec<Window>,
 }
 
@@ -84,12 +85,24 @@ impl Source {
         }
     }
 
-    /// `loo` / `paper` for ETH/UCY, `external` otherwise.
-    pub fn protocol(&self) -> &'static str {
+    /// Whose trained models serve the source: the scene's under its protocol for
+    /// ETH/UCY (`loo` for whole recordings), the all-scene models otherwise.
+    pub fn scope(&self) -> ModelScope {
         match self {
-            Source::Split { protocol, .. } => protocol.name(),
-            Source::Recording(_) => "loo",
-            _ => "external",
+            Source::Split { scene, protocol } => ModelScope::Scene { protocol: *protocol, scene: *scene },
+            Source::Recording(scene) => ModelScope::Scene { protocol: Protocol::Loo, scene: *scene },
+            Source::Vru(_) | Source::Scenario(_) | Source::Csv { .. } => ModelScope::AllScenes,
+        }
+    }
+
+    /// The group it is listed under, as the terminal app and the recordings show it.
+    pub fn group(&self) -> &'static str {
+        match self {
+            Source::Split { .. } => "ETH/UCY",
+            Source::Recording(_) => "recording",
+            Source::Vru(_) => "VRU",
+            Source::Scenario(_) => "scenario",
+            Source::Csv { .. } => "CSV",
         }
     }
 
@@ -119,7 +132,7 @@ impl Source {
                 windows_or_error(&scene, &tracks, &folder)?
             }
         };
-        Ok(SourceWindows { scene, protocol: self.protocol().into(), windows })
+        Ok(SourceWindows { scene, scope: self.scope(), windows })
     }
 
     /// The filter's q: fitted on the scene's training split for ETH/UCY, else the

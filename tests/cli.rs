@@ -439,18 +439,12 @@ fn every_shipped_model_loads() {
     assert!(!names.is_empty());
     for n in names {
         let (f, s) = pedcast::model::store::load_shipped(n).unwrap().unwrap();
-        assert_eq!(
-            pedcast::model::store::model_name(
-                &s.protocol,
-                &s.scene,
-                if f.name == "ensemble" {
-                    pedcast::model::store::NetKind::Ensemble
-                } else {
-                    pedcast::model::store::NetKind::Dropout
-                }
-            ),
-            n
-        );
+        let kind = if f.name == "ensemble" {
+            pedcast::model::store::NetKind::Ensemble
+        } else {
+            pedcast::model::store::NetKind::Dropout
+        };
+        assert_eq!(pedcast::model::store::ModelScope::of_settings(&s).unwrap().model_name(kind), n);
     }
 }
 

@@ -3,6 +3,7 @@
 //! (constant velocity with sigma 0.5 m) starts.
 
 use pedcast::data::{windows_of, DataDir, Protocol, Scene, Split};
+use pedcast::error::Check;
 use pedcast::filter::RLevel;
 use pedcast::forecast::Sensing;
 use pedcast::model::network::{NetConfig, Params};
@@ -26,7 +27,7 @@ fn short_training_lowers_validation_nll() {
     let untrained = Params::init(cfg.net, &seeds, &candle_core::Device::Cpu).unwrap();
     let sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).unwrap(), 7).unwrap();
     let start = validation_nll(&untrained, &cfg, &val_w, &sensing).unwrap();
-    let (_, history) = train(&cfg, &train_w, &val_w, false, |r| {
+    let (_, history) = train(&cfg.clone().check().unwrap(), &train_w, &val_w, false, |r| {
         eprintln!(
             "epoch {} loss {:.3} sensing {:.3} val NLL {:.3} ({:.1} s)",
             r.epoch, r.loss, r.sensing_mse, r.val_nll, r.seconds

@@ -3,6 +3,7 @@
 
 use pedcast::data::scenarios::Scenario;
 use pedcast::data::windows_of;
+use pedcast::error::Check;
 use pedcast::filter::RLevel;
 use pedcast::forecast::{Forecaster, Sensing};
 use pedcast::model::file::{load, save, ModelSettings, FORMAT_VERSION};
@@ -19,7 +20,7 @@ fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
         net: NetConfig { embed: 8, hidden: 16, members, nis_input: false },
         ..TrainConfig::ensemble(members, 0.036)
     };
-    let (params, history) = train(&cfg, &w, &w[..8], false, |_| true).unwrap();
+    let (params, history) = train(&cfg.clone().check().unwrap(), &w, &w[..8], false, |_| true).unwrap();
     let settings = ModelSettings {
         format_version: FORMAT_VERSION,
         pedcast_version: env!("CARGO_PKG_VERSION").into(),

@@ -9,6 +9,7 @@
 use super::output::Format;
 use crate::data::scenarios::all_tracks;
 use crate::data::windows_of;
+use crate::error::Check;
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecaster, Sensing};
@@ -80,7 +81,8 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
                 epochs: 1,
                 net: NetConfig { members, ..Default::default() },
                 ..TrainConfig::ensemble(members, 0.036)
-            };
+            }
+            .check()?;
             let mut result = Ok(());
             let t = median_seconds(5, || {
                 if let Err(e) = train(&cfg, &windows, &[], false, |_| true) {

@@ -5,14 +5,14 @@ use super::SourceArg;
 use crate::calibration::{fit_calibration, Calibration};
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
-use crate::error::{Error, ParamError};
+use crate::error::{Check, Checked, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
     add_forecast, estimate_noise, fit_q_on_tracks, fold_forecasts, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
 };
 use crate::metrics::{mace, online_window_coverage, Metrics, MetricsAccumulator};
 use crate::model::forecaster::{Method, NetworkForecaster};
-use crate::model::store::{load_named, model_name, NetKind};
+use crate::model::store::{check_kind, load_network, ModelScope};
 use crate::source::{csv_scenes, Source};
 use clap::Args;
 use serde::Serialize;
@@ -234,7 +234,7 @@ impl Row for EvalRow {
 /// A named group of test windows with the filter's q for it.
 pub(super) struct Group {
     pub scene: String,
-    pub protocol: String,
+    pub scope: ModelScope,
     pub windows: Vec<Window>,
     /// Validation windows for recalibration (empty unless asked for).
     pub val: Vec<Window>,
@@ -270,7 +270,7 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
         } else {
             Vec::new()
         };
-        out.push(Group { scene: loaded.scene, protocol: loaded.protocol, windows: loaded.windows, val, q });
+        out.push(Group { scene: loaded.scene, scope: loaded.scope, windows: loaded.windows, val, q });
     }
     Ok(out)
 }
@@ -283,21 +283,16 @@ pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<N
     let (mut f, settings, origin) = match &args.model_file {
         Some(p) => {
             let (f, s) = crate::model::file::load(p)?;
-            (f, s, p.with_extension("json"))
+            let origin = p.with_extension("json");
+            check_kind(&f, &s, kind, &origin.display().to_string())?;
+            (f, s, origin)
         }
         None => {
-            let name = model_name(&g.protocol, &g.scene, kind);
-            let (f, s, origin) = load_named(models_dir, &name)?;
+            let (f, s, origin) = load_network(models_dir, g.scope, kind)?;
             (f, s, PathBuf::from(origin.to_string()))
         }
     };
     let is_ensemble = matches!(settings.train.method, Method::Ensemble);
-    if NetKind::of(&settings.train.method) != kind {
-        return Err(Error::data(
-            &origin,
-            format!("this model is {}, not {}: give --model {}", f.name, kind.name(), f.name),
-        ));
-    }
     if let Some(k) = args.members {
         let m = f.params.config.members;
         if !is_ensemble || k > m {
@@ -386,7 +381,30 @@ fn group_metrics(
     (metrics, online)
 }
 
-pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
+impl Check for EvalArgs {
+    fn problems(&self) -> Result<(), ParamError> {
+        if let Some(q) = self.q {
+            if !(q.is_finite() && q >= 0.0) {
+                return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
+            }
+        }
+        if self.members == Some(0) || self.passes == Some(0) {
+            return Err(ParamError::Invalid("--members and --passes must be at least 1".into()));
+        }
+        if !(self.aci_gamma > 0.0 && self.aci_gamma <= 1.0) {
+            return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {}", self.aci_gamma)));
+        }
+        if let Some(t) = self.threads {
+            if t == 0 {
+                return Err(ParamError::Invalid("--threads must be at least 1".into()));
+            }
+        }
+        Ok(())
+    }
+}
+
+pub fn eval(dir: &DataDir, args: EvalArgs) -> Result<(), Error> {
+    let args = &args.check()?;
     let rows = eval_rows(dir, args)?;
     let mut footer = Vec::new();
     if rows.len() > 1 {
@@ -408,18 +426,7 @@ pub fn eval(dir: &DataDir, args: &EvalArgs) -> Result<(), Error> {
 
 /// The rows of `pedcast eval`: one per group of test windows (scene), as the JSON has
 /// them; what `pedcast report` draws.
-pub fn eval_rows(dir: &DataDir, args: &EvalArgs) -> Result<Vec<EvalRow>, Error> {
-    if let Some(q) = args.q {
-        if !(q.is_finite() && q >= 0.0) {
-            return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")).into());
-        }
-    }
-    if args.members == Some(0) || args.passes == Some(0) {
-        return Err(ParamError::Invalid("--members and --passes must be at least 1".into()).into());
-    }
-    if !(args.aci_gamma > 0.0 && args.aci_gamma <= 1.0) {
-        return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {}", args.aci_gamma)).into());
-    }
+pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>, Error> {
     let offline = args.recalibrate || args.calibration.offline();
     let models_dir = dir.root.join("models");
     let mut rows = Vec::new();
@@ -437,7 +444,7 @@ pub fn eval_rows(dir: &DataDir, args: &EvalArgs) -> Result<Vec<EvalRow>, Error> 
         };
         let gamma = args.calibration.online().then_some(args.aci_gamma);
         let (metrics, online) = group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads);
-        let mut row = EvalRow::new(forecaster.name(), &g.scene, &g.protocol, sensing.r_level, &metrics);
+        let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);
         row.q = sensing.q;
         row.r_level_estimated = estimated;
         row.calibration_online = online;

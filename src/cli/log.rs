@@ -8,7 +8,7 @@ use super::eval::{group_sensing, groups, network, EvalArgs, Group};
 use super::{Format, SourceArg};
 use crate::data::crowd::Crowd;
 use crate::data::{DataDir, Protocol, Window};
-use crate::error::{Error, ParamError};
+use crate::error::{Check, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::forecaster::Method;
@@ -178,7 +178,8 @@ fn resolve(
         seed,
         q: None,
         threads: Some(1),
-    };
+    }
+    .check()?;
     let mut gs = groups(dir, &args)?;
     let g: Group = gs.remove(0);
     let (sensing, _) = group_sensing(&args, &g)?;

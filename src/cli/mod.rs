@@ -100,7 +100,7 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Tui(args)) => crate::tui::run(data_dir, args.csv.as_deref(), args.connect),
         Some(Command::Data { command: DataCommand::List }) => data::list(&data_dir),
         Some(Command::Data { command: DataCommand::Stats(args) }) => data::stats(&data_dir, &args),
-        Some(Command::Eval(args)) => eval::eval(&data_dir, &args),
+        Some(Command::Eval(args)) => eval::eval(&data_dir, args),
         Some(Command::FitQ(args)) => eval::fit_q(&data_dir, &args),
         Some(Command::Train(args)) => train::run(&data_dir, &args),
         Some(Command::Tune(args)) => train::tune(&data_dir, &args),

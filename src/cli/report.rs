@@ -7,7 +7,7 @@
 use super::eval::{eval_rows, CalibrationArg, EvalArgs, EvalRow};
 use super::{Format, SourceArg};
 use crate::data::{DataDir, Protocol};
-use crate::error::{Error, ParamError};
+use crate::error::{Check, Error, ParamError};
 use crate::figure::{Figure, Series, Style, COLORS};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{ModelKind, DEFAULT_NOISE_SEED};
@@ -85,7 +85,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             q: None,
             threads: args.threads,
         };
-        eval_rows(dir, &a)
+        eval_rows(dir, &a.check()?)
     };
     std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
     // At 5 %: with both recalibrations for the calibration figure (ADE and FDE do

@@ -4,14 +4,15 @@
 
 use crate::calibration::{fit_shrink, fit_shrink_parts};
 use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Track, Window, FNV_OFFSET};
+use crate::error::Check;
 use crate::error::{Error, ParamError};
 use crate::filter::Sampler;
-use crate::forecast::fit_q_on_tracks;
+use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
 use crate::model::features::ExampleRecipe;
 use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
 use crate::model::forecaster::{Method, NetworkForecaster, Shrink};
 use crate::model::network::NetConfig;
-use crate::model::store::{model_name, NetKind};
+use crate::model::store::{load_network, ModelScope, NetKind};
 use crate::model::train::{train, EpochReport, TrainConfig};
 use crate::record::{training, Recording};
 use clap::{Args, ValueEnum};
@@ -131,46 +132,6 @@ fn parse_scale(s: &str) -> Result<[f64; 2], ParamError> {
     Ok([lo, hi])
 }
 
-fn check(args: &TrainArgs) -> Result<(), ParamError> {
-    let bad = |m: String| Err(ParamError::Invalid(m));
-    if !(1..=10).contains(&args.members) {
-        return bad(format!("--members must be 1 to 10, got {}", args.members));
-    }
-    if !(0.0..1.0).contains(&args.p) {
-        return bad(format!("--p must be in [0, 1), got {}", args.p));
-    }
-    if args.passes == 0 || args.epochs == 0 || args.batch == 0 || args.embed == 0 || args.hidden == 0 {
-        return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
-    }
-    if !(args.lr > 0.0 && args.lr.is_finite()) {
-        return bad(format!("--lr must be a number > 0, got {}", args.lr));
-    }
-    if !(args.lr_plateau_factor > 0.0 && args.lr_plateau_factor <= 1.0) {
-        return bad(format!("--lr-plateau-factor must be in (0, 1], got {}", args.lr_plateau_factor));
-    }
-    if !(0.0..=1.0).contains(&args.beta) {
-        return bad(format!("--beta must be in [0, 1], got {}", args.beta));
-    }
-    if !(args.sensing_weight >= 0.0 && args.sensing_weight.is_finite()) {
-        return bad(format!("--sensing-weight must be a number >= 0, got {}", args.sensing_weight));
-    }
-    if let Some(q) = args.q {
-        if !(q.is_finite() && q >= 0.0) {
-            return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
-        }
-    }
-    if !(0.0..=1.0).contains(&args.mean_inputs) || !(0.0..=1.0).contains(&args.scene_balance) {
-        return bad(format!(
-            "--mean-inputs and --scene-balance must be in [0, 1], got {} and {}",
-            args.mean_inputs, args.scene_balance
-        ));
-    }
-    if let Some(s) = &args.scale {
-        parse_scale(s)?;
-    }
-    Ok(())
-}
-
 /// FNV-1a over the windows' ids and positions.
 pub fn fingerprint(windows: &[Window]) -> String {
     let mut h = FNV_OFFSET;
@@ -193,27 +154,13 @@ pub(super) fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
     (0..n).map(|i| windows[(i as f64 * step) as usize].clone()).collect()
 }
 
-pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
-    check(args)?;
-    let kind = args.model;
-    let (scene_name, train_tracks, val_tracks) = load_tracks(dir, &args.scene, args.protocol)?;
-    let protocol = if scene_name == "all" { "all".to_string() } else { args.protocol.name().to_string() };
-    let name = model_name(&protocol, &scene_name, kind);
-    let out = args.out.clone().unwrap_or_else(|| dir.root.join("models").join(&name));
-    let train_w = crate::data::windows_of(&train_tracks);
-    let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
-    if train_w.is_empty() {
-        return Err(Error::data(dir.eth_ucy(), format!("{name}: no training windows: check the data folder")));
-    }
-    let q = match args.q {
-        Some(q) => q,
-        None => fit_q_on_tracks(&train_tracks)?,
-    };
-    let (members, method) = match kind {
+/// The training settings of the command line, with the filter's `q`.
+fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
+    let (members, method) = match args.model {
         NetKind::Ensemble => (args.members, Method::Ensemble),
         NetKind::Dropout => (1, Method::Dropout { p: args.p, passes: args.passes }),
     };
-    let cfg = TrainConfig {
+    Ok(TrainConfig {
         net: NetConfig { embed: args.embed, hidden: args.hidden, members, nis_input: args.nis_input },
         method,
         epochs: args.epochs,
@@ -237,7 +184,27 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         },
         redraw: args.redraw,
         scene_balance: args.scene_balance,
+    })
+}
+
+pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
+    // Every setting is checked before any data is read (q again once fitted).
+    let cfg = config(args, args.q.unwrap_or(DEFAULT_Q))?.check()?;
+    let kind = args.model;
+    let scope = ModelScope::parse(&args.scene, args.protocol)?;
+    let (train_tracks, val_tracks) = load_tracks(dir, scope)?;
+    let name = scope.model_name(kind);
+    let out = args.out.clone().unwrap_or_else(|| dir.root.join("models").join(&name));
+    let train_w = crate::data::windows_of(&train_tracks);
+    let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
+    if train_w.is_empty() {
+        return Err(Error::data(dir.eth_ucy(), format!("{name}: no training windows: check the data folder")));
+    }
+    let q = match args.q {
+        Some(q) => q,
+        None => fit_q_on_tracks(&train_tracks)?,
     };
+    let cfg = TrainConfig { q, ..cfg.into_inner() }.check()?;
     let recording = match &args.record {
         Some(path) => {
             let rec = Recording::create(path, &format!("pedcast train {name}"), Some(training::blueprint()))?;
@@ -317,10 +284,10 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     let settings = ModelSettings {
         format_version: FORMAT_VERSION,
         pedcast_version: env!("CARGO_PKG_VERSION").into(),
-        train: cfg.clone(),
+        train: TrainConfig::clone(&cfg),
         r_range_percent: [2.0, 20.0],
-        protocol,
-        scene: scene_name,
+        protocol: scope.protocol_name().into(),
+        scene: scope.scene_name().into(),
         data_fingerprint: fingerprint(&train_w),
         train_windows: train_w.len(),
         val_windows: val_w.len(),
@@ -354,27 +321,16 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     Ok(())
 }
 
-/// The training and validation tracks of a scene (or `all`) under a protocol.
-fn load_tracks(dir: &DataDir, scene: &str, protocol: Protocol) -> Result<(String, Vec<Track>, Vec<Track>), Error> {
-    if scene == "all" {
-        return Ok((
-            "all".to_string(),
-            dir.load_all_recordings_split(Split::Train)?,
-            dir.load_all_recordings_split(Split::Val)?,
-        ));
-    }
-    let scenes = Scene::parse_list(scene)?;
-    let [one] = scenes.as_slice() else {
-        return Err(ParamError::Invalid(format!(
-            "--scene takes one scene or all, got '{scene}': train one scene at a time"
-        ))
-        .into());
-    };
-    Ok((
-        one.name().to_string(),
-        dir.load_split(*one, Split::Train, protocol)?,
-        dir.load_split(*one, Split::Val, protocol)?,
-    ))
+/// The training and validation tracks of a model scope.
+fn load_tracks(dir: &DataDir, scope: ModelScope) -> Result<(Vec<Track>, Vec<Track>), Error> {
+    Ok(match scope {
+        ModelScope::AllScenes => {
+            (dir.load_all_recordings_split(Split::Train)?, dir.load_all_recordings_split(Split::Val)?)
+        }
+        ModelScope::Scene { protocol, scene } => {
+            (dir.load_split(scene, Split::Train, protocol)?, dir.load_split(scene, Split::Val, protocol)?)
+        }
+    })
 }
 
 /// The shrink as lines: per consistency bin, its windows and factors per step.
@@ -418,14 +374,15 @@ pub struct TuneArgs {
 pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
     let (net, mut settings) = crate::model::file::load(&args.model_file)?;
     let json = args.model_file.with_extension("json");
+    let scope = ModelScope::of_settings(&settings)
+        .map_err(|e| Error::data(&json, format!("{e}: not a protocol and scene pedcast knows")))?;
     if args.clear {
         settings.shrink = None;
     } else if args.cross_fit {
-        if settings.protocol != "all" {
+        if scope != ModelScope::AllScenes {
             return Err(ParamError::Invalid(format!(
-                "--cross-fit is for all-scene models; {} is a {} model",
-                json.display(),
-                settings.protocol
+                "--cross-fit is for all-scene models; {} is a {scope} model",
+                json.display()
             ))
             .into());
         }
@@ -434,8 +391,9 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
         let mut nets = Vec::new();
         let mut tests = Vec::new();
         for scene in Scene::ALL {
-            let name = crate::model::store::model_name("loo", scene.name(), kind);
-            let (f, _, origin) = crate::model::store::load_named(&models_dir, &name)?;
+            let loo = ModelScope::Scene { protocol: Protocol::Loo, scene };
+            let (f, _, origin) = load_network(&models_dir, loo, kind)?;
+            let name = loo.model_name(kind);
             eprintln!("cross-fit: {name} ({origin}) on the {} test split", scene.name());
             nets.push(NetworkForecaster { shrink: None, ..f });
             let n = args.val_windows / Scene::ALL.len();
@@ -452,11 +410,7 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
         );
         settings.shrink = Some(s);
     } else {
-        let protocol = match settings.protocol.as_str() {
-            "all" => Protocol::Loo,
-            p => p.parse::<Protocol>().map_err(|e| Error::data(&json, format!("{e}: not a protocol pedcast knows")))?,
-        };
-        let (_, _, val_tracks) = load_tracks(dir, &settings.scene, protocol)?;
+        let (_, val_tracks) = load_tracks(dir, scope)?;
         let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
         let net = NetworkForecaster { shrink: None, ..net };
         let s = fit_shrink(&net, &val_w, settings.train.q, super::eval::threads(args.threads));

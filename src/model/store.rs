@@ -7,7 +7,8 @@
 
 use super::file::{from_parts, load, ModelSettings};
 use super::forecaster::{Method, NetworkForecaster};
-use crate::error::{Error, Result};
+use crate::data::{Protocol, Scene};
+use crate::error::{Error, ParamError, Result};
 use std::path::{Path, PathBuf};
 
 include!(concat!(env!("OUT_DIR"), "/shipped_models.rs"));
@@ -43,13 +44,71 @@ impl std::fmt::Display for NetKind {
     }
 }
 
-/// The name of the model for a scene under a protocol; `scene` "all" (or protocol
-/// "external", data from outside ETH/UCY) gives the all-scene model.
-pub fn model_name(protocol: &str, scene: &str, kind: NetKind) -> String {
-    if scene == "all" || protocol == "external" {
-        format!("all-{}", kind.name())
-    } else {
-        format!("{protocol}-{scene}-{}", kind.name())
+/// Which trained models serve a group of windows: those of one ETH/UCY scene under a
+/// protocol (trained without that scene's test pedestrians), or those trained on all
+/// five scenes, which serve every source outside ETH/UCY (VRU, the scenarios, user
+/// CSV tracks).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ModelScope {
+    Scene { protocol: Protocol, scene: Scene },
+    AllScenes,
+}
+
+impl ModelScope {
+    /// The model's name: `PROTOCOL-SCENE-KIND`, or `all-KIND`.
+    pub fn model_name(self, kind: NetKind) -> String {
+        match self {
+            ModelScope::Scene { protocol, scene } => format!("{protocol}-{}-{kind}", scene.name()),
+            ModelScope::AllScenes => format!("all-{kind}"),
+        }
+    }
+
+    /// The protocol as tables and model files write it: `loo`, `paper`,
+    /// `paper-windows`, or `all` for the all-scene models.
+    pub fn protocol_name(self) -> &'static str {
+        match self {
+            ModelScope::Scene { protocol, .. } => protocol.name(),
+            ModelScope::AllScenes => "all",
+        }
+    }
+
+    /// The scene as tables and model files write it (`all` for the all-scene models).
+    pub fn scene_name(self) -> &'static str {
+        match self {
+            ModelScope::Scene { scene, .. } => scene.name(),
+            ModelScope::AllScenes => "all",
+        }
+    }
+
+    /// The scope of `--scene` (one ETH/UCY scene, or `all`) under `protocol`.
+    pub fn parse(scene: &str, protocol: Protocol) -> std::result::Result<Self, ParamError> {
+        if scene == "all" {
+            return Ok(ModelScope::AllScenes);
+        }
+        match Scene::parse_list(scene)?.as_slice() {
+            [one] => Ok(ModelScope::Scene { protocol, scene: *one }),
+            _ => Err(ParamError::Invalid(format!(
+                "--scene takes one scene or all, got '{scene}': train one scene at a time"
+            ))),
+        }
+    }
+
+    /// The scope of a model file's settings (its `protocol` and `scene`).
+    pub fn of_settings(settings: &ModelSettings) -> std::result::Result<Self, ParamError> {
+        if settings.protocol == "all" {
+            return Ok(ModelScope::AllScenes);
+        }
+        ModelScope::parse(&settings.scene, settings.protocol.parse()?)
+    }
+}
+
+impl std::fmt::Display for ModelScope {
+    /// `loo-eth`, `paper-hotel`, `all`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ModelScope::Scene { protocol, scene } => write!(f, "{protocol}-{}", scene.name()),
+            ModelScope::AllScenes => f.write_str("all"),
+        }
     }
 }
 
@@ -98,6 +157,37 @@ pub fn load_named(models_dir: &Path, name: &str) -> Result<(NetworkForecaster, M
     }
 }
 
+/// The network of `kind` that serves `scope` (the one function that picks a model: the
+/// batch CLI and the terminal app both call it): from `models_dir` when trained there,
+/// else shipped. An error when the file holds another kind of network.
+pub fn load_network(
+    models_dir: &Path,
+    scope: ModelScope,
+    kind: NetKind,
+) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
+    let name = scope.model_name(kind);
+    let (f, settings, origin) = load_named(models_dir, &name)?;
+    check_kind(&f, &settings, kind, &origin.to_string())?;
+    Ok((f, settings, origin))
+}
+
+/// An error naming `origin` when the model is not a network of `kind`.
+pub fn check_kind(f: &NetworkForecaster, settings: &ModelSettings, kind: NetKind, origin: &str) -> Result<()> {
+    if NetKind::of(&settings.train.method) != kind {
+        return Err(Error::data(origin, format!("this model is {}, not {kind}: give --model {}", f.name, f.name)));
+    }
+    Ok(())
+}
+
+/// A network's name as the terminal app and the recordings show it:
+/// `loo-eth-ensemble (M = 3, shipped)`, `all-dropout (p = 0.5, B = 30, FILE)`.
+pub fn describe(name: &str, f: &NetworkForecaster, origin: &Origin) -> String {
+    match f.method {
+        Method::Ensemble => format!("{name} (M = {}, {origin})", f.params.config.members),
+        Method::Dropout { p, passes } => format!("{name} (p = {p}, B = {passes}, {origin})"),
+    }
+}
+
 /// The `pedcast train` command that makes the model `name`.
 fn train_hint(name: &str) -> String {
     let parts: Vec<&str> = name.split('-').collect();
@@ -114,8 +204,12 @@ mod tests {
 
     #[test]
     fn names_and_missing_models() {
-        assert_eq!(model_name("loo", "eth", NetKind::Ensemble), "loo-eth-ensemble");
-        assert_eq!(model_name("external", "moving", NetKind::Dropout), "all-dropout");
+        let loo_eth = ModelScope::Scene { protocol: Protocol::Loo, scene: Scene::Eth };
+        assert_eq!(loo_eth.model_name(NetKind::Ensemble), "loo-eth-ensemble");
+        assert_eq!(ModelScope::AllScenes.model_name(NetKind::Dropout), "all-dropout");
+        assert_eq!(ModelScope::parse("hotel", Protocol::Paper).unwrap().to_string(), "paper-hotel");
+        assert_eq!(ModelScope::parse("all", Protocol::Paper).unwrap(), ModelScope::AllScenes);
+        assert!(ModelScope::parse("eth,hotel", Protocol::Loo).unwrap_err().to_string().contains("one scene"));
         let dir = tempfile::tempdir().unwrap();
         let e = load_named(dir.path(), "paper-zara2-ensemble").err().unwrap().to_string();
         assert!(e.contains("paper-zara2-ensemble.json") && e.contains("--scene zara2 --protocol paper"), "{e}");

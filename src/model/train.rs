@@ -13,6 +13,7 @@ use super::forecaster::{Method, NetworkForecaster};
 use super::kernels::{map_on_pool, Batch, Trainer, Weights};
 use super::network::{Masks, NetConfig, Params};
 use crate::data::Window;
+use crate::error::{Check, Checked, ParamError};
 use crate::filter::{RLevel, Sampler};
 use crate::forecast::{evaluate, Sensing};
 use candle_core::{Device, Result};
@@ -85,6 +86,56 @@ impl TrainConfig {
     }
 }
 
+impl Check for TrainConfig {
+    /// The ranges of `pedcast train`'s options (named as its flags).
+    fn problems(&self) -> std::result::Result<(), ParamError> {
+        let bad = |m: String| Err(ParamError::Invalid(m));
+        if !(1..=10).contains(&self.net.members) {
+            return bad(format!("--members must be 1 to 10, got {}", self.net.members));
+        }
+        let passes = match self.method {
+            Method::Dropout { p, passes } => {
+                if !(0.0..1.0).contains(&p) {
+                    return bad(format!("--p must be in [0, 1), got {p}"));
+                }
+                passes
+            }
+            Method::Ensemble => 1,
+        };
+        if passes == 0 || self.epochs == 0 || self.batch == 0 || self.net.embed == 0 || self.net.hidden == 0 {
+            return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
+        }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return bad(format!("--lr must be a number > 0, got {}", self.learning_rate));
+        }
+        if !(self.lr_plateau_factor > 0.0 && self.lr_plateau_factor <= 1.0) {
+            return bad(format!("--lr-plateau-factor must be in (0, 1], got {}", self.lr_plateau_factor));
+        }
+        if !(0.0..=1.0).contains(&self.beta) {
+            return bad(format!("--beta must be in [0, 1], got {}", self.beta));
+        }
+        if !(self.sensing_weight >= 0.0 && self.sensing_weight.is_finite()) {
+            return bad(format!("--sensing-weight must be a number >= 0, got {}", self.sensing_weight));
+        }
+        if !(self.q.is_finite() && self.q >= 0.0) {
+            return Err(ParamError::Filter(format!("--q must be a number >= 0, got {}", self.q)));
+        }
+        let r = &self.recipe;
+        if !(0.0..=1.0).contains(&r.mean_inputs) || !(0.0..=1.0).contains(&self.scene_balance) {
+            return bad(format!(
+                "--mean-inputs and --scene-balance must be in [0, 1], got {} and {}",
+                r.mean_inputs, self.scene_balance
+            ));
+        }
+        if let Some([lo, hi]) = r.scale {
+            if !(lo > 0.0 && hi >= lo && hi.is_finite()) {
+                return bad(format!("--scale takes LO..HI with 0 < LO <= HI (e.g. 0.5..2.5), got {lo}..{hi}"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// What happened in one epoch.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct EpochReport {
@@ -107,7 +158,7 @@ pub struct EpochReport {
 /// NLL to the reports (M more validation passes). Returns the parameters of the best
 /// validation epoch.
 pub fn train(
-    cfg: &TrainConfig,
+    cfg: &Checked<TrainConfig>,
     train_windows: &[Window],
     val_windows: &[Window],
     member_validation: bool,
@@ -238,6 +289,21 @@ mod tests {
     use crate::data::scenarios::Scenario;
     use crate::data::windows_of;
 
+    #[test]
+    fn settings_out_of_range_cannot_run() {
+        let base = TrainConfig::ensemble(3, 0.036);
+        assert!(base.clone().check().is_ok());
+        let e = TrainConfig { learning_rate: -1.0, ..base.clone() }.check().unwrap_err();
+        assert!(e.to_string().contains("--lr must be a number > 0, got -1"), "{e}");
+        assert!(TrainConfig::ensemble(11, 0.036).check().unwrap_err().to_string().contains("--members"));
+        let dropout = TrainConfig { method: Method::Dropout { p: 1.0, passes: 30 }, ..base.clone() };
+        assert!(dropout.check().unwrap_err().to_string().contains("--p must be in [0, 1)"));
+        let e = TrainConfig { q: f64::NAN, ..base.clone() }.check().unwrap_err();
+        assert!(matches!(e, ParamError::Filter(_)), "{e}");
+        let scale = ExampleRecipe { scale: Some([2.0, 1.0]), ..Default::default() };
+        assert!(TrainConfig { recipe: scale, ..base }.check().unwrap_err().to_string().contains("--scale"));
+    }
+
     fn small_config(members: usize) -> TrainConfig {
         TrainConfig {
             epochs: 3,
@@ -259,6 +325,7 @@ mod tests {
     fn seeded_training_is_reproducible() {
         let w = windows_of(&Scenario::TurnLeft.tracks(1));
         let cfg = small_config(2);
+        let cfg = cfg.check().unwrap();
         let (a, ha) = train(&cfg, &w, &w[..10], false, |_| true).unwrap();
         let (b, hb) = train(&cfg, &w, &w[..10], false, |_| true).unwrap();
         assert_eq!(ha.iter().map(|r| r.loss).collect::<Vec<_>>(), hb.iter().map(|r| r.loss).collect::<Vec<_>>());

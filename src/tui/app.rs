@@ -9,8 +9,7 @@ use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
 use crate::filter::RLevel;
 use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Sensing, DEFAULT_NOISE_SEED};
 use crate::metrics::{Metrics, MetricsAccumulator};
-use crate::model::forecaster::Method;
-use crate::model::store::{load_named, model_name};
+use crate::model::store::{describe, load_network, ModelScope};
 use crate::record::forecast::{windows_text, write_windows, Provenance};
 use crate::source::{csv_scenes, Source};
 use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers, MouseEvent, MouseEventKind};
@@ -33,11 +32,17 @@ pub const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, Mod
 /// One entry of the sources list.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SourceEntry {
-    pub group: &'static str,
     pub name: String,
     pub id: Source,
     /// Why it cannot be opened, with the command that fixes it.
     pub missing: Option<String>,
+}
+
+impl SourceEntry {
+    /// The group it is listed under (`ETH/UCY`, `VRU`, ...).
+    pub fn group(&self) -> &'static str {
+        self.id.group()
+    }
 }
 
 /// The windows of the open source.
@@ -45,8 +50,8 @@ pub struct Loaded {
     pub entry: SourceEntry,
     pub windows: Vec<Window>,
     pub q: f64,
-    /// "loo" for ETH/UCY test splits, "external" otherwise (picks the model).
-    pub protocol: String,
+    /// Whose trained models serve it.
+    pub scope: ModelScope,
     /// The sensor noise and q estimated from the observed samples (for R level
     /// `auto`; simulated sources measured at 5 %), computed in the background the
     /// first time `auto` is used on the source.
@@ -193,34 +198,32 @@ pub struct App {
 pub fn list_sources(dir: &DataDir, csv: Option<&std::path::Path>) -> Vec<SourceEntry> {
     let mut out = Vec::new();
     let fetch = "missing: run scripts/fetch-data.sh".to_string();
-    let entry = |group, name: &str, id, present: bool| SourceEntry {
-        group,
+    let entry = |name: &str, id, present: bool| SourceEntry {
         name: name.into(),
         id,
         missing: (!present).then(|| fetch.clone()),
     };
     for s in Scene::ALL {
-        out.push(entry("ETH/UCY", s.name(), Source::Split { scene: s, protocol: Protocol::Loo }, dir.has_eth_ucy()));
+        out.push(entry(s.name(), Source::Split { scene: s, protocol: Protocol::Loo }, dir.has_eth_ucy()));
     }
     let whole = dir.eth_ucy().join("all_data").is_dir();
     for s in Scene::ALL {
-        out.push(entry("recording", s.name(), Source::Recording(s), whole));
+        out.push(entry(s.name(), Source::Recording(s), whole));
     }
     for b in Behaviour::ALL {
-        out.push(entry("VRU", b.name(), Source::Vru(b), dir.has_vru()));
+        out.push(entry(b.name(), Source::Vru(b), dir.has_vru()));
     }
     for s in Scenario::ALL {
-        out.push(entry("scenario", s.name(), Source::Scenario(s), true));
+        out.push(entry(s.name(), Source::Scenario(s), true));
     }
     if let Some(csv) = csv {
         match csv_scenes(csv) {
             Ok(scenes) => {
                 for scene in scenes {
-                    out.push(entry("CSV", &scene.clone(), Source::Csv { path: csv.to_path_buf(), scene }, true));
+                    out.push(entry(&scene.clone(), Source::Csv { path: csv.to_path_buf(), scene }, true));
                 }
             }
             Err(e) => out.push(SourceEntry {
-                group: "CSV",
                 name: csv.display().to_string(),
                 id: Source::Csv { path: csv.to_path_buf(), scene: String::new() },
                 missing: Some(e.to_string()),
@@ -293,10 +296,10 @@ impl App {
     pub fn open_source(&mut self) {
         let entry = self.sources[self.source_sel].clone();
         if let Some(why) = &entry.missing {
-            self.status = format!("{} {}: {why}", entry.group, entry.name);
+            self.status = format!("{} {}: {why}", entry.group(), entry.name);
             return;
         }
-        self.status = format!("loading {} {}...", entry.group, entry.name);
+        self.status = format!("loading {} {}...", entry.group(), entry.name);
         self.load_req += 1;
         self.pending += 1;
         let (req, tx, dir, cached) = (self.load_req, self.tx.clone(), self.dir.clone(), self.external_q);
@@ -305,14 +308,14 @@ impl App {
             let result = entry.id.load(&dir).and_then(|l| {
                 let q = entry.id.q(&dir, &mut external)?;
                 let crowd = Crowd::from_windows(&l.windows);
-                Ok(Loaded { entry, windows: l.windows, q, protocol: l.protocol, estimate: None, crowd })
+                Ok(Loaded { entry, windows: l.windows, q, scope: l.scope, estimate: None, crowd })
             });
             let _ = tx.send(JobMsg::Loaded { req, result: result.map(Box::new).map_err(|e| e.to_string()), external });
         });
     }
 
     fn on_loaded(&mut self, loaded: Loaded) {
-        self.status = format!("{} {}: {} windows", loaded.entry.group, loaded.entry.name, loaded.windows.len());
+        self.status = format!("{} {}: {} windows", loaded.entry.group(), loaded.entry.name, loaded.windows.len());
         self.loaded = Some(loaded);
         self.filter.clear();
         self.apply_filter();
@@ -330,7 +333,7 @@ impl App {
     /// forecasts wait for it.
     fn request_estimate(&mut self) {
         let Some(l) = self.loaded.as_ref().filter(|l| l.estimate.is_none()) else { return };
-        self.status = format!("R level auto: estimating the sensor noise of {} {}...", l.entry.group, l.entry.name);
+        self.status = format!("R level auto: estimating the sensor noise of {} {}...", l.entry.group(), l.entry.name);
         self.pending += 1;
         let (req, tx, windows, q) = (self.load_req, self.tx.clone(), l.windows.clone(), l.q);
         std::thread::spawn(move || {
@@ -360,7 +363,7 @@ impl App {
         let l = self.loaded.as_ref()?;
         Some(match model.net() {
             None => model.to_string(),
-            Some(kind) => model_name(&l.protocol, &l.entry.name, kind),
+            Some(kind) => l.scope.model_name(kind),
         })
     }
 
@@ -378,11 +381,10 @@ impl App {
         let (f, label): (Arc<dyn Forecaster>, String) = match model.baseline() {
             Some(b) => (Arc::from(b), key.clone()),
             None => {
-                let (f, _, origin) = load_named(&self.models_dir, &key).map_err(|e| e.to_string())?;
-                let label = match f.method {
-                    Method::Ensemble => format!("{key} (M = {}, {origin})", f.params.config.members),
-                    Method::Dropout { p, passes } => format!("{key} (p = {p}, B = {passes}, {origin})"),
-                };
+                let (scope, kind) = (self.loaded.as_ref().ok_or("open a source first")?.scope, model.net());
+                let kind = kind.expect("a model that is not a baseline is a network");
+                let (f, _, origin) = load_network(&self.models_dir, scope, kind).map_err(|e| e.to_string())?;
+                let label = describe(&key, &f, &origin);
                 (Arc::new(f), label)
             }
         };
@@ -559,7 +561,7 @@ impl App {
             r_level_percent: sensing.r_level.percent(),
             seed: DEFAULT_NOISE_SEED,
             scene: l.entry.name.clone(),
-            source: l.entry.group.to_string(),
+            source: l.entry.group().to_string(),
             windows: windows.len(),
         };
         let req = self.start_job("recording", windows.len());
@@ -944,9 +946,9 @@ mod tests {
     #[test]
     fn missing_sources_are_listed_and_skipped() {
         let (_t, app) = app_on_scenarios();
-        assert!(app.sources.iter().filter(|s| s.group != "scenario").all(|s| s.missing.is_some()));
+        assert!(app.sources.iter().filter(|s| s.group() != "scenario").all(|s| s.missing.is_some()));
         // The cursor starts on the first source that exists.
-        assert_eq!(app.sources[app.source_sel].group, "scenario");
+        assert_eq!(app.sources[app.source_sel].group(), "scenario");
     }
 
     #[test]

@@ -89,9 +89,9 @@ fn draw_sources(f: &mut Frame, app: &App, area: Rect) {
             let open = app.loaded.as_ref().is_some_and(|l| l.entry == *s);
             let mark = if open { "> " } else { "  " };
             let mut line = match &s.missing {
-                None => Line::from(format!("{mark}{:<10}{}", s.group, s.name)),
+                None => Line::from(format!("{mark}{:<10}{}", s.group(), s.name)),
                 Some(_) => Line::from(vec![
-                    Span::raw(format!("{mark}{:<10}{}", s.group, s.name)),
+                    Span::raw(format!("{mark}{:<10}{}", s.group(), s.name)),
                     Span::styled(" missing", Style::new().fg(Color::DarkGray)),
                 ]),
             };
@@ -315,7 +315,7 @@ fn draw_status(f: &mut Frame, app: &App, area: Rect) {
 
 fn draw_summary(f: &mut Frame, app: &App, area: Rect) {
     f.render_widget(Clear, area);
-    let name = app.loaded.as_ref().map_or(String::new(), |l| format!("{} {}", l.entry.group, l.entry.name));
+    let name = app.loaded.as_ref().map_or(String::new(), |l| format!("{} {}", l.entry.group(), l.entry.name));
     let block = Block::bordered().title(format!(" summary: {name}, R {} (Esc closes) ", app.r_level_label()));
     let Some(rows) = &app.summary else {
         f.render_widget(Paragraph::new("press s to compute").block(block), area);
