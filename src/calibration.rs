@@ -11,7 +11,7 @@
 
 use crate::data::{Window, PRED_LEN};
 use crate::filter::{MeasurementNoise, RLevel};
-use crate::forecast::{map_forecasts, Forecast, Forecaster, KalmanBaseline, Observation, Sensing};
+use crate::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, Pipeline, Sensing};
 use crate::metrics::{conformal_radii2, MetricsAccumulator};
 use crate::model::forecaster::{nis_bin, Shrink, NIS_EDGES};
 
@@ -89,8 +89,9 @@ pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads:
         for ((c, sensing), (network, windows)) in
             tuning_conditions(q, level).iter().enumerate().flat_map(|c| parts.iter().map(move |p| (c, p)))
         {
-            let per =
-                map_forecasts(*network, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
+            let per = Pipeline::new(*network, sensing).threads(threads).map(
+                windows,
+                |w: &Window, o: &Observation, f: &Forecast| {
                     let kf = KalmanBaseline.forecast(o);
                     let mut nd = [[0.0f64; 3]; PRED_LEN];
                     for (k, ((net, base), truth)) in f.steps.iter().zip(&kf.steps).zip(w.future()).enumerate() {
@@ -100,7 +101,8 @@ pub fn fit_shrink_parts(parts: &[(&dyn Forecaster, &[Window])], q: f64, threads:
                     }
                     let scene = crate::data::scene_of_file(&w.file);
                     (nis_bin(&NIS_EDGES, o.nis()), scenes.iter().position(|s| *s == scene).unwrap_or(0), nd)
-                });
+                },
+            );
             for (b, scene, nd) in per {
                 let g = scene * conditions + c;
                 for i in [b, bins] {
@@ -150,7 +152,7 @@ fn step_radii2(
     sensing: &Sensing,
     threads: usize,
 ) -> Vec<(f64, [f64; PRED_LEN])> {
-    map_forecasts(forecaster, windows, sensing, threads, |w: &Window, o: &Observation, f: &Forecast| {
+    Pipeline::new(forecaster, sensing).threads(threads).map(windows, |w: &Window, o: &Observation, f: &Forecast| {
         let mut r = [f64::NAN; PRED_LEN];
         for (k, v) in f.radii2(w.future()).into_iter().enumerate() {
             r[k] = v;
@@ -265,7 +267,7 @@ mod tests {
         let mut acc = cal.accumulator();
         for cond in tuning_conditions(sensing.q, sensing.r_level) {
             for r in
-                map_forecasts(&Overconfident, &w, &cond, 1, |w, o, f| (cal.apply(o, f.clone()), w.future().to_vec()))
+                Pipeline::new(&Overconfident, &cond).map(&w, |w, o, f| (cal.apply(o, f.clone()), w.future().to_vec()))
             {
                 acc.add(&r.0, &r.1);
             }

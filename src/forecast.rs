@@ -9,6 +9,7 @@
 use crate::data::{SourceKind, Track, Window, OBS_LEN, PRED_LEN};
 use crate::error::{ParamError, Result};
 use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, MeasurementNoise, RLevel};
+use crate::job::Control;
 use crate::metrics::MetricsAccumulator;
 use crate::uncertainty::{minkowski_boundary, minkowski_contains, outer_ellipse, Cov2};
 use rand::SeedableRng;
@@ -358,23 +359,6 @@ impl Sensing {
     }
 }
 
-/// Forecasts every window and accumulates the metrics, on up to `threads` threads.
-pub fn evaluate(
-    forecaster: &dyn Forecaster,
-    windows: &[Window],
-    sensing: &Sensing,
-    threads: usize,
-) -> MetricsAccumulator {
-    let parts = fold_forecasts(forecaster, windows, sensing, threads, MetricsAccumulator::new, |acc, w, o, f| {
-        add_forecast(acc, w, o, f)
-    });
-    let mut total = MetricsAccumulator::new();
-    for p in &parts {
-        total.merge(p);
-    }
-    total
-}
-
 /// Adds one window's forecast to an accumulator: the metrics against its clean
 /// future, and the perception error against the filter's covariance had the future
 /// been measured.
@@ -384,53 +368,145 @@ pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f
     acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
 }
 
-/// The one forecasting loop: observes and forecasts the windows in batches of 256, on
-/// up to `threads` threads (one contiguous chunk each), folding each (window,
-/// observation, forecast) into a state made by `init`. Returns the chunks' states in
-/// window order.
-pub fn fold_forecasts<A: Send>(
-    forecaster: &dyn Forecaster,
-    windows: &[Window],
-    sensing: &Sensing,
+/// Windows observed and forecast together by default.
+pub const BATCH: usize = 256;
+
+/// The one forecasting pipeline: windows are observed (`sensing`), batched, forecast
+/// (`forecaster`) and handed on with their observation and forecast, to metrics
+/// ([`Pipeline::evaluate`]), to a recording ([`Pipeline::for_each`], in window order)
+/// or to any fold. `pedcast eval`, `pedcast log`, recalibration, training's
+/// validation and the terminal app (its canvas, its summary, its recordings) all
+/// forecast through it. With a [`Control`] it counts the windows done after each batch
+/// and stops between batches when cancelled.
+#[derive(Clone, Copy)]
+pub struct Pipeline<'a> {
+    forecaster: &'a dyn Forecaster,
+    sensing: &'a Sensing,
     threads: usize,
-    init: impl Fn() -> A + Sync,
-    step: impl Fn(&mut A, &Window, &Observation, &Forecast) + Sync,
-) -> Vec<A> {
-    let chunk = windows.len().div_ceil(threads.clamp(1, 64)).max(1);
-    let (init, step) = (&init, &step);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = windows
-            .chunks(chunk)
-            .map(|part| {
-                s.spawn(move || {
-                    let mut state = init();
-                    for batch in part.chunks(256) {
-                        let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
-                        for ((f, w), o) in forecaster.forecast_batch(&obs).iter().zip(batch).zip(&obs) {
-                            step(&mut state, w, o, f);
-                        }
-                    }
-                    state
-                })
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join().expect("forecast thread panicked")).collect()
-    })
+    batch: usize,
+    control: Option<&'a Control>,
 }
 
-/// Forecasts every window on up to `threads` threads and maps each (window,
-/// observation, forecast) through `per`; the results come in window order.
-pub fn map_forecasts<T: Send>(
-    forecaster: &dyn Forecaster,
-    windows: &[Window],
-    sensing: &Sensing,
-    threads: usize,
-    per: impl Fn(&Window, &Observation, &Forecast) -> T + Sync,
-) -> Vec<T> {
-    fold_forecasts(forecaster, windows, sensing, threads, Vec::new, |out, w, o, f| out.push(per(w, o, f)))
-        .into_iter()
-        .flatten()
-        .collect()
+impl<'a> Pipeline<'a> {
+    /// On the caller's thread, in batches of [`BATCH`].
+    pub fn new(forecaster: &'a dyn Forecaster, sensing: &'a Sensing) -> Self {
+        Pipeline { forecaster, sensing, threads: 1, batch: BATCH, control: None }
+    }
+
+    /// On up to `threads` threads, one contiguous chunk of windows each.
+    pub fn threads(self, threads: usize) -> Self {
+        Pipeline { threads: threads.clamp(1, 64), ..self }
+    }
+
+    /// `batch` windows forecast together.
+    pub fn batch(self, batch: usize) -> Self {
+        Pipeline { batch: batch.max(1), ..self }
+    }
+
+    /// Counts the windows done on `control` and stops when it is cancelled.
+    pub fn control(self, control: &'a Control) -> Self {
+        Pipeline { control: Some(control), ..self }
+    }
+
+    fn cancelled(&self) -> bool {
+        self.control.is_some_and(Control::is_cancelled)
+    }
+
+    fn observe_and_forecast(&self, batch: &[Window]) -> (Vec<Observation>, Vec<Forecast>) {
+        let obs: Vec<Observation> = batch.iter().map(|w| self.sensing.observe(w)).collect();
+        let forecasts = self.forecaster.forecast_batch(&obs);
+        (obs, forecasts)
+    }
+
+    /// One window's observation and forecast.
+    pub fn one(&self, window: &Window) -> (Observation, Forecast) {
+        let obs = self.sensing.observe(window);
+        let f = self.forecaster.forecast(&obs);
+        (obs, f)
+    }
+
+    /// Folds each (index, window, observation, forecast) into a state made by `init`,
+    /// one state per thread's chunk; the states come in window order. When cancelled,
+    /// the states hold the batches done before.
+    pub fn fold<A: Send>(
+        &self,
+        windows: &[Window],
+        init: impl Fn() -> A + Sync,
+        step: impl Fn(&mut A, usize, &Window, &Observation, &Forecast) + Sync,
+    ) -> Vec<A> {
+        let chunk = windows.len().div_ceil(self.threads).max(1);
+        let (init, step) = (&init, &step);
+        std::thread::scope(|s| {
+            let handles: Vec<_> = windows
+                .chunks(chunk)
+                .enumerate()
+                .map(|(c, part)| {
+                    s.spawn(move || {
+                        let mut state = init();
+                        for (b, batch) in part.chunks(self.batch).enumerate() {
+                            if self.cancelled() {
+                                break;
+                            }
+                            let (obs, forecasts) = self.observe_and_forecast(batch);
+                            let first = c * chunk + b * self.batch;
+                            for (j, ((f, w), o)) in forecasts.iter().zip(batch).zip(&obs).enumerate() {
+                                step(&mut state, first + j, w, o, f);
+                            }
+                            if let Some(c) = self.control {
+                                c.add_done(batch.len());
+                            }
+                        }
+                        state
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().expect("forecast thread panicked")).collect()
+        })
+    }
+
+    /// Maps each (window, observation, forecast) through `per`, in window order.
+    pub fn map<T: Send>(
+        &self,
+        windows: &[Window],
+        per: impl Fn(&Window, &Observation, &Forecast) -> T + Sync,
+    ) -> Vec<T> {
+        self.fold(windows, Vec::new, |out, _, w, o, f| out.push(per(w, o, f))).into_iter().flatten().collect()
+    }
+
+    /// The metrics of every window, perception error included ([`add_forecast`]).
+    pub fn evaluate(&self, windows: &[Window]) -> MetricsAccumulator {
+        let mut total = MetricsAccumulator::new();
+        for p in self.fold(windows, MetricsAccumulator::new, |acc, _, w, o, f| add_forecast(acc, w, o, f)) {
+            total.merge(&p);
+        }
+        total
+    }
+
+    /// Hands each (index, window, observation, forecast) to `step` in window order on
+    /// the caller's thread, batch by batch (a recording writes as it goes; the
+    /// forecaster may still use many threads within a batch). Stops at `step`'s first
+    /// error, or between batches when cancelled; returns the windows done.
+    pub fn for_each<E>(
+        &self,
+        windows: &[Window],
+        mut step: impl FnMut(usize, &Window, &Observation, &Forecast) -> Result<(), E>,
+    ) -> Result<usize, E> {
+        let mut done = 0;
+        for batch in windows.chunks(self.batch) {
+            if self.cancelled() {
+                break;
+            }
+            let (obs, forecasts) = self.observe_and_forecast(batch);
+            for ((w, o), f) in batch.iter().zip(&obs).zip(&forecasts) {
+                step(done, w, o, f)?;
+                done += 1;
+            }
+            if let Some(c) = self.control {
+                c.add_done(batch.len());
+            }
+        }
+        Ok(done)
+    }
 }
 
 #[cfg(test)]

@@ -21,6 +21,7 @@ pub mod error;
 pub mod figure;
 pub mod filter;
 pub mod forecast;
+pub mod job;
 pub mod metrics;
 pub mod model;
 pub mod record;

@@ -5,8 +5,8 @@
 
 use pedcast::data::DataDir;
 use pedcast::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, StepForecast};
-use pedcast::tui::app::{App, Pane};
-use pedcast::tui::ui::{draw, CROWD, FORECAST, KIND_COLORS};
+use pedcast::tui::state::{App, Pane};
+use pedcast::tui::ui::{draw, layout, CROWD, FORECAST, KIND_COLORS};
 use pedcast::uncertainty::Cov2;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
@@ -34,8 +34,8 @@ fn new_app() -> (tempfile::TempDir, App) {
 
 /// Foreground colours of the canvas cells that hold a braille dot.
 fn canvas_colors(t: &Terminal<TestBackend>, app: &App) -> Vec<Color> {
-    let a = app.areas.get().canvas;
     let buf = t.backend().buffer();
+    let a = layout(app, buf.area).canvas;
     let mut out = Vec::new();
     for y in a.y + 1..a.y + a.height - 1 {
         for x in a.x + 1..a.x + a.width - 1 {

@@ -8,7 +8,7 @@ use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Check, Checked, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
-    add_forecast, estimate_noise, fit_q_on_tracks, fold_forecasts, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED,
+    add_forecast, estimate_noise, fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED,
 };
 use crate::metrics::{mace, online_window_coverage, Metrics, MetricsAccumulator};
 use crate::model::forecaster::{Method, NetworkForecaster};
@@ -354,7 +354,7 @@ fn group_metrics(
         calibrated: calibration.map(|c| c.accumulator()),
         radii2: Vec::new(),
     };
-    let parts = fold_forecasts(forecaster, &g.windows, sensing, threads, init, |p, w, o, f| {
+    let parts = Pipeline::new(forecaster, sensing).threads(threads).fold(&g.windows, init, |p, _, w, o, f| {
         add_forecast(&mut p.raw, w, o, f);
         if let (Some(c), Some(acc)) = (calibration, p.calibrated.as_mut()) {
             add_forecast(acc, w, o, &c.apply(o, f.clone()));

@@ -11,6 +11,7 @@ use crate::data::{DataDir, Protocol, Window};
 use crate::error::{Check, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
+use crate::job::{side_by_side, Cancel, Control};
 use crate::model::forecaster::Method;
 use crate::record::forecast::{windows_text, write_windows, Provenance};
 use crate::record::DEFAULT_VIEWER_URL;
@@ -18,8 +19,6 @@ use clap::Args;
 use serde::Deserialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Arc;
 
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
@@ -310,13 +309,15 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
     Ok(jobs)
 }
 
-/// Runs one job; returns (windows written, total).
+/// Runs one job, stopped by `cancel`; returns (windows written, total).
 fn run_job(
     job: &Job,
     connect: Option<&str>,
-    stop: &AtomicBool,
+    cancel: &Cancel,
     bar: &indicatif::ProgressBar,
 ) -> Result<(usize, usize), Error> {
+    let b = bar.clone();
+    let control = Control::new(cancel.clone()).with_progress(move |d| b.set_position(d as u64));
     let done = write_windows(
         &job.out,
         connect,
@@ -325,8 +326,7 @@ fn run_job(
         &job.crowd,
         job.forecaster.as_ref(),
         &job.sensing,
-        stop,
-        |d| bar.set_position(d as u64),
+        &control,
     )?;
     Ok((done, job.windows.len()))
 }
@@ -363,11 +363,8 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
     } else {
         args.connect.clone()
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-    }
+    // Ctrl-C stops every job after its current batch; each keeps its windows so far.
+    let cancel = crate::job::ctrl_c().cloned().unwrap_or_default();
     let multi = indicatif::MultiProgress::new();
     if !std::io::stderr().is_terminal() {
         multi.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -383,42 +380,30 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
             b
         })
         .collect();
-    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(jobs.len());
-    let next = AtomicUsize::new(0);
-    type Outcome = std::sync::Mutex<Option<Result<(usize, usize), Error>>>;
-    let results: Vec<Outcome> = jobs.iter().map(|_| std::sync::Mutex::new(None)).collect();
-    std::thread::scope(|s| {
-        for _ in 0..workers {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                if i >= jobs.len() {
-                    break;
-                }
-                let r = run_job(&jobs[i], connect.as_deref(), &stop, &bars[i]);
-                bars[i].finish_and_clear();
-                *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
-            });
-        }
+    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let results = side_by_side(jobs.len(), workers, |i| {
+        let r = run_job(&jobs[i], connect.as_deref(), &cancel, &bars[i]);
+        bars[i].finish_and_clear();
+        r
     });
     let mut first_err = None;
     for (job, r) in jobs.iter().zip(results) {
-        match r.into_inner().unwrap_or_else(|e| e.into_inner()) {
-            Some(Ok((done, total))) if done == total => {
+        match r {
+            Ok((done, total)) if done == total => {
                 println!("wrote {} ({})", job.out.display(), windows_text(total))
             }
-            Some(Ok((done, total))) => {
+            Ok((done, total)) => {
                 println!("interrupted: wrote {} with {done} of {total} windows", job.out.display())
             }
-            Some(Err(e)) => {
+            Err(e) => {
                 eprintln!("error: {e}");
                 first_err.get_or_insert(e);
             }
-            None => {}
         }
     }
     match first_err {
         Some(e) => Err(e),
-        None if stop.load(Ordering::SeqCst) => {
+        None if cancel.is_cancelled() => {
             Err(Error::Interrupted("the recordings above hold the windows done before it".into()))
         }
         None => Ok(()),

@@ -18,8 +18,6 @@ use crate::record::{training, Recording};
 use clap::{Args, ValueEnum};
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum SamplerArg {
@@ -219,12 +217,8 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         val_w.len(),
         cfg.net.params_per_member()
     );
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // Ctrl-C stops after the current epoch; the best model so far is saved.
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
-    }
+    // Ctrl-C stops after the current epoch; the best model so far is saved.
+    let stop = crate::job::ctrl_c().cloned().unwrap_or_default();
     let tty = std::io::stderr().is_terminal();
     let bar = indicatif::ProgressBar::new(cfg.epochs as u64);
     if tty {
@@ -254,7 +248,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
                 eprintln!("warning: {e}");
             }
         }
-        !stop.load(Ordering::SeqCst)
+        !stop.is_cancelled()
     };
     let result = train(&cfg, &train_w, &val_w, recording.is_some(), on_epoch);
     bar.finish_and_clear();
@@ -301,7 +295,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         let path = rec.finish()?;
         eprintln!("recorded the run to {}", path.display());
     }
-    let interrupted = stop.load(Ordering::SeqCst);
+    let interrupted = stop.is_cancelled();
     let why = if interrupted { " (stopped by Ctrl-C)" } else { "" };
     let epochs = match history.len() {
         1 => "1 epoch".to_string(),

@@ -15,7 +15,7 @@ use super::network::{Masks, NetConfig, Params};
 use crate::data::Window;
 use crate::error::{Check, Checked, ParamError};
 use crate::filter::{RLevel, Sampler};
-use crate::forecast::{evaluate, Sensing};
+use crate::forecast::{Pipeline, Sensing};
 use candle_core::{Device, Result};
 use rand::distr::Distribution;
 use rand::seq::SliceRandom;
@@ -279,7 +279,7 @@ pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], se
         return Ok(f64::NAN);
     }
     let f = NetworkForecaster::new(params.snapshot()?, cfg.method, "val", 1);
-    let m = evaluate(&f, windows, sensing, 1).finish();
+    let m = Pipeline::new(&f, sensing).evaluate(windows).finish();
     Ok(m.nll.unwrap_or(f64::NAN))
 }
 

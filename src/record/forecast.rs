@@ -34,14 +34,14 @@ use crate::data::crowd::{Crowd, Neighbour};
 use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN};
 use crate::error::Result;
 use crate::filter::DT_S;
-use crate::forecast::{Forecast, Forecaster, Observation, Region, Sensing};
+use crate::forecast::{Forecast, Forecaster, Observation, Pipeline, Region, Sensing};
+use crate::job::Control;
 use crate::metrics::{calibration_curve, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use rerun::blueprint::{
     BarChartView, Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical,
 };
 use rerun::{BarChart, Color, LineStrips2D, Points2D, Scalars, TextDocument};
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Colours after the paper's figures.
 pub const OBSERVED: [u8; 3] = [40, 160, 60];
@@ -297,12 +297,12 @@ fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window],
     Ok(())
 }
 
-/// Forecasts `windows` and writes them to the recording `path` (streaming them to the
-/// viewer at `connect` too, when given), batch by batch (memory stays bounded), with
-/// the pedestrians of `crowd` around each, calling
-/// `progress(done)` after each batch. Stops early when `stop` is set; the file is whole
-/// either way, its calibration panel over the windows written. Returns the number of
-/// windows written.
+/// Forecasts `windows` through the [`Pipeline`] and writes them to the recording
+/// `path` (streaming them to the viewer at `connect` too, when given), batch by batch
+/// (memory stays bounded), with the pedestrians of `crowd` around each, counting the
+/// windows done on `control`. Stops early when `control` is cancelled; the file is
+/// whole either way, its calibration panel over the windows written. Returns the
+/// number of windows written.
 #[allow(clippy::too_many_arguments)]
 pub fn write_windows(
     path: &Path,
@@ -312,29 +312,21 @@ pub fn write_windows(
     crowd: &Crowd,
     forecaster: &dyn Forecaster,
     sensing: &Sensing,
-    stop: &AtomicBool,
-    mut progress: impl FnMut(usize),
+    control: &Control,
 ) -> Result<usize> {
     let name = format!("pedcast {} {}", provenance.model, provenance.scene);
     let rec = Recording::create_live(path, &name, Some(blueprint()), connect)?;
     log_summary(&rec, provenance)?;
     let mut totals = Totals { metrics: MetricsAccumulator::new(), radii2: Vec::new() };
-    let mut done = 0;
-    for batch in windows.chunks(BATCH) {
-        if stop.load(Ordering::SeqCst) {
-            break;
-        }
-        let obs: Vec<Observation> = batch.iter().map(|w| sensing.observe(w)).collect();
-        for ((w, o), f) in batch.iter().zip(&obs).zip(forecaster.forecast_batch(&obs)) {
-            let mut one = MetricsAccumulator::new();
-            one.add(&f, w.future());
-            log_window(&rec, done as i64, w, o, &f, &one.finish(), &crowd.around(w))?;
-            totals.metrics.merge(&one);
-            totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
-            done += 1;
-        }
-        progress(done);
-    }
+    let pipeline = Pipeline::new(forecaster, sensing).batch(BATCH).control(control);
+    let done = pipeline.for_each(windows, |i, w, o, f| {
+        let mut one = MetricsAccumulator::new();
+        one.add(f, w.future());
+        log_window(&rec, i as i64, w, o, f, &one.finish(), &crowd.around(w))?;
+        totals.metrics.merge(&one);
+        totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
+        Ok::<(), crate::error::Error>(())
+    })?;
     log_calibration(&rec, provenance, &windows[..done], &totals)?;
     rec.finish()?;
     Ok(done)

@@ -1,19 +1,26 @@
 //! The terminal app (pedcast's main job): browse the sources' windows, pick a model and
 //! an R level, look at the forecast and its ellipses, summarise a source, record.
 //!
-//! [`app`] holds the state and runs the background jobs, [`ui`] draws it; [`run_app`]
-//! is generic over ratatui's `Backend` so that the tests drive it on a `TestBackend`.
+//! In parts: [`state`] is what the app holds; [`update`] turns an event into an action
+//! and carries it out; [`jobs`] runs its effects in the background (the one job type,
+//! the one forecasting pipeline); [`ui`] draws the state without changing it. The
+//! event loop [`run_app`] redraws when something happened (an event, a result, a
+//! job's progress), not on a timer; it is generic over ratatui's `Backend` so that
+//! the tests drive it on a `TestBackend`.
 
-pub mod app;
+pub mod jobs;
+pub mod state;
 pub mod ui;
+pub mod update;
 
 use crate::data::DataDir;
 use crate::error::{Error, ParamError};
-use app::App;
 use ratatui::backend::Backend;
 use ratatui::crossterm::event::{self, DisableMouseCapture, EnableMouseCapture};
 use ratatui::crossterm::execute;
+use ratatui::layout::Rect;
 use ratatui::Terminal;
+use state::App;
 use std::io::IsTerminal;
 use std::path::Path;
 use std::time::Duration;
@@ -28,11 +35,24 @@ pub fn run_app<B: Backend>(
 where
     std::io::Error: From<B::Error>,
 {
+    let mut dirty = true;
+    let mut shown_progress = None;
     while !app.quit {
-        app.drain_jobs();
-        terminal.draw(|f| ui::draw(f, app))?;
+        let size = terminal.size()?;
+        app.screen = Rect::new(0, 0, size.width, size.height);
+        dirty |= app.poll_jobs();
+        let progress = app.progress();
+        if progress != shown_progress {
+            shown_progress = progress;
+            dirty = true;
+        }
+        if dirty {
+            terminal.draw(|f| ui::draw(f, app))?;
+            dirty = false;
+        }
         if let Some(ev) = next_event()? {
             app.on_event(ev);
+            dirty = true;
         }
     }
     Ok(())

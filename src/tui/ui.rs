@@ -1,8 +1,10 @@
-//! Drawing the terminal app: sources and windows on the left, the forecast canvas
+//! The terminal app's view: sources and windows on the left, the forecast canvas
 //! (metres, equal aspect) and the window's metrics on the right, a status line, and
-//! the help and summary overlays.
+//! the help and summary overlays. Drawing reads the state and changes nothing; where
+//! the panes are is [`layout`], which the mouse's hit tests use too.
 
-use super::app::{list_offset, App, Areas, Input, Pane};
+use super::state::{list_offset, App, Input, Pane};
+use super::update::list_rows;
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
 use crate::forecast::Region;
@@ -12,7 +14,8 @@ use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Line as CLine, Points};
 use ratatui::widgets::{
-    Axis, Block, BorderType, Cell, Chart, Clear, Dataset, Gauge, GraphType, Paragraph, Row, Table, Wrap,
+    Axis, Block, BorderType, Cell, Chart, Clear, Dataset, Gauge, GraphType, List, ListItem, ListState, Paragraph, Row,
+    Table, TableState, Wrap,
 };
 use ratatui::Frame;
 
@@ -35,23 +38,38 @@ fn pane_block(title: &str, focused: bool) -> Block<'_> {
     }
 }
 
-pub fn draw(f: &mut Frame, app: &App) {
-    let [main, status] = Layout::vertical([Constraint::Min(10), Constraint::Length(1)]).areas(f.area());
+/// Where the panes are on a screen of `area`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Areas {
+    pub sources: Rect,
+    pub windows: Rect,
+    pub canvas: Rect,
+    pub info: Rect,
+    pub status: Rect,
+}
+
+/// The panes of the app on a screen of `area`.
+pub fn layout(app: &App, area: Rect) -> Areas {
+    let [main, status] = Layout::vertical([Constraint::Min(10), Constraint::Length(1)]).areas(area);
     let left_w = if main.width < 100 { 32 } else { 34 };
     let [left, right] = Layout::horizontal([Constraint::Length(left_w), Constraint::Min(40)]).areas(main);
     let src_rows = (app.sources.len() as u16 + 2).min(left.height / 2);
     let [sources, windows] = Layout::vertical([Constraint::Length(src_rows), Constraint::Min(4)]).areas(left);
     let [canvas, info] = Layout::vertical([Constraint::Min(8), Constraint::Length(8)]).areas(right);
-    app.areas.set(Areas { sources, windows, canvas });
-    draw_sources(f, app, sources);
-    draw_windows(f, app, windows);
-    draw_canvas(f, app, canvas);
-    draw_info(f, app, info);
-    draw_status(f, app, status);
+    Areas { sources, windows, canvas, info, status }
+}
+
+pub fn draw(f: &mut Frame, app: &App) {
+    let a = layout(app, f.area());
+    draw_sources(f, app, a.sources);
+    draw_windows(f, app, a.windows);
+    draw_canvas(f, app, a.canvas);
+    draw_info(f, app, a.info);
+    draw_status(f, app, a.status);
     if app.show_summary {
         draw_summary(f, app, centered(f.area(), 76, 26));
     }
-    if let Some(p) = &app.progress {
+    if let Some(p) = &app.progress() {
         let area = centered(f.area(), 50, 3);
         f.render_widget(Clear, area);
         let ratio = if p.total > 0 { p.done as f64 / p.total as f64 } else { 0.0 };
@@ -77,31 +95,29 @@ fn centered(area: Rect, w: u16, h: u16) -> Rect {
 }
 
 fn draw_sources(f: &mut Frame, app: &App, area: Rect) {
-    let rows = area.height.saturating_sub(2) as usize;
-    let first = list_offset(app.source_sel, rows);
-    let lines: Vec<Line> = app
+    let items: Vec<ListItem> = app
         .sources
         .iter()
-        .enumerate()
-        .skip(first)
-        .take(rows)
-        .map(|(i, s)| {
+        .map(|s| {
             let open = app.loaded.as_ref().is_some_and(|l| l.entry == *s);
             let mark = if open { "> " } else { "  " };
-            let mut line = match &s.missing {
+            ListItem::new(match &s.missing {
                 None => Line::from(format!("{mark}{:<10}{}", s.group(), s.name)),
                 Some(_) => Line::from(vec![
                     Span::raw(format!("{mark}{:<10}{}", s.group(), s.name)),
                     Span::styled(" missing", Style::new().fg(Color::DarkGray)),
                 ]),
-            };
-            if i == app.source_sel {
-                line = line.style(Style::new().add_modifier(Modifier::REVERSED));
-            }
-            line
+            })
         })
         .collect();
-    f.render_widget(Paragraph::new(lines).block(pane_block(" sources ", app.focus == Pane::Sources)), area);
+    let list = List::new(items)
+        .block(pane_block(" sources ", app.focus == Pane::Sources))
+        .highlight_style(Style::new().add_modifier(Modifier::REVERSED));
+    // The offset the mouse's hit test assumes, with the cursor on screen.
+    let mut state = ListState::default()
+        .with_offset(list_offset(app.source_sel, list_rows(area, 2)))
+        .with_selected(Some(app.source_sel));
+    f.render_stateful_widget(list, area, &mut state);
 }
 
 fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
@@ -118,7 +134,7 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
         f.render_widget(Paragraph::new("Open a source with Enter.").block(block), area);
         return;
     };
-    let rows_avail = area.height.saturating_sub(3) as usize;
+    let rows_avail = list_rows(area, 3);
     let first = list_offset(app.win_sel, rows_avail);
     let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     let rows: Vec<Row> = app
@@ -127,23 +143,18 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
         .enumerate()
         .skip(first)
         .take(rows_avail)
-        .map(|(vi, &i)| {
+        .map(|(_, &i)| {
             let w = &l.windows[i];
             let speed = w.observed_speed();
             let m = app.window_metrics.get(&i);
-            let row = Row::new(vec![
+            Row::new(vec![
                 Cell::from(i.to_string()),
                 Cell::from(w.ped_id.clone()),
                 Cell::from(format!("{speed:.2}")),
                 Cell::from(num(m.map(|m| m.ade))),
                 Cell::from(num(m.map(|m| m.fde))),
                 Cell::from(num(m.and_then(|m| m.coverage))),
-            ]);
-            if vi == app.win_sel {
-                row.style(Style::new().add_modifier(Modifier::REVERSED))
-            } else {
-                row
-            }
+            ])
         })
         .collect();
     let widths = [
@@ -156,8 +167,12 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
     ];
     let table = Table::new(rows, widths)
         .header(Row::new(["#", "ped", "m/s", "ADE", "FDE", "cov"]).style(Style::new().bold()))
-        .block(block);
-    f.render_widget(table, area);
+        .block(block)
+        .row_highlight_style(Style::new().add_modifier(Modifier::REVERSED));
+    // Only the rows on screen are built (univ has 10,000 windows): the cursor's row
+    // among them.
+    let mut state = TableState::default().with_selected(Some(app.win_sel - first));
+    f.render_stateful_widget(table, area, &mut state);
 }
 
 /// The view in metres: bounds that contain the window (and the shown ellipses),

@@ -1,0 +1,281 @@
+//! Background work, one type for all of it. A [`Control`] is what running work sees: a
+//! cancel token and a counter of what it has done (with an optional callback, for a
+//! progress bar). A [`Job`] runs a closure on its own thread with a `Control` and
+//! hands back its result once; a [`Slot`] holds the latest job of one kind, so that
+//! the latest request wins (starting a job cancels the one before, whose result is
+//! dropped). [`ctrl_c`] is the process's Ctrl-C as a cancel token, and
+//! [`side_by_side`] runs many pieces of work on a fixed number of workers.
+//!
+//! The batch CLI (`log`, `train`) and the terminal app (loading a source, the noise
+//! estimate, a forecast, a summary, a recording) all run on these.
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, TryRecvError};
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+/// A cancel token, shared by the work and whoever may stop it.
+#[derive(Clone, Debug, Default)]
+pub struct Cancel(Arc<AtomicBool>);
+
+impl Cancel {
+    pub fn new() -> Self {
+        Cancel::default()
+    }
+
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+/// Ctrl-C as a cancel token: the first call installs the process's handler, which
+/// cancels the token (the batch CLI stops cleanly, keeps what it has written and exits
+/// with 130). `None` when another handler was installed first.
+pub fn ctrl_c() -> Option<&'static Cancel> {
+    static TOKEN: OnceLock<Option<Cancel>> = OnceLock::new();
+    TOKEN
+        .get_or_init(|| {
+            let token = Cancel::new();
+            let t = token.clone();
+            ctrlc::set_handler(move || t.cancel()).ok().map(|_| token)
+        })
+        .as_ref()
+}
+
+/// What running work sees: whether to stop, and where to count what it has done.
+#[derive(Clone, Default)]
+pub struct Control {
+    cancel: Cancel,
+    done: Arc<AtomicUsize>,
+    on_progress: Option<Arc<dyn Fn(usize) + Send + Sync>>,
+}
+
+impl Control {
+    /// A control stopped by `cancel`.
+    pub fn new(cancel: Cancel) -> Self {
+        Control { cancel, ..Default::default() }
+    }
+
+    /// The same control, calling `f(done)` each time work is counted.
+    pub fn with_progress(self, f: impl Fn(usize) + Send + Sync + 'static) -> Self {
+        Control { on_progress: Some(Arc::new(f)), ..self }
+    }
+
+    pub fn is_cancelled(&self) -> bool {
+        self.cancel.is_cancelled()
+    }
+
+    pub fn cancel(&self) {
+        self.cancel.cancel();
+    }
+
+    /// Counts `n` more units of work done.
+    pub fn add_done(&self, n: usize) {
+        let done = self.done.fetch_add(n, Ordering::SeqCst) + n;
+        if let Some(f) = &self.on_progress {
+            f(done);
+        }
+    }
+
+    /// The units of work done so far.
+    pub fn done(&self) -> usize {
+        self.done.load(Ordering::SeqCst)
+    }
+}
+
+/// Work running on its own thread; its result comes once.
+pub struct Job<T> {
+    control: Control,
+    rx: Receiver<T>,
+}
+
+impl<T: Send + 'static> Job<T> {
+    /// Starts `work` on a new thread.
+    pub fn spawn(work: impl FnOnce(&Control) -> T + Send + 'static) -> Self {
+        let control = Control::default();
+        let (tx, rx) = channel();
+        let c = control.clone();
+        std::thread::spawn(move || {
+            // The receiver is gone when the job was replaced: nobody wants the result.
+            let _ = tx.send(work(&c));
+        });
+        Job { control, rx }
+    }
+}
+
+impl<T> Job<T> {
+    pub fn control(&self) -> &Control {
+        &self.control
+    }
+
+    /// The result when it has come; `Err(true)` while running, `Err(false)` when the
+    /// work died without one (a panic).
+    fn try_result(&self) -> Result<T, bool> {
+        match self.rx.try_recv() {
+            Ok(r) => Ok(r),
+            Err(TryRecvError::Empty) => Err(true),
+            Err(TryRecvError::Disconnected) => Err(false),
+        }
+    }
+}
+
+/// The latest job of one kind, with what it is and how much work it has in all.
+pub struct Slot<T> {
+    job: Option<Job<T>>,
+    what: String,
+    total: usize,
+}
+
+impl<T> Default for Slot<T> {
+    fn default() -> Self {
+        Slot { job: None, what: String::new(), total: 0 }
+    }
+}
+
+impl<T: Send + 'static> Slot<T> {
+    /// Starts `work` (`what`, `total` units), cancelling the job before it, whose
+    /// result will not be seen.
+    pub fn start(&mut self, what: &str, total: usize, work: impl FnOnce(&Control) -> T + Send + 'static) {
+        self.cancel();
+        self.job = Some(Job::spawn(work));
+        self.what = what.into();
+        self.total = total;
+    }
+}
+
+impl<T> Slot<T> {
+    /// Whether a job is running.
+    pub fn busy(&self) -> bool {
+        self.job.is_some()
+    }
+
+    /// Tells the running job to stop (it reports what it did).
+    pub fn cancel(&self) {
+        if let Some(j) = &self.job {
+            j.control.cancel();
+        }
+    }
+
+    /// `(what, done, total)` of the running job.
+    pub fn progress(&self) -> Option<(&str, usize, usize)> {
+        self.job.as_ref().map(|j| (self.what.as_str(), j.control.done(), self.total))
+    }
+
+    /// The latest job's result, once, when it has come. A job that died without one
+    /// (a panic) frees the slot and gives `None`.
+    pub fn poll(&mut self) -> Option<T> {
+        let job = self.job.as_ref()?;
+        match job.try_result() {
+            Ok(r) => {
+                self.job = None;
+                Some(r)
+            }
+            Err(running) => {
+                if !running {
+                    self.job = None;
+                }
+                None
+            }
+        }
+    }
+
+    /// Waits up to `timeout` for the latest job's result.
+    pub fn wait(&mut self, timeout: Duration) -> Option<T> {
+        let job = self.job.as_ref()?;
+        match job.rx.recv_timeout(timeout) {
+            Ok(r) => {
+                self.job = None;
+                Some(r)
+            }
+            Err(RecvTimeoutError::Timeout) => None,
+            Err(RecvTimeoutError::Disconnected) => {
+                self.job = None;
+                None
+            }
+        }
+    }
+}
+
+/// Runs `work(i)` for every `i` in `0..n` on up to `workers` threads, each taking the
+/// next item when done with one; the results come in item order.
+pub fn side_by_side<R: Send>(n: usize, workers: usize, work: impl Fn(usize) -> R + Sync) -> Vec<R> {
+    let next = AtomicUsize::new(0);
+    let results: Vec<std::sync::Mutex<Option<R>>> = (0..n).map(|_| std::sync::Mutex::new(None)).collect();
+    std::thread::scope(|s| {
+        for _ in 0..workers.clamp(1, n.max(1)) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= n {
+                    break;
+                }
+                let r = work(i);
+                *results[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+            });
+        }
+    });
+    results.into_iter().map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()).expect("every item ran")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_latest_request_wins_and_the_one_before_is_cancelled() {
+        let mut slot: Slot<&'static str> = Slot::default();
+        let (seen_tx, seen_rx) = channel();
+        slot.start("slow", 1, move |c| {
+            while !c.is_cancelled() {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            seen_tx.send(()).unwrap();
+            "slow"
+        });
+        slot.start("fast", 3, |c| {
+            c.add_done(3);
+            "fast"
+        });
+        // The first job saw its cancel; only the second's result comes.
+        seen_rx.recv_timeout(Duration::from_secs(10)).expect("the replaced job is told to stop");
+        assert_eq!(slot.wait(Duration::from_secs(10)), Some("fast"));
+        assert!(!slot.busy() && slot.poll().is_none());
+    }
+
+    #[test]
+    fn progress_cancel_and_a_job_that_dies() {
+        let mut slot: Slot<usize> = Slot::default();
+        slot.start("count", 10, |c| {
+            c.add_done(4);
+            while !c.is_cancelled() {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            c.done()
+        });
+        while slot.progress().unwrap().1 < 4 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert_eq!(slot.progress(), Some(("count", 4, 10)));
+        slot.cancel();
+        assert_eq!(slot.wait(Duration::from_secs(10)), Some(4));
+        slot.start("dies", 1, |_| panic!("a job that dies"));
+        assert_eq!(slot.wait(Duration::from_secs(10)), None);
+        assert!(!slot.busy(), "a job that died frees its slot");
+    }
+
+    #[test]
+    fn side_by_side_keeps_item_order_and_progress_calls_back() {
+        let seen = Arc::new(AtomicUsize::new(0));
+        let s = seen.clone();
+        let c = Control::default().with_progress(move |d| s.store(d, Ordering::SeqCst));
+        let out = side_by_side(7, 3, |i| {
+            c.add_done(1);
+            i * i
+        });
+        assert_eq!(out, vec![0, 1, 4, 9, 16, 25, 36]);
+        assert_eq!((c.done(), seen.load(Ordering::SeqCst)), (7, 7));
+    }
+}

@@ -1,0 +1,328 @@
+//! The terminal app's effects: its background work, each kind in one [`Slot`] of the
+//! one job type (`crate::job`), so that the latest request wins (starting one cancels
+//! the one before, whose result is never seen). Forecasts go through the one
+//! [`Pipeline`]; networks are found by `model::store::load_network`, as in the CLI.
+
+use super::state::{App, Current, Loaded, Pane, WinMetrics, AUTO_SIM_PERCENT};
+use crate::data::crowd::Crowd;
+use crate::data::Window;
+use crate::filter::{NoiseEstimate, RLevel};
+use crate::forecast::DEFAULT_NOISE_SEED;
+use crate::forecast::{add_forecast, Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing};
+use crate::job::Slot;
+use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::model::store::{describe, load_network};
+use crate::record::forecast::{windows_text, write_windows, Provenance};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// What a summary or a recording ends with.
+pub enum WorkDone {
+    Summary { rows: Vec<(String, Metrics)>, per_window: Vec<(usize, WinMetrics)> },
+    Recorded { path: PathBuf, done: usize, total: usize },
+    Failed(String),
+}
+
+/// A source opened (or why not), with the external q it computed.
+type LoadDone = (Result<Box<Loaded>, String>, Option<f64>);
+
+/// The app's background work, one slot per kind.
+#[derive(Default)]
+pub struct Jobs {
+    /// Opening a source: its windows and q, and the external q it computed.
+    pub load: Slot<LoadDone>,
+    /// The open source's sensor-noise estimate (R level auto).
+    pub estimate: Slot<Result<NoiseEstimate, String>>,
+    /// The selected window's forecast.
+    pub forecast: Slot<(usize, Box<Observation>, Forecast)>,
+    /// A summary or a recording (one at a time, with a progress gauge).
+    pub work: Slot<WorkDone>,
+}
+
+impl Jobs {
+    fn busy(&self) -> bool {
+        self.load.busy() || self.estimate.busy() || self.forecast.busy() || self.work.busy()
+    }
+}
+
+fn threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+impl App {
+    /// Opens the selected source in the background (reading univ and fitting its q
+    /// takes a noticeable moment); a missing one only gets a status line.
+    pub fn open_source(&mut self) {
+        let entry = self.sources[self.source_sel].clone();
+        if let Some(why) = &entry.missing {
+            self.status = format!("{} {}: {why}", entry.group(), entry.name);
+            return;
+        }
+        self.status = format!("loading {} {}...", entry.group(), entry.name);
+        let (dir, cached) = (self.dir.clone(), self.external_q);
+        self.jobs.load.start("load", 1, move |_| {
+            let mut external = cached;
+            let result = entry.id.load(&dir).and_then(|l| {
+                let q = entry.id.q(&dir, &mut external)?;
+                let crowd = Crowd::from_windows(&l.windows);
+                Ok(Loaded { entry, windows: l.windows, q, scope: l.scope, estimate: None, crowd })
+            });
+            (result.map(Box::new).map_err(|e| e.to_string()), external)
+        });
+    }
+
+    fn on_loaded(&mut self, loaded: Loaded) {
+        self.status = format!("{} {}: {} windows", loaded.entry.group(), loaded.entry.name, loaded.windows.len());
+        self.loaded = Some(loaded);
+        self.filter.clear();
+        self.apply_filter();
+        self.window_metrics.clear();
+        self.summary = None;
+        self.current = None;
+        self.focus = Pane::Windows;
+        // What was asked of the source before belongs to it.
+        self.jobs.estimate = Slot::default();
+        if self.r_auto {
+            self.request_estimate();
+        }
+        self.request_forecast();
+    }
+
+    /// Estimates the open source's sensor noise in the background (R level auto); the
+    /// forecasts wait for it.
+    pub(super) fn request_estimate(&mut self) {
+        let Some(l) = self.loaded.as_ref().filter(|l| l.estimate.is_none()) else { return };
+        if self.jobs.estimate.busy() {
+            return;
+        }
+        self.status = format!("R level auto: estimating the sensor noise of {} {}...", l.entry.group(), l.entry.name);
+        let (windows, q) = (l.windows.clone(), l.q);
+        self.jobs.estimate.start("estimate", 1, move |_| {
+            RLevel::from_percent(AUTO_SIM_PERCENT)
+                .and_then(|sim| Sensing::new(q, sim, DEFAULT_NOISE_SEED))
+                .and_then(|probe| crate::forecast::estimate_noise(&windows, &probe))
+                .map_err(|e| e.to_string())
+        });
+    }
+
+    /// The forecaster of `model` for the open source (loaded once).
+    fn forecaster_of(&mut self, model: ModelKind) -> Result<Arc<dyn Forecaster>, String> {
+        let key = self.model_key(model).ok_or("open a source first")?;
+        if let Some((f, _)) = self.forecasters.get(&key) {
+            return Ok(f.clone());
+        }
+        let (f, label): (Arc<dyn Forecaster>, String) = match (model.baseline(), model.net()) {
+            (Some(b), _) => (Arc::from(b), key.clone()),
+            (None, Some(kind)) => {
+                let scope = self.loaded.as_ref().ok_or("open a source first")?.scope;
+                let (f, _, origin) = load_network(&self.models_dir, scope, kind).map_err(|e| e.to_string())?;
+                let label = describe(&key, &f, &origin);
+                (Arc::new(f), label)
+            }
+            (None, None) => return Err(format!("{model}: neither a baseline nor a network")),
+        };
+        self.forecasters.insert(key, (f.clone(), label));
+        Ok(f)
+    }
+
+    /// Forecasts the selected window in the background.
+    pub fn request_forecast(&mut self) {
+        let Some(index) = self.selected_window() else {
+            self.current = None;
+            self.jobs.forecast = Slot::default();
+            return;
+        };
+        let f = match self.forecaster_of(self.model) {
+            Ok(f) => f,
+            Err(e) => {
+                self.status = format!("error: {e}");
+                self.current = None;
+                return;
+            }
+        };
+        let (Some(l), Some(sensing)) = (&self.loaded, self.sensing()) else { return };
+        let w = l.windows[index].clone();
+        self.jobs.forecast.start("forecast", 1, move |_| {
+            let (obs, forecast) = Pipeline::new(f.as_ref(), &sensing).one(&w);
+            (index, Box::new(obs), forecast)
+        });
+    }
+
+    /// Metrics of the whole source for the current model, kf and cv, in the
+    /// background, on every core.
+    pub fn request_summary(&mut self) {
+        let (Some(l), Some(sensing)) = (&self.loaded, self.sensing()) else {
+            self.status = "open a source first".into();
+            return;
+        };
+        let windows = l.windows.clone();
+        let mut models: Vec<(String, Arc<dyn Forecaster>)> = Vec::new();
+        let current = self.model;
+        for m in std::iter::once(current).chain([ModelKind::Kf, ModelKind::Cv].into_iter().filter(|m| *m != current)) {
+            match self.forecaster_of(m) {
+                Ok(f) => models.push((m.to_string(), f)),
+                Err(e) => self.status = format!("error: {e}"),
+            }
+        }
+        let total = windows.len() * models.len();
+        self.jobs.work.start("summary", total, move |control| {
+            let mut rows = Vec::new();
+            let mut per_window = Vec::new();
+            for (mi, (name, f)) in models.iter().enumerate() {
+                let pipeline = Pipeline::new(f.as_ref(), &sensing).threads(threads()).control(control);
+                let parts = pipeline.fold(
+                    &windows,
+                    || (MetricsAccumulator::new(), Vec::new()),
+                    |(acc, per), i, w, o, fc| {
+                        add_forecast(acc, w, o, fc);
+                        if mi == 0 {
+                            per.push((i, WinMetrics::of(fc, w).1));
+                        }
+                    },
+                );
+                if control.is_cancelled() {
+                    return WorkDone::Failed("summary cancelled".into());
+                }
+                let mut acc = MetricsAccumulator::new();
+                for (part, per) in parts {
+                    acc.merge(&part);
+                    per_window.extend(per);
+                }
+                rows.push((name.clone(), acc.finish()));
+            }
+            WorkDone::Summary { rows, per_window }
+        });
+    }
+
+    /// Cancels the running summary or recording.
+    pub fn cancel_job(&mut self) {
+        if self.jobs.work.busy() {
+            self.jobs.work.cancel();
+            self.status = "cancelling...".into();
+        }
+    }
+
+    /// Records the current window (`whole == false`) or the whole source, in the background.
+    pub fn request_record(&mut self, whole: bool) {
+        let index = if whole { None } else { self.selected_window() };
+        if !whole && index.is_none() {
+            self.status = "select a window first".into();
+            return;
+        }
+        let f = match self.forecaster_of(self.model) {
+            Ok(f) => f,
+            Err(e) => {
+                self.status = format!("error: {e}");
+                return;
+            }
+        };
+        let (Some(l), Some(sensing), Some(path)) = (&self.loaded, self.sensing(), self.recording_name(index)) else {
+            return;
+        };
+        let windows: Vec<Window> = match index {
+            Some(i) => vec![l.windows[i].clone()],
+            None => l.windows.clone(),
+        };
+        let all = l.windows.clone();
+        let connect = self.connect.clone();
+        let provenance = Provenance {
+            model: f.name().to_string(),
+            model_detail: self.model_label(),
+            r_level_percent: sensing.r_level.percent(),
+            seed: DEFAULT_NOISE_SEED,
+            scene: l.entry.name.clone(),
+            source: l.entry.group().to_string(),
+            windows: windows.len(),
+        };
+        self.jobs.work.start("recording", windows.len(), move |control| {
+            let total = windows.len();
+            let crowd = Crowd::from_windows(&all);
+            let result =
+                write_windows(&path, connect.as_deref(), &provenance, &windows, &crowd, f.as_ref(), &sensing, control);
+            match result {
+                Ok(done) => WorkDone::Recorded { path, done, total },
+                Err(e) => WorkDone::Failed(e.to_string()),
+            }
+        });
+    }
+
+    /// Applies every result that has come; true when one did (the screen is redrawn).
+    pub fn poll_jobs(&mut self) -> bool {
+        let mut any = false;
+        if let Some((result, external)) = self.jobs.load.poll() {
+            any = true;
+            if external.is_some() {
+                self.external_q = external;
+            }
+            match result {
+                Ok(l) => self.on_loaded(*l),
+                Err(e) => self.status = format!("error: {e}"),
+            }
+        }
+        if let Some(result) = self.jobs.estimate.poll() {
+            any = true;
+            self.on_estimated(result);
+        }
+        if let Some((index, obs, forecast)) = self.jobs.forecast.poll() {
+            any = true;
+            if let Some(l) = self.loaded.as_ref().filter(|l| index < l.windows.len()) {
+                let (metrics, wm) = WinMetrics::of(&forecast, &l.windows[index]);
+                self.window_metrics.insert(index, wm);
+                self.current = Some(Current { index, obs: *obs, forecast, metrics });
+            }
+        }
+        if let Some(done) = self.jobs.work.poll() {
+            any = true;
+            self.on_work_done(done);
+        }
+        any
+    }
+
+    fn on_estimated(&mut self, result: Result<NoiseEstimate, String>) {
+        match result {
+            Ok(e) => {
+                if let Some(l) = self.loaded.as_mut() {
+                    l.estimate = Some(e);
+                }
+                if self.r_auto {
+                    self.status = Self::auto_status(&e);
+                    self.window_metrics.clear();
+                    self.summary = None;
+                    self.request_forecast();
+                }
+            }
+            Err(e) => self.status = format!("R level auto: {e}"),
+        }
+    }
+
+    fn on_work_done(&mut self, done: WorkDone) {
+        match done {
+            WorkDone::Summary { rows, per_window } => {
+                self.window_metrics.extend(per_window);
+                self.summary = Some(rows);
+                self.show_summary = true;
+                self.status = "summary done".into();
+            }
+            WorkDone::Recorded { path, done, total } => {
+                self.status = if done == total {
+                    format!("wrote {} ({})", path.display(), windows_text(total))
+                } else {
+                    format!("stopped: wrote {} with {done} of {total} windows", path.display())
+                };
+            }
+            WorkDone::Failed(msg) => self.status = msg,
+        }
+    }
+
+    /// Waits (for tests) until every job has reported, or `timeout` passes.
+    pub fn wait_jobs(&mut self, timeout: Duration) {
+        let end = Instant::now() + timeout;
+        while self.jobs.busy() && Instant::now() < end {
+            if !self.poll_jobs() {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        self.poll_jobs();
+    }
+}

@@ -1,0 +1,309 @@
+//! The terminal app's state: what is open, selected and shown, and the background jobs
+//! that fill it in. [`super::update`] changes it (key -> action -> effect),
+//! [`super::jobs`] runs the work, [`super::ui`] draws it without changing it.
+
+use super::jobs::Jobs;
+use crate::data::crowd::Crowd;
+use crate::data::scenarios::Scenario;
+use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
+use crate::filter::{NoiseEstimate, RLevel};
+use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Sensing, DEFAULT_NOISE_SEED};
+use crate::metrics::Metrics;
+use crate::model::store::ModelScope;
+use crate::source::{csv_scenes, Source};
+use ratatui::layout::Rect;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// The R levels that `r` steps through.
+pub const R_LEVELS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 15.0, 20.0];
+/// Level of the simulated noise of ETH/UCY and scenario windows under R level `auto`
+/// (the estimate then sets only what the filter is told), as `pedcast eval` does.
+pub const AUTO_SIM_PERCENT: f64 = 5.0;
+/// The models that `m` steps through.
+pub const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
+
+/// One entry of the sources list.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SourceEntry {
+    pub name: String,
+    pub id: Source,
+    /// Why it cannot be opened, with the command that fixes it.
+    pub missing: Option<String>,
+}
+
+impl SourceEntry {
+    /// The group it is listed under (`ETH/UCY`, `VRU`, ...).
+    pub fn group(&self) -> &'static str {
+        self.id.group()
+    }
+}
+
+/// The windows of the open source.
+pub struct Loaded {
+    pub entry: SourceEntry,
+    pub windows: Vec<Window>,
+    pub q: f64,
+    /// Whose trained models serve it.
+    pub scope: ModelScope,
+    /// The sensor noise and q estimated from the observed samples (for R level
+    /// `auto`; simulated sources measured at 5 %), computed in the background the
+    /// first time `auto` is used on the source.
+    pub estimate: Option<NoiseEstimate>,
+    /// Every pedestrian of the source, drawn around the current window.
+    pub crowd: Crowd,
+}
+
+/// A window's metrics in the table.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WinMetrics {
+    pub ade: f64,
+    pub fde: f64,
+    pub coverage: Option<f64>,
+}
+
+impl WinMetrics {
+    /// A window's metrics, and the table's part of them.
+    pub fn of(f: &Forecast, w: &Window) -> (Metrics, WinMetrics) {
+        let m = crate::metrics::window_metrics(f, w.future());
+        let wm = WinMetrics { ade: m.ade, fde: m.fde, coverage: m.picp_total };
+        (m, wm)
+    }
+}
+
+/// The forecast on screen.
+pub struct Current {
+    pub index: usize,
+    pub obs: Observation,
+    pub forecast: Forecast,
+    pub metrics: Metrics,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pane {
+    Sources,
+    Windows,
+    Canvas,
+}
+
+/// A background job's progress, as drawn.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Progress {
+    pub what: String,
+    pub done: usize,
+    pub total: usize,
+}
+
+/// Text being typed: a filter or an R level.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Input {
+    Filter(String),
+    RLevel(String),
+}
+
+pub struct App {
+    pub dir: DataDir,
+    pub models_dir: PathBuf,
+    pub recordings_dir: PathBuf,
+    pub sources: Vec<SourceEntry>,
+    pub source_sel: usize,
+    pub loaded: Option<Loaded>,
+    /// Indices into `loaded.windows` that pass the filter.
+    pub visible: Vec<usize>,
+    pub filter: String,
+    pub win_sel: usize,
+    pub focus: Pane,
+    pub model: ModelKind,
+    /// The R level the filter is told (the estimate's when `r_auto`).
+    pub r_level: RLevel,
+    /// R level `auto`: estimated from the open source's observed samples.
+    pub r_auto: bool,
+    pub input: Option<Input>,
+    pub show: [bool; 4],
+    /// Draw the other pedestrians present at the window's last observed frame.
+    pub show_crowd: bool,
+    /// The Rerun viewer that recordings (`w`, `W`) also stream to.
+    pub connect: Option<String>,
+    pub zoom: f64,
+    /// Pan in fractions of the view's span.
+    pub pan: (f64, f64),
+    pub current: Option<Current>,
+    pub window_metrics: HashMap<usize, WinMetrics>,
+    pub summary: Option<Vec<(String, Metrics)>>,
+    pub show_summary: bool,
+    pub status: String,
+    pub help: bool,
+    pub quit: bool,
+    /// The terminal's size, for the mouse (the event loop keeps it current).
+    pub screen: Rect,
+    pub(super) jobs: Jobs,
+    /// Loaded forecasters by model name, with their labels.
+    pub(super) forecasters: HashMap<String, (Arc<dyn Forecaster>, String)>,
+    /// q for sources outside ETH/UCY, once computed.
+    pub(super) external_q: Option<f64>,
+}
+
+/// The sources, with missing ones marked.
+pub fn list_sources(dir: &DataDir, csv: Option<&Path>) -> Vec<SourceEntry> {
+    let mut out = Vec::new();
+    let fetch = "missing: run scripts/fetch-data.sh".to_string();
+    let entry = |name: &str, id, present: bool| SourceEntry {
+        name: name.into(),
+        id,
+        missing: (!present).then(|| fetch.clone()),
+    };
+    for s in Scene::ALL {
+        out.push(entry(s.name(), Source::Split { scene: s, protocol: Protocol::Loo }, dir.has_eth_ucy()));
+    }
+    let whole = dir.eth_ucy().join("all_data").is_dir();
+    for s in Scene::ALL {
+        out.push(entry(s.name(), Source::Recording(s), whole));
+    }
+    for b in Behaviour::ALL {
+        out.push(entry(b.name(), Source::Vru(b), dir.has_vru()));
+    }
+    for s in Scenario::ALL {
+        out.push(entry(s.name(), Source::Scenario(s), true));
+    }
+    if let Some(csv) = csv {
+        match csv_scenes(csv) {
+            Ok(scenes) => {
+                for scene in scenes {
+                    out.push(entry(&scene.clone(), Source::Csv { path: csv.to_path_buf(), scene }, true));
+                }
+            }
+            Err(e) => out.push(SourceEntry {
+                name: csv.display().to_string(),
+                id: Source::Csv { path: csv.to_path_buf(), scene: String::new() },
+                missing: Some(e.to_string()),
+            }),
+        }
+    }
+    out
+}
+
+impl App {
+    pub fn new(dir: DataDir, csv: Option<&Path>) -> Self {
+        let sources = list_sources(&dir, csv);
+        let source_sel = sources.iter().position(|s| s.missing.is_none()).unwrap_or(0);
+        App {
+            models_dir: dir.root.join("models"),
+            recordings_dir: PathBuf::from("recordings"),
+            dir,
+            sources,
+            source_sel,
+            loaded: None,
+            visible: Vec::new(),
+            filter: String::new(),
+            win_sel: 0,
+            focus: Pane::Sources,
+            model: ModelKind::Ensemble,
+            r_level: RLevel::from_percent(5.0).expect("5 % is valid"),
+            r_auto: false,
+            input: None,
+            show: [true; 4],
+            show_crowd: true,
+            connect: None,
+            zoom: 1.0,
+            pan: (0.0, 0.0),
+            current: None,
+            window_metrics: HashMap::new(),
+            summary: None,
+            show_summary: false,
+            status: "Enter opens a source, ? shows every key".into(),
+            help: false,
+            quit: false,
+            screen: Rect::new(0, 0, 100, 30),
+            jobs: Jobs::default(),
+            forecasters: HashMap::new(),
+            external_q: None,
+        }
+    }
+
+    /// The window under the cursor (index into the source's windows).
+    pub fn selected_window(&self) -> Option<usize> {
+        self.visible.get(self.win_sel).copied()
+    }
+
+    /// The running job's progress (a summary or a recording).
+    pub fn progress(&self) -> Option<Progress> {
+        self.jobs.work.progress().map(|(what, done, total)| Progress { what: what.into(), done, total })
+    }
+
+    /// The name the forecasters are cached under: the baseline's, or the network's
+    /// model name for the open source.
+    pub(super) fn model_key(&self, model: ModelKind) -> Option<String> {
+        let l = self.loaded.as_ref()?;
+        Some(match model.net() {
+            None => model.to_string(),
+            Some(kind) => l.scope.model_name(kind),
+        })
+    }
+
+    /// Serves `name` (e.g. `all-ensemble`) with this forecaster instead of loading the
+    /// model of that name (tests use a fixed forecaster, so that retraining the shipped
+    /// models does not change a UI snapshot).
+    pub fn set_forecaster(&mut self, name: &str, f: Arc<dyn Forecaster>, label: &str) {
+        self.forecasters.insert(name.to_string(), (f, label.to_string()));
+    }
+
+    /// The current model with its name and size once loaded: `loo-eth-ensemble (M = 3, shipped)`.
+    pub fn model_label(&self) -> String {
+        match self.model_key(self.model).and_then(|k| self.forecasters.get(&k)) {
+            Some((_, label)) => label.clone(),
+            None => self.model.to_string(),
+        }
+    }
+
+    /// How the open source's windows are measured at the current R level.
+    pub fn sensing(&self) -> Option<Sensing> {
+        let l = self.loaded.as_ref()?;
+        if self.r_auto {
+            let e = l.estimate?;
+            let sim = RLevel::from_percent(AUTO_SIM_PERCENT).ok()?;
+            return Sensing::new(e.q, e.r_level(), DEFAULT_NOISE_SEED).ok().map(|s| s.with_sim_level(sim));
+        }
+        Sensing::new(l.q, self.r_level, DEFAULT_NOISE_SEED).ok()
+    }
+
+    /// The R level as shown: `5 %`, or `auto 1.19 %` with the estimate.
+    pub fn r_level_label(&self) -> String {
+        if !self.r_auto {
+            return format!("{} %", self.r_level.percent());
+        }
+        match self.loaded.as_ref().and_then(|l| l.estimate) {
+            Some(e) => format!("auto {:.2} %", e.r_level().percent()),
+            None => "auto".into(),
+        }
+    }
+
+    /// The status line of R level auto, once estimated.
+    pub(super) fn auto_status(e: &NoiseEstimate) -> String {
+        format!("R level auto: {e}")
+    }
+
+    /// Where `w` (`whole == false`: the window `index`) writes its recording.
+    pub(super) fn recording_name(&self, index: Option<usize>) -> Option<PathBuf> {
+        let l = self.loaded.as_ref()?;
+        let r = if self.r_auto { "auto".to_string() } else { self.r_level.percent().to_string() };
+        let name = match l.entry.id {
+            Source::Recording(_) => format!("{}-whole", l.entry.name),
+            _ => l.entry.name.clone(),
+        };
+        let stem = match index {
+            Some(i) => format!("{name}-{}-r{r}-w{i}", self.model),
+            None => format!("{name}-{}-r{r}", self.model),
+        };
+        Some(self.recordings_dir.join(format!("{stem}.rrd")))
+    }
+}
+
+/// First visible row of a list of `rows` rows that shows `sel` (the view's scrolling
+/// and the mouse's hit test both use it).
+pub fn list_offset(sel: usize, rows: usize) -> usize {
+    if rows == 0 {
+        return sel;
+    }
+    sel.saturating_sub(rows - 1)
+}
