@@ -12,7 +12,6 @@ use crate::error::{Check, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::job::{side_by_side, Cancel, Control};
-use crate::model::forecaster::Method;
 use crate::record::forecast::{windows_text, write_windows, Provenance};
 use crate::record::DEFAULT_VIEWER_URL;
 use clap::Args;
@@ -202,10 +201,7 @@ fn resolve(
         Some(f) => (f, "-".into()),
         None => {
             let f = network(&args, &models_dir, &g)?;
-            let detail = match f.method {
-                Method::Ensemble => format!("M = {}", f.params.config.members),
-                Method::Dropout { p, passes } => format!("p = {p}, B = {passes}"),
-            };
+            let detail = f.detail();
             (Box::new(f), detail)
         }
     };

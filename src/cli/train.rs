@@ -424,9 +424,9 @@ fn summary_markdown(name: &str, cfg: &TrainConfig, n_train: usize, n_val: usize)
         "# pedcast train {name}\n\n\
          pedcast {}\n\n\
          | setting | value |\n|---|---|\n\
-         | method | {:?} |\n| members | {} |\n| embed / hidden | {} / {} |\n| epochs (max) | {} |\n\
+         | method | {} |\n| members | {} |\n| embed / hidden | {} / {} |\n| epochs (max) | {} |\n\
          | patience | {} |\n| batch | {} |\n| learning rate | {} |\n| beta | {} |\n| sensing weight | {} |\n\
-         | sampler | {:?} |\n| seed | {} |\n| q (m^2/s^3) | {:.4} |\n| training windows | {n_train} |\n\
+         | sampler | {} |\n| seed | {} |\n| q (m^2/s^3) | {:.4} |\n| training windows | {n_train} |\n\
          | validation windows | {n_val} |\n\n\
          Series on the `epoch` timeline: `train/loss` (beta-NLL + sensing term), `train/sensing_mse` \
          (in (0.09 m^2)^2), `val/nll` (nats per point at R = 5 %), each for the ensemble and per member.\n",

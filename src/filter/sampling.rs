@@ -119,6 +119,15 @@ pub fn draw_training_r_level<R: Rng + ?Sized>(rng: &mut R) -> RLevel {
     RLevel::from_percent(p).expect("2..20 % is a valid R level")
 }
 
+impl std::fmt::Display for Sampler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Sampler::Cts => "cts",
+            Sampler::Ffbs => "ffbs",
+        })
+    }
+}
+
 /// How to draw one trajectory of states from a filter run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -21,6 +21,16 @@ pub enum Method {
     Dropout { p: f64, passes: usize },
 }
 
+impl std::fmt::Display for Method {
+    /// `ensemble`, `dropout (p = 0.5, B = 30)`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Method::Ensemble => f.write_str("ensemble"),
+            Method::Dropout { p, passes } => write!(f, "dropout (p = {p}, B = {passes})"),
+        }
+    }
+}
+
 /// The constant-velocity offsets per unit speed, `(k dt, 0)`, shape `[P, 1, 1, 2]`.
 pub fn cv_offsets(device: &Device) -> Result<Tensor> {
     let v: Vec<f32> = (1..=PRED_LEN).flat_map(|k| [(k as f64 * DT_S) as f32, 0.0]).collect();
@@ -130,6 +140,15 @@ pub fn dropout_row_seed(mask_seed: u64, id: u64, pass: usize) -> u64 {
 type SampleOutputs = Vec<Vec<([f64; 2], Cov2, Cov2)>>;
 
 impl NetworkForecaster {
+    /// Its size as the recordings and the terminal app show it: `M = 3`, or
+    /// `p = 0.5, B = 30`.
+    pub fn detail(&self) -> String {
+        match self.method {
+            Method::Ensemble => format!("M = {}", self.params.config.members),
+            Method::Dropout { p, passes } => format!("p = {p}, B = {passes}"),
+        }
+    }
+
     /// A forecaster with the network as trained (no shrink toward the filter).
     pub fn new(params: Params, method: Method, name: impl Into<String>, mask_seed: u64) -> Self {
         NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None }

@@ -182,10 +182,7 @@ pub fn check_kind(f: &NetworkForecaster, settings: &ModelSettings, kind: NetKind
 /// A network's name as the terminal app and the recordings show it:
 /// `loo-eth-ensemble (M = 3, shipped)`, `all-dropout (p = 0.5, B = 30, FILE)`.
 pub fn describe(name: &str, f: &NetworkForecaster, origin: &Origin) -> String {
-    match f.method {
-        Method::Ensemble => format!("{name} (M = {}, {origin})", f.params.config.members),
-        Method::Dropout { p, passes } => format!("{name} (p = {p}, B = {passes}, {origin})"),
-    }
+    format!("{name} ({}, {origin})", f.detail())
 }
 
 /// The `pedcast train` command that makes the model `name`.

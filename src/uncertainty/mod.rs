@@ -21,6 +21,7 @@ pub struct Cov2 {
 
 impl std::ops::Add for Cov2 {
     type Output = Cov2;
+    #[inline]
     fn add(self, o: Cov2) -> Cov2 {
         Cov2::new(self.xx + o.xx, self.xy + o.xy, self.yy + o.yy)
     }
@@ -28,6 +29,7 @@ impl std::ops::Add for Cov2 {
 
 impl std::ops::Sub for Cov2 {
     type Output = Cov2;
+    #[inline]
     fn sub(self, o: Cov2) -> Cov2 {
         Cov2::new(self.xx - o.xx, self.xy - o.xy, self.yy - o.yy)
     }
@@ -45,41 +47,50 @@ pub struct Axes {
 impl Cov2 {
     pub const ZERO: Cov2 = Cov2 { xx: 0.0, xy: 0.0, yy: 0.0 };
 
+    #[inline]
     pub fn new(xx: f64, xy: f64, yy: f64) -> Self {
         Cov2 { xx, xy, yy }
     }
 
     /// `s^2 I`, an isotropic covariance of standard deviation `sigma_m`.
+    #[inline]
     pub fn isotropic(sigma_m: f64) -> Self {
         Cov2::new(sigma_m * sigma_m, 0.0, sigma_m * sigma_m)
     }
 
+    #[inline]
     pub fn from_rows(m: [[f64; 2]; 2]) -> Self {
         Cov2::new(m[0][0], 0.5 * (m[0][1] + m[1][0]), m[1][1])
     }
 
+    #[inline]
     pub fn to_rows(self) -> [[f64; 2]; 2] {
         [[self.xx, self.xy], [self.xy, self.yy]]
     }
 
+    #[inline]
     pub fn trace(self) -> f64 {
         self.xx + self.yy
     }
 
+    #[inline]
     pub fn det(self) -> f64 {
         self.xx * self.yy - self.xy * self.xy
     }
 
+    #[inline]
     pub fn scale(self, s: f64) -> Cov2 {
         Cov2::new(self.xx * s, self.xy * s, self.yy * s)
     }
 
     /// True when the matrix is symmetric positive definite (finite, positive minors).
+    #[inline]
     pub fn is_positive_definite(self) -> bool {
         self.xx.is_finite() && self.yy.is_finite() && self.xy.is_finite() && self.xx > 0.0 && self.det() > 0.0
     }
 
     /// The inverse, or `None` when the matrix is singular.
+    #[inline]
     pub fn inverse(self) -> Option<Cov2> {
         let d = self.det();
         if d == 0.0 || !d.is_finite() {
@@ -89,17 +100,20 @@ impl Cov2 {
     }
 
     /// `v^T C v`.
+    #[inline]
     pub fn quad(self, v: [f64; 2]) -> f64 {
         self.xx * v[0] * v[0] + 2.0 * self.xy * v[0] * v[1] + self.yy * v[1] * v[1]
     }
 
     /// `C v`.
+    #[inline]
     pub fn mul_vec(self, v: [f64; 2]) -> [f64; 2] {
         [self.xx * v[0] + self.xy * v[1], self.xy * v[0] + self.yy * v[1]]
     }
 
     /// Squared Mahalanobis distance `d^T C^-1 d` of the offset `d` (m); infinite for a
     /// singular covariance unless `d` is zero.
+    #[inline]
     pub fn mahalanobis2(self, d: [f64; 2]) -> f64 {
         let det = self.det();
         if det.is_nan() || det <= 0.0 {
@@ -109,6 +123,7 @@ impl Cov2 {
     }
 
     /// Eigen-decomposition: variances along the principal axes and the major axis angle.
+    #[inline]
     pub fn axes(self) -> Axes {
         let mid = 0.5 * (self.xx + self.yy);
         let half_diff = 0.5 * (self.xx - self.yy);
@@ -122,6 +137,7 @@ impl Cov2 {
 
     /// The lower Cholesky factor `L` (`C = L L^T`) as `(l11, l21, l22)`, or `None`
     /// when the matrix is not positive definite.
+    #[inline]
     pub fn cholesky(self) -> Option<(f64, f64, f64)> {
         if !self.is_positive_definite() {
             return None;
@@ -134,6 +150,7 @@ impl Cov2 {
 
     /// Bivariate Gaussian negative log-likelihood in nats (including `log 2 pi`) of
     /// the offset `d` from the mean.
+    #[inline]
     pub fn nll(self, d: [f64; 2]) -> f64 {
         (2.0 * PI).ln() + 0.5 * self.det().ln() + 0.5 * self.mahalanobis2(d)
     }
