@@ -39,7 +39,9 @@ fn main() {
     let vs: Vec<Vector2<f64>> = ds.iter().map(|d| Vector2::new(d[0], d[1])).collect();
     let ln2pi = (2.0 * std::f64::consts::PI).ln();
 
-    println!("| operation (2x2, f64) | `Cov2` (ns) | nalgebra (ns) | nalgebra / `Cov2` | largest relative difference |");
+    println!(
+        "| operation (2x2, f64) | `Cov2` (ns) | nalgebra (ns) | nalgebra / `Cov2` | largest relative difference |"
+    );
     println!("|---|---|---|---|---|");
     row(
         "squared Mahalanobis distance",

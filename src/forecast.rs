@@ -528,6 +528,40 @@ mod tests {
     }
 
     #[test]
+    fn the_pipeline_is_the_same_on_any_threads_and_batches_and_stops_when_cancelled() {
+        let windows = crate::data::windows_of(&crate::data::scenarios::all_tracks(3));
+        let s = Sensing::new(0.05, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
+        let one = Pipeline::new(&KalmanBaseline, &s).evaluate(&windows).finish();
+        let many = Pipeline::new(&KalmanBaseline, &s).threads(3).batch(7).evaluate(&windows).finish();
+        // The same forecasts; the sums differ only in their order.
+        assert_eq!((one.windows, many.windows), (windows.len(), windows.len()));
+        assert!((one.ade - many.ade).abs() < 1e-12 && (one.nll.unwrap() - many.nll.unwrap()).abs() < 1e-12);
+        // fold hands over each window's own index; for_each keeps window order.
+        let idx = Pipeline::new(&KalmanBaseline, &s)
+            .threads(4)
+            .batch(5)
+            .fold(&windows, Vec::new, |v, i, w, _, _| v.push((i, w.id())));
+        let flat: Vec<(usize, String)> = idx.into_iter().flatten().collect();
+        assert!(flat.iter().enumerate().all(|(k, (i, id))| k == *i && *id == windows[k].id()));
+        let control = Control::default();
+        let mut seen = Vec::new();
+        let done = Pipeline::new(&KalmanBaseline, &s)
+            .batch(10)
+            .control(&control)
+            .for_each(&windows, |i, _, _, _| {
+                seen.push(i);
+                if i == 14 {
+                    control.cancel();
+                }
+                Ok::<(), ()>(())
+            })
+            .unwrap();
+        // Cancelled in the second batch: it finishes, the third never starts.
+        assert_eq!((done, control.done()), (20, 20));
+        assert_eq!(seen, (0..20).collect::<Vec<_>>());
+    }
+
+    #[test]
     fn cv_on_a_clean_line_is_exact() {
         let s = Sensing::new(0.5, RLevel::from_percent(0.0).unwrap(), 1).unwrap();
         let w = line_window();

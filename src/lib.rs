@@ -7,8 +7,12 @@
 //!   the smoother, CTS and FFBS trajectory sampling, the q fit.
 //! - [`data`]: ETH/UCY, VRU, user CSV and built-in scenario tracks; windows; protocols.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE.
-//! - [`forecast`]: the pipeline window -> observation -> forecast, and the baselines.
-//! - [`source`]: what to forecast: a source's test windows, the filter's q, the protocol.
+//! - [`forecast`]: the one forecasting pipeline ([`forecast::Pipeline`]: window ->
+//!   observation -> batch -> forecast -> metrics), the `Forecaster` trait, the baselines.
+//! - [`job`]: the one background-job type: cancel and progress ([`job::Control`]), the
+//!   latest request wins ([`job::Slot`]), Ctrl-C as a cancel.
+//! - [`source`]: what to forecast: a source's test windows, the filter's q, the model
+//!   scope that serves it ([`model::store::ModelScope`]).
 //! - [`model`]: the networks, their training, ensembles, MC dropout and model files.
 //! - [`record`]: Rerun recordings of forecasts and training runs.
 //! - [`tui`]: the terminal app.

@@ -439,11 +439,8 @@ fn every_shipped_model_loads() {
     assert!(!names.is_empty());
     for n in names {
         let (f, s) = pedcast::model::store::load_shipped(n).unwrap().unwrap();
-        let kind = if f.name == "ensemble" {
-            pedcast::model::store::NetKind::Ensemble
-        } else {
-            pedcast::model::store::NetKind::Dropout
-        };
+        let kind = pedcast::model::store::NetKind::of(&s.train.method);
+        assert_eq!(f.name, kind.to_string());
         assert_eq!(pedcast::model::store::ModelScope::of_settings(&s).unwrap().model_name(kind), n);
     }
 }
