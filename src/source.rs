@@ -12,6 +12,16 @@ use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
 use crate::model::store::ModelScope;
 use std::path::{Path, PathBuf};
 
+/// The names of the groups of sources, as the terminal app lists them and the
+/// recordings' summaries show them.
+pub mod group {
+    pub const ETH_UCY: &str = "ETH/UCY";
+    pub const RECORDING: &str = "recording";
+    pub const VRU: &str = "VRU";
+    pub const SCENARIO: &str = "scenario";
+    pub const CSV: &str = "CSV";
+}
+
 /// One group of windows to forecast.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Source {
@@ -98,11 +108,11 @@ impl Source {
     /// The group it is listed under, as the terminal app and the recordings show it.
     pub fn group(&self) -> &'static str {
         match self {
-            Source::Split { .. } => "ETH/UCY",
-            Source::Recording(_) => "recording",
-            Source::Vru(_) => "VRU",
-            Source::Scenario(_) => "scenario",
-            Source::Csv { .. } => "CSV",
+            Source::Split { .. } => group::ETH_UCY,
+            Source::Recording(_) => group::RECORDING,
+            Source::Vru(_) => group::VRU,
+            Source::Scenario(_) => group::SCENARIO,
+            Source::Csv { .. } => group::CSV,
         }
     }
 

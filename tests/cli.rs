@@ -187,6 +187,8 @@ fn vru_tracks_evaluate_by_behaviour() {
     let scenes: Vec<&str> = rows.iter().map(|r| r["scene"].as_str().unwrap()).collect();
     assert_eq!(scenes, ["moving", "starting", "stopping", "waiting"]);
     assert!(rows.iter().all(|r| r["windows"].as_u64().unwrap() > 0));
+    // Served by the all-scene models.
+    assert!(rows.iter().all(|r| r["protocol"] == "all"), "{rows:?}");
 }
 
 /// A throw-away data folder with one valid training file and the given test file.

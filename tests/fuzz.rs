@@ -14,6 +14,12 @@ fn cases() -> usize {
     std::env::var("PEDCAST_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000)
 }
 
+/// Added to every parser's seed (`PEDCAST_FUZZ_SEED`, default 0: CI's inputs), so that
+/// long runs can explore inputs that CI does not.
+fn seed_offset() -> u64 {
+    std::env::var("PEDCAST_FUZZ_SEED").ok().and_then(|v| v.parse().ok()).unwrap_or(0)
+}
+
 const TOKENS: &[&str] = &[
     "0",
     "1",
@@ -92,7 +98,7 @@ fn generate(rng: &mut rand::rngs::StdRng, seed_text: &str) -> Vec<u8> {
 
 /// Runs `parse` on generated inputs; fails on a panic or on an input slower than 2 s.
 fn fuzz(name: &str, seed_text: &str, seed: u64, parse: impl Fn(&[u8]) -> bool) {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed.wrapping_add(seed_offset().wrapping_mul(1_000_003)));
     let (mut ok, mut err) = (0usize, 0usize);
     let mut slowest = Duration::ZERO;
     let n = cases();

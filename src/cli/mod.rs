@@ -84,10 +84,11 @@ pub enum SourceArg {
 impl std::fmt::Display for SourceArg {
     /// The names the terminal app shows.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::source::group;
         f.write_str(match self {
-            SourceArg::EthUcy => "ETH/UCY",
-            SourceArg::Vru => "VRU",
-            SourceArg::Scenarios => "scenario",
+            SourceArg::EthUcy => group::ETH_UCY,
+            SourceArg::Vru => group::VRU,
+            SourceArg::Scenarios => group::SCENARIO,
         })
     }
 }
