@@ -38,7 +38,8 @@ use crate::forecast::{Forecast, Forecaster, Observation, Pipeline, Region, Sensi
 use crate::job::Control;
 use crate::metrics::{calibration_curve, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use rerun::blueprint::{
-    BarChartView, Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextDocumentView,
+    TimePanel, TimeSeriesView, Vertical,
 };
 use rerun::{BarChart, Color, LineStrips2D, Points2D, Scalars, TextDocument};
 use std::path::Path;
@@ -65,23 +66,37 @@ pub const REGION_COLORS: [[u8; 3]; 4] = [ALEATORIC, EPISTEMIC, SENSING, TOTAL];
 /// Vertices per ellipse.
 const ELLIPSE_POINTS: usize = 48;
 
-/// The default layout.
+/// The default layout: the scene on the left (three fifths of the width); on the right
+/// the metrics, the calibration beside the error per horizon step (the largest row),
+/// the summary and the current window. The blueprint, selection and time panels start
+/// collapsed so that the views have the room (each opens with a click; the collapsed
+/// time panel keeps its play button and scrubber, on the `window` timeline).
 pub fn blueprint() -> Blueprint {
-    Blueprint::new(Horizontal::new([
-        Spatial2DView::new("scene (m)").with_origin("/scene").into(),
-        Vertical::new([
-            TimeSeriesView::new("window metrics").with_origin("/metrics").into(),
-            Horizontal::new([
-                Spatial2DView::new("calibration: coverage against nominal level").with_origin("/calibration").into(),
-                BarChartView::new("error per horizon step (m)").with_origin("/horizon/error").into(),
+    let collapsed = || rerun::blueprint::components::PanelState::Collapsed;
+    Blueprint::new(
+        Horizontal::new([
+            Spatial2DView::new("scene (m)").with_origin("/scene").into(),
+            Vertical::new([
+                TimeSeriesView::new("window metrics").with_origin("/metrics").into(),
+                Horizontal::new([
+                    Spatial2DView::new("calibration: coverage against nominal level")
+                        .with_origin("/calibration")
+                        .into(),
+                    BarChartView::new("error per horizon step (m)").with_origin("/horizon/error").into(),
+                ])
+                .into(),
+                TextDocumentView::new("summary").with_origin("/summary").into(),
+                TextDocumentView::new("window").with_origin("/window_info").into(),
             ])
+            .with_row_shares([2.0, 3.0, 2.0, 2.0])
             .into(),
-            TextDocumentView::new("summary").with_origin("/summary").into(),
-            TextDocumentView::new("window").with_origin("/window_info").into(),
         ])
-        .into(),
-    ]))
+        .with_column_shares([3.0, 2.0]),
+    )
     .with_auto_views(false)
+    .with_blueprint_panel(BlueprintPanel::new().with_state(collapsed()))
+    .with_selection_panel(SelectionPanel::new().with_state(collapsed()))
+    .with_time_panel(TimePanel::new().with_state(collapsed()).with_timeline("window"))
 }
 
 fn color(c: [u8; 3]) -> Color {
