@@ -38,8 +38,8 @@ use crate::forecast::{Forecast, Forecaster, Observation, Pipeline, Region, Sensi
 use crate::job::Control;
 use crate::metrics::{calibration_curve, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use rerun::blueprint::{
-    BarChartView, Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextDocumentView,
-    TimePanel, TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextDocumentView, TimePanel,
+    TimeSeriesView, Vertical,
 };
 use rerun::{BarChart, Color, LineStrips2D, Points2D, Scalars, TextDocument};
 use std::path::Path;
