@@ -20,6 +20,11 @@ pub enum Action {
     Back,
     /// Move the cursor of the focused pane (or pan the canvas) by rows.
     Move(isize),
+    /// The wheel over a list: focus it and move its cursor.
+    Scroll {
+        pane: Pane,
+        delta: isize,
+    },
     /// Pan the canvas by fractions of its span.
     Pan(f64, f64),
     /// Enter: open the source, or forecast the window and look at it.
@@ -159,7 +164,7 @@ fn mouse_action(app: &App, m: &MouseEvent) -> Option<Action> {
                 Some(Action::Zoom(if up { 1.25 } else { 1.0 / 1.25 }))
             } else if a.sources.contains(at) || a.windows.contains(at) {
                 let pane = if a.sources.contains(at) { Pane::Sources } else { Pane::Windows };
-                Some(Action::Move(if up { -1 } else { 1 }).with_focus(pane, app))
+                Some(Action::Scroll { pane, delta: if up { -1 } else { 1 } })
             } else {
                 None
             }
@@ -171,18 +176,6 @@ fn mouse_action(app: &App, m: &MouseEvent) -> Option<Action> {
 /// Rows of a list pane after `chrome` lines of border and header.
 pub fn list_rows(area: Rect, chrome: u16) -> usize {
     area.height.saturating_sub(chrome) as usize
-}
-
-impl Action {
-    /// The wheel over a pane that is not focused focuses it first (one action, so
-    /// that scrolling moves the list under the pointer).
-    fn with_focus(self, pane: Pane, app: &App) -> Action {
-        if app.focus == pane {
-            self
-        } else {
-            Action::Focus(pane)
-        }
-    }
 }
 
 impl App {
@@ -223,6 +216,10 @@ impl App {
                 }
             }
             Action::Move(delta) => self.move_sel(delta),
+            Action::Scroll { pane, delta } => {
+                self.focus = pane;
+                self.move_sel(delta);
+            }
             Action::Pan(dx, dy) => {
                 self.pan.0 += dx;
                 self.pan.1 += dy;
@@ -397,6 +394,14 @@ mod tests {
             modifiers: KeyModifiers::NONE,
         });
         let Some(Action::ClickSource(i)) = action(&app, &click) else { panic!("a click on the sources list") };
+        // The wheel over the windows table focuses it and moves its cursor.
+        let wheel = Event::Mouse(MouseEvent {
+            kind: MouseEventKind::ScrollDown,
+            column: a.windows.x + 2,
+            row: a.windows.y + 2,
+            modifiers: KeyModifiers::NONE,
+        });
+        assert_eq!(action(&app, &wheel), Some(Action::Scroll { pane: Pane::Windows, delta: 1 }));
         // The source clicked is the one drawn on that row.
         let mut t = ratatui::Terminal::new(ratatui::backend::TestBackend::new(100, 30)).unwrap();
         t.draw(|f| super::super::ui::draw(f, &app)).unwrap();
