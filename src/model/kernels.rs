@@ -219,6 +219,25 @@ fn gemm(
     }
     // SAFETY: the asserts above keep every read and write inside the slices; the
     // destination does not alias the operands (a `&mut` and two `&`).
+    unsafe { gemm_crate((m, k, n), dst, lhs, (lhs_rs, lhs_cs), rhs, (rhs_rs, rhs_cs), accumulate) }
+}
+
+/// [`gemm`] by the `gemm` crate (the path of CPUs without AVX-512).
+///
+/// # Safety
+/// Every element read (`lhs` at `i * lhs_rs + p * lhs_cs`, `rhs` at `p * rhs_rs + j *
+/// rhs_cs`) and written (`dst` at `i * n + j`) must lie inside its slice.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_crate(
+    (m, k, n): (usize, usize, usize),
+    dst: &mut [f32],
+    lhs: &[f32],
+    (lhs_rs, lhs_cs): (usize, usize),
+    rhs: &[f32],
+    (rhs_rs, rhs_cs): (usize, usize),
+    accumulate: bool,
+) {
+    // SAFETY: the caller keeps every access inside the slices.
     unsafe {
         gemm::gemm(
             m,
@@ -868,29 +887,7 @@ mod tests {
             // The gemm crate alone (the path of CPUs without AVX-512).
             let mut e = vec![0.0; m * n];
             // SAFETY: the sizes are the slices' own.
-            unsafe {
-                gemm::gemm(
-                    m,
-                    n,
-                    k,
-                    e.as_mut_ptr(),
-                    1,
-                    n as isize,
-                    false,
-                    a.as_ptr(),
-                    1,
-                    k as isize,
-                    b.as_ptr(),
-                    1,
-                    n as isize,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    gemm::Parallelism::None,
-                )
-            };
+            unsafe { gemm_crate((m, k, n), &mut e, &a, (k, 1), &b, (n, 1), false) };
             assert!(close(&e, &want), "gemm crate {m}x{k}x{n}");
         }
         let mut t = Vec::new();
