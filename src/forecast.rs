@@ -440,15 +440,15 @@ impl<'a> Pipeline<'a> {
             let handles: Vec<_> = windows
                 .chunks(chunk)
                 .enumerate()
-                .map(|(c, part)| {
+                .map(|(ci, part)| {
                     s.spawn(move || {
                         let mut state = init();
-                        for (b, batch) in part.chunks(self.batch).enumerate() {
+                        for (bi, batch) in part.chunks(self.batch).enumerate() {
                             if self.cancelled() {
                                 break;
                             }
                             let (obs, forecasts) = self.observe_and_forecast(batch);
-                            let first = c * chunk + b * self.batch;
+                            let first = ci * chunk + bi * self.batch;
                             for (j, ((f, w), o)) in forecasts.iter().zip(batch).zip(&obs).enumerate() {
                                 step(&mut state, first + j, w, o, f);
                             }

@@ -32,6 +32,11 @@ impl Cancel {
     }
 }
 
+/// The machine's cores (1 when unknown): the default number of workers.
+pub fn cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
 /// Ctrl-C as a cancel token: the first call installs the process's handler, which
 /// cancels the token (the batch CLI stops cleanly, keeps what it has written and exits
 /// with 130). `None` when another handler was installed first.
@@ -108,10 +113,6 @@ impl<T: Send + 'static> Job<T> {
 }
 
 impl<T> Job<T> {
-    pub fn control(&self) -> &Control {
-        &self.control
-    }
-
     /// The result when it has come; `Err(true)` while running, `Err(false)` when the
     /// work died without one (a panic).
     fn try_result(&self) -> Result<T, bool> {

@@ -311,7 +311,7 @@ pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<N
 }
 
 pub(super) fn threads(arg: Option<usize>) -> usize {
-    arg.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+    arg.unwrap_or_else(crate::job::cores)
 }
 
 /// The sensing of a group: the told R level and q (estimated under `auto`) and the

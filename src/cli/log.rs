@@ -376,8 +376,7 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
             b
         })
         .collect();
-    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let results = side_by_side(jobs.len(), workers, |i| {
+    let results = side_by_side(jobs.len(), crate::job::cores(), |i| {
         let r = run_job(&jobs[i], connect.as_deref(), &cancel, &bars[i]);
         bars[i].finish_and_clear();
         r

@@ -7,8 +7,9 @@ use super::state::{App, Current, Loaded, Pane, WinMetrics, AUTO_SIM_PERCENT};
 use crate::data::crowd::Crowd;
 use crate::data::Window;
 use crate::filter::{NoiseEstimate, RLevel};
-use crate::forecast::DEFAULT_NOISE_SEED;
-use crate::forecast::{add_forecast, Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing};
+use crate::forecast::{
+    add_forecast, Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing, DEFAULT_NOISE_SEED,
+};
 use crate::job::Slot;
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::model::store::{describe, load_network};
@@ -44,10 +45,6 @@ impl Jobs {
     fn busy(&self) -> bool {
         self.load.busy() || self.estimate.busy() || self.forecast.busy() || self.work.busy()
     }
-}
-
-fn threads() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
 impl App {
@@ -170,7 +167,7 @@ impl App {
             let mut rows = Vec::new();
             let mut per_window = Vec::new();
             for (mi, (name, f)) in models.iter().enumerate() {
-                let pipeline = Pipeline::new(f.as_ref(), &sensing).threads(threads()).control(control);
+                let pipeline = Pipeline::new(f.as_ref(), &sensing).threads(crate::job::cores()).control(control);
                 let parts = pipeline.fold(
                     &windows,
                     || (MetricsAccumulator::new(), Vec::new()),

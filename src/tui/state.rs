@@ -299,6 +299,11 @@ impl App {
     }
 }
 
+/// Rows of a list pane after `chrome` lines of border and header.
+pub fn list_rows(area: Rect, chrome: u16) -> usize {
+    area.height.saturating_sub(chrome) as usize
+}
+
 /// First visible row of a list of `rows` rows that shows `sel` (the view's scrolling
 /// and the mouse's hit test both use it).
 pub fn list_offset(sel: usize, rows: usize) -> usize {

@@ -3,8 +3,7 @@
 //! the help and summary overlays. Drawing reads the state and changes nothing; where
 //! the panes are is [`layout`], which the mouse's hit tests use too.
 
-use super::state::{list_offset, App, Input, Pane};
-use super::update::list_rows;
+use super::state::{list_offset, list_rows, App, Input, Pane};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
 use crate::forecast::Region;

@@ -2,7 +2,7 @@
 //! the state and changes nothing), and [`App::apply`] carries it out: it changes the
 //! state and starts the effects (`super::jobs`).
 
-use super::state::{list_offset, App, Input, Pane, MODELS, R_LEVELS};
+use super::state::{list_offset, list_rows, App, Input, Pane, MODELS, R_LEVELS};
 use super::ui::layout;
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::ModelKind;
@@ -171,11 +171,6 @@ fn mouse_action(app: &App, m: &MouseEvent) -> Option<Action> {
         }
         _ => None,
     }
-}
-
-/// Rows of a list pane after `chrome` lines of border and header.
-pub fn list_rows(area: Rect, chrome: u16) -> usize {
-    area.height.saturating_sub(chrome) as usize
 }
 
 impl App {
