@@ -428,6 +428,17 @@ fn train_writes_a_model_that_eval_loads() {
         &["train", "--model", "ensemble", "--scene", "eth", "--members", "11"],
         &["1 to 10"],
     );
+    // A flag the kind of network does not use is still checked.
+    one_line_error(
+        Path::new("data"),
+        &["train", "--model", "ensemble", "--scene", "eth", "--p", "1.5"],
+        &["--p must be in [0, 1)"],
+    );
+    one_line_error(
+        Path::new("data"),
+        &["train", "--model", "dropout", "--scene", "eth", "--members", "0"],
+        &["1 to 10"],
+    );
 }
 
 #[test]

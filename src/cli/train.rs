@@ -13,7 +13,7 @@ use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
 use crate::model::forecaster::{Method, NetworkForecaster, Shrink};
 use crate::model::network::NetConfig;
 use crate::model::store::{load_network, ModelScope, NetKind};
-use crate::model::train::{train, EpochReport, TrainConfig};
+use crate::model::train::{check_network_sizes, train, EpochReport, TrainConfig};
 use crate::record::{training, Recording};
 use clap::{Args, ValueEnum};
 use std::io::IsTerminal;
@@ -154,6 +154,8 @@ pub(super) fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
 
 /// The training settings of the command line, with the filter's `q`.
 fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
+    // The flags of the other kind of network too, as the settings' own check does.
+    check_network_sizes(args.members, args.p, args.passes)?;
     let (members, method) = match args.model {
         NetKind::Ensemble => (args.members, Method::Ensemble),
         NetKind::Dropout => (1, Method::Dropout { p: args.p, passes: args.passes }),

@@ -86,23 +86,32 @@ impl TrainConfig {
     }
 }
 
+/// The ranges of `--members` (1 to 10), `--p` ([0, 1)) and `--passes` (at least 1):
+/// [`TrainConfig`]'s check, which `pedcast train` also runs on the flags that the
+/// kind of network it trains does not use (an out-of-range flag is an error either way).
+pub fn check_network_sizes(members: usize, p: f64, passes: usize) -> std::result::Result<(), ParamError> {
+    if !(1..=10).contains(&members) {
+        return Err(ParamError::Invalid(format!("--members must be 1 to 10, got {members}")));
+    }
+    if !(0.0..1.0).contains(&p) {
+        return Err(ParamError::Invalid(format!("--p must be in [0, 1), got {p}")));
+    }
+    if passes == 0 {
+        return Err(ParamError::Invalid("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into()));
+    }
+    Ok(())
+}
+
 impl Check for TrainConfig {
     /// The ranges of `pedcast train`'s options (named as its flags).
     fn problems(&self) -> std::result::Result<(), ParamError> {
         let bad = |m: String| Err(ParamError::Invalid(m));
-        if !(1..=10).contains(&self.net.members) {
-            return bad(format!("--members must be 1 to 10, got {}", self.net.members));
-        }
-        let passes = match self.method {
-            Method::Dropout { p, passes } => {
-                if !(0.0..1.0).contains(&p) {
-                    return bad(format!("--p must be in [0, 1), got {p}"));
-                }
-                passes
-            }
-            Method::Ensemble => 1,
+        let (p, passes) = match self.method {
+            Method::Dropout { p, passes } => (p, passes),
+            Method::Ensemble => (0.0, 1),
         };
-        if passes == 0 || self.epochs == 0 || self.batch == 0 || self.net.embed == 0 || self.net.hidden == 0 {
+        check_network_sizes(self.net.members, p, passes)?;
+        if self.epochs == 0 || self.batch == 0 || self.net.embed == 0 || self.net.hidden == 0 {
             return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
