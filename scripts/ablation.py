@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The ablation of issue 9 (README section `ablation`): which training recipe makes the
+"""The ablation (the `ablation` section of docs/models.md): which training recipe makes the
 networks generalise to sensing they never saw.
 
     scripts/ablation.py BIN [--train]

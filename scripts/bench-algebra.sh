@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Why the 2x2 algebra is hand-written (uncertainty::Cov2) and not nalgebra: times the
 # per-step operations both ways on the same random covariances (benches/algebra.rs)
-# and prints a table (--readme: also into README.md). No data needed.
+# and prints a table (--readme: also into its docs page, docs/speed.md). No data needed.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 4's speed check: log the whole univ test split (24,334 windows) with the
 # shipped ensemble at R = 5 %, forecast and recording together; prints the wall time,
-# the peak memory (max RSS) and the file size (--readme: also into README.md). Needs
+# the peak memory (max RSS) and the file size (--readme: also into its docs page, docs/speed.md). Needs
 # the data (scripts/fetch-data.sh).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."

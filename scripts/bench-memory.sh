@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Issue 10's memory check: the peak RSS of one epoch of the shipped recipe (ensemble,
 # M = 3) on two loo training sets of different size (univ: 9,874 training windows,
-# zara1: 28,577), one thread; prints a line per set (--readme: also into README.md).
+# zara1: 28,577), one thread; prints a line per set (--readme: also into its docs page, docs/speed.md).
 # Needs the data (scripts/fetch-data.sh).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."

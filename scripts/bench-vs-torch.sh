@@ -4,7 +4,7 @@
 # training windows per second at batch 64 (M = 1 and M = 3) and inference time per
 # window of an M = 3 ensemble at batch 1 and 256. Sets up its own venv with torch
 # (PEDCAST_TORCH_VENV, default ~/.cache/pedcast-torch). Prints a markdown table;
-# with --readme, also puts it into README.md (the speed section).
+# with --readme, also puts it into docs/speed.md (the speed section).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"

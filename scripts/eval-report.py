@@ -33,7 +33,7 @@ md.append("\nADE, FDE, MPIW in m; PICP at 1 sigma (a calibrated Gaussian gives 0
           "test scene; per horizon step, under matched and mismatched noise), and under online recalibration "
           "(adaptive conformal inference along the test stream, gamma 0.02). PICP, MPIW and NLL are those of the "
           "offline-recalibrated regions. Perception RMSE: the square "
-          "root of SPEC 5's perception error, the predicted sensing covariance against the filter's had the "
+          "root of the perception error (the mean squared difference of the three covariance entries), the predicted sensing covariance against the filter's had the "
           "future been measured (zero for kf, whose prediction is that covariance).\n")
 hdr = ["scene", "model", "ADE", "FDE", "PICP pred", "PICP total", "MPIW", "NLL", "MACE", "MACE recal",
        "MACE online", "perception RMSE (cm^2)"]
@@ -300,7 +300,7 @@ svg("docs/calibration.svg", [
 ])
 md.insert(md.index(next(x for x in md if x.startswith("\n### Out of distribution"))),
           "\n![Calibration curves: coverage against nominal level, before and after recalibration]"
-          "(docs/calibration.svg)\n\n`docs/calibration.svg`, drawn by scripts/eval-report.py from the rows of the "
+          "(calibration.svg)\n\n`docs/calibration.svg`, drawn by scripts/eval-report.py from the rows of the "
           "tables above and below (means of the `calibration*` arrays).\n")
 print("\n".join(md))
 print(f"made the evaluation section ({len(commands)} commands)", file=sys.stderr)

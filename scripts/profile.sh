@@ -2,7 +2,7 @@
 # Where the time of training and of batch inference goes, on one thread: `perf record`
 # over `pedcast bench --threads 1 --part train` and `--part infer`, the samples grouped
 # by what the functions do. Needs `perf` (linux-perf). Prints a markdown table; with
-# --readme, also puts it into README.md (the profile section).
+# --readme, also puts it into docs/speed.md (the profile section).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"

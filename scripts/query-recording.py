@@ -31,7 +31,7 @@ for r in records:
         "pedestrian": first(r["/identity/pedestrian:TextDocument:text"]),
         "start_frame": first(r["/identity/start_frame:Scalars:scalars"]),
         "observed_speed": first(r["/identity/observed_speed:Scalars:scalars"]),
-        "ade": first(r["/metrics/ade:Scalars:scalars"]),
+        "ade": first(r["/metrics/error/ade:Scalars:scalars"]),
     })
 rows.sort(key=lambda r: r["window"])
 if "--group" in sys.argv[2:]:

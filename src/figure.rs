@@ -48,12 +48,21 @@ const RIGHT: f64 = 16.0;
 const TOP: f64 = 36.0;
 const BOTTOM: f64 = 52.0;
 
+/// The PNG's pixels per SVG unit: 1280 x 800 pixels, large enough to read on a screen.
+pub const PNG_SCALE: f32 = 2.0;
+
 /// About five round tick values covering `[lo, hi]`.
 pub fn ticks(lo: f64, hi: f64) -> Vec<f64> {
+    ticks_with(lo, hi, false)
+}
+
+/// [`ticks`], whole numbers only when `integer` (an axis of counts).
+pub fn ticks_with(lo: f64, hi: f64, integer: bool) -> Vec<f64> {
     let span = (hi - lo).abs().max(1e-12);
     let raw = span / 5.0;
     let mag = 10f64.powf(raw.log10().floor());
     let step = [1.0, 2.0, 2.5, 5.0, 10.0].iter().map(|m| m * mag).find(|s| span / s <= 6.0).unwrap_or(10.0 * mag);
+    let step = if integer { step.max(1.0).round() } else { step };
     let first = (lo / step).ceil() * step;
     (0..=20).map(|i| first + i as f64 * step).take_while(|v| *v <= hi + step * 1e-9).collect()
 }
@@ -132,7 +141,9 @@ impl Figure {
             );
         }
         if self.categories.is_empty() {
-            for t in ticks(x0, x1) {
+            // Whole-number ticks when every x is a whole number (a count, like M).
+            let integer = self.series.iter().flat_map(|s| &s.points).all(|p| p.0.fract() == 0.0);
+            for t in ticks_with(x0, x1, integer) {
                 let x = sx(t);
                 let _ = writeln!(
                     o,
@@ -250,8 +261,9 @@ pub fn render_png(svg: &str) -> std::result::Result<Vec<u8>, String> {
     opt.fontdb_mut().load_system_fonts();
     let tree = resvg::usvg::Tree::from_str(svg, &opt).map_err(|e| format!("cannot read the figure's SVG ({e})"))?;
     let size = tree.size().to_int_size();
-    let mut pixmap = resvg::tiny_skia::Pixmap::new(size.width(), size.height()).ok_or("empty figure")?;
-    resvg::render(&tree, resvg::tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    let (w, h) = ((size.width() as f32 * PNG_SCALE) as u32, (size.height() as f32 * PNG_SCALE) as u32);
+    let mut pixmap = resvg::tiny_skia::Pixmap::new(w, h).ok_or("empty figure")?;
+    resvg::render(&tree, resvg::tiny_skia::Transform::from_scale(PNG_SCALE, PNG_SCALE), &mut pixmap.as_mut());
     pixmap.encode_png().map_err(|e| format!("cannot encode the PNG ({e})"))
 }
 
@@ -269,6 +281,9 @@ mod tests {
         let t = ticks(0.4, 4.8);
         assert!(t.first().unwrap() >= &0.4 && t.last().unwrap() <= &4.8 && t.len() >= 4, "{t:?}");
         assert_eq!(fmt_tick(0.30000000000000004), "0.3");
+        // A count axis from 1 to 3 gets whole numbers, not 1.5 and 2.5.
+        assert_eq!(ticks_with(1.0, 3.0, true), vec![1.0, 2.0, 3.0]);
+        assert!(ticks(1.0, 3.0).contains(&1.5));
     }
 
     #[test]

@@ -87,6 +87,20 @@ impl Region {
     }
 }
 
+/// The future steps (0-based) whose regions are drawn by default in the terminal app
+/// and in recordings: 1.2, 2.4, 3.6 and 4.8 s ahead, so that the regions read as rings
+/// that grow with the horizon.
+pub const DRAWN_STEPS: [usize; 4] = [2, 5, 8, 11];
+
+/// The steps to draw: [`DRAWN_STEPS`], or all 12 with `all`.
+pub fn drawn_steps(all: bool) -> Vec<usize> {
+    if all {
+        (0..crate::data::PRED_LEN).collect()
+    } else {
+        DRAWN_STEPS.to_vec()
+    }
+}
+
 /// A forecast of the 12 future steps of one window.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Forecast {

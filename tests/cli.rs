@@ -250,6 +250,52 @@ fn missing_data_and_unknown_names_get_clear_errors() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("0 to 20"));
 }
 
+/// `--per track` and `--per window` split a CSV's row by pedestrian and by window,
+/// keyed in every format; the windows add up to the file's.
+#[test]
+fn eval_per_track_and_per_window() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("three.csv");
+    let mut text = String::from("id,t,x,y\n");
+    for k in 0..30 {
+        let t = k as f64 * 0.4;
+        // a and b walk straight; c turns left, so the filter misses it most.
+        let (cx, cy) = if t < 6.0 { (t, 2.0) } else { (6.0 + (t - 6.0) * 0.3, 2.0 + (t - 6.0)) };
+        text.push_str(&format!("a,{t},{t},0\nb,{t},0,{}\nc,{t},{cx},{cy}\n", 0.9 * t));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let run = |per: &str, format: &str| -> std::process::Output {
+        let o = pedcast()
+            .args(["eval", "--model", "kf", "--csv"])
+            .arg(&csv)
+            .args(["--per", per, "--format", format])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        o
+    };
+    let rows: Vec<Value> = serde_json::from_slice(&run("track", "json").stdout).unwrap();
+    assert_eq!(rows.len(), 3);
+    let peds: Vec<&str> = rows.iter().map(|r| r["pedestrian"].as_str().unwrap()).collect();
+    assert_eq!(peds, ["a", "b", "c"]);
+    assert!(rows.iter().all(|r| r["scene"] == "three" && r["windows"] == 11), "{rows:?}");
+    let worst = rows.iter().max_by(|x, y| x["ade"].as_f64().partial_cmp(&y["ade"].as_f64()).unwrap()).unwrap();
+    assert_eq!(worst["pedestrian"], "c", "the turning track is where the filter fails");
+    let scene: Vec<Value> = serde_json::from_slice(&run("scene", "json").stdout).unwrap();
+    let mean_ade = rows.iter().map(|r| r["ade"].as_f64().unwrap()).sum::<f64>() / 3.0;
+    assert!((scene[0]["ade"].as_f64().unwrap() - mean_ade).abs() < 1e-9, "equal tracks: the scene's ADE is their mean");
+    assert!(scene[0].get("pedestrian").is_none());
+    let windows: Vec<Value> = serde_json::from_slice(&run("window", "json").stdout).unwrap();
+    assert_eq!(windows.len(), 33);
+    assert!(windows.iter().all(|r| r["windows"] == 1 && r["start_frame"].is_i64()), "{:?}", windows[0]);
+    // CSV and table carry the keys too.
+    let csv_out = String::from_utf8(run("window", "csv").stdout).unwrap();
+    assert!(csv_out.lines().next().unwrap().starts_with("model,scene,pedestrian,start_frame,"), "{csv_out}");
+    assert_eq!(csv_out.lines().count(), 34);
+    let table = String::from_utf8(run("track", "table").stdout).unwrap();
+    assert!(table.lines().next().unwrap().contains("pedestrian"), "{table}");
+}
+
 #[test]
 fn user_csv_tracks_and_their_errors() {
     let tmp = tempfile::tempdir().unwrap();
@@ -497,11 +543,13 @@ fn report_writes_every_figure_as_svg_and_png() {
         .success();
     let stems = [
         "calibration",
+        "calibration_online",
         "scenes_ade",
         "scenes_fde",
         "r_level_ade",
         "r_level_nll",
         "ensemble_size",
+        "ensemble_size_ade",
         "horizon_error",
         "horizon_sigma",
     ];
@@ -518,6 +566,17 @@ fn report_writes_every_figure_as_svg_and_png() {
         assert!(scenes.contains(name), "{name}");
     }
     let cal = std::fs::read_to_string(out.join("calibration.svg")).unwrap();
-    assert!(cal.contains("ensemble, as forecast") && cal.contains("ensemble, online recalibration"));
+    assert!(cal.contains(">ensemble<") && cal.contains(">ideal<"), "{cal}");
+    let online = std::fs::read_to_string(out.join("calibration_online.svg")).unwrap();
+    assert!(online.contains("coverage minus nominal level") && online.contains(">ensemble<"));
+    // The mean forecast over kf's: kf's own bars are at 1 on the ratio axis.
+    assert!(scenes.contains("kf&apos;s ADE") || scenes.contains("kf's ADE"), "{scenes}");
+    // The ensemble-size figure counts members: no tick at 1.5.
+    let size = std::fs::read_to_string(out.join("ensemble_size.svg")).unwrap();
+    assert!(size.contains(">2</text>") && !size.contains(">1.5</text>"), "{size}");
+    // PNGs large enough to read on a screen.
+    let png = std::fs::read(out.join("calibration.png")).unwrap();
+    let width = u32::from_be_bytes([png[16], png[17], png[18], png[19]]);
+    assert!(width >= 1200, "{width} px wide");
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 2 * stems.len(), "no temporary files left");
 }

@@ -8,7 +8,8 @@ use std::process::Command;
 
 mod common;
 
-use common::rerun_cli;
+use common::{entity_rows, rerun_cli};
+use serde_json::Value;
 
 fn pedcast() -> Command {
     let mut c = Command::new(cargo_bin("pedcast"));
@@ -55,24 +56,18 @@ fn rows_of(path: &Path, entity: &str) -> Vec<Vec<String>> {
     rows
 }
 
-/// The entities of the README's layout that get one row per window.
-const PER_WINDOW: [&str; 23] = [
-    "/scene/observed/points",
-    "/scene/observed/line",
-    "/scene/measured",
-    "/scene/truth/points",
-    "/scene/truth/line",
-    "/scene/forecast/points",
-    "/scene/forecast/line",
-    "/scene/ellipses/aleatoric",
-    "/scene/ellipses/epistemic",
-    "/scene/ellipses/sensing",
-    "/scene/ellipses/total",
-    "/metrics/ade",
-    "/metrics/fde",
+/// The entities of the documented layout that get one row per window (the
+/// pedestrian's own entities are under `/scene/pedestrians/{id}`, checked apart).
+const PER_WINDOW: [&str; 16] = [
+    "/scene/window/truth",
+    "/scene/window/truth/line",
+    "/scene/window/measured",
+    "/scene/window/marker",
+    "/metrics/error/ade",
+    "/metrics/error/fde",
     "/metrics/nll",
-    "/metrics/picp_pred",
-    "/metrics/picp_total",
+    "/metrics/coverage/picp_pred",
+    "/metrics/coverage/picp_total",
     "/window_info",
     "/scene/crowd/tracks",
     "/scene/crowd/positions",
@@ -82,9 +77,44 @@ const PER_WINDOW: [&str; 23] = [
     "/identity/observed_speed",
 ];
 
-/// Static entities: the calibration panel (the summary is static too, logged at the
-/// start and again with the calibration of the windows written at the end).
-const STATIC: [&str; 3] = ["/calibration/before", "/calibration/after", "/horizon/error"];
+/// The entities of a pedestrian that get one row per window of it.
+const PER_PEDESTRIAN_WINDOW: [&str; 8] = [
+    "track",
+    "track/points",
+    "position",
+    "forecast",
+    "regions/aleatoric",
+    "regions/epistemic",
+    "regions/sensing",
+    "regions/total",
+];
+
+/// Static entities: the calibration panel, the frame and the key (the summary is
+/// static too, logged at the start and again with the calibration of the windows
+/// written at the end).
+const STATIC: [&str; 7] = [
+    "/calibration/before",
+    "/calibration/after",
+    "/horizon/error",
+    "/scene/frame",
+    "/scene/frame/ticks",
+    "/key/total",
+    "/key/epistemic",
+];
+
+/// Rows per pedestrian entity `/scene/pedestrians/{id}/{what}`, summed over the ids.
+fn pedestrian_rows(rows: &BTreeMap<String, usize>, what: &str) -> usize {
+    rows.iter()
+        .filter(|(k, _)| k.starts_with("/scene/pedestrians/") && k.ends_with(&format!("/{what}")))
+        .filter(|(k, _)| k.trim_start_matches("/scene/pedestrians/").split('/').count() == what.split('/').count() + 1)
+        .map(|(_, n)| n)
+        .sum()
+}
+
+/// The seconds of a `time` cell (`PT12.4S`).
+fn seconds(cell: &str) -> f64 {
+    cell.trim_start_matches("PT").trim_end_matches('S').parse().unwrap_or_else(|_| panic!("not a time: {cell}"))
+}
 
 #[test]
 fn a_recording_reads_back_with_every_documented_entity() {
@@ -102,22 +132,183 @@ fn a_recording_reads_back_with_every_documented_entity() {
     for e in PER_WINDOW {
         assert_eq!(rows.get(e), Some(&5), "{e}: {rows:?}");
     }
+    for e in PER_PEDESTRIAN_WINDOW {
+        assert_eq!(pedestrian_rows(&rows, e), 5, "{e}: {rows:?}");
+    }
     for e in STATIC {
         assert_eq!(rows.get(e), Some(&1), "{e}: {rows:?}");
     }
     assert_eq!(rows.get("/summary"), Some(&2), "{rows:?}");
-    // Each forecast played out over its 12 steps on the horizon timeline.
-    for e in ["/scene/horizon/mean", "/scene/horizon/total"] {
-        assert_eq!(rows.get(e), Some(&(5 * 12)), "{e}: {rows:?}");
+    // The first window played out over its 12 steps on the horizon timeline (its
+    // observed track at 0 s).
+    for e in ["/scene/playout/truth", "/scene/playout/mean", "/scene/playout/regions/total"] {
+        assert_eq!(rows.get(e), Some(&12), "{e}: {rows:?}");
     }
-    let playout = rows_of(&out, "/scene/horizon/mean");
-    for (i, h) in ["PT0.4S", "PT4.8S"].iter().enumerate() {
-        let n = playout.iter().filter(|r| r.iter().any(|c| c == h)).count();
-        assert!(n >= 5, "{} windows at horizon {h} (row {i}): {playout:?}", n);
-    }
+    assert_eq!(rows.get("/scene/playout/observed"), Some(&1), "{rows:?}");
     // The default blueprint: views and containers.
-    assert!(rows.keys().filter(|k| k.starts_with("/view/")).count() >= 6, "{rows:?}");
+    assert!(rows.keys().filter(|k| k.starts_with("/view/")).count() >= 8, "{rows:?}");
     assert!(!dir.path().join("walk.rrd.tmp").exists());
+}
+
+/// A left turn turns left on screen: the scenario's track turns counter-clockwise in
+/// the ground plane, and the recording's transform at `/scene` mirrors y so that the
+/// 2D view, which draws +y downward, shows it counter-clockwise too.
+#[test]
+fn a_left_turn_turns_left_in_the_viewer() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("turn.rrd");
+    let status = pedcast()
+        .args(["log", "--source", "scenarios", "--scene", "turn_left", "--model", "kf", "--windows", "0..11"])
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    verify(&out);
+    // The transform: a scale of (1, -1, 1) at /scene and at /calibration (static:
+    // on every timeline).
+    let scale = |entity: &str| -> Vec<f64> {
+        let r = entity_rows(&out, entity, "horizon");
+        let s = &r.last().unwrap_or_else(|| panic!("no transform at {entity}"))["Transform3D:scale"][0];
+        s.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
+    };
+    let s = scale("/scene");
+    assert_eq!(s, vec![1.0, -1.0, 1.0], "scene transform {s:?}");
+    assert_eq!(scale("/calibration"), vec![1.0, -1.0, 1.0]);
+    // The first window's observed track and truth (its playout at 4.8 s): where the
+    // scenario turns, the heading change is counter-clockwise in the ground plane.
+    let points = |v: &Value| -> Vec<[f64; 2]> {
+        v.as_array().unwrap().iter().map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()]).collect()
+    };
+    let observed = entity_rows(&out, "/scene/playout/observed/points", "horizon");
+    let truth = entity_rows(&out, "/scene/playout/truth/points", "horizon");
+    let mut pts = points(&observed[0]["Points2D:positions"]);
+    pts.extend(points(&truth.last().unwrap()["Points2D:positions"]));
+    assert_eq!(pts.len(), 20, "{observed:?} {truth:?}");
+    let (a, b) = (pts[0], pts[pts.len() - 1]);
+    let m = pts[pts.len() / 2];
+    let cross = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| (q[0] - p[0]) * (r[1] - q[1]) - (q[1] - p[1]) * (r[0] - q[0]);
+    // In the ground plane (y up), a left turn is counter-clockwise: cross > 0.
+    let world = cross(a, m, b);
+    assert!(world > 0.0, "the scenario's last window does not turn left: {pts:?}");
+    // On screen: the transform scales y by s[1], then the view draws y downward, which
+    // flips the turn's sense once more. Counter-clockwise on screen is what a viewer
+    // reads as a left turn.
+    let on_screen = |p: [f64; 2]| [p[0], s[1] * p[1]];
+    let screen_cross = -cross(on_screen(a), on_screen(m), on_screen(b));
+    assert!(screen_cross > 0.0, "drawn turning right: {screen_cross}");
+}
+
+/// On `time`, every pedestrian present has its own entity with the forecast made for
+/// it at that second; a pedestrian without a window 0.4 s later is cleared.
+#[test]
+fn on_time_every_pedestrian_present_shows_its_latest_forecast() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = log_hotel(dir.path(), "0..200", &[]);
+    let rows = rows_per_entity(&out);
+    let peds: Vec<&String> =
+        rows.keys().filter(|k| k.starts_with("/scene/pedestrians/") && k.ends_with("/forecast")).collect();
+    assert!(peds.len() >= 3, "{peds:?}");
+    // Each window's forecast is under its pedestrian's entity at the window's second.
+    let ids = rows_of(&out, "/identity/pedestrian");
+    let info = rows_of(&out, "/window_info");
+    let mut at: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for (id, w) in ids.iter().zip(&info) {
+        let ped = id.last().unwrap().trim_matches(['[', ']']).to_string();
+        at.entry(ped).or_default().push(seconds(&w[2]));
+    }
+    let mut present_at_once = BTreeMap::<String, usize>::new();
+    for (ped, times) in &at {
+        let forecast = rows_of(&out, &format!("/scene/pedestrians/{ped}/forecast"));
+        let logged: Vec<f64> = forecast.iter().map(|r| seconds(&r[2])).collect();
+        assert_eq!(&logged, times, "{ped}");
+        for t in times {
+            *present_at_once.entry(format!("{t:.2}")).or_default() += 1;
+        }
+        // Cleared 0.4 s after its last window.
+        let clears = rows_of(&out, &format!("/scene/pedestrians/{ped}"));
+        let last = times.iter().cloned().fold(f64::MIN, f64::max);
+        assert!(clears.iter().any(|r| (seconds(&r[2]) - (last + 0.4)).abs() < 1e-6), "{ped}: {clears:?}");
+    }
+    // Several pedestrians at one second: the crowd, not one at a time.
+    assert!(present_at_once.values().any(|&n| n >= 2), "{present_at_once:?}");
+    // The windows are recorded in the order of their second.
+    let times: Vec<f64> = info.iter().map(|r| seconds(&r[2])).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "{times:?}");
+}
+
+/// On `horizon`, a one-window recording plays out its regions growing, with the
+/// track and the truth up to each step, in a static frame that holds them all.
+#[test]
+fn a_one_window_recording_plays_out_its_regions_growing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = log_hotel(dir.path(), "40", &[]);
+    let rows = rows_per_entity(&out);
+    assert_eq!(rows.get("/scene/playout/observed"), Some(&1));
+    let regions = entity_rows(&out, "/scene/playout/regions/total", "horizon");
+    let truth = entity_rows(&out, "/scene/playout/truth/points", "horizon");
+    assert_eq!((regions.len(), truth.len()), (12, 12));
+    for (k, row) in truth.iter().enumerate() {
+        // At 0.4 (k + 1) s, the truth up to step k.
+        assert!((row["index"].as_f64().unwrap() - 0.4 * (k + 1) as f64).abs() < 1e-9, "row {k}: {row}");
+        assert_eq!(row["Points2D:positions"].as_array().unwrap().len(), k + 1, "row {k}");
+    }
+    // Regions grow: as many rings as the drawn steps up to the step and the current
+    // one, and the current ring wider at each step.
+    let strips: Vec<&Vec<Value>> = regions.iter().map(|r| r["LineStrips2D:strips"].as_array().unwrap()).collect();
+    let counts: Vec<usize> = strips.iter().map(|s| s.len()).collect();
+    assert_eq!(counts, vec![1, 1, 1, 2, 2, 2, 3, 3, 3, 4, 4, 4]);
+    let width = |ring: &Value| -> f64 {
+        let xs: Vec<f64> = ring.as_array().unwrap().iter().map(|p| p[0].as_f64().unwrap()).collect();
+        xs.iter().cloned().fold(f64::MIN, f64::max) - xs.iter().cloned().fold(f64::MAX, f64::min)
+    };
+    let current: Vec<f64> = strips.iter().map(|s| width(s.last().unwrap())).collect();
+    assert!(current.windows(2).all(|w| w[1] > w[0]), "{current:?}");
+    // The frame holds every ring of the playout: the view's bounds do not move.
+    let frame = entity_rows(&out, "/scene/frame", "horizon");
+    let outline = &frame[0]["LineStrips2D:strips"][0];
+    let (x0, x1) = (outline[0][0].as_f64().unwrap(), outline[1][0].as_f64().unwrap());
+    for ring in strips.last().unwrap().iter() {
+        for p in ring.as_array().unwrap() {
+            let x = p[0].as_f64().unwrap();
+            assert!(x >= x0 && x <= x1, "{x} outside the frame {x0}..{x1}");
+        }
+    }
+    // The window panel names the window played out.
+    assert_eq!(entity_rows(&out, "/window_info/playout", "horizon").len(), 1);
+}
+
+/// A user's CSV logs like a built-in source.
+#[test]
+fn a_users_csv_logs_to_a_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("mine.csv");
+    let mut text = String::from("id,t,x,y\n");
+    for id in 0..3 {
+        for k in 0..30 {
+            let t = k as f64 * 0.4;
+            text.push_str(&format!("{id},{t},{},{}\n", 1.2 * t, id as f64 + if id == 2 { 0.05 * t * t } else { 0.0 }));
+        }
+    }
+    std::fs::write(&csv, text).unwrap();
+    let out = dir.path().join("mine.rrd");
+    let o = pedcast()
+        .args(["log", "--csv"])
+        .arg(&csv)
+        .args(["--model", "ensemble", "--tracks", "0,2", "--windows", "0..5,22..27", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    verify(&out);
+    let rows = rows_per_entity(&out);
+    assert_eq!(rows.get("/window_info"), Some(&10), "{rows:?}");
+    assert!(rows.contains_key("/scene/pedestrians/0/forecast") && rows.contains_key("/scene/pedestrians/2/forecast"));
+    assert!(!rows.contains_key("/scene/pedestrians/1/forecast"));
+    // The summary names the model as the terminal app does.
+    let summary = entity_rows(&out, "/summary", "window");
+    let text = summary.last().unwrap()["TextDocument:text"].to_string();
+    assert!(text.contains("all-ensemble (M = 3, shipped)") && text.contains("| R level | 5 % |"), "{text}");
 }
 
 /// Logs hotel's windows `range` with kf into `dir`/hotel.rrd, with `extra` arguments.
@@ -221,8 +412,8 @@ fn a_plan_with_two_jobs_gives_two_recordings_and_a_bad_plan_writes_nothing() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     verify(&a);
     verify(&b);
-    assert_eq!(rows_per_entity(&a).get("/scene/ellipses/total"), Some(&4));
-    assert_eq!(rows_per_entity(&b).get("/scene/forecast/line"), Some(&3));
+    assert_eq!(pedestrian_rows(&rows_per_entity(&a), "regions/total"), 4);
+    assert_eq!(rows_per_entity(&b).get("/window_info"), Some(&3));
 
     // A typo in the second job: a clear error naming the file and line, and no file.
     let bad = dir.path().join("bad.toml");
@@ -268,7 +459,7 @@ fn sigint_leaves_a_valid_recording_or_none() {
     verify(&out);
     assert!(stdout.contains("interrupted"), "{stdout}");
     let rows = rows_per_entity(&out);
-    let n = rows["/scene/forecast/line"];
+    let n = rows["/window_info"];
     assert!(n > 0 && n < 24_334, "{n} windows");
     assert!(stdout.contains(&format!("{n} of 24334")), "{stdout}");
 }
@@ -318,7 +509,7 @@ fn connect_streams_to_a_local_viewer_process() {
     let start = std::time::Instant::now();
     loop {
         let got = if received.exists() { rows_per_entity(&received) } else { BTreeMap::new() };
-        if got.get("/scene/forecast/line") == Some(&6) && got.get("/calibration/before") == Some(&1) {
+        if got.get("/window_info") == Some(&6) && got.get("/calibration/before") == Some(&1) {
             for e in PER_WINDOW {
                 assert_eq!(got.get(e), written.get(e), "{e}");
             }

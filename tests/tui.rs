@@ -121,6 +121,14 @@ fn forecast_with_all_four_ellipse_kinds() {
     let colors = canvas_colors(&screen(&app, 100, 30), &app);
     assert!(!colors.contains(&KIND_COLORS[3]));
     assert!(!colors.contains(&CROWD));
+    // `a` draws the regions of all 12 steps: more dots of a kind than the four drawn
+    // steps' rings.
+    let count = |app: &App, c: Color| canvas_colors(&screen(app, 100, 30), app).iter().filter(|x| **x == c).count();
+    let four = count(&app, KIND_COLORS[0]);
+    key(&mut app, KeyCode::Char('a'));
+    let twelve = count(&app, KIND_COLORS[0]);
+    assert!(twelve > four, "all steps {twelve} dots, four steps {four}");
+    key(&mut app, KeyCode::Char('a'));
     // The table shows the window's metrics once computed.
     let text = format!("{}", screen(&app, 100, 30).backend());
     assert!(text.contains("ADE") && text.contains("pred") && text.contains("total"), "{text}");
@@ -163,4 +171,18 @@ fn small_terminals_and_resizes_draw() {
     }
     let text = format!("{}", screen(&app, 80, 24).backend());
     assert!(text.contains("walk_normal") && text.contains("R 5 %"), "{text}");
+}
+
+/// The things drawn on the canvas have six hues and white, among the 16 named colours
+/// (so a 16-colour terminal shows them as a 256-colour one does): no two alike.
+#[test]
+fn the_kinds_have_hues_of_their_own() {
+    use pedcast::tui::ui::{OBSERVED, TRUTH};
+    let drawn = [OBSERVED, TRUTH, FORECAST, KIND_COLORS[0], KIND_COLORS[1], KIND_COLORS[2], KIND_COLORS[3]];
+    for (i, a) in drawn.iter().enumerate() {
+        assert!(!matches!(a, Color::Rgb(..) | Color::Indexed(_)), "{a:?} is not one of the 16 named colours");
+        for b in &drawn[i + 1..] {
+            assert_ne!(a, b);
+        }
+    }
 }

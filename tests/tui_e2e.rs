@@ -86,7 +86,7 @@ fn record_streams_to_a_connected_viewer() {
     let rows = loop {
         let out = Command::new(rerun_cli()).args(["rrd", "print"]).arg(&received).output().unwrap();
         let text = String::from_utf8_lossy(&out.stdout).into_owned();
-        if text.contains("/scene/forecast/line") && text.contains("/calibration/before") {
+        if text.contains("/scene/window/truth") && text.contains("/calibration/before") {
             break text;
         }
         assert!(start.elapsed() < Duration::from_secs(30), "the viewer received:\n{text}");

@@ -24,7 +24,7 @@ struct SourceRow {
 }
 
 impl Row for SourceRow {
-    fn headers() -> Vec<&'static str> {
+    fn headers(_: &[Self]) -> Vec<&'static str> {
         vec!["source", "location", "status"]
     }
     fn cells(&self) -> Vec<String> {
@@ -66,7 +66,7 @@ pub struct StatsRow {
 }
 
 impl Row for StatsRow {
-    fn headers() -> Vec<&'static str> {
+    fn headers(_: &[Self]) -> Vec<&'static str> {
         vec!["source", "scene", "split", "tracks", "windows"]
     }
     fn cells(&self) -> Vec<String> {

@@ -12,7 +12,7 @@ use crate::forecast::{
 };
 use crate::metrics::{mace, online_window_coverage, Metrics, MetricsAccumulator};
 use crate::model::forecaster::{Method, NetworkForecaster};
-use crate::model::store::{check_kind, load_network, ModelScope};
+use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin};
 use crate::source::{csv_scenes, Source};
 use clap::Args;
 use serde::Serialize;
@@ -37,6 +37,18 @@ impl CalibrationArg {
     fn online(self) -> bool {
         matches!(self, CalibrationArg::Online | CalibrationArg::Both)
     }
+}
+
+/// What one row of `pedcast eval` covers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Default)]
+pub enum Per {
+    /// One row per scene (per CSV file with --csv).
+    #[default]
+    Scene,
+    /// One row per track: a pedestrian of a scene (keys scene, pedestrian).
+    Track,
+    /// One row per window (keys scene, pedestrian, start_frame).
+    Window,
 }
 
 #[derive(Debug, Args)]
@@ -92,6 +104,10 @@ pub struct EvalArgs {
     pub protocol: Protocol,
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
+    /// One row per scene, per track (pedestrian) or per window: find the tracks where
+    /// a model fails. The sensing (and `--r-level auto`'s estimate) stays the scene's.
+    #[arg(long, value_enum, default_value_t = Per::Scene)]
+    pub per: Per,
     /// Base seed of the simulated measurement noise.
     #[arg(long, default_value_t = DEFAULT_NOISE_SEED)]
     pub seed: u64,
@@ -112,6 +128,12 @@ pub const CALIBRATION_WINDOWS: usize = 2000;
 pub struct EvalRow {
     pub model: String,
     pub scene: String,
+    /// The pedestrian (with `--per track` or `--per window`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pedestrian: Option<String>,
+    /// The window's first observed frame (with `--per window`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start_frame: Option<i64>,
     pub protocol: String,
     pub r_level: f64,
     pub windows: usize,
@@ -150,6 +172,8 @@ impl EvalRow {
         EvalRow {
             model: model.into(),
             scene: scene.into(),
+            pedestrian: None,
+            start_frame: None,
             protocol: protocol.into(),
             r_level: r_level.percent(),
             windows: m.windows,
@@ -196,10 +220,15 @@ impl EvalRow {
 }
 
 impl Row for EvalRow {
-    fn headers() -> Vec<&'static str> {
-        vec![
-            "model",
-            "scene",
+    fn headers(rows: &[Self]) -> Vec<&'static str> {
+        let mut keys = vec!["model", "scene"];
+        if rows.iter().any(|r| r.pedestrian.is_some()) {
+            keys.push("pedestrian");
+        }
+        if rows.iter().any(|r| r.start_frame.is_some()) {
+            keys.push("start_frame");
+        }
+        keys.extend([
             "protocol",
             "r_level",
             "windows",
@@ -216,16 +245,18 @@ impl Row for EvalRow {
             "mace_recal",
             "mace_online",
             "sens_rmse_cm2",
-        ]
+        ]);
+        keys
     }
     fn cells(&self) -> Vec<String> {
-        let mut c = vec![
-            self.model.clone(),
-            self.scene.clone(),
+        let mut c = vec![self.model.clone(), self.scene.clone()];
+        c.extend(self.pedestrian.clone());
+        c.extend(self.start_frame.map(|f| f.to_string()));
+        c.extend([
             self.protocol.clone(),
             if self.r_level_estimated { format!("auto {:.2}%", self.r_level) } else { format!("{}%", self.r_level) },
             self.windows.to_string(),
-        ];
+        ]);
         c.extend(self.values().iter().map(|v| cell(*v, 3)));
         c
     }
@@ -277,19 +308,31 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
 
 /// The network for a group: `--model-file`, or the group's own model by name.
 pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<NetworkForecaster, Error> {
+    Ok(labelled_network(args, models_dir, g)?.0)
+}
+
+/// [`network`] with its provenance label, as the terminal app shows it:
+/// `loo-zara2-ensemble (M = 3, shipped)`.
+pub(super) fn labelled_network(
+    args: &EvalArgs,
+    models_dir: &Path,
+    g: &Group,
+) -> Result<(NetworkForecaster, String), Error> {
     let Some(kind) = args.model.net() else {
         return Err(ParamError::Invalid(format!("--model {}: a baseline has no trained network", args.model)).into());
     };
-    let (mut f, settings, origin) = match &args.model_file {
+    let (mut f, settings, origin, name, from) = match &args.model_file {
         Some(p) => {
             let (f, s) = crate::model::file::load(p)?;
             let origin = p.with_extension("json");
             check_kind(&f, &s, kind, &origin.display().to_string())?;
-            (f, s, origin)
+            let name = p.file_stem().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+            let from = Origin::File(origin.clone());
+            (f, s, origin, name, from)
         }
         None => {
             let (f, s, origin) = load_network(models_dir, g.scope, kind)?;
-            (f, s, PathBuf::from(origin.to_string()))
+            (f, s, PathBuf::from(origin.to_string()), g.scope.model_name(kind), origin)
         }
     };
     let is_ensemble = matches!(settings.train.method, Method::Ensemble);
@@ -307,7 +350,8 @@ pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<N
     if args.no_shrink {
         f.shrink = None;
     }
-    Ok(f)
+    let label = describe(&name, &f, &from);
+    Ok((f, label))
 }
 
 pub(super) fn threads(arg: Option<usize>) -> usize {
@@ -333,8 +377,29 @@ pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool
     }
 }
 
-/// A group's metrics (raw, and with the offline recalibration when given) and the
-/// coverage under online recalibration (when asked for), from one forecast per window.
+/// The rows a group's windows fall into under `per`: for each window its bucket, and
+/// for each bucket (in order of first appearance) its first window.
+fn buckets(windows: &[Window], per: Per) -> (Vec<usize>, Vec<usize>) {
+    let mut of = Vec::with_capacity(windows.len());
+    let mut first = Vec::new();
+    let mut seen: std::collections::HashMap<(&str, &str), usize> = std::collections::HashMap::new();
+    for (i, w) in windows.iter().enumerate() {
+        let b = match per {
+            Per::Scene => 0,
+            Per::Window => i,
+            Per::Track => *seen.entry((w.file.as_str(), w.ped_id.as_str())).or_insert(first.len()),
+        };
+        if b == first.len() {
+            first.push(i);
+        }
+        of.push(b);
+    }
+    (of, first)
+}
+
+/// A group's metrics per bucket of `per` (raw, and with the offline recalibration when
+/// given) and the coverage under online recalibration (when asked for), from one
+/// forecast per window; with each bucket's first window.
 fn group_metrics(
     forecaster: &dyn Forecaster,
     g: &Group,
@@ -342,43 +407,60 @@ fn group_metrics(
     calibration: Option<&Calibration>,
     online_gamma: Option<f64>,
     threads: usize,
-) -> (Metrics, Option<[f64; 9]>) {
-    /// One chunk's sums, and per window its squared radii for online recalibration.
-    struct Part {
+    per: Per,
+) -> Vec<(usize, Metrics, Option<[f64; 9]>)> {
+    /// A bucket's sums.
+    struct Sums {
         raw: MetricsAccumulator,
         calibrated: Option<MetricsAccumulator>,
+    }
+    let new_sums = || Sums { raw: MetricsAccumulator::new(), calibrated: calibration.map(|c| c.accumulator()) };
+    let (bucket_of, first) = buckets(&g.windows, per);
+    /// One chunk's sums by bucket, and per window its squared radii for online
+    /// recalibration.
+    struct Part {
+        sums: std::collections::BTreeMap<usize, Sums>,
         radii2: Vec<Option<Vec<f64>>>,
     }
-    let init = || Part {
-        raw: MetricsAccumulator::new(),
-        calibrated: calibration.map(|c| c.accumulator()),
-        radii2: Vec::new(),
-    };
-    let parts = Pipeline::new(forecaster, sensing).threads(threads).fold(&g.windows, init, |p, _, w, o, f| {
-        add_forecast(&mut p.raw, w, o, f);
-        if let (Some(c), Some(acc)) = (calibration, p.calibrated.as_mut()) {
+    let init = || Part { sums: Default::default(), radii2: Vec::new() };
+    let parts = Pipeline::new(forecaster, sensing).threads(threads).fold(&g.windows, init, |p, i, w, o, f| {
+        let s = p.sums.entry(bucket_of[i]).or_insert_with(new_sums);
+        add_forecast(&mut s.raw, w, o, f);
+        if let (Some(c), Some(acc)) = (calibration, s.calibrated.as_mut()) {
             add_forecast(acc, w, o, &c.apply(o, f.clone()));
         }
         p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then(|| f.radii2(w.future())));
     });
-    let mut raw = MetricsAccumulator::new();
-    let mut cal = calibration.map(|c| c.accumulator());
+    let mut sums: Vec<Sums> = first.iter().map(|_| new_sums()).collect();
     let mut radii2 = Vec::with_capacity(g.windows.len());
     for p in parts {
-        raw.merge(&p.raw);
-        if let (Some(a), Some(b)) = (cal.as_mut(), p.calibrated.as_ref()) {
-            a.merge(b);
+        for (b, s) in p.sums {
+            sums[b].raw.merge(&s.raw);
+            if let (Some(a), Some(c)) = (sums[b].calibrated.as_mut(), s.calibrated.as_ref()) {
+                a.merge(c);
+            }
         }
         radii2.extend(p.radii2);
     }
-    let raw = raw.finish();
-    let metrics = match cal {
-        // The raw curve and MACE are the model's own, before recalibration.
-        Some(c) => Metrics { calibration: raw.calibration, mace: raw.mace, ..c.finish() },
-        None => raw,
-    };
-    let online = online_gamma.and_then(|gamma| online_window_coverage(&g.windows, &radii2, gamma));
-    (metrics, online)
+    sums.into_iter()
+        .enumerate()
+        .map(|(b, s)| {
+            let raw = s.raw.finish();
+            let metrics = match s.calibrated {
+                // The raw curve and MACE are the model's own, before recalibration.
+                Some(c) => Metrics { calibration: raw.calibration, mace: raw.mace, ..c.finish() },
+                None => raw,
+            };
+            let online = online_gamma.and_then(|gamma| {
+                let (ws, rs): (Vec<Window>, Vec<Option<Vec<f64>>>) = (0..g.windows.len())
+                    .filter(|&i| bucket_of[i] == b)
+                    .map(|i| (g.windows[i].clone(), radii2.get(i).cloned().flatten()))
+                    .unzip();
+                online_window_coverage(&ws, &rs, gamma)
+            });
+            (first[b], metrics, online)
+        })
+        .collect()
 }
 
 impl Check for EvalArgs {
@@ -407,7 +489,7 @@ pub fn eval(dir: &DataDir, args: EvalArgs) -> Result<(), Error> {
     let args = &args.check()?;
     let rows = eval_rows(dir, args)?;
     let mut footer = Vec::new();
-    if rows.len() > 1 {
+    if rows.len() > 1 && args.per == Per::Scene {
         let level = if rows.iter().all(|r| r.r_level == rows[0].r_level) {
             format!("{}%", rows[0].r_level)
         } else {
@@ -443,13 +525,22 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
             None
         };
         let gamma = args.calibration.online().then_some(args.aci_gamma);
-        let (metrics, online) = group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads);
-        let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);
-        row.q = sensing.q;
-        row.r_level_estimated = estimated;
-        row.calibration_online = online;
-        row.mace_online = online.map(|c| mace(&c));
-        rows.push(row);
+        let per = group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads, args.per);
+        for (first, metrics, online) in per {
+            let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);
+            let w = &g.windows[first];
+            if args.per != Per::Scene {
+                row.pedestrian = Some(w.ped_id.clone());
+            }
+            if args.per == Per::Window {
+                row.start_frame = Some(w.start_frame);
+            }
+            row.q = sensing.q;
+            row.r_level_estimated = estimated;
+            row.calibration_online = online;
+            row.mace_online = online.map(|c| mace(&c));
+            rows.push(row);
+        }
     }
     Ok(rows)
 }
@@ -476,7 +567,7 @@ struct QRow {
 }
 
 impl Row for QRow {
-    fn headers() -> Vec<&'static str> {
+    fn headers(_: &[Self]) -> Vec<&'static str> {
         vec!["scene", "protocol", "train tracks", "q (m^2/s^3)"]
     }
     fn cells(&self) -> Vec<String> {

@@ -4,7 +4,7 @@
 //! written under a temporary name and renamed when whole; Ctrl-C stops every job
 //! cleanly, each keeping a valid recording of the windows it had done.
 
-use super::eval::{group_sensing, groups, network, EvalArgs, Group};
+use super::eval::{group_sensing, groups, labelled_network, EvalArgs, Group};
 use super::{Format, SourceArg};
 use crate::data::crowd::Crowd;
 use crate::data::{DataDir, Protocol, Window};
@@ -24,13 +24,22 @@ use std::path::{Path, PathBuf};
 pub struct LogArgs {
     /// A plan file (TOML with [[job]] tables, or JSON: a list of jobs or {"job": [...]})
     /// with one job per recording; the jobs run side by side across the cores.
-    #[arg(long, conflicts_with_all = ["scene", "model", "out"])]
+    #[arg(long, conflicts_with_all = ["scene", "model", "out", "csv"])]
     pub plan: Option<PathBuf>,
-    /// One scene: an ETH/UCY scene, a VRU behaviour or a scenario name (see --source).
-    #[arg(long, required_unless_present = "plan")]
+    /// One scene: an ETH/UCY scene, a VRU behaviour or a scenario name (see --source);
+    /// with --csv, the CSV file's scene (its name, as `pedcast eval --csv` prints it)
+    /// when the folder has several.
+    #[arg(long, required_unless_present_any = ["plan", "csv"])]
     pub scene: Option<String>,
     #[arg(long, value_enum, default_value_t = SourceArg::EthUcy)]
     pub source: SourceArg,
+    /// Log the user's own CSV tracks (a file, or a folder with --scene naming the file)
+    /// instead of --source, read as `pedcast eval --csv` reads them.
+    #[arg(long, conflicts_with = "source")]
+    pub csv: Option<PathBuf>,
+    /// Draw the regions of all 12 future steps (default: 1.2, 2.4, 3.6 and 4.8 s).
+    #[arg(long)]
+    pub all_steps: bool,
     /// ensemble, dropout, kf or cv.
     #[arg(long, required_unless_present = "plan")]
     pub model: Option<ModelKind>,
@@ -138,11 +147,19 @@ pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
     Ok(out)
 }
 
+/// Where a job's windows come from.
+enum JobSource<'a> {
+    /// A scene of ETH/UCY, VRU or the scenarios.
+    Named { scene: &'a str, source: SourceArg },
+    /// The user's CSV file or folder, with the scene to pick from a folder.
+    Csv { path: &'a Path, scene: Option<&'a str> },
+}
+
 #[allow(clippy::too_many_arguments)]
 fn resolve(
     dir: &DataDir,
-    scene: &str,
-    source: SourceArg,
+    from: JobSource,
+    all_steps: bool,
     model: ModelKind,
     r_level: RLevelChoice,
     protocol: Protocol,
@@ -151,7 +168,11 @@ fn resolve(
     seed: u64,
     out: &Path,
 ) -> Result<Job, Error> {
-    if scene.contains(',') || scene == "all" {
+    let (scene, source, csv) = match from {
+        JobSource::Named { scene, source } => (scene, source, None),
+        JobSource::Csv { path, scene } => (scene.unwrap_or("all"), SourceArg::EthUcy, Some(path.to_path_buf())),
+    };
+    if csv.is_none() && (scene.contains(',') || scene == "all") {
         return Err(ParamError::Invalid(format!("--scene takes one scene per recording, got '{scene}'")).into());
     }
     if out.extension().and_then(|e| e.to_str()) != Some("rrd") {
@@ -168,19 +189,36 @@ fn resolve(
         no_shrink: false,
         scene: scene.into(),
         source,
-        csv: None,
+        csv: csv.clone(),
         r_level,
         sim_r_level: None,
         protocol,
         format: Format::Table,
+        per: super::eval::Per::Scene,
         seed,
         q: None,
         threads: Some(1),
     }
     .check()?;
     let mut gs = groups(dir, &args)?;
-    let g: Group = gs.remove(0);
-    let (sensing, _) = group_sensing(&args, &g)?;
+    let g: Group = match (&csv, gs.len()) {
+        (Some(path), n) if n > 1 => {
+            let names: Vec<&str> = gs.iter().map(|g| g.scene.as_str()).collect();
+            let Some(i) = gs.iter().position(|g| g.scene == scene) else {
+                return Err(Error::data(
+                    path,
+                    format!(
+                        "{n} CSV scenes ({}): give --scene NAME to pick the one to record{}",
+                        names.join(", "),
+                        if scene == "all" { String::new() } else { format!(" ('{scene}' is none of them)") }
+                    ),
+                ));
+            };
+            gs.swap_remove(i)
+        }
+        _ => gs.remove(0),
+    };
+    let (sensing, estimated) = group_sensing(&args, &g)?;
     let mut chosen: Vec<Window> = match windows {
         Some(spec) => parse_indices(spec, g.windows.len())?.into_iter().map(|i| g.windows[i].clone()).collect(),
         None => g.windows.clone(),
@@ -197,22 +235,24 @@ fn resolve(
         }
     }
     let models_dir = dir.root.join("models");
-    let (forecaster, detail): (Box<dyn Forecaster>, String) = match model.baseline() {
-        Some(f) => (f, "-".into()),
+    let (forecaster, label): (Box<dyn Forecaster>, String) = match model.baseline() {
+        Some(f) => {
+            let name = f.name().to_string();
+            (f, name)
+        }
         None => {
-            let f = network(&args, &models_dir, &g)?;
-            let detail = f.detail();
-            (Box::new(f), detail)
+            let (f, label) = labelled_network(&args, &models_dir, &g)?;
+            (Box::new(f), label)
         }
     };
     let provenance = Provenance {
-        model: forecaster.name().to_string(),
-        model_detail: detail,
-        r_level_percent: sensing.r_level.percent(),
+        model: label,
+        r_level: sensing.r_level.describe(estimated),
         seed,
         scene: g.scene.clone(),
-        source: source.to_string(),
+        source: if csv.is_some() { crate::source::group::CSV.to_string() } else { source.to_string() },
         windows: chosen.len(),
+        all_steps,
     };
     let crowd = Crowd::from_windows(&g.windows);
     Ok(Job { windows: chosen, crowd, sensing, forecaster, provenance, out: out.to_path_buf() })
@@ -289,8 +329,8 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
             s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;
         let job = resolve(
             dir,
-            &s.scene,
-            source,
+            JobSource::Named { scene: &s.scene, source },
+            false,
             model,
             r_level,
             protocol,
@@ -331,13 +371,23 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
     let jobs = match &args.plan {
         Some(plan) => read_plan(dir, plan)?,
         None => {
-            let (Some(scene), Some(model), Some(out)) = (&args.scene, args.model, &args.out) else {
+            let (Some(model), Some(out)) = (args.model, &args.out) else {
                 return Err(ParamError::Invalid("give --scene, --model and --out, or --plan FILE".into()).into());
+            };
+            let from = match (&args.csv, &args.scene) {
+                (Some(path), scene) => JobSource::Csv { path, scene: scene.as_deref() },
+                (None, Some(scene)) => JobSource::Named { scene, source: args.source },
+                (None, None) => {
+                    return Err(ParamError::Invalid(
+                        "give --scene (or --csv), --model and --out, or --plan FILE".into(),
+                    )
+                    .into())
+                }
             };
             vec![resolve(
                 dir,
-                scene,
-                args.source,
+                from,
+                args.all_steps,
                 model,
                 args.r_level,
                 args.protocol,

@@ -16,7 +16,10 @@ pub enum Format {
 
 /// A row that can be printed in every format.
 pub trait Row: Serialize {
-    fn headers() -> Vec<&'static str>;
+    /// The table's column names (they may depend on the rows: keys only some have).
+    fn headers(rows: &[Self]) -> Vec<&'static str>
+    where
+        Self: Sized;
     fn cells(&self) -> Vec<String>;
 }
 
@@ -67,7 +70,7 @@ pub fn print_rows<R: Row>(rows: &[R], footer: &[Vec<String>], format: Format) ->
             w.flush().map_err(stdout_error)?;
         }
         Format::Table => {
-            let headers = R::headers();
+            let headers = R::headers(rows);
             let mut body: Vec<Vec<String>> = rows.iter().map(|r| r.cells()).collect();
             body.extend(footer.iter().cloned());
             let widths: Vec<usize> = (0..headers.len())

@@ -13,6 +13,7 @@ use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{ModelKind, DEFAULT_NOISE_SEED};
 use crate::metrics::calibration_curve;
 use clap::Args;
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -34,6 +35,12 @@ pub struct ReportArgs {
 }
 
 const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
+
+/// The ensemble sizes of the ensemble-size figure: the first 1, 2, ... members.
+const ENSEMBLE_MEMBERS: usize = 3;
+
+/// The ideal calibration line: black, dashed (kf is grey).
+const IDEAL_COLOR: &str = "#000000";
 
 fn color(m: ModelKind) -> &'static str {
     COLORS[MODELS.iter().position(|x| *x == m).unwrap_or(5)]
@@ -59,12 +66,25 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     }
     let levels: Vec<RLevel> = args.r_levels.iter().map(|p| RLevel::from_percent(*p)).collect::<Result<_, _>>()?;
     let five = RLevel::from_percent(5.0)?;
+    // The evaluations to run: every model at 5 % with and without recalibration, at
+    // each other level, and the ensemble's first 1, 2, 3 members.
+    let others = levels.iter().filter(|r| r.percent() != 5.0).count();
+    let steps = 2 * MODELS.len() + others * MODELS.len() + ENSEMBLE_MEMBERS;
+    let bar = indicatif::ProgressBar::new(steps as u64);
+    if !std::io::stderr().is_terminal() {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("report {bar:30} {pos}/{len} evaluations: {msg} [{eta} left]")
+            .expect("valid template"),
+    );
     let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<usize>| {
-        eprintln!(
-            "report: {model} at R = {} %{}",
+        bar.set_message(format!(
+            "{model} at R = {} %{}",
             r.percent(),
             members.map_or(String::new(), |m| format!(", M = {m}"))
-        );
+        ));
+        bar.inc(1);
         let a = EvalArgs {
             model,
             model_file: None,
@@ -81,6 +101,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             sim_r_level: None,
             protocol: Protocol::Loo,
             format: Format::Json,
+            per: super::eval::Per::Scene,
             seed: DEFAULT_NOISE_SEED,
             q: None,
             threads: args.threads,
@@ -100,60 +121,77 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         format!("{} {}", args.source, if args.scene == "all" { "(every scene)".into() } else { args.scene.clone() });
     let mut written = Vec::new();
 
-    // Calibration curves.
+    // Calibration curves: as forecast (coverage against nominal level, the ideal
+    // diagonal dashed black), and under online recalibration as the gap to the ideal
+    // (coverage minus nominal level), on an axis of its own so that the curves near
+    // zero come apart.
     let mut series = vec![Series {
         name: "ideal".into(),
-        color: "#bbbbbb",
+        color: IDEAL_COLOR,
         points: vec![(0.0, 0.0), (1.0, 1.0)],
-        style: Style::Line,
+        style: Style::Dashed,
+    }];
+    let mut gaps = vec![Series {
+        name: "ideal".into(),
+        color: IDEAL_COLOR,
+        points: vec![(0.0, 0.0), (1.0, 0.0)],
+        style: Style::Dashed,
     }];
     for (m, rows) in &at5 {
-        let as_forecast = mean_vec(rows, |r| r.calibration.map(|c| c.to_vec()));
-        let online = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec()));
-        for (what, cov, style) in
-            [("as forecast", as_forecast, Style::Line), ("online recalibration", online, Style::Dashed)]
-        {
-            if let Some(c) = cov {
-                series.push(Series {
-                    name: format!("{m}, {what}"),
-                    color: color(*m),
-                    points: calibration_curve(&c),
-                    style,
-                });
-            }
+        if let Some(c) = mean_vec(rows, |r| r.calibration.map(|c| c.to_vec())) {
+            series.push(Series {
+                name: m.to_string(),
+                color: color(*m),
+                points: calibration_curve(&c),
+                style: Style::Line,
+            });
+        }
+        if let Some(c) = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec())) {
+            let points = calibration_curve(&c).into_iter().map(|(l, v)| (l, v - l)).collect();
+            gaps.push(Series { name: m.to_string(), color: color(*m), points, style: Style::Line });
         }
     }
-    let fig = Figure {
-        title: format!("Calibration at R = 5 %, {where_}"),
+    Figure {
+        title: format!("Calibration as forecast at R = 5 %, {where_}"),
         x_label: "nominal level".into(),
         y_label: "coverage".into(),
         x_range: Some((0.0, 1.0)),
         y_range: Some((0.0, 1.0)),
         categories: Vec::new(),
         series,
-    };
-    fig.write(&args.out, "calibration")?;
+    }
+    .write(&args.out, "calibration")?;
     written.push("calibration");
+    Figure {
+        title: format!("Under online recalibration (ACI) at R = 5 %, {where_}"),
+        x_label: "nominal level".into(),
+        y_label: "coverage minus nominal level".into(),
+        x_range: Some((0.0, 1.0)),
+        y_range: None,
+        categories: Vec::new(),
+        series: gaps,
+    }
+    .write(&args.out, "calibration_online")?;
+    written.push("calibration_online");
 
-    // ADE and FDE per scene.
+    // ADE and FDE per scene, over kf's (cv's errors are several times the others': on
+    // one axis in metres they would flatten the differences that matter).
+    let kf5 = &at5.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1;
     for (stem, what, get) in [("scenes_ade", "ADE", 0usize), ("scenes_fde", "FDE", 1)] {
+        let value = |r: &EvalRow| if get == 0 { r.ade } else { r.fde };
         let series = at5
             .iter()
             .map(|(m, rows)| Series {
                 name: m.to_string(),
                 color: color(*m),
-                points: rows
-                    .iter()
-                    .enumerate()
-                    .map(|(i, r)| (i as f64, if get == 0 { r.ade } else { r.fde }))
-                    .collect(),
+                points: rows.iter().zip(kf5).enumerate().map(|(i, (r, k))| (i as f64, value(r) / value(k))).collect(),
                 style: Style::Bars,
             })
             .collect();
         Figure {
-            title: format!("{what} per scene at R = 5 %, {}", args.source),
+            title: format!("{what} per scene over kf's at R = 5 %, {} (below 1 beats the filter)", args.source),
             x_label: "scene".into(),
-            y_label: format!("{what} (m)"),
+            y_label: format!("{what} / kf's {what}"),
             x_range: None,
             y_range: None,
             categories: scenes.clone(),
@@ -179,21 +217,34 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         }
         by_level.push((m, rows));
     }
-    for (stem, what, unit) in [("r_level_ade", "ADE", " (m)"), ("r_level_nll", "NLL", " (nats per point)")] {
+    let kf_by_level = by_level.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1.clone();
+    for (stem, what, unit) in [("r_level_ade", "ADE", ""), ("r_level_nll", "NLL", " (nats per point)")] {
         let series = by_level
             .iter()
             .filter_map(|(m, rows)| {
                 let points: Option<Vec<(f64, f64)>> = rows
                     .iter()
-                    .map(|(p, rs)| mean(rs, |r| if what == "ADE" { Some(r.ade) } else { r.nll }).map(|v| (*p, v)))
+                    .zip(&kf_by_level)
+                    .map(|((p, rs), (_, kf))| {
+                        if what == "ADE" {
+                            Some((*p, mean(rs, |r| Some(r.ade))? / mean(kf, |r| Some(r.ade))?))
+                        } else {
+                            mean(rs, |r| r.nll).map(|v| (*p, v))
+                        }
+                    })
                     .collect();
                 Some(Series { name: m.to_string(), color: color(*m), points: points?, style: Style::Line })
             })
             .collect();
+        let (title, y_label) = if what == "ADE" {
+            (format!("ADE over kf's against the R level, {where_}"), "ADE / kf's ADE".to_string())
+        } else {
+            (format!("NLL against the R level, {where_}"), format!("{what}{unit}"))
+        };
         Figure {
-            title: format!("{what} against the R level, {where_}"),
+            title,
             x_label: "R level (%)".into(),
-            y_label: format!("{what}{unit}"),
+            y_label,
             x_range: None,
             y_range: None,
             categories: Vec::new(),
@@ -203,47 +254,50 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         written.push(stem);
     }
 
-    // Ensemble size: the first M members of the shipped ensemble.
-    let members = 3;
+    // Ensemble size: the first M members of the shipped ensemble, NLL and ADE each on
+    // its own axis.
     let mut nll = Vec::new();
     let mut ade = Vec::new();
-    for m in 1..=members {
+    for m in 1..=ENSEMBLE_MEMBERS {
         let rows = eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?;
         nll.extend(mean(&rows, |r| r.nll).map(|v| (m as f64, v)));
         ade.extend(mean(&rows, |r| Some(r.ade)).map(|v| (m as f64, v)));
     }
-    Figure {
-        title: format!("Ensemble size at R = 5 %, {where_}"),
-        x_label: "members M (the first M of the ensemble)".into(),
-        y_label: "NLL (nats per point), ADE (m)".into(),
-        x_range: Some((1.0, members as f64)),
-        y_range: None,
-        categories: Vec::new(),
-        series: vec![
-            Series { name: "NLL".into(), color: COLORS[0], points: nll, style: Style::Line },
-            Series { name: "ADE".into(), color: COLORS[1], points: ade, style: Style::Dashed },
-        ],
+    for (stem, what, points) in [("ensemble_size", "NLL (nats per point)", nll), ("ensemble_size_ade", "ADE (m)", ade)]
+    {
+        Figure {
+            title: format!("Ensemble size at R = 5 %, {where_}"),
+            x_label: "members M (the first M of the ensemble)".into(),
+            y_label: what.into(),
+            x_range: Some((1.0, ENSEMBLE_MEMBERS as f64)),
+            y_range: None,
+            categories: Vec::new(),
+            series: vec![Series { name: what.into(), color: COLORS[0], points, style: Style::Line }],
+        }
+        .write(&args.out, stem)?;
+        written.push(stem);
     }
-    .write(&args.out, "ensemble_size")?;
-    written.push("ensemble_size");
 
-    // Per horizon step.
+    // Per horizon step: the error over kf's, and the size of the total region.
     let step = |v: Vec<f64>| -> Vec<(f64, f64)> {
         v.into_iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, e)).collect()
     };
+    let kf_raw = &raw5.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1;
+    let kf_error = mean_vec(kf_raw, |r| Some(r.step_error.clone()));
     for (stem, what, sigma) in [
-        ("horizon_error", "mean displacement error (m)", false),
+        ("horizon_error", "mean displacement error / kf's", false),
         ("horizon_sigma", "1-sigma size of the total region (m)", true),
     ] {
         let series = raw5
             .iter()
             .filter_map(|(m, rows)| {
                 let v = if sigma {
-                    mean_vec(rows, |r| r.step_sigma.clone())
+                    mean_vec(rows, |r| r.step_sigma.clone())?
                 } else {
-                    mean_vec(rows, |r| Some(r.step_error.clone()))
+                    let kf = kf_error.as_ref()?;
+                    mean_vec(rows, |r| Some(r.step_error.clone()))?.iter().zip(kf).map(|(e, k)| e / k).collect()
                 };
-                Some(Series { name: m.to_string(), color: color(*m), points: step(v?), style: Style::Line })
+                Some(Series { name: m.to_string(), color: color(*m), points: step(v), style: Style::Line })
             })
             .collect();
         Figure {
@@ -258,6 +312,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         .write(&args.out, stem)?;
         written.push(stem);
     }
+    bar.finish_and_clear();
     for stem in written {
         println!("wrote {}", args.out.join(format!("{stem}.svg")).display());
         println!("wrote {}", args.out.join(format!("{stem}.png")).display());

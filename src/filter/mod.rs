@@ -72,6 +72,16 @@ impl RLevel {
     pub fn simulated_sigma_m(self) -> f64 {
         self.fraction * D_REF_M
     }
+
+    /// The level as a user reads it: `5 %`, or for a level estimated from the data
+    /// (`R level auto`) `auto (estimated 0.03 %, sigma_R 0.001 m)`.
+    pub fn describe(self, estimated: bool) -> String {
+        if estimated {
+            format!("auto (estimated {:.2} %, sigma_R {:.3} m)", self.percent(), self.sigma_r_m())
+        } else {
+            format!("{} %", (self.percent() * 1e6).round() / 1e6)
+        }
+    }
 }
 
 impl fmt::Display for RLevel {

@@ -1,94 +1,141 @@
-//! Forecast recordings (SPEC 6): one window per step of the `window` timeline, and at
-//! its last observed second on the `time` timeline (the recording's own clock: scrub a
-//! scene in real time); each forecast also played out step by step on the `horizon`
-//! timeline (0.4 to 4.8 s) and at each step's own second on `time`.
+//! Forecast recordings (SPEC 6). Three timelines:
+//!
+//! - `time`, the scene as it plays: each window at its last observed second, logged
+//!   under its pedestrian's own entity, so that at any second every pedestrian present
+//!   shows with the latest forecast made for it (a pedestrian is cleared once it has no
+//!   window 0.4 s later). The window picked last (the highlighted one) also shows its
+//!   truth and measurements.
+//! - `window`, one window per step in the order of their last observed second (the
+//!   crowd's entities show the scene at that window's second, the window highlighted).
+//! - `horizon`, the recording's first window played out step by step from 0 s (the
+//!   present) to 4.8 s: its observed track, the truth and the mean up to that step and
+//!   its regions up to that step, in the fixed frame of the scene.
+//!
+//! The ground plane is drawn y-up (x right, y up, as on a map and in the terminal app):
+//! the `scene` and `calibration` entities carry a static transform that mirrors y, the
+//! one mechanism for every spatial view (Rerun's 2D views draw +y downward). A static
+//! frame with metre ticks (`scene/frame`) fixes the scene view's bounds and gives it a
+//! scale.
 //!
 //! Entity layout (all positions in metres, world frame of the scene):
 //!
 //! | entity | archetype | what |
 //! |---|---|---|
-//! | `scene/observed/points`, `scene/observed/line` | Points2D, LineStrips2D | the 8 observed clean positions (green) |
-//! | `scene/measured` | Points2D | the 8 measured (noisy) positions the model saw (grey) |
-//! | `scene/truth/points`, `scene/truth/line` | Points2D, LineStrips2D | the 12 future positions (red), the line joined to the last observed |
-//! | `scene/forecast/points`, `scene/forecast/line` | Points2D, LineStrips2D | the mean forecast (blue) |
-//! | `scene/ellipses/aleatoric` | LineStrips2D | 12 closed 1-sigma ellipses of A (olive) |
-//! | `scene/ellipses/epistemic` | LineStrips2D | 12 closed 1-sigma ellipses of E (yellow) |
-//! | `scene/ellipses/sensing` | LineStrips2D | 12 closed 1-sigma ellipses of S (light blue) |
-//! | `scene/ellipses/total` | LineStrips2D | 12 exact Minkowski boundaries of S + Sigma* (magenta) |
-//! | `scene/horizon/mean`, `scene/horizon/total` | Points2D, LineStrips2D | the forecast step by step: its mean and total region at each `horizon` step (and at that step's second on `time`; on `window`, the 4.8 s step) |
-//! | `scene/crowd/tracks`, `scene/crowd/positions` | LineStrips2D, Points2D | the other pedestrians present at the window's last observed frame: their observed tracks and where they are then, labelled by id (faint) |
-//! | `metrics/{ade,fde,nll,picp_pred,picp_total}` | Scalars | the window's metrics |
+//! | `scene` | Transform3D (static) | the y-up mirror of the ground plane |
+//! | `scene/frame`, `scene/frame/ticks` | LineStrips2D, Points2D (static) | the view's bounds with ticks and labels in metres |
+//! | `scene/pedestrians/{id}/track` | LineStrips2D, Points2D | its 8 observed clean positions (green) |
+//! | `scene/pedestrians/{id}/position` | Points2D | where it is at its last observed second, labelled by id |
+//! | `scene/pedestrians/{id}/forecast` | LineStrips2D | its mean forecast from the last observed position (white) |
+//! | `scene/pedestrians/{id}/regions/{aleatoric,epistemic,sensing,total}` | LineStrips2D | 1-sigma regions at the drawn steps (1.2, 2.4, 3.6, 4.8 s; all 12 with `--all-steps`): ellipses of A, E, S and the exact Minkowski boundary of S + Sigma* |
+//! | `scene/window/{truth,truth/line,measured,marker}` | Points2D, LineStrips2D | the highlighted window: its 12 future positions (red), the 8 measured positions the model saw (grey), a ring around its pedestrian |
+//! | `scene/crowd/tracks`, `scene/crowd/positions` | LineStrips2D, Points2D | every other pedestrian present at the window's last observed frame, also those without a window of their own (faint) |
+//! | `scene/playout/{observed,truth,mean}`, `scene/playout/regions/{kind}` | LineStrips2D, Points2D | on `horizon` only: the first window's track, truth and mean up to the step, its regions up to the step |
+//! | `key/{name}` | LineStrips2D (static) | the colour key beside the scene, one labelled line per colour |
+//! | `window_info/playout` | TextDocument | on `horizon`: which window plays out |
+//! | `metrics/error/{ade,fde}` | Scalars | the window's displacement errors (m) |
+//! | `metrics/nll` | Scalars | its negative log-likelihood (nats per point) |
+//! | `metrics/coverage/{picp_pred,picp_total}` | Scalars | its coverage of the truth (the share of its 12 true positions inside the 1-sigma regions) |
 //! | `identity/{scene,pedestrian}` | TextDocument | which scene and pedestrian the window is (a query can group by them) |
 //! | `identity/{start_frame,observed_speed}` | Scalars | its first observed frame and its observed speed (m/s, first to last observed position) |
-//! | `calibration/{ideal,before,after}` | LineStrips2D, Points2D (static) | coverage against nominal level over the logged windows: the ideal diagonal, as forecast, and under online recalibration (ACI, gamma 0.02), labelled with their MACE; y is drawn upward as -coverage |
-//! | `horizon/error` | BarChart (static) | mean displacement error (m) per future step, 0.4 to 4.8 s |
-//! | `summary` | TextDocument (static) | model, M or p and B, R level, seed, scene, pedcast version, colours |
+//! | `calibration` | Transform3D (static) | the same y-up mirror |
+//! | `calibration/{ideal,before,after}` | LineStrips2D, Points2D (static) | coverage against nominal level over the logged windows: the ideal diagonal, as forecast, and under online recalibration (ACI, gamma 0.02), labelled with their MACE |
+//! | `horizon/error` | BarChart (static) | mean displacement error (m) per future step, against its horizon in seconds (0.4 to 4.8) |
+//! | `summary` | TextDocument (static) | model (its provenance label), R level, seed, scene, pedcast version |
 //! | `window_info` | TextDocument | the current window's id and metrics |
 //!
-//! The default blueprint shows the 2D scene on the left; on the right the metrics in one
-//! time series view, the calibration curve beside the error per horizon step, the
-//! summary and the current window.
+//! The default blueprint shows the scene (three fifths of the width) with the colour
+//! key under it; on the right the metrics (one view per unit), the calibration curve
+//! beside the error per horizon step, the summary and the current window.
 
 use super::Recording;
 use crate::data::crowd::{Crowd, Neighbour};
 use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN};
 use crate::error::Result;
 use crate::filter::DT_S;
-use crate::forecast::{Forecast, Forecaster, Observation, Pipeline, Region, Sensing};
+use crate::forecast::{drawn_steps, Forecast, Forecaster, Observation, Pipeline, Region, Sensing};
 use crate::job::Control;
 use crate::metrics::{calibration_curve, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use rerun::blueprint::{
     BarChartView, Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextDocumentView, TimePanel,
     TimeSeriesView, Vertical,
 };
-use rerun::{BarChart, Color, LineStrips2D, Points2D, Scalars, TextDocument};
+use rerun::{
+    BarChart, Clear, Color, EntityPath, EntityPathPart, LineStrips2D, Points2D, Scalars, TextDocument, Transform3D,
+};
+use std::collections::HashMap;
 use std::path::Path;
 
-/// Colours after the paper's figures.
-pub const OBSERVED: [u8; 3] = [40, 160, 60];
-pub const TRUTH: [u8; 3] = [210, 40, 40];
-pub const FORECAST: [u8; 3] = [40, 90, 220];
+/// Colours that read on the viewer's light and dark themes alike: observed green,
+/// truth red, mean blue (the paper's); the four kinds orange, violet, teal and magenta.
+pub const OBSERVED: [u8; 3] = [40, 170, 60];
+pub const TRUTH: [u8; 3] = [220, 40, 40];
+pub const FORECAST: [u8; 3] = [30, 100, 235];
 pub const MEASURED: [u8; 3] = [130, 130, 130];
-pub const ALEATORIC: [u8; 3] = [128, 128, 0];
-pub const EPISTEMIC: [u8; 3] = [230, 200, 0];
-pub const SENSING: [u8; 3] = [90, 170, 255];
-pub const TOTAL: [u8; 3] = [200, 0, 200];
+pub const ALEATORIC: [u8; 3] = [235, 140, 0];
+pub const EPISTEMIC: [u8; 3] = [140, 60, 230];
+pub const SENSING: [u8; 3] = [0, 180, 195];
+pub const TOTAL: [u8; 3] = [225, 0, 170];
 /// The other pedestrians: faint grey.
 pub const CROWD: [u8; 4] = [160, 160, 160, 110];
+/// The scene's frame and its ticks.
+pub const FRAME: [u8; 4] = [120, 120, 120, 160];
 /// The calibration curve before and after recalibration, and the ideal diagonal.
-pub const BEFORE: [u8; 3] = [230, 120, 30];
-pub const AFTER: [u8; 3] = [40, 90, 220];
+pub const BEFORE: [u8; 3] = [240, 130, 30];
+pub const AFTER: [u8; 3] = [80, 150, 255];
 pub const IDEAL: [u8; 3] = [150, 150, 150];
 
 /// The colour of each region kind, in the order of [`Region::ALL`].
 pub const REGION_COLORS: [[u8; 3]; 4] = [ALEATORIC, EPISTEMIC, SENSING, TOTAL];
 
+/// Draw order of each region kind (higher on top): the total, the largest, at the
+/// bottom, then aleatoric, epistemic and sensing (usually the smallest) on top, so
+/// that every kind shows.
+const REGION_DRAW_ORDER: [f32; 4] = [11.0, 12.0, 13.0, 10.0];
+
+/// Line widths of each region kind (m): the total widest.
+const REGION_RADII: [f32; 4] = [0.012, 0.012, 0.012, 0.02];
+
 /// Vertices per ellipse.
 const ELLIPSE_POINTS: usize = 48;
 
-/// The default layout: the scene on the left (three fifths of the width); on the right
-/// the metrics, the calibration beside the error per horizon step (the largest row),
-/// the summary and the current window. The blueprint, selection and time panels start
-/// collapsed so that the views have the room (each opens with a click; the collapsed
-/// time panel keeps its play button and scrubber, on the `window` timeline).
-pub fn blueprint() -> Blueprint {
+/// The y-up mirror of the ground plane and the calibration panel.
+fn y_up() -> Transform3D {
+    Transform3D::from_scale([1.0, -1.0, 1.0])
+}
+
+/// The default layout. The blueprint, selection and time panels start collapsed so
+/// that the views have the room (each opens with a click; the collapsed time panel
+/// keeps its play button and scrubber, on `timeline`).
+pub fn blueprint(timeline: &str) -> Blueprint {
     let collapsed = || rerun::blueprint::components::PanelState::Collapsed;
     Blueprint::new(
         Horizontal::new([
-            Spatial2DView::new("scene (m)").with_origin("/scene").into(),
+            Horizontal::new([
+                // The origin is the root so that the transform at `scene` (y up) applies.
+                Spatial2DView::new("scene (m, y up)").with_origin("/").with_contents(["/scene/**"]).into(),
+                Spatial2DView::new("key (1 sigma)").with_origin("/key").into(),
+            ])
+            .with_column_shares([6.0, 1.0])
+            .into(),
             Vertical::new([
-                TimeSeriesView::new("window metrics").with_origin("/metrics").into(),
+                Horizontal::new([
+                    TimeSeriesView::new("error (m)").with_origin("/metrics/error").into(),
+                    TimeSeriesView::new("NLL (nats)").with_origin("/metrics/nll").into(),
+                    TimeSeriesView::new("coverage (1 sigma)").with_origin("/metrics/coverage").into(),
+                ])
+                .into(),
                 Horizontal::new([
                     Spatial2DView::new("calibration: coverage against nominal level")
-                        .with_origin("/calibration")
+                        .with_origin("/")
+                        .with_contents(["/calibration/**"])
                         .into(),
-                    BarChartView::new("error per horizon step (m)").with_origin("/horizon/error").into(),
+                    BarChartView::new("error per horizon step (m against s)").with_origin("/horizon/error").into(),
                 ])
                 .into(),
                 TextDocumentView::new("summary").with_origin("/summary").into(),
                 TextDocumentView::new("window").with_origin("/window_info").into(),
             ])
-            .with_row_shares([2.0, 3.0, 2.0, 2.0])
+            .with_row_shares([2.0, 3.0, 3.0, 1.5])
             .into(),
         ])
         .with_column_shares([3.0, 2.0]),
@@ -96,11 +143,15 @@ pub fn blueprint() -> Blueprint {
     .with_auto_views(false)
     .with_blueprint_panel(BlueprintPanel::new().with_state(collapsed()))
     .with_selection_panel(SelectionPanel::new().with_state(collapsed()))
-    .with_time_panel(TimePanel::new().with_state(collapsed()).with_timeline("window"))
+    .with_time_panel(TimePanel::new().with_state(collapsed()).with_timeline(timeline))
 }
 
 fn color(c: [u8; 3]) -> Color {
     Color::from_rgb(c[0], c[1], c[2])
+}
+
+fn rgba(c: [u8; 4]) -> Color {
+    Color::from_unmultiplied_rgba(c[0], c[1], c[2], c[3])
 }
 
 fn pts(v: &[[f64; 2]]) -> Vec<[f32; 2]> {
@@ -109,14 +160,17 @@ fn pts(v: &[[f64; 2]]) -> Vec<[f32; 2]> {
 
 /// What produced a recording, for its summary.
 pub struct Provenance {
+    /// The model's provenance label, as the terminal app shows it:
+    /// `loo-zara2-ensemble (M = 3, shipped)`, or `kf`.
     pub model: String,
-    /// "M = 3" or "p = 0.5, B = 30" or "-".
-    pub model_detail: String,
-    pub r_level_percent: f64,
+    /// The R level as [`crate::filter::RLevel::describe`] gives it.
+    pub r_level: String,
     pub seed: u64,
     pub scene: String,
     pub source: String,
     pub windows: usize,
+    /// Draw the regions of all 12 steps (else the drawn steps, 1.2 to 4.8 s).
+    pub all_steps: bool,
 }
 
 /// Logs the summary (static).
@@ -127,18 +181,16 @@ pub fn log_summary(rec: &Recording, p: &Provenance) -> Result<()> {
 /// The summary with `extra` markdown after it (the calibration of the windows written,
 /// once they are).
 fn log_summary_with(rec: &Recording, p: &Provenance, extra: &str) -> Result<()> {
+    let steps = if p.all_steps { "all 12 steps" } else { "1.2, 2.4, 3.6 and 4.8 s (--all-steps: all 12)" };
     let md = format!(
         "# pedcast forecasts\n\n\
-         | | |\n|---|---|\n| model | {} ({}) |\n| R level | {} % |\n| noise seed | {} |\n| source / scene | {} / {} |\n\
+         | | |\n|---|---|\n| model | {} |\n| R level | {} |\n| noise seed | {} |\n| source / scene | {} / {} |\n\
          | windows | {} |\n| pedcast | {} |\n\n\
-         Timelines: `window`, one forecast per step; `time`, each window at its last observed second; \
-         `horizon`, each forecast step by step (0.4 to 4.8 s). Colours: observed green, ground truth red, \
-         mean forecast blue, measured grey, other pedestrians faint grey; ellipses (1 sigma, one per future \
-         step): aleatoric olive, epistemic yellow, sensing light blue, total (exact Minkowski sum of sensing \
-         and predictive) magenta.\n{extra}",
+         Timelines: `time`, the scene as it plays, every pedestrian with its latest forecast; `window`, one \
+         forecast per step, highlighted; `horizon`, the first window played out step by step (0 to 4.8 s). \
+         Regions (1 sigma) at {steps}; the key is under the scene. The ground plane is drawn y up.\n{extra}",
         p.model,
-        p.model_detail,
-        p.r_level_percent,
+        p.r_level,
         p.seed,
         p.source,
         p.scene,
@@ -153,8 +205,64 @@ pub fn last_observed_seconds(w: &Window) -> f64 {
     (w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP) as f64 * FRAME_S
 }
 
-/// Logs one window's forecast at step `index` of the `window` timeline (and its last
-/// observed second on `time`), with its metrics `m` and the pedestrians around it.
+/// The entity of a pedestrian: `scene/pedestrians/{id}` (with its file when a scene
+/// has several, `{file}:{id}`).
+fn pedestrian_path(w: &Window, with_file: bool) -> EntityPath {
+    let id = if with_file { format!("{}:{}", w.file, w.ped_id) } else { w.ped_id.clone() };
+    EntityPath::new(vec![EntityPathPart::new("scene"), EntityPathPart::new("pedestrians"), EntityPathPart::new(id)])
+}
+
+fn child(path: &EntityPath, parts: &[&str]) -> EntityPath {
+    let mut p = path.clone();
+    for part in parts {
+        p = p.join(&EntityPath::new(vec![EntityPathPart::new(*part)]));
+    }
+    p
+}
+
+/// The 1-sigma boundaries of `region` at `steps` of `f`.
+fn rings(f: &Forecast, region: Region, steps: &[usize]) -> Vec<Vec<[f32; 2]>> {
+    steps.iter().map(|&k| pts(&f.steps[k].region_boundary(region, ELLIPSE_POINTS))).collect()
+}
+
+/// Logs the region rings of `f` at `steps` under `base/{kind}`.
+fn log_regions(rec: &Recording, base: &EntityPath, f: &Forecast, steps: &[usize]) -> Result<()> {
+    if !f.has_uncertainty {
+        return Ok(());
+    }
+    for (i, region) in Region::ALL.into_iter().enumerate() {
+        let strips = LineStrips2D::new(rings(f, region, steps))
+            .with_colors([color(REGION_COLORS[i])])
+            .with_radii([REGION_RADII[i]])
+            .with_draw_order(REGION_DRAW_ORDER[i]);
+        rec.log(child(base, &[region.name()]), &strips)?;
+    }
+    Ok(())
+}
+
+/// The mean forecast as a line from the last observed position.
+fn mean_line(w: &Window, f: &Forecast, upto: usize) -> Vec<[f32; 2]> {
+    let last = w.observed()[OBS_LEN - 1];
+    pts(&std::iter::once(last).chain(f.steps[..upto].iter().map(|st| st.mean)).collect::<Vec<_>>())
+}
+
+/// The truth as a line from the last observed position.
+fn truth_line(w: &Window, upto: usize) -> Vec<[f32; 2]> {
+    let last = w.observed()[OBS_LEN - 1];
+    pts(&std::iter::once(last).chain(w.future()[..upto].iter().copied()).collect::<Vec<_>>())
+}
+
+/// How one window is drawn.
+pub struct WindowDraw<'a> {
+    /// Its pedestrian's entity, `scene/pedestrians/{id}`.
+    pub pedestrian: EntityPath,
+    /// The steps whose regions are drawn.
+    pub steps: &'a [usize],
+}
+
+/// Logs one window's forecast at step `index` of the `window` timeline and at its last
+/// observed second on `time`: under its pedestrian's entity, as the highlighted
+/// window, with its metrics `m` and the pedestrians around it.
 #[allow(clippy::too_many_arguments)]
 pub fn log_window(
     rec: &Recording,
@@ -164,40 +272,61 @@ pub fn log_window(
     f: &Forecast,
     m: &Metrics,
     crowd: &[Neighbour],
+    draw: &WindowDraw,
 ) -> Result<()> {
     let t = last_observed_seconds(w);
     rec.stream.set_time_sequence("window", index);
     rec.stream.set_duration_secs("time", t);
     let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
     let observed = pts(w.observed());
-    let truth = pts(w.future());
-    let mean: Vec<[f64; 2]> = f.steps.iter().map(|st| st.mean).collect();
-    let forecast = pts(&mean);
-    let last = observed[observed.len() - 1];
-    log("scene/observed/points", &Points2D::new(observed.clone()).with_colors([color(OBSERVED)]).with_radii([0.04]))?;
-    log("scene/observed/line", &LineStrips2D::new([observed]).with_colors([color(OBSERVED)]))?;
-    log("scene/measured", &Points2D::new(pts(&obs.measured)).with_colors([color(MEASURED)]).with_radii([0.03]))?;
-    log("scene/truth/points", &Points2D::new(truth.clone()).with_colors([color(TRUTH)]).with_radii([0.04]))?;
-    let truth_line: Vec<[f32; 2]> = std::iter::once(last).chain(truth).collect();
-    log("scene/truth/line", &LineStrips2D::new([truth_line]).with_colors([color(TRUTH)]))?;
-    log("scene/forecast/points", &Points2D::new(forecast.clone()).with_colors([color(FORECAST)]).with_radii([0.04]))?;
-    let fc_line: Vec<[f32; 2]> = std::iter::once(last).chain(forecast).collect();
-    log("scene/forecast/line", &LineStrips2D::new([fc_line]).with_colors([color(FORECAST)]))?;
-    if f.has_uncertainty {
-        for (region, c) in Region::ALL.into_iter().zip(REGION_COLORS) {
-            let strips: Vec<Vec<[f32; 2]>> =
-                f.steps.iter().map(|st| pts(&st.region_boundary(region, ELLIPSE_POINTS))).collect();
-            log(&format!("scene/ellipses/{}", region.name()), &LineStrips2D::new(strips).with_colors([color(c)]))?;
-        }
-    }
-    let crowd_color = Color::from_unmultiplied_rgba(CROWD[0], CROWD[1], CROWD[2], CROWD[3]);
+    let last = observed[OBS_LEN - 1];
+    // The pedestrian's own entity: what the crowd shows as the scene plays.
+    let ped = &draw.pedestrian;
+    rec.log(child(ped, &["track"]), &LineStrips2D::new([observed.clone()]).with_colors([color(OBSERVED)]))?;
+    rec.log(
+        child(ped, &["track", "points"]),
+        &Points2D::new(observed.clone()).with_colors([color(OBSERVED)]).with_radii([0.035]),
+    )?;
+    rec.log(
+        child(ped, &["position"]),
+        &Points2D::new([last])
+            .with_colors([color(OBSERVED)])
+            .with_radii([0.07])
+            .with_labels([w.ped_id.clone()])
+            .with_show_labels(false),
+    )?;
+    rec.log(
+        child(ped, &["forecast"]),
+        &LineStrips2D::new([mean_line(w, f, f.steps.len())]).with_colors([color(FORECAST)]).with_draw_order(20.0),
+    )?;
+    log_regions(rec, &child(ped, &["regions"]), f, draw.steps)?;
+    // The highlighted window: its truth, its measurements and a ring around it.
+    log("scene/window/truth", &Points2D::new(pts(w.future())).with_colors([color(TRUTH)]).with_radii([0.04]))?;
+    log("scene/window/truth/line", &LineStrips2D::new([truth_line(w, w.future().len())]).with_colors([color(TRUTH)]))?;
+    log("scene/window/measured", &Points2D::new(pts(&obs.measured)).with_colors([color(MEASURED)]).with_radii([0.03]))?;
+    let ring: Vec<[f32; 2]> = (0..=32)
+        .map(|i| {
+            let a = i as f32 / 32.0 * std::f32::consts::TAU;
+            [last[0] + 0.3 * a.cos(), last[1] + 0.3 * a.sin()]
+        })
+        .collect();
+    log(
+        "scene/window/marker",
+        &LineStrips2D::new([ring]).with_colors([color(FORECAST)]).with_radii([0.02]).with_labels([w.ped_id.clone()]),
+    )?;
+    let crowd_color = rgba(CROWD);
     let strips: Vec<Vec<[f32; 2]>> = crowd.iter().map(|n| pts(&n.track)).collect();
-    log("scene/crowd/tracks", &LineStrips2D::new(strips).with_colors([crowd_color]))?;
+    log("scene/crowd/tracks", &LineStrips2D::new(strips).with_colors([crowd_color]).with_draw_order(1.0))?;
     let (at, ids): (Vec<[f32; 2]>, Vec<String>) =
         crowd.iter().filter_map(|n| Some((pts(&[*n.track.last()?])[0], n.ped_id.clone()))).unzip();
     log(
         "scene/crowd/positions",
-        &Points2D::new(at).with_colors([crowd_color]).with_radii([0.05]).with_labels(ids).with_show_labels(false),
+        &Points2D::new(at)
+            .with_colors([crowd_color])
+            .with_radii([0.05])
+            .with_labels(ids)
+            .with_show_labels(false)
+            .with_draw_order(1.0),
     )?;
     log("identity/scene", &TextDocument::new(w.scene.clone()))?;
     log("identity/pedestrian", &TextDocument::new(w.ped_id.clone()))?;
@@ -205,32 +334,51 @@ pub fn log_window(
     log("identity/observed_speed", &Scalars::single(w.observed_speed()))?;
     let mut lines =
         vec![format!("**window {index}**: `{}`\n", w.id()), format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde)];
-    for (name, v) in [
-        ("ade", Some(m.ade)),
-        ("fde", Some(m.fde)),
-        ("nll", m.nll),
-        ("picp_pred", m.picp_pred),
-        ("picp_total", m.picp_total),
+    for (path, name, v) in [
+        ("metrics/error/ade", "ade", Some(m.ade)),
+        ("metrics/error/fde", "fde", Some(m.fde)),
+        ("metrics/nll", "nll", m.nll),
+        ("metrics/coverage/picp_pred", "picp_pred", m.picp_pred),
+        ("metrics/coverage/picp_total", "picp_total", m.picp_total),
     ] {
         if let Some(v) = v.filter(|v| v.is_finite()) {
-            log(&format!("metrics/{name}"), &Scalars::single(v))?;
+            log(path, &Scalars::single(v))?;
             if name != "ade" && name != "fde" {
                 lines.push(format!("- {name} {v:.3}"));
             }
         }
     }
     log("window_info", &TextDocument::from_markdown(lines.join("\n")))?;
-    // The forecast played out step by step: on `horizon` (0.4 to 4.8 s) and at each
-    // step's own second on `time`; on `window` the last step (4.8 s) stays.
-    for (k, st) in f.steps.iter().enumerate() {
-        let h = (k + 1) as f64 * DT_S;
-        rec.stream.set_duration_secs("horizon", h);
-        rec.stream.set_duration_secs("time", t + h);
-        log("scene/horizon/mean", &Points2D::new(pts(&[st.mean])).with_colors([color(FORECAST)]).with_radii([0.08]))?;
-        if f.has_uncertainty {
-            let ring = pts(&st.region_boundary(Region::Total, ELLIPSE_POINTS));
-            log("scene/horizon/total", &LineStrips2D::new([ring]).with_colors([color(TOTAL)]))?;
-        }
+    Ok(())
+}
+
+/// Logs `w`'s forecast played out on the `horizon` timeline alone: at 0 s its observed
+/// track, then at each step the truth and the mean up to it and the regions of the
+/// drawn steps up to it (and of the step itself).
+pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -> Result<()> {
+    rec.stream.disable_timeline("window");
+    rec.stream.disable_timeline("time");
+    rec.stream.set_duration_secs("horizon", 0.0);
+    rec.log("window_info/playout", &TextDocument::from_markdown(format!("**played out on `horizon`**: `{}`", w.id())))?;
+    let observed = pts(w.observed());
+    rec.log("scene/playout/observed", &LineStrips2D::new([observed.clone()]).with_colors([color(OBSERVED)]))?;
+    rec.log(
+        "scene/playout/observed/points",
+        &Points2D::new(observed).with_colors([color(OBSERVED)]).with_radii([0.035]),
+    )?;
+    for k in 0..f.steps.len() {
+        rec.stream.set_duration_secs("horizon", (k + 1) as f64 * DT_S);
+        rec.log("scene/playout/truth", &LineStrips2D::new([truth_line(w, k + 1)]).with_colors([color(TRUTH)]))?;
+        rec.log(
+            "scene/playout/truth/points",
+            &Points2D::new(pts(&w.future()[..=k])).with_colors([color(TRUTH)]).with_radii([0.04]),
+        )?;
+        rec.log(
+            "scene/playout/mean",
+            &LineStrips2D::new([mean_line(w, f, k + 1)]).with_colors([color(FORECAST)]).with_draw_order(20.0),
+        )?;
+        let upto: Vec<usize> = steps.iter().copied().filter(|&s| s < k).chain([k]).collect();
+        log_regions(rec, &"scene/playout/regions".into(), f, &upto)?;
     }
     rec.stream.disable_timeline("horizon");
     Ok(())
@@ -248,6 +396,107 @@ pub fn windows_text(n: usize) -> String {
 /// Windows forecast and logged per batch by [`write_windows`].
 pub const BATCH: usize = 64;
 
+/// A bounding box of the ground plane (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bounds {
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+}
+
+impl Bounds {
+    pub const EMPTY: Bounds = Bounds { min: [f64::INFINITY; 2], max: [f64::NEG_INFINITY; 2] };
+
+    pub fn add(&mut self, p: [f64; 2]) {
+        if p[0].is_finite() && p[1].is_finite() {
+            for a in 0..2 {
+                self.min[a] = self.min[a].min(p[a]);
+                self.max[a] = self.max[a].max(p[a]);
+            }
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        !(self.min[0] <= self.max[0] && self.min[1] <= self.max[1])
+    }
+}
+
+/// A round tick step (1, 2 or 5 times a power of ten) giving about five ticks over `span`.
+pub fn tick_step(span: f64) -> f64 {
+    let raw = (span / 5.0).max(1e-3);
+    let p = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 5.0, 10.0].into_iter().map(|m| m * p).find(|s| *s >= raw).unwrap_or(10.0 * p)
+}
+
+/// Logs the static frame of the scene view: `b` with a margin, ticks every round number
+/// of metres along the bottom and left edges, labelled. Being static, it is in view on
+/// every timeline, so the view's bounds stay fixed while the data inside it changes.
+fn log_frame(rec: &Recording, b: &Bounds) -> Result<()> {
+    if b.is_empty() {
+        return Ok(());
+    }
+    let margin = 0.5;
+    let (x0, y0, x1, y1) = (b.min[0] - margin, b.min[1] - margin, b.max[0] + margin, b.max[1] + margin);
+    let step = tick_step((x1 - x0).max(y1 - y0));
+    let len = step * 0.15;
+    let mut strips: Vec<Vec<[f32; 2]>> = vec![pts(&[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]])];
+    let (mut at, mut labels) = (Vec::new(), Vec::new());
+    let fmt = |v: f64| if step >= 1.0 { format!("{v:.0} m") } else { format!("{v:.1} m") };
+    // Whole multiples of the step (so that 0 is 0, not -0.000...1).
+    for i in (x0 / step).ceil() as i64..=(x1 / step).floor() as i64 {
+        let x = i as f64 * step;
+        strips.push(pts(&[[x, y0], [x, y0 + len]]));
+        at.push([x as f32, y0 as f32]);
+        labels.push(fmt(x));
+    }
+    for i in (y0 / step).ceil() as i64..=(y1 / step).floor() as i64 {
+        let y = i as f64 * step;
+        strips.push(pts(&[[x0, y], [x0 + len, y]]));
+        at.push([x0 as f32, y as f32]);
+        labels.push(fmt(y));
+    }
+    rec.log_static("scene/frame", &LineStrips2D::new(strips).with_colors([rgba(FRAME)]).with_draw_order(0.0))?;
+    rec.log_static(
+        "scene/frame/ticks",
+        &Points2D::new(at).with_colors([rgba(FRAME)]).with_radii([0.01]).with_labels(labels).with_show_labels(true),
+    )
+}
+
+/// The colour key (static), drawn in its own small view beside the scene.
+fn log_key(rec: &Recording) -> Result<()> {
+    let entries: [(&str, &str, [u8; 3]); 9] = [
+        ("observed", "observed", OBSERVED),
+        ("truth", "truth", TRUTH),
+        ("measured", "measured", MEASURED),
+        ("mean", "mean", FORECAST),
+        ("crowd", "others", [CROWD[0], CROWD[1], CROWD[2]]),
+        ("aleatoric", "aleatoric", ALEATORIC),
+        ("epistemic", "epistemic", EPISTEMIC),
+        ("sensing", "sensing", SENSING),
+        ("total", "total", TOTAL),
+    ];
+    // An invisible margin, so that the view, fitted to its content, has room for the
+    // last label.
+    rec.log_static(
+        "key/margin",
+        &LineStrips2D::new([[[-0.3, -0.6], [1.3, -0.6], [1.3, 8.9], [-0.3, 8.9], [-0.3, -0.6]]])
+            .with_colors([Color::from_unmultiplied_rgba(0, 0, 0, 0)]),
+    )?;
+    // One entry per row, top to bottom (the key's view has no y-up transform), the
+    // label under its line.
+    for (i, (name, label, c)) in entries.iter().enumerate() {
+        let y = i as f32;
+        rec.log_static(
+            format!("key/{name}"),
+            &LineStrips2D::new([[[0.0, y], [1.0, y]]])
+                .with_colors([color(*c)])
+                .with_radii([0.08])
+                .with_labels([*label])
+                .with_show_labels(true),
+        )?;
+    }
+    Ok(())
+}
+
 /// What a recording's windows add up to, for its calibration panel.
 struct Totals {
     metrics: MetricsAccumulator,
@@ -258,7 +507,8 @@ struct Totals {
 /// logged windows against nominal level as forecast and under online recalibration.
 fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window], t: &Totals) -> Result<()> {
     let m = t.metrics.finish();
-    rec.log_static("horizon/error", &BarChart::new(m.step_error.clone()))?;
+    let seconds: Vec<f64> = (1..=m.step_error.len()).map(|k| k as f64 * DT_S).collect();
+    rec.log_static("horizon/error", &BarChart::new(m.step_error.clone()).with_abscissa(seconds))?;
     let Some(before) = m.calibration else { return Ok(()) };
     let after = online_window_coverage(windows, &t.radii2, 0.02);
     let mut extra = format!(
@@ -271,24 +521,25 @@ fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window],
     }
     extra.push_str(".\n");
     log_summary_with(rec, provenance, &extra)?;
-    // y upward: the 2D view draws +y down.
+    // y upward, by the transform at `calibration`.
+    rec.log_static("calibration", &y_up())?;
     let curve = |cov: &[f64; 9]| -> Vec<[f32; 2]> {
-        calibration_curve(cov).into_iter().map(|(l, c)| [l as f32, -(c as f32)]).collect()
+        calibration_curve(cov).into_iter().map(|(l, c)| [l as f32, c as f32]).collect()
     };
     rec.log_static(
         "calibration/ideal",
         &LineStrips2D::new([
-            vec![[0.0, 0.0], [1.0, -1.0]],
-            vec![[0.0, 0.0], [1.0, 0.0], [1.0, -1.0], [0.0, -1.0], [0.0, 0.0]],
+            vec![[0.0, 0.0], [1.0, 1.0]],
+            vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.0]],
         ])
         .with_colors([color(IDEAL)]),
     )?;
     rec.log_static(
         "calibration/ideal/ticks",
-        &Points2D::new([[0.0, 0.0], [1.0, 0.0], [0.0, -1.0]])
+        &Points2D::new([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
             .with_colors([color(IDEAL)])
             .with_radii([0.01])
-            .with_labels(["0", "1 (nominal)", "1"]),
+            .with_labels(["0", "1 (nominal)", "1 (coverage)"]),
     )?;
     for (name, cov, c) in [("before", Some(before), BEFORE), ("after", after, AFTER)] {
         let Some(cov) = cov else { continue };
@@ -312,12 +563,50 @@ fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window],
     Ok(())
 }
 
+/// The order windows are recorded in: by their last observed second, then file and
+/// pedestrian (so that on `window` the crowd's entities show the scene at the
+/// window's second).
+pub fn recording_order(windows: &[Window]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..windows.len()).collect();
+    order.sort_by(|&a, &b| {
+        let (wa, wb) = (&windows[a], &windows[b]);
+        last_observed_seconds(wa)
+            .total_cmp(&last_observed_seconds(wb))
+            .then_with(|| wa.file.cmp(&wb.file))
+            .then_with(|| wa.ped_id.cmp(&wb.ped_id))
+    });
+    order
+}
+
+/// When each pedestrian leaves the scene as the recording plays: for each window
+/// (in recording order) whose pedestrian has no window 0.4 s later, a clear of its
+/// entity at that second, logged before the first window at or after it (`Some(index)`)
+/// or at the end (`None`).
+fn departures(windows: &[Window], paths: &[EntityPath]) -> Vec<(Option<usize>, f64, EntityPath)> {
+    let eps = 1e-6;
+    let times: Vec<f64> = windows.iter().map(last_observed_seconds).collect();
+    let mut next: HashMap<&EntityPath, f64> = HashMap::new();
+    let mut out = Vec::new();
+    for i in (0..windows.len()).rev() {
+        let t = times[i];
+        let gone = next.get(&paths[i]).is_none_or(|&tn| tn > t + DT_S + eps);
+        if gone {
+            let at = t + DT_S;
+            let index = times.partition_point(|&x| x < at - eps);
+            out.push(((index < windows.len()).then_some(index), at, paths[i].clone()));
+        }
+        next.insert(&paths[i], t);
+    }
+    out.sort_by(|a, b| a.0.unwrap_or(usize::MAX).cmp(&b.0.unwrap_or(usize::MAX)).then(a.1.total_cmp(&b.1)));
+    out
+}
+
 /// Forecasts `windows` through the [`Pipeline`] and writes them to the recording
-/// `path` (streaming them to the viewer at `connect` too, when given), batch by batch
-/// (memory stays bounded), with the pedestrians of `crowd` around each, counting the
-/// windows done on `control`. Stops early when `control` is cancelled; the file is
-/// whole either way, its calibration panel over the windows written. Returns the
-/// number of windows written.
+/// `path` (streaming them to the viewer at `connect` too, when given), in recording
+/// order ([`recording_order`]), batch by batch (memory stays bounded), with the
+/// pedestrians of `crowd` around each, counting the windows done on `control`. Stops
+/// early when `control` is cancelled; the file is whole either way, its calibration
+/// panel over the windows written. Returns the number of windows written.
 #[allow(clippy::too_many_arguments)]
 pub fn write_windows(
     path: &Path,
@@ -330,19 +619,66 @@ pub fn write_windows(
     control: &Control,
 ) -> Result<usize> {
     let name = format!("pedcast {} {}", provenance.model, provenance.scene);
-    let rec = Recording::create_live(path, &name, Some(blueprint()), connect)?;
+    let timeline = if windows.len() == 1 { "horizon" } else { "time" };
+    let rec = Recording::create_live(path, &name, Some(blueprint(timeline)), connect)?;
     log_summary(&rec, provenance)?;
+    log_key(&rec)?;
+    rec.log_static("scene", &y_up())?;
+    let windows: Vec<Window> = recording_order(windows).into_iter().map(|i| windows[i].clone()).collect();
+    let several_files = windows.iter().any(|w| w.file != windows[0].file);
+    let paths: Vec<EntityPath> = windows.iter().map(|w| pedestrian_path(w, several_files)).collect();
+    let mut leaving = departures(&windows, &paths).into_iter().peekable();
+    let steps = drawn_steps(provenance.all_steps);
+    let mut bounds = Bounds::EMPTY;
     let mut totals = Totals { metrics: MetricsAccumulator::new(), radii2: Vec::new() };
     let pipeline = Pipeline::new(forecaster, sensing).batch(BATCH).control(control);
-    let done = pipeline.for_each(windows, |i, w, o, f| {
+    let done = pipeline.for_each(&windows, |i, w, o, f| {
+        while let Some((_, at, p)) = leaving.next_if(|(k, _, _)| k.is_some_and(|k| k <= i)) {
+            rec.stream.set_time_sequence("window", i as i64);
+            rec.stream.set_duration_secs("time", at);
+            rec.log(p, &Clear::recursive())?;
+        }
         let mut one = MetricsAccumulator::new();
         one.add(f, w.future());
-        log_window(&rec, i as i64, w, o, f, &one.finish(), &crowd.around(w))?;
+        let draw = WindowDraw { pedestrian: paths[i].clone(), steps: &steps };
+        log_window(&rec, i as i64, w, o, f, &one.finish(), &crowd.around(w), &draw)?;
+        for p in w.xy.iter().chain(f.steps.iter().map(|s| &s.mean)) {
+            bounds.add(*p);
+        }
+        if i == 0 {
+            // The first window's whole forecast is in the frame: its playout fits.
+            if f.has_uncertainty {
+                for st in &f.steps {
+                    st.region_boundary(Region::Total, ELLIPSE_POINTS).into_iter().for_each(|p| bounds.add(p));
+                }
+            }
+            log_playout(&rec, w, f, &steps)?;
+        }
         totals.metrics.merge(&one);
         totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
         Ok::<(), crate::error::Error>(())
     })?;
+    // The pedestrians still present when the windows end leave 0.4 s after their last.
+    rec.stream.disable_timeline("window");
+    for (_, at, p) in leaving.filter(|(k, _, _)| k.is_none_or(|k| k >= done)) {
+        rec.stream.set_duration_secs("time", at);
+        rec.log(p, &Clear::recursive())?;
+    }
+    log_frame(&rec, &bounds)?;
     log_calibration(&rec, provenance, &windows[..done], &totals)?;
     rec.finish()?;
     Ok(done)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_numbers() {
+        assert_eq!(tick_step(10.0), 2.0);
+        assert_eq!(tick_step(3.0), 1.0);
+        assert_eq!(tick_step(30.0), 10.0);
+        assert!((tick_step(1.2) - 0.5).abs() < 1e-12);
+    }
 }

@@ -154,6 +154,8 @@ impl App {
             return;
         };
         let windows = l.windows.clone();
+        let computing = format!("summary of {} {}: computing (c cancels)", l.entry.group(), l.entry.name);
+        self.status = computing;
         let mut models: Vec<(String, Arc<dyn Forecaster>)> = Vec::new();
         let current = self.model;
         for m in std::iter::once(current).chain([ModelKind::Kf, ModelKind::Cv].into_iter().filter(|m| *m != current)) {
@@ -224,13 +226,13 @@ impl App {
         let all = l.windows.clone();
         let connect = self.connect.clone();
         let provenance = Provenance {
-            model: f.name().to_string(),
-            model_detail: self.model_label(),
-            r_level_percent: sensing.r_level.percent(),
+            model: self.model_label(),
+            r_level: sensing.r_level.describe(self.r_auto),
             seed: DEFAULT_NOISE_SEED,
             scene: l.entry.name.clone(),
             source: l.entry.group().to_string(),
             windows: windows.len(),
+            all_steps: self.all_steps,
         };
         self.jobs.work.start("recording", windows.len(), move |control| {
             let total = windows.len();

@@ -34,9 +34,14 @@ pub struct SourceEntry {
 }
 
 impl SourceEntry {
-    /// The group it is listed under (`ETH/UCY`, `VRU`, ...).
+    /// The group it is listed under: `ETH/UCY test` (a scene's leave-one-out test
+    /// split), `ETH/UCY full` (the scene's whole recording), `VRU`, `scenario`, `CSV`.
     pub fn group(&self) -> &'static str {
-        self.id.group()
+        match self.id {
+            Source::Split { .. } => "ETH/UCY test",
+            Source::Recording(_) => "ETH/UCY full",
+            _ => self.id.group(),
+        }
     }
 }
 
@@ -123,6 +128,8 @@ pub struct App {
     pub show: [bool; 4],
     /// Draw the other pedestrians present at the window's last observed frame.
     pub show_crowd: bool,
+    /// Draw the regions of all 12 future steps (else 1.2, 2.4, 3.6 and 4.8 s).
+    pub all_steps: bool,
     /// The Rerun viewer that recordings (`w`, `W`) also stream to.
     pub connect: Option<String>,
     pub zoom: f64,
@@ -204,6 +211,7 @@ impl App {
             input: None,
             show: [true; 4],
             show_crowd: true,
+            all_steps: false,
             connect: None,
             zoom: 1.0,
             pan: (0.0, 0.0),

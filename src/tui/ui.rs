@@ -6,7 +6,8 @@
 use super::state::{list_offset, list_rows, App, Input, Pane};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
-use crate::forecast::Region;
+use crate::forecast::{drawn_steps, Region};
+use crate::record::forecast::tick_step;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style, Stylize};
 use ratatui::symbols::Marker;
@@ -14,19 +15,21 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Line as CLine, Points};
 use ratatui::widgets::{
     Axis, Block, BorderType, Cell, Chart, Clear, Dataset, Gauge, GraphType, List, ListItem, ListState, Paragraph, Row,
-    Table, TableState, Wrap,
+    Scrollbar, ScrollbarOrientation, ScrollbarState, Table, TableState, Wrap,
 };
 use ratatui::Frame;
 
+// The 16 named colours, so that the hues differ in 16- and 256-colour terminals alike
+// (and are the hues of the recordings): six hues for the seven things drawn, the
+// mean in white.
 pub const OBSERVED: Color = Color::Green;
 pub const TRUTH: Color = Color::Red;
-/// Light enough to read on a dark terminal (dark blue is not).
-pub const FORECAST: Color = Color::Rgb(110, 150, 255);
+pub const FORECAST: Color = Color::White;
 /// The other pedestrians, dimmed.
 pub const CROWD: Color = Color::DarkGray;
 pub const MEASURED: Color = Color::Gray;
-/// aleatoric (olive), epistemic (yellow), sensing (light blue), total (magenta).
-pub const KIND_COLORS: [Color; 4] = [Color::Rgb(160, 160, 40), Color::Yellow, Color::Rgb(90, 210, 230), Color::Magenta];
+/// aleatoric (yellow), epistemic (light blue), sensing (cyan), total (magenta).
+pub const KIND_COLORS: [Color; 4] = [Color::Yellow, Color::LightBlue, Color::Cyan, Color::Magenta];
 
 fn pane_block(title: &str, focused: bool) -> Block<'_> {
     let b = Block::bordered().title(title);
@@ -101,22 +104,35 @@ fn draw_sources(f: &mut Frame, app: &App, area: Rect) {
             let open = app.loaded.as_ref().is_some_and(|l| l.entry == *s);
             let mark = if open { "> " } else { "  " };
             ListItem::new(match &s.missing {
-                None => Line::from(format!("{mark}{:<10}{}", s.group(), s.name)),
+                None => Line::from(format!("{mark}{:<13}{}", s.group(), s.name)),
                 Some(_) => Line::from(vec![
-                    Span::raw(format!("{mark}{:<10}{}", s.group(), s.name)),
+                    Span::raw(format!("{mark}{:<13}{}", s.group(), s.name)),
                     Span::styled(" missing", Style::new().fg(Color::DarkGray)),
                 ]),
             })
         })
         .collect();
+    let rows = list_rows(area, 2);
+    let offset = list_offset(app.source_sel, rows);
+    let n = app.sources.len();
+    // When the list is longer than the pane, the title says which rows show and a
+    // scroll bar on the border where they are.
+    let title = if n > rows {
+        format!(" sources {}-{} of {n} ", offset + 1, (offset + rows).min(n))
+    } else {
+        " sources ".to_string()
+    };
     let list = List::new(items)
-        .block(pane_block(" sources ", app.focus == Pane::Sources))
+        .block(pane_block(&title, app.focus == Pane::Sources))
         .highlight_style(Style::new().add_modifier(Modifier::REVERSED));
     // The offset the mouse's hit test assumes, with the cursor on screen.
-    let mut state = ListState::default()
-        .with_offset(list_offset(app.source_sel, list_rows(area, 2)))
-        .with_selected(Some(app.source_sel));
+    let mut state = ListState::default().with_offset(offset).with_selected(Some(app.source_sel));
     f.render_stateful_widget(list, area, &mut state);
+    if n > rows {
+        let mut bar = ScrollbarState::new(n.saturating_sub(rows)).position(offset).viewport_content_length(rows);
+        let track = Rect { y: area.y + 1, height: area.height.saturating_sub(2), ..area };
+        f.render_stateful_widget(Scrollbar::new(ScrollbarOrientation::VerticalRight), track, &mut bar);
+    }
 }
 
 fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
@@ -135,6 +151,12 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
     };
     let rows_avail = list_rows(area, 3);
     let first = list_offset(app.win_sel, rows_avail);
+    // The index and id columns as wide as their longest entry (VRU ids are "100_4"),
+    // within what the pane leaves after the four number columns.
+    let index_w = l.windows.len().saturating_sub(1).to_string().len().max(1) as u16;
+    let longest_id = app.visible.iter().map(|&i| l.windows[i].ped_id.chars().count()).max().unwrap_or(3) as u16;
+    let room = area.width.saturating_sub(2 + index_w + 4 * 4 + 5);
+    let id_w = longest_id.clamp(3, room.max(3));
     let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     let rows: Vec<Row> = app
         .visible
@@ -157,8 +179,8 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
         })
         .collect();
     let widths = [
-        Constraint::Length(5),
-        Constraint::Length(4),
+        Constraint::Length(index_w),
+        Constraint::Length(id_w),
         Constraint::Length(4),
         Constraint::Length(4),
         Constraint::Length(4),
@@ -185,8 +207,8 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     pts.extend(cur.forecast.steps.iter().map(|s| s.mean));
     if cur.forecast.has_uncertainty {
         for (_, region) in Region::ALL.iter().enumerate().filter(|(i, _)| app.show[*i]) {
-            for s in &cur.forecast.steps {
-                pts.extend(s.region_boundary(*region, 16));
+            for k in drawn_steps(app.all_steps) {
+                pts.extend(cur.forecast.steps[k].region_boundary(*region, 16));
             }
         }
     }
@@ -229,7 +251,7 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
     let crowd_style = if app.show_crowd { Style::new().fg(Color::Gray) } else { Style::new().fg(CROWD).crossed_out() };
     legend.push(Span::raw(" o "));
     legend.push(Span::styled("crowd", crowd_style));
-    legend.push(Span::raw(" "));
+    legend.push(Span::raw(if app.all_steps { " a 12 steps " } else { " a 1.2-4.8 s " }));
     let title = format!(" forecast (m) zoom {:.2}x ", app.zoom);
     let block = pane_block(&title, app.focus == Pane::Canvas).title_bottom(Line::from(legend));
     let (Some(cur), Some(l), Some((xb, yb))) = (&app.current, &app.loaded, view_bounds(app, area)) else {
@@ -248,17 +270,31 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         }
         ctx.layer();
         if cur.forecast.has_uncertainty {
-            // Largest first, so that the smaller kinds stay visible on top.
-            for i in [3, 0, 2, 1] {
+            // Largest first (total, aleatoric, epistemic, sensing), so that the smaller
+            // kinds stay visible on top; the drawn
+            // steps only (1.2, 2.4, 3.6, 4.8 s; `a` toggles all 12), so that they read
+            // as rings growing with the horizon.
+            let steps = drawn_steps(app.all_steps);
+            for i in [3, 0, 1, 2] {
                 if !app.show[i] {
                     continue;
                 }
-                for s in &cur.forecast.steps {
-                    polyline(ctx, &s.region_boundary(Region::ALL[i], 32), KIND_COLORS[i]);
+                for &k in &steps {
+                    polyline(ctx, &cur.forecast.steps[k].region_boundary(Region::ALL[i], 32), KIND_COLORS[i]);
                 }
                 ctx.layer();
             }
         }
+        // A scale bar in the bottom-left corner: a round number of metres.
+        let bar = tick_step(xb[1] - xb[0]);
+        let (x0, y0) = (xb[0] + 0.03 * (xb[1] - xb[0]), yb[0] + 0.06 * (yb[1] - yb[0]));
+        ctx.draw(&CLine::new(x0, y0, x0 + bar, y0, Color::Gray));
+        let tick = 0.02 * (yb[1] - yb[0]);
+        ctx.draw(&CLine::new(x0, y0 - tick, x0, y0 + tick, Color::Gray));
+        ctx.draw(&CLine::new(x0 + bar, y0 - tick, x0 + bar, y0 + tick, Color::Gray));
+        let label = if bar >= 1.0 { format!("{bar:.0} m") } else { format!("{bar:.1} m") };
+        ctx.print(x0, y0 + 3.0 * tick, Line::styled(label, Style::new().fg(Color::Gray)));
+        ctx.layer();
         let last = w.xy[7];
         let truth: Vec<[f64; 2]> = std::iter::once(last).chain(w.future().iter().copied()).collect();
         let fc: Vec<[f64; 2]> = std::iter::once(last).chain(cur.forecast.steps.iter().map(|s| s.mean)).collect();
@@ -352,19 +388,36 @@ fn draw_summary(f: &mut Frame, app: &App, area: Rect) {
             ])
         })
         .collect();
-    let widths = [Constraint::Length(9), Constraint::Length(7)].into_iter().chain([Constraint::Length(6); 7]);
+    let widths = [Constraint::Length(9), Constraint::Length(7), Constraint::Length(6), Constraint::Length(6)]
+        .into_iter()
+        .chain([Constraint::Length(9), Constraint::Length(10)])
+        .chain([Constraint::Length(6); 3]);
     let table = Table::new(body, widths)
-        .header(Row::new(["model", "windows", "ADE", "FDE", "PICP p", "PICP t", "MPIW", "NLL", "MACE"]).bold());
+        .header(Row::new(["model", "windows", "ADE", "FDE", "PICP pred", "PICP total", "MPIW", "NLL", "MACE"]).bold());
     let inner = block.inner(area);
     f.render_widget(block, area);
-    let [top, charts] =
-        Layout::vertical([Constraint::Length(rows.len() as u16 + 1), Constraint::Min(0)]).spacing(1).areas(inner);
+    let [top, note, charts] =
+        Layout::vertical([Constraint::Length(rows.len() as u16 + 1), Constraint::Length(2), Constraint::Min(0)])
+            .areas(inner);
     f.render_widget(table, top);
+    f.render_widget(
+        Paragraph::new(
+            "PICP: share of true positions inside the 1-sigma region, predictive (pred) or with sensing (total); \
+             MPIW: its mean width (m); ADE, FDE in m.",
+        )
+        .wrap(Wrap { trim: true })
+        .style(Style::new().fg(Color::Gray)),
+        note,
+    );
     if charts.height >= 6 {
         let [left, right] = Layout::horizontal([Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)]).areas(charts);
         draw_summary_charts(f, rows, left, right);
     }
 }
+
+/// The charts' legends show whatever their size (ratatui hides a legend wider or
+/// taller than a quarter of the chart by default).
+const ALWAYS_LEGEND: (Constraint, Constraint) = (Constraint::Percentage(100), Constraint::Percentage(100));
 
 /// Line colours of the summary's models, in their order (current model, kf, cv).
 const SUMMARY_COLORS: [Color; 3] = [FORECAST, Color::Rgb(230, 120, 30), Color::Gray];
@@ -397,7 +450,8 @@ fn draw_summary_charts(f: &mut Frame, rows: &[(String, crate::metrics::Metrics)]
         .block(Block::new().title(" error per horizon step (m) "))
         .x_axis(Axis::default().bounds([0.4, 4.8]).labels(["0.4 s", "4.8 s"]))
         .y_axis(Axis::default().bounds([0.0, top]).labels(["0".to_string(), format!("{top:.1}")]))
-        .legend_position(Some(ratatui::widgets::LegendPosition::TopLeft));
+        .legend_position(Some(ratatui::widgets::LegendPosition::TopLeft))
+        .hidden_legend_constraints(ALWAYS_LEGEND);
     f.render_widget(error, left);
     let curves: Vec<(String, Vec<(f64, f64)>)> = rows
         .iter()
@@ -412,7 +466,8 @@ fn draw_summary_charts(f: &mut Frame, rows: &[(String, crate::metrics::Metrics)]
         .block(Block::new().title(" coverage against nominal level "))
         .x_axis(Axis::default().bounds([0.0, 1.0]).labels(["0", "1"]))
         .y_axis(Axis::default().bounds([0.0, 1.0]).labels(["0", "1"]))
-        .legend_position(Some(ratatui::widgets::LegendPosition::TopLeft));
+        .legend_position(Some(ratatui::widgets::LegendPosition::BottomRight))
+        .hidden_legend_constraints(ALWAYS_LEGEND);
     f.render_widget(calibration, right);
 }
 
@@ -426,8 +481,9 @@ pub const HELP: &[(&str, &str)] = &[
     ("m", "next model: ensemble, dropout, kf, cv"),
     ("r / R", "next / type an R level (0-20 %, auto)"),
     ("1 2 3 4", "toggle: aleatoric epistemic sensing total"),
+    ("a", "regions at all 12 steps / at 1.2 2.4 3.6 4.8 s"),
     ("o", "toggle the other pedestrians (the crowd)"),
-    ("+ - 0 / wheel", "zoom in, out, reset (and pan)"),
+    ("+ - 0, wheel", "zoom in, out, reset; the wheel zooms"),
     ("Left Right", "pan in the canvas"),
     ("s / S", "summary of the whole source / show it"),
     ("w / W", "record the window / the source to .rrd"),

@@ -41,6 +41,8 @@ pub enum Action {
     SubmitInput(Input),
     ToggleRegion(usize),
     ToggleCrowd,
+    /// Draw the regions of all 12 steps, or of 1.2, 2.4, 3.6 and 4.8 s.
+    ToggleAllSteps,
     Zoom(f64),
     ResetView,
     Summary,
@@ -105,6 +107,7 @@ fn key_action(app: &App, k: &KeyEvent) -> Option<Action> {
         KeyCode::Char('/') => Action::StartInput(Input::Filter(app.filter.clone())),
         KeyCode::Char(c @ '1'..='4') => Action::ToggleRegion(c as usize - '1' as usize),
         KeyCode::Char('o') => Action::ToggleCrowd,
+        KeyCode::Char('a') => Action::ToggleAllSteps,
         KeyCode::Char('+') | KeyCode::Char('=') => Action::Zoom(1.25),
         KeyCode::Char('-') => Action::Zoom(1.0 / 1.25),
         KeyCode::Char('0') => Action::ResetView,
@@ -255,19 +258,28 @@ impl App {
                     Input::RLevel(text) => match text.parse::<RLevelChoice>() {
                         Ok(RLevelChoice::Fixed(r)) => self.set_r_level(Some(r)),
                         Ok(RLevelChoice::Auto) => self.set_r_level(None),
-                        Err(e) => self.apply(Action::Status(e.to_string())),
+                        Err(_) => self.apply(Action::Status(format!(
+                            "R level '{}': type a percentage from 0 to 20 (e.g. 5) or auto",
+                            text.trim()
+                        ))),
                     },
                 }
             }
             Action::ToggleRegion(i) => self.show[i] = !self.show[i],
             Action::ToggleCrowd => self.show_crowd = !self.show_crowd,
+            Action::ToggleAllSteps => self.all_steps = !self.all_steps,
             Action::Zoom(f) => self.zoom = (self.zoom * f).clamp(0.1, 50.0),
             Action::ResetView => {
                 self.zoom = 1.0;
                 self.pan = (0.0, 0.0);
             }
             Action::Summary => self.request_summary(),
-            Action::ToggleSummary => self.show_summary = !self.show_summary && self.summary.is_some(),
+            Action::ToggleSummary => {
+                if self.summary.is_none() && !self.show_summary {
+                    self.status = "no summary yet: press s to compute one".into();
+                }
+                self.show_summary = !self.show_summary && self.summary.is_some();
+            }
             Action::CancelJob => self.cancel_job(),
             Action::Record { whole } => self.request_record(whole),
             Action::ClickSource(i) => {

@@ -74,6 +74,20 @@ pub fn rerun_cli() -> PathBuf {
     p
 }
 
+/// The rows of `entity` on the `index` timeline of a recording, read back with the
+/// Rerun Python API (scripts/entity-rows.py): `{"index": ..., "ARCHETYPE:component": ...}`.
+pub fn entity_rows(path: &Path, entity: &str, index: &str) -> Vec<Value> {
+    let python = rerun_cli().with_file_name("python");
+    let out = std::process::Command::new(&python)
+        .arg(repo().join("scripts/entity-rows.py"))
+        .arg(path)
+        .args([entity, index])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "entity-rows.py {entity}: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice::<Value>(&out.stdout).unwrap().as_array().cloned().unwrap_or_default()
+}
+
 /// A Rerun process listening on a free loopback port that saves everything it receives
 /// to `path`; killed when dropped.
 pub struct SavingViewer {
