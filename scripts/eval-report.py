@@ -25,7 +25,7 @@ md = []
 c0 = len(commands)
 loo = {m: ev("--model", m, "--scene", "all", "--r-level", "5", *(["--calibration", "both"] if m != "cv" else []))
        for m in ["ensemble", "dropout", "kf", "cv"]}
-md.append("### Per scene, leave-one-scene-out, R = 5 %\n")
+md.append("## Per scene, leave-one-scene-out, R = 5 %\n")
 md.append(cmd_block(c0))
 md.append("\nADE, FDE, MPIW in m; PICP at 1 sigma (a calibrated Gaussian gives 0.393 for the "
           "predictive ellipse); NLL in nats per point; MACE over the nominal levels 0.1 ... 0.9, "
@@ -84,7 +84,7 @@ md.append(table(["scene", "ensemble ADE", "cv ADE", "change", "ensemble FDE", "c
 c0 = len(commands)
 paper = {(p, m): ev("--model", m, "--scene", "eth,hotel", "--protocol", p, "--r-level", "5")
          for p in ["paper", "paper-windows"] for m in ["ensemble", "dropout", "kf", "cv"]}
-md.append("\n### The paper's protocols (eth, hotel), R = 5 %, beside the paper's Table III\n")
+md.append("\n## The paper's protocols (eth, hotel), R = 5 %, beside the paper's Table III\n")
 md.append(cmd_block(c0))
 md.append("\nTwo within-scene protocols. `paper`: pedestrians split 80/20 (no walk on both sides); "
           "`paper-windows`: the paper's own split, sliding windows cut first and then split at random, so "
@@ -124,7 +124,7 @@ for k in range(1, 6):
     t2.append([k, f(r["nll"]), f(r["mse"]), f(r["ade"]), f(r["mace"]), f(paper_t2[k][0]), f(paper_t2[k][1])])
 kf2 = ev("--model", "kf", "--scene", "eth", "--protocol", "paper-windows")[0]
 t2.append(["kf", f(kf2["nll"]), f(kf2["mse"]), f(kf2["ade"]), f(kf2["mace"]), "-", "-"])
-md.append("\n### Ensemble size (the paper's Table II), ETH-hotel, paper-windows protocol, R = 5 %\n")
+md.append("\n## Ensemble size (the paper's Table II), ETH-hotel, paper-windows protocol, R = 5 %\n")
 md.append(cmd_block(c0))
 md.append("\nAn ensemble of each size trained on its own (seed 10 + M, `scripts/train-shipped.sh table2`; M = 5 "
           "is the shipped `paper-windows-eth-ensemble`), as the paper did. MSE is the mean squared position "
@@ -139,16 +139,16 @@ rows = []
 for label, model in [("CTS (" + cts_model + ")", cts_model), ("FFBS (" + ffbs_model + ")", ffbs_model)]:
     r = ev("--model", "ensemble", "--scene", "zara1", "--r-level", "5", "--model-file", model, "--no-shrink")[0]
     rows.append([label, f(r["ade"]), f(r["fde"]), f(r["picp_pred"]), f(r["picp_total"]), f(r["nll"]), f(r["mace"])])
-md.append("\n### Trajectory sampling for training: CTS against FFBS (zara1, ensemble M = 3, R = 5 %)\n")
+md.append("\n## Trajectory sampling for training: CTS against FFBS (zara1, ensemble M = 3, R = 5 %)\n")
 md.append(cmd_block(c0))
 md.append("\nThe paper's recipe (matched white noise, sampled inputs) with `--sampler cts` (the paper's, the "
           "default) and `--sampler ffbs` (exact joint smoothing samples), same seed and data, both without a "
           "shrink toward the filter; the CTS model ran 8 epochs, the FFBS model stopped after its best, the "
-          "first (see the choices below).\n")
+          "first (see [the method](method.md)).\n")
 md.append(table(["training samples", "ADE", "FDE", "PICP pred", "PICP total", "NLL", "MACE"], rows))
 
 # --- D. calibration
-md.append("\n### Calibration of the ensemble (loo, R = 5 %, mean over scenes)\n")
+md.append("\n## Calibration of the ensemble (loo, R = 5 %, mean over scenes)\n")
 md.append("From the per-scene rows above (`calibration`, `calibration_recal`, `calibration_online` in the JSON): "
           "the fraction of ground-truth points inside the chi-square(2) ellipse of each nominal level of the "
           "predictive covariance, before and after recalibration.\n")
@@ -197,7 +197,7 @@ for src in ["vru", "scenarios"]:
     for m in ["ensemble", "dropout", "kf", "cv"]:
         ood[(src, m)] = ev("--model", m, "--source", src, "--scene", "all", "--r-level", "5",
                            *(["--calibration", "both"] if m != "cv" else []))
-md.append("\n### Out of distribution: the all-scene models on VRU tracks and built-in scenarios\n")
+md.append("\n## Out of distribution: the all-scene models on VRU tracks and built-in scenarios\n")
 md.append(cmd_block(c0))
 md.append("\nThe VRU tracks are used as recorded (their own sensor noise; the R level sets only the "
           "filter's R); the scenarios get simulated noise at 5 %. Offline recalibration is fitted on the all-scene "
@@ -218,7 +218,7 @@ clean_loo = {m: ev("--model", m, "--scene", "all", "--r-level", "5", "--sim-r-le
              for m in ["ensemble", "dropout", "kf"]}
 auto_vru = {m: ev("--model", m, "--source", "vru", "--scene", "all", "--r-level", "auto")
             for m in ["ensemble", "dropout", "kf", "cv"]}
-md.append("\n### Against the filter, per source (ADE over kf's ADE; below 1 beats the filter)\n")
+md.append("\n## Against the filter, per source (ADE over kf's ADE; below 1 beats the filter)\n")
 md.append(cmd_block(c0))
 md.append("\n(and the R = 5 % commands above). `clean, told 5 %`: the tracks without added noise, the filter "
           "told 5 % (a sensor better than the user says); `auto`: the R level and q estimated from the observed "
@@ -244,7 +244,7 @@ md.append(table(["source", "scene", "ensemble ADE / kf", "ensemble FDE / kf", "d
 c0 = len(commands)
 sim = {p: ev("--model", "kf", "--scene", "all", "--r-level", "auto", "--sim-r-level", p) for p in ["2", "5", "10"]}
 fixed_vru = {p: ev("--model", "kf", "--source", "vru", "--scene", "all", "--r-level", p) for p in ["0", "2", "10"]}
-md.append("\n### The sensor's noise, estimated (`--r-level auto`)\n")
+md.append("\n## The sensor's noise, estimated (`--r-level auto`)\n")
 md.append(cmd_block(c0))
 md.append("\n(and the VRU commands above). The R level and q that maximise the filter's innovation likelihood "
           "on the observed samples of the test windows. On ETH/UCY with simulated noise at a known level:\n")
@@ -280,7 +280,7 @@ for p in ["0", "2", "5", "10", "20"]:
             rs = ev("--model", m, "--scene", "all", "--r-level", p)
         rows.append([f"{p} %", m, f(mean(rs, "ade")), f(mean(rs, "fde")), f(mean(rs, "picp_pred")),
                      f(mean(rs, "picp_total")), f(mean(rs, "nll")), f(mean(rs, "mace"))])
-md.append("\n### How the metrics move with the R level (loo, mean over the five scenes)\n")
+md.append("\n## How the metrics move with the R level (loo, mean over the five scenes)\n")
 md.append(cmd_block(c0) + "\n\n(and the R = 0 % commands above; every level without recalibration, unlike the "
           "5 % tables above, whose PICP and NLL are those of the offline-recalibrated regions)\n")
 md.append(table(["R level", "model", "ADE", "FDE", "PICP pred", "PICP total", "NLL", "MACE"], rows))
@@ -298,7 +298,7 @@ svg("docs/calibration.svg", [
         ("ensemble, online recal.", "#c0392b", "5,3", curve(vru_e, "calibration_online")),
         ("kf", "#777", "2,2", curve(vru_k, "calibration"))]),
 ])
-md.insert(md.index(next(x for x in md if x.startswith("\n### Out of distribution"))),
+md.insert(md.index(next(x for x in md if x.startswith("\n## Out of distribution"))),
           "\n![Calibration curves: coverage against nominal level, before and after recalibration]"
           "(calibration.svg)\n\n`docs/calibration.svg`, drawn by scripts/eval-report.py from the rows of the "
           "tables above and below (means of the `calibration*` arrays).\n")

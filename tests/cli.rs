@@ -562,9 +562,11 @@ fn report_writes_every_figure_as_svg_and_png() {
     }
     // The per-scene figures name the scenes and every model; the calibration figure both curves.
     let scenes = std::fs::read_to_string(out.join("scenes_ade.svg")).unwrap();
-    for name in ["walk_normal", "turn_left", "ensemble", "dropout", "kf", "cv"] {
+    for name in ["walk_normal", "turn_left", "ensemble", "dropout", "kf"] {
         assert!(scenes.contains(name), "{name}");
     }
+    // cv, several times the filter's error, is off the ratio axis: named in the title.
+    assert!(scenes.contains("cv, ") && scenes.contains("x kf, is off the axis"), "{scenes}");
     let cal = std::fs::read_to_string(out.join("calibration.svg")).unwrap();
     assert!(cal.contains(">ensemble<") && cal.contains(">ideal<"), "{cal}");
     let online = std::fs::read_to_string(out.join("calibration_online.svg")).unwrap();

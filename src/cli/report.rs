@@ -60,6 +60,28 @@ fn mean_vec(rows: &[EvalRow], f: impl Fn(&EvalRow) -> Option<Vec<f64>>) -> Optio
     Some((0..n).map(|i| all.iter().map(|v| v[i]).sum::<f64>() / all.len() as f64).collect())
 }
 
+/// A figure of ratios to kf keeps cv off its axis (cv's errors are two to four times
+/// the filter's: on one axis they would flatten the differences that matter): the
+/// series without cv, an axis around the others, and a note of cv's range for the
+/// title.
+fn without_cv(series: Vec<Series>) -> (Vec<Series>, Option<(f64, f64)>, String) {
+    let (cv, rest): (Vec<Series>, Vec<Series>) = series.into_iter().partition(|s| s.name == "cv");
+    let values = |ss: &[Series]| -> Vec<f64> {
+        ss.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|v| v.is_finite()).collect()
+    };
+    let (lo, hi) = values(&rest).iter().fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+    let range = (lo <= hi).then(|| {
+        let pad = 0.15 * (hi - lo).max(0.02);
+        ((lo - pad).max(0.0), hi + pad)
+    });
+    let cv_values = values(&cv);
+    let note = match cv_values.iter().cloned().reduce(f64::min).zip(cv_values.iter().cloned().reduce(f64::max)) {
+        Some((a, b)) => format!("; cv, {a:.2} to {b:.2} x kf, is off the axis"),
+        None => String::new(),
+    };
+    (rest, range, note)
+}
+
 pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     if args.r_levels.is_empty() {
         return Err(ParamError::Invalid("--r-levels needs at least one level".into()).into());
@@ -188,12 +210,13 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
                 style: Style::Bars,
             })
             .collect();
+        let (series, y_range, cv) = without_cv(series);
         Figure {
-            title: format!("{what} per scene over kf's at R = 5 %, {} (below 1 beats the filter)", args.source),
-            x_label: "scene".into(),
+            title: format!("{what} per scene over kf's at R = 5 %, {}{cv}", args.source),
+            x_label: "scene (below 1 beats the filter)".into(),
             y_label: format!("{what} / kf's {what}"),
             x_range: None,
-            y_range: None,
+            y_range,
             categories: scenes.clone(),
             series,
         }
@@ -236,17 +259,18 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
                 Some(Series { name: m.to_string(), color: color(*m), points: points?, style: Style::Line })
             })
             .collect();
-        let (title, y_label) = if what == "ADE" {
-            (format!("ADE over kf's against the R level, {where_}"), "ADE / kf's ADE".to_string())
+        let (series, y_range, title, y_label) = if what == "ADE" {
+            let (series, range, cv) = without_cv(series);
+            (series, range, format!("ADE over kf's against the R level, {where_}{cv}"), "ADE / kf's ADE".to_string())
         } else {
-            (format!("NLL against the R level, {where_}"), format!("{what}{unit}"))
+            (series, None, format!("NLL against the R level, {where_}"), format!("{what}{unit}"))
         };
         Figure {
             title,
             x_label: "R level (%)".into(),
             y_label,
             x_range: None,
-            y_range: None,
+            y_range,
             categories: Vec::new(),
             series,
         }
@@ -300,12 +324,13 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
                 Some(Series { name: m.to_string(), color: color(*m), points: step(v), style: Style::Line })
             })
             .collect();
+        let (series, y_range, cv) = if sigma { (series, None, String::new()) } else { without_cv(series) };
         Figure {
-            title: format!("Per horizon step at R = 5 %, {where_}"),
+            title: format!("Per horizon step at R = 5 %, {where_}{cv}"),
             x_label: "horizon (s)".into(),
             y_label: what.into(),
             x_range: Some((0.4, 4.8)),
-            y_range: None,
+            y_range,
             categories: Vec::new(),
             series,
         }

@@ -92,8 +92,9 @@ pub const REGION_COLORS: [[u8; 3]; 4] = [ALEATORIC, EPISTEMIC, SENSING, TOTAL];
 /// that every kind shows.
 const REGION_DRAW_ORDER: [f32; 4] = [11.0, 12.0, 13.0, 10.0];
 
-/// Line widths of each region kind (m): the total widest.
-const REGION_RADII: [f32; 4] = [0.012, 0.012, 0.012, 0.02];
+/// Line widths of each region kind, in UI points (the same on screen at any zoom): the
+/// total widest.
+const REGION_RADII: [f32; 4] = [0.9, 0.9, 0.9, 1.4];
 
 /// Vertices per ellipse.
 const ELLIPSE_POINTS: usize = 48;
@@ -233,7 +234,7 @@ fn log_regions(rec: &Recording, base: &EntityPath, f: &Forecast, steps: &[usize]
     for (i, region) in Region::ALL.into_iter().enumerate() {
         let strips = LineStrips2D::new(rings(f, region, steps))
             .with_colors([color(REGION_COLORS[i])])
-            .with_radii([REGION_RADII[i]])
+            .with_radii([rerun::Radius::new_ui_points(REGION_RADII[i])])
             .with_draw_order(REGION_DRAW_ORDER[i]);
         rec.log(child(base, &[region.name()]), &strips)?;
     }
@@ -312,7 +313,10 @@ pub fn log_window(
         .collect();
     log(
         "scene/window/marker",
-        &LineStrips2D::new([ring]).with_colors([color(FORECAST)]).with_radii([0.02]).with_labels([w.ped_id.clone()]),
+        &LineStrips2D::new([ring])
+            .with_colors([color(FORECAST)])
+            .with_radii([rerun::Radius::new_ui_points(1.5)])
+            .with_labels([w.ped_id.clone()]),
     )?;
     let crowd_color = rgba(CROWD);
     let strips: Vec<Vec<[f32; 2]>> = crowd.iter().map(|n| pts(&n.track)).collect();
@@ -474,12 +478,13 @@ fn log_key(rec: &Recording) -> Result<()> {
         ("sensing", "sensing", SENSING),
         ("total", "total", TOTAL),
     ];
-    // An invisible margin, so that the view, fitted to its content, has room for the
-    // last label.
+    // A margin of zero width (invisible), so that the view, fitted to its content, has
+    // room for the last label.
     rec.log_static(
         "key/margin",
-        &LineStrips2D::new([[[-0.3, -0.6], [1.3, -0.6], [1.3, 8.9], [-0.3, 8.9], [-0.3, -0.6]]])
-            .with_colors([Color::from_unmultiplied_rgba(0, 0, 0, 0)]),
+        &LineStrips2D::new([[[-0.3, -0.6], [1.3, 8.9]]])
+            .with_colors([color(MEASURED)])
+            .with_radii([rerun::Radius::new_ui_points(0.0)]),
     )?;
     // One entry per row, top to bottom (the key's view has no y-up transform), the
     // label under its line.
