@@ -400,6 +400,13 @@ pub fn windows_text(n: usize) -> String {
 /// Windows forecast and logged per batch by [`write_windows`].
 pub const BATCH: usize = 64;
 
+/// Windows between two flushes of the recording's batcher. Rerun's batcher flushes an
+/// entity by size or on a periodic tick, but skips the tick whenever another entity
+/// flushed by size: with an entity per pedestrian, the pedestrians' rows would then wait
+/// in memory until the end (a 1 GB peak for univ). A flush every 1024 windows keeps
+/// memory bounded and the chunks large.
+const FLUSH_WINDOWS: usize = 1024;
+
 /// A bounding box of the ground plane (m).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Bounds {
@@ -412,9 +419,9 @@ impl Bounds {
 
     pub fn add(&mut self, p: [f64; 2]) {
         if p[0].is_finite() && p[1].is_finite() {
-            for a in 0..2 {
-                self.min[a] = self.min[a].min(p[a]);
-                self.max[a] = self.max[a].max(p[a]);
+            for ((lo, hi), v) in self.min.iter_mut().zip(self.max.iter_mut()).zip(p) {
+                *lo = lo.min(v);
+                *hi = hi.max(v);
             }
         }
     }
@@ -661,6 +668,9 @@ pub fn write_windows(
         }
         totals.metrics.merge(&one);
         totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
+        if (i + 1) % FLUSH_WINDOWS == 0 {
+            rec.stream.flush_async().map_err(|e| super::rerun_error(rec.path(), e))?;
+        }
         Ok::<(), crate::error::Error>(())
     })?;
     // The pedestrians still present when the windows end leave 0.4 s after their last.

@@ -18,7 +18,7 @@ pub struct Recording {
     dest: PathBuf,
 }
 
-fn rerun_error(path: &Path, e: impl std::fmt::Display) -> Error {
+pub(crate) fn rerun_error(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::data(path, format!("cannot write the recording ({e}): check the folder is writable"))
 }
 
@@ -72,6 +72,11 @@ impl Recording {
             }
         };
         Ok(Recording { stream, tmp, dest: dest.to_path_buf() })
+    }
+
+    /// The temporary file being written.
+    pub fn path(&self) -> &Path {
+        &self.tmp
     }
 
     /// Logs an archetype at `path` on the current time; an error names the file.
