@@ -447,23 +447,24 @@ fn log_frame(rec: &Recording, b: &Bounds) -> Result<()> {
     }
     let margin = 0.5;
     let (x0, y0, x1, y1) = (b.min[0] - margin, b.min[1] - margin, b.max[0] + margin, b.max[1] + margin);
-    let step = tick_step((x1 - x0).max(y1 - y0));
-    let len = step * 0.15;
+    // Ticks along each edge at a round step of its own span (hotel is 4 m wide, 14 m tall).
+    let (sx, sy) = (tick_step(x1 - x0), tick_step(y1 - y0));
+    let len = 0.15 * sx.min(sy);
     let mut strips: Vec<Vec<[f32; 2]>> = vec![pts(&[[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]])];
     let (mut at, mut labels) = (Vec::new(), Vec::new());
-    let fmt = |v: f64| if step >= 1.0 { format!("{v:.0} m") } else { format!("{v:.1} m") };
+    let fmt = |v: f64, step: f64| if step >= 1.0 { format!("{v:.0} m") } else { format!("{v:.1} m") };
     // Whole multiples of the step (so that 0 is 0, not -0.000...1).
-    for i in (x0 / step).ceil() as i64..=(x1 / step).floor() as i64 {
-        let x = i as f64 * step;
+    for i in (x0 / sx).ceil() as i64..=(x1 / sx).floor() as i64 {
+        let x = i as f64 * sx;
         strips.push(pts(&[[x, y0], [x, y0 + len]]));
         at.push([x as f32, y0 as f32]);
-        labels.push(fmt(x));
+        labels.push(fmt(x, sx));
     }
-    for i in (y0 / step).ceil() as i64..=(y1 / step).floor() as i64 {
-        let y = i as f64 * step;
+    for i in (y0 / sy).ceil() as i64..=(y1 / sy).floor() as i64 {
+        let y = i as f64 * sy;
         strips.push(pts(&[[x0, y], [x0 + len, y]]));
         at.push([x0 as f32, y as f32]);
-        labels.push(fmt(y));
+        labels.push(fmt(y, sy));
     }
     rec.log_static("scene/frame", &LineStrips2D::new(strips).with_colors([rgba(FRAME)]).with_draw_order(0.0))?;
     rec.log_static(
