@@ -11,6 +11,19 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
     let cli = pedcast::cli::Cli::parse();
+    if !cli.uses_sockets() {
+        // As command-line tools do: output into a closed pipe (`pedcast eval | head`)
+        // ends the process quietly by SIGPIPE. Rust ignores the signal, so every write
+        // failed and the error message, written to a closed stderr, panicked (exit 101).
+        // Commands that stream to a viewer keep ignoring it: a closed socket is an error
+        // they report.
+        // SAFETY: resetting a signal's disposition to its default before any other
+        // thread exists.
+        #[cfg(unix)]
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     match pedcast::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -582,3 +582,31 @@ fn report_writes_every_figure_as_svg_and_png() {
     assert!(width >= 1200, "{width} px wide");
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 2 * stems.len(), "no temporary files left");
 }
+
+/// Output into a closed pipe (`pedcast eval ... 2>&1 | head -c 300` once head has had
+/// its bytes) ends pedcast quietly by SIGPIPE, as command-line tools do; it panicked
+/// (exit 101) writing its error message to the closed stderr.
+#[cfg(unix)]
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin("pedcast"))
+        .current_dir(common::repo())
+        .env_remove("PEDCAST_DATA_DIR")
+        .args(["eval", "--model", "kf", "--scene", "eth,hotel", "--format", "json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Both ends closed before it has written anything (the evaluation takes a while).
+    drop(child.stdout.take());
+    drop(child.stderr.take());
+    let status = child.wait().unwrap();
+    assert_eq!(status.signal(), Some(libc_sigpipe()), "{status:?}");
+}
+
+/// SIGPIPE's number on Linux and the BSDs.
+#[cfg(unix)]
+fn libc_sigpipe() -> i32 {
+    13
+}

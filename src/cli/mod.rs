@@ -93,6 +93,18 @@ impl std::fmt::Display for SourceArg {
     }
 }
 
+impl Cli {
+    /// Whether the command talks to a Rerun viewer over a socket (`log --connect` or
+    /// `--spawn`, `tui --connect`): a closed socket must then be an error, not a signal.
+    pub fn uses_sockets(&self) -> bool {
+        match &self.command {
+            Some(Command::Log(a)) => a.connect.is_some() || a.spawn,
+            Some(Command::Tui(a)) => a.connect.is_some(),
+            _ => false,
+        }
+    }
+}
+
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> Result<(), Error> {
     let data_dir = crate::data::DataDir::new(&cli.data_dir);
