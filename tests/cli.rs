@@ -435,6 +435,25 @@ fn train_writes_a_model_that_eval_loads() {
     ]);
     assert_eq!(rows[0]["windows"], 280);
     assert!(rows[0]["nll"].as_f64().unwrap().is_finite());
+    // A diverging run to the same place (loss NaN) writes nothing, exits 1 and leaves
+    // the good model as it was.
+    let before = (
+        std::fs::read(base.with_extension("json")).unwrap(),
+        std::fs::read(base.with_extension("safetensors")).unwrap(),
+    );
+    let out = pedcast()
+        .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "1"])
+        .args(["--epochs", "2", "--embed", "8", "--hidden", "16", "--lr", "1e6", "--out"])
+        .arg(&base)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("training diverged"));
+    let after = (
+        std::fs::read(base.with_extension("json")).unwrap(),
+        std::fs::read(base.with_extension("safetensors")).unwrap(),
+    );
+    assert!(before == after, "the diverging run changed the model");
     // The wrong kind, too many members: one-line errors.
     one_line_error(
         Path::new("data"),

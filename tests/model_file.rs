@@ -81,3 +81,35 @@ fn corrupt_or_mismatched_model_files_get_clear_errors() {
     let e = load(&dir.path().join("nothing")).err().unwrap().to_string();
     assert!(e.contains("nothing.json") && e.contains("pedcast train"), "{e}");
 }
+
+/// A model with a NaN weight is never written, and one on disk (written by an earlier
+/// build) is refused at load, naming its file, instead of evaluating to NaN metrics.
+#[test]
+fn non_finite_weights_are_neither_written_nor_loaded() {
+    let dir = tempfile::tempdir().unwrap();
+    let (f, settings) = trained(Method::Ensemble);
+    let base = dir.path().join("m");
+    save(&base, &f.params, &settings).unwrap();
+    let good = std::fs::read(base.with_extension("safetensors")).unwrap();
+    // NaN in one weight: the save is refused and the good files stay as they were.
+    let name = f.params.vars.keys().next().unwrap().clone();
+    let v = &f.params.vars[&name];
+    let nan = (v.as_tensor() * f64::NAN).unwrap();
+    v.set(&nan).unwrap();
+    let err = save(&base, &f.params, &settings).unwrap_err().to_string();
+    assert!(err.contains("not finite") && err.contains("nothing written"), "{err}");
+    assert_eq!(std::fs::read(base.with_extension("safetensors")).unwrap(), good);
+    // The same weights written around the check (as a diverging run of an earlier
+    // build did): loading names the file.
+    let tensors: std::collections::HashMap<String, candle_core::Tensor> =
+        f.params.vars.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
+    candle_core::safetensors::save(&tensors, base.with_extension("safetensors")).unwrap();
+    let err = load(&base).map(|_| ()).unwrap_err().to_string();
+    assert!(err.contains("m.safetensors") && err.contains("not finite"), "{err}");
+    // A settings file whose best validation NLL is not finite is not written either.
+    let (g, mut bad) = trained(Method::Ensemble);
+    bad.best_val_nll = f64::INFINITY;
+    let other = dir.path().join("other");
+    assert!(save(&other, &g.params, &bad).unwrap_err().to_string().contains("nothing written"));
+    assert!(!other.with_extension("json").exists() && !other.with_extension("safetensors").exists());
+}

@@ -264,6 +264,17 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         }
     };
     let best_val_nll = history.iter().map(|r| r.val_nll).fold(f64::INFINITY, f64::min);
+    if !best_val_nll.is_finite() {
+        // A diverging run (loss NaN): writing it would replace a working model by one
+        // that nothing can use.
+        if let Some(rec) = recording {
+            rec.abandon();
+        }
+        return Err(Error::data(
+            &out,
+            "training diverged: no epoch had a finite validation NLL; nothing was written: lower --lr",
+        ));
+    }
     let shrink = if args.no_shrink {
         None
     } else {

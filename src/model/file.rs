@@ -68,6 +68,23 @@ fn usual_permissions(path: &Path) -> Result<()> {
 /// Saves a model as `base.safetensors` + `base.json` (weights first, so a settings
 /// file never points at missing weights).
 pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()> {
+    // Only finite numbers are written: a NaN weight or a null in the settings would make
+    // a file that no command can use, over a model that worked.
+    if let Some(name) = params.first_non_finite() {
+        return Err(Error::data(
+            weights_path(base),
+            format!("weight '{name}' is not finite (a diverging training run): nothing written, lower --lr"),
+        ));
+    }
+    if !(settings.best_val_nll.is_finite() && settings.train_seconds.is_finite()) {
+        return Err(Error::data(
+            json_path(base),
+            format!(
+                "the best validation NLL is {} (no epoch gave a finite one): nothing written, lower --lr",
+                settings.best_val_nll
+            ),
+        ));
+    }
     if let Some(dir) = base.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
@@ -120,6 +137,12 @@ pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(N
     })?;
     let params = Params::from_tensors(settings.train.net, tensors)
         .map_err(|e| Error::data(wp, format!("{e}: the weights do not match {}, retrain the model", jp.display())))?;
+    if let Some(name) = params.first_non_finite() {
+        return Err(Error::data(
+            wp,
+            format!("weight '{name}' is not finite (a diverging training run): retrain the model with a lower --lr"),
+        ));
+    }
     let name = match settings.train.method {
         Method::Ensemble => "ensemble",
         Method::Dropout { .. } => "dropout",

@@ -156,6 +156,20 @@ impl Params {
         Ok(Params { config, vars })
     }
 
+    /// The first parameter that holds a NaN or an infinity, if any (a diverging
+    /// training run's weights).
+    pub fn first_non_finite(&self) -> Option<String> {
+        self.vars.iter().find_map(|(name, v)| {
+            let finite = v
+                .as_tensor()
+                .flatten_all()
+                .and_then(|t| t.to_vec1::<f32>())
+                .map(|x| x.iter().all(|v| v.is_finite()))
+                .unwrap_or(false);
+            (!finite).then(|| name.clone())
+        })
+    }
+
     /// An independent copy of the current values (new `Var`s, same names and config).
     pub fn snapshot(&self) -> Result<Params> {
         let vars = self
