@@ -22,6 +22,18 @@ fn verify(path: &Path) {
     assert!(out.status.success(), "rerun rrd verify {}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
 }
 
+/// The temporary files and locks in `dir` (a recording being written, or left).
+fn leftovers(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp") || n.ends_with(".lock"))
+        .collect();
+    v.sort();
+    v
+}
+
 /// Rows per entity path, from `rerun rrd print`.
 fn rows_per_entity(path: &Path) -> BTreeMap<String, usize> {
     let out = Command::new(rerun_cli()).args(["rrd", "print"]).arg(path).output().unwrap();
@@ -147,7 +159,7 @@ fn a_recording_reads_back_with_every_documented_entity() {
     assert_eq!(rows.get("/scene/playout/observed"), Some(&1), "{rows:?}");
     // The default blueprint: views and containers.
     assert!(rows.keys().filter(|k| k.starts_with("/view/")).count() >= 8, "{rows:?}");
-    assert!(!dir.path().join("walk.rrd.tmp").exists());
+    assert_eq!(leftovers(dir.path()), Vec::<String>::new());
 }
 
 /// A left turn turns left on screen: the scenario's track turns counter-clockwise in
@@ -428,14 +440,14 @@ fn a_plan_with_two_jobs_gives_two_recordings_and_a_bad_plan_writes_nothing() {
     assert!(!out.status.success());
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("bad.toml:") && err.contains("modle"), "{err}");
-    assert!(!c.exists() && !dir.path().join("c.rrd.tmp").exists());
+    assert!(!c.exists());
+    assert_eq!(leftovers(dir.path()), Vec::<String>::new());
 }
 
 #[test]
 fn sigint_leaves_a_valid_recording_or_none() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("univ.rrd");
-    let tmp = dir.path().join("univ.rrd.tmp");
     let child = pedcast()
         .args(["log", "--scene", "univ", "--model", "ensemble", "--out"])
         .arg(&out)
@@ -444,7 +456,7 @@ fn sigint_leaves_a_valid_recording_or_none() {
         .unwrap();
     // Wait until it is writing, then interrupt.
     let start = std::time::Instant::now();
-    while !tmp.exists() && start.elapsed().as_secs() < 60 {
+    while leftovers(dir.path()).is_empty() && start.elapsed().as_secs() < 60 {
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
     std::thread::sleep(std::time::Duration::from_millis(1500));
@@ -452,7 +464,7 @@ fn sigint_leaves_a_valid_recording_or_none() {
     let result = child.wait_with_output().unwrap();
     // Exit 130 as shells do, so that a script can tell an interrupted run from a whole one.
     assert_eq!(result.status.code(), Some(130), "{:?}", result.status);
-    assert!(!tmp.exists(), "partial file left behind");
+    assert_eq!(leftovers(dir.path()), Vec::<String>::new(), "partial file left behind");
     let stdout = String::from_utf8_lossy(&result.stdout);
     // It had been writing for 1.5 s: the recording holds the windows done, whole.
     assert!(out.exists(), "no recording after an interrupt: {stdout}");
@@ -530,4 +542,78 @@ fn connect_streams_to_a_local_viewer_process() {
     assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a viewer address"));
     assert!(!bad.exists());
+}
+
+/// Two runs writing one recording: the second is refused with a clear error while the
+/// first runs, and the first ends with a whole file (it lost its work before, when the
+/// second removed its temporary file). A lock left by a writer that is gone is removed.
+#[test]
+fn two_writers_of_one_recording_end_with_one_whole_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("same.rrd");
+    let first = pedcast()
+        .args(["log", "--scene", "univ", "--model", "ensemble", "--windows", "0..6000", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while !leftovers(dir.path()).iter().any(|n| n.ends_with(".tmp")) && start.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let second = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(1), "{err}");
+    assert!(err.contains("same.rrd") && err.contains("is writing this recording"), "{err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let first = first.wait_with_output().unwrap();
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    verify(&out);
+    assert_eq!(rows_per_entity(&out).get("/window_info"), Some(&6000));
+    assert_eq!(leftovers(dir.path()), Vec::<String>::new());
+    // A lock and a partial file left by a run that was killed outright (its pid gone).
+    let gone = Command::new("true").spawn().unwrap();
+    let pid = gone.id();
+    gone.wait_with_output().unwrap();
+    std::fs::write(dir.path().join("same.rrd.lock"), pid.to_string()).unwrap();
+    std::fs::write(dir.path().join(format!("same.rrd.{pid}.tmp")), b"partial").unwrap();
+    let third = log_hotel(dir.path(), "0..3", &[]);
+    verify(&third);
+    let o = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("left by a run that is gone"));
+    verify(&out);
+    assert_eq!(leftovers(dir.path()), Vec::<String>::new());
+}
+
+/// Two jobs of a plan whose outputs are one file spelled two ways are refused before
+/// anything is written.
+#[test]
+fn a_plan_with_one_file_spelled_two_ways_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(dir.path().join("a/sub")).unwrap();
+    let (one, two) = (dir.path().join("a/p.rrd"), dir.path().join("a/./sub/../p.rrd"));
+    let plan = dir.path().join("plan.toml");
+    std::fs::write(
+        &plan,
+        format!(
+            "[[job]]\nscene = \"hotel\"\nmodel = \"kf\"\nwindows = \"0..2\"\nout = {one:?}\n\n\
+             [[job]]\nscene = \"eth\"\nmodel = \"kf\"\nwindows = \"0..2\"\nout = {two:?}\n"
+        ),
+    )
+    .unwrap();
+    let out = pedcast().args(["log", "--plan"]).arg(&plan).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("job 2") && err.contains("output of an earlier job"), "{err}");
+    assert!(!one.exists());
 }

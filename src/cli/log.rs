@@ -304,10 +304,15 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
     let mut jobs = Vec::new();
     for (i, s) in specs.iter().enumerate() {
         let ctx = |e: Error| Error::data(path, format!("job {}: {e}", i + 1));
-        if !outs.insert(s.out.clone()) {
+        // The same file, however it is spelled (`a/p.rrd`, `a/./sub/../p.rrd`).
+        if !outs.insert(crate::record::file_identity(&s.out)) {
             return Err(Error::data(
                 path,
-                format!("job {}: {} is the output of an earlier job", i + 1, s.out.display()),
+                format!(
+                    "job {}: {} is the output of an earlier job: give each job its own out",
+                    i + 1,
+                    s.out.display()
+                ),
             ));
         }
         let source = match s.source.as_deref().unwrap_or("eth_ucy") {
@@ -431,7 +436,7 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
         bars[i].finish_and_clear();
         r
     });
-    let mut first_err = None;
+    let mut errors = Vec::new();
     for (job, r) in jobs.iter().zip(results) {
         match r {
             Ok((done, total)) if done == total => {
@@ -440,12 +445,24 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
             Ok((done, total)) => {
                 println!("interrupted: wrote {} with {done} of {total} windows", job.out.display())
             }
-            Err(e) => {
-                eprintln!("error: {e}");
-                first_err.get_or_insert(e);
-            }
+            Err(e) => errors.push(e),
         }
     }
+    // Each error once: a single one is the command's error (printed by main); of
+    // several, each is printed and the command's error counts them.
+    let n = errors.len();
+    let first_err = match n {
+        0 | 1 => errors.pop(),
+        _ => {
+            for e in &errors {
+                eprintln!("error: {e}");
+            }
+            Some(Error::data(
+                args.plan.as_deref().unwrap_or(Path::new("plan")),
+                format!("{n} of {} recordings failed (above); the others were written", jobs.len()),
+            ))
+        }
+    };
     match first_err {
         Some(e) => Err(e),
         None if cancel.is_cancelled() => {

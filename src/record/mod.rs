@@ -1,6 +1,10 @@
-//! Rerun recordings (SPEC 6). A [`Recording`] is written under a temporary name
-//! (`NAME.rrd.tmp`) and renamed to `NAME.rrd` by [`Recording::finish`], after the stream
-//! has been disconnected and its footer written; so an `.rrd` on disk is always whole.
+//! Rerun recordings (SPEC 6). A [`Recording`] is written under a temporary name of
+//! its own (`NAME.rrd.PID.tmp`) and renamed to `NAME.rrd` by [`Recording::finish`],
+//! after the stream has been disconnected and its footer written; so an `.rrd` on disk
+//! is always whole. While it is written, `NAME.rrd.lock` (holding the writer's pid)
+//! keeps a second writer off the same file: that one gets a clear error, and the first
+//! finishes. A lock or temporary file whose writer is gone (killed outright) is removed
+//! by the next writer; one whose writer runs is never touched.
 
 pub mod forecast;
 pub mod training;
@@ -11,15 +15,133 @@ use std::path::{Path, PathBuf};
 /// Application id of every pedcast recording.
 pub const APP_ID: &str = "pedcast";
 
-/// A recording on its way to `dest`.
+/// A recording on its way to `dest`. Dropped without [`Recording::finish`] (an error
+/// on the way), it removes its temporary file and its lock.
 pub struct Recording {
     pub stream: rerun::RecordingStream,
     tmp: PathBuf,
     dest: PathBuf,
+    lock: WriteLock,
+    finished: bool,
 }
 
 pub(crate) fn rerun_error(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::data(path, format!("cannot write the recording ({e}): check the folder is writable"))
+}
+
+/// Whether the process `pid` runs (on this machine).
+fn alive(pid: u32) -> bool {
+    #[cfg(unix)]
+    {
+        // Signal 0 checks without sending; EPERM means it runs under another user.
+        // SAFETY: kill with signal 0 has no effect on the target.
+        let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
+        r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = pid;
+        true
+    }
+}
+
+/// `dest`'s lock: `NAME.rrd.lock`, created exclusively, holding the writer's pid.
+struct WriteLock {
+    path: PathBuf,
+}
+
+impl WriteLock {
+    fn take(dest: &Path) -> Result<Self> {
+        let path = with_suffix(dest, ".lock");
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    use std::io::Write;
+                    write!(f, "{}", std::process::id()).map_err(|e| Error::io(&path, e))?;
+                    return Ok(WriteLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let holder = std::fs::read_to_string(&path).ok().and_then(|t| t.trim().parse::<u32>().ok());
+                    match holder {
+                        Some(pid) if alive(pid) => {
+                            return Err(Error::data(
+                                dest,
+                                format!(
+                                    "another pedcast (pid {pid}) is writing this recording: wait for it to finish, \
+                                     or give another --out"
+                                ),
+                            ))
+                        }
+                        // Its writer is gone (or never wrote its pid): stale.
+                        _ => {
+                            let _ = std::fs::remove_file(&path);
+                            eprintln!("note: removed {}, left by a run that is gone", path.display());
+                        }
+                    }
+                }
+                Err(e) => return Err(Error::io(&path, e)),
+            }
+        }
+        Err(Error::data(&path, "cannot take the recording's lock: another run keeps taking it, try again"))
+    }
+}
+
+impl Drop for WriteLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// `path` with `suffix` after its whole file name (`x.rrd` -> `x.rrd.lock`).
+fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(suffix);
+    path.with_file_name(name)
+}
+
+/// Removes the temporary files of `dest` (`NAME.rrd.PID.tmp`, and `NAME.rrd.tmp` of
+/// earlier builds) whose writers are gone; called with the lock held, so no writer of
+/// this build is running.
+fn remove_leftovers(dest: &Path) {
+    let (Some(dir), Some(name)) = (dest.parent(), dest.file_name().and_then(|n| n.to_str())) else { return };
+    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for entry in entries.flatten() {
+        let file = entry.file_name();
+        let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(name)).and_then(|r| r.strip_suffix(".tmp")) else {
+            continue;
+        };
+        let gone = match rest.strip_prefix('.') {
+            Some(pid) => pid.parse::<u32>().is_ok_and(|pid| !alive(pid)),
+            // `NAME.rrd.tmp`: an earlier build's, whose writer cannot be told; left alone.
+            None => false,
+        };
+        if gone && std::fs::remove_file(entry.path()).is_ok() {
+            eprintln!("note: removed {}, a partial recording left by a run that is gone", entry.path().display());
+        }
+    }
+}
+
+/// What names the same file as `path` for another path: the absolute path with `.`
+/// and `..` resolved, the folder's symbolic links too when it exists (`a/p.rrd` and
+/// `a/./sub/../p.rrd` are one file).
+pub fn file_identity(path: &Path) -> PathBuf {
+    let abs =
+        if path.is_absolute() { path.to_path_buf() } else { std::env::current_dir().unwrap_or_default().join(path) };
+    let mut out = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    match (out.parent().and_then(|d| d.canonicalize().ok()), out.file_name()) {
+        (Some(dir), Some(name)) => dir.join(name),
+        _ => out,
+    }
 }
 
 /// The address `--connect` uses when given no URL: a viewer on this machine.
@@ -45,12 +167,9 @@ impl Recording {
         if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
-        let tmp = dest.with_extension("rrd.tmp");
-        if tmp.exists() {
-            // A run killed outright (no chance to clean up) left it; it is never whole.
-            std::fs::remove_file(&tmp).map_err(|e| Error::io(&tmp, e))?;
-            eprintln!("note: removed {}, a partial recording left by an earlier run", tmp.display());
-        }
+        let lock = WriteLock::take(dest)?;
+        remove_leftovers(dest);
+        let tmp = with_suffix(dest, &format!(".{}.tmp", std::process::id()));
         let mut builder = rerun::RecordingStreamBuilder::new(APP_ID).recording_name(name);
         if let Some(bp) = blueprint {
             builder = builder.with_blueprint(bp);
@@ -71,7 +190,7 @@ impl Recording {
                 builder.set_sinks((file, rerun::sink::GrpcSink::new(uri))).map_err(|e| rerun_error(&tmp, e))?
             }
         };
-        Ok(Recording { stream, tmp, dest: dest.to_path_buf() })
+        Ok(Recording { stream, tmp, dest: dest.to_path_buf(), lock, finished: false })
     }
 
     /// The temporary file being written.
@@ -90,21 +209,27 @@ impl Recording {
     }
 
     /// Closes the stream (footer written) and renames the file into place.
-    pub fn finish(self) -> Result<PathBuf> {
-        let Recording { stream, tmp, dest } = self;
-        stream.flush_blocking().map_err(|e| rerun_error(&tmp, e))?;
-        stream.disconnect();
-        drop(stream);
-        std::fs::rename(&tmp, &dest).map_err(|e| Error::io(&dest, e))?;
-        Ok(dest)
+    pub fn finish(mut self) -> Result<PathBuf> {
+        self.stream.flush_blocking().map_err(|e| rerun_error(&self.tmp, e))?;
+        self.stream.disconnect();
+        std::fs::rename(&self.tmp, &self.dest).map_err(|e| Error::io(&self.dest, e))?;
+        self.finished = true;
+        Ok(self.dest.clone())
     }
 
     /// Closes the stream and removes the partial file; returns its would-be name.
     pub fn abandon(self) -> PathBuf {
-        let Recording { stream, tmp, dest } = self;
-        stream.disconnect();
-        drop(stream);
-        let _ = std::fs::remove_file(&tmp);
-        dest
+        self.dest.clone()
+    }
+}
+
+impl Drop for Recording {
+    fn drop(&mut self) {
+        if !self.finished {
+            self.stream.disconnect();
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+        // The lock goes with `self.lock`, after the file is in place or removed.
+        let _ = &self.lock;
     }
 }
