@@ -629,3 +629,43 @@ fn output_into_a_closed_pipe_ends_quietly() {
 fn libc_sigpipe() -> i32 {
     13
 }
+
+/// Where the output goes is checked before the work: a model under a regular file, onto
+/// a folder or where its JSON is a folder, and figures into a file, fail at once with a
+/// one-line error that names the path, and leave nothing behind.
+#[test]
+fn outputs_are_checked_before_the_work() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    std::fs::create_dir_all(tmp.path().join("folder")).unwrap();
+    std::fs::create_dir_all(tmp.path().join("m.json")).unwrap();
+    for (out, expect) in [
+        (file.join("m"), "is a file, not a folder"),
+        (tmp.path().join("folder"), "is a folder"),
+        (tmp.path().join("m"), "m.json: is a folder"),
+    ] {
+        let started = std::time::Instant::now();
+        let o = pedcast()
+            .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--epochs", "30"])
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{}: {err}", out.display());
+        assert!(err.contains(expect) && err.lines().count() == 1, "{}: {err}", out.display());
+        // Refused before a single epoch (30 would take a while).
+        assert!(started.elapsed().as_secs() < 10, "{}", out.display());
+    }
+    let o = pedcast().args(["report", "--out"]).arg(&file).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("is a file, not a folder"));
+    let mut left: Vec<String> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["a-file", "folder", "m.json"]);
+}

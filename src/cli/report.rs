@@ -87,6 +87,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         return Err(ParamError::Invalid("--r-levels needs at least one level".into()).into());
     }
     let levels: Vec<RLevel> = args.r_levels.iter().map(|p| RLevel::from_percent(*p)).collect::<Result<_, _>>()?;
+    // Where the figures go is checked before the evaluations run.
+    crate::model::file::check_folder(&args.out)?;
     let five = RLevel::from_percent(5.0)?;
     // The evaluations to run: every model at 5 % with and without recalibration, at
     // each other level, and the ensemble's first 1, 2, 3 members.
@@ -130,7 +132,6 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         };
         eval_rows(dir, &a.check()?)
     };
-    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
     // At 5 %: with both recalibrations for the calibration figure (ADE and FDE do
     // not depend on them), and as forecast for the figures of NLL and region size,
     // which the offline recalibration would change.

@@ -195,6 +195,8 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     let (train_tracks, val_tracks) = load_tracks(dir, scope)?;
     let name = scope.model_name(kind);
     let out = args.out.clone().unwrap_or_else(|| dir.root.join("models").join(&name));
+    // Where the model goes is checked before hours of training, not after.
+    crate::model::file::check_destination(&out)?;
     let train_w = crate::data::windows_of(&train_tracks);
     let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
     if train_w.is_empty() {

@@ -48,15 +48,63 @@ fn weights_path(base: &Path) -> PathBuf {
 /// Writes `path` atomically: `write` fills a temporary name beside it, which is then
 /// renamed into place (models, figures).
 pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    write(&tmp)?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    let tmp = staged(path, write)?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(path, e)
+    })
+}
+
+/// Fills a temporary name beside `path` of this process's own
+/// (`NAME.EXT.PID.tmp`) with `write` and returns it; on failure removes it.
+fn staged(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(format!(".{}.tmp", std::process::id()));
+    let tmp = path.with_file_name(name);
+    match write(&tmp) {
+        Ok(()) => Ok(tmp),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+/// Checks that a model can be written at `base` (`base.json` and `base.safetensors`)
+/// before the work that makes it starts: its folder is a folder, can be made and
+/// written to, and neither file is a folder. Nothing is left behind.
+pub fn check_destination(base: &Path) -> Result<()> {
+    let dir = match base.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(d) => d.to_path_buf(),
+        None => PathBuf::from("."),
+    };
+    for p in [base.to_path_buf(), json_path(base), weights_path(base)] {
+        if p.is_dir() {
+            return Err(Error::data(&p, "is a folder: give the model a file name, e.g. models/NAME"));
+        }
+    }
+    check_folder(&dir)
+}
+
+/// Checks that files can be written into the folder `dir` (made if missing) before the
+/// work that makes them starts; nothing is left behind but the folder.
+pub fn check_folder(dir: &Path) -> Result<()> {
+    if let Some(file) = dir.ancestors().find(|a| a.exists()).filter(|a| !a.is_dir()) {
+        return Err(Error::data(file, "is a file, not a folder: give a path in a folder"));
+    }
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Error::data(dir, format!("cannot make the folder ({e}): give a path in a writable folder")))?;
+    let probe = dir.join(format!(".pedcast-probe.{}.tmp", std::process::id()));
+    std::fs::write(&probe, b"")
+        .map_err(|e| Error::data(dir, format!("cannot write here ({e}): give a path in a writable folder")))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
 }
 
 /// Gives `path` the permissions of a file created the ordinary way (0666 less the
 /// umask), as the JSON beside it gets: the safetensors writer creates its file 0600.
 fn usual_permissions(path: &Path) -> Result<()> {
-    let probe = path.with_extension("perm.tmp");
+    let probe = path.with_extension(format!("perm.{}.tmp", std::process::id()));
     let perms = std::fs::File::create(&probe)
         .and_then(|f| f.metadata())
         .map(|m| m.permissions())
@@ -90,13 +138,31 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
     }
     let tensors: std::collections::HashMap<String, candle_core::Tensor> =
         params.vars.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
-    let wp = weights_path(base);
-    write_atomic(&wp, |tmp| {
+    let (wp, jp) = (weights_path(base), json_path(base));
+    let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(&jp, e.to_string()))?;
+    // Both files are staged before either is renamed, so that a failed write leaves the
+    // model that was there (or nothing) as it was.
+    let wt = staged(&wp, |tmp| {
         candle_core::safetensors::save(&tensors, tmp).map_err(|e| Error::data(tmp, e.to_string()))?;
         usual_permissions(tmp)
     })?;
-    let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(json_path(base), e.to_string()))?;
-    write_atomic(&json_path(base), |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e)))
+    let jt = match staged(&jp, |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e))) {
+        Ok(t) => t,
+        Err(e) => {
+            let _ = std::fs::remove_file(&wt);
+            return Err(e);
+        }
+    };
+    // Weights first, so that a settings file never points at missing weights.
+    if let Err(e) = std::fs::rename(&wt, &wp) {
+        let _ = std::fs::remove_file(&wt);
+        let _ = std::fs::remove_file(&jt);
+        return Err(Error::io(&wp, e));
+    }
+    std::fs::rename(&jt, &jp).map_err(|e| {
+        let _ = std::fs::remove_file(&jt);
+        Error::io(&jp, e)
+    })
 }
 
 /// Rewrites the settings JSON of a saved model (after `pedcast tune`), atomically; the
