@@ -669,3 +669,29 @@ fn outputs_are_checked_before_the_work() {
     left.sort();
     assert_eq!(left, ["a-file", "folder", "m.json"]);
 }
+
+/// `data list` and `data stats` agree on a scene whose folder is missing: list names it
+/// missing (it said every scene was present), stats fails naming it.
+#[test]
+fn data_list_and_stats_agree_on_a_missing_scene() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(tmp.path().join("eth_ucy")).unwrap();
+    for scene in ["eth", "hotel"] {
+        let status = std::process::Command::new("cp")
+            .arg("-r")
+            .arg(common::repo().join("data/eth_ucy").join(scene))
+            .arg(tmp.path().join("eth_ucy"))
+            .status()
+            .unwrap();
+        assert!(status.success());
+    }
+    std::fs::create_dir_all(tmp.path().join("real_world/vru/moving")).unwrap();
+    let o = pedcast().arg("--data-dir").arg(tmp.path()).args(["data", "list"]).output().unwrap();
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("present: eth, hotel; missing: univ, zara1, zara2"), "{text}");
+    assert!(text.contains("present: moving; missing: starting, stopping, waiting"), "{text}");
+    let o = pedcast().arg("--data-dir").arg(tmp.path()).args(["data", "stats"]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("univ") && err.contains("fetch-data.sh"), "{err}");
+}

@@ -33,17 +33,28 @@ impl Row for SourceRow {
 }
 
 pub fn list(dir: &DataDir) -> Result<(), Error> {
-    let fetch = "missing: run scripts/fetch-data.sh";
+    // Present and missing by scene and behaviour, with the same check the loaders use.
+    let status = |names: Vec<(&str, bool)>| -> String {
+        let (present, missing): (Vec<_>, Vec<_>) = names.into_iter().partition(|(_, p)| *p);
+        let list = |v: &[(&str, bool)]| v.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ");
+        match (present.is_empty(), missing.is_empty()) {
+            (_, true) => format!("present: {}", list(&present)),
+            (true, false) => "missing: run scripts/fetch-data.sh".into(),
+            (false, false) => {
+                format!("present: {}; missing: {} (run scripts/fetch-data.sh)", list(&present), list(&missing))
+            }
+        }
+    };
     let rows = vec![
         SourceRow {
             source: "eth_ucy".into(),
             location: dir.eth_ucy().display().to_string(),
-            status: if dir.has_eth_ucy() { "present: eth, hotel, univ, zara1, zara2".into() } else { fetch.into() },
+            status: status(Scene::ALL.iter().map(|s| (s.name(), dir.has_scene(*s))).collect()),
         },
         SourceRow {
             source: "vru".into(),
             location: dir.vru().display().to_string(),
-            status: if dir.has_vru() { "present: moving, starting, stopping, waiting".into() } else { fetch.into() },
+            status: status(Behaviour::ALL.iter().map(|b| (b.name(), dir.has_behaviour(*b))).collect()),
         },
         SourceRow {
             source: "scenarios".into(),

@@ -376,13 +376,24 @@ impl DataDir {
         self.root.join("real_world").join("vru")
     }
 
-    /// True when the ETH/UCY split files are present.
+    /// True when the ETH/UCY data folder is there (some scene's split folders).
     pub fn has_eth_ucy(&self) -> bool {
-        self.eth_ucy().join("eth").join("test").is_dir()
+        Scene::ALL.into_iter().any(|s| self.has_scene(s))
+    }
+
+    /// True when `scene`'s split folders (train, val, test) are all present: the one
+    /// presence check of `data list`, `data stats`, the terminal app and the loaders.
+    pub fn has_scene(&self, scene: Scene) -> bool {
+        Split::ALL.into_iter().all(|split| self.eth_ucy().join(scene.name()).join(split.name()).is_dir())
     }
 
     pub fn has_vru(&self) -> bool {
-        self.vru().is_dir()
+        Behaviour::ALL.into_iter().any(|b| self.has_behaviour(b))
+    }
+
+    /// True when the VRU folder of behaviour `b` is present.
+    pub fn has_behaviour(&self, b: Behaviour) -> bool {
+        self.vru().join(b.name()).is_dir()
     }
 
     fn missing_eth_ucy(&self) -> Error {
@@ -395,6 +406,10 @@ impl DataDir {
             return Err(self.missing_eth_ucy());
         }
         match protocol {
+            Protocol::Loo if !self.has_scene(scene) => Err(Error::data(
+                self.eth_ucy().join(scene.name()),
+                "the scene's train, val and test folders are not all there: run scripts/fetch-data.sh",
+            )),
             Protocol::Loo => read_txt_folder(&self.eth_ucy().join(scene.name()).join(split.name())),
             Protocol::Paper => {
                 let mut tracks = self.paper_recording(scene)?;

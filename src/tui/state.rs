@@ -161,14 +161,14 @@ pub fn list_sources(dir: &DataDir, csv: Option<&Path>) -> Vec<SourceEntry> {
         missing: (!present).then(|| fetch.clone()),
     };
     for s in Scene::ALL {
-        out.push(entry(s.name(), Source::Split { scene: s, protocol: Protocol::Loo }, dir.has_eth_ucy()));
+        out.push(entry(s.name(), Source::Split { scene: s, protocol: Protocol::Loo }, dir.has_scene(s)));
     }
     let whole = dir.eth_ucy().join("all_data").is_dir();
     for s in Scene::ALL {
         out.push(entry(s.name(), Source::Recording(s), whole));
     }
     for b in Behaviour::ALL {
-        out.push(entry(b.name(), Source::Vru(b), dir.has_vru()));
+        out.push(entry(b.name(), Source::Vru(b), dir.has_behaviour(b)));
     }
     for s in Scenario::ALL {
         out.push(entry(s.name(), Source::Scenario(s), true));
