@@ -617,3 +617,29 @@ fn a_plan_with_one_file_spelled_two_ways_is_refused() {
     assert!(err.contains("job 2") && err.contains("output of an earlier job"), "{err}");
     assert!(!one.exists());
 }
+
+/// A plan takes what the command line takes (`r_level = "auto"`), and a JSON plan's
+/// unknown key is named with its line.
+#[test]
+fn a_plan_takes_auto_and_names_an_unknown_key_with_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("auto.rrd");
+    let plan = dir.path().join("plan.toml");
+    std::fs::write(
+        &plan,
+        format!("[[job]]\nscene = \"hotel\"\nmodel = \"kf\"\nwindows = \"0..3\"\nr_level = \"auto\"\nout = {out:?}\n"),
+    )
+    .unwrap();
+    let o = pedcast().args(["log", "--plan"]).arg(&plan).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    verify(&out);
+    let summary = entity_rows(&out, "/summary", "window");
+    let text = summary.last().unwrap()["TextDocument:text"].to_string();
+    assert!(text.contains("auto (estimated"), "{text}");
+    let json = dir.path().join("plan.json");
+    std::fs::write(&json, "[{\"scene\": \"hotel\", \"model\": \"kf\",\n \"out\": \"a.rrd\"},\n {\"scene\": \"eth\", \"modle\": \"kf\", \"out\": \"b.rrd\"}]").unwrap();
+    let o = pedcast().args(["log", "--plan"]).arg(&json).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("plan.json:3:") && err.contains("modle"), "{err}");
+}

@@ -77,8 +77,9 @@ pub struct JobSpec {
     #[serde(default)]
     source: Option<String>,
     model: String,
+    /// A percentage or "auto", as the command line takes it.
     #[serde(default)]
-    r_level: Option<f64>,
+    r_level: Option<PlanRLevel>,
     #[serde(default)]
     protocol: Option<String>,
     #[serde(default)]
@@ -88,6 +89,23 @@ pub struct JobSpec {
     #[serde(default)]
     seed: Option<u64>,
     out: PathBuf,
+}
+
+/// A plan's R level: a number (percent) or a string (`"auto"`, `"5"`, `"5%"`).
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum PlanRLevel {
+    Percent(f64),
+    Text(String),
+}
+
+impl PlanRLevel {
+    fn choice(&self) -> Result<RLevelChoice, ParamError> {
+        match self {
+            PlanRLevel::Percent(p) => Ok(RLevelChoice::Fixed(RLevel::from_percent(*p)?)),
+            PlanRLevel::Text(t) => t.parse(),
+        }
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -271,19 +289,16 @@ fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
 pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<JobSpec>, Error> {
     let is_json = path.extension().and_then(|e| e.to_str()) == Some("json");
     let specs: Vec<JobSpec> = if is_json {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum JsonPlan {
-            List(Vec<JobSpec>),
-            File(PlanFile),
-        }
-        match serde_json::from_str::<JsonPlan>(text) {
-            Ok(JsonPlan::List(v)) => v,
-            Ok(JsonPlan::File(p)) => p.job,
-            Err(e) => {
-                return Err(Error::parse(path, e.line(), format!("not a pedcast plan ({e}): see 'pedcast log --help'")))
-            }
-        }
+        // A list of jobs or {"job": [...]}, told apart by the first character so that an
+        // error names its line and key (an untagged enum hid both).
+        let parsed = if text.trim_start().starts_with('[') {
+            serde_json::from_str::<Vec<JobSpec>>(text)
+        } else {
+            serde_json::from_str::<PlanFile>(text).map(|p| p.job)
+        };
+        parsed.map_err(|e| {
+            Error::parse(path, e.line().max(1), format!("not a pedcast plan ({e}): see 'pedcast log --help'"))
+        })?
     } else {
         toml::from_str::<PlanFile>(text)
             .map_err(|e| {
@@ -329,7 +344,10 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
             }
         };
         let model: ModelKind = s.model.parse().map_err(|e: ParamError| ctx(e.into()))?;
-        let r_level = RLevelChoice::Fixed(RLevel::from_percent(s.r_level.unwrap_or(5.0)).map_err(|e| ctx(e.into()))?);
+        let r_level = match &s.r_level {
+            Some(r) => r.choice().map_err(|e| ctx(e.into()))?,
+            None => RLevelChoice::Fixed(RLevel::from_percent(5.0).map_err(|e| ctx(e.into()))?),
+        };
         let protocol: Protocol =
             s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;
         let job = resolve(
