@@ -643,3 +643,42 @@ fn a_plan_takes_auto_and_names_an_unknown_key_with_its_line() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("plan.json:3:") && err.contains("modle"), "{err}");
 }
+
+/// A viewer that accepts the connection and never answers: the run ends within a
+/// bounded time with an error that says the viewer did not take the recording, and the
+/// file is written whole (it hung without end, leaving only a temporary file).
+#[test]
+fn a_stalled_viewer_is_an_error_and_the_file_is_still_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    // Accept and hold every connection, reading nothing.
+    let holder = std::thread::spawn(move || {
+        let mut held = Vec::new();
+        listener.set_nonblocking(true).unwrap();
+        let start = std::time::Instant::now();
+        while start.elapsed().as_secs() < 40 {
+            if let Ok((c, _)) = listener.accept() {
+                held.push(c);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    });
+    let out = dir.path().join("stalled.rrd");
+    let started = std::time::Instant::now();
+    let o = pedcast()
+        .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..20", "--connect"])
+        .arg(format!("rerun+http://127.0.0.1:{port}/proxy"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(started.elapsed().as_secs() < 30, "it took {:?}", started.elapsed());
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("did not take the recording") && err.lines().count() == 1, "{err}");
+    verify(&out);
+    assert_eq!(rows_per_entity(&out).get("/window_info"), Some(&20));
+    assert_eq!(leftovers(dir.path()), Vec::<String>::new());
+    drop(holder);
+}

@@ -209,7 +209,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     let cfg = TrainConfig { q, ..cfg.into_inner() }.check()?;
     let recording = match &args.record {
         Some(path) => {
-            let rec = Recording::create(path, &format!("pedcast train {name}"), Some(training::blueprint()))?;
+            let rec = Recording::create(path, &format!("pedcast train {name}"), Some(&training::blueprint))?;
             training::log_summary(&rec, &summary_markdown(&name, &cfg, train_w.len(), val_w.len()))?;
             Some(rec)
         }

@@ -276,8 +276,8 @@ pub fn log_window(
     draw: &WindowDraw,
 ) -> Result<()> {
     let t = last_observed_seconds(w);
-    rec.stream.set_time_sequence("window", index);
-    rec.stream.set_duration_secs("time", t);
+    rec.set_time_sequence("window", index);
+    rec.set_duration_secs("time", t);
     let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
     let observed = pts(w.observed());
     let last = observed[OBS_LEN - 1];
@@ -360,9 +360,9 @@ pub fn log_window(
 /// track, then at each step the truth and the mean up to it and the regions of the
 /// drawn steps up to it (and of the step itself).
 pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -> Result<()> {
-    rec.stream.disable_timeline("window");
-    rec.stream.disable_timeline("time");
-    rec.stream.set_duration_secs("horizon", 0.0);
+    rec.disable_timeline("window");
+    rec.disable_timeline("time");
+    rec.set_duration_secs("horizon", 0.0);
     rec.log("window_info/playout", &TextDocument::from_markdown(format!("**played out on `horizon`**: `{}`", w.id())))?;
     let observed = pts(w.observed());
     rec.log("scene/playout/observed", &LineStrips2D::new([observed.clone()]).with_colors([color(OBSERVED)]))?;
@@ -371,7 +371,7 @@ pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -
         &Points2D::new(observed).with_colors([color(OBSERVED)]).with_radii([0.035]),
     )?;
     for k in 0..f.steps.len() {
-        rec.stream.set_duration_secs("horizon", (k + 1) as f64 * DT_S);
+        rec.set_duration_secs("horizon", (k + 1) as f64 * DT_S);
         rec.log("scene/playout/truth", &LineStrips2D::new([truth_line(w, k + 1)]).with_colors([color(TRUTH)]))?;
         rec.log(
             "scene/playout/truth/points",
@@ -384,7 +384,7 @@ pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -
         let upto: Vec<usize> = steps.iter().copied().filter(|&s| s < k).chain([k]).collect();
         log_regions(rec, &"scene/playout/regions".into(), f, &upto)?;
     }
-    rec.stream.disable_timeline("horizon");
+    rec.disable_timeline("horizon");
     Ok(())
 }
 
@@ -633,7 +633,7 @@ pub fn write_windows(
 ) -> Result<usize> {
     let name = format!("pedcast {} {}", provenance.model, provenance.scene);
     let timeline = if windows.len() == 1 { "horizon" } else { "time" };
-    let rec = Recording::create_live(path, &name, Some(blueprint(timeline)), connect)?;
+    let rec = Recording::create_live(path, &name, Some(&|| blueprint(timeline)), connect)?;
     log_summary(&rec, provenance)?;
     log_key(&rec)?;
     rec.log_static("scene", &y_up())?;
@@ -647,8 +647,8 @@ pub fn write_windows(
     let pipeline = Pipeline::new(forecaster, sensing).batch(BATCH).control(control);
     let done = pipeline.for_each(&windows, |i, w, o, f| {
         while let Some((_, at, p)) = leaving.next_if(|(k, _, _)| k.is_some_and(|k| k <= i)) {
-            rec.stream.set_time_sequence("window", i as i64);
-            rec.stream.set_duration_secs("time", at);
+            rec.set_time_sequence("window", i as i64);
+            rec.set_duration_secs("time", at);
             rec.log(p, &Clear::recursive())?;
         }
         let mut one = MetricsAccumulator::new();
@@ -670,14 +670,14 @@ pub fn write_windows(
         totals.metrics.merge(&one);
         totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future())));
         if (i + 1) % FLUSH_WINDOWS == 0 {
-            rec.stream.flush_async().map_err(|e| super::rerun_error(rec.path(), e))?;
+            rec.checkpoint()?;
         }
         Ok::<(), crate::error::Error>(())
     })?;
     // The pedestrians still present when the windows end leave 0.4 s after their last.
-    rec.stream.disable_timeline("window");
+    rec.disable_timeline("window");
     for (_, at, p) in leaving.filter(|(k, _, _)| k.is_none_or(|k| k >= done)) {
-        rec.stream.set_duration_secs("time", at);
+        rec.set_duration_secs("time", at);
         rec.log(p, &Clear::recursive())?;
     }
     log_frame(&rec, &bounds)?;

@@ -16,14 +16,30 @@ use std::path::{Path, PathBuf};
 pub const APP_ID: &str = "pedcast";
 
 /// A recording on its way to `dest`. Dropped without [`Recording::finish`] (an error
-/// on the way), it removes its temporary file and its lock.
+/// on the way), it removes its temporary file and its lock. Streaming to a viewer too
+/// (`--connect`), the viewer has a stream of its own with the same recording id, so
+/// that a viewer that does not answer can never hold up the file.
 pub struct Recording {
-    pub stream: rerun::RecordingStream,
+    stream: rerun::RecordingStream,
     tmp: PathBuf,
     dest: PathBuf,
     lock: WriteLock,
     finished: bool,
+    viewer: std::cell::RefCell<Option<Viewer>>,
 }
+
+/// The stream to a viewer, and what went wrong with it.
+struct Viewer {
+    stream: rerun::RecordingStream,
+    url: String,
+    /// Set once it did not take the data in time: it gets nothing more.
+    failed: Option<String>,
+}
+
+/// How long a recording waits for the viewer it streams to, at each checkpoint and at
+/// its end: one that has not taken the data by then gets nothing more, the file is
+/// written all the same, and the run ends with an error that says so.
+pub const VIEWER_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 
 pub(crate) fn rerun_error(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::data(path, format!("cannot write the recording ({e}): check the folder is writable"))
@@ -149,7 +165,11 @@ pub const DEFAULT_VIEWER_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
 
 impl Recording {
     /// Starts a recording that will become `dest`, with an optional default blueprint.
-    pub fn create(dest: &Path, name: &str, blueprint: Option<rerun::blueprint::Blueprint>) -> Result<Self> {
+    pub fn create(
+        dest: &Path,
+        name: &str,
+        blueprint: Option<&dyn Fn() -> rerun::blueprint::Blueprint>,
+    ) -> Result<Self> {
         Self::create_live(dest, name, blueprint, None)
     }
 
@@ -158,7 +178,7 @@ impl Recording {
     pub fn create_live(
         dest: &Path,
         name: &str,
-        blueprint: Option<rerun::blueprint::Blueprint>,
+        blueprint: Option<&dyn Fn() -> rerun::blueprint::Blueprint>,
         connect: Option<&str>,
     ) -> Result<Self> {
         if dest.extension().and_then(|e| e.to_str()) != Some("rrd") {
@@ -170,27 +190,83 @@ impl Recording {
         let lock = WriteLock::take(dest)?;
         remove_leftovers(dest);
         let tmp = with_suffix(dest, &format!(".{}.tmp", std::process::id()));
-        let mut builder = rerun::RecordingStreamBuilder::new(APP_ID).recording_name(name);
-        if let Some(bp) = blueprint {
-            builder = builder.with_blueprint(bp);
-        }
-        let stream = match connect {
-            None => builder.save(&tmp).map_err(|e| rerun_error(&tmp, e))?,
-            Some(url) => {
-                let uri = match url.parse::<rerun::external::re_uri::RedapUri>() {
-                    Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) => uri,
-                    _ => {
-                        return Err(crate::error::ParamError::Invalid(format!(
-                            "--connect {url}: not a viewer address; give e.g. {DEFAULT_VIEWER_URL}"
-                        ))
-                        .into())
-                    }
-                };
-                let file = rerun::sink::FileSink::new(&tmp).map_err(|e| rerun_error(&tmp, e))?;
-                builder.set_sinks((file, rerun::sink::GrpcSink::new(uri))).map_err(|e| rerun_error(&tmp, e))?
+        let viewer_uri = match connect {
+            None => None,
+            Some(url) => match url.parse::<rerun::external::re_uri::RedapUri>() {
+                Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) => Some((url.to_string(), uri)),
+                _ => {
+                    return Err(crate::error::ParamError::Invalid(format!(
+                        "--connect {url}: not a viewer address; give e.g. {DEFAULT_VIEWER_URL}"
+                    ))
+                    .into())
+                }
+            },
+        };
+        let builder = || {
+            let b = rerun::RecordingStreamBuilder::new(APP_ID).recording_name(name);
+            match &blueprint {
+                Some(bp) => b.with_blueprint(bp()),
+                None => b,
             }
         };
-        Ok(Recording { stream, tmp, dest: dest.to_path_buf(), lock, finished: false })
+        let stream = builder().save(&tmp).map_err(|e| rerun_error(&tmp, e))?;
+        let viewer = match viewer_uri {
+            None => None,
+            Some((url, uri)) => {
+                let id = stream.store_info().map(|i| i.store_id.recording_id().clone());
+                let mut b = builder();
+                if let Some(id) = id {
+                    b = b.recording_id(id).send_properties(true);
+                }
+                let v = b.set_sinks((rerun::sink::GrpcSink::new(uri),)).map_err(|e| rerun_error(&tmp, e))?;
+                Some(Viewer { stream: v, url, failed: None })
+            }
+        };
+        Ok(Recording {
+            stream,
+            tmp,
+            dest: dest.to_path_buf(),
+            lock,
+            finished: false,
+            viewer: std::cell::RefCell::new(viewer),
+        })
+    }
+
+    /// Each stream, the file's and the viewer's while it takes data.
+    fn each(&self, f: impl Fn(&rerun::RecordingStream)) {
+        f(&self.stream);
+        if let Some(v) = self.viewer.borrow().as_ref().filter(|v| v.failed.is_none()) {
+            f(&v.stream);
+        }
+    }
+
+    /// Sets the sequence timeline `name` for what is logged next.
+    pub fn set_time_sequence(&self, name: &'static str, value: i64) {
+        self.each(|s| s.set_time_sequence(name, value));
+    }
+
+    /// Sets the duration timeline `name` (seconds) for what is logged next.
+    pub fn set_duration_secs(&self, name: &'static str, secs: f64) {
+        self.each(|s| s.set_duration_secs(name, secs));
+    }
+
+    /// What is logged next is not on timeline `name`.
+    pub fn disable_timeline(&self, name: &'static str) {
+        self.each(|s| s.disable_timeline(name));
+    }
+
+    /// Hands what was logged so far on to the file (bounding memory), and waits up to
+    /// [`VIEWER_WAIT`] for the viewer to take it; a viewer that does not gets nothing
+    /// more (the error comes at [`Recording::finish`]).
+    pub fn checkpoint(&self) -> Result<()> {
+        self.stream.flush_async().map_err(|e| rerun_error(&self.tmp, e))?;
+        let mut viewer = self.viewer.borrow_mut();
+        if let Some(v) = viewer.as_mut().filter(|v| v.failed.is_none()) {
+            if let Err(e) = v.stream.flush_with_timeout(VIEWER_WAIT) {
+                v.failed = Some(e.to_string());
+            }
+        }
+        Ok(())
     }
 
     /// The temporary file being written.
@@ -200,20 +276,49 @@ impl Recording {
 
     /// Logs an archetype at `path` on the current time; an error names the file.
     pub fn log(&self, path: impl Into<rerun::EntityPath>, what: &dyn rerun::AsComponents) -> Result<()> {
+        let path = path.into();
+        if let Some(v) = self.viewer.borrow().as_ref().filter(|v| v.failed.is_none()) {
+            // The viewer's errors are its own; they never stop the file.
+            let _ = v.stream.log(path.clone(), what);
+        }
         self.stream.log(path, what).map_err(|e| rerun_error(&self.tmp, e))
     }
 
     /// Logs a static archetype at `path`; an error names the file.
     pub fn log_static(&self, path: impl Into<rerun::EntityPath>, what: &dyn rerun::AsComponents) -> Result<()> {
+        let path = path.into();
+        if let Some(v) = self.viewer.borrow().as_ref().filter(|v| v.failed.is_none()) {
+            let _ = v.stream.log_static(path.clone(), what);
+        }
         self.stream.log_static(path, what).map_err(|e| rerun_error(&self.tmp, e))
     }
 
-    /// Closes the stream (footer written) and renames the file into place.
+    /// Closes the stream (footer written) and renames the file into place. Streaming to
+    /// a viewer that did not take the data within [`VIEWER_WAIT`], the file is written
+    /// all the same, and then the viewer is the error.
     pub fn finish(mut self) -> Result<PathBuf> {
         self.stream.flush_blocking().map_err(|e| rerun_error(&self.tmp, e))?;
         self.stream.disconnect();
         std::fs::rename(&self.tmp, &self.dest).map_err(|e| Error::io(&self.dest, e))?;
         self.finished = true;
+        if let Some(v) = self.viewer.get_mut().as_mut() {
+            if v.failed.is_none() {
+                if let Err(e) = v.stream.flush_with_timeout(VIEWER_WAIT) {
+                    v.failed = Some(e.to_string());
+                }
+            }
+            if let Some(why) = &v.failed {
+                return Err(Error::data(
+                    &self.dest,
+                    format!(
+                        "written, but the viewer at {} did not take the recording within {} s ({why}): check that \
+                         a Rerun viewer 0.36 listens there",
+                        v.url,
+                        VIEWER_WAIT.as_secs()
+                    ),
+                ));
+            }
+        }
         Ok(self.dest.clone())
     }
 
@@ -228,6 +333,15 @@ impl Drop for Recording {
         if !self.finished {
             self.stream.disconnect();
             let _ = std::fs::remove_file(&self.tmp);
+        }
+        if let Some(v) = self.viewer.get_mut().take() {
+            if v.failed.is_some() {
+                // Dropping a stream whose viewer does not answer waits without end; its
+                // threads end with the process.
+                std::mem::forget(v.stream);
+            } else {
+                v.stream.disconnect();
+            }
         }
         // The lock goes with `self.lock`, after the file is in place or removed.
         let _ = &self.lock;

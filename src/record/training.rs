@@ -25,7 +25,7 @@ pub fn blueprint() -> Blueprint {
 
 /// Logs one epoch.
 pub fn log_epoch(rec: &Recording, r: &EpochReport) -> Result<()> {
-    rec.stream.set_time_sequence("epoch", r.epoch as i64);
+    rec.set_time_sequence("epoch", r.epoch as i64);
     let log = |path: String, v: f64| if v.is_finite() { rec.log(path, &rerun::Scalars::single(v)) } else { Ok(()) };
     log("train/loss/ensemble".into(), r.loss)?;
     log("train/sensing_mse/ensemble".into(), r.sensing_mse)?;
