@@ -82,3 +82,24 @@ impl Error {
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// `list` as given, refused when it names one thing twice (`--scene hotel,hotel`
+/// evaluated hotel twice).
+pub fn no_repeats<T: PartialEq + std::fmt::Display>(what: &str, list: Vec<T>) -> Result<Vec<T>, ParamError> {
+    for (i, x) in list.iter().enumerate() {
+        if list[..i].contains(x) {
+            return Err(ParamError::Invalid(format!("{what} names {x} twice: give each once")));
+        }
+    }
+    Ok(list)
+}
+
+/// Input text quoted in a message: at most 80 characters (a 5 MB field is not echoed
+/// whole) and control characters, a NUL among them, escaped.
+pub fn quoted(text: &str) -> String {
+    let mut out: String = text.chars().take(80).flat_map(char::escape_default).collect();
+    if text.chars().count() > 80 {
+        out.push_str("...");
+    }
+    out
+}

@@ -695,3 +695,56 @@ fn data_list_and_stats_agree_on_a_missing_scene() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("univ") && err.contains("fetch-data.sh"), "{err}");
 }
+
+/// A flag with no effect in its combination is refused with a one-line parameter error
+/// (exit 2) naming it, never silently ignored; a list naming one scene twice and a
+/// header naming a column twice are refused too.
+#[test]
+fn flags_with_no_effect_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("walk.csv");
+    std::fs::write(&csv, "id,t,x,y\na,0,0,0\n").unwrap();
+    let csv = csv.to_str().unwrap();
+    for (args, names) in [
+        (vec!["--model", "kf", "--aci-gamma", "0.05"], "--aci-gamma"),
+        (vec!["--model", "kf", "--r-level", "auto", "--q", "0.03"], "--q"),
+        (vec!["--model", "ensemble", "--passes", "5"], "--passes"),
+        (vec!["--model", "dropout", "--members", "2"], "--members"),
+        (vec!["--model", "kf", "--no-shrink"], "--no-shrink"),
+        (vec!["--model", "cv", "--model-file", "x.json"], "--model-file"),
+        (vec!["--model", "kf", "--csv", csv, "--scene", "hotel"], "--scene"),
+        (vec!["--model", "kf", "--threads", "999999999999"], "--threads"),
+        (vec!["--model", "kf", "--scene", "hotel,hotel"], "hotel twice"),
+        (vec!["--model", "kf", "--passes", "0"], "--passes must be at least 1"),
+    ] {
+        let o = pedcast().arg("eval").args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(names) && err.lines().count() == 1, "{args:?}: {err}");
+    }
+    // Online calibration takes --aci-gamma.
+    let rows = json_rows(&[
+        "eval",
+        "--model",
+        "kf",
+        "--scene",
+        "eth",
+        "--calibration",
+        "online",
+        "--aci-gamma",
+        "0.05",
+        "--format",
+        "json",
+    ]);
+    assert!(rows[0]["mace_online"].as_f64().is_some());
+    let twice = tmp.path().join("twice.csv");
+    std::fs::write(&twice, "id,t,x,y,x\na,0,0,0,1\n").unwrap();
+    let o = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&twice).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("twice.csv:1:") && err.contains("column 'x' twice"), "{err}");
+    let lacking = tmp.path().join("lacking.csv");
+    std::fs::write(&lacking, "id,time,x,y\na,0,0,0\n").unwrap();
+    let o = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&lacking).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("lacks the column t:"), "{err}");
+}

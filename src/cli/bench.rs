@@ -129,8 +129,13 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
 }
 
 pub fn run(args: &BenchArgs) -> Result<(), Error> {
-    if args.threads == 0 || args.threads > 256 {
-        return Err(ParamError::Invalid(format!("--threads must be 1 to 256, got {}", args.threads)).into());
+    if !(1..=super::eval::MAX_THREADS).contains(&args.threads) {
+        return Err(ParamError::Invalid(format!(
+            "--threads must be 1 to {}, got {}",
+            super::eval::MAX_THREADS,
+            args.threads
+        ))
+        .into());
     }
     // Read by the kernels' thread pool when it starts, which is after this point.
     std::env::set_var("RAYON_NUM_THREADS", args.threads.to_string());

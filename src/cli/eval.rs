@@ -77,9 +77,10 @@ pub struct EvalArgs {
     /// (adaptive conformal inference along the test stream, `mace_online`); both.
     #[arg(long, value_enum, default_value_t = CalibrationArg::None)]
     pub calibration: CalibrationArg,
-    /// Step size gamma of the online recalibration.
-    #[arg(long, default_value_t = 0.02)]
-    pub aci_gamma: f64,
+    /// Step size gamma of the online recalibration (default 0.02; with --calibration
+    /// online or both).
+    #[arg(long)]
+    pub aci_gamma: Option<f64>,
     /// Forecast with the network as trained, without its fitted shrink toward the filter.
     #[arg(long)]
     pub no_shrink: bool,
@@ -118,6 +119,12 @@ pub struct EvalArgs {
     #[arg(long)]
     pub threads: Option<usize>,
 }
+
+/// The default step size of the online recalibration.
+pub const DEFAULT_ACI_GAMMA: f64 = 0.02;
+
+/// The most worker threads a command takes (as `pedcast bench`).
+pub const MAX_THREADS: usize = 256;
 
 /// At most this many validation windows (evenly spaced) fit the offline recalibration,
 /// as many as early stopping uses.
@@ -470,16 +477,49 @@ impl Check for EvalArgs {
                 return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
             }
         }
-        if self.members == Some(0) || self.passes == Some(0) {
-            return Err(ParamError::Invalid("--members and --passes must be at least 1".into()));
+        for (flag, v) in [("--members", self.members), ("--passes", self.passes)] {
+            if v == Some(0) {
+                return Err(ParamError::Invalid(format!("{flag} must be at least 1")));
+            }
         }
-        if !(self.aci_gamma > 0.0 && self.aci_gamma <= 1.0) {
-            return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {}", self.aci_gamma)));
+        if let Some(g) = self.aci_gamma {
+            if !(g > 0.0 && g <= 1.0) {
+                return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {g}")));
+            }
         }
         if let Some(t) = self.threads {
-            if t == 0 {
-                return Err(ParamError::Invalid("--threads must be at least 1".into()));
+            if !(1..=MAX_THREADS).contains(&t) {
+                return Err(ParamError::Invalid(format!("--threads must be 1 to {MAX_THREADS}, got {t}")));
             }
+        }
+        // A flag that does nothing in this combination is refused, never ignored.
+        let ignored = |flag: &str, why: &str| Err(ParamError::Invalid(format!("{flag} has no effect {why}: drop it")));
+        if self.aci_gamma.is_some() && !self.calibration.online() {
+            return ignored("--aci-gamma", "without --calibration online or both");
+        }
+        if self.q.is_some() && self.r_level == RLevelChoice::Auto {
+            return ignored("--q", "with --r-level auto, which estimates q with the noise");
+        }
+        if self.model.baseline().is_some() {
+            for (flag, given) in [
+                ("--model-file", self.model_file.is_some()),
+                ("--members", self.members.is_some()),
+                ("--passes", self.passes.is_some()),
+                ("--no-shrink", self.no_shrink),
+            ] {
+                if given {
+                    return ignored(flag, &format!("with --model {}, which has no network", self.model));
+                }
+            }
+        }
+        if self.model == ModelKind::Ensemble && self.passes.is_some() {
+            return ignored("--passes", "with --model ensemble (dropout's passes)");
+        }
+        if self.model == ModelKind::Dropout && self.members.is_some() {
+            return ignored("--members", "with --model dropout (an ensemble's members)");
+        }
+        if self.csv.is_some() && self.scene != "all" {
+            return ignored("--scene", "with --csv, whose files are the scenes");
         }
         Ok(())
     }
@@ -524,7 +564,7 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
         } else {
             None
         };
-        let gamma = args.calibration.online().then_some(args.aci_gamma);
+        let gamma = args.calibration.online().then_some(args.aci_gamma.unwrap_or(DEFAULT_ACI_GAMMA));
         let per = group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads, args.per);
         for (first, metrics, online) in per {
             let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);

@@ -203,7 +203,7 @@ fn resolve(
         passes: None,
         recalibrate: false,
         calibration: super::eval::CalibrationArg::None,
-        aci_gamma: 0.02,
+        aci_gamma: None,
         no_shrink: false,
         scene: scene.into(),
         source,

@@ -116,7 +116,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             passes: None,
             recalibrate: false,
             calibration: if model == ModelKind::Cv { CalibrationArg::None } else { calibration },
-            aci_gamma: 0.02,
+            aci_gamma: None,
             no_shrink: false,
             scene: args.scene.clone(),
             source: args.source,

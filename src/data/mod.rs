@@ -236,7 +236,7 @@ impl Scene {
         if s == "all" {
             return Ok(Scene::ALL.to_vec());
         }
-        s.split(',').map(|p| p.trim().parse()).collect()
+        crate::error::no_repeats("--scene", s.split(',').map(|p| p.trim().parse()).collect::<Result<Vec<_>, _>>()?)
     }
 }
 

@@ -66,7 +66,8 @@ impl Scenario {
         if s == "all" {
             return Ok(Scenario::ALL.to_vec());
         }
-        s.split(',')
+        let list = s
+            .split(',')
             .map(|p| {
                 Scenario::ALL.into_iter().find(|sc| sc.name() == p.trim()).ok_or_else(|| {
                     crate::error::ParamError::Unknown {
@@ -76,7 +77,9 @@ impl Scenario {
                     }
                 })
             })
-            .collect()
+            .collect::<Result<Vec<_>, _>>()?;
+        crate::error::no_repeats("--scene", list.into_iter().map(Named).collect())
+            .map(|v| v.into_iter().map(|n| n.0).collect())
     }
 
     /// The scenario's clean tracks for a seed.
@@ -151,5 +154,15 @@ mod tests {
                 assert!((turn * sign - PI / 2.0).abs() < 0.2, "{} turned {turn}", sc.name());
             }
         }
+    }
+}
+
+/// A scenario shown by its name (for [`crate::error::no_repeats`]).
+#[derive(PartialEq)]
+struct Named(Scenario);
+
+impl std::fmt::Display for Named {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.0.name())
     }
 }

@@ -24,13 +24,22 @@ pub fn parse_user_csv(path: &Path, input: impl std::io::Read) -> Result<Vec<Trac
     let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(input);
     let headers = rdr.headers().map_err(|e| Error::parse(path, 1, e.to_string()))?.clone();
     let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
+    // A column named twice would be read from its first place without a word.
+    for name in ["id", "t", "x", "y", "u", "v"] {
+        if headers.iter().filter(|h| h.eq_ignore_ascii_case(name)).count() > 1 {
+            return Err(Error::parse(path, 1, format!("the header names column '{name}' twice: keep one")));
+        }
+    }
+    let missing: Vec<&str> = ["id", "t", "x", "y"].into_iter().filter(|n| col(n).is_none()).collect();
     let (Some(ci), Some(ct), Some(cx), Some(cy)) = (col("id"), col("t"), col("x"), col("y")) else {
         return Err(Error::parse(
             path,
             1,
             format!(
-                "header '{}' lacks one of the columns id,t,x,y: add a header row 'id,t,x,y'",
-                headers.iter().collect::<Vec<_>>().join(",")
+                "header '{}' lacks the column{} {}: add a header row 'id,t,x,y'",
+                crate::error::quoted(&headers.iter().collect::<Vec<_>>().join(",")),
+                if missing.len() == 1 { "" } else { "s" },
+                missing.join(", ")
             ),
         ));
     };

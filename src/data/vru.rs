@@ -35,7 +35,7 @@ impl Behaviour {
         if s == "all" {
             return Ok(Behaviour::ALL.to_vec());
         }
-        s.split(',').map(|p| p.trim().parse()).collect()
+        crate::error::no_repeats("--scene", s.split(',').map(|p| p.trim().parse()).collect::<Result<Vec<_>, _>>()?)
     }
 }
 
