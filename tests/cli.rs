@@ -748,3 +748,31 @@ fn flags_with_no_effect_are_refused() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("lacks the column t:"), "{err}");
 }
+
+/// Messages that needed a fix of their own: a huge field is cut, a NUL byte escaped,
+/// the milliseconds warning said once, and `--r-level auto` at an end of its search
+/// range says what that means.
+#[test]
+fn messages_quote_input_safely_and_say_what_a_bound_means() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str, text: &str, extra: &[&str]| -> String {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        let o = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&p).args(extra).output().unwrap();
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let err = run("big.csv", &format!("id,t,x,y\na,0,{},0\n", "7".repeat(5_000_000)), &[]);
+    assert!(err.len() < 400 && err.contains("..."), "{} bytes", err.len());
+    let err = run("nul.csv", "id,t,x,y\na,0,1\u{0}2,0\n", &[]);
+    assert!(err.contains("1\\u{0}2") && !err.contains('\u{0}'), "{err:?}");
+    let ms: String = std::iter::once("id,t,x,y\n".to_string())
+        .chain((0..40).map(|k| format!("a,{},{},0\n", k * 400, k as f64 * 0.5)))
+        .collect();
+    let err = run("ms.csv", &ms, &[]);
+    assert_eq!(err.matches("median time step").count(), 1, "{err}");
+    let clean: String = std::iter::once("id,t,x,y\n".to_string())
+        .chain((0..40).map(|k| format!("a,{},{},0\n", k as f64 * 0.4, k as f64 * 0.5)))
+        .collect();
+    let err = run("clean.csv", &clean, &["--r-level", "auto"]);
+    assert!(err.contains("at the low end of the search") && err.contains("a bound, not a measurement"), "{err}");
+}

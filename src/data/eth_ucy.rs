@@ -38,14 +38,18 @@ pub fn parse_eth_ucy(path: &Path, text: &str) -> Result<Vec<Track>> {
         }
         let mut v = [0.0f64; 4];
         for (k, f) in fields.iter().enumerate() {
-            v[k] = f
-                .parse::<f64>()
-                .map_err(|_| Error::parse(path, line_no, format!("'{f}' is not a number: fix or remove this line")))?;
+            v[k] = f.parse::<f64>().map_err(|_| {
+                Error::parse(
+                    path,
+                    line_no,
+                    format!("'{}' is not a number: fix or remove this line", crate::error::quoted(f)),
+                )
+            })?;
             if !v[k].is_finite() {
                 return Err(Error::parse(
                     path,
                     line_no,
-                    format!("'{f}' is not a finite number: fix or remove this line"),
+                    format!("'{}' is not a finite number: fix or remove this line", crate::error::quoted(f)),
                 ));
             }
         }

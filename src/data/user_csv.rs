@@ -90,6 +90,8 @@ const SUSPICIOUS_STEP_S: f64 = 30.0;
 /// Warns when the median time step between a pedestrian's rows is implausibly long
 /// for a tracker (times in milliseconds or nanoseconds read as seconds).
 fn warn_on_time_unit(path: &Path, peds: &BTreeMap<String, (Vec<f64>, Vec<[f64; 2]>)>) {
+    // Once per file and run: a file read twice (its scenes, then its windows) warns once.
+    static WARNED: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
     let mut steps: Vec<f64> = peds.values().flat_map(|(t, _)| t.windows(2).map(|w| w[1] - w[0])).collect();
     if steps.is_empty() {
         return;
@@ -97,6 +99,11 @@ fn warn_on_time_unit(path: &Path, peds: &BTreeMap<String, (Vec<f64>, Vec<[f64; 2
     steps.sort_by(f64::total_cmp);
     let median = steps[steps.len() / 2];
     if median > SUSPICIOUS_STEP_S {
+        let mut warned = WARNED.lock().unwrap_or_else(|e| e.into_inner());
+        if warned.iter().any(|p| p == path) {
+            return;
+        }
+        warned.push(path.to_path_buf());
         eprintln!(
             "warning: {}: the median time step is {median} s: column t must be seconds (milliseconds or \
              nanoseconds would explain this)",
@@ -110,15 +117,18 @@ pub fn load_user_csv_dir(dir: &Path) -> Result<Vec<Track>> {
     if dir.is_file() {
         return read_user_csv(dir);
     }
-    let entries =
-        std::fs::read_dir(dir).map_err(|e| Error::data(dir, format!("{e}: give a folder of CSV files with --csv")))?;
+    let entries = std::fs::read_dir(dir)
+        .map_err(|e| Error::data(dir, format!("{e}: give a CSV file or a folder of CSV files")))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")))
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(Error::data(dir, "no .csv files here: give a folder of CSV files with columns id,t,x,y"));
+        return Err(Error::data(
+            dir,
+            "no .csv files here: give a CSV file, or a folder of them, with columns id,t,x,y",
+        ));
     }
     let mut tracks = Vec::new();
     for f in files {

@@ -98,13 +98,21 @@ pub(crate) fn read_timed_rows(
     cols.iter()
         .map(|&c| {
             let raw = record.get(c).unwrap_or("").trim();
-            let v: f64 = raw
-                .parse()
-                .map_err(|_| Error::parse(path, line, format!("'{raw}' is not a number: fix or remove this line")))?;
+            let v: f64 = raw.parse().map_err(|_| {
+                Error::parse(
+                    path,
+                    line,
+                    format!("'{}' is not a number: fix or remove this line", crate::error::quoted(raw)),
+                )
+            })?;
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(Error::parse(path, line, format!("'{raw}' is not a finite number: fix or remove this line")))
+                Err(Error::parse(
+                    path,
+                    line,
+                    format!("'{}' is not a finite number: fix or remove this line", crate::error::quoted(raw)),
+                ))
             }
         })
         .collect()

@@ -354,7 +354,7 @@ pub fn fit_q(tracks: &[Vec<[f64; 2]>], sigma_r_m: f64) -> Result<f64, ParamError
     if tracks.iter().all(|t| t.len() < 2) {
         return Err(ParamError::Filter("no track with two or more samples to fit q on".into()));
     }
-    let (lo, hi) = (1e-4f64.ln(), 1e2f64.ln());
+    let (lo, hi) = (Q_SEARCH.0.ln(), Q_SEARCH.1.ln());
     let n = 24;
     let grid: Vec<f64> = (0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect();
     let best = (0..=n).max_by(|&a, &b| total(grid[a]).total_cmp(&total(grid[b]))).unwrap_or(0);
@@ -417,11 +417,33 @@ impl fmt::Display for NoiseEstimate {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "estimated {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3",
+            "estimated {:.2} % (sigma_R {:.3} m), q {:.4} m^2/s^3{}",
             self.r_level().percent(),
             self.sigma_r_m,
-            self.q
+            self.q,
+            self.at_bound().map_or(String::new(), |why| format!(" ({why})"))
         )
+    }
+}
+
+/// The search ranges of the noise fit: sigma_R from 1 mm to 0.75 m, q from 1e-4 to 100.
+const SIGMA_R_SEARCH_M: (f64, f64) = (1e-3, 0.75);
+const Q_SEARCH: (f64, f64) = (1e-4, 1e2);
+
+impl NoiseEstimate {
+    /// What it means when the estimate sits at an end of its search range (within 5 %):
+    /// no noise to find, or nothing but noise.
+    pub fn at_bound(&self) -> Option<&'static str> {
+        let near = |v: f64, b: f64| (v / b).ln().abs() < 0.05;
+        if near(self.sigma_r_m, SIGMA_R_SEARCH_M.0) || near(self.q, Q_SEARCH.0) {
+            Some("at the low end of the search: the tracks look noise-free or smoothed, so the level is a bound, not a measurement")
+        } else if near(self.sigma_r_m, SIGMA_R_SEARCH_M.1) || near(self.q, Q_SEARCH.1) {
+            Some(
+                "at the high end of the search: the tracks look like noise, so the level is a bound, not a measurement",
+            )
+        } else {
+            None
+        }
     }
 }
 
@@ -446,7 +468,7 @@ pub fn fit_noise(tracks: &[Vec<[f64; 2]>]) -> Result<NoiseEstimate, ParamError> 
         let f = CvFilter { dt_s: DT_S, q, sigma_r_m: sigma };
         tracks.iter().map(|t| f.log_likelihood(t)).sum()
     };
-    let (lo, hi) = (1e-3f64.ln(), 0.75f64.ln());
+    let (lo, hi) = (SIGMA_R_SEARCH_M.0.ln(), SIGMA_R_SEARCH_M.1.ln());
     let n = 20;
     let grid: Vec<f64> = (0..=n).map(|i| lo + (hi - lo) * i as f64 / n as f64).collect();
     let values: Vec<f64> = grid.iter().map(|&g| profile(g)).collect();
