@@ -63,11 +63,10 @@ pub fn csv_scenes(path: &Path) -> Result<Vec<String>> {
     Ok(scenes)
 }
 
-/// The windows of a scene's tracks, or an error naming where they came from (the one
-/// file when there is one, else `folder`) when every track is too short.
-fn windows_or_error(scene: &str, tracks: &[Track], folder: &Path) -> Result<Vec<Window>> {
-    let windows = windows_of(tracks);
-    if windows.is_empty() {
+/// An error naming where the tracks came from (the one file when there is one, else
+/// `folder`) when every track is too short for a window.
+fn check_windows(scene: &str, tracks: &[Track], folder: &Path) -> Result<()> {
+    if tracks.iter().all(|t| t.window_count() == 0) {
         let mut files: Vec<&str> = tracks.iter().map(|t| t.file.as_str()).collect();
         files.dedup();
         let origin = match files.as_slice() {
@@ -81,7 +80,15 @@ fn windows_or_error(scene: &str, tracks: &[Track], folder: &Path) -> Result<Vec<
             ),
         ));
     }
-    Ok(windows)
+    Ok(())
+}
+
+/// A source's test tracks, with the scene and the models that serve it; their windows
+/// can be made a block at a time.
+pub struct SourceTracks {
+    pub scene: String,
+    pub scope: ModelScope,
+    pub tracks: Vec<Track>,
 }
 
 impl Source {
@@ -118,20 +125,31 @@ impl Source {
 
     /// Loads the windows; an error when there are none.
     pub fn load(&self, dir: &DataDir) -> Result<SourceWindows> {
+        let t = self.load_tracks(dir)?;
+        Ok(SourceWindows { scene: t.scene, scope: t.scope, windows: windows_of(&t.tracks) })
+    }
+
+    /// Loads the test tracks; an error when they give no window.
+    pub fn load_tracks(&self, dir: &DataDir) -> Result<SourceTracks> {
         let scene = self.scene();
-        let windows = match self {
-            Source::Split { scene: s, protocol } => windows_or_error(
-                &scene,
-                &dir.load_split(*s, Split::Test, *protocol)?,
-                &dir.eth_ucy().join(s.name()).join("test"),
-            )?,
+        let tracks = match self {
+            Source::Split { scene: s, protocol } => {
+                let tracks = dir.load_split(*s, Split::Test, *protocol)?;
+                check_windows(&scene, &tracks, &dir.eth_ucy().join(s.name()).join("test"))?;
+                tracks
+            }
             Source::Recording(s) => {
                 let tracks: Vec<Track> =
                     dir.load_all_recordings()?.into_iter().filter(|t| scene_of_file(&t.file) == s.name()).collect();
-                windows_or_error(&scene, &tracks, &dir.eth_ucy().join("all_data"))?
+                check_windows(&scene, &tracks, &dir.eth_ucy().join("all_data"))?;
+                tracks
             }
-            Source::Vru(b) => windows_or_error(&scene, &load_vru(&dir.vru(), *b)?, &dir.vru().join(b.name()))?,
-            Source::Scenario(s) => windows_of(&s.tracks(DEFAULT_SEED)),
+            Source::Vru(b) => {
+                let tracks = load_vru(&dir.vru(), *b)?;
+                check_windows(&scene, &tracks, &dir.vru().join(b.name()))?;
+                tracks
+            }
+            Source::Scenario(s) => s.tracks(DEFAULT_SEED),
             Source::Csv { path, scene: sc } => {
                 let tracks: Vec<Track> = load_user_csv_dir(path)?.into_iter().filter(|t| &t.scene == sc).collect();
                 let folder = if path.is_file() {
@@ -139,10 +157,11 @@ impl Source {
                 } else {
                     path.clone()
                 };
-                windows_or_error(&scene, &tracks, &folder)?
+                check_windows(&scene, &tracks, &folder)?;
+                tracks
             }
         };
-        Ok(SourceWindows { scene, scope: self.scope(), windows })
+        Ok(SourceTracks { scene, scope: self.scope(), tracks })
     }
 
     /// The filter's q: fitted on the scene's training split for ETH/UCY, else the

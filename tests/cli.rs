@@ -776,3 +776,36 @@ fn messages_quote_input_safely_and_say_what_a_bound_means() {
     let err = run("clean.csv", &clean, &["--r-level", "auto"]);
     assert!(err.contains("at the low end of the search") && err.contains("a bound, not a measurement"), "{err}");
 }
+
+/// A CSV larger than one block of windows is evaluated block by block: the rows per
+/// track add up to the file's windows, and the file's ADE is their window-weighted mean.
+#[test]
+fn a_csv_larger_than_a_block_evaluates_block_by_block() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("big.csv");
+    let status = std::process::Command::new("python3")
+        .arg(common::repo().join("scripts/make-big-csv.py"))
+        .arg(&csv)
+        .args(["70", "1000"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let run = |per: &str| -> Vec<Value> {
+        let o = pedcast()
+            .args(["eval", "--model", "kf", "--format", "json", "--per", per, "--csv"])
+            .arg(&csv)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let whole = run("scene");
+    let n = whole[0]["windows"].as_u64().unwrap();
+    assert!(n > pedcast::cli::eval::BLOCK_WINDOWS as u64, "{n} windows fit one block");
+    let tracks = run("track");
+    assert_eq!(tracks.len(), 70);
+    assert_eq!(tracks.iter().map(|r| r["windows"].as_u64().unwrap()).sum::<u64>(), n);
+    let weighted: f64 =
+        tracks.iter().map(|r| r["ade"].as_f64().unwrap() * r["windows"].as_f64().unwrap()).sum::<f64>() / n as f64;
+    assert!((weighted - whole[0]["ade"].as_f64().unwrap()).abs() < 1e-9, "{weighted} {}", whole[0]["ade"]);
+}

@@ -4,7 +4,7 @@ use super::output::{cell, print_rows, Format, Row};
 use super::SourceArg;
 use crate::calibration::{fit_calibration, Calibration};
 use crate::data::scenarios::Scenario;
-use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Window};
+use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Track, Window};
 use crate::error::{Check, Checked, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
@@ -16,6 +16,7 @@ use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin
 use crate::source::{csv_scenes, Source};
 use clap::Args;
 use serde::Serialize;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -273,10 +274,76 @@ impl Row for EvalRow {
 pub(super) struct Group {
     pub scene: String,
     pub scope: ModelScope,
-    pub windows: Vec<Window>,
+    /// The test tracks. Their windows are made a block at a time, so that memory is
+    /// bounded by the block, not by the input (a CSV of a million windows).
+    pub tracks: Vec<Track>,
+    /// `starts[i]`: the index of track `i`'s first window; the last entry is the count.
+    starts: Vec<usize>,
     /// Validation windows for recalibration (empty unless asked for).
     pub val: Vec<Window>,
     pub q: f64,
+}
+
+/// Windows made and forecast at a time by `pedcast eval` (whole tracks, so a block can
+/// hold more): about 30 MB of windows.
+pub const BLOCK_WINDOWS: usize = 65_536;
+
+impl Group {
+    fn new(scene: String, scope: ModelScope, tracks: Vec<Track>, val: Vec<Window>, q: f64) -> Self {
+        let mut starts = Vec::with_capacity(tracks.len() + 1);
+        let mut n = 0;
+        for t in &tracks {
+            starts.push(n);
+            n += t.window_count();
+        }
+        starts.push(n);
+        Group { scene, scope, tracks, starts, val, q }
+    }
+
+    /// How many windows the tracks give.
+    pub fn len(&self) -> usize {
+        self.starts.last().copied().unwrap_or(0)
+    }
+
+    /// Every window, in order (for a recording, which holds them anyway).
+    pub fn windows(&self) -> Vec<Window> {
+        crate::data::windows_of(&self.tracks)
+    }
+
+    /// The windows at the increasing global `indices`.
+    fn windows_at(&self, indices: impl Iterator<Item = usize>) -> Vec<Window> {
+        let mut out = Vec::new();
+        let mut t = 0;
+        let mut current: Option<Vec<Window>> = None;
+        for i in indices {
+            while self.starts[t + 1] <= i {
+                t += 1;
+                current = None;
+            }
+            let ws = current.get_or_insert_with(|| self.tracks[t].windows().collect());
+            out.push(ws[i - self.starts[t]].clone());
+        }
+        out
+    }
+
+    /// The windows in blocks of whole tracks, about [`BLOCK_WINDOWS`] each: (the global
+    /// index of the block's first window, its windows).
+    fn blocks(&self) -> impl Iterator<Item = (usize, Vec<Window>)> + '_ {
+        let mut t = 0;
+        std::iter::from_fn(move || {
+            if t >= self.tracks.len() {
+                return None;
+            }
+            let first = self.starts[t];
+            let mut end = t + 1;
+            while end < self.tracks.len() && self.starts[end + 1] - first <= BLOCK_WINDOWS {
+                end += 1;
+            }
+            let windows = crate::data::windows_of(&self.tracks[t..end]);
+            t = end;
+            Some((first, windows))
+        })
+    }
 }
 
 /// The sources that `--csv`, `--source` and `--scene` name.
@@ -298,7 +365,7 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
     let mut external = None;
     let mut out = Vec::new();
     for src in sources(args)? {
-        let loaded = src.load(dir)?;
+        let loaded = src.load_tracks(dir)?;
         let q = match args.q {
             Some(q) => q,
             None => src.q(dir, &mut external)?,
@@ -308,7 +375,7 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
         } else {
             Vec::new()
         };
-        out.push(Group { scene: loaded.scene, scope: loaded.scope, windows: loaded.windows, val, q });
+        out.push(Group::new(loaded.scene, loaded.scope, loaded.tracks, val, q));
     }
     Ok(out)
 }
@@ -377,36 +444,60 @@ pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool
         RLevelChoice::Auto => {
             let level = sim.unwrap_or(RLevel::from_percent(5.0)?);
             let probe = Sensing::new(g.q, level, args.seed)?;
-            let est = estimate_noise(&g.windows, &probe)?;
+            // The evenly spaced windows the estimate reads, made from the tracks.
+            let step = (g.len() / crate::forecast::NOISE_FIT_WINDOWS).max(1);
+            let est = estimate_noise(&g.windows_at((0..g.len()).step_by(step)), &probe)?;
             eprintln!("{}: sensor noise {est}", g.scene);
             Ok((Sensing::new(est.q, est.r_level(), args.seed)?.with_sim_level(level), true))
         }
     }
 }
 
-/// The rows a group's windows fall into under `per`: for each window its bucket, and
-/// for each bucket (in order of first appearance) its first window.
-fn buckets(windows: &[Window], per: Per) -> (Vec<usize>, Vec<usize>) {
-    let mut of = Vec::with_capacity(windows.len());
-    let mut first = Vec::new();
-    let mut seen: std::collections::HashMap<(&str, &str), usize> = std::collections::HashMap::new();
-    for (i, w) in windows.iter().enumerate() {
-        let b = match per {
-            Per::Scene => 0,
-            Per::Window => i,
-            Per::Track => *seen.entry((w.file.as_str(), w.ped_id.as_str())).or_insert(first.len()),
-        };
-        if b == first.len() {
-            first.push(i);
-        }
-        of.push(b);
-    }
-    (of, first)
+/// One row's key (pedestrian, first frame), metrics and online coverage.
+type RowMetrics = ((String, i64), Metrics, Option<[f64; 9]>);
+
+/// Which row of `per` each window goes to, assigned in window order (a pedestrian's
+/// row at its first window), across the blocks of a group.
+struct Buckets {
+    per: Per,
+    tracks: std::collections::HashMap<(String, String), usize>,
+    /// Per row, the pedestrian and first frame of its first window.
+    keys: Vec<(String, i64)>,
 }
 
-/// A group's metrics per bucket of `per` (raw, and with the offline recalibration when
+impl Buckets {
+    fn new(per: Per) -> Self {
+        Buckets { per, tracks: Default::default(), keys: Vec::new() }
+    }
+
+    /// The rows of a block's windows, the first at global index `first`.
+    fn of(&mut self, first: usize, windows: &[Window]) -> Vec<usize> {
+        windows
+            .iter()
+            .enumerate()
+            .map(|(j, w)| {
+                let b = match self.per {
+                    Per::Scene => 0,
+                    Per::Window => first + j,
+                    Per::Track => {
+                        let next = self.keys.len();
+                        *self.tracks.entry((w.file.clone(), w.ped_id.clone())).or_insert(next)
+                    }
+                };
+                if b == self.keys.len() {
+                    self.keys.push((w.ped_id.clone(), w.start_frame));
+                }
+                b
+            })
+            .collect()
+    }
+}
+
+/// A group's metrics per row of `per` (raw, and with the offline recalibration when
 /// given) and the coverage under online recalibration (when asked for), from one
-/// forecast per window; with each bucket's first window.
+/// forecast per window, block by block; with each row's pedestrian and first frame.
+/// Counts the windows done on `control`.
+#[allow(clippy::too_many_arguments)]
 fn group_metrics(
     forecaster: &dyn Forecaster,
     g: &Group,
@@ -415,39 +506,59 @@ fn group_metrics(
     online_gamma: Option<f64>,
     threads: usize,
     per: Per,
-) -> Vec<(usize, Metrics, Option<[f64; 9]>)> {
-    /// A bucket's sums.
+    control: &crate::job::Control,
+) -> Vec<RowMetrics> {
+    /// A row's sums.
     struct Sums {
         raw: MetricsAccumulator,
         calibrated: Option<MetricsAccumulator>,
     }
     let new_sums = || Sums { raw: MetricsAccumulator::new(), calibrated: calibration.map(|c| c.accumulator()) };
-    let (bucket_of, first) = buckets(&g.windows, per);
-    /// One chunk's sums by bucket, and per window its squared radii for online
+    /// One chunk's sums by row, and per window its squared radii for online
     /// recalibration.
     struct Part {
         sums: std::collections::BTreeMap<usize, Sums>,
         radii2: Vec<Option<Vec<f64>>>,
     }
-    let init = || Part { sums: Default::default(), radii2: Vec::new() };
-    let parts = Pipeline::new(forecaster, sensing).threads(threads).fold(&g.windows, init, |p, i, w, o, f| {
-        let s = p.sums.entry(bucket_of[i]).or_insert_with(new_sums);
-        add_forecast(&mut s.raw, w, o, f);
-        if let (Some(c), Some(acc)) = (calibration, s.calibrated.as_mut()) {
-            add_forecast(acc, w, o, &c.apply(o, f.clone()));
+    let mut buckets = Buckets::new(per);
+    let mut sums: Vec<Sums> = Vec::new();
+    // Online recalibration runs along every window in stream order: it keeps each
+    // window (and its radii) until the end.
+    let mut stream: Vec<(usize, Window, Option<Vec<f64>>)> = Vec::new();
+    let pipeline = Pipeline::new(forecaster, sensing).threads(threads).control(control);
+    for (first, windows) in g.blocks() {
+        let bucket_of = buckets.of(first, &windows);
+        while sums.len() < buckets.keys.len() {
+            sums.push(new_sums());
         }
-        p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then(|| f.radii2(w.future())));
-    });
-    let mut sums: Vec<Sums> = first.iter().map(|_| new_sums()).collect();
-    let mut radii2 = Vec::with_capacity(g.windows.len());
-    for p in parts {
-        for (b, s) in p.sums {
-            sums[b].raw.merge(&s.raw);
-            if let (Some(a), Some(c)) = (sums[b].calibrated.as_mut(), s.calibrated.as_ref()) {
-                a.merge(c);
+        let init = || Part { sums: Default::default(), radii2: Vec::new() };
+        let parts = pipeline.fold(&windows, init, |p, i, w, o, f| {
+            let s = p.sums.entry(bucket_of[i]).or_insert_with(new_sums);
+            add_forecast(&mut s.raw, w, o, f);
+            if let (Some(c), Some(acc)) = (calibration, s.calibrated.as_mut()) {
+                add_forecast(acc, w, o, &c.apply(o, f.clone()));
             }
+            p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then(|| f.radii2(w.future())));
+        });
+        let mut radii2 = Vec::with_capacity(windows.len());
+        for p in parts {
+            for (b, s) in p.sums {
+                sums[b].raw.merge(&s.raw);
+                if let (Some(a), Some(c)) = (sums[b].calibrated.as_mut(), s.calibrated.as_ref()) {
+                    a.merge(c);
+                }
+            }
+            radii2.extend(p.radii2);
         }
-        radii2.extend(p.radii2);
+        if online_gamma.is_some() {
+            stream.extend(windows.into_iter().zip(radii2).zip(&bucket_of).map(|((w, r), &b)| (b, w, r)));
+        }
+    }
+    // Each row's windows in the stream, found once (a filter per row would be
+    // quadratic with a row per window).
+    let mut by_row: Vec<Vec<usize>> = vec![Vec::new(); sums.len()];
+    for (k, (row, _, _)) in stream.iter().enumerate() {
+        by_row[*row].push(k);
     }
     sums.into_iter()
         .enumerate()
@@ -459,13 +570,11 @@ fn group_metrics(
                 None => raw,
             };
             let online = online_gamma.and_then(|gamma| {
-                let (ws, rs): (Vec<Window>, Vec<Option<Vec<f64>>>) = (0..g.windows.len())
-                    .filter(|&i| bucket_of[i] == b)
-                    .map(|i| (g.windows[i].clone(), radii2.get(i).cloned().flatten()))
-                    .unzip();
+                let (ws, rs): (Vec<Window>, Vec<Option<Vec<f64>>>) =
+                    by_row[b].iter().map(|&k| (stream[k].1.clone(), stream[k].2.clone())).unzip();
                 online_window_coverage(&ws, &rs, gamma)
             });
-            (first[b], metrics, online)
+            (buckets.keys[b].clone(), metrics, online)
         })
         .collect()
 }
@@ -565,16 +674,31 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
             None
         };
         let gamma = args.calibration.online().then_some(args.aci_gamma.unwrap_or(DEFAULT_ACI_GAMMA));
-        let per = group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads, args.per);
-        for (first, metrics, online) in per {
+        // Progress on stderr for a terminal, as the other long commands show it.
+        let bar = indicatif::ProgressBar::new(g.len() as u64);
+        if !std::io::stderr().is_terminal() {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+        }
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg} {bar:30} {pos}/{len} windows [{eta} left]")
+                .expect("valid template"),
+        );
+        bar.set_message(format!("{} {}", forecaster.name(), g.scene));
+        let b = bar.clone();
+        let control =
+            crate::job::Control::new(crate::job::Cancel::default()).with_progress(move |d| b.set_position(d as u64));
+        let per =
+            group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads, args.per, &control);
+        bar.finish_and_clear();
+        for ((ped, start_frame), metrics, online) in per {
             let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);
-            let w = &g.windows[first];
             if args.per != Per::Scene {
-                row.pedestrian = Some(w.ped_id.clone());
+                row.pedestrian = Some(ped);
             }
             if args.per == Per::Window {
-                row.start_frame = Some(w.start_frame);
+                row.start_frame = Some(start_frame);
             }
+
             row.q = sensing.q;
             row.r_level_estimated = estimated;
             row.calibration_online = online;

@@ -237,9 +237,10 @@ fn resolve(
         _ => gs.remove(0),
     };
     let (sensing, estimated) = group_sensing(&args, &g)?;
+    let all = g.windows();
     let mut chosen: Vec<Window> = match windows {
-        Some(spec) => parse_indices(spec, g.windows.len())?.into_iter().map(|i| g.windows[i].clone()).collect(),
-        None => g.windows.clone(),
+        Some(spec) => parse_indices(spec, all.len())?.into_iter().map(|i| all[i].clone()).collect(),
+        None => all.clone(),
     };
     if let Some(ids) = tracks {
         let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
@@ -272,7 +273,7 @@ fn resolve(
         windows: chosen.len(),
         all_steps,
     };
-    let crowd = Crowd::from_windows(&g.windows);
+    let crowd = Crowd::from_windows(&all);
     Ok(Job { windows: chosen, crowd, sensing, forecaster, provenance, out: out.to_path_buf() })
 }
 

@@ -2,7 +2,7 @@
 
 mod bench;
 mod data;
-pub(crate) mod eval;
+pub mod eval;
 pub mod log;
 mod output;
 mod report;
