@@ -809,3 +809,58 @@ fn a_csv_larger_than_a_block_evaluates_block_by_block() {
         tracks.iter().map(|r| r["ade"].as_f64().unwrap() * r["windows"].as_f64().unwrap()).sum::<f64>() / n as f64;
     assert!((weighted - whole[0]["ade"].as_f64().unwrap()).abs() < 1e-9, "{weighted} {}", whole[0]["ade"]);
 }
+
+/// `pedcast forecast` writes one record per window whose metrics are eval's for the
+/// same arguments: ADE, FDE and the predictive 1-sigma coverage recomputed here from
+/// the records equal eval's; the CSV has the same fields flattened.
+#[test]
+fn forecast_records_give_evals_metrics() {
+    let out = pedcast().args(["forecast", "--model", "ensemble", "--scene", "eth"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let records: Vec<Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let eval = json_rows(&["eval", "--model", "ensemble", "--scene", "eth", "--format", "json"]);
+    assert_eq!(records.len() as u64, eval[0]["windows"].as_u64().unwrap());
+    let (mut ade, mut fde, mut inside, mut points) = (0.0, 0.0, 0usize, 0usize);
+    for r in &records {
+        assert_eq!(r["scene"], "eth");
+        assert!(r["model"].as_str().unwrap().starts_with("loo-eth-ensemble (M = 3"), "{}", r["model"]);
+        let mean = r["mean"].as_array().unwrap();
+        let truth = r["truth"].as_array().unwrap();
+        assert_eq!((mean.len(), truth.len(), r["total_outer"].as_array().unwrap().len()), (12, 12, 12));
+        let mut sum = 0.0;
+        for k in 0..12 {
+            let (dx, dy) = (
+                truth[k][0].as_f64().unwrap() - mean[k][0].as_f64().unwrap(),
+                truth[k][1].as_f64().unwrap() - mean[k][1].as_f64().unwrap(),
+            );
+            let d = (dx * dx + dy * dy).sqrt();
+            sum += d;
+            if k == 11 {
+                fde += d;
+            }
+            let c = &r["predictive"][k];
+            let (xx, xy, yy) = (c[0].as_f64().unwrap(), c[1].as_f64().unwrap(), c[2].as_f64().unwrap());
+            let det = xx * yy - xy * xy;
+            let r2 = (yy * dx * dx - 2.0 * xy * dx * dy + xx * dy * dy) / det;
+            inside += (r2 <= 1.0) as usize;
+            points += 1;
+        }
+        ade += sum / 12.0;
+    }
+    let n = records.len() as f64;
+    assert!((ade / n - eval[0]["ade"].as_f64().unwrap()).abs() < 1e-9, "{} {}", ade / n, eval[0]["ade"]);
+    assert!((fde / n - eval[0]["fde"].as_f64().unwrap()).abs() < 1e-9);
+    assert!((inside as f64 / points as f64 - eval[0]["picp_pred"].as_f64().unwrap()).abs() < 1e-9);
+    // CSV: a header and a row per window, the truth flattened last.
+    let csv = pedcast()
+        .args(["forecast", "--model", "kf", "--scene", "eth", "--windows", "0..3", "--format", "csv"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8(csv.stdout).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24);
+    assert_eq!((header[0], header[5], *header.last().unwrap()), ("scene", "mean_1_x", "truth_12_y"));
+    assert_eq!(lines.count(), 3);
+}

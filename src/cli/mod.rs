@@ -3,6 +3,7 @@
 mod bench;
 mod data;
 pub mod eval;
+pub mod forecast;
 pub mod log;
 mod output;
 mod report;
@@ -57,6 +58,9 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Write forecasts of a scene's windows to a Rerun recording (.rrd), or run a plan of such jobs.
     Log(log::LogArgs),
+    /// Write forecasts as data: one JSON object per line (or a CSV row) per window, with
+    /// the mean, the four kinds of covariance, the outer total ellipse and the truth.
+    Forecast(forecast::ForecastArgs),
     /// Write the figures of an evaluation (SVG and PNG): calibration, per scene, against the R level, ensemble size, per horizon step.
     Report(report::ReportArgs),
 }
@@ -119,6 +123,7 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Tune(args)) => train::tune(&data_dir, &args),
         Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::Log(args)) => log::run(&data_dir, &args),
+        Some(Command::Forecast(args)) => forecast::run(&data_dir, &args),
         Some(Command::Report(args)) => report::run(&data_dir, &args),
     }
 }

@@ -1,0 +1,232 @@
+//! `pedcast forecast`: forecasts as data. The same sources, model, R level and seed as
+//! `pedcast eval`, one record per window: JSON lines, or CSV with the same fields
+//! flattened. The metrics of these forecasts are eval's for the same arguments.
+
+use super::eval::{group_sensing, groups, labelled_network, CalibrationArg, EvalArgs, Per};
+use super::log::parse_indices;
+use super::{Format, SourceArg};
+use crate::data::{DataDir, Protocol, Window, PRED_LEN};
+use crate::error::{Check, Error};
+use crate::filter::{RLevel, RLevelChoice};
+use crate::forecast::{Forecast, Forecaster, ModelKind, Pipeline, DEFAULT_NOISE_SEED};
+use crate::record::forecast::last_observed_seconds;
+use crate::uncertainty::Cov2;
+use clap::Args;
+use serde::Serialize;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// How `pedcast forecast` writes its records.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RecordFormat {
+    /// One JSON object per line.
+    Jsonl,
+    /// A header and one row per window, the arrays flattened (`mean_1_x`, ...).
+    Csv,
+}
+
+#[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
+pub struct ForecastArgs {
+    /// The forecaster: ensemble, dropout (trained models: DATA_DIR/models/ or shipped), kf or cv.
+    #[arg(long)]
+    pub model: ModelKind,
+    /// Use this model file (NAME.json with NAME.safetensors) instead of the scene's own model.
+    #[arg(long)]
+    pub model_file: Option<PathBuf>,
+    /// Scenes (comma-separated or all): ETH/UCY scenes, VRU behaviours or scenario names.
+    #[arg(long, default_value = "all")]
+    pub scene: String,
+    #[arg(long, value_enum, default_value_t = SourceArg::EthUcy)]
+    pub source: SourceArg,
+    /// The user's own CSV tracks (a file or a folder) instead of --source.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Sensor noise level the filter is told, in percent (0 to 20), or auto.
+    #[arg(long, default_value = "5")]
+    pub r_level: RLevelChoice,
+    /// Level (percent) of the simulated noise when it is not the told level.
+    #[arg(long)]
+    pub sim_r_level: Option<RLevel>,
+    #[arg(long, default_value = "loo")]
+    pub protocol: Protocol,
+    /// Windows by index in each scene's test windows: `0..50`, `3,7,10..20` (default all).
+    #[arg(long)]
+    pub windows: Option<String>,
+    /// Only the windows of these pedestrian ids (comma-separated).
+    #[arg(long)]
+    pub tracks: Option<String>,
+    /// Base seed of the simulated measurement noise.
+    #[arg(long, default_value_t = DEFAULT_NOISE_SEED)]
+    pub seed: u64,
+    /// Use this process noise q instead of the maximum-likelihood fit.
+    #[arg(long)]
+    pub q: Option<f64>,
+    #[arg(long, value_enum, default_value_t = RecordFormat::Jsonl)]
+    pub format: RecordFormat,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// One window's forecast, as `pedcast forecast` (and later `pedcast stream`) writes it.
+#[derive(Debug, Serialize)]
+pub struct ForecastRecord {
+    pub scene: String,
+    pub pedestrian: String,
+    pub start_frame: i64,
+    /// Seconds at the last observed sample.
+    pub t: f64,
+    /// The model's provenance label (`loo-hotel-ensemble (M = 3, shipped)`, `kf`).
+    pub model: String,
+    /// The 12 mean positions (m).
+    pub mean: Vec<[f64; 2]>,
+    /// Per step `[xx, xy, yy]` (m^2).
+    pub aleatoric: Vec<[f64; 3]>,
+    pub epistemic: Vec<[f64; 3]>,
+    pub predictive: Vec<[f64; 3]>,
+    pub sensing: Vec<[f64; 3]>,
+    /// The tight outer ellipse of the exact total region (sensing + predictive).
+    pub total_outer: Vec<[f64; 3]>,
+    /// The 12 true future positions, where the source has them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth: Option<Vec<[f64; 2]>>,
+}
+
+fn entries(c: Cov2) -> [f64; 3] {
+    [c.xx, c.xy, c.yy]
+}
+
+impl ForecastRecord {
+    pub fn new(w: &Window, f: &Forecast, model: &str) -> Self {
+        let per = |get: fn(&crate::forecast::StepForecast) -> Cov2| f.steps.iter().map(|s| entries(get(s))).collect();
+        ForecastRecord {
+            scene: w.scene.clone(),
+            pedestrian: w.ped_id.clone(),
+            start_frame: w.start_frame,
+            // To the microsecond: frame times are whole multiples of 40 ms.
+            t: (last_observed_seconds(w) * 1e6).round() / 1e6,
+            model: model.to_string(),
+            mean: f.steps.iter().map(|s| s.mean).collect(),
+            aleatoric: per(|s| s.aleatoric),
+            epistemic: per(|s| s.epistemic),
+            predictive: per(|s| s.predictive),
+            sensing: per(|s| s.sensing),
+            total_outer: per(|s| s.total_outer()),
+            truth: Some(w.future().to_vec()),
+        }
+    }
+
+    /// The CSV header of the flattened fields.
+    pub fn csv_header() -> Vec<String> {
+        let mut h: Vec<String> = ["scene", "pedestrian", "start_frame", "t", "model"].map(String::from).to_vec();
+        for k in 1..=PRED_LEN {
+            h.extend([format!("mean_{k}_x"), format!("mean_{k}_y")]);
+        }
+        for kind in ["aleatoric", "epistemic", "predictive", "sensing", "total_outer"] {
+            for k in 1..=PRED_LEN {
+                h.extend(["xx", "xy", "yy"].map(|e| format!("{kind}_{k}_{e}")));
+            }
+        }
+        for k in 1..=PRED_LEN {
+            h.extend([format!("truth_{k}_x"), format!("truth_{k}_y")]);
+        }
+        h
+    }
+
+    /// The record's flattened fields, in the order of [`ForecastRecord::csv_header`].
+    pub fn csv_row(&self) -> Vec<String> {
+        let mut r = vec![
+            self.scene.clone(),
+            self.pedestrian.clone(),
+            self.start_frame.to_string(),
+            self.t.to_string(),
+            self.model.clone(),
+        ];
+        r.extend(self.mean.iter().flat_map(|p| p.map(|v| v.to_string())));
+        for kind in [&self.aleatoric, &self.epistemic, &self.predictive, &self.sensing, &self.total_outer] {
+            r.extend(kind.iter().flat_map(|c| c.map(|v| v.to_string())));
+        }
+        match &self.truth {
+            Some(t) => r.extend(t.iter().flat_map(|p| p.map(|v| v.to_string()))),
+            None => r.extend(std::iter::repeat_n(String::new(), 2 * PRED_LEN)),
+        }
+        r
+    }
+}
+
+fn stdout_error(e: impl std::fmt::Display) -> Error {
+    Error::io("<stdout>", std::io::Error::other(e.to_string()))
+}
+
+pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
+    let eval_args = EvalArgs {
+        model: args.model,
+        model_file: args.model_file.clone(),
+        members: None,
+        passes: None,
+        recalibrate: false,
+        calibration: CalibrationArg::None,
+        aci_gamma: None,
+        no_shrink: false,
+        scene: args.scene.clone(),
+        source: args.source,
+        csv: args.csv.clone(),
+        r_level: args.r_level,
+        sim_r_level: args.sim_r_level,
+        protocol: args.protocol,
+        format: Format::Json,
+        per: Per::Scene,
+        seed: args.seed,
+        q: args.q,
+        threads: args.threads,
+    }
+    .check()?;
+    let threads = super::eval::threads(args.threads);
+    let models_dir = dir.root.join("models");
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let csv = match args.format {
+        RecordFormat::Csv => {
+            let mut w = csv::Writer::from_writer(Vec::new());
+            w.write_record(ForecastRecord::csv_header()).map_err(stdout_error)?;
+            out.write_all(&w.into_inner().map_err(stdout_error)?).map_err(stdout_error)?;
+            true
+        }
+        RecordFormat::Jsonl => false,
+    };
+    for g in groups(dir, &eval_args)? {
+        let (sensing, _) = group_sensing(&eval_args, &g)?;
+        let (forecaster, label): (Box<dyn Forecaster>, String) = match args.model.baseline() {
+            Some(f) => {
+                let name = f.name().to_string();
+                (f, name)
+            }
+            None => {
+                let (f, label) = labelled_network(&eval_args, &models_dir, &g)?;
+                (Box::new(f), label)
+            }
+        };
+        let all = g.windows();
+        let mut chosen: Vec<Window> = match &args.windows {
+            Some(spec) => parse_indices(spec, all.len())?.into_iter().map(|i| all[i].clone()).collect(),
+            None => all,
+        };
+        if let Some(ids) = &args.tracks {
+            let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
+            chosen.retain(|w| ids.contains(&w.ped_id.as_str()));
+        }
+        Pipeline::new(forecaster.as_ref(), &sensing).threads(threads).for_each(&chosen, |_, w, _, f| {
+            let record = ForecastRecord::new(w, f, &label);
+            if csv {
+                let mut line = csv::Writer::from_writer(Vec::new());
+                line.write_record(record.csv_row()).map_err(stdout_error)?;
+                out.write_all(&line.into_inner().map_err(stdout_error)?).map_err(stdout_error)
+            } else {
+                serde_json::to_writer(&mut out, &record).map_err(stdout_error)?;
+                out.write_all(b"\n").map_err(stdout_error)
+            }
+        })?;
+    }
+    out.flush().map_err(stdout_error)
+}
