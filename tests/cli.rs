@@ -864,3 +864,81 @@ fn forecast_records_give_evals_metrics() {
     assert_eq!((header[0], header[5], *header.last().unwrap()), ("scene", "mean_1_x", "truth_12_y"));
     assert_eq!(lines.count(), 3);
 }
+
+/// The tracks of a CSV replayed as a stream (scripts/replay.py: one line per sample
+/// time, samples at irregular intervals) give the same forecasts as `pedcast forecast
+/// --csv` on that CSV; a malformed line, a sample back in time and a non-finite one are
+/// each a line on stderr, and the stream goes on.
+#[test]
+fn a_csv_replayed_as_a_stream_gives_the_batch_forecasts() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("walk3.csv");
+    let mut text = String::from("id,t,x,y\n");
+    for p in 0..3 {
+        let (mut x, mut y, mut h, mut t) = (0.0f64, p as f64, 0.0f64, 0.0f64);
+        let mut k = 0;
+        while t < 14.0 {
+            text.push_str(&format!("{p},{t:.3},{x:.4},{y:.4}\n"));
+            let dt = 0.05 + 0.25 * (((k * 7 + p * 3) % 11) as f64 / 10.0);
+            t += dt;
+            h += 0.1 * dt * (p as f64 - 1.0);
+            x += 1.2 * dt * h.cos();
+            y += 1.2 * dt * h.sin();
+            k += 1;
+        }
+    }
+    std::fs::write(&csv, &text).unwrap();
+    let replay =
+        std::process::Command::new("python3").arg(common::repo().join("scripts/replay.py")).arg(&csv).output().unwrap();
+    assert!(replay.status.success());
+    let mut lines = String::from_utf8(replay.stdout).unwrap();
+    // Bad lines, each refused alone.
+    lines.push_str("{\"t\": \"soon\"}\n{\"t\": 1.0, \"agents\": [{\"id\": \"0\", \"x\": 0, \"y\": 0}]}\n");
+    lines.push_str("{\"t\": 99.0, \"agents\": [{\"id\": \"9\", \"x\": 1e999, \"y\": 0}]}\n");
+    let input = tmp.path().join("in.jsonl");
+    std::fs::write(&input, lines).unwrap();
+    let out = tmp.path().join("out.jsonl");
+    let o = pedcast()
+        .args(["stream", "--model", "ensemble", "--scene", "walk3", "--in"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 3, "{err}");
+    // JSON has no infinity: 1e999 is a malformed line, named with its line number.
+    assert!(
+        err.contains("in.jsonl:205: not a stream line") && err.contains("in.jsonl:207: not a stream line"),
+        "{err}"
+    );
+    assert!(err.contains("in.jsonl:206: agent 0: time 1 s does not come after"), "{err}");
+    let streamed: BTreeMap<(String, i64), Value> = std::fs::read_to_string(&out)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .map(|r| ((r["pedestrian"].as_str().unwrap().to_string(), r["start_frame"].as_i64().unwrap()), r))
+        .collect();
+    let batch = pedcast().args(["forecast", "--model", "ensemble", "--csv"]).arg(&csv).output().unwrap();
+    assert!(batch.status.success());
+    let batch: Vec<Value> =
+        String::from_utf8_lossy(&batch.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(batch.len() >= 30, "{} windows", batch.len());
+    for b in &batch {
+        let key = (b["pedestrian"].as_str().unwrap().to_string(), b["start_frame"].as_i64().unwrap());
+        let s = streamed.get(&key).unwrap_or_else(|| panic!("{key:?} not streamed"));
+        assert!(s.get("truth").is_none() && s["latency_ms"].as_f64().unwrap() >= 0.0);
+        assert_eq!(s["t"], b["t"]);
+        for field in ["mean", "aleatoric", "epistemic", "predictive", "sensing", "total_outer"] {
+            let (x, y) = (s[field].as_array().unwrap(), b[field].as_array().unwrap());
+            for (u, v) in x.iter().zip(y) {
+                for (p, q) in u.as_array().unwrap().iter().zip(v.as_array().unwrap()) {
+                    assert!((p.as_f64().unwrap() - q.as_f64().unwrap()).abs() < 1e-6, "{key:?} {field}");
+                }
+            }
+        }
+    }
+    // And the forecasts the batch cannot make: the last 12 grid points of each track.
+    assert_eq!(streamed.len(), batch.len() + 3 * 12);
+}

@@ -7,6 +7,7 @@ pub mod forecast;
 pub mod log;
 mod output;
 mod report;
+pub mod stream;
 mod train;
 
 use crate::error::Error;
@@ -61,6 +62,9 @@ pub enum Command {
     /// Write forecasts as data: one JSON object per line (or a CSV row) per window, with
     /// the mean, the four kinds of covariance, the outer total ellipse and the truth.
     Forecast(forecast::ForecastArgs),
+    /// Live tracks in, forecasts out: JSON lines of agents' positions on stdin (or --in),
+    /// forecasts as JSON lines on stdout (or --out) as soon as they are due.
+    Stream(stream::StreamArgs),
     /// Write the figures of an evaluation (SVG and PNG): calibration, per scene, against the R level, ensemble size, per horizon step.
     Report(report::ReportArgs),
 }
@@ -124,6 +128,7 @@ pub fn run(cli: Cli) -> Result<(), Error> {
         Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::Log(args)) => log::run(&data_dir, &args),
         Some(Command::Forecast(args)) => forecast::run(&data_dir, &args),
+        Some(Command::Stream(args)) => stream::run(&data_dir, &args),
         Some(Command::Report(args)) => report::run(&data_dir, &args),
     }
 }
