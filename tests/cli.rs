@@ -942,3 +942,14 @@ fn a_csv_replayed_as_a_stream_gives_the_batch_forecasts() {
     // And the forecasts the batch cannot make: the last 12 grid points of each track.
     assert_eq!(streamed.len(), batch.len() + 3 * 12);
 }
+
+/// `pedcast bench` reports the stream's latency key (a measurement, not a timed
+/// assertion: only its presence and sign are checked).
+#[test]
+fn bench_reports_the_stream_latency_key() {
+    let o = pedcast().args(["bench", "--part", "infer", "--format", "json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["stream_p99_ms_50_agents"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(v["train_windows_per_s_m1"].is_null());
+}

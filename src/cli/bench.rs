@@ -52,6 +52,9 @@ pub struct BenchReport {
     /// Floating-point operations per second of training one network (forward,
     /// backward and Adam over the whole epoch, sampling included), in GFLOP/s.
     pub train_gflops_m1: Option<f64>,
+    /// `pedcast stream`, 50 agents at 10 Hz (their starts spread over 0.4 s), the M = 3
+    /// ensemble: the 99th percentile of the time per input frame (ms).
+    pub stream_p99_ms_50_agents: Option<f64>,
     pub pedcast_version: &'static str,
 }
 
@@ -116,6 +119,35 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
                 * 1e3,
         );
     }
+    let mut stream_p99 = None;
+    if part != Part::Train {
+        let params =
+            Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
+                .map_err(bench_err)?;
+        let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
+        let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
+        let mut streamer = super::stream::Streamer::new(&f, sensing, "bench");
+        let mut times = Vec::new();
+        // 60 s of 50 agents walking at 1.3 m/s on headings of their own, one agent
+        // starting in each of the first four 0.1 s frames in turn.
+        for frame in 0..600 {
+            let t = frame as f64 * 0.1;
+            let samples: Vec<(String, [f64; 2])> = (0..50)
+                .filter(|a| frame >= a % 4)
+                .map(|a| {
+                    let h = a as f64 * 0.37;
+                    (a.to_string(), [1.3 * t * h.cos() + a as f64, 1.3 * t * h.sin()])
+                })
+                .collect();
+            let started = std::time::Instant::now();
+            std::hint::black_box(streamer.frame(t, &samples));
+            times.push(started.elapsed().as_secs_f64() * 1e3);
+        }
+        // Once every agent has its first window (after 8 grid points, 3.2 s).
+        let mut steady: Vec<f64> = times[40..].to_vec();
+        steady.sort_by(f64::total_cmp);
+        stream_p99 = Some(steady[(steady.len() as f64 * 0.99).ceil() as usize - 1]);
+    }
     let flops = kernels::training_flops_per_window(&NetConfig::default()) as f64;
     Ok(BenchReport {
         threads,
@@ -124,6 +156,7 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
         infer_ms_per_window_m3_b1: b1,
         infer_ms_per_window_m3_b256: b256,
         train_gflops_m1: train_rate[0].map(|r| r * flops / 1e9),
+        stream_p99_ms_50_agents: stream_p99,
         pedcast_version: env!("CARGO_PKG_VERSION"),
     })
 }
@@ -153,6 +186,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
                 ("infer_ms_per_window_m3_b1", num(report.infer_ms_per_window_m3_b1, 4), "ms"),
                 ("infer_ms_per_window_m3_b256", num(report.infer_ms_per_window_m3_b256, 4), "ms"),
                 ("train_gflops_m1", num(report.train_gflops_m1, 1), "GFLOP/s"),
+                ("stream_p99_ms_50_agents", num(report.stream_p99_ms_50_agents, 3), "ms"),
                 ("threads", report.threads.to_string(), ""),
             ];
             let sep = if args.format == Format::Csv { "," } else { "  " };

@@ -12,7 +12,7 @@ use super::forecast::ForecastRecord;
 use crate::data::{SourceKind, Window, FRAME_S, FRAME_STEP, OBS_LEN, WINDOW_LEN};
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
-use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
+use crate::forecast::{Forecast, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::store::{describe, load_network, ModelScope};
 use clap::Args;
 use serde::Deserialize;
@@ -156,6 +156,47 @@ impl Agent {
     }
 }
 
+/// The stream's state: each agent's resampling, and the forecaster that serves them.
+pub struct Streamer<'a> {
+    forecaster: &'a dyn Forecaster,
+    sensing: Sensing,
+    scene: String,
+    agents: HashMap<String, Agent>,
+}
+
+impl<'a> Streamer<'a> {
+    pub fn new(forecaster: &'a dyn Forecaster, sensing: Sensing, scene: &str) -> Self {
+        Streamer { forecaster, sensing, scene: scene.to_string(), agents: HashMap::new() }
+    }
+
+    /// One input frame at `t` (s) with each agent's position: the windows that fall
+    /// due, forecast in one batch, and a message for each sample refused.
+    pub fn frame(&mut self, t: f64, samples: &[(String, [f64; 2])]) -> (Vec<(Window, Forecast)>, Vec<String>) {
+        let mut windows = Vec::new();
+        let mut refused = Vec::new();
+        for (id, p) in samples {
+            if !(t.is_finite() && p[0].is_finite() && p[1].is_finite()) {
+                refused.push(format!("agent {id}: t, x and y must be finite numbers: sample refused"));
+                continue;
+            }
+            let agent = self.agents.entry(id.clone()).or_insert_with(|| Agent::new(t, *p));
+            if agent.k > 0 && t <= agent.last.0 {
+                refused.push(format!("agent {id}: time {t} s does not come after {} s: sample refused", agent.last.0));
+                continue;
+            }
+            for upto in agent.push(t, *p) {
+                windows.push(agent.window(id, &self.scene, upto));
+            }
+        }
+        if windows.is_empty() {
+            return (Vec::new(), refused);
+        }
+        let obs: Vec<_> = windows.iter().map(|w| self.sensing.observe(w)).collect();
+        let forecasts = self.forecaster.forecast_batch(&obs);
+        (windows.into_iter().zip(forecasts).collect(), refused)
+    }
+}
+
 pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
     let (forecaster, label): (Box<dyn Forecaster>, String) = match args.model.baseline() {
         Some(f) => {
@@ -181,7 +222,7 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| Error::io(p, e))?)),
         None => Box::new(std::io::BufWriter::new(std::io::stdout())),
     };
-    let mut agents: HashMap<String, Agent> = HashMap::new();
+    let mut streamer = Streamer::new(forecaster.as_ref(), sensing, &args.scene);
     for (i, line) in reader.lines().enumerate() {
         let n = i + 1;
         let line = line.map_err(|e| Error::io(&input_name, e))?;
@@ -196,42 +237,16 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
                 continue;
             }
         };
-        let mut windows = Vec::new();
-        for a in &frame.agents {
-            let id = a.id.text();
-            if !(frame.t.is_finite() && a.x.is_finite() && a.y.is_finite()) {
-                eprintln!("error: {input_name}:{n}: agent {id}: t, x and y must be finite numbers: sample refused");
-                continue;
-            }
-            let p = [a.x, a.y];
-            match agents.get_mut(&id) {
-                None => {
-                    let mut agent = Agent::new(frame.t, p);
-                    for upto in agent.push(frame.t, p) {
-                        windows.push(agent.window(&id, &args.scene, upto));
-                    }
-                    agents.insert(id, agent);
-                }
-                Some(agent) if frame.t <= agent.last.0 => {
-                    eprintln!(
-                        "error: {input_name}:{n}: agent {id}: time {} s does not come after {} s: sample refused",
-                        frame.t, agent.last.0
-                    );
-                }
-                Some(agent) => {
-                    for upto in agent.push(frame.t, p) {
-                        windows.push(agent.window(&id, &args.scene, upto));
-                    }
-                }
-            }
+        let samples: Vec<(String, [f64; 2])> = frame.agents.iter().map(|a| (a.id.text(), [a.x, a.y])).collect();
+        let (due, refused) = streamer.frame(frame.t, &samples);
+        for why in refused {
+            eprintln!("error: {input_name}:{n}: {why}");
         }
-        if windows.is_empty() {
+        if due.is_empty() {
             continue;
         }
-        let obs: Vec<_> = windows.iter().map(|w| sensing.observe(w)).collect();
-        let forecasts = forecaster.forecast_batch(&obs);
         let latency_ms = started.elapsed().as_secs_f64() * 1e3;
-        for (w, f) in windows.iter().zip(&forecasts) {
+        for (w, f) in &due {
             let mut record = ForecastRecord::new(w, f, &label);
             record.truth = None;
             let mut v = serde_json::to_value(&record).map_err(|e| Error::io(&out_name, e.into()))?;
