@@ -44,6 +44,10 @@ pub struct Metrics {
     /// differences of the three entries (xx, xy, yy) of the predicted sensing
     /// covariance against the filter's had the future been measured (m^4).
     pub sensing_mse: Option<f64>,
+    /// The perception error relative to the reference: the RMS difference of the
+    /// predicted and the reference sensing covariance over the RMS of the reference,
+    /// over windows, future steps and the 4 entries (`sensing_rel_rmse`).
+    pub sensing_rel_rmse: Option<f64>,
     /// Per future step (0.4 to 4.8 s): the mean displacement error (m).
     pub step_error: Vec<f64>,
     /// Per future step: the mean 1-sigma major semi-axis of the total region (sensing
@@ -68,6 +72,9 @@ pub struct MetricsAccumulator {
     sum_sq: f64,
     sensing_points: usize,
     sum_sensing_sq: f64,
+    /// Over the 4 entries (xy twice): the squared error and the squared reference.
+    sum_sensing_sq4: f64,
+    sum_reference_sq4: f64,
     calibration_hits: [usize; 9],
     /// Squared Mahalanobis radii per future step and level ([`conformal_radii2`]).
     recal_radii2: Option<Vec<[f64; 9]>>,
@@ -92,6 +99,8 @@ impl MetricsAccumulator {
         for (step, r) in forecast.steps.iter().zip(reference) {
             let s = step.sensing;
             self.sum_sensing_sq += ((s.xx - r.xx).powi(2) + (s.xy - r.xy).powi(2) + (s.yy - r.yy).powi(2)) / 3.0;
+            self.sum_sensing_sq4 += (s.xx - r.xx).powi(2) + 2.0 * (s.xy - r.xy).powi(2) + (s.yy - r.yy).powi(2);
+            self.sum_reference_sq4 += r.xx.powi(2) + 2.0 * r.xy.powi(2) + r.yy.powi(2);
             self.sensing_points += 1;
         }
     }
@@ -162,6 +171,8 @@ impl MetricsAccumulator {
         self.sum_sq += o.sum_sq;
         self.sensing_points += o.sensing_points;
         self.sum_sensing_sq += o.sum_sensing_sq;
+        self.sum_sensing_sq4 += o.sum_sensing_sq4;
+        self.sum_reference_sq4 += o.sum_reference_sq4;
         for (a, b) in self.calibration_hits.iter_mut().zip(o.calibration_hits) {
             *a += b;
         }
@@ -211,6 +222,8 @@ impl MetricsAccumulator {
             calibration_recal,
             mace_recal: calibration_recal.map(|c| mace(&c)),
             sensing_mse: (self.sensing_points > 0).then(|| self.sum_sensing_sq / self.sensing_points as f64),
+            sensing_rel_rmse: (self.sensing_points > 0 && self.sum_reference_sq4 > 0.0)
+                .then(|| (self.sum_sensing_sq4 / self.sum_reference_sq4).sqrt()),
             step_error: self.per_step(&self.step_dist),
             step_sigma: (self.uncertain_points > 0).then(|| self.per_step(&self.step_sigma)),
         }
@@ -350,6 +363,22 @@ pub fn online_window_coverage(windows: &[Window], radii2: &[Option<Vec<f64>>], g
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn relative_perception_error_in_closed_form() {
+        // Predicted sensing twice the reference: the RMS difference equals the RMS of
+        // the reference, whatever its entries; half of it gives 0.5.
+        let r = Cov2::new(0.04, 0.01, 0.09);
+        let step = |s: Cov2| crate::forecast::StepForecast::gaussian([0.0, 0.0], Cov2::new(0.1, 0.0, 0.1), s);
+        for (scale, want) in [(2.0, 1.0), (0.5, 0.5), (1.0, 0.0)] {
+            let f = Forecast { steps: vec![step(r.scale(scale)); 12], has_uncertainty: true };
+            let mut acc = MetricsAccumulator::new();
+            acc.add(&f, &[[0.0, 0.0]; 12]);
+            acc.add_sensing_reference(&f, &[r; 12]);
+            let got = acc.finish().sensing_rel_rmse.unwrap();
+            assert!((got - want).abs() < 1e-12, "scale {scale}: {got}");
+        }
+    }
 
     #[test]
     fn per_step_error_and_region_size_are_means_over_windows() {

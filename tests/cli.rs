@@ -119,6 +119,7 @@ fn eval_json_rows_have_the_documented_keys() {
         "mace",
         "mace_recal",
         "sensing_mse",
+        "sensing_rel_rmse",
         "calibration",
         "calibration_recal",
         "mace_online",

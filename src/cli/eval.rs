@@ -158,6 +158,9 @@ pub struct EvalRow {
     pub mace_recal: Option<f64>,
     /// Perception error (m^4); the table shows its square root in cm^2.
     pub sensing_mse: Option<f64>,
+    /// The perception error over the RMS of the filter's own sensing covariance (same
+    /// windows, steps and the 4 entries): 0 is exact, 1 as large as the covariance.
+    pub sensing_rel_rmse: Option<f64>,
     /// Coverage at the nominal levels 0.1 ... 0.9 (before and after recalibration).
     pub calibration: Option<[f64; 9]>,
     pub calibration_recal: Option<[f64; 9]>,
@@ -197,6 +200,7 @@ impl EvalRow {
             mace: m.mace,
             mace_recal: m.mace_recal,
             sensing_mse: m.sensing_mse,
+            sensing_rel_rmse: m.sensing_rel_rmse,
             calibration: m.calibration,
             calibration_recal: m.calibration_recal,
             mace_online: None,
