@@ -332,7 +332,7 @@ impl Group {
 
     /// The windows in blocks of whole tracks, about [`BLOCK_WINDOWS`] each: (the global
     /// index of the block's first window, its windows).
-    fn blocks(&self) -> impl Iterator<Item = (usize, Vec<Window>)> + '_ {
+    pub(super) fn blocks(&self) -> impl Iterator<Item = (usize, Vec<Window>)> + '_ {
         let mut t = 0;
         std::iter::from_fn(move || {
             if t >= self.tracks.len() {

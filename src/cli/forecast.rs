@@ -207,26 +207,34 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
                 (Box::new(f), label)
             }
         };
-        let all = g.windows();
-        let mut chosen: Vec<Window> = match &args.windows {
-            Some(spec) => parse_indices(spec, all.len())?.into_iter().map(|i| all[i].clone()).collect(),
-            None => all,
+        // Block by block, as eval: memory is bounded by the block, not by the input.
+        let wanted: Option<std::collections::HashSet<usize>> = match &args.windows {
+            Some(spec) => Some(parse_indices(spec, g.len())?.into_iter().collect()),
+            None => None,
         };
-        if let Some(ids) = &args.tracks {
-            let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
-            chosen.retain(|w| ids.contains(&w.ped_id.as_str()));
+        let ids: Option<Vec<&str>> = args.tracks.as_deref().map(|t| t.split(',').map(str::trim).collect());
+        for (first, windows) in g.blocks() {
+            let chosen: Vec<Window> = windows
+                .into_iter()
+                .enumerate()
+                .filter(|(j, w)| {
+                    wanted.as_ref().is_none_or(|s| s.contains(&(first + j)))
+                        && ids.as_ref().is_none_or(|ids| ids.contains(&w.ped_id.as_str()))
+                })
+                .map(|(_, w)| w)
+                .collect();
+            Pipeline::new(forecaster.as_ref(), &sensing).threads(threads).for_each(&chosen, |_, w, _, f| {
+                let record = ForecastRecord::new(w, f, &label);
+                if csv {
+                    let mut line = csv::Writer::from_writer(Vec::new());
+                    line.write_record(record.csv_row()).map_err(stdout_error)?;
+                    out.write_all(&line.into_inner().map_err(stdout_error)?).map_err(stdout_error)
+                } else {
+                    serde_json::to_writer(&mut out, &record).map_err(stdout_error)?;
+                    out.write_all(b"\n").map_err(stdout_error)
+                }
+            })?;
         }
-        Pipeline::new(forecaster.as_ref(), &sensing).threads(threads).for_each(&chosen, |_, w, _, f| {
-            let record = ForecastRecord::new(w, f, &label);
-            if csv {
-                let mut line = csv::Writer::from_writer(Vec::new());
-                line.write_record(record.csv_row()).map_err(stdout_error)?;
-                out.write_all(&line.into_inner().map_err(stdout_error)?).map_err(stdout_error)
-            } else {
-                serde_json::to_writer(&mut out, &record).map_err(stdout_error)?;
-                out.write_all(b"\n").map_err(stdout_error)
-            }
-        })?;
     }
     out.flush().map_err(stdout_error)
 }
