@@ -103,7 +103,11 @@ impl Figure {
                 (0.0, 1.0)
             } else {
                 let lo = if lo >= 0.0 { 0.0 } else { lo - 0.05 * (hi - lo) };
-                (lo, hi + 0.08 * (hi - lo).max(1e-9))
+                // Room above the data for the legend (top left, a row per series), so
+                // that it never sits on a line.
+                let legend = ((14.0 + 16.0 * self.series.len() as f64) / (H - TOP - BOTTOM)).min(0.6);
+                let span = (hi - lo).max(1e-9);
+                (lo, hi + span * (0.04 + legend / (1.0 - legend)))
             }
         });
         (x, y)

@@ -570,6 +570,8 @@ fn report_writes_every_figure_as_svg_and_png() {
         "r_level_nll",
         "ensemble_size",
         "ensemble_size_ade",
+        "ensemble_size_picp",
+        "ensemble_size_mpiw",
         "horizon_error",
         "horizon_sigma",
     ];

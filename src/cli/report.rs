@@ -70,13 +70,14 @@ fn without_cv(series: Vec<Series>) -> (Vec<Series>, Option<(f64, f64)>, String) 
         ss.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|v| v.is_finite()).collect()
     };
     let (lo, hi) = values(&rest).iter().fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+    // Room above for the legend (top left, a row per series).
     let range = (lo <= hi).then(|| {
-        let pad = 0.15 * (hi - lo).max(0.02);
-        ((lo - pad).max(0.0), hi + pad)
+        let span = (hi - lo).max(0.02);
+        ((lo - 0.15 * span).max(0.0), hi + span * (0.15 + 0.12 * rest.len() as f64))
     });
     let cv_values = values(&cv);
     let note = match cv_values.iter().cloned().reduce(f64::min).zip(cv_values.iter().cloned().reduce(f64::max)) {
-        Some((a, b)) => format!("; cv, {a:.2} to {b:.2} x kf, is off the axis"),
+        Some((a, b)) => format!(" (cv, {a:.2} to {b:.2} x kf, is off the axis)"),
         None => String::new(),
     };
     (rest, range, note)
@@ -213,8 +214,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             .collect();
         let (series, y_range, cv) = without_cv(series);
         Figure {
-            title: format!("{what} per scene over kf's at R = 5 %, {}{cv}", args.source),
-            x_label: "scene (below 1 beats the filter)".into(),
+            title: format!("{what} per scene over kf's at R = 5 %, {} (below 1 beats the filter)", args.source),
+            x_label: format!("scene{cv}"),
             y_label: format!("{what} / kf's {what}"),
             x_range: None,
             y_range,
@@ -260,15 +261,15 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
                 Some(Series { name: m.to_string(), color: color(*m), points: points?, style: Style::Line })
             })
             .collect();
-        let (series, y_range, title, y_label) = if what == "ADE" {
+        let (series, y_range, title, y_label, cv) = if what == "ADE" {
             let (series, range, cv) = without_cv(series);
-            (series, range, format!("ADE over kf's against the R level, {where_}{cv}"), "ADE / kf's ADE".to_string())
+            (series, range, format!("ADE over kf's against the R level, {where_}"), "ADE / kf's ADE".to_string(), cv)
         } else {
-            (series, None, format!("NLL against the R level, {where_}"), format!("{what}{unit}"))
+            (series, None, format!("NLL against the R level, {where_}"), format!("{what}{unit}"), String::new())
         };
         Figure {
             title,
-            x_label: "R level (%)".into(),
+            x_label: format!("R level (%){cv}"),
             y_label,
             x_range: None,
             y_range,
@@ -283,10 +284,47 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // its own axis.
     let mut nll = Vec::new();
     let mut ade = Vec::new();
+    // The paper's Fig. 4: coverage and widths against M.
+    let (mut picp_pred, mut picp_total, mut mpiw_x, mut mpiw_y) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for m in 1..=ENSEMBLE_MEMBERS {
         let rows = eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?;
-        nll.extend(mean(&rows, |r| r.nll).map(|v| (m as f64, v)));
-        ade.extend(mean(&rows, |r| Some(r.ade)).map(|v| (m as f64, v)));
+        let x = m as f64;
+        nll.extend(mean(&rows, |r| r.nll).map(|v| (x, v)));
+        ade.extend(mean(&rows, |r| Some(r.ade)).map(|v| (x, v)));
+        picp_pred.extend(mean(&rows, |r| r.picp_pred).map(|v| (x, v)));
+        picp_total.extend(mean(&rows, |r| r.picp_total).map(|v| (x, v)));
+        mpiw_x.extend(mean(&rows, |r| r.mpiw_x).map(|v| (x, v)));
+        mpiw_y.extend(mean(&rows, |r| r.mpiw_y).map(|v| (x, v)));
+    }
+    for (stem, what, series) in [
+        (
+            "ensemble_size_picp",
+            "1-sigma coverage (PICP)",
+            vec![
+                Series { name: "PICP predictive".into(), color: COLORS[0], points: picp_pred, style: Style::Line },
+                Series { name: "PICP total".into(), color: COLORS[1], points: picp_total, style: Style::Line },
+            ],
+        ),
+        (
+            "ensemble_size_mpiw",
+            "1-sigma width of the predictive ellipse (m)",
+            vec![
+                Series { name: "MPIW_x (major axis)".into(), color: COLORS[0], points: mpiw_x, style: Style::Line },
+                Series { name: "MPIW_y (minor axis)".into(), color: COLORS[1], points: mpiw_y, style: Style::Line },
+            ],
+        ),
+    ] {
+        Figure {
+            title: format!("Ensemble size at R = 5 % (the paper's Fig. 4), {where_}"),
+            x_label: "members M (the first M of the ensemble)".into(),
+            y_label: what.into(),
+            x_range: Some((1.0, ENSEMBLE_MEMBERS as f64)),
+            y_range: None,
+            categories: Vec::new(),
+            series,
+        }
+        .write(&args.out, stem)?;
+        written.push(stem);
     }
     for (stem, what, points) in [("ensemble_size", "NLL (nats per point)", nll), ("ensemble_size_ade", "ADE (m)", ade)]
     {
@@ -327,8 +365,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             .collect();
         let (series, y_range, cv) = if sigma { (series, None, String::new()) } else { without_cv(series) };
         Figure {
-            title: format!("Per horizon step at R = 5 %, {where_}{cv}"),
-            x_label: "horizon (s)".into(),
+            title: format!("Per horizon step at R = 5 %, {where_}"),
+            x_label: format!("horizon (s){cv}"),
             y_label: what.into(),
             x_range: Some((0.4, 4.8)),
             y_range,
