@@ -65,6 +65,15 @@ pub enum Error {
     /// Stopped by Ctrl-C after keeping what was done (exit code 130, as shells use).
     #[error("interrupted by Ctrl-C: {0}")]
     Interrupted(String),
+    /// The network's tensor computation failed: not the user's input.
+    #[error("the network's computation failed ({0}): please report this")]
+    Compute(String),
+}
+
+impl From<candle_core::Error> for Error {
+    fn from(e: candle_core::Error) -> Self {
+        Error::Compute(e.to_string())
+    }
 }
 
 impl Error {

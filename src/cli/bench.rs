@@ -92,7 +92,7 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
                     result = Err(e);
                 }
             });
-            result.map_err(bench_err)?;
+            result?;
             train_rate[slot] = Some(windows.len() as f64 / t);
         }
     }

@@ -262,7 +262,10 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
             if let Some(rec) = recording {
                 rec.abandon();
             }
-            return Err(Error::data(&out, format!("training failed: {e}")));
+            return Err(match e {
+                Error::Param(_) => e,
+                other => Error::data(&out, format!("training failed: {other}")),
+            });
         }
     };
     let best_val_nll = history.iter().map(|r| r.val_nll).fold(f64::INFINITY, f64::min);

@@ -172,7 +172,7 @@ pub fn train(
     val_windows: &[Window],
     member_validation: bool,
     mut on_epoch: impl FnMut(&EpochReport) -> bool,
-) -> Result<(Params, Vec<EpochReport>)> {
+) -> crate::error::Result<(Params, Vec<EpochReport>)> {
     let dev = Device::Cpu;
     let members = cfg.net.members;
     let seeds: Vec<u64> = (0..members).map(|i| cfg.member_seed(i)).collect();
@@ -189,8 +189,8 @@ pub fn train(
     };
     let weights = scene_weights(train_windows, cfg.scene_balance);
     let mut lr = cfg.learning_rate;
-    let val_sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).expect("5 % is valid"), 7)
-        .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+    // A parameter error stays one (exit 2), not a computation error.
+    let val_sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).expect("5 % is valid"), 7)?;
     let mut order: Vec<usize> = (0..train_windows.len()).collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x0bad_cafe);
     let mut best: Option<(f64, Params)> = None;
