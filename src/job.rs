@@ -221,6 +221,17 @@ pub fn side_by_side<R: Send>(n: usize, workers: usize, work: impl Fn(usize) -> R
     results.into_iter().map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()).expect("every item ran")).collect()
 }
 
+/// A progress bar on stderr with `template`, drawn only when stderr is a terminal (a
+/// log file or a pipe gets none): `train`, `eval` and `report` show theirs this way.
+pub fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar.set_style(indicatif::ProgressStyle::with_template(template).expect("valid template"));
+    bar
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,6 @@ use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin
 use crate::source::{csv_scenes, Source};
 use clap::Args;
 use serde::Serialize;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -384,13 +383,8 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
     Ok(out)
 }
 
-/// The network for a group: `--model-file`, or the group's own model by name.
-pub(super) fn network(args: &EvalArgs, models_dir: &Path, g: &Group) -> Result<NetworkForecaster, Error> {
-    Ok(labelled_network(args, models_dir, g)?.0)
-}
-
-/// [`network`] with its provenance label, as the terminal app shows it:
-/// `loo-zara2-ensemble (M = 3, shipped)`.
+/// The network for a group (`--model-file`, or the group's own model by name) with its
+/// provenance label, as the terminal app shows it: `loo-zara2-ensemble (M = 3, shipped)`.
 pub(super) fn labelled_network(
     args: &EvalArgs,
     models_dir: &Path,
@@ -430,6 +424,25 @@ pub(super) fn labelled_network(
     }
     let label = describe(&name, &f, &from);
     Ok((f, label))
+}
+
+/// The forecaster of a group with its provenance label: the baseline (labelled by its
+/// name) or [`labelled_network`].
+pub(super) fn labelled_forecaster(
+    args: &EvalArgs,
+    models_dir: &Path,
+    g: &Group,
+) -> Result<(Box<dyn Forecaster>, String), Error> {
+    match args.model.baseline() {
+        Some(f) => {
+            let name = f.name().to_string();
+            Ok((f, name))
+        }
+        None => {
+            let (f, label) = labelled_network(args, models_dir, g)?;
+            Ok((Box::new(f), label))
+        }
+    }
 }
 
 pub(super) fn threads(arg: Option<usize>) -> usize {
@@ -668,10 +681,7 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
     let threads = threads(args.threads);
     for g in groups(dir, args)? {
         let (sensing, estimated) = group_sensing(args, &g)?;
-        let forecaster: Box<dyn Forecaster> = match args.model.baseline() {
-            Some(f) => f,
-            None => Box::new(network(args, &models_dir, &g)?),
-        };
+        let (forecaster, _) = labelled_forecaster(args, &models_dir, &g)?;
         let calibration = if offline && !g.val.is_empty() {
             fit_calibration(forecaster.as_ref(), &g.val, &sensing, threads)
         } else {
@@ -679,14 +689,7 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
         };
         let gamma = args.calibration.online().then_some(args.aci_gamma.unwrap_or(DEFAULT_ACI_GAMMA));
         // Progress on stderr for a terminal, as the other long commands show it.
-        let bar = indicatif::ProgressBar::new(g.len() as u64);
-        if !std::io::stderr().is_terminal() {
-            bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-        }
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{msg} {bar:30} {pos}/{len} windows [{eta} left]")
-                .expect("valid template"),
-        );
+        let bar = crate::job::progress_bar(g.len() as u64, "{msg} {bar:30} {pos}/{len} windows [{eta} left]");
         bar.set_message(format!("{} {}", forecaster.name(), g.scene));
         let b = bar.clone();
         let control =

@@ -2,13 +2,13 @@
 //! `pedcast eval`, one record per window: JSON lines, or CSV with the same fields
 //! flattened. The metrics of these forecasts are eval's for the same arguments.
 
-use super::eval::{group_sensing, groups, labelled_network, CalibrationArg, EvalArgs, Per};
-use super::log::parse_indices;
+use super::eval::{group_sensing, groups, labelled_forecaster, CalibrationArg, EvalArgs, Per};
+use super::log::Selection;
 use super::{Format, SourceArg};
 use crate::data::{DataDir, Protocol, Window, PRED_LEN};
 use crate::error::{Check, Error};
 use crate::filter::{RLevel, RLevelChoice};
-use crate::forecast::{Forecast, Forecaster, ModelKind, Pipeline, DEFAULT_NOISE_SEED};
+use crate::forecast::{Forecast, ModelKind, Pipeline, DEFAULT_NOISE_SEED};
 use crate::record::forecast::last_observed_seconds;
 use crate::uncertainty::Cov2;
 use clap::Args;
@@ -197,30 +197,14 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
     };
     for g in groups(dir, &eval_args)? {
         let (sensing, _) = group_sensing(&eval_args, &g)?;
-        let (forecaster, label): (Box<dyn Forecaster>, String) = match args.model.baseline() {
-            Some(f) => {
-                let name = f.name().to_string();
-                (f, name)
-            }
-            None => {
-                let (f, label) = labelled_network(&eval_args, &models_dir, &g)?;
-                (Box::new(f), label)
-            }
-        };
+        let (forecaster, label) = labelled_forecaster(&eval_args, &models_dir, &g)?;
         // Block by block, as eval: memory is bounded by the block, not by the input.
-        let wanted: Option<std::collections::HashSet<usize>> = match &args.windows {
-            Some(spec) => Some(parse_indices(spec, g.len())?.into_iter().collect()),
-            None => None,
-        };
-        let ids: Option<Vec<&str>> = args.tracks.as_deref().map(|t| t.split(',').map(str::trim).collect());
+        let selection = Selection::new(args.windows.as_deref(), args.tracks.as_deref(), g.len())?;
         for (first, windows) in g.blocks() {
             let chosen: Vec<Window> = windows
                 .into_iter()
                 .enumerate()
-                .filter(|(j, w)| {
-                    wanted.as_ref().is_none_or(|s| s.contains(&(first + j)))
-                        && ids.as_ref().is_none_or(|ids| ids.contains(&w.ped_id.as_str()))
-                })
+                .filter(|(j, w)| selection.keeps(first + j, w))
                 .map(|(_, w)| w)
                 .collect();
             Pipeline::new(forecaster.as_ref(), &sensing).threads(threads).for_each(&chosen, |_, w, _, f| {

@@ -4,7 +4,7 @@
 //! written under a temporary name and renamed when whole; Ctrl-C stops every job
 //! cleanly, each keeping a valid recording of the windows it had done.
 
-use super::eval::{group_sensing, groups, labelled_network, EvalArgs, Group};
+use super::eval::{group_sensing, groups, labelled_forecaster, EvalArgs, Group};
 use super::{Format, SourceArg};
 use crate::data::crowd::Crowd;
 use crate::data::{DataDir, Protocol, Window};
@@ -173,6 +173,28 @@ enum JobSource<'a> {
     Csv { path: &'a Path, scene: Option<&'a str> },
 }
 
+/// The windows `--windows` (indices into a scene's `n` windows) and `--tracks`
+/// (pedestrian ids) keep: `log` and `forecast` select alike.
+pub struct Selection {
+    indices: Option<std::collections::HashSet<usize>>,
+    ids: Option<Vec<String>>,
+}
+
+impl Selection {
+    pub fn new(windows: Option<&str>, tracks: Option<&str>, n: usize) -> Result<Self, ParamError> {
+        Ok(Selection {
+            indices: windows.map(|spec| parse_indices(spec, n)).transpose()?.map(|v| v.into_iter().collect()),
+            ids: tracks.map(|t| t.split(',').map(|s| s.trim().to_string()).collect()),
+        })
+    }
+
+    /// Whether the window at `index` of the scene is kept.
+    pub fn keeps(&self, index: usize, w: &Window) -> bool {
+        self.indices.as_ref().is_none_or(|s| s.contains(&index))
+            && self.ids.as_ref().is_none_or(|ids| ids.contains(&w.ped_id))
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn resolve(
     dir: &DataDir,
@@ -238,32 +260,19 @@ fn resolve(
     };
     let (sensing, estimated) = group_sensing(&args, &g)?;
     let all = g.windows();
-    let mut chosen: Vec<Window> = match windows {
-        Some(spec) => parse_indices(spec, all.len())?.into_iter().map(|i| all[i].clone()).collect(),
-        None => all.clone(),
-    };
-    if let Some(ids) = tracks {
+    let selection = Selection::new(windows, tracks, all.len())?;
+    let chosen: Vec<Window> =
+        all.iter().enumerate().filter(|(i, w)| selection.keeps(*i, w)).map(|(_, w)| w.clone()).collect();
+    if let (Some(ids), true) = (tracks, chosen.is_empty()) {
         let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
-        chosen.retain(|w| ids.contains(&w.ped_id.as_str()));
-        if chosen.is_empty() {
-            return Err(ParamError::Invalid(format!(
-                "--tracks {}: no windows of these pedestrians in {scene}",
-                ids.join(",")
-            ))
-            .into());
-        }
+        return Err(ParamError::Invalid(format!(
+            "--tracks {}: no windows of these pedestrians in {scene}",
+            ids.join(",")
+        ))
+        .into());
     }
     let models_dir = dir.root.join("models");
-    let (forecaster, label): (Box<dyn Forecaster>, String) = match model.baseline() {
-        Some(f) => {
-            let name = f.name().to_string();
-            (f, name)
-        }
-        None => {
-            let (f, label) = labelled_network(&args, &models_dir, &g)?;
-            (Box::new(f), label)
-        }
-    };
+    let (forecaster, label) = labelled_forecaster(&args, &models_dir, &g)?;
     let provenance = Provenance {
         model: label,
         r_level: sensing.r_level.describe(estimated),

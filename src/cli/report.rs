@@ -13,7 +13,6 @@ use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{ModelKind, DEFAULT_NOISE_SEED};
 use crate::metrics::calibration_curve;
 use clap::Args;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -95,14 +94,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // each other level, and the ensemble's first 1, 2, 3 members.
     let others = levels.iter().filter(|r| r.percent() != 5.0).count();
     let steps = 2 * MODELS.len() + others * MODELS.len() + ENSEMBLE_MEMBERS;
-    let bar = indicatif::ProgressBar::new(steps as u64);
-    if !std::io::stderr().is_terminal() {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("report {bar:30} {pos}/{len} evaluations: {msg} [{eta} left]")
-            .expect("valid template"),
-    );
+    let bar = crate::job::progress_bar(steps as u64, "report {bar:30} {pos}/{len} evaluations: {msg} [{eta} left]");
     let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<usize>| {
         bar.set_message(format!(
             "{model} at R = {} %{}",
@@ -280,62 +272,50 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         written.push(stem);
     }
 
-    // Ensemble size: the first M members of the shipped ensemble, NLL and ADE each on
-    // its own axis.
-    let mut nll = Vec::new();
-    let mut ade = Vec::new();
-    // The paper's Fig. 4: coverage and widths against M.
-    let (mut picp_pred, mut picp_total, mut mpiw_x, mut mpiw_y) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for m in 1..=ENSEMBLE_MEMBERS {
-        let rows = eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?;
-        let x = m as f64;
-        nll.extend(mean(&rows, |r| r.nll).map(|v| (x, v)));
-        ade.extend(mean(&rows, |r| Some(r.ade)).map(|v| (x, v)));
-        picp_pred.extend(mean(&rows, |r| r.picp_pred).map(|v| (x, v)));
-        picp_total.extend(mean(&rows, |r| r.picp_total).map(|v| (x, v)));
-        mpiw_x.extend(mean(&rows, |r| r.mpiw_x).map(|v| (x, v)));
-        mpiw_y.extend(mean(&rows, |r| r.mpiw_y).map(|v| (x, v)));
-    }
-    for (stem, what, series) in [
+    // Ensemble size: the first M members of the shipped ensemble; NLL and ADE each on
+    // its own axis, and the paper's Fig. 4 (coverage and widths against M).
+    let by_size: Vec<(f64, Vec<EvalRow>)> = (1..=ENSEMBLE_MEMBERS)
+        .map(|m| Ok((m as f64, eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?)))
+        .collect::<Result<_, Error>>()?;
+    type Get = fn(&EvalRow) -> Option<f64>;
+    let fig4 = " (the paper's Fig. 4)";
+    /// A figure: its stem, a note for its title, its y label and its lines.
+    type SizeFigure<'a> = (&'a str, &'a str, &'a str, Vec<(&'a str, Get)>);
+    let figures: [SizeFigure; 4] = [
         (
             "ensemble_size_picp",
+            fig4,
             "1-sigma coverage (PICP)",
-            vec![
-                Series { name: "PICP predictive".into(), color: COLORS[0], points: picp_pred, style: Style::Line },
-                Series { name: "PICP total".into(), color: COLORS[1], points: picp_total, style: Style::Line },
-            ],
+            vec![("PICP predictive", |r| r.picp_pred), ("PICP total", |r| r.picp_total)],
         ),
         (
             "ensemble_size_mpiw",
+            fig4,
             "1-sigma width of the predictive ellipse (m)",
-            vec![
-                Series { name: "MPIW_x (major axis)".into(), color: COLORS[0], points: mpiw_x, style: Style::Line },
-                Series { name: "MPIW_y (minor axis)".into(), color: COLORS[1], points: mpiw_y, style: Style::Line },
-            ],
+            vec![("MPIW_x (major axis)", |r| r.mpiw_x), ("MPIW_y (minor axis)", |r| r.mpiw_y)],
         ),
-    ] {
+        ("ensemble_size", "", "NLL (nats per point)", vec![("NLL (nats per point)", |r| r.nll)]),
+        ("ensemble_size_ade", "", "ADE (m)", vec![("ADE (m)", |r| Some(r.ade))]),
+    ];
+    for (stem, note, y_label, lines) in figures {
+        let series = lines
+            .into_iter()
+            .zip(COLORS)
+            .map(|((name, get), color)| Series {
+                name: name.into(),
+                color,
+                points: by_size.iter().filter_map(|(m, rows)| mean(rows, get).map(|v| (*m, v))).collect(),
+                style: Style::Line,
+            })
+            .collect();
         Figure {
-            title: format!("Ensemble size at R = 5 % (the paper's Fig. 4), {where_}"),
+            title: format!("Ensemble size at R = 5 %{note}, {where_}"),
             x_label: "members M (the first M of the ensemble)".into(),
-            y_label: what.into(),
+            y_label: y_label.into(),
             x_range: Some((1.0, ENSEMBLE_MEMBERS as f64)),
             y_range: None,
             categories: Vec::new(),
             series,
-        }
-        .write(&args.out, stem)?;
-        written.push(stem);
-    }
-    for (stem, what, points) in [("ensemble_size", "NLL (nats per point)", nll), ("ensemble_size_ade", "ADE (m)", ade)]
-    {
-        Figure {
-            title: format!("Ensemble size at R = 5 %, {where_}"),
-            x_label: "members M (the first M of the ensemble)".into(),
-            y_label: what.into(),
-            x_range: Some((1.0, ENSEMBLE_MEMBERS as f64)),
-            y_range: None,
-            categories: Vec::new(),
-            series: vec![Series { name: what.into(), color: COLORS[0], points, style: Style::Line }],
         }
         .write(&args.out, stem)?;
         written.push(stem);

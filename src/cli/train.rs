@@ -224,15 +224,8 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     // Ctrl-C stops after the current epoch; the best model so far is saved.
     let stop = crate::job::ctrl_c().cloned().unwrap_or_default();
     let tty = std::io::stderr().is_terminal();
-    let bar = indicatif::ProgressBar::new(cfg.epochs as u64);
-    if tty {
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:30} epoch {pos}/{len} {msg} [{elapsed} elapsed, {eta} left]")
-                .expect("valid template"),
-        );
-    } else {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
+    let bar =
+        crate::job::progress_bar(cfg.epochs as u64, "{bar:30} epoch {pos}/{len} {msg} [{elapsed} elapsed, {eta} left]");
     let started = std::time::Instant::now();
     let mut best = f64::INFINITY;
     let on_epoch = |r: &EpochReport| {

@@ -55,12 +55,17 @@ pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>)
     })
 }
 
-/// Fills a temporary name beside `path` of this process's own
-/// (`NAME.EXT.PID.tmp`) with `write` and returns it; on failure removes it.
-fn staged(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+/// The temporary name beside `path` that this process writes it under:
+/// `NAME.EXT.PID.tmp` (two writers of one file never share one).
+pub(crate) fn own_temp(path: &Path) -> PathBuf {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(format!(".{}.tmp", std::process::id()));
-    let tmp = path.with_file_name(name);
+    path.with_file_name(name)
+}
+
+/// Fills [`own_temp`]`(path)` with `write` and returns it; on failure removes it.
+fn staged(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
+    let tmp = own_temp(path);
     match write(&tmp) {
         Ok(()) => Ok(tmp),
         Err(e) => {

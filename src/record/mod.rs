@@ -23,7 +23,8 @@ pub struct Recording {
     stream: rerun::RecordingStream,
     tmp: PathBuf,
     dest: PathBuf,
-    lock: WriteLock,
+    /// Held while the file is written; released when the recording drops.
+    _lock: WriteLock,
     finished: bool,
     viewer: std::cell::RefCell<Option<Viewer>>,
 }
@@ -189,7 +190,7 @@ impl Recording {
         }
         let lock = WriteLock::take(dest)?;
         remove_leftovers(dest);
-        let tmp = with_suffix(dest, &format!(".{}.tmp", std::process::id()));
+        let tmp = crate::model::file::own_temp(dest);
         let viewer_uri = match connect {
             None => None,
             Some(url) => match url.parse::<rerun::external::re_uri::RedapUri>() {
@@ -226,7 +227,7 @@ impl Recording {
             stream,
             tmp,
             dest: dest.to_path_buf(),
-            lock,
+            _lock: lock,
             finished: false,
             viewer: std::cell::RefCell::new(viewer),
         })
@@ -343,7 +344,7 @@ impl Drop for Recording {
                 v.stream.disconnect();
             }
         }
-        // The lock goes with `self.lock`, after the file is in place or removed.
-        let _ = &self.lock;
+        // The lock is released when `self._lock` drops, after the file is in place or
+        // removed.
     }
 }
