@@ -18,7 +18,7 @@ fn bench(c: &mut Criterion) {
     let sensing = Sensing::new(0.036, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
     let obs: Vec<_> = windows.iter().map(|w| sensing.observe(w)).collect();
     let params =
-        Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu).unwrap();
+        Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3]);
     let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
     let mut g = c.benchmark_group("infer_m3");
     for batch in [1usize, 256] {
@@ -33,7 +33,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("inputs", |b| b.iter(|| obs.iter().map(Example::from_observation).collect::<Vec<_>>()));
     let examples: Vec<Example> = obs.iter().map(Example::from_observation).collect();
     g.bench_function("network", |b| {
-        b.iter(|| kernels::forward(&f.params, &[&examples, &examples, &examples], None).unwrap())
+        b.iter(|| kernels::forward(&f.params, &[&examples, &examples, &examples], None))
     });
     g.finish();
 }

@@ -70,12 +70,6 @@ pub enum Error {
     Compute(String),
 }
 
-impl From<candle_core::Error> for Error {
-    fn from(e: candle_core::Error) -> Self {
-        Error::Compute(e.to_string())
-    }
-}
-
 impl Error {
     pub fn parse(path: impl Into<PathBuf>, line: usize, msg: impl Into<String>) -> Self {
         Error::Parse { path: path.into(), line, msg: msg.into() }

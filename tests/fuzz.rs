@@ -175,8 +175,8 @@ fn small_model() -> (String, Vec<u8>) {
     use pedcast::model::forecaster::Method;
     use pedcast::model::network::{NetConfig, Params};
     use pedcast::model::train::TrainConfig;
-    let net = NetConfig { embed: 4, hidden: 4, members: 1, nis_input: true };
-    let params = Params::init(net, &[1], &candle_core::Device::Cpu).unwrap();
+    let net = NetConfig { embed: 4, hidden: 4, members: 1, nis_input: true, ..Default::default() };
+    let params = Params::init(net, &[1]);
     let settings = ModelSettings {
         format_version: FORMAT_VERSION,
         pedcast_version: "test".into(),

@@ -20,13 +20,13 @@ fn short_training_lowers_validation_nll() {
         windows_of(&dir.load_split(Scene::Zara1, Split::Val, Protocol::Loo).unwrap()).into_iter().step_by(10).collect();
     let cfg = TrainConfig {
         epochs: 6,
-        net: NetConfig { embed: 16, hidden: 32, members: 2, nis_input: false },
+        net: NetConfig { embed: 16, hidden: 32, members: 2, ..Default::default() },
         ..TrainConfig::ensemble(2, 0.036)
     };
     let seeds: Vec<u64> = (0..2).map(|i| cfg.member_seed(i)).collect();
-    let untrained = Params::init(cfg.net, &seeds, &candle_core::Device::Cpu).unwrap();
+    let untrained = Params::init(cfg.net, &seeds);
     let sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).unwrap(), 7).unwrap();
-    let start = validation_nll(&untrained, &cfg, &val_w, &sensing).unwrap();
+    let start = validation_nll(&untrained, &cfg, &val_w, &sensing);
     let (_, history) = train(&cfg.clone().check().unwrap(), &train_w, &val_w, false, |r| {
         eprintln!(
             "epoch {} loss {:.3} sensing {:.3} val NLL {:.3} ({:.1} s)",

@@ -6,7 +6,7 @@ use pedcast::data::windows_of;
 use pedcast::error::Check;
 use pedcast::filter::RLevel;
 use pedcast::forecast::{Forecaster, Sensing};
-use pedcast::model::file::{load, save, ModelSettings, FORMAT_VERSION};
+use pedcast::model::file::{load, save, weights_bytes, ModelSettings, FORMAT_VERSION};
 use pedcast::model::forecaster::{Method, NetworkForecaster};
 use pedcast::model::network::NetConfig;
 use pedcast::model::train::{train, TrainConfig};
@@ -17,7 +17,7 @@ fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
     let cfg = TrainConfig {
         epochs: 2,
         method,
-        net: NetConfig { embed: 8, hidden: 16, members, nis_input: false },
+        net: NetConfig { embed: 8, hidden: 16, members, ..Default::default() },
         ..TrainConfig::ensemble(members, 0.036)
     };
     let (params, history) = train(&cfg.clone().check().unwrap(), &w, &w[..8], false, |_| true).unwrap();
@@ -92,18 +92,14 @@ fn non_finite_weights_are_neither_written_nor_loaded() {
     save(&base, &f.params, &settings).unwrap();
     let good = std::fs::read(base.with_extension("safetensors")).unwrap();
     // NaN in one weight: the save is refused and the good files stay as they were.
-    let name = f.params.vars.keys().next().unwrap().clone();
-    let v = &f.params.vars[&name];
-    let nan = (v.as_tensor() * f64::NAN).unwrap();
-    v.set(&nan).unwrap();
-    let err = save(&base, &f.params, &settings).unwrap_err().to_string();
+    let mut params = f.params.clone();
+    params.fill("head.b", f32::NAN).unwrap();
+    let err = save(&base, &params, &settings).unwrap_err().to_string();
     assert!(err.contains("not finite") && err.contains("nothing written"), "{err}");
     assert_eq!(std::fs::read(base.with_extension("safetensors")).unwrap(), good);
     // The same weights written around the check (as a diverging run of an earlier
     // build did): loading names the file.
-    let tensors: std::collections::HashMap<String, candle_core::Tensor> =
-        f.params.vars.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
-    candle_core::safetensors::save(&tensors, base.with_extension("safetensors")).unwrap();
+    std::fs::write(base.with_extension("safetensors"), weights_bytes(&params).unwrap()).unwrap();
     let err = load(&base).map(|_| ()).unwrap_err().to_string();
     assert!(err.contains("m.safetensors") && err.contains("not finite"), "{err}");
     // A settings file whose best validation NLL is not finite is not written either.

@@ -4,7 +4,8 @@
 //! windows at batch 64, the filter and trajectory sampling included, for one network
 //! and an M = 3 ensemble) and the inference time per window of an M = 3 ensemble at
 //! batch 1 and 256. The median of several repetitions after a warm-up. `--part`
-//! measures one of the two (what `scripts/profile.sh` profiles).
+//! measures one of the two (what `scripts/profile.sh` profiles); `--cell` the network
+//! with another recurrent cell.
 
 use super::output::Format;
 use crate::data::scenarios::all_tracks;
@@ -13,9 +14,10 @@ use crate::error::Check;
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecaster, Sensing};
+use super::train::CellArg;
 use crate::model::forecaster::{Method, NetworkForecaster};
-use crate::model::kernels;
-use crate::model::network::{NetConfig, Params};
+use crate::model::layers::CellKind;
+use crate::model::network::{NetConfig, Network, Params};
 use crate::model::train::{train, TrainConfig};
 use clap::Args;
 use serde::Serialize;
@@ -31,6 +33,9 @@ pub struct BenchArgs {
     /// Measure only training or only inference (for a profile of one of them).
     #[arg(long, value_enum, default_value_t = Part::All)]
     pub part: Part,
+    /// The recurrent cell of the network measured.
+    #[arg(long, value_enum, default_value_t = CellArg::Lstm)]
+    pub cell: CellArg,
 }
 
 /// What `pedcast bench` measures.
@@ -45,6 +50,7 @@ pub enum Part {
 #[derive(Debug, Serialize)]
 pub struct BenchReport {
     pub threads: usize,
+    pub cell: CellKind,
     pub train_windows_per_s_m1: Option<f64>,
     pub train_windows_per_s_m3: Option<f64>,
     pub infer_ms_per_window_m3_b1: Option<f64>,
@@ -73,8 +79,7 @@ fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
 }
 
 /// Measures on the kernels' thread pool of `threads` threads (set before it starts).
-pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
-    let bench_err = |e: candle_core::Error| Error::data("<bench>", e.to_string());
+pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport, Error> {
     let all = windows_of(&all_tracks(1));
     let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
     let mut train_rate = [None; 2];
@@ -82,7 +87,7 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
         for (slot, members) in [1usize, 3].into_iter().enumerate() {
             let cfg = TrainConfig {
                 epochs: 1,
-                net: NetConfig { members, ..Default::default() },
+                net: NetConfig { members, cell, ..Default::default() },
                 ..TrainConfig::ensemble(members, 0.036)
             }
             .check()?;
@@ -100,9 +105,7 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
     if part != Part::Train {
         let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
         let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
-        let params =
-            Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
-                .map_err(bench_err)?;
+        let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
         b1 = Some(
             median_seconds(5, || {
@@ -121,9 +124,7 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
     }
     let mut stream_p99 = None;
     if part != Part::Train {
-        let params =
-            Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &candle_core::Device::Cpu)
-                .map_err(bench_err)?;
+        let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
         let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
         let mut streamer = super::stream::Streamer::new(&f, sensing, "bench");
@@ -148,9 +149,10 @@ pub fn measure(threads: usize, part: Part) -> Result<BenchReport, Error> {
         steady.sort_by(f64::total_cmp);
         stream_p99 = Some(steady[(steady.len() as f64 * 0.99).ceil() as usize - 1]);
     }
-    let flops = kernels::training_flops_per_window(&NetConfig::default()) as f64;
+    let flops = Network::new(NetConfig { cell, ..Default::default() }).training_flops_per_window() as f64;
     Ok(BenchReport {
         threads,
+        cell,
         train_windows_per_s_m1: train_rate[0],
         train_windows_per_s_m3: train_rate[1],
         infer_ms_per_window_m3_b1: b1,
@@ -172,7 +174,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
     }
     // Read by the kernels' thread pool when it starts, which is after this point.
     std::env::set_var("RAYON_NUM_THREADS", args.threads.to_string());
-    let report = measure(args.threads, args.part)?;
+    let report = measure(args.threads, args.part, args.cell.into())?;
     match args.format {
         Format::Json => {
             let text = serde_json::to_string_pretty(&report).map_err(|e| Error::io("<stdout>", e.into()))?;
@@ -188,6 +190,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
                 ("train_gflops_m1", num(report.train_gflops_m1, 1), "GFLOP/s"),
                 ("stream_p99_ms_50_agents", num(report.stream_p99_ms_50_agents, 3), "ms"),
                 ("threads", report.threads.to_string(), ""),
+                ("cell", report.cell.to_string(), ""),
             ];
             let sep = if args.format == Format::Csv { "," } else { "  " };
             for (k, v, unit) in rows {

@@ -393,27 +393,26 @@ pub(super) fn labelled_network(
     let Some(kind) = args.model.net() else {
         return Err(ParamError::Invalid(format!("--model {}: a baseline has no trained network", args.model)).into());
     };
-    let (mut f, settings, origin, name, from) = match &args.model_file {
+    let (mut f, settings, name, from) = match &args.model_file {
         Some(p) => {
             let (f, s) = crate::model::file::load(p)?;
             let origin = p.with_extension("json");
             check_kind(&f, &s, kind, &origin.display().to_string())?;
             let name = p.file_stem().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
-            let from = Origin::File(origin.clone());
-            (f, s, origin, name, from)
+            (f, s, name, Origin::File(origin))
         }
         None => {
             let (f, s, origin) = load_network(models_dir, g.scope, kind)?;
-            (f, s, PathBuf::from(origin.to_string()), g.scope.model_name(kind), origin)
+            (f, s, g.scope.model_name(kind), origin)
         }
     };
     let is_ensemble = matches!(settings.train.method, Method::Ensemble);
     if let Some(k) = args.members {
-        let m = f.params.config.members;
+        let m = f.params.config().members;
         if !is_ensemble || k > m {
             return Err(ParamError::Invalid(format!("--members {k}: the model has {m} member(s)")).into());
         }
-        f.params = f.params.members(0..k).map_err(|e| Error::data(&origin, e.to_string()))?;
+        f.params = f.params.members(0..k);
         f.name = format!("ensemble-m{k}");
     }
     if let (Some(b), Method::Dropout { p, .. }) = (args.passes, f.method) {

@@ -11,6 +11,7 @@ use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
 use crate::model::features::ExampleRecipe;
 use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
 use crate::model::forecaster::{Method, NetworkForecaster, Shrink};
+use crate::model::layers::CellKind;
 use crate::model::network::NetConfig;
 use crate::model::store::{load_network, ModelScope, NetKind};
 use crate::model::train::{check_network_sizes, train, EpochReport, TrainConfig};
@@ -111,6 +112,25 @@ pub struct TrainArgs {
     /// Do not fit the shrink toward the filter after training.
     #[arg(long)]
     pub no_shrink: bool,
+    /// The recurrent cell of the encoder and the decoder.
+    #[arg(long, value_enum, default_value_t = CellArg::Lstm)]
+    pub cell: CellArg,
+}
+
+/// `--cell`: the recurrent cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum CellArg {
+    Lstm,
+    Gru,
+}
+
+impl From<CellArg> for CellKind {
+    fn from(c: CellArg) -> Self {
+        match c {
+            CellArg::Lstm => CellKind::Lstm,
+            CellArg::Gru => CellKind::Gru,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -161,7 +181,13 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
         NetKind::Dropout => (1, Method::Dropout { p: args.p, passes: args.passes }),
     };
     Ok(TrainConfig {
-        net: NetConfig { embed: args.embed, hidden: args.hidden, members, nis_input: args.nis_input },
+        net: NetConfig {
+            embed: args.embed,
+            hidden: args.hidden,
+            members,
+            nis_input: args.nis_input,
+            cell: args.cell.into(),
+        },
         method,
         epochs: args.epochs,
         batch: args.batch,
@@ -276,12 +302,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     let shrink = if args.no_shrink {
         None
     } else {
-        let net = NetworkForecaster::new(
-            params.snapshot().map_err(|e| Error::data(&out, e.to_string()))?,
-            cfg.method,
-            "net",
-            cfg.seed,
-        );
+        let net = NetworkForecaster::new(params.clone(), cfg.method, "net", cfg.seed);
         let s = fit_shrink(&net, &val_w, q, super::eval::threads(None));
         eprintln!("shrink toward the filter per step (fitted on the validation windows):\n{}", fmt_shrink(&s));
         Some(s)

@@ -7,12 +7,20 @@
 //! FFBS) in training, so that the network learns from the spread of trajectories that
 //! the sensing noise allows.
 
-use super::network::{MAX_IN_FEATURES, SENSING_SCALE_M2};
 use crate::data::{Window, OBS_LEN, PRED_LEN};
 use crate::filter::{CvFilter, MeasurementNoise, RLevel, Sampler};
 use crate::forecast::Observation;
 use crate::uncertainty::Cov2;
 use rand::Rng;
+
+/// Features per observed step: position relative to the last observed position,
+/// displacement from the previous step, and the sensing covariance
+/// `(Sxx, Sxy, Syy) / (0.3 m)^2`.
+pub const IN_FEATURES: usize = 7;
+/// Features per observed step with the filter's innovation (a network's `nis_input`).
+pub const MAX_IN_FEATURES: usize = IN_FEATURES + 1;
+/// Scale of the sensing covariance features and outputs (m^2).
+pub const SENSING_SCALE_M2: f64 = 0.09;
 
 /// Index of the innovation feature in [`Example::feats`].
 const IN_NIS: usize = MAX_IN_FEATURES - 1;

@@ -5,7 +5,7 @@
 //! always whole.
 
 use super::forecaster::{Method, NetworkForecaster};
-use super::network::Params;
+use super::network::{Params, Tensors};
 use super::train::TrainConfig;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -118,6 +118,38 @@ fn usual_permissions(path: &Path) -> Result<()> {
     std::fs::set_permissions(path, perms).map_err(|e| Error::io(path, e))
 }
 
+/// The parameters as a safetensors file: one little-endian `f32` tensor per parameter,
+/// `[M, ...]`, named as the network declares them.
+pub fn weights_bytes(params: &Params) -> std::result::Result<Vec<u8>, String> {
+    let tensors: Vec<(String, Vec<usize>, Vec<u8>)> = params
+        .tensors()
+        .into_iter()
+        .map(|(name, shape, values)| (name, shape, values.iter().flat_map(|v| v.to_le_bytes()).collect()))
+        .collect();
+    let views = tensors
+        .iter()
+        .map(|(name, shape, bytes)| {
+            let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes);
+            view.map(|v| (name.as_str(), v)).map_err(|e| e.to_string())
+        })
+        .collect::<std::result::Result<Vec<_>, String>>()?;
+    safetensors::serialize(views, None).map_err(|e| e.to_string())
+}
+
+/// The tensors of a safetensors file (`f32` only) by name: shape and values.
+fn read_weights(bytes: &[u8]) -> std::result::Result<Tensors, String> {
+    let file = safetensors::SafeTensors::deserialize(bytes).map_err(|e| e.to_string())?;
+    file.iter()
+        .map(|(name, view)| {
+            if view.dtype() != safetensors::Dtype::F32 {
+                return Err(format!("tensor '{name}' is {:?}, not F32", view.dtype()));
+            }
+            let values = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            Ok((name.to_string(), (view.shape().to_vec(), values)))
+        })
+        .collect()
+}
+
 /// Saves a model as `base.safetensors` + `base.json` (weights first, so a settings
 /// file never points at missing weights).
 pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()> {
@@ -141,14 +173,13 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
     if let Some(dir) = base.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
-    let tensors: std::collections::HashMap<String, candle_core::Tensor> =
-        params.vars.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
     let (wp, jp) = (weights_path(base), json_path(base));
+    let bytes = weights_bytes(params).map_err(|e| Error::data(&wp, e))?;
     let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(&jp, e.to_string()))?;
     // Both files are staged before either is renamed, so that a failed write leaves the
     // model that was there (or nothing) as it was.
     let wt = staged(&wp, |tmp| {
-        candle_core::safetensors::save(&tensors, tmp).map_err(|e| Error::data(tmp, e.to_string()))?;
+        std::fs::write(tmp, &bytes).map_err(|e| Error::io(tmp, e))?;
         usual_permissions(tmp)
     })?;
     let jt = match staged(&jp, |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e))) {
@@ -203,7 +234,7 @@ pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(N
             format!("model format {} is not {FORMAT_VERSION}: retrain the model", settings.format_version),
         ));
     }
-    let tensors = candle_core::safetensors::load_buffer(weights, &candle_core::Device::Cpu).map_err(|e| {
+    let tensors = read_weights(weights).map_err(|e| {
         Error::data(wp, format!("cannot read the weights ({e}): the file is corrupt, retrain the model"))
     })?;
     let params = Params::from_tensors(settings.train.net, tensors)

@@ -4,12 +4,12 @@
 
 use super::features::Example;
 use super::kernels;
-use super::network::{Masks, NetConfig, Params, OUT_FEATURES, SENSING_SCALE_M2};
-use crate::data::{OBS_LEN, PRED_LEN};
+use super::features::SENSING_SCALE_M2;
+use super::network::{decode_point, Masks, NetConfig, Params, OUT_FEATURES};
+use crate::data::PRED_LEN;
 use crate::filter::DT_S;
 use crate::forecast::{Forecast, Forecaster, Observation, StepForecast};
 use crate::uncertainty::{mixture_moments, Cov2};
-use candle_core::{Device, Result, Tensor};
 
 /// How the network's uncertainty over its own weights is sampled.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -28,55 +28,6 @@ impl std::fmt::Display for Method {
             Method::Ensemble => f.write_str("ensemble"),
             Method::Dropout { p, passes } => write!(f, "dropout (p = {p}, B = {passes})"),
         }
-    }
-}
-
-/// The constant-velocity offsets per unit speed, `(k dt, 0)`, shape `[P, 1, 1, 2]`.
-pub fn cv_offsets(device: &Device) -> Result<Tensor> {
-    let v: Vec<f32> = (1..=PRED_LEN).flat_map(|k| [(k as f64 * DT_S) as f32, 0.0]).collect();
-    Tensor::from_vec(v, (PRED_LEN, 1, 1, 2), device)
-}
-
-/// Stacks examples into `[T_obs, M, B, nf]` inputs (the first `nf` features of each
-/// step) and `[M, B, 1]` speeds. `per_member` holds one example list per member (all of
-/// the same length).
-pub fn input_tensors(per_member: &[&[Example]], nf: usize, device: &Device) -> Result<(Tensor, Tensor)> {
-    let m = per_member.len();
-    let b = per_member.first().map_or(0, |e| e.len());
-    let mut obs = Vec::with_capacity(OBS_LEN * m * b * nf);
-    for t in 0..OBS_LEN {
-        for member in per_member {
-            for e in member.iter() {
-                obs.extend_from_slice(&e.feats[t][..nf]);
-            }
-        }
-    }
-    let speed: Vec<f32> = per_member.iter().flat_map(|mem| mem.iter().map(|e| e.speed)).collect();
-    Ok((Tensor::from_vec(obs, (OBS_LEN, m, b, nf), device)?, Tensor::from_vec(speed, (m, b, 1), device)?))
-}
-
-/// One point of the head's outputs decoded as [`super::network::decode`] does (in
-/// `f32`, the same operations): the heading-frame mean (m), `log sigma_x`,
-/// `log sigma_y`, `rho`, and the sensing covariance entries `/ 0.09`.
-pub struct PointOutputs {
-    pub mean: [f32; 2],
-    pub log_sx: f32,
-    pub log_sy: f32,
-    pub rho: f32,
-    pub sensing: [f32; 3],
-}
-
-/// Decodes the head outputs `raw` (8 numbers) of future step `k` (0-based) of a
-/// window observed at `speed` (m/s).
-pub fn decode_point(raw: &[f32], speed: f32, k: usize) -> PointOutputs {
-    let cv = ((k + 1) as f64 * DT_S) as f32;
-    let (l11, l21, l22) = (raw[5].exp(), raw[6], raw[7].exp());
-    PointOutputs {
-        mean: [(cv + raw[0]) * speed, raw[1] * speed],
-        log_sx: raw[2],
-        log_sy: raw[3],
-        rho: raw[4].tanh(),
-        sensing: [l11 * l11, l11 * l21, l21 * l21 + l22 * l22],
     }
 }
 
@@ -144,7 +95,7 @@ impl NetworkForecaster {
     /// `p = 0.5, B = 30`.
     pub fn detail(&self) -> String {
         match self.method {
-            Method::Ensemble => format!("M = {}", self.params.config.members),
+            Method::Ensemble => format!("M = {}", self.params.config().members),
             Method::Dropout { p, passes } => format!("p = {p}, B = {passes}"),
         }
     }
@@ -154,12 +105,12 @@ impl NetworkForecaster {
         NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None }
     }
 
-    fn samples(&self, examples: &[Example]) -> Result<Vec<SampleOutputs>> {
+    fn samples(&self, examples: &[Example]) -> Vec<SampleOutputs> {
         let b = examples.len();
         let (members, masks, reps) = match self.method {
-            Method::Ensemble => (self.params.config.members, None, 1),
+            Method::Ensemble => (self.params.config().members, None, 1),
             Method::Dropout { p, passes } => {
-                let cfg = NetConfig { members: 1, ..self.params.config };
+                let cfg = NetConfig { members: 1, ..*self.params.config() };
                 let seeds: Vec<u64> = (0..passes)
                     .flat_map(|s| examples.iter().map(move |e| dropout_row_seed(self.mask_seed, e.id, s)))
                     .collect();
@@ -172,7 +123,7 @@ impl NetworkForecaster {
         let rows = if reps == 1 { examples } else { repeated.as_slice() };
         let per_member: Vec<&[Example]> = (0..members).map(|_| rows).collect();
         // [P, M, rows, 8]
-        let raw = kernels::forward(&self.params, &per_member, masks.as_ref())?;
+        let raw = kernels::forward(&self.params, &per_member, masks.as_ref());
         let n_rows = rows.len();
         let n_samples = members * reps;
         let mut result: Vec<SampleOutputs> = vec![vec![Vec::with_capacity(PRED_LEN); n_samples]; b];
@@ -200,12 +151,12 @@ impl NetworkForecaster {
                 }
             }
         }
-        Ok(result)
+        result
     }
 
-    /// Forecasts from examples; `Err` only on a tensor failure.
-    pub fn forecast_examples(&self, examples: &[Example]) -> Result<Vec<Forecast>> {
-        Ok(self.samples(examples)?.into_iter().map(combine).collect())
+    /// Forecasts from examples.
+    pub fn forecast_examples(&self, examples: &[Example]) -> Vec<Forecast> {
+        self.samples(examples).into_iter().map(combine).collect()
     }
 }
 
@@ -241,15 +192,13 @@ impl Forecaster for NetworkForecaster {
 
     fn forecast_batch(&self, obs: &[Observation]) -> Vec<Forecast> {
         let examples: Vec<Example> = obs.iter().map(Example::from_observation).collect();
-        // Tensor ops on shapes we built cannot fail short of running out of memory.
-        self.forecast_examples(&examples).expect("network forward pass on well-formed tensors")
+        self.forecast_examples(&examples)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::network::forward;
     use crate::uncertainty::Cov2;
 
     fn example(v: [f64; 2]) -> Example {
@@ -259,10 +208,10 @@ mod tests {
 
     #[test]
     fn untrained_networks_forecast_constant_velocity() {
-        let params = Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3], &Device::Cpu).unwrap();
+        let params = Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
         let ex = example([1.0, 0.5]);
-        let out = f.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
+        let out = f.forecast_examples(std::slice::from_ref(&ex)).remove(0);
         for (k, s) in out.steps.iter().enumerate() {
             let t = 0.4 * (k + 1) as f64;
             assert!(
@@ -276,78 +225,72 @@ mod tests {
 
     #[test]
     fn dropout_with_p_zero_has_no_epistemic_variance() {
-        let mut params = Params::init(NetConfig::default(), &[5], &Device::Cpu).unwrap();
+        let mut params = Params::init(NetConfig::default(), &[5]);
         // Give the head weights so that the output depends on the hidden state.
-        let w = params.vars["head.w"].as_tensor().ones_like().unwrap().affine(0.05, 0.0).unwrap();
-        params.vars.get_mut("head.w").unwrap().set(&w).unwrap();
+        params.fill("head.w", 0.05).unwrap();
         let ex = [example([1.0, 0.0]), example([0.3, -0.8])];
         let f0 = NetworkForecaster::new(params, Method::Dropout { p: 0.0, passes: 8 }, "dropout", 1);
-        for fc in f0.forecast_examples(&ex).unwrap() {
+        for fc in f0.forecast_examples(&ex) {
             for s in &fc.steps {
                 assert!(s.epistemic.trace() < 1e-10, "{:?}", s.epistemic);
             }
         }
         let f5 = NetworkForecaster { method: Method::Dropout { p: 0.5, passes: 8 }, ..f0 };
-        let spread: f64 = f5.forecast_examples(&ex).unwrap().iter().map(|fc| fc.steps[11].epistemic.trace()).sum();
+        let spread: f64 = f5.forecast_examples(&ex).iter().map(|fc| fc.steps[11].epistemic.trace()).sum();
         assert!(spread > 1e-6, "dropout p = 0.5 should spread the passes: {spread}");
     }
 
     #[test]
     fn batched_members_equal_members_run_alone() {
-        let dev = Device::Cpu;
-        let cfg3 = NetConfig { members: 3, ..Default::default() };
-        let all = Params::init(cfg3, &[10, 11, 12], &dev).unwrap();
+        let all = Params::init(NetConfig { members: 3, ..Default::default() }, &[10, 11, 12]);
         let ex = vec![example([1.0, 0.2]), example([-0.4, 0.9])];
-        let (obs, _) = input_tensors(&[&ex, &ex, &ex], 7, &dev).unwrap();
-        let together = forward(&all, &obs, PRED_LEN, None).unwrap();
+        let together = kernels::forward(&all, &[&ex, &ex, &ex], None);
         for m in 0..3 {
-            let one = Params::init(NetConfig { members: 1, ..Default::default() }, &[10 + m as u64], &dev).unwrap();
-            let (obs1, _) = input_tensors(&[&ex], 7, &dev).unwrap();
-            let alone: Vec<f32> =
-                forward(&one, &obs1, PRED_LEN, None).unwrap().flatten_all().unwrap().to_vec1().unwrap();
-            let part: Vec<f32> = together.narrow(1, m, 1).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+            let one = Params::init(NetConfig { members: 1, ..Default::default() }, &[10 + m as u64]);
+            assert_eq!(one, all.members(m..m + 1), "member {m}'s parameters");
+            let alone = kernels::forward(&one, &[&ex], None);
+            // [P, M, B, 8]: member m's rows of every step.
+            let part: Vec<f32> = (0..PRED_LEN).flat_map(|k| together[(k * 3 + m) * 16..(k * 3 + m + 1) * 16].to_vec()).collect();
             assert_eq!(alone, part, "member {m}");
         }
     }
 
     #[test]
     fn a_window_s_dropout_forecast_does_not_depend_on_its_batch() {
-        let mut params = Params::init(NetConfig::default(), &[5], &Device::Cpu).unwrap();
-        let w = params.vars["head.w"].as_tensor().ones_like().unwrap().affine(0.05, 0.0).unwrap();
-        params.vars.get_mut("head.w").unwrap().set(&w).unwrap();
+        let mut params = Params::init(NetConfig::default(), &[5]);
+        params.fill("head.w", 0.05).unwrap();
         let f = NetworkForecaster::new(params, Method::Dropout { p: 0.5, passes: 6 }, "dropout", 3);
         let mut a = example([1.0, 0.0]);
         a.id = 11;
         let mut b = example([0.3, -0.8]);
         b.id = 12;
-        let alone = f.forecast_examples(std::slice::from_ref(&b)).unwrap().remove(0);
-        let second = f.forecast_examples(&[a.clone(), b.clone()]).unwrap().remove(1);
-        let first = f.forecast_examples(&[b.clone(), a]).unwrap().remove(0);
+        let alone = f.forecast_examples(std::slice::from_ref(&b)).remove(0);
+        let second = f.forecast_examples(&[a.clone(), b.clone()]).remove(1);
+        let first = f.forecast_examples(&[b.clone(), a]).remove(0);
         assert_eq!(alone, second);
         assert_eq!(alone, first);
         // Another identity draws other masks.
         b.id = 13;
-        assert_ne!(alone, f.forecast_examples(std::slice::from_ref(&b)).unwrap().remove(0));
+        assert_ne!(alone, f.forecast_examples(std::slice::from_ref(&b)).remove(0));
     }
 
     #[test]
     fn shrink_zero_gives_the_filter_s_mean_and_one_the_network_s() {
-        let mut params = Params::init(NetConfig { members: 2, ..Default::default() }, &[1, 2], &Device::Cpu).unwrap();
-        let w = params.vars["head.w"].as_tensor().ones_like().unwrap().affine(0.05, 0.0).unwrap();
-        params.vars.get_mut("head.w").unwrap().set(&w).unwrap();
+        let mut params = Params::init(NetConfig { members: 2, ..Default::default() }, &[1, 2]);
+        params.fill("head.w", 0.05).unwrap();
         let ex = example([1.0, 0.5]);
-        let raw = NetworkForecaster::new(params.snapshot().unwrap(), Method::Ensemble, "e", 0);
-        let net = raw.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
+        let raw = NetworkForecaster::new(params.clone(), Method::Ensemble, "e", 0);
+        let net = raw.forecast_examples(std::slice::from_ref(&ex)).remove(0);
         let zero = NetworkForecaster {
             shrink: Some(Shrink::uniform([0.0; PRED_LEN])),
-            ..NetworkForecaster::new(params.snapshot().unwrap(), Method::Ensemble, "e", 0)
+            ..NetworkForecaster::new(params.clone(), Method::Ensemble, "e", 0)
         };
-        let z = zero.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
+        let z = zero.forecast_examples(std::slice::from_ref(&ex)).remove(0);
         let half = NetworkForecaster {
             shrink: Some(Shrink::uniform([0.5; PRED_LEN])),
             ..NetworkForecaster::new(params, Method::Ensemble, "e", 0)
         };
-        let h = half.forecast_examples(std::slice::from_ref(&ex)).unwrap().remove(0);
+        let h = half.forecast_examples(std::slice::from_ref(&ex)).remove(0);
         for k in 0..PRED_LEN {
             let t = 0.4 * (k + 1) as f64;
             let kf = [ex.origin[0] + t, ex.origin[1] + 0.5 * t];

@@ -1,148 +1,165 @@
-//! The training loss of SPEC 3: beta-NLL of the bivariate Gaussian plus the MSE of the
-//! sensing covariance against the Kalman filter's.
+//! The training loss: beta-NLL of the bivariate Gaussian plus the MSE of the sensing
+//! covariance against the Kalman filter's, with its gradient with respect to the
+//! head's outputs written out by hand.
 //!
 //! For a 2x2 covariance the beta-NLL weight is `stop(det(Sigma)^(beta/2))`, the
 //! geometric mean of the two variances to the power beta (Seitzer et al. weight each
 //! variance by `sigma^(2 beta)`; for a full covariance the determinant is the
-//! rotation-invariant analogue). `stop` is `Tensor::detach`: the weight scales the
+//! rotation-invariant analogue). `stop` is a stop-gradient: the weight scales the
 //! gradient of the NLL and contributes none of its own. `beta = 0` is the plain NLL.
 
-use super::network::HeadOutputs;
-use candle_core::{Result, Tensor};
+use super::features::{Example, Targets};
+use super::network::{decode_point, OUT_FEATURES};
+use crate::data::PRED_LEN;
 
-/// Per-point bivariate Gaussian NLL in nats (with `ln 2 pi`) of the offsets `target -
-/// mean`, from `log sigma_x`, `log sigma_y` and `rho`; shape `[..., 1]`.
-pub fn gaussian_nll(out: &HeadOutputs, target: &Tensor) -> Result<Tensor> {
-    let d = target.sub(&out.mean)?;
-    let last = d.rank() - 1;
-    let z1 = d.narrow(last, 0, 1)?.div(&out.log_sx.exp()?)?;
-    let z2 = d.narrow(last, 1, 1)?.div(&out.log_sy.exp()?)?;
-    let one_m_r2 = out.rho.sqr()?.affine(-1.0, 1.0)?.clamp(1e-6, 1.0)?;
-    let quad = z1.sqr()?.add(&z2.sqr()?)?.sub(&z1.mul(&z2)?.mul(&out.rho)?.affine(2.0, 0.0)?)?.div(&one_m_r2)?;
-    let log_det_half = out.log_sx.add(&out.log_sy)?.add(&one_m_r2.log()?.affine(0.5, 0.0)?)?;
-    log_det_half.add(&quad.affine(0.5, 0.0)?)?.affine(1.0, (2.0 * std::f64::consts::PI).ln())
+/// The loss's sums over one job's points: the beta-weighted NLL and the squared
+/// sensing errors.
+#[derive(Clone, Copy, Default, Debug)]
+pub struct LossSums {
+    pub weighted_nll: f64,
+    pub sensing_sq: f64,
 }
 
-/// The beta-NLL weight `stop(det(Sigma)^(beta/2))`, shape `[..., 1]`.
-pub fn beta_weight(out: &HeadOutputs, beta: f64) -> Result<Tensor> {
-    let one_m_r2 = out.rho.sqr()?.affine(-1.0, 1.0)?.clamp(1e-6, 1.0)?;
-    let log_det_half = out.log_sx.add(&out.log_sy)?.add(&one_m_r2.log()?.affine(0.5, 0.0)?)?;
-    Ok(log_det_half.affine(beta, 0.0)?.exp()?.detach())
-}
-
-/// The parts of the loss, averaged over all points.
-pub struct LossParts {
-    pub total: Tensor,
-    pub beta_nll: Tensor,
-    pub sensing_mse: Tensor,
-    /// Per member: the beta-NLL and the sensing MSE, shape `[M]` each (no gradient
-    /// needed; the same graph).
-    pub member_beta_nll: Tensor,
-    pub member_sensing_mse: Tensor,
-}
-
-/// Mean over every dimension but dimension 1 (the member) of a `[P, M, B, k]` tensor.
-fn per_member(t: &Tensor) -> Result<Tensor> {
-    t.mean_keepdim(3)?.mean_keepdim(2)?.mean_keepdim(0)?.flatten_all()
-}
-
-/// `mean(beta-NLL) + sensing_weight * mean((S_pred - S_kf)^2)`, the covariance
-/// entries in units of 0.09 m^2.
-pub fn loss(
-    out: &HeadOutputs,
-    target: &Tensor,
-    sensing_target: &Tensor,
-    beta: f64,
-    sensing_weight: f64,
-) -> Result<LossParts> {
-    let nll = gaussian_nll(out, target)?;
-    let weighted = if beta == 0.0 { nll } else { nll.mul(&beta_weight(out, beta)?)? };
-    let beta_nll = weighted.mean_all()?;
-    let sq = out.sensing.sub(sensing_target)?.sqr()?;
-    let sensing_mse = sq.mean_all()?;
-    let total = beta_nll.add(&sensing_mse.affine(sensing_weight, 0.0)?)?;
-    let (member_beta_nll, member_sensing_mse) = if weighted.rank() == 4 {
-        (per_member(&weighted)?.detach(), per_member(&sq)?.detach())
-    } else {
-        (beta_nll.detach().reshape(1)?, sensing_mse.detach().reshape(1)?)
-    };
-    Ok(LossParts { total, beta_nll, sensing_mse, member_beta_nll, member_sensing_mse })
+/// The loss at the head's outputs `raw` (`[P B, 8]`, row `k B + b`) of the windows
+/// `ex` and their `targets`, and its gradient into `d_raw`, for points that count
+/// `1 / points` each in the mean: `mean(beta-NLL) + sensing_weight * mean((S_pred -
+/// S_kf)^2)`, the covariance entries in units of 0.09 m^2. Returns the sums of the
+/// job's points.
+#[allow(clippy::too_many_arguments)]
+pub fn loss_and_gradient(
+    raw: &[f32],
+    ex: &[&Example],
+    targets: &[&Targets],
+    beta: f32,
+    sensing_weight: f32,
+    points: f32,
+    d_raw: &mut [f32],
+) -> LossSums {
+    let b = ex.len();
+    let ln_2pi = (2.0 * std::f32::consts::PI).ln();
+    let (mut sums, inv_n, inv_3n) = (LossSums::default(), 1.0 / points, 1.0 / (3.0 * points));
+    for k in 0..PRED_LEN {
+        for j in 0..b {
+            let r = &raw[(k * b + j) * OUT_FEATURES..][..OUT_FEATURES];
+            let d = &mut d_raw[(k * b + j) * OUT_FEATURES..][..OUT_FEATURES];
+            let s = ex[j].speed;
+            let (target, sens) = (targets[j].future[k], targets[j].sensing[k]);
+            let out = decode_point(r, s, k);
+            // The Gaussian NLL of the offsets (mean = (cv + r0, r1) s).
+            let (dx, dy) = (target[0] - out.mean[0], target[1] - out.mean[1]);
+            let (sx, sy, rho) = (r[2].exp(), r[3].exp(), out.rho);
+            let (z1, z2) = (dx / sx, dy / sy);
+            let raw_omr = 1.0 - rho * rho;
+            let omr = raw_omr.clamp(1e-6, 1.0);
+            let q = z1 * z1 + z2 * z2 - 2.0 * rho * z1 * z2;
+            let half_log_det = r[2] + r[3] + 0.5 * omr.ln();
+            let nll = half_log_det + 0.5 * q / omr + ln_2pi;
+            let weight = if beta == 0.0 { 1.0 } else { (beta * half_log_det).exp() };
+            sums.weighted_nll += (weight * nll) as f64;
+            let gw = weight * inv_n;
+            // d nll / d (dx, dy), then through the mean (mean = (cv + r0, r1) s).
+            let (gdx, gdy) = ((z1 - rho * z2) / (omr * sx), (z2 - rho * z1) / (omr * sy));
+            d[0] = -gw * gdx * s;
+            d[1] = -gw * gdy * s;
+            d[2] = gw * (1.0 - z1 * (z1 - rho * z2) / omr);
+            d[3] = gw * (1.0 - z2 * (z2 - rho * z1) / omr);
+            // d nll / d rho, the clamp's gradient zero where it holds.
+            let inside = raw_omr > 1e-6 && raw_omr < 1.0;
+            let d_rho = if inside { -rho / omr - z1 * z2 / omr + q * rho / (omr * omr) } else { -z1 * z2 / omr };
+            d[4] = gw * d_rho * (1.0 - rho * rho);
+            // The sensing covariance from its Cholesky factor.
+            let (l11, l21, l22) = (r[5].exp(), r[6], r[7].exp());
+            let pred = out.sensing;
+            let e = [pred[0] - sens[0], pred[1] - sens[1], pred[2] - sens[2]];
+            sums.sensing_sq += (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) as f64;
+            let ge = e.map(|x| 2.0 * sensing_weight * x * inv_3n);
+            d[5] = ge[0] * 2.0 * l11 * l11 + ge[1] * l11 * l21;
+            d[6] = ge[1] * l11 + ge[2] * 2.0 * l21;
+            d[7] = ge[2] * 2.0 * l22 * l22;
+        }
+    }
+    sums
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::uncertainty::Cov2;
-    use candle_core::{Device, Var};
-
-    fn outputs(raw: &Tensor) -> HeadOutputs {
-        let n = |i| raw.narrow(1, i, 1).unwrap();
-        HeadOutputs {
-            mean: raw.narrow(1, 0, 2).unwrap(),
-            log_sx: n(2),
-            log_sy: n(3),
-            rho: n(4).tanh().unwrap(),
-            sensing: raw.narrow(1, 5, 3).unwrap(),
-        }
-    }
 
     const RAW: [[f32; 8]; 3] = [
         [0.1, -0.2, -0.5, 0.3, 0.4, 1.0, 0.0, 1.0],
         [1.0, 0.5, 0.2, -0.7, -1.2, 0.5, 0.1, 0.9],
         [-0.3, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0],
     ];
-    const TARGET: [[f32; 2]; 3] = [[0.5, 0.1], [0.0, 1.5], [-1.0, 0.2]];
+
+    /// Three windows (speed 1), each with `RAW[i]` as its raw outputs at every step:
+    /// their targets, and the loss with its gradient.
+    fn loss_of(raw: &[f32], beta: f32, sensing_weight: f32) -> (LossSums, Vec<f32>, Vec<(Example, Targets)>) {
+        let positions: Vec<[f64; 2]> = (0..8).map(|k| [0.4 * k as f64, 0.0]).collect();
+        let base = Example::new(&positions, &[Cov2::isotropic(0.01); 8], [1.0, 0.0], positions[7]);
+        let data: Vec<(Example, Targets)> = (0..3)
+            .map(|i| {
+                let mut t = Targets { future: [[0.0; 2]; PRED_LEN], sensing: [[0.0; 3]; PRED_LEN] };
+                for k in 0..PRED_LEN {
+                    t.future[k] = [0.5 * k as f32 - 0.3 * i as f32, 0.1 + 0.07 * (i * k) as f32];
+                    t.sensing[k] = [1.0, 0.1 * i as f32, 0.8];
+                }
+                (base.clone(), t)
+            })
+            .collect();
+        let ex: Vec<&Example> = data.iter().map(|d| &d.0).collect();
+        let tg: Vec<&Targets> = data.iter().map(|d| &d.1).collect();
+        let mut d = vec![0.0f32; raw.len()];
+        let sums = loss_and_gradient(raw, &ex, &tg, beta, sensing_weight, (3 * PRED_LEN) as f32, &mut d);
+        (sums, d, data)
+    }
+
+    fn raw() -> Vec<f32> {
+        (0..PRED_LEN).flat_map(|_| RAW.as_flattened().iter().copied()).collect()
+    }
 
     #[test]
     fn beta_zero_is_the_closed_form_bivariate_nll() {
-        let dev = Device::Cpu;
-        let raw = Tensor::new(&RAW, &dev).unwrap();
-        let target = Tensor::new(&TARGET, &dev).unwrap();
-        let out = outputs(&raw);
-        let nll: Vec<f32> = gaussian_nll(&out, &target).unwrap().flatten_all().unwrap().to_vec1().unwrap();
-        for (i, r) in RAW.iter().enumerate() {
-            let (sx, sy, rho) = ((r[2] as f64).exp(), (r[3] as f64).exp(), (r[4] as f64).tanh());
-            let cov = Cov2::new(sx * sx, rho * sx * sy, sy * sy);
-            let d = [(TARGET[i][0] - r[0]) as f64, (TARGET[i][1] - r[1]) as f64];
-            assert!((nll[i] as f64 - cov.nll(d)).abs() < 1e-5, "{} vs {}", nll[i], cov.nll(d));
-        }
-        let sens = Tensor::zeros((3, 3), candle_core::DType::F32, &dev).unwrap();
-        let l = loss(&out, &target, &sens, 0.0, 0.0).unwrap();
-        let mean: f32 = l.total.to_scalar().unwrap();
-        assert!((mean - nll.iter().sum::<f32>() / 3.0).abs() < 1e-5);
-    }
-
-    /// With beta > 0 the gradient is the NLL's gradient times the (constant) weight:
-    /// the stop-gradient sits on the weight, so no gradient flows through it.
-    #[test]
-    fn beta_weight_is_behind_a_stop_gradient() {
-        let dev = Device::Cpu;
-        let beta = 0.5;
-        let grad_of = |weighted: bool| -> (Vec<Vec<f32>>, Vec<f32>) {
-            let raw = Var::new(&RAW, &dev).unwrap();
-            let target = Tensor::new(&TARGET, &dev).unwrap();
-            let out = outputs(raw.as_tensor());
-            let nll = gaussian_nll(&out, &target).unwrap();
-            let w = beta_weight(&out, beta).unwrap();
-            let l = if weighted { nll.mul(&w).unwrap().sum_all().unwrap() } else { nll.sum_all().unwrap() };
-            let g = l.backward().unwrap();
-            (g.get(raw.as_tensor()).unwrap().to_vec2().unwrap(), w.flatten_all().unwrap().to_vec1().unwrap())
-        };
-        let (g_beta, w) = grad_of(true);
-        let (g_nll, _) = grad_of(false);
-        for i in 0..3 {
-            for j in 0..5 {
-                let want = w[i] * g_nll[i][j];
-                assert!(
-                    (g_beta[i][j] - want).abs() < 1e-5 * (1.0 + want.abs()),
-                    "[{i}][{j}] {} vs {want}",
-                    g_beta[i][j]
-                );
+        let (sums, _, data) = loss_of(&raw(), 0.0, 0.0);
+        let mut want = 0.0;
+        for k in 0..PRED_LEN {
+            for (r, (ex, t)) in RAW.iter().zip(&data) {
+                let out = decode_point(r, ex.speed, k);
+                let (sx, sy, rho) = ((r[2] as f64).exp(), (r[3] as f64).exp(), (r[4] as f64).tanh());
+                let cov = Cov2::new(sx * sx, rho * sx * sy, sy * sy);
+                want += cov.nll([(t.future[k][0] - out.mean[0]) as f64, (t.future[k][1] - out.mean[1]) as f64]);
             }
         }
-        // The weight is det^(beta/2) = (sx sy sqrt(1 - rho^2))^beta.
-        let r = RAW[0];
-        let det_half = (r[2] + r[3]).exp() * (1.0 - r[4].tanh().powi(2)).sqrt();
-        assert!((w[0] - det_half.powf(beta as f32)).abs() < 1e-5);
+        assert!((sums.weighted_nll - want).abs() < 1e-3, "{} vs {want}", sums.weighted_nll);
+    }
+
+    /// With beta > 0 the gradient is the NLL's gradient times the (constant) weight
+    /// `det^(beta/2) = (sx sy sqrt(1 - rho^2))^beta`: no gradient flows through it.
+    #[test]
+    fn beta_weight_is_behind_a_stop_gradient() {
+        let (_, g_beta, _) = loss_of(&raw(), 0.5, 0.0);
+        let (_, g_nll, _) = loss_of(&raw(), 0.0, 0.0);
+        for (i, r) in RAW.iter().enumerate() {
+            let w = ((r[2] + r[3]).exp() * (1.0 - r[4].tanh().powi(2)).sqrt()).powf(0.5);
+            for j in 0..5 {
+                let (got, want) = (g_beta[i * 8 + j], w * g_nll[i * 8 + j]);
+                assert!((got - want).abs() < 1e-5 * (1.0 + want.abs()), "[{i}][{j}] {got} vs {want}");
+            }
+        }
+    }
+
+    /// The sensing term's gradient by central differences of its mean.
+    #[test]
+    fn the_sensing_gradient_is_the_derivative_of_the_squared_error() {
+        let (_, d, _) = loss_of(&raw(), 0.0, 1.0);
+        for j in 5..8 {
+            let at = |delta: f32| {
+                let mut r = raw();
+                r[j] += delta;
+                loss_of(&r, 0.0, 1.0).0.sensing_sq / (9.0 * PRED_LEN as f64)
+            };
+            let fd = (at(1e-3) - at(-1e-3)) / 2e-3;
+            assert!((fd - d[j] as f64).abs() < 1e-3 * (1.0 + fd.abs()), "entry {j}: {fd} vs {}", d[j]);
+        }
     }
 }

@@ -1,35 +1,34 @@
-//! The encoder-decoder network of SPEC 3, for `M` ensemble members at once.
+//! The encoder-decoder network, for `M` ensemble members, declared once as a
+//! composition of the layers of [`super::layers`]:
 //!
-//! Every parameter carries the member as its leading dimension (`[M, in, out]`), so one
-//! batched matmul runs all members: an M = 3 ensemble costs one set of tensor ops, not
-//! three. Inputs and outputs live in the frame of the last observed heading:
+//! - an embedding, `relu(x W + b)` (`enc_embed`), of the observed steps' features
+//!   (see [`super::features`]), in the frame of the last observed heading;
+//! - a recurrent encoder (`enc_lstm` or `enc_gru`) over the 8 observed steps;
+//! - a recurrent decoder (`dec_…`) that starts from the encoder's last state and reads
+//!   the encoder's last `h` (the context) at each of the 12 future steps;
+//! - a linear head (`head`) from each decoder step to 8 numbers: the mean as a
+//!   correction to constant velocity, `mu_k = (k dt s, 0) + s (dx_k, dy_k)` with `s`
+//!   the observed speed (so a standing pedestrian stays put, and the untrained
+//!   network, whose head starts at zero, is constant velocity); the predictive
+//!   covariance from `sigma_x = exp(a)`, `sigma_y = exp(b)`, `rho = tanh(c)`; the
+//!   sensing covariance `0.3^2 L L^T`, `L = [[exp(d), 0], [e, exp(f)]]`. Both are
+//!   positive definite by construction ([`decode_point`]).
 //!
-//! - input per observed step (7 features): position relative to the last observed
-//!   position, displacement from the previous step, and the sensing covariance
-//!   `(Sxx, Sxy, Syy) / (0.3 m)^2`;
-//! - output per future step (8 numbers): the mean as a correction to constant
-//!   velocity, `mu_k = (k dt s, 0) + s * (dx_k, dy_k)` with `s` the observed speed (so a
-//!   standing pedestrian stays put, and the untrained network, whose head starts at
-//!   zero, is constant velocity); the predictive covariance from
-//!   `sigma_x = exp(a)`, `sigma_y = exp(b)`, `rho = tanh(c)`; the sensing covariance
-//!   `0.3^2 L L^T`, `L = [[exp(d), 0], [e, exp(f)]]`. Both are positive definite by
-//!   construction.
-//!
-//! Parameters are initialised from a seeded RNG (candle's CPU seed cannot be set), in
-//! the sorted order of their names, member by member.
+//! The names, shapes and initialisation of the parameters, the gradient's and Adam's
+//! layout, the model files' tensors and the FLOP count all come from [`Network::new`].
+//! Parameters are initialised from a seeded RNG, in the sorted order of their names,
+//! member by member. MC dropout masks the embedding, the recurrent `h` of both
+//! recurrent layers where their cells read it, and the head's input ([`Masks`]).
 
-use candle_core::{DType, Device, Result, Tensor, Var, D};
+use super::features::{Example, IN_FEATURES, MAX_IN_FEATURES};
+use super::layers::{CellKind, Init, Input, Layout, Linear, LinearCache, Recurrent, RecurrentCache, Slot};
+use super::ops::{apply_mask, mask_rows};
+use crate::data::{OBS_LEN, PRED_LEN};
+use crate::filter::DT_S;
 use rand::{Rng, SeedableRng};
-use std::collections::BTreeMap;
 
-/// Features per observed step.
-pub const IN_FEATURES: usize = 7;
-/// Inputs per observed step with the filter's innovation feature ([`NetConfig::nis_input`]).
-pub const MAX_IN_FEATURES: usize = IN_FEATURES + 1;
 /// Numbers per future step.
 pub const OUT_FEATURES: usize = 8;
-/// Scale of the sensing covariance features (m^2).
-pub const SENSING_SCALE_M2: f64 = 0.09;
 /// Initial predictive standard deviation per axis (m): the head's bias.
 pub const INITIAL_SIGMA_M: f64 = 0.5;
 
@@ -43,6 +42,10 @@ pub struct NetConfig {
     /// evidence of how noisy the measurements really are, against the told R level).
     #[serde(default)]
     pub nis_input: bool,
+    /// The cell of the encoder and the decoder (model files from before the choice
+    /// are LSTMs).
+    #[serde(default)]
+    pub cell: CellKind,
 }
 
 impl NetConfig {
@@ -57,160 +60,295 @@ impl NetConfig {
 
     /// Scalar parameters of one member.
     pub fn params_per_member(&self) -> usize {
-        shapes(self).iter().map(|(_, shape, _)| shape.iter().product::<usize>()).sum()
+        Network::new(*self).layout.len
     }
 }
 
 impl Default for NetConfig {
     fn default() -> Self {
-        NetConfig { embed: 32, hidden: 64, members: 1, nis_input: false }
+        NetConfig { embed: 32, hidden: 64, members: 1, nis_input: false, cell: CellKind::Lstm }
     }
 }
 
-/// The parameters of `members` networks, by name.
-pub struct Params {
+/// The composition: its layers and where their parameters lie.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Network {
     pub config: NetConfig,
-    pub vars: BTreeMap<String, Var>,
+    pub layout: Layout,
+    embed: Linear,
+    encoder: Recurrent,
+    decoder: Recurrent,
+    head: Linear,
 }
 
-/// Shapes of the parameters of one member, by name.
-pub(crate) fn shapes(c: &NetConfig) -> Vec<(&'static str, Vec<usize>, usize)> {
-    let (e, h, nf) = (c.embed, c.hidden, c.in_features());
-    // (name, per-member shape, fan-in)
-    vec![
-        ("dec_lstm.b", vec![1, 4 * h], h),
-        ("dec_lstm.w_hh", vec![h, 4 * h], h),
-        ("dec_lstm.w_ih", vec![h, 4 * h], h),
-        ("enc_embed.b", vec![1, e], nf),
-        ("enc_embed.w", vec![nf, e], nf),
-        ("enc_lstm.b", vec![1, 4 * h], h),
-        ("enc_lstm.w_hh", vec![h, 4 * h], h),
-        ("enc_lstm.w_ih", vec![e, 4 * h], e),
-        ("head.b", vec![1, OUT_FEATURES], h),
-        ("head.w", vec![h, OUT_FEATURES], h),
-    ]
+/// What one job's forward keeps for its backward (per layer), and the backward's
+/// scratch; sized on first use and reused.
+#[derive(Default)]
+pub struct Cache {
+    rows: usize,
+    /// The observed features in, `relu(x W + b)` out.
+    embed: LinearCache,
+    /// The embedding after dropout (the encoder's input).
+    emb: Vec<f32>,
+    encoder: RecurrentCache,
+    decoder: RecurrentCache,
+    /// The decoder's `h` after dropout in, the raw outputs `[P B, 8]` out.
+    head: LinearCache,
+    /// The loss's gradient of the raw outputs, `[P B, 8]`, set before the backward.
+    pub d_raw: Vec<f32>,
+    d_dec_h: Vec<f32>,
+    d_enc_h: Vec<f32>,
+    dc: Vec<f32>,
+    d_h0: Vec<f32>,
+    d_ctx: Vec<f32>,
+    d_emb: Vec<f32>,
+}
+
+impl Cache {
+    /// The head's outputs of the last forward, `[P B, 8]` (row `k B + b`).
+    pub fn raw(&self) -> &[f32] {
+        &self.head.output
+    }
+}
+
+/// The dropout masks of one job's rows (see [`Masks`]).
+#[derive(Clone, Copy)]
+pub struct MaskRows<'a> {
+    embed: &'a [f32],
+    enc_h: &'a [f32],
+    dec_h: &'a [f32],
+    head: &'a [f32],
+}
+
+impl Network {
+    /// The network of `config`: the one declaration of its layers.
+    pub fn new(config: NetConfig) -> Self {
+        let (nf, e, h) = (config.in_features(), config.embed, config.hidden);
+        let mut layout = Layout::default();
+        let embed = Linear::declare(&mut layout, "enc_embed", nf, e, Init::uniform(nf), Init::uniform(nf));
+        let encoder = Recurrent::declare(&mut layout, "enc", config.cell, e, h);
+        let decoder = Recurrent::declare(&mut layout, "dec", config.cell, h, h);
+        let ls = INITIAL_SIGMA_M.ln() as f32;
+        let head_bias = Init::Values(vec![0.0, 0.0, ls, ls, 0.0, 0.0, 0.0, 0.0]);
+        let head = Linear::declare(&mut layout, "head", h, OUT_FEATURES, Init::zeros(h * OUT_FEATURES), head_bias);
+        Network { config, layout, embed, encoder, decoder, head }
+    }
+
+    /// The forward pass of one member (parameters `p`) over the batch rows `ex`;
+    /// leaves the head's outputs in [`Cache::raw`] and everything the backward needs
+    /// in `c`.
+    pub fn forward(&self, p: &[f32], ex: &[&Example], masks: Option<MaskRows>, c: &mut Cache) {
+        let (b, nf, e) = (ex.len(), self.config.in_features(), self.config.embed);
+        c.rows = b;
+        c.embed.size(&self.embed, OBS_LEN * b);
+        for t in 0..OBS_LEN {
+            for (j, x) in ex.iter().enumerate() {
+                c.embed.input[(t * b + j) * nf..][..nf].copy_from_slice(&x.feats[t][..nf]);
+            }
+        }
+        self.embed.forward(p, &mut c.embed);
+        for v in &mut c.embed.output {
+            *v = v.max(0.0);
+        }
+        c.emb.resize(OBS_LEN * b * e, 0.0);
+        mask_rows(&mut c.emb, &c.embed.output, masks.map(|m| m.embed));
+        self.encoder.forward(p, Input::Steps(&c.emb), None, OBS_LEN, b, masks.map(|m| m.enc_h), &mut c.encoder);
+        let last = c.encoder.last_state();
+        self.decoder.forward(p, Input::Constant(last.h), Some(last), PRED_LEN, b, masks.map(|m| m.dec_h), &mut c.decoder);
+        c.head.size(&self.head, PRED_LEN * b);
+        mask_rows(&mut c.head.input, &c.decoder.h, masks.map(|m| m.head));
+        self.head.forward(p, &mut c.head);
+    }
+
+    /// The backward pass after [`Self::forward`], from the gradient of the raw outputs
+    /// in `c.d_raw`: adds the gradients of one member's parameters to `g`.
+    pub fn backward(&self, p: &[f32], masks: Option<MaskRows>, c: &mut Cache, g: &mut [f32]) {
+        let (b, h, e) = (c.rows, self.config.hidden, self.config.embed);
+        let bh = b * h;
+        c.d_dec_h.resize(PRED_LEN * bh, 0.0);
+        self.head.backward(p, &mut c.head, &c.d_raw, g, Some(&mut c.d_dec_h));
+        apply_mask(&mut c.d_dec_h, masks.map(|m| m.head));
+        for v in [&mut c.dc, &mut c.d_h0, &mut c.d_ctx] {
+            v.resize(bh, 0.0);
+        }
+        c.dc.fill(0.0);
+        let last = c.encoder.last_state();
+        self.decoder.backward(
+            p,
+            Input::Constant(last.h),
+            Some(last),
+            masks.map(|m| m.dec_h),
+            &mut c.d_dec_h,
+            &mut c.dc,
+            g,
+            &mut c.decoder,
+            Some(&mut c.d_ctx),
+            Some(&mut c.d_h0),
+        );
+        // The encoder's last h is the decoder's initial h and its input.
+        c.d_enc_h.resize(OBS_LEN * bh, 0.0);
+        c.d_enc_h.fill(0.0);
+        for ((d, a), x) in c.d_enc_h[(OBS_LEN - 1) * bh..].iter_mut().zip(&c.d_h0).zip(&c.d_ctx) {
+            *d = a + x;
+        }
+        c.d_emb.resize(OBS_LEN * b * e, 0.0);
+        self.encoder.backward(
+            p,
+            Input::Steps(&c.emb),
+            None,
+            masks.map(|m| m.enc_h),
+            &mut c.d_enc_h,
+            &mut c.dc,
+            g,
+            &mut c.encoder,
+            Some(&mut c.d_emb),
+            None,
+        );
+        apply_mask(&mut c.d_emb, masks.map(|m| m.embed));
+        for (d, r) in c.d_emb.iter_mut().zip(&c.embed.output) {
+            if *r <= 0.0 {
+                *d = 0.0;
+            }
+        }
+        self.embed.backward(p, &mut c.embed, &c.d_emb, g, None);
+    }
+
+    /// Floating-point operations (a multiply-add counts two) of the matrix products of
+    /// one window's forward and backward pass through one member, as the layers run
+    /// them (the cells, the loss and Adam left out).
+    pub fn training_flops_per_window(&self) -> u64 {
+        let parts = [
+            self.embed.flops(OBS_LEN, false),
+            self.encoder.flops(OBS_LEN, false, false, true),
+            self.decoder.flops(PRED_LEN, true, true, true),
+            self.head.flops(PRED_LEN, true),
+        ];
+        parts.iter().map(|(f, b)| f + b).sum()
+    }
+}
+
+/// Named tensors as model files hold them: shape and values (see [`Params::tensor`]).
+pub type Tensors = std::collections::HashMap<String, (Vec<usize>, Vec<f32>)>;
+
+/// The parameters of `members` networks: member `m`'s flat vector (in the layout of
+/// [`Network::layout`]) at `data[m len..(m + 1) len]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Params {
+    pub net: Network,
+    pub data: Vec<f32>,
 }
 
 impl Params {
-    /// Fresh parameters: member `i` is drawn from `seeds[i]`. Uniform
-    /// `(-1/sqrt(fan_in), 1/sqrt(fan_in))` for weights and LSTM biases (forget gate
-    /// bias +1), zero head weights, and a head bias that starts at constant velocity
-    /// with `sigma = 0.5 m` and a sensing sigma of 0.3 m.
-    pub fn init(config: NetConfig, seeds: &[u64], device: &Device) -> Result<Self> {
+    /// Fresh parameters: member `i` is drawn from `seeds[i]` (see [`Layout::init_member`]).
+    pub fn init(config: NetConfig, seeds: &[u64]) -> Self {
         assert_eq!(seeds.len(), config.members, "one seed per member");
-        let h = config.hidden;
-        let mut data: BTreeMap<&'static str, Vec<f32>> = BTreeMap::new();
-        for &seed in seeds {
-            let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-            for (name, shape, fan_in) in shapes(&config) {
-                let n: usize = shape.iter().product();
-                let bound = 1.0 / (fan_in as f32).sqrt();
-                let values: Vec<f32> = match name {
-                    "head.w" => vec![0.0; n],
-                    "head.b" => {
-                        let ls = INITIAL_SIGMA_M.ln() as f32;
-                        vec![0.0, 0.0, ls, ls, 0.0, 0.0, 0.0, 0.0]
-                    }
-                    _ => {
-                        let mut v: Vec<f32> = (0..n).map(|_| rng.random_range(-bound..bound)).collect();
-                        if name.ends_with("lstm.b") {
-                            for x in &mut v[h..2 * h] {
-                                *x += 1.0;
-                            }
-                        }
-                        v
-                    }
-                };
-                data.entry(name).or_default().extend(values);
-            }
-        }
-        let mut vars = BTreeMap::new();
-        for (name, shape, _) in shapes(&config) {
-            let mut full = vec![config.members];
-            full.extend(&shape);
-            let t = Tensor::from_vec(data.remove(name).unwrap_or_default(), full, device)?;
-            vars.insert(name.to_string(), Var::from_tensor(&t)?);
-        }
-        Ok(Params { config, vars })
+        let net = Network::new(config);
+        let data =
+            seeds.iter().flat_map(|&s| net.layout.init_member(&mut rand::rngs::StdRng::seed_from_u64(s))).collect();
+        Params { net, data }
     }
 
-    /// Wraps loaded tensors, checking names and shapes.
-    pub fn from_tensors(
-        config: NetConfig,
-        mut tensors: std::collections::HashMap<String, Tensor>,
-    ) -> std::result::Result<Self, String> {
-        let mut vars = BTreeMap::new();
-        for (name, shape, _) in shapes(&config) {
-            let mut full = vec![config.members];
-            full.extend(&shape);
-            let t = tensors.remove(name).ok_or_else(|| format!("tensor '{name}' missing"))?;
-            if t.dims() != full.as_slice() {
-                return Err(format!("tensor '{name}' has shape {:?}, settings say {:?}", t.dims(), full));
-            }
-            let t = t.to_dtype(DType::F32).map_err(|e| e.to_string())?;
-            vars.insert(name.to_string(), Var::from_tensor(&t).map_err(|e| e.to_string())?);
-        }
-        if let Some(extra) = tensors.keys().next() {
-            return Err(format!("unexpected tensor '{extra}'"));
-        }
-        Ok(Params { config, vars })
+    /// All zeros (gradients, moments).
+    pub fn zeros(config: NetConfig) -> Self {
+        let net = Network::new(config);
+        let data = vec![0.0; config.members * net.layout.len];
+        Params { net, data }
     }
 
-    /// The first parameter that holds a NaN or an infinity, if any (a diverging
-    /// training run's weights).
-    pub fn first_non_finite(&self) -> Option<String> {
-        self.vars.iter().find_map(|(name, v)| {
-            let finite = v
-                .as_tensor()
-                .flatten_all()
-                .and_then(|t| t.to_vec1::<f32>())
-                .map(|x| x.iter().all(|v| v.is_finite()))
-                .unwrap_or(false);
-            (!finite).then(|| name.clone())
-        })
+    pub fn config(&self) -> &NetConfig {
+        &self.net.config
     }
 
-    /// An independent copy of the current values (new `Var`s, same names and config).
-    pub fn snapshot(&self) -> Result<Params> {
-        let vars = self
-            .vars
-            .iter()
-            .map(|(k, v)| Ok((k.clone(), Var::from_tensor(&v.as_tensor().copy()?)?)))
-            .collect::<Result<_>>()?;
-        Ok(Params { config: self.config, vars })
-    }
-
-    /// Members `range` of an ensemble as parameters of their own (copies).
-    pub fn members(&self, range: std::ops::Range<usize>) -> Result<Params> {
-        assert!(range.end <= self.config.members && !range.is_empty(), "member range within the ensemble");
-        let vars = self
-            .vars
-            .iter()
-            .map(|(k, v)| {
-                Ok((k.clone(), Var::from_tensor(&v.as_tensor().narrow(0, range.start, range.len())?.copy()?)?))
-            })
-            .collect::<Result<_>>()?;
-        Ok(Params { config: NetConfig { members: range.len(), ..self.config }, vars })
-    }
-
-    pub fn all_vars(&self) -> Vec<Var> {
-        self.vars.values().cloned().collect()
-    }
-
-    fn get(&self, name: &str) -> &Tensor {
-        self.vars.get(name).map(|v| v.as_tensor()).unwrap_or_else(|| panic!("parameter {name} exists by construction"))
+    /// Member `m`'s parameters.
+    pub fn member(&self, m: usize) -> &[f32] {
+        let n = self.net.layout.len;
+        &self.data[m * n..(m + 1) * n]
     }
 
     /// Total number of scalar parameters (`members * config.params_per_member()`).
     pub fn count(&self) -> usize {
-        self.vars.values().map(|v| v.elem_count()).sum()
+        self.data.len()
+    }
+
+    /// Members `range` of an ensemble as parameters of their own (copies).
+    pub fn members(&self, range: std::ops::Range<usize>) -> Params {
+        assert!(range.end <= self.config().members && !range.is_empty(), "member range within the ensemble");
+        let n = self.net.layout.len;
+        let config = NetConfig { members: range.len(), ..*self.config() };
+        Params { net: Network::new(config), data: self.data[range.start * n..range.end * n].to_vec() }
+    }
+
+    /// The first parameter that holds a NaN or an infinity in any member, if any (a
+    /// diverging training run's weights).
+    pub fn first_non_finite(&self) -> Option<String> {
+        let n = self.net.layout.len;
+        self.net.layout.slots.iter().find_map(|s| {
+            let bad = self.data.chunks_exact(n).any(|m| m[s.range.clone()].iter().any(|v| !v.is_finite()));
+            bad.then(|| s.name.clone())
+        })
+    }
+
+    /// A parameter as a model file holds it: shape `[M, ...]`, member-major.
+    pub fn tensor(&self, slot: &Slot) -> (Vec<usize>, Vec<f32>) {
+        let mut shape = vec![self.config().members];
+        shape.extend(&slot.shape);
+        let values = self.data.chunks_exact(self.net.layout.len).flat_map(|m| &m[slot.range.clone()]).copied();
+        (shape, values.collect())
+    }
+
+    /// Every parameter by name, as [`Self::tensor`].
+    pub fn tensors(&self) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+        self.net.layout.slots.iter().map(|s| (s.name.clone(), self.tensor(s).0, self.tensor(s).1)).collect()
+    }
+
+    /// Sets parameter `name` of every member from values laid out as [`Self::tensor`].
+    pub fn set(&mut self, name: &str, values: &[f32]) -> Result<(), String> {
+        let n = self.net.layout.len;
+        let slot = self.net.layout.slot(name).ok_or_else(|| format!("no parameter '{name}'"))?.clone();
+        let per = slot.range.len();
+        if values.len() != per * self.config().members {
+            return Err(format!("'{name}' takes {} values, got {}", per * self.config().members, values.len()));
+        }
+        for (m, v) in self.data.chunks_exact_mut(n).zip(values.chunks_exact(per)) {
+            m[slot.range.clone()].copy_from_slice(v);
+        }
+        Ok(())
+    }
+
+    /// Sets every entry of parameter `name` of every member to `value`.
+    pub fn fill(&mut self, name: &str, value: f32) -> Result<(), String> {
+        let n = self.net.layout.len;
+        let range = self.net.layout.slot(name).ok_or_else(|| format!("no parameter '{name}'"))?.range.clone();
+        for m in self.data.chunks_exact_mut(n) {
+            m[range.clone()].fill(value);
+        }
+        Ok(())
+    }
+
+    /// Parameters of `config` from named tensors (shape and values, as
+    /// [`Self::tensor`]), checking that every name is there with its shape.
+    pub fn from_tensors(config: NetConfig, mut tensors: Tensors) -> Result<Self, String> {
+        let mut params = Params::zeros(config);
+        let slots = params.net.layout.slots.clone();
+        for slot in &slots {
+            let mut full = vec![config.members];
+            full.extend(&slot.shape);
+            let (shape, values) = tensors.remove(&slot.name).ok_or_else(|| format!("tensor '{}' missing", slot.name))?;
+            if shape != full {
+                return Err(format!("tensor '{}' has shape {shape:?}, settings say {full:?}", slot.name));
+            }
+            params.set(&slot.name, &values)?;
+        }
+        match tensors.keys().next() {
+            Some(extra) => Err(format!("unexpected tensor '{extra}'")),
+            None => Ok(params),
+        }
     }
 }
 
 /// Variational dropout masks (one per sequence, shared over time), already scaled by
-/// `1 / (1 - p)`: on the embedded input, on the recurrent state of both LSTMs and on
-/// the head's input, as plain buffers `[M, rows, width]` (what the kernels of
-/// [`super::kernels`] read).
+/// `1 / (1 - p)`: on the embedded input, on the recurrent state of both recurrent
+/// layers and on the head's input, as plain buffers `[M, rows, width]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Masks {
     pub embed: Vec<f32>,
@@ -251,25 +389,18 @@ impl Masks {
         Masks { embed, enc_h, dec_h, head, rows: row_seeds.len() }
     }
 
-    /// The masks as tensors `[M, rows, width]`, for [`forward`].
-    pub fn to_tensors(&self, config: &NetConfig, device: &Device) -> Result<DropoutMasks> {
-        let m = self.embed.len() / (self.rows * config.embed).max(1);
-        let t = |v: &Vec<f32>, w: usize| Tensor::from_vec(v.clone(), (m, self.rows, w), device);
-        Ok(DropoutMasks {
-            embed: t(&self.embed, config.embed)?,
-            enc_h: t(&self.enc_h, config.hidden)?,
-            dec_h: t(&self.dec_h, config.hidden)?,
-            head: t(&self.head, config.hidden)?,
-        })
+    /// The masks of rows `range` of member `m`.
+    pub fn rows_of(&self, c: &NetConfig, m: usize, range: &std::ops::Range<usize>) -> MaskRows<'_> {
+        let base = m * self.rows;
+        let (a, b) = (base + range.start, base + range.end);
+        let (e, h) = (c.embed, c.hidden);
+        MaskRows {
+            embed: &self.embed[a * e..b * e],
+            enc_h: &self.enc_h[a * h..b * h],
+            dec_h: &self.dec_h[a * h..b * h],
+            head: &self.head[a * h..b * h],
+        }
     }
-}
-
-/// [`Masks`] as candle tensors `[M, B, width]`, for the reference graph [`forward`].
-pub struct DropoutMasks {
-    pub embed: Tensor,
-    pub enc_h: Tensor,
-    pub dec_h: Tensor,
-    pub head: Tensor,
 }
 
 /// `n` inverted-dropout mask values: `1 / keep` with probability `keep`, else 0.
@@ -277,94 +408,76 @@ fn mask_values<R: Rng + ?Sized>(rng: &mut R, keep: f64, n: usize) -> Vec<f32> {
     (0..n).map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 }).collect()
 }
 
-/// One LSTM step from precomputed input gates `xg = x W_ih + b` (`[M, B, 4H]`), the
-/// recurrent input `h` (the state's first half, after dropout) and the state
-/// `[h | c]` (`[M, B, 2H]`); returns the new state, through the fused cell of
-/// [`super::activations::lstm_cell`].
-fn lstm_step(xg: &Tensor, h: &Tensor, state: &Tensor, w_hh: &Tensor, hidden: usize) -> Result<Tensor> {
-    let gates = xg.add(&h.matmul(w_hh)?)?;
-    super::activations::lstm_cell(&gates, state, hidden)
+/// One point of the head's outputs decoded (in `f32`): the heading-frame mean (m),
+/// `log sigma_x`, `log sigma_y`, `rho`, and the sensing covariance entries `/ 0.09`.
+pub struct PointOutputs {
+    pub mean: [f32; 2],
+    pub log_sx: f32,
+    pub log_sy: f32,
+    pub rho: f32,
+    pub sensing: [f32; 3],
 }
 
-/// Runs the network. `obs` is `[T_obs, M, B, 7]`; returns the raw head outputs
-/// `[T_pred, M, B, 8]`.
-///
-/// The input embedding and the encoder's input gates are computed for all observed
-/// steps in one matmul, the decoder's input gates (its input is the constant context)
-/// once, and the head once over all future steps: only the recurrent matmuls run per
-/// step.
-pub fn forward(p: &Params, obs: &Tensor, pred_len: usize, masks: Option<&DropoutMasks>) -> Result<Tensor> {
-    let (t_obs, m, b, nf) = obs.dims4()?;
-    let (edim, hdim) = (p.config.embed, p.config.hidden);
-    let dev = obs.device();
-    let mut state = Tensor::zeros((m, b, 2 * hdim), DType::F32, dev)?;
-    // [T, M, B, 7] -> [M, T*B, 7]
-    let x = obs.transpose(0, 1)?.contiguous()?.reshape((m, t_obs * b, nf))?;
-    let mut x = x.matmul(p.get("enc_embed.w"))?.broadcast_add(p.get("enc_embed.b"))?.relu()?;
-    if let Some(mk) = masks {
-        x = x.reshape((m, t_obs, b, edim))?.broadcast_mul(&mk.embed.unsqueeze(1)?)?.reshape((m, t_obs * b, edim))?;
+/// Decodes the head outputs `raw` (8 numbers) of future step `k` (0-based) of a
+/// window observed at `speed` (m/s).
+pub fn decode_point(raw: &[f32], speed: f32, k: usize) -> PointOutputs {
+    let cv = ((k + 1) as f64 * DT_S) as f32;
+    let (l11, l21, l22) = (raw[5].exp(), raw[6], raw[7].exp());
+    PointOutputs {
+        mean: [(cv + raw[0]) * speed, raw[1] * speed],
+        log_sx: raw[2],
+        log_sy: raw[3],
+        rho: raw[4].tanh(),
+        sensing: [l11 * l11, l11 * l21, l21 * l21 + l22 * l22],
     }
-    let xg = x.matmul(p.get("enc_lstm.w_ih"))?.broadcast_add(p.get("enc_lstm.b"))?;
-    let wh = p.get("enc_lstm.w_hh");
-    let h_of = |state: &Tensor| state.narrow(D::Minus1, 0, hdim);
-    for t in 0..t_obs {
-        let h = h_of(&state)?;
-        let hin = match masks {
-            Some(mk) => h.mul(&mk.enc_h)?,
-            None => h,
-        };
-        state = lstm_step(&xg.narrow(1, t * b, b)?, &hin, &state, wh, hdim)?;
-    }
-    let xg = h_of(&state)?.matmul(p.get("dec_lstm.w_ih"))?.broadcast_add(p.get("dec_lstm.b"))?;
-    let wh = p.get("dec_lstm.w_hh");
-    let mut outs = Vec::with_capacity(pred_len);
-    for _ in 0..pred_len {
-        let h = h_of(&state)?;
-        let hin = match masks {
-            Some(mk) => h.mul(&mk.dec_h)?,
-            None => h,
-        };
-        state = lstm_step(&xg, &hin, &state, wh, hdim)?;
-        outs.push(h_of(&state)?);
-    }
-    // [M, P, B, H] -> one head matmul -> [P, M, B, 8]
-    let mut hs = Tensor::stack(&outs, 1)?;
-    if let Some(mk) = masks {
-        hs = hs.broadcast_mul(&mk.head.unsqueeze(1)?)?;
-    }
-    let out = hs
-        .reshape((m, pred_len * b, hdim))?
-        .matmul(p.get("head.w"))?
-        .broadcast_add(p.get("head.b"))?
-        .reshape((m, pred_len, b, OUT_FEATURES))?;
-    out.transpose(0, 1)?.contiguous()
 }
 
-/// The head outputs turned into the heading-frame forecast:
-/// mean `[P, M, B, 2]` (m), `(log sigma_x, log sigma_y, rho)` `[P, M, B, 3]` and the
-/// sensing covariance entries `(Sxx, Sxy, Syy) / 0.09` `[P, M, B, 3]`.
-pub struct HeadOutputs {
-    pub mean: Tensor,
-    pub log_sx: Tensor,
-    pub log_sy: Tensor,
-    pub rho: Tensor,
-    pub sensing: Tensor,
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-/// `speed` is `[M, B, 1]` (m/s), `cv` the constant-velocity offsets `[P, 1, 1, 2]`
-/// per unit speed (`(k dt, 0)`).
-pub fn decode(raw: &Tensor, speed: &Tensor, cv: &Tensor) -> Result<HeadOutputs> {
-    let corr = raw.narrow(D::Minus1, 0, 2)?;
-    let mean = cv.broadcast_add(&corr)?.broadcast_mul(speed)?;
-    let log_sx = raw.narrow(D::Minus1, 2, 1)?;
-    let log_sy = raw.narrow(D::Minus1, 3, 1)?;
-    let rho = raw.narrow(D::Minus1, 4, 1)?.tanh()?;
-    let l11 = raw.narrow(D::Minus1, 5, 1)?.exp()?;
-    let l21 = raw.narrow(D::Minus1, 6, 1)?;
-    let l22 = raw.narrow(D::Minus1, 7, 1)?.exp()?;
-    let sxx = l11.sqr()?;
-    let sxy = l11.mul(&l21)?;
-    let syy = l21.sqr()?.add(&l22.sqr()?)?;
-    let sensing = Tensor::cat(&[sxx, sxy, syy], D::Minus1)?;
-    Ok(HeadOutputs { mean, log_sx, log_sy, rho, sensing })
+    #[test]
+    fn the_declaration_names_every_parameter_once() {
+        let lstm = Network::new(NetConfig::default());
+        let names: Vec<&str> = lstm.layout.slots.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "enc_embed.w",
+                "enc_embed.b",
+                "enc_lstm.w_ih",
+                "enc_lstm.w_hh",
+                "enc_lstm.b",
+                "dec_lstm.w_ih",
+                "dec_lstm.w_hh",
+                "dec_lstm.b",
+                "head.w",
+                "head.b"
+            ]
+        );
+        assert_eq!(lstm.layout.len, 58_632);
+        let gru = Network::new(NetConfig { cell: CellKind::Gru, ..Default::default() });
+        assert!(gru.layout.slot("enc_gru.b_hh").is_some() && gru.layout.slot("dec_gru.w_ih").is_some());
+        // 3 gate blocks instead of 4 and a second bias: 32x7 + 32 + (32 + 64 + 2) 192
+        // + (64 + 64 + 2) 192 + 64x8 + 8.
+        assert_eq!(gru.layout.len, 224 + 32 + 98 * 192 + 130 * 192 + 512 + 8);
+        let ranges: usize = gru.layout.slots.iter().map(|s| s.range.len()).sum();
+        assert_eq!(ranges, gru.layout.len);
+    }
+
+    #[test]
+    fn tensors_round_trip_and_are_checked() {
+        let p = Params::init(NetConfig { embed: 4, hidden: 6, members: 2, ..Default::default() }, &[3, 4]);
+        let tensors: std::collections::HashMap<_, _> =
+            p.tensors().into_iter().map(|(n, shape, v)| (n, (shape, v))).collect();
+        assert_eq!(tensors["enc_lstm.w_ih"].0, [2, 4, 24]);
+        let back = Params::from_tensors(*p.config(), tensors.clone()).unwrap();
+        assert_eq!(back, p);
+        let mut missing = tensors.clone();
+        missing.remove("head.b");
+        assert!(Params::from_tensors(*p.config(), missing).unwrap_err().contains("'head.b' missing"));
+        let gru = NetConfig { cell: CellKind::Gru, ..*p.config() };
+        assert!(Params::from_tensors(gru, tensors).unwrap_err().contains("enc_gru"));
+        assert_eq!(p.members(1..2).member(0), p.member(1));
+    }
 }

@@ -1,8 +1,8 @@
 //! Training (SPEC 3): per member one sampled trajectory of every training window
 //! (domain-randomised R level, filter, CTS or FFBS; made batch by batch from an RNG
 //! per member, window and draw), then Adam at 1e-3 on batches of
-//! 64 with the hand-written forward and backward of [`super::kernels`] (all members
-//! and row blocks as parallel jobs), with early stopping on the validation NLL.
+//! 64 with the layers' forward and backward passes, all members and row blocks as
+//! parallel jobs ([`super::kernels`]), with early stopping on the validation NLL.
 //!
 //! Validation uses test-time inputs: the validation windows measured at 5 % with a
 //! fixed seed and filtered, as `pedcast eval` does; its NLL is the ensemble's (the
@@ -10,13 +10,12 @@
 
 use super::features::{training_example, Example, ExampleRecipe, Targets};
 use super::forecaster::{Method, NetworkForecaster};
-use super::kernels::{map_on_pool, Batch, Trainer, Weights};
+use super::kernels::{map_on_pool, Batch, Trainer};
 use super::network::{Masks, NetConfig, Params};
 use crate::data::Window;
 use crate::error::{Check, Checked, ParamError};
 use crate::filter::{RLevel, Sampler};
 use crate::forecast::{Pipeline, Sensing};
-use candle_core::{Device, Result};
 use rand::distr::Distribution;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -173,10 +172,9 @@ pub fn train(
     member_validation: bool,
     mut on_epoch: impl FnMut(&EpochReport) -> bool,
 ) -> crate::error::Result<(Params, Vec<EpochReport>)> {
-    let dev = Device::Cpu;
     let members = cfg.net.members;
     let seeds: Vec<u64> = (0..members).map(|i| cfg.member_seed(i)).collect();
-    let mut trainer = Trainer::new(Weights::from_params(&Params::init(cfg.net, &seeds, &dev)?)?);
+    let mut trainer = Trainer::new(Params::init(cfg.net, &seeds));
     // Member m's example of window i: one sampled trajectory (and noise, inputs and
     // augmentation) from an RNG of its own, the same every epoch, or drawn anew each
     // epoch when `redraw` is set. Made batch by batch, so that memory is bounded by the
@@ -228,12 +226,10 @@ pub fn train(
             }
             n += 1;
         }
-        let params = trainer.weights.to_params()?;
-        let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing)?;
+        let params = trainer.weights.clone();
+        let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing);
         let member_val_nll = if member_validation && members > 1 {
-            (0..members)
-                .map(|i| validation_nll(&params.members(i..i + 1)?, cfg, val_windows, &val_sensing))
-                .collect::<Result<Vec<f64>>>()?
+            (0..members).map(|i| validation_nll(&params.members(i..i + 1), cfg, val_windows, &val_sensing)).collect()
         } else if member_validation {
             vec![val_nll]
         } else {
@@ -265,7 +261,7 @@ pub fn train(
     }
     match best {
         Some((_, p)) => Ok((p, history)),
-        None => Ok((trainer.weights.to_params()?, history)),
+        None => Ok((trainer.weights, history)),
     }
 }
 
@@ -283,13 +279,13 @@ fn scene_weights(windows: &[Window], balance: f64) -> Option<rand::distr::weight
 }
 
 /// The forecaster's NLL (nats per point) on validation windows at test-time inputs.
-pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], sensing: &Sensing) -> Result<f64> {
+pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], sensing: &Sensing) -> f64 {
     if windows.is_empty() {
-        return Ok(f64::NAN);
+        return f64::NAN;
     }
-    let f = NetworkForecaster::new(params.snapshot()?, cfg.method, "val", 1);
+    let f = NetworkForecaster::new(params.clone(), cfg.method, "val", 1);
     let m = Pipeline::new(&f, sensing).evaluate(windows).finish();
-    Ok(m.nll.unwrap_or(f64::NAN))
+    m.nll.unwrap_or(f64::NAN)
 }
 
 #[cfg(test)]
@@ -317,7 +313,7 @@ mod tests {
         TrainConfig {
             epochs: 3,
             patience: 5,
-            net: NetConfig { embed: 8, hidden: 16, members, nis_input: false },
+            net: NetConfig { embed: 8, hidden: 16, members, ..Default::default() },
             ..TrainConfig::ensemble(members, 0.04)
         }
     }
@@ -325,7 +321,7 @@ mod tests {
     #[test]
     fn parameter_count_per_member_matches_the_parameters() {
         let cfg = NetConfig { members: 3, ..Default::default() };
-        let p = Params::init(cfg, &[1, 2, 3], &candle_core::Device::Cpu).unwrap();
+        let p = Params::init(cfg, &[1, 2, 3]);
         assert_eq!(p.count(), 3 * cfg.params_per_member());
         assert_eq!(cfg.params_per_member(), 58_632);
     }
@@ -338,10 +334,6 @@ mod tests {
         let (a, ha) = train(&cfg, &w, &w[..10], false, |_| true).unwrap();
         let (b, hb) = train(&cfg, &w, &w[..10], false, |_| true).unwrap();
         assert_eq!(ha.iter().map(|r| r.loss).collect::<Vec<_>>(), hb.iter().map(|r| r.loss).collect::<Vec<_>>());
-        for (name, v) in &a.vars {
-            let x: Vec<f32> = v.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-            let y: Vec<f32> = b.vars[name].as_tensor().flatten_all().unwrap().to_vec1().unwrap();
-            assert_eq!(x, y, "{name}");
-        }
+        assert_eq!(a, b);
     }
 }
