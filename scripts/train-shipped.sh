@@ -2,7 +2,7 @@
 # Trains the shipped models into data/models/shipped/ (embedded in the binary), and the
 # separately trained ensembles of the Table II analogue into data/models/experiments/.
 #
-#   scripts/train-shipped.sh [ensembles|dropouts|paper|table2|all]...
+#   scripts/train-shipped.sh [ensembles|dropouts|paper|table2|gru|all]...
 #
 # Every model is made here exactly as its JSON says (the settings below, the
 # reference network: embed 32, hidden 64, M = 3 or p = 0.5):
@@ -65,6 +65,13 @@ if want paper; then
       job "$out/$p-$s-ensemble" --model ensemble --scene "$s" --protocol "$p" --members 5 "${paper_common[@]}"
       job "$out/$p-$s-dropout" --model dropout --scene "$s" --protocol "$p" --p 0.5 "${paper_common[@]}"
     done
+  done
+fi
+if want gru; then
+  # The loo ensembles again with a GRU cell (the same recipe and seed as the shipped
+  # LSTM ensembles), for the comparison in docs/models.md (scripts/compare-cells.sh).
+  for s in univ eth hotel zara1 zara2; do
+    job "data/models/experiments/loo-$s-gru-ensemble" --model ensemble --scene "$s" --members 3 --cell gru "${common[@]}"
   done
 fi
 if want table2; then

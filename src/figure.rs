@@ -272,7 +272,7 @@ pub fn render_png(svg: &str) -> std::result::Result<Vec<u8>, String> {
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    crate::model::file::write_atomic(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| Error::io(tmp, e)))
+    crate::atomic::write_atomic(path, |tmp| std::fs::write(tmp, bytes).map_err(|e| Error::io(tmp, e)))
 }
 
 #[cfg(test)]

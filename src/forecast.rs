@@ -10,7 +10,6 @@ use crate::data::{SourceKind, Track, Window, OBS_LEN, PRED_LEN};
 use crate::error::{ParamError, Result};
 use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, MeasurementNoise, RLevel};
 use crate::job::Control;
-use crate::metrics::MetricsAccumulator;
 use crate::uncertainty::{minkowski_boundary, minkowski_contains, outer_ellipse, Cov2};
 use rand::SeedableRng;
 use std::fmt;
@@ -220,16 +219,6 @@ pub enum ModelKind {
 }
 
 impl ModelKind {
-    /// The network kind of a network model; `None` for the baselines.
-    pub fn net(self) -> Option<crate::model::store::NetKind> {
-        use crate::model::store::NetKind;
-        match self {
-            ModelKind::Ensemble => Some(NetKind::Ensemble),
-            ModelKind::Dropout => Some(NetKind::Dropout),
-            ModelKind::Cv | ModelKind::Kf => None,
-        }
-    }
-
     /// The baselines, which need no trained model; `None` for the networks.
     pub fn baseline(self) -> Option<Box<dyn Forecaster>> {
         match self {
@@ -373,21 +362,12 @@ impl Sensing {
     }
 }
 
-/// Adds one window's forecast to an accumulator: the metrics against its clean
-/// future, and the perception error against the filter's covariance had the future
-/// been measured.
-pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) {
-    acc.add(f, w.future());
-    let last = o.run.posterior[o.run.posterior.len() - 1];
-    acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
-}
-
 /// Windows observed and forecast together by default.
 pub const BATCH: usize = 256;
 
 /// The one forecasting pipeline: windows are observed (`sensing`), batched, forecast
 /// (`forecaster`) and handed on with their observation and forecast, to metrics
-/// ([`Pipeline::evaluate`]), to a recording ([`Pipeline::for_each`], in window order)
+/// (`Pipeline::evaluate`, in [`crate::metrics`]), to a recording ([`Pipeline::for_each`], in window order)
 /// or to any fold. `pedcast eval`, `pedcast log`, recalibration, training's
 /// validation and the terminal app (its canvas, its summary, its recordings) all
 /// forecast through it. With a [`Control`] it counts the windows done after each batch
@@ -485,15 +465,6 @@ impl<'a> Pipeline<'a> {
         per: impl Fn(&Window, &Observation, &Forecast) -> T + Sync,
     ) -> Vec<T> {
         self.fold(windows, Vec::new, |out, _, w, o, f| out.push(per(w, o, f))).into_iter().flatten().collect()
-    }
-
-    /// The metrics of every window, perception error included ([`add_forecast`]).
-    pub fn evaluate(&self, windows: &[Window]) -> MetricsAccumulator {
-        let mut total = MetricsAccumulator::new();
-        for p in self.fold(windows, MetricsAccumulator::new, |acc, _, w, o, f| add_forecast(acc, w, o, f)) {
-            total.merge(&p);
-        }
-        total
     }
 
     /// Hands each (index, window, observation, forecast) to `step` in window order on

@@ -37,6 +37,11 @@ pub fn cores() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
 }
 
+/// The workers of a job: `arg`, or the machine's cores.
+pub fn workers(arg: Option<usize>) -> usize {
+    arg.unwrap_or_else(cores)
+}
+
 /// Ctrl-C as a cancel token: the first call installs the process's handler, which
 /// cancels the token (the batch CLI stops cleanly, keeps what it has written and exits
 /// with 130). `None` when another handler was installed first.

@@ -1,23 +1,32 @@
 //! pedcast: pedestrian trajectory forecasting with uncertainty that includes the noise
 //! of the sensor that did the tracking (Nayak et al., deep ensembles under sensing
-//! uncertainty). The layers, bottom up:
+//! uncertainty). The layers, bottom up: a module imports only those above it in this
+//! list (`scripts/import-cycles.py` finds any import cycle among the files).
 //!
+//! - [`error`], [`atomic`]: the error types; files written whole or not at all.
 //! - [`uncertainty`]: 2x2 covariances, ellipses, mixture moments, Minkowski sums.
 //! - [`filter`]: R levels, simulated measurements, the constant-velocity Kalman filter,
 //!   the smoother, CTS and FFBS trajectory sampling, the q fit.
 //! - [`data`]: ETH/UCY, VRU, user CSV and built-in scenario tracks; windows; protocols.
-//! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE.
-//! - [`forecast`]: the one forecasting pipeline ([`forecast::Pipeline`]: window ->
-//!   observation -> batch -> forecast -> metrics), the `Forecaster` trait, the baselines.
 //! - [`job`]: the one background-job type: cancel and progress ([`job::Control`]), the
 //!   latest request wins ([`job::Slot`]), Ctrl-C as a cancel.
+//! - [`forecast`]: the one forecasting pipeline ([`forecast::Pipeline`]: window ->
+//!   observation -> batch -> forecast -> the caller), the `Forecaster` trait, the
+//!   baselines.
+//! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE of forecasts, and the
+//!   pipeline's `evaluate`.
+//! - [`model`]: the networks as layers, their training, ensembles, MC dropout, model
+//!   files and the store of trained and shipped models.
+//! - [`calibration`]: what is fitted on validation windows (the shrink toward the
+//!   filter, offline recalibration).
 //! - [`source`]: what to forecast: a source's test windows, the filter's q, the model
 //!   scope that serves it ([`model::store::ModelScope`]).
-//! - [`model`]: the networks, their training, ensembles, MC dropout and model files.
-//! - [`record`]: Rerun recordings of forecasts and training runs.
+//! - [`figure`], [`record`]: SVG/PNG figures; Rerun recordings of forecasts and training
+//!   runs.
 //! - [`tui`]: the terminal app.
 //! - [`cli`]: the command-line front end.
 
+pub mod atomic;
 pub mod calibration;
 pub mod cli;
 pub mod data;

@@ -6,7 +6,7 @@
 //! ellipse: a PICP near 1 at 1 sigma means over-wide regions, not better ones.
 
 use crate::data::{Window, PRED_LEN};
-use crate::forecast::Forecast;
+use crate::forecast::{Forecast, Observation, Pipeline};
 use crate::uncertainty::{minkowski_contains, Cov2};
 use serde::Serialize;
 
@@ -358,6 +358,26 @@ pub fn online_window_coverage(windows: &[Window], radii2: &[Option<Vec<f64>>], g
         stream.push(StreamPoint { stream: id, frame, radii2: radii2[i].clone()? });
     }
     online_coverage(&stream, crate::data::FRAME_STEP, gamma)
+}
+
+/// Adds one window's forecast to an accumulator: the metrics against its clean
+/// future, and the perception error against the filter's covariance had the future
+/// been measured.
+pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) {
+    acc.add(f, w.future());
+    let last = o.run.posterior[o.run.posterior.len() - 1];
+    acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
+}
+
+impl Pipeline<'_> {
+    /// The metrics of every window, perception error included ([`add_forecast`]).
+    pub fn evaluate(&self, windows: &[Window]) -> MetricsAccumulator {
+        let mut total = MetricsAccumulator::new();
+        for p in self.fold(windows, MetricsAccumulator::new, |acc, _, w, o, f| add_forecast(acc, w, o, f)) {
+            total.merge(&p);
+        }
+        total
+    }
 }
 
 #[cfg(test)]

@@ -8,9 +8,9 @@ use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Track, Window};
 use crate::error::{Check, Checked, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{
-    add_forecast, estimate_noise, fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED,
+    estimate_noise, fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED,
 };
-use crate::metrics::{mace, online_window_coverage, Metrics, MetricsAccumulator};
+use crate::metrics::{add_forecast, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin};
 use crate::source::{csv_scenes, Source};
@@ -374,7 +374,7 @@ pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error
             None => src.q(dir, &mut external)?,
         };
         let val = if args.recalibrate || args.calibration.offline() {
-            super::train::thin(src.validation(dir)?, CALIBRATION_WINDOWS)
+            crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS)
         } else {
             Vec::new()
         };
@@ -442,10 +442,6 @@ pub(super) fn labelled_forecaster(
             Ok((Box::new(f), label))
         }
     }
-}
-
-pub(super) fn threads(arg: Option<usize>) -> usize {
-    arg.unwrap_or_else(crate::job::cores)
 }
 
 /// The sensing of a group: the told R level and q (estimated under `auto`) and the
@@ -677,7 +673,7 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
     let offline = args.recalibrate || args.calibration.offline();
     let models_dir = dir.root.join("models");
     let mut rows = Vec::new();
-    let threads = threads(args.threads);
+    let threads = crate::job::workers(args.threads);
     for g in groups(dir, args)? {
         let (sensing, estimated) = group_sensing(args, &g)?;
         let (forecaster, _) = labelled_forecaster(args, &models_dir, &g)?;

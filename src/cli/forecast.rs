@@ -182,7 +182,7 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         threads: args.threads,
     }
     .check()?;
-    let threads = super::eval::threads(args.threads);
+    let threads = crate::job::workers(args.threads);
     let models_dir = dir.root.join("models");
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());

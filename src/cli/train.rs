@@ -30,7 +30,7 @@ pub enum SamplerArg {
 #[command(allow_negative_numbers = true)]
 pub struct TrainArgs {
     #[arg(long, value_enum)]
-    pub model: NetKind,
+    pub model: NetArg,
     /// The held-out scene (eth, hotel, univ, zara1, zara2), or all: the whole
     /// recordings of all five scenes, one in ten pedestrians held out for validation.
     #[arg(long)]
@@ -117,6 +117,22 @@ pub struct TrainArgs {
     pub cell: CellArg,
 }
 
+/// `--model`: the kind of network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum NetArg {
+    Ensemble,
+    Dropout,
+}
+
+impl From<NetArg> for NetKind {
+    fn from(n: NetArg) -> Self {
+        match n {
+            NetArg::Ensemble => NetKind::Ensemble,
+            NetArg::Dropout => NetKind::Dropout,
+        }
+    }
+}
+
 /// `--cell`: the recurrent cell.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum CellArg {
@@ -163,20 +179,11 @@ pub fn fingerprint(windows: &[Window]) -> String {
     format!("{h:016x}")
 }
 
-/// At most `n` windows, evenly spaced (all when `n` is 0 or larger than the set).
-pub(super) fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
-    if n == 0 || windows.len() <= n {
-        return windows;
-    }
-    let step = windows.len() as f64 / n as f64;
-    (0..n).map(|i| windows[(i as f64 * step) as usize].clone()).collect()
-}
-
 /// The training settings of the command line, with the filter's `q`.
 fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
     // The flags of the other kind of network too, as the settings' own check does.
     check_network_sizes(args.members, args.p, args.passes)?;
-    let (members, method) = match args.model {
+    let (members, method) = match NetKind::from(args.model) {
         NetKind::Ensemble => (args.members, Method::Ensemble),
         NetKind::Dropout => (1, Method::Dropout { p: args.p, passes: args.passes }),
     };
@@ -216,7 +223,7 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
 pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     // Every setting is checked before any data is read (q again once fitted).
     let cfg = config(args, args.q.unwrap_or(DEFAULT_Q))?.check()?;
-    let kind = args.model;
+    let kind = NetKind::from(args.model);
     let scope = ModelScope::parse(&args.scene, args.protocol)?;
     let (train_tracks, val_tracks) = load_tracks(dir, scope)?;
     let name = scope.model_name(kind);
@@ -224,7 +231,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     // Where the model goes is checked before hours of training, not after.
     crate::model::file::check_destination(&out)?;
     let train_w = crate::data::windows_of(&train_tracks);
-    let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
+    let val_w = crate::data::thin(crate::data::windows_of(&val_tracks), args.val_windows);
     if train_w.is_empty() {
         return Err(Error::data(dir.eth_ucy(), format!("{name}: no training windows: check the data folder")));
     }
@@ -303,7 +310,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         None
     } else {
         let net = NetworkForecaster::new(params.clone(), cfg.method, "net", cfg.seed);
-        let s = fit_shrink(&net, &val_w, q, super::eval::threads(None));
+        let s = fit_shrink(&net, &val_w, q, crate::job::workers(None));
         eprintln!("shrink toward the filter per step (fitted on the validation windows):\n{}", fmt_shrink(&s));
         Some(s)
     };
@@ -423,11 +430,11 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
             eprintln!("cross-fit: {name} ({origin}) on the {} test split", scene.name());
             nets.push(NetworkForecaster { shrink: None, ..f });
             let n = args.val_windows / Scene::ALL.len();
-            tests.push(thin(crate::data::windows_of(&dir.load_split(scene, Split::Test, Protocol::Loo)?), n));
+            tests.push(crate::data::thin(crate::data::windows_of(&dir.load_split(scene, Split::Test, Protocol::Loo)?), n));
         }
         let parts: Vec<(&dyn crate::forecast::Forecaster, &[Window])> =
             nets.iter().zip(&tests).map(|(f, w)| (f as &dyn crate::forecast::Forecaster, w.as_slice())).collect();
-        let s = fit_shrink_parts(&parts, settings.train.q, super::eval::threads(args.threads));
+        let s = fit_shrink_parts(&parts, settings.train.q, crate::job::workers(args.threads));
         let n: usize = tests.iter().map(Vec::len).sum();
         println!(
             "{}: shrink toward the filter, cross-fitted ({n} test windows of the loo models' own scenes):\n{}",
@@ -437,9 +444,9 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
         settings.shrink = Some(s);
     } else {
         let (_, val_tracks) = load_tracks(dir, scope)?;
-        let val_w = thin(crate::data::windows_of(&val_tracks), args.val_windows);
+        let val_w = crate::data::thin(crate::data::windows_of(&val_tracks), args.val_windows);
         let net = NetworkForecaster { shrink: None, ..net };
-        let s = fit_shrink(&net, &val_w, settings.train.q, super::eval::threads(args.threads));
+        let s = fit_shrink(&net, &val_w, settings.train.q, crate::job::workers(args.threads));
         println!(
             "{}: shrink toward the filter ({} validation windows):\n{}",
             json.display(),

@@ -573,6 +573,15 @@ pub fn resample(times_s: &[f64], xy: &[[f64; 2]], max_gap_s: f64) -> (Vec<i64>, 
     (frames, out)
 }
 
+/// At most `n` windows, evenly spaced (all when `n` is 0 or larger than the set).
+pub fn thin(windows: Vec<Window>, n: usize) -> Vec<Window> {
+    if n == 0 || windows.len() <= n {
+        return windows;
+    }
+    let step = windows.len() as f64 / n as f64;
+    (0..n).map(|i| windows[(i as f64 * step) as usize].clone()).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -7,6 +7,7 @@
 use super::forecaster::{Method, NetworkForecaster};
 use super::network::{Params, Tensors};
 use super::train::TrainConfig;
+use crate::atomic::{staged, write_atomic};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -45,36 +46,6 @@ fn weights_path(base: &Path) -> PathBuf {
     base.with_extension("safetensors")
 }
 
-/// Writes `path` atomically: `write` fills a temporary name beside it, which is then
-/// renamed into place (models, figures).
-pub(crate) fn write_atomic(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let tmp = staged(path, write)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
-}
-
-/// The temporary name beside `path` that this process writes it under:
-/// `NAME.EXT.PID.tmp` (two writers of one file never share one).
-pub(crate) fn own_temp(path: &Path) -> PathBuf {
-    let mut name = path.file_name().unwrap_or_default().to_os_string();
-    name.push(format!(".{}.tmp", std::process::id()));
-    path.with_file_name(name)
-}
-
-/// Fills [`own_temp`]`(path)` with `write` and returns it; on failure removes it.
-fn staged(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
-    let tmp = own_temp(path);
-    match write(&tmp) {
-        Ok(()) => Ok(tmp),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
-}
-
 /// Checks that a model can be written at `base` (`base.json` and `base.safetensors`)
 /// before the work that makes it starts: its folder is a folder, can be made and
 /// written to, and neither file is a folder. Nothing is left behind.
@@ -104,18 +75,6 @@ pub fn check_folder(dir: &Path) -> Result<()> {
         .map_err(|e| Error::data(dir, format!("cannot write here ({e}): give a path in a writable folder")))?;
     let _ = std::fs::remove_file(&probe);
     Ok(())
-}
-
-/// Gives `path` the permissions of a file created the ordinary way (0666 less the
-/// umask), as the JSON beside it gets: the safetensors writer creates its file 0600.
-fn usual_permissions(path: &Path) -> Result<()> {
-    let probe = path.with_extension(format!("perm.{}.tmp", std::process::id()));
-    let perms = std::fs::File::create(&probe)
-        .and_then(|f| f.metadata())
-        .map(|m| m.permissions())
-        .map_err(|e| Error::io(&probe, e))?;
-    let _ = std::fs::remove_file(&probe);
-    std::fs::set_permissions(path, perms).map_err(|e| Error::io(path, e))
 }
 
 /// The parameters as a safetensors file: one little-endian `f32` tensor per parameter,
@@ -179,8 +138,7 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
     // Both files are staged before either is renamed, so that a failed write leaves the
     // model that was there (or nothing) as it was.
     let wt = staged(&wp, |tmp| {
-        std::fs::write(tmp, &bytes).map_err(|e| Error::io(tmp, e))?;
-        usual_permissions(tmp)
+        std::fs::write(tmp, &bytes).map_err(|e| Error::io(tmp, e))
     })?;
     let jt = match staged(&jp, |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e))) {
         Ok(t) => t,

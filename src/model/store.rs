@@ -13,12 +13,23 @@ use std::path::{Path, PathBuf};
 
 include!(concat!(env!("OUT_DIR"), "/shipped_models.rs"));
 
-/// The kinds of network (the networks of [`crate::forecast::ModelKind`]; `--model` of
-/// `pedcast train`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+/// The kinds of network (the networks of [`crate::forecast::ModelKind`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum NetKind {
     Ensemble,
     Dropout,
+}
+
+impl crate::forecast::ModelKind {
+    /// The network kind of a network model; `None` for the baselines.
+    pub fn net(self) -> Option<NetKind> {
+        use crate::forecast::ModelKind;
+        match self {
+            ModelKind::Ensemble => Some(NetKind::Ensemble),
+            ModelKind::Dropout => Some(NetKind::Dropout),
+            ModelKind::Cv | ModelKind::Kf => None,
+        }
+    }
 }
 
 impl NetKind {

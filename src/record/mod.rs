@@ -190,7 +190,7 @@ impl Recording {
         }
         let lock = WriteLock::take(dest)?;
         remove_leftovers(dest);
-        let tmp = crate::model::file::own_temp(dest);
+        let tmp = crate::atomic::own_temp(dest);
         let viewer_uri = match connect {
             None => None,
             Some(url) => match url.parse::<rerun::external::re_uri::RedapUri>() {

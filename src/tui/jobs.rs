@@ -8,10 +8,10 @@ use crate::data::crowd::Crowd;
 use crate::data::Window;
 use crate::filter::{NoiseEstimate, RLevel};
 use crate::forecast::{
-    add_forecast, Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing, DEFAULT_NOISE_SEED,
+    Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing, DEFAULT_NOISE_SEED,
 };
 use crate::job::Slot;
-use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::metrics::{add_forecast, Metrics, MetricsAccumulator};
 use crate::model::store::{describe, load_network};
 use crate::record::forecast::{windows_text, write_windows, Provenance};
 use std::path::PathBuf;
