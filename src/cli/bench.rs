@@ -103,7 +103,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
     }
     let (mut b1, mut b256) = (None, None);
     if part != Part::Train {
-        let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
+        let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1)?;
         let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
         let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
@@ -126,7 +126,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
     if part != Part::Train {
         let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
-        let sensing = Sensing::new(0.036, RLevel::from_percent(5.0)?, 1)?;
+        let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1)?;
         let mut streamer = super::stream::Streamer::new(&f, sensing, "bench");
         let mut times = Vec::new();
         // 60 s of 50 agents walking at 1.3 m/s on headings of their own, one agent

@@ -94,7 +94,7 @@ pub struct EvalArgs {
     pub csv: Option<PathBuf>,
     /// Sensor noise level the filter is told, in percent (0 to 20), or auto: estimated
     /// with q by maximum likelihood on the observed samples of the test windows.
-    #[arg(long, default_value = "5")]
+    #[arg(long, default_value_t = RLevelChoice::Fixed(RLevel::DEFAULT))]
     pub r_level: RLevelChoice,
     /// Level (percent) of the simulated noise of ETH/UCY and scenario windows, when it
     /// is not the told level (a mismatched sensor; 0: the clean tracks). Default: the
@@ -454,7 +454,7 @@ pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool
             Ok((sim.map_or(s, |l| s.with_sim_level(l)), false))
         }
         RLevelChoice::Auto => {
-            let level = sim.unwrap_or(RLevel::from_percent(5.0)?);
+            let level = sim.unwrap_or(RLevel::DEFAULT);
             let probe = Sensing::new(g.q, level, args.seed)?;
             // The evenly spaced windows the estimate reads, made from the tracks.
             let step = (g.len() / crate::forecast::NOISE_FIT_WINDOWS).max(1);

@@ -43,7 +43,7 @@ pub struct ForecastArgs {
     #[arg(long)]
     pub csv: Option<PathBuf>,
     /// Sensor noise level the filter is told, in percent (0 to 20), or auto.
-    #[arg(long, default_value = "5")]
+    #[arg(long, default_value_t = RLevelChoice::Fixed(RLevel::DEFAULT))]
     pub r_level: RLevelChoice,
     /// Level (percent) of the simulated noise when it is not the told level.
     #[arg(long)]

@@ -44,7 +44,7 @@ pub struct LogArgs {
     #[arg(long, required_unless_present = "plan")]
     pub model: Option<ModelKind>,
     /// Sensor noise level in percent (0 to 20), or auto (estimated from the windows).
-    #[arg(long, default_value = "5")]
+    #[arg(long, default_value_t = RLevelChoice::Fixed(RLevel::DEFAULT))]
     pub r_level: RLevelChoice,
     #[arg(long, default_value = "loo")]
     pub protocol: Protocol,
@@ -356,7 +356,7 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
         let model: ModelKind = s.model.parse().map_err(|e: ParamError| ctx(e.into()))?;
         let r_level = match &s.r_level {
             Some(r) => r.choice().map_err(|e| ctx(e.into()))?,
-            None => RLevelChoice::Fixed(RLevel::from_percent(5.0).map_err(|e| ctx(e.into()))?),
+            None => RLevelChoice::Fixed(RLevel::DEFAULT),
         };
         let protocol: Protocol =
             s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;

@@ -26,7 +26,7 @@ pub struct StreamArgs {
     #[arg(long)]
     pub model: ModelKind,
     /// Sensor noise level the filter is told, in percent (0 to 20).
-    #[arg(long, default_value = "5")]
+    #[arg(long, default_value_t = RLevel::DEFAULT)]
     pub r_level: RLevel,
     /// The input, JSON lines (default: standard input).
     #[arg(long = "in", value_name = "FILE")]

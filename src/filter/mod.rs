@@ -34,6 +34,9 @@ pub const SIGMA_V0_MPS: f64 = 1.5;
 /// Highest R level accepted (%).
 pub const MAX_R_LEVEL_PERCENT: f64 = 20.0;
 
+/// [`RLevel::DEFAULT`] in percent.
+pub const DEFAULT_R_PERCENT: f64 = 5.0;
+
 /// A sensor noise level `p`: `sigma_R = p * d_ref` per axis. Only a checked value
 /// between 0 and 20 % can be built.
 #[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
@@ -42,6 +45,11 @@ pub struct RLevel {
 }
 
 impl RLevel {
+    /// The R level that pedcast assumes when none is given (5 %): the CLI's default,
+    /// the terminal app's first level, training's validation and the simulated noise
+    /// under `auto`.
+    pub const DEFAULT: RLevel = RLevel { fraction: DEFAULT_R_PERCENT / 100.0 };
+
     /// The level from a percentage (`5.0` is 5 %).
     pub fn from_percent(percent: f64) -> Result<Self, ParamError> {
         if !percent.is_finite() || !(0.0..=MAX_R_LEVEL_PERCENT).contains(&percent) {
@@ -106,6 +114,16 @@ impl FromStr for RLevel {
 pub enum RLevelChoice {
     Fixed(RLevel),
     Auto,
+}
+
+impl fmt::Display for RLevelChoice {
+    /// As the CLI takes it: `5` (percent) or `auto`.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RLevelChoice::Fixed(r) => write!(f, "{}", (r.percent() * 1e6).round() / 1e6),
+            RLevelChoice::Auto => f.write_str("auto"),
+        }
+    }
 }
 
 impl FromStr for RLevelChoice {

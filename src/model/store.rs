@@ -152,8 +152,10 @@ pub fn load_shipped(name: &str) -> Option<Result<(NetworkForecaster, ModelSettin
     })
 }
 
-/// The model `name`: from `models_dir` when it is there, else shipped.
-pub fn load_named(models_dir: &Path, name: &str) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
+/// The model of `kind` for `scope`: from `models_dir` when it is there, else shipped.
+fn load_named(models_dir: &Path, scope: ModelScope, kind: NetKind) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
+    let name = scope.model_name(kind);
+    let name = name.as_str();
     let base = models_dir.join(name);
     if base.with_extension("json").is_file() {
         let (f, s) = load(&base)?;
@@ -163,7 +165,7 @@ pub fn load_named(models_dir: &Path, name: &str) -> Result<(NetworkForecaster, M
         Some(r) => r.map(|(f, s)| (f, s, Origin::Shipped)),
         None => Err(Error::data(
             base.with_extension("json"),
-            format!("no model '{name}' here and none shipped: train it with {}", train_hint(name)),
+            format!("no model '{name}' here and none shipped: train it with {}", train_hint(scope, kind)),
         )),
     }
 }
@@ -176,8 +178,7 @@ pub fn load_network(
     scope: ModelScope,
     kind: NetKind,
 ) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
-    let name = scope.model_name(kind);
-    let (f, settings, origin) = load_named(models_dir, &name)?;
+    let (f, settings, origin) = load_named(models_dir, scope, kind)?;
     check_kind(&f, &settings, kind, &origin.to_string())?;
     Ok((f, settings, origin))
 }
@@ -196,13 +197,13 @@ pub fn describe(name: &str, f: &NetworkForecaster, origin: &Origin) -> String {
     format!("{name} ({}, {origin})", f.detail())
 }
 
-/// The `pedcast train` command that makes the model `name`.
-fn train_hint(name: &str) -> String {
-    let parts: Vec<&str> = name.split('-').collect();
-    match parts.as_slice() {
-        ["all", kind] => format!("'pedcast train --model {kind} --scene all'"),
-        [protocol, scene, kind] => format!("'pedcast train --model {kind} --scene {scene} --protocol {protocol}'"),
-        _ => "'pedcast train'".into(),
+/// The `pedcast train` command that makes the model of `kind` for `scope`.
+fn train_hint(scope: ModelScope, kind: NetKind) -> String {
+    match scope {
+        ModelScope::AllScenes => format!("'pedcast train --model {kind} --scene all'"),
+        ModelScope::Scene { protocol, scene } => {
+            format!("'pedcast train --model {kind} --scene {} --protocol {protocol}'", scene.name())
+        }
     }
 }
 
@@ -219,7 +220,12 @@ mod tests {
         assert_eq!(ModelScope::parse("all", Protocol::Paper).unwrap(), ModelScope::AllScenes);
         assert!(ModelScope::parse("eth,hotel", Protocol::Loo).unwrap_err().to_string().contains("one scene"));
         let dir = tempfile::tempdir().unwrap();
-        let e = load_named(dir.path(), "paper-zara2-ensemble").err().unwrap().to_string();
+        let paper_zara2 = ModelScope::Scene { protocol: Protocol::Paper, scene: Scene::Zara2 };
+        let e = load_network(dir.path(), paper_zara2, NetKind::Ensemble).err().unwrap().to_string();
         assert!(e.contains("paper-zara2-ensemble.json") && e.contains("--scene zara2 --protocol paper"), "{e}");
+        // A protocol with a '-' in its name (the hint once split the model's name on it).
+        let windows_zara2 = ModelScope::Scene { protocol: Protocol::PaperWindows, scene: Scene::Zara2 };
+        let e = load_network(dir.path(), windows_zara2, NetKind::Dropout).err().unwrap().to_string();
+        assert!(e.contains("--model dropout --scene zara2 --protocol paper-windows"), "{e}");
     }
 }

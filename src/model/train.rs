@@ -188,7 +188,7 @@ pub fn train(
     let weights = scene_weights(train_windows, cfg.scene_balance);
     let mut lr = cfg.learning_rate;
     // A parameter error stays one (exit 2), not a computation error.
-    let val_sensing = Sensing::new(cfg.q, RLevel::from_percent(5.0).expect("5 % is valid"), 7)?;
+    let val_sensing = Sensing::new(cfg.q, RLevel::DEFAULT, 7)?;
     let mut order: Vec<usize> = (0..train_windows.len()).collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x0bad_cafe);
     let mut best: Option<(f64, Params)> = None;

@@ -3,7 +3,7 @@
 //! the one before, whose result is never seen). Forecasts go through the one
 //! [`Pipeline`]; networks are found by `model::store::load_network`, as in the CLI.
 
-use super::state::{App, Current, Loaded, Pane, WinMetrics, AUTO_SIM_PERCENT};
+use super::state::{App, Current, Loaded, Pane, WinMetrics};
 use crate::data::crowd::Crowd;
 use crate::data::Window;
 use crate::filter::{NoiseEstimate, RLevel};
@@ -96,8 +96,7 @@ impl App {
         self.status = format!("R level auto: estimating the sensor noise of {} {}...", l.entry.group(), l.entry.name);
         let (windows, q) = (l.windows.clone(), l.q);
         self.jobs.estimate.start("estimate", 1, move |_| {
-            RLevel::from_percent(AUTO_SIM_PERCENT)
-                .and_then(|sim| Sensing::new(q, sim, DEFAULT_NOISE_SEED))
+            Sensing::new(q, RLevel::DEFAULT, DEFAULT_NOISE_SEED)
                 .and_then(|probe| crate::forecast::estimate_noise(&windows, &probe))
                 .map_err(|e| e.to_string())
         });

@@ -18,9 +18,6 @@ use std::sync::Arc;
 
 /// The R levels that `r` steps through.
 pub const R_LEVELS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 15.0, 20.0];
-/// Level of the simulated noise of ETH/UCY and scenario windows under R level `auto`
-/// (the estimate then sets only what the filter is told), as `pedcast eval` does.
-pub const AUTO_SIM_PERCENT: f64 = 5.0;
 /// The models that `m` steps through.
 pub const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
 
@@ -206,7 +203,7 @@ impl App {
             win_sel: 0,
             focus: Pane::Sources,
             model: ModelKind::Ensemble,
-            r_level: RLevel::from_percent(5.0).expect("5 % is valid"),
+            r_level: RLevel::DEFAULT,
             r_auto: false,
             input: None,
             show: [true; 4],
@@ -269,8 +266,8 @@ impl App {
         let l = self.loaded.as_ref()?;
         if self.r_auto {
             let e = l.estimate?;
-            let sim = RLevel::from_percent(AUTO_SIM_PERCENT).ok()?;
-            return Sensing::new(e.q, e.r_level(), DEFAULT_NOISE_SEED).ok().map(|s| s.with_sim_level(sim));
+            let sensing = Sensing::new(e.q, e.r_level(), DEFAULT_NOISE_SEED).ok()?;
+            return Some(sensing.with_sim_level(RLevel::DEFAULT));
         }
         Sensing::new(l.q, self.r_level, DEFAULT_NOISE_SEED).ok()
     }
