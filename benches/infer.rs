@@ -17,8 +17,7 @@ fn bench(c: &mut Criterion) {
     let windows: Vec<_> = windows_of(&all_tracks(1)).into_iter().cycle().take(256).collect();
     let sensing = Sensing::new(0.036, RLevel::from_percent(5.0).unwrap(), 1).unwrap();
     let obs: Vec<_> = windows.iter().map(|w| sensing.observe(w)).collect();
-    let params =
-        Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3]);
+    let params = Params::init(NetConfig { members: 3, ..Default::default() }, &[1, 2, 3]);
     let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
     let mut g = c.benchmark_group("infer_m3");
     for batch in [1usize, 256] {
@@ -32,9 +31,7 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(256));
     g.bench_function("inputs", |b| b.iter(|| obs.iter().map(Example::from_observation).collect::<Vec<_>>()));
     let examples: Vec<Example> = obs.iter().map(Example::from_observation).collect();
-    g.bench_function("network", |b| {
-        b.iter(|| kernels::forward(&f.params, &[&examples, &examples, &examples], None))
-    });
+    g.bench_function("network", |b| b.iter(|| kernels::forward(&f.params, &[&examples, &examples, &examples], None)));
     g.finish();
 }
 

@@ -219,6 +219,9 @@ pub enum ModelKind {
 }
 
 impl ModelKind {
+    /// Every model, in the order the app steps through them and the report draws them.
+    pub const ALL: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
+
     /// The baselines, which need no trained model; `None` for the networks.
     pub fn baseline(self) -> Option<Box<dyn Forecaster>> {
         match self {

@@ -147,7 +147,11 @@ fn the_gradient_matches_finite_differences() {
                 let eps = 1e-3f32;
                 let fd = (at(eps) - at(-eps)) / (2.0 * eps as f64);
                 let g = grad[j] as f64;
-                assert!((fd - g).abs() < 2e-3 + 2e-2 * g.abs(), "{cell} {}[{j}]: finite difference {fd}, gradient {g}", slot.name);
+                assert!(
+                    (fd - g).abs() < 2e-3 + 2e-2 * g.abs(),
+                    "{cell} {}[{j}]: finite difference {fd}, gradient {g}",
+                    slot.name
+                );
                 checked += 1;
             }
         }
@@ -201,9 +205,9 @@ fn one_seeded_epoch_gives_the_candle_validation_nll() {
             })
             .collect();
         let chunks = || {
-            (0..train_w.len()).step_by(64).map(|start| {
-                data.iter().map(|d| d[start..(start + 64).min(d.len())].to_vec()).collect::<Vec<Vec<_>>>()
-            })
+            (0..train_w.len())
+                .step_by(64)
+                .map(|start| data.iter().map(|d| d[start..(start + 64).min(d.len())].to_vec()).collect::<Vec<Vec<_>>>())
         };
         let mut trainer = Trainer::new(p0.clone());
         for chunk in chunks() {

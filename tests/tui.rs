@@ -4,9 +4,10 @@
 //! are what is shown, the same on every machine.
 
 use pedcast::data::DataDir;
+use pedcast::forecast::Region;
 use pedcast::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, StepForecast};
 use pedcast::tui::state::{App, Pane};
-use pedcast::tui::ui::{draw, layout, CROWD, FORECAST, KIND_COLORS};
+use pedcast::tui::ui::{draw, layout, region_color, CROWD, FORECAST};
 use pedcast::uncertainty::Cov2;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
@@ -108,10 +109,10 @@ fn forecast_with_all_four_ellipse_kinds() {
         ("truth", Color::Red),
         ("forecast", FORECAST),
         ("crowd", CROWD),
-        ("aleatoric", KIND_COLORS[0]),
-        ("epistemic", KIND_COLORS[1]),
-        ("sensing", KIND_COLORS[2]),
-        ("total", KIND_COLORS[3]),
+        ("aleatoric", region_color(Region::Aleatoric)),
+        ("epistemic", region_color(Region::Epistemic)),
+        ("sensing", region_color(Region::Sensing)),
+        ("total", region_color(Region::Total)),
     ] {
         assert!(colors.contains(&c), "no {what} ({c:?}) dots on the canvas");
     }
@@ -119,14 +120,14 @@ fn forecast_with_all_four_ellipse_kinds() {
     key(&mut app, KeyCode::Char('4'));
     key(&mut app, KeyCode::Char('o'));
     let colors = canvas_colors(&screen(&app, 100, 30), &app);
-    assert!(!colors.contains(&KIND_COLORS[3]));
+    assert!(!colors.contains(&region_color(Region::Total)));
     assert!(!colors.contains(&CROWD));
     // `a` draws the regions of all 12 steps: more dots of a kind than the four drawn
     // steps' rings.
     let count = |app: &App, c: Color| canvas_colors(&screen(app, 100, 30), app).iter().filter(|x| **x == c).count();
-    let four = count(&app, KIND_COLORS[0]);
+    let four = count(&app, region_color(Region::Aleatoric));
     key(&mut app, KeyCode::Char('a'));
-    let twelve = count(&app, KIND_COLORS[0]);
+    let twelve = count(&app, region_color(Region::Aleatoric));
     assert!(twelve > four, "all steps {twelve} dots, four steps {four}");
     key(&mut app, KeyCode::Char('a'));
     // The table shows the window's metrics once computed.
@@ -178,7 +179,15 @@ fn small_terminals_and_resizes_draw() {
 #[test]
 fn the_kinds_have_hues_of_their_own() {
     use pedcast::tui::ui::{OBSERVED, TRUTH};
-    let drawn = [OBSERVED, TRUTH, FORECAST, KIND_COLORS[0], KIND_COLORS[1], KIND_COLORS[2], KIND_COLORS[3]];
+    let drawn = [
+        OBSERVED,
+        TRUTH,
+        FORECAST,
+        region_color(Region::Aleatoric),
+        region_color(Region::Epistemic),
+        region_color(Region::Sensing),
+        region_color(Region::Total),
+    ];
     for (i, a) in drawn.iter().enumerate() {
         assert!(!matches!(a, Color::Rgb(..) | Color::Indexed(_)), "{a:?} is not one of the 16 named colours");
         for b in &drawn[i + 1..] {

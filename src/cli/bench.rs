@@ -8,13 +8,13 @@
 //! with another recurrent cell.
 
 use super::output::Format;
+use super::train::CellArg;
 use crate::data::scenarios::all_tracks;
 use crate::data::windows_of;
 use crate::error::Check;
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecaster, Sensing};
-use super::train::CellArg;
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::layers::CellKind;
 use crate::model::network::{NetConfig, Network, Params};

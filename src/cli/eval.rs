@@ -7,9 +7,7 @@ use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Track, Window};
 use crate::error::{Check, Checked, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
-use crate::forecast::{
-    estimate_noise, fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED,
-};
+use crate::forecast::{estimate_noise, fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
 use crate::metrics::{add_forecast, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin};

@@ -33,8 +33,6 @@ pub struct ReportArgs {
     pub threads: Option<usize>,
 }
 
-const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
-
 /// The ensemble sizes of the ensemble-size figure: the first 1, 2, ... members.
 const ENSEMBLE_MEMBERS: usize = 3;
 
@@ -42,7 +40,7 @@ const ENSEMBLE_MEMBERS: usize = 3;
 const IDEAL_COLOR: &str = "#000000";
 
 fn color(m: ModelKind) -> &'static str {
-    COLORS[MODELS.iter().position(|x| *x == m).unwrap_or(5)]
+    COLORS[ModelKind::ALL.iter().position(|x| *x == m).unwrap_or(5)]
 }
 
 /// The mean over rows of `f`, where every row has it.
@@ -93,7 +91,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // The evaluations to run: every model at 5 % with and without recalibration, at
     // each other level, and the ensemble's first 1, 2, 3 members.
     let others = levels.iter().filter(|r| r.percent() != 5.0).count();
-    let steps = 2 * MODELS.len() + others * MODELS.len() + ENSEMBLE_MEMBERS;
+    let steps = 2 * ModelKind::ALL.len() + others * ModelKind::ALL.len() + ENSEMBLE_MEMBERS;
     let bar = crate::job::progress_bar(steps as u64, "report {bar:30} {pos}/{len} evaluations: {msg} [{eta} left]");
     let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<usize>| {
         bar.set_message(format!(
@@ -128,10 +126,14 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // At 5 %: with both recalibrations for the calibration figure (ADE and FDE do
     // not depend on them), and as forecast for the figures of NLL and region size,
     // which the offline recalibration would change.
-    let at5: Vec<(ModelKind, Vec<EvalRow>)> =
-        MODELS.iter().map(|&m| Ok((m, eval(m, five, CalibrationArg::Both, None)?))).collect::<Result<_, Error>>()?;
-    let raw5: Vec<(ModelKind, Vec<EvalRow>)> =
-        MODELS.iter().map(|&m| Ok((m, eval(m, five, CalibrationArg::None, None)?))).collect::<Result<_, Error>>()?;
+    let at5: Vec<(ModelKind, Vec<EvalRow>)> = ModelKind::ALL
+        .iter()
+        .map(|&m| Ok((m, eval(m, five, CalibrationArg::Both, None)?)))
+        .collect::<Result<_, Error>>()?;
+    let raw5: Vec<(ModelKind, Vec<EvalRow>)> = ModelKind::ALL
+        .iter()
+        .map(|&m| Ok((m, eval(m, five, CalibrationArg::None, None)?)))
+        .collect::<Result<_, Error>>()?;
     let scenes: Vec<String> = at5[0].1.iter().map(|r| r.scene.clone()).collect();
     let where_ =
         format!("{} {}", args.source, if args.scene == "all" { "(every scene)".into() } else { args.scene.clone() });
@@ -222,7 +224,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // Per model, the rows at each R level (percent).
     type ByLevel = Vec<(f64, Vec<EvalRow>)>;
     let mut by_level: Vec<(ModelKind, ByLevel)> = Vec::new();
-    for m in MODELS {
+    for m in ModelKind::ALL {
         let mut rows = Vec::new();
         for r in &levels {
             let rs = if r.percent() == 5.0 {

@@ -430,7 +430,10 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
             eprintln!("cross-fit: {name} ({origin}) on the {} test split", scene.name());
             nets.push(NetworkForecaster { shrink: None, ..f });
             let n = args.val_windows / Scene::ALL.len();
-            tests.push(crate::data::thin(crate::data::windows_of(&dir.load_split(scene, Split::Test, Protocol::Loo)?), n));
+            tests.push(crate::data::thin(
+                crate::data::windows_of(&dir.load_split(scene, Split::Test, Protocol::Loo)?),
+                n,
+            ));
         }
         let parts: Vec<(&dyn crate::forecast::Forecaster, &[Window])> =
             nets.iter().zip(&tests).map(|(f, w)| (f as &dyn crate::forecast::Forecaster, w.as_slice())).collect();

@@ -137,9 +137,7 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
     let text = serde_json::to_string_pretty(settings).map_err(|e| Error::data(&jp, e.to_string()))?;
     // Both files are staged before either is renamed, so that a failed write leaves the
     // model that was there (or nothing) as it was.
-    let wt = staged(&wp, |tmp| {
-        std::fs::write(tmp, &bytes).map_err(|e| Error::io(tmp, e))
-    })?;
+    let wt = staged(&wp, |tmp| std::fs::write(tmp, &bytes).map_err(|e| Error::io(tmp, e)))?;
     let jt = match staged(&jp, |tmp| std::fs::write(tmp, text + "\n").map_err(|e| Error::io(tmp, e))) {
         Ok(t) => t,
         Err(e) => {

@@ -3,8 +3,8 @@
 //! mixture moments into mean, aleatoric, epistemic, predictive and sensing covariances.
 
 use super::features::Example;
-use super::kernels;
 use super::features::SENSING_SCALE_M2;
+use super::kernels;
 use super::network::{decode_point, Masks, NetConfig, Params, OUT_FEATURES};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
@@ -250,7 +250,8 @@ mod tests {
             assert_eq!(one, all.members(m..m + 1), "member {m}'s parameters");
             let alone = kernels::forward(&one, &[&ex], None);
             // [P, M, B, 8]: member m's rows of every step.
-            let part: Vec<f32> = (0..PRED_LEN).flat_map(|k| together[(k * 3 + m) * 16..(k * 3 + m + 1) * 16].to_vec()).collect();
+            let part: Vec<f32> =
+                (0..PRED_LEN).flat_map(|k| together[(k * 3 + m) * 16..(k * 3 + m + 1) * 16].to_vec()).collect();
             assert_eq!(alone, part, "member {m}");
         }
     }

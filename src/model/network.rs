@@ -154,7 +154,15 @@ impl Network {
         mask_rows(&mut c.emb, &c.embed.output, masks.map(|m| m.embed));
         self.encoder.forward(p, Input::Steps(&c.emb), None, OBS_LEN, b, masks.map(|m| m.enc_h), &mut c.encoder);
         let last = c.encoder.last_state();
-        self.decoder.forward(p, Input::Constant(last.h), Some(last), PRED_LEN, b, masks.map(|m| m.dec_h), &mut c.decoder);
+        self.decoder.forward(
+            p,
+            Input::Constant(last.h),
+            Some(last),
+            PRED_LEN,
+            b,
+            masks.map(|m| m.dec_h),
+            &mut c.decoder,
+        );
         c.head.size(&self.head, PRED_LEN * b);
         mask_rows(&mut c.head.input, &c.decoder.h, masks.map(|m| m.head));
         self.head.forward(p, &mut c.head);
@@ -333,7 +341,8 @@ impl Params {
         for slot in &slots {
             let mut full = vec![config.members];
             full.extend(&slot.shape);
-            let (shape, values) = tensors.remove(&slot.name).ok_or_else(|| format!("tensor '{}' missing", slot.name))?;
+            let (shape, values) =
+                tensors.remove(&slot.name).ok_or_else(|| format!("tensor '{}' missing", slot.name))?;
             if shape != full {
                 return Err(format!("tensor '{}' has shape {shape:?}, settings say {full:?}", slot.name));
             }

@@ -153,7 +153,11 @@ pub fn load_shipped(name: &str) -> Option<Result<(NetworkForecaster, ModelSettin
 }
 
 /// The model of `kind` for `scope`: from `models_dir` when it is there, else shipped.
-fn load_named(models_dir: &Path, scope: ModelScope, kind: NetKind) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
+fn load_named(
+    models_dir: &Path,
+    scope: ModelScope,
+    kind: NetKind,
+) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
     let name = scope.model_name(kind);
     let name = name.as_str();
     let base = models_dir.join(name);

@@ -7,9 +7,7 @@ use super::state::{App, Current, Loaded, Pane, WinMetrics};
 use crate::data::crowd::Crowd;
 use crate::data::Window;
 use crate::filter::{NoiseEstimate, RLevel};
-use crate::forecast::{
-    Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing, DEFAULT_NOISE_SEED,
-};
+use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing, DEFAULT_NOISE_SEED};
 use crate::job::Slot;
 use crate::metrics::{add_forecast, Metrics, MetricsAccumulator};
 use crate::model::store::{describe, load_network};

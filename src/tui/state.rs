@@ -7,7 +7,7 @@ use crate::data::crowd::Crowd;
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
 use crate::filter::{NoiseEstimate, RLevel};
-use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Sensing, DEFAULT_NOISE_SEED};
+use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Region, Sensing, DEFAULT_NOISE_SEED};
 use crate::metrics::Metrics;
 use crate::model::store::ModelScope;
 use crate::source::{csv_scenes, Source};
@@ -18,9 +18,6 @@ use std::sync::Arc;
 
 /// The R levels that `r` steps through.
 pub const R_LEVELS: [f64; 6] = [0.0, 2.0, 5.0, 10.0, 15.0, 20.0];
-/// The models that `m` steps through.
-pub const MODELS: [ModelKind; 4] = [ModelKind::Ensemble, ModelKind::Dropout, ModelKind::Kf, ModelKind::Cv];
-
 /// One entry of the sources list.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SourceEntry {
@@ -122,7 +119,8 @@ pub struct App {
     /// R level `auto`: estimated from the open source's observed samples.
     pub r_auto: bool,
     pub input: Option<Input>,
-    pub show: [bool; 4],
+    /// The kinds of region drawn.
+    pub show: Shown,
     /// Draw the other pedestrians present at the window's last observed frame.
     pub show_crowd: bool,
     /// Draw the regions of all 12 future steps (else 1.2, 2.4, 3.6 and 4.8 s).
@@ -206,7 +204,7 @@ impl App {
             r_level: RLevel::DEFAULT,
             r_auto: false,
             input: None,
-            show: [true; 4],
+            show: Shown::ALL,
             show_crowd: true,
             all_steps: false,
             connect: None,
@@ -316,4 +314,20 @@ pub fn list_offset(sel: usize, rows: usize) -> usize {
         return sel;
     }
     sel.saturating_sub(rows - 1)
+}
+/// The kinds of region the canvas draws, by kind.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shown([bool; 4]);
+
+impl Shown {
+    /// Every kind.
+    pub const ALL: Shown = Shown([true; 4]);
+
+    pub fn contains(self, region: Region) -> bool {
+        self.0[region as usize]
+    }
+
+    pub fn toggle(&mut self, region: Region) {
+        self.0[region as usize] ^= true;
+    }
 }

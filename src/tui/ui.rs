@@ -29,7 +29,20 @@ pub const FORECAST: Color = Color::White;
 pub const CROWD: Color = Color::DarkGray;
 pub const MEASURED: Color = Color::Gray;
 /// aleatoric (yellow), epistemic (light blue), sensing (cyan), total (magenta).
-pub const KIND_COLORS: [Color; 4] = [Color::Yellow, Color::LightBlue, Color::Cyan, Color::Magenta];
+/// The colour of each kind of region: aleatoric Yellow, epistemic LightBlue, sensing
+/// Cyan, total Magenta.
+pub fn region_color(region: Region) -> Color {
+    match region {
+        Region::Aleatoric => Color::Yellow,
+        Region::Epistemic => Color::LightBlue,
+        Region::Sensing => Color::Cyan,
+        Region::Total => Color::Magenta,
+    }
+}
+
+/// The order the regions are drawn in: largest first (total, aleatoric, epistemic,
+/// sensing), so that the smaller kinds stay visible on top.
+const DRAW_ORDER: [Region; 4] = [Region::Total, Region::Aleatoric, Region::Epistemic, Region::Sensing];
 
 fn pane_block(title: &str, focused: bool) -> Block<'_> {
     let b = Block::bordered().title(title);
@@ -206,7 +219,7 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     let mut pts: Vec<[f64; 2]> = w.xy.to_vec();
     pts.extend(cur.forecast.steps.iter().map(|s| s.mean));
     if cur.forecast.has_uncertainty {
-        for (_, region) in Region::ALL.iter().enumerate().filter(|(i, _)| app.show[*i]) {
+        for region in Region::ALL.iter().filter(|r| app.show.contains(**r)) {
             for k in drawn_steps(app.all_steps) {
                 pts.extend(cur.forecast.steps[k].region_boundary(*region, 16));
             }
@@ -243,8 +256,11 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         Span::styled("mean", Style::new().fg(FORECAST)),
     ];
     for (i, region) in Region::ALL.iter().enumerate() {
-        let style =
-            if app.show[i] { Style::new().fg(KIND_COLORS[i]) } else { Style::new().fg(Color::DarkGray).crossed_out() };
+        let style = if app.show.contains(*region) {
+            Style::new().fg(region_color(*region))
+        } else {
+            Style::new().fg(Color::DarkGray).crossed_out()
+        };
         legend.push(Span::raw(format!(" {}", i + 1)));
         legend.push(Span::styled(&region.name()[..3], style));
     }
@@ -270,17 +286,12 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         }
         ctx.layer();
         if cur.forecast.has_uncertainty {
-            // Largest first (total, aleatoric, epistemic, sensing), so that the smaller
-            // kinds stay visible on top; the drawn
-            // steps only (1.2, 2.4, 3.6, 4.8 s; `a` toggles all 12), so that they read
-            // as rings growing with the horizon.
+            // The drawn steps only (1.2, 2.4, 3.6, 4.8 s; `a` toggles all 12), so that
+            // they read as rings growing with the horizon.
             let steps = drawn_steps(app.all_steps);
-            for i in [3, 0, 1, 2] {
-                if !app.show[i] {
-                    continue;
-                }
+            for region in DRAW_ORDER.into_iter().filter(|r| app.show.contains(*r)) {
                 for &k in &steps {
-                    polyline(ctx, &cur.forecast.steps[k].region_boundary(Region::ALL[i], 32), KIND_COLORS[i]);
+                    polyline(ctx, &cur.forecast.steps[k].region_boundary(region, 32), region_color(region));
                 }
                 ctx.layer();
             }

@@ -2,10 +2,10 @@
 //! the state and changes nothing), and [`App::apply`] carries it out: it changes the
 //! state and starts the effects (`super::jobs`).
 
-use super::state::{list_offset, list_rows, App, Input, Pane, MODELS, R_LEVELS};
+use super::state::{list_offset, list_rows, App, Input, Pane, R_LEVELS};
 use super::ui::layout;
 use crate::filter::{RLevel, RLevelChoice};
-use crate::forecast::ModelKind;
+use crate::forecast::{ModelKind, Region};
 use ratatui::crossterm::event::{Event, KeyCode, KeyEvent, KeyEventKind, KeyModifiers, MouseEvent, MouseEventKind};
 use ratatui::layout::{Position, Rect};
 
@@ -39,7 +39,7 @@ pub enum Action {
     CancelInput,
     /// Enter on the text being typed.
     SubmitInput(Input),
-    ToggleRegion(usize),
+    ToggleRegion(Region),
     ToggleCrowd,
     /// Draw the regions of all 12 steps, or of 1.2, 2.4, 3.6 and 4.8 s.
     ToggleAllSteps,
@@ -105,7 +105,7 @@ fn key_action(app: &App, k: &KeyEvent) -> Option<Action> {
         KeyCode::Char('r') => Action::NextRLevel,
         KeyCode::Char('R') => Action::StartInput(Input::RLevel(String::new())),
         KeyCode::Char('/') => Action::StartInput(Input::Filter(app.filter.clone())),
-        KeyCode::Char(c @ '1'..='4') => Action::ToggleRegion(c as usize - '1' as usize),
+        KeyCode::Char(c @ '1'..='4') => Action::ToggleRegion(Region::ALL[c as usize - '1' as usize]),
         KeyCode::Char('o') => Action::ToggleCrowd,
         KeyCode::Char('a') => Action::ToggleAllSteps,
         KeyCode::Char('+') | KeyCode::Char('=') => Action::Zoom(1.25),
@@ -231,8 +231,9 @@ impl App {
                 Pane::Canvas => {}
             },
             Action::NextModel => {
-                let i = MODELS.iter().position(|m| *m == self.model).unwrap_or(0);
-                self.set_model(MODELS[(i + 1) % MODELS.len()]);
+                let all = ModelKind::ALL;
+                let i = all.iter().position(|m| *m == self.model).unwrap_or(0);
+                self.set_model(all[(i + 1) % all.len()]);
             }
             Action::NextRLevel => {
                 // 0, 2, 5, 10, 15, 20 %, then auto, then round again.
@@ -265,7 +266,7 @@ impl App {
                     },
                 }
             }
-            Action::ToggleRegion(i) => self.show[i] = !self.show[i],
+            Action::ToggleRegion(r) => self.show.toggle(r),
             Action::ToggleCrowd => self.show_crowd = !self.show_crowd,
             Action::ToggleAllSteps => self.all_steps = !self.all_steps,
             Action::Zoom(f) => self.zoom = (self.zoom * f).clamp(0.1, 50.0),
@@ -434,7 +435,8 @@ mod tests {
         app.on_key(key(KeyCode::End));
         assert_eq!(app.win_sel, 65);
         app.on_key(key(KeyCode::Char('2')));
-        assert_eq!(app.show, [true, false, true, true]);
+        assert!(!app.show.contains(Region::Epistemic));
+        assert!(Region::ALL.iter().filter(|r| app.show.contains(**r)).count() == 3);
         app.on_key(key(KeyCode::Char('r')));
         assert_eq!(app.r_level.percent(), 10.0);
         app.on_key(key(KeyCode::Char('R')));

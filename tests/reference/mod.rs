@@ -253,7 +253,13 @@ pub fn decode(raw: &Tensor, speed: &Tensor) -> Result<HeadOutputs> {
 }
 
 /// `mean(stop(det^(beta/2)) NLL) + sensing_weight * mean((S - S_kf)^2)`.
-pub fn loss(out: &HeadOutputs, target: &Tensor, sensing_target: &Tensor, beta: f64, sensing_weight: f64) -> Result<Tensor> {
+pub fn loss(
+    out: &HeadOutputs,
+    target: &Tensor,
+    sensing_target: &Tensor,
+    beta: f64,
+    sensing_weight: f64,
+) -> Result<Tensor> {
     let d = target.sub(&out.mean)?;
     let z1 = d.narrow(D::Minus1, 0, 1)?.div(&out.log_sx.exp()?)?;
     let z2 = d.narrow(D::Minus1, 1, 1)?.div(&out.log_sy.exp()?)?;
