@@ -6,7 +6,8 @@
 # 1. the data (scripts/fetch-data.sh: from a mirror given with --from DIR or
 #    PEDCAST_DATA_MIRROR, else downloaded), 2. a venv with the Rerun CLI of the
 #    crate's version (PEDCAST_VENV, default ~/.cache/pedcast-venv), 3. the test suite, in the release profile
-#    that `cargo run --release` uses too, so nothing builds twice. The cargo target
+#    that `cargo run --release` uses too, so nothing builds twice, 4. the Python
+#    package built into that venv (`pip install ./python`) and its pytest suite. The cargo target
 #    folder lives outside the clone (CARGO_TARGET_DIR, default ~/.cache/pedcast-target)
 #    so that later runs build incrementally.
 set -euo pipefail
@@ -43,3 +44,11 @@ fi
 
 echo "== tests"
 cargo test --release --locked "$@"
+
+echo "== Python package (pip install ./python into the test venv, then its pytest suite)"
+# The wheel builds in the same cargo target folder and profile, so only the bindings
+# themselves compile here.
+"$venv/bin/pip" install --quiet pytest
+"$venv/bin/pip" install --quiet --force-reinstall --no-deps ./python
+"$venv/bin/pip" install --quiet numpy
+PEDCAST_BIN="$CARGO_TARGET_DIR/release/pedcast" "$venv/bin/python" -m pytest -q python/tests

@@ -152,6 +152,27 @@ pub fn load_shipped(name: &str) -> Option<Result<(NetworkForecaster, ModelSettin
     })
 }
 
+/// The model `name` (`loo-hotel-ensemble`, `all-dropout`, ...): from `models_dir` when
+/// it is there, else shipped; `None` when it is neither.
+fn find(models_dir: &Path, name: &str) -> Option<Result<(NetworkForecaster, ModelSettings, Origin)>> {
+    let base = models_dir.join(name);
+    if base.with_extension("json").is_file() {
+        return Some(load(&base).map(|(f, s)| (f, s, Origin::File(base.with_extension("json")))));
+    }
+    load_shipped(name).map(|r| r.map(|(f, s)| (f, s, Origin::Shipped)))
+}
+
+/// The model `name`, as [`find`] looks for it; an error naming the shipped models when
+/// there is none.
+pub fn load_by_name(models_dir: &Path, name: &str) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
+    find(models_dir, name).unwrap_or_else(|| {
+        Err(Error::data(
+            models_dir.join(name).with_extension("json"),
+            format!("no model '{name}' here and none shipped: give one of {}", shipped_names().join(", ")),
+        ))
+    })
+}
+
 /// The model of `kind` for `scope`: from `models_dir` when it is there, else shipped.
 fn load_named(
     models_dir: &Path,
@@ -159,19 +180,12 @@ fn load_named(
     kind: NetKind,
 ) -> Result<(NetworkForecaster, ModelSettings, Origin)> {
     let name = scope.model_name(kind);
-    let name = name.as_str();
-    let base = models_dir.join(name);
-    if base.with_extension("json").is_file() {
-        let (f, s) = load(&base)?;
-        return Ok((f, s, Origin::File(base.with_extension("json"))));
-    }
-    match load_shipped(name) {
-        Some(r) => r.map(|(f, s)| (f, s, Origin::Shipped)),
-        None => Err(Error::data(
-            base.with_extension("json"),
+    find(models_dir, &name).unwrap_or_else(|| {
+        Err(Error::data(
+            models_dir.join(&name).with_extension("json"),
             format!("no model '{name}' here and none shipped: train it with {}", train_hint(scope, kind)),
-        )),
-    }
+        ))
+    })
 }
 
 /// The network of `kind` that serves `scope` (the one function that picks a model: the

@@ -1,0 +1,431 @@
+//! pedcast from Python: windows read as `pedcast eval` reads them, the measured
+//! positions it feeds the models, the models (shipped, trained, a model file, or the
+//! `kf` / `cv` baselines), their forecasts as NumPy arrays, and the metrics. The
+//! package `python/pedcast` re-exports this module (`pedcast._pedcast`).
+
+use numpy::ndarray::Array;
+use numpy::{IntoPyArray, PyArray3, PyArray4, PyReadonlyArray3};
+use pedcast::data::{load_user_csv_dir, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Window, OBS_LEN};
+use pedcast::filter::{fit_noise, CvFilter, RLevel};
+use pedcast::forecast::{Forecast as Fc, Forecaster, ModelKind, Observation, Region, DEFAULT_NOISE_SEED, DEFAULT_Q};
+use pedcast::forecast::{Sensing, NOISE_FIT_WINDOWS};
+use pedcast::metrics::MetricsAccumulator;
+use pedcast::source::{external_q, Source};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::Path;
+
+/// pedcast's errors as Python's `ValueError`, with the message the CLI gives.
+fn value_error(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// Windows as `pedcast eval` reads them: 8 observed and 12 future positions each
+/// (metres, 0.4 s apart), their keys, and the filter's `q` that eval uses for them.
+#[pyclass(frozen, module = "pedcast")]
+struct Windows {
+    windows: Vec<Window>,
+    /// The filter's process noise eval uses for these windows (m^2/s^3).
+    #[pyo3(get)]
+    q: f64,
+}
+
+fn positions<'py>(py: Python<'py>, rows: Vec<f64>, n: usize, steps: usize) -> Bound<'py, PyArray3<f64>> {
+    Array::from_shape_vec((n, steps, 2), rows).expect("rows of whole windows").into_pyarray(py)
+}
+
+#[pymethods]
+impl Windows {
+    fn __len__(&self) -> usize {
+        self.windows.len()
+    }
+
+    /// The clean observed positions, `[N, 8, 2]` (float64).
+    #[getter]
+    fn observed<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        let rows = self.windows.iter().flat_map(|w| w.observed().iter().flatten().copied()).collect();
+        positions(py, rows, self.windows.len(), OBS_LEN)
+    }
+
+    /// The future positions, `[N, 12, 2]` (float64).
+    #[getter]
+    fn future<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        let rows: Vec<f64> = self.windows.iter().flat_map(|w| w.future().iter().flatten().copied()).collect();
+        let steps = self.windows.first().map_or(12, |w| w.future().len());
+        positions(py, rows, self.windows.len(), steps)
+    }
+
+    /// `(scene, pedestrian, start_frame)` of each window, as `eval --per window` keys them.
+    #[getter]
+    fn keys(&self) -> Vec<(String, String, i64)> {
+        self.windows.iter().map(|w| (w.scene.clone(), w.ped_id.clone(), w.start_frame)).collect()
+    }
+
+    /// Each window's identity, which seeds its simulated noise and its dropout masks.
+    #[getter]
+    fn ids(&self) -> Vec<u64> {
+        self.windows.iter().map(|w| w.noise_seed(0)).collect()
+    }
+
+    /// The 8 positions `pedcast eval` feeds the model at R level `r_level` (percent):
+    /// the clean track plus the seeded simulated noise for ETH/UCY and scenarios (the
+    /// same draw as eval's for the same seed), the recorded positions for VRU and CSV
+    /// tracks. `[N, 8, 2]`.
+    #[pyo3(signature = (r_level = 5.0, seed = DEFAULT_NOISE_SEED))]
+    fn measured<'py>(&self, py: Python<'py>, r_level: f64, seed: u64) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let level = RLevel::from_percent(r_level).map_err(value_error)?;
+        let sensing = Sensing::new(self.q, level, seed).map_err(value_error)?;
+        let rows = self.windows.iter().flat_map(|w| sensing.measure(w).into_iter().take(OBS_LEN).flatten()).collect();
+        Ok(positions(py, rows, self.windows.len(), OBS_LEN))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Windows({} windows, q = {:.4})", self.windows.len(), self.q)
+    }
+}
+
+/// Reads a user CSV file or a folder of them (`frame,ped_id,x,y` or
+/// `t,ped_id,x,y`, resampled to 0.4 s as `pedcast eval --csv` does) into windows.
+#[pyfunction]
+#[pyo3(signature = (path, data_dir = "data"))]
+fn read_csv(py: Python<'_>, path: &str, data_dir: &str) -> PyResult<Windows> {
+    py.detach(|| {
+        let tracks = load_user_csv_dir(Path::new(path)).map_err(value_error)?;
+        let windows = windows_of(&tracks);
+        if windows.is_empty() {
+            return Err(value_error(format!(
+                "{path}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"
+            )));
+        }
+        let q = external_q(&DataDir::new(data_dir)).map_err(value_error)?;
+        Ok(Windows { windows, q })
+    })
+}
+
+/// Reads one source's windows: an ETH/UCY scene (`eth`, `hotel`, `univ`, `zara1`,
+/// `zara2`; `split` test, train or val under `protocol`), a VRU behaviour (`walking`,
+/// `starting`, ...) or a built-in scenario (`turn_left`, ...), as `pedcast eval --scene`
+/// reads them.
+#[pyfunction]
+#[pyo3(signature = (name, split = "test", data_dir = "data", protocol = "loo"))]
+fn read_scene(py: Python<'_>, name: &str, split: &str, data_dir: &str, protocol: &str) -> PyResult<Windows> {
+    py.detach(|| {
+        let dir = DataDir::new(data_dir);
+        let protocol: Protocol = protocol.parse().map_err(value_error)?;
+        let split = match split {
+            "test" => Split::Test,
+            "train" => Split::Train,
+            "val" => Split::Val,
+            other => return Err(value_error(format!("split '{other}': give test, train or val"))),
+        };
+        let source = if let Ok(scene) = name.parse::<Scene>() {
+            Source::Split { scene, protocol }
+        } else if let Ok(b) = name.parse::<Behaviour>() {
+            Source::Vru(b)
+        } else if let Ok([s]) = pedcast::data::scenarios::Scenario::parse_list(name).as_deref() {
+            Source::Scenario(*s)
+        } else {
+            return Err(value_error(format!(
+                "'{name}' is no ETH/UCY scene, VRU behaviour or scenario (e.g. hotel, walking, turn_left)"
+            )));
+        };
+        let mut external = None;
+        let q = source.q(&dir, &mut external).map_err(value_error)?;
+        let windows = match (&source, split) {
+            (_, Split::Test) => source.load(&dir).map_err(value_error)?.windows,
+            (Source::Split { scene, protocol }, s) => {
+                windows_of(&dir.load_split(*scene, s, *protocol).map_err(value_error)?)
+            }
+            _ => return Err(value_error(format!("'{name}' has a test split only"))),
+        };
+        Ok(Windows { windows, q })
+    })
+}
+
+/// A forecaster: a shipped or trained network by name, a model file, or a baseline.
+#[pyclass(frozen, module = "pedcast")]
+struct Model {
+    forecaster: Box<dyn Forecaster>,
+    /// What the model is, as the app and the recordings name it.
+    #[pyo3(get)]
+    label: String,
+    /// The q the network was trained with (`None` for the baselines).
+    #[pyo3(get)]
+    train_q: Option<f64>,
+}
+
+/// Loads a model: `kf` or `cv`; a model name (`loo-hotel-ensemble`, `all-dropout`, ...:
+/// from `DATA_DIR/models` when trained there, else shipped); or the path of a model's
+/// `NAME.json`.
+#[pyfunction]
+#[pyo3(signature = (name, data_dir = "data"))]
+fn load(name: &str, data_dir: &str) -> PyResult<Model> {
+    let baseline = match name {
+        "kf" => ModelKind::Kf.baseline(),
+        "cv" => ModelKind::Cv.baseline(),
+        _ => None,
+    };
+    if let Some(f) = baseline {
+        return Ok(Model { label: f.name().to_string(), forecaster: f, train_q: None });
+    }
+    let path = Path::new(name);
+    let (f, settings, label) = if name.ends_with(".json") || path.with_extension("json").is_file() {
+        let (f, s) = pedcast::model::file::load(path).map_err(value_error)?;
+        let label = path.file_stem().map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned());
+        (f, s, label)
+    } else {
+        let models = DataDir::new(data_dir).root.join("models");
+        let (f, s, origin) = pedcast::model::store::load_by_name(&models, name).map_err(value_error)?;
+        let label = pedcast::model::store::describe(name, &f, &origin);
+        (f, s, label)
+    };
+    Ok(Model { forecaster: Box::new(f), label, train_q: Some(settings.train.q) })
+}
+
+/// The rows of an `[N, 8, 2]` array of positions (float64 or float32), read in place.
+fn rows_of(measured: &Bound<'_, PyAny>) -> PyResult<Vec<Vec<[f64; 2]>>> {
+    let read = |a: numpy::ndarray::ArrayView3<'_, f64>| -> PyResult<Vec<Vec<[f64; 2]>>> {
+        check_shape(a.shape())?;
+        a.outer_iter().map(|w| Ok(w.outer_iter().map(|p| [p[0], p[1]]).collect())).collect()
+    };
+    if let Ok(a) = measured.extract::<PyReadonlyArray3<'_, f64>>() {
+        return read(a.as_array());
+    }
+    if let Ok(a) = measured.extract::<PyReadonlyArray3<'_, f32>>() {
+        return read(a.as_array().mapv(f64::from).view());
+    }
+    Err(value_error("measured: give a float64 or float32 array of shape [N, 8, 2] (8 positions in metres per window)"))
+}
+
+fn check_shape(shape: &[usize]) -> PyResult<()> {
+    if shape.len() != 3 || shape[1] != OBS_LEN || shape[2] != 2 {
+        return Err(value_error(format!(
+            "measured has shape {shape:?}: give [N, 8, 2] (8 positions in metres per window)"
+        )));
+    }
+    Ok(())
+}
+
+#[pymethods]
+impl Model {
+    /// Forecasts windows from their 8 measured positions `measured` (`[N, 8, 2]`, metres,
+    /// float64 or float32). `r_level`: the R level the filter is told, in percent, or
+    /// `"auto"` (R and q estimated from these positions by maximum likelihood, as eval
+    /// does). `q`: the filter's process noise; `None` takes the network's training q
+    /// (for a scene's own test split, the q eval uses; `Windows.q` is eval's q for any
+    /// source) or, for the baselines, pedcast's default. `ids`: the windows' identities
+    /// (`Windows.ids`), which seed MC dropout's masks as eval does; by default the row
+    /// numbers. Runs on one thread with the GIL released.
+    #[pyo3(signature = (measured, r_level = None, q = None, ids = None))]
+    fn forecast(
+        &self,
+        py: Python<'_>,
+        measured: &Bound<'_, PyAny>,
+        r_level: Option<&Bound<'_, PyAny>>,
+        q: Option<f64>,
+        ids: Option<Vec<u64>>,
+    ) -> PyResult<Forecasts> {
+        let rows = rows_of(measured)?;
+        if let Some((i, _)) = rows.iter().enumerate().find(|(_, r)| r.iter().flatten().any(|v| !v.is_finite())) {
+            return Err(value_error(format!("measured[{i}] holds a NaN or an infinity: give finite positions")));
+        }
+        if let Some(ids) = &ids {
+            if ids.len() != rows.len() {
+                return Err(value_error(format!("ids has {} entries for {} windows", ids.len(), rows.len())));
+            }
+        }
+        let auto = match r_level {
+            None => false,
+            Some(v) => match v.extract::<String>() {
+                Ok(s) if s.trim().eq_ignore_ascii_case("auto") => true,
+                Ok(s) => return Err(value_error(format!("r_level '{s}': give a percentage from 0 to 20 or 'auto'"))),
+                Err(_) => false,
+            },
+        };
+        let fixed = match r_level {
+            Some(v) if !auto => RLevel::from_percent(
+                v.extract::<f64>()
+                    .map_err(|_| value_error("r_level: give a percentage from 0 to 20 (e.g. 5) or 'auto'"))?,
+            )
+            .map_err(value_error)?,
+            _ => RLevel::DEFAULT,
+        };
+        let q = q.or(self.train_q).unwrap_or(DEFAULT_Q);
+        let forecasts = py.detach(|| -> PyResult<Vec<Fc>> {
+            let (level, q) = if auto {
+                let step = (rows.len() / NOISE_FIT_WINDOWS).max(1);
+                let sample: Vec<Vec<[f64; 2]>> = rows.iter().step_by(step).cloned().collect();
+                let e = fit_noise(&sample).map_err(value_error)?;
+                (e.r_level(), e.q)
+            } else {
+                (fixed, q)
+            };
+            let filter = CvFilter::for_r_level(q, level).map_err(value_error)?;
+            let obs: Vec<Observation> = rows
+                .into_iter()
+                .enumerate()
+                .map(|(i, measured)| {
+                    let run = filter.run(&measured);
+                    let id = ids.as_ref().map_or(i as u64, |ids| ids[i]);
+                    Observation { measured, filter, run, r_level: level, id }
+                })
+                .collect();
+            // One thread per call: Python threads then forecast side by side.
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(value_error)?;
+            Ok(pool.install(|| {
+                obs.chunks(pedcast::forecast::BATCH).flat_map(|c| self.forecaster.forecast_batch(c)).collect()
+            }))
+        })?;
+        Ok(Forecasts { forecasts })
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Model({})", self.label)
+    }
+}
+
+/// Forecasts of N windows, 12 future steps each (0.4 to 4.8 s), in metres.
+#[pyclass(frozen, module = "pedcast")]
+struct Forecasts {
+    forecasts: Vec<Fc>,
+}
+
+fn covs<'py>(
+    py: Python<'py>,
+    f: &[Fc],
+    of: impl Fn(&pedcast::forecast::StepForecast) -> [f64; 3],
+) -> Bound<'py, PyArray4<f64>> {
+    let steps = f.first().map_or(12, |x| x.steps.len());
+    let v: Vec<f64> = f
+        .iter()
+        .flat_map(|fc| {
+            fc.steps.iter().flat_map(|s| {
+                let [xx, xy, yy] = of(s);
+                [xx, xy, xy, yy]
+            })
+        })
+        .collect();
+    Array::from_shape_vec((f.len(), steps, 2, 2), v).expect("whole forecasts").into_pyarray(py)
+}
+
+fn entries(c: pedcast::uncertainty::Cov2) -> [f64; 3] {
+    [c.xx, c.xy, c.yy]
+}
+
+#[pymethods]
+impl Forecasts {
+    fn __len__(&self) -> usize {
+        self.forecasts.len()
+    }
+
+    /// The mean, `[N, 12, 2]`.
+    #[getter]
+    fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f64>> {
+        let steps = self.forecasts.first().map_or(12, |x| x.steps.len());
+        let v = self.forecasts.iter().flat_map(|f| f.steps.iter().flat_map(|s| s.mean)).collect();
+        positions(py, v, self.forecasts.len(), steps)
+    }
+
+    /// The aleatoric covariance (m^2), `[N, 12, 2, 2]`.
+    #[getter]
+    fn aleatoric<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray4<f64>> {
+        covs(py, &self.forecasts, |s| entries(s.aleatoric))
+    }
+
+    /// The epistemic covariance (the members' or passes' spread), `[N, 12, 2, 2]`.
+    #[getter]
+    fn epistemic<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray4<f64>> {
+        covs(py, &self.forecasts, |s| entries(s.epistemic))
+    }
+
+    /// The predictive covariance (aleatoric plus epistemic), `[N, 12, 2, 2]`.
+    #[getter]
+    fn predictive<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray4<f64>> {
+        covs(py, &self.forecasts, |s| entries(s.predictive))
+    }
+
+    /// The future sensing covariance, `[N, 12, 2, 2]`.
+    #[getter]
+    fn sensing<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray4<f64>> {
+        covs(py, &self.forecasts, |s| entries(s.sensing))
+    }
+
+    /// The tight outer ellipse of the total region (the Minkowski sum of the sensing
+    /// and predictive ellipses), `[N, 12, 2, 2]`.
+    #[getter]
+    fn total_outer<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray4<f64>> {
+        covs(py, &self.forecasts, |s| entries(s.total_outer()))
+    }
+
+    /// The exact boundary of the total region at 1 sigma, `points` points per step,
+    /// `[N, 12, points, 2]`.
+    #[pyo3(signature = (points = 64))]
+    fn total_boundary<'py>(&self, py: Python<'py>, points: usize) -> PyResult<Bound<'py, PyArray4<f64>>> {
+        if points < 3 {
+            return Err(value_error(format!("points {points}: give at least 3")));
+        }
+        let steps = self.forecasts.first().map_or(12, |x| x.steps.len());
+        let v: Vec<f64> = self
+            .forecasts
+            .iter()
+            .flat_map(|f| {
+                f.steps.iter().flat_map(|s| {
+                    let mut b = s.region_boundary(Region::Total, points);
+                    b.resize(points, *b.last().unwrap_or(&s.mean));
+                    b.into_iter().flatten()
+                })
+            })
+            .collect();
+        Ok(Array::from_shape_vec((self.forecasts.len(), steps, points, 2), v)
+            .expect("whole boundaries")
+            .into_pyarray(py))
+    }
+}
+
+/// The metrics of forecasts against the true future positions (`[N, 12, 2]`), as
+/// `pedcast eval` reports them: ade, fde, nll, picp_pred, picp_total, mace (None where
+/// the model has no uncertainty).
+#[pyfunction]
+fn metrics<'py>(
+    py: Python<'py>,
+    forecasts: &Forecasts,
+    future: PyReadonlyArray3<'_, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let fut = future.as_array();
+    let shape = fut.shape();
+    let want = forecasts.forecasts.first().map_or(12, |f| f.steps.len());
+    if shape[0] != forecasts.forecasts.len() || shape[1] != want || shape[2] != 2 {
+        return Err(value_error(format!(
+            "future has shape {shape:?}: give [{}, {want}, 2], one row per forecast window",
+            forecasts.forecasts.len()
+        )));
+    }
+    let mut acc = MetricsAccumulator::new();
+    for (f, w) in forecasts.forecasts.iter().zip(fut.outer_iter()) {
+        let truth: Vec<[f64; 2]> = w.outer_iter().map(|p| [p[0], p[1]]).collect();
+        acc.add(f, &truth);
+    }
+    let m = acc.finish();
+    let d = PyDict::new(py);
+    d.set_item("windows", m.windows)?;
+    d.set_item("ade", m.ade)?;
+    d.set_item("fde", m.fde)?;
+    d.set_item("nll", m.nll)?;
+    d.set_item("picp_pred", m.picp_pred)?;
+    d.set_item("picp_total", m.picp_total)?;
+    d.set_item("mace", m.mace)?;
+    Ok(d)
+}
+
+#[pymodule]
+fn _pedcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Windows>()?;
+    m.add_class::<Model>()?;
+    m.add_class::<Forecasts>()?;
+    m.add_function(wrap_pyfunction!(read_csv, m)?)?;
+    m.add_function(wrap_pyfunction!(read_scene, m)?)?;
+    m.add_function(wrap_pyfunction!(load, m)?)?;
+    m.add_function(wrap_pyfunction!(metrics, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,165 @@
+"""The Python package against `pedcast eval` on the same source, model and R level, and
+its shapes, errors and threads. Run from the repository root (the data folder is
+`data/`), with PEDCAST_BIN naming the pedcast binary (scripts/test.sh sets it)."""
+
+import json
+import math
+import os
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import pedcast
+
+BIN = os.environ.get("PEDCAST_BIN", "pedcast")
+KEYS = ["ade", "fde", "nll", "picp_pred", "picp_total", "mace"]
+
+
+def eval_rows(*args):
+    out = subprocess.run([BIN, "eval", *args, "--format", "json"], check=True, capture_output=True, text=True)
+    return json.loads(out.stdout)
+
+
+def assert_same(ours, theirs, tol=1e-9):
+    for k in KEYS:
+        a, b = ours[k], theirs[k]
+        if b is None:
+            assert a is None, k
+        else:
+            assert a is not None and abs(a - b) <= tol * max(1.0, abs(b)), f"{k}: {a} vs {b}"
+
+
+@pytest.fixture(scope="module")
+def hotel():
+    return pedcast.read_scene("hotel")
+
+
+def test_windows_have_the_shapes_and_keys_eval_uses(hotel):
+    n = len(hotel)
+    assert n > 100
+    assert hotel.observed.shape == (n, 8, 2) and hotel.observed.dtype == np.float64
+    assert hotel.future.shape == (n, 12, 2)
+    assert len(hotel.keys) == n and hotel.keys[0][0] == "hotel"
+    z = hotel.measured(5.0)
+    assert z.shape == (n, 8, 2)
+    # The simulated draw is seeded: the same seed, the same draw; noise is added.
+    assert np.array_equal(z, hotel.measured(5.0, seed=42))
+    assert not np.array_equal(z, hotel.measured(5.0, seed=7))
+    assert np.all(np.abs(z - hotel.observed) < 1.0) and not np.array_equal(z, hotel.observed)
+    assert np.array_equal(hotel.measured(0.0), hotel.observed)
+
+
+@pytest.mark.parametrize("model,r", [("ensemble", 5.0), ("kf", 5.0), ("ensemble", 10.0)])
+def test_metrics_equal_eval_on_a_scene(hotel, model, r):
+    theirs = eval_rows("--model", model, "--scene", "hotel", "--r-level", str(r))[0]
+    m = pedcast.load("loo-hotel-ensemble" if model == "ensemble" else model)
+    # kf has no training q: eval's q for the windows is theirs.
+    q = None if model == "ensemble" else hotel.q
+    ours = pedcast.metrics(m.forecast(hotel.measured(r), r_level=r, q=q), hotel.future)
+    assert ours["windows"] == theirs["windows"]
+    assert_same(ours, theirs)
+
+
+def test_dropout_with_the_windows_ids_equals_eval():
+    w = pedcast.read_scene("zara1")
+    theirs = eval_rows("--model", "dropout", "--scene", "zara1")[0]
+    fc = pedcast.load("loo-zara1-dropout").forecast(w.measured(5.0), r_level=5.0, ids=w.ids)
+    assert_same(pedcast.metrics(fc, w.future), theirs)
+
+
+def test_auto_equals_eval_auto(hotel):
+    theirs = eval_rows("--model", "ensemble", "--scene", "hotel", "--r-level", "auto")[0]
+    fc = pedcast.load("loo-hotel-ensemble").forecast(hotel.measured(5.0), r_level="auto")
+    assert_same(pedcast.metrics(fc, hotel.future), theirs)
+
+
+def test_a_users_csv_equals_eval_csv(tmp_path):
+    csv = tmp_path / "walk.csv"
+    lines = ["id,t,x,y"]
+    for k in range(60):
+        t = 0.2 * k
+        lines.append(f"a,{t},{t},{0.1 + 0.02 * math.sin(t)}")
+        lines.append(f"b,{t},{0.3 * math.sin(0.5 * t)},{0.8 * t}")
+    csv.write_text("\n".join(lines) + "\n")
+    w = pedcast.read_csv(str(csv))
+    assert len(w) == 22
+    theirs = eval_rows("--model", "ensemble", "--csv", str(csv))[0]
+    fc = pedcast.load("all-ensemble").forecast(w.measured(5.0), r_level=5.0, q=w.q)
+    assert_same(pedcast.metrics(fc, w.future), theirs)
+
+
+def test_forecast_arrays(hotel):
+    z = hotel.measured(5.0)[:10]
+    fc = pedcast.load("loo-hotel-ensemble").forecast(z, r_level=5.0)
+    assert len(fc) == 10 and fc.mean.shape == (10, 12, 2)
+    for cov in [fc.aleatoric, fc.epistemic, fc.predictive, fc.sensing, fc.total_outer]:
+        assert cov.shape == (10, 12, 2, 2)
+        assert np.allclose(cov[..., 0, 1], cov[..., 1, 0])
+        assert np.all(np.linalg.eigvalsh(cov) >= -1e-12)
+    assert np.allclose(fc.predictive, fc.aleatoric + fc.epistemic)
+    # The outer ellipse holds the whole exact boundary of the total region.
+    b = fc.total_boundary(points=48)
+    assert b.shape == (10, 12, 48, 2)
+    d = b - fc.mean[:, :, None, :]
+    inv = np.linalg.inv(fc.total_outer)
+    r2 = np.einsum("nkpi,nkij,nkpj->nkp", d, inv, d)
+    assert np.all(r2 <= 1.0 + 1e-6)
+    # float32 input gives the same forecast up to float32 rounding of the positions.
+    f32 = pedcast.load("loo-hotel-ensemble").forecast(z.astype(np.float32), r_level=5.0)
+    assert np.allclose(f32.mean, fc.mean, atol=1e-4)
+
+
+def test_bad_input_raises_value_error_with_the_cli_s_message(hotel):
+    m = pedcast.load("kf")
+    with pytest.raises(ValueError, match=r"\[N, 8, 2\]"):
+        m.forecast(np.zeros((3, 7, 2)))
+    bad = hotel.measured(5.0)[:2].copy()
+    bad[1, 3, 0] = np.nan
+    with pytest.raises(ValueError, match=r"measured\[1\].*NaN"):
+        m.forecast(bad)
+    with pytest.raises(ValueError, match="R level"):
+        m.forecast(hotel.measured(5.0)[:2], r_level=25.0)
+    with pytest.raises(ValueError, match="no model 'nope'.*loo-hotel-ensemble"):
+        pedcast.load("nope")
+    with pytest.raises(ValueError, match="no ETH/UCY scene"):
+        pedcast.read_scene("atlantis")
+    with pytest.raises(ValueError, match=r"shape"):
+        pedcast.metrics(m.forecast(hotel.measured(5.0)[:2]), hotel.future[:3])
+
+
+def test_two_threads_forecast_side_by_side():
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("one core")
+    w = pedcast.read_scene("zara1")
+    z = np.ascontiguousarray(np.concatenate([w.measured(5.0)] * 2)[:2000])
+    m = pedcast.load("loo-zara1-ensemble")
+    m.forecast(z[:100], r_level=5.0)
+
+    def work():
+        m.forecast(z, r_level=5.0)
+
+    def timed(threads):
+        start = time.perf_counter()
+        ts = [threading.Thread(target=lambda: [work() for _ in range(2 // threads)]) for _ in range(threads)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        return time.perf_counter() - start
+
+    # The same work (two forecasts) on one thread and on two; the best of three runs.
+    one = min(timed(1) for _ in range(3))
+    two = min(timed(2) for _ in range(3))
+    assert one / two >= 1.5, f"two threads {one / two:.2f}x one"
+
+
+def test_the_docs_example_runs_as_written(capsys):
+    here = os.path.dirname(os.path.abspath(__file__))
+    text = open(os.path.join(here, "..", "..", "docs", "python.md")).read()
+    block = text.split("```python\n", 1)[1].split("```", 1)[0]
+    exec(compile(block, "docs/python.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert "'ade'" in out and "'picp_total'" in out
