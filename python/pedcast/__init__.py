@@ -10,6 +10,6 @@ noise of the sensor that did the tracking.
 See docs/python.md in the repository for the whole API.
 """
 
-from ._pedcast import Forecasts, Model, Windows, load, metrics, read_csv, read_scene
+from ._pedcast import Forecasts, Model, Predictor, Windows, load, metrics, read_csv, read_scene
 
-__all__ = ["Forecasts", "Model", "Windows", "load", "metrics", "read_csv", "read_scene"]
+__all__ = ["Forecasts", "Model", "Predictor", "Windows", "load", "metrics", "read_csv", "read_scene"]

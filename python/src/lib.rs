@@ -13,8 +13,9 @@ use pedcast::metrics::MetricsAccumulator;
 use pedcast::source::{external_q, Source};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 use std::path::Path;
+use std::sync::Arc;
 
 /// pedcast's errors as Python's `ValueError`, with the message the CLI gives.
 fn value_error(e: impl std::fmt::Display) -> PyErr {
@@ -146,7 +147,7 @@ fn read_scene(py: Python<'_>, name: &str, split: &str, data_dir: &str, protocol:
 /// A forecaster: a shipped or trained network by name, a model file, or a baseline.
 #[pyclass(frozen, module = "pedcast")]
 struct Model {
-    forecaster: Box<dyn Forecaster>,
+    forecaster: Arc<dyn Forecaster>,
     /// What the model is, as the app and the recordings name it.
     #[pyo3(get)]
     label: String,
@@ -167,7 +168,7 @@ fn load(name: &str, data_dir: &str) -> PyResult<Model> {
         _ => None,
     };
     if let Some(f) = baseline {
-        return Ok(Model { label: f.name().to_string(), forecaster: f, train_q: None });
+        return Ok(Model { label: f.name().to_string(), forecaster: f.into(), train_q: None });
     }
     let path = Path::new(name);
     let (f, settings, label) = if name.ends_with(".json") || path.with_extension("json").is_file() {
@@ -180,7 +181,7 @@ fn load(name: &str, data_dir: &str) -> PyResult<Model> {
         let label = pedcast::model::store::describe(name, &f, &origin);
         (f, s, label)
     };
-    Ok(Model { forecaster: Box::new(f), label, train_q: Some(settings.train.q) })
+    Ok(Model { forecaster: Arc::new(f), label, train_q: Some(settings.train.q) })
 }
 
 /// The rows of an `[N, 8, 2]` array of positions (float64 or float32), read in place.
@@ -383,6 +384,64 @@ impl Forecasts {
     }
 }
 
+/// Live tracks in, forecasts out, as `pedcast stream` serves them: each agent's samples
+/// (any rate, irregular; a gap over 0.5 s ends its track) are resampled to 0.4 s from
+/// its first, and once a track has 8 samples, and at every 0.4 s grid point after,
+/// its forecast falls due. `model` as for [`load`] (default the all-scene ensemble, as
+/// the stream uses); the filter's q is the stream's.
+#[pyclass(module = "pedcast")]
+struct Predictor {
+    streamer: pedcast::cli::stream::Streamer,
+    label: String,
+}
+
+#[pymethods]
+impl Predictor {
+    #[new]
+    #[pyo3(signature = (model = "all-ensemble", r_level = 5.0, data_dir = "data", scene = "stream"))]
+    fn new(model: &str, r_level: f64, data_dir: &str, scene: &str) -> PyResult<Self> {
+        let m = load(model, data_dir)?;
+        let level = RLevel::from_percent(r_level).map_err(value_error)?;
+        let q = external_q(&DataDir::new(data_dir)).map_err(value_error)?;
+        let sensing = Sensing::new(q, level, DEFAULT_NOISE_SEED).map_err(value_error)?;
+        let streamer = pedcast::cli::stream::Streamer::new(m.forecaster.clone(), sensing, scene);
+        Ok(Predictor { streamer, label: m.label })
+    }
+
+    /// One frame at time `t` (s, increasing) with each agent's position,
+    /// `{"7": (x, y), ...}`: the forecasts that fall due, as dicts with the fields of
+    /// `pedcast stream`'s lines (`scene`, `pedestrian`, `start_frame`, `t`, `model`,
+    /// `mean`, `aleatoric`, ...). A sample refused (time not after the agent's last, a
+    /// non-finite number) is skipped with a warning, as the stream does.
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        agents: std::collections::BTreeMap<String, (f64, f64)>,
+    ) -> PyResult<Bound<'py, PyList>> {
+        let samples: Vec<(String, [f64; 2])> = agents.into_iter().map(|(id, (x, y))| (id, [x, y])).collect();
+        let streamer = &mut self.streamer;
+        let (due, refused) = py.detach(|| streamer.frame(t, &samples));
+        for why in refused {
+            PyErr::warn(
+                py,
+                &py.get_type::<pyo3::exceptions::PyUserWarning>(),
+                &std::ffi::CString::new(why).unwrap_or_default(),
+                1,
+            )?;
+        }
+        let json = py.import("json")?;
+        let out = PyList::empty(py);
+        for (w, f) in &due {
+            let mut record = pedcast::cli::forecast::ForecastRecord::new(w, f, &self.label);
+            record.truth = None;
+            let text = serde_json::to_string(&record).map_err(value_error)?;
+            out.append(json.call_method1("loads", (text,))?)?;
+        }
+        Ok(out)
+    }
+}
+
 /// The metrics of forecasts against the true future positions (`[N, 12, 2]`), as
 /// `pedcast eval` reports them: ade, fde, nll, picp_pred, picp_total, mace (None where
 /// the model has no uncertainty).
@@ -423,6 +482,7 @@ fn _pedcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Windows>()?;
     m.add_class::<Model>()?;
     m.add_class::<Forecasts>()?;
+    m.add_class::<Predictor>()?;
     m.add_function(wrap_pyfunction!(read_csv, m)?)?;
     m.add_function(wrap_pyfunction!(read_scene, m)?)?;
     m.add_function(wrap_pyfunction!(load, m)?)?;

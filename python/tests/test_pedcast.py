@@ -163,3 +163,32 @@ def test_the_docs_example_runs_as_written(capsys):
     exec(compile(block, "docs/python.md", "exec"), {})
     out = capsys.readouterr().out
     assert "'ade'" in out and "'picp_total'" in out
+
+
+def test_the_predictor_serves_what_pedcast_stream_writes(tmp_path):
+    frames = []
+    for k in range(40):
+        t = round(0.2 * k, 3)
+        agents = {"a": (t, 0.1 + 0.02 * math.sin(t)), "b": (0.3 * math.sin(0.5 * t), 0.8 * t)}
+        if k >= 10:
+            agents["c"] = (5.0 - 0.9 * t, 2.0)
+        frames.append((t, agents))
+    lines = tmp_path / "frames.jsonl"
+    lines.write_text(
+        "".join(
+            json.dumps({"t": t, "agents": [{"id": i, "x": x, "y": y} for i, (x, y) in a.items()]}) + "\n"
+            for t, a in frames
+        )
+    )
+    out = subprocess.run([BIN, "stream", "--model", "ensemble", "--in", str(lines)], check=True, capture_output=True, text=True)
+    theirs = [json.loads(x) for x in out.stdout.splitlines()]
+    p = pedcast.Predictor("all-ensemble", r_level=5.0)
+    ours = [f for t, a in frames for f in p.update(t, a)]
+    assert len(ours) == len(theirs) > 10
+    for a, b in zip(ours, theirs):
+        assert (a["pedestrian"], a["t"]) == (b["pedestrian"], b["t"])
+        assert np.allclose(a["mean"], b["mean"], atol=1e-9) and np.allclose(a["total_outer"], b["total_outer"], atol=1e-9)
+        assert "truth" not in a
+    # A sample back in time is refused with a warning, and the stream goes on.
+    with pytest.warns(UserWarning, match="does not come after"):
+        p.update(1.0, {"a": (0.0, 0.0)})

@@ -19,6 +19,7 @@ use serde::Deserialize;
 use std::collections::HashMap;
 use std::io::{BufRead, Write};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 #[derive(Debug, Args)]
 pub struct StreamArgs {
@@ -157,15 +158,15 @@ impl Agent {
 }
 
 /// The stream's state: each agent's resampling, and the forecaster that serves them.
-pub struct Streamer<'a> {
-    forecaster: &'a dyn Forecaster,
+pub struct Streamer {
+    forecaster: Arc<dyn Forecaster>,
     sensing: Sensing,
     scene: String,
     agents: HashMap<String, Agent>,
 }
 
-impl<'a> Streamer<'a> {
-    pub fn new(forecaster: &'a dyn Forecaster, sensing: Sensing, scene: &str) -> Self {
+impl Streamer {
+    pub fn new(forecaster: Arc<dyn Forecaster>, sensing: Sensing, scene: &str) -> Self {
         Streamer { forecaster, sensing, scene: scene.to_string(), agents: HashMap::new() }
     }
 
@@ -198,16 +199,16 @@ impl<'a> Streamer<'a> {
 }
 
 pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
-    let (forecaster, label): (Box<dyn Forecaster>, String) = match args.model.baseline() {
+    let (forecaster, label): (Arc<dyn Forecaster>, String) = match args.model.baseline() {
         Some(f) => {
             let name = f.name().to_string();
-            (f, name)
+            (f.into(), name)
         }
         None => {
             let kind = args.model.net().ok_or_else(|| ParamError::Invalid("--model has no network".into()))?;
             let (f, _, origin) = load_network(&dir.root.join("models"), ModelScope::AllScenes, kind)?;
             let label = describe(&ModelScope::AllScenes.model_name(kind), &f, &origin);
-            (Box::new(f), label)
+            (Arc::new(f), label)
         }
     };
     let q = crate::source::external_q(dir)?;
@@ -222,7 +223,7 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| Error::io(p, e))?)),
         None => Box::new(std::io::BufWriter::new(std::io::stdout())),
     };
-    let mut streamer = Streamer::new(forecaster.as_ref(), sensing, &args.scene);
+    let mut streamer = Streamer::new(forecaster, sensing, &args.scene);
     for (i, line) in reader.lines().enumerate() {
         let n = i + 1;
         let line = line.map_err(|e| Error::io(&input_name, e))?;
