@@ -15,6 +15,7 @@
 //!   baselines.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE of forecasts, and the
 //!   pipeline's `evaluate`.
+//! - [`combine`]: the online weighting of the filter and a network along a stream.
 //! - [`model`]: the networks as layers, their training, ensembles, MC dropout, model
 //!   files and the store of trained and shipped models.
 //! - [`calibration`]: what is fitted on validation windows (the shrink toward the
@@ -29,6 +30,7 @@
 pub mod atomic;
 pub mod calibration;
 pub mod cli;
+pub mod combine;
 pub mod data;
 pub mod error;
 pub mod figure;

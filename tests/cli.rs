@@ -956,3 +956,45 @@ fn bench_reports_the_stream_latency_key() {
     assert!(v["stream_p99_ms_50_agents"].as_f64().unwrap() > 0.0, "{v}");
     assert!(v["train_windows_per_s_m1"].is_null());
 }
+
+/// `--combine online`: the network weighted online with the filter. On a scenario the
+/// combined forecast lies between the two (its ADE no worse than the worse one), the row
+/// names both, and the flags that make no sense are refused.
+#[test]
+fn combine_online_weights_the_network_with_the_filter() {
+    let run = |args: &[&str]| -> Value {
+        let out = pedcast()
+            .args(["eval", "--source", "scenarios", "--scene", "turn_left", "--format", "json"])
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<Value>(&out.stdout).unwrap()[0].clone()
+    };
+    let kf = run(&["--model", "kf"]);
+    let net = run(&["--model", "ensemble"]);
+    let both = run(&["--model", "ensemble", "--combine", "online"]);
+    assert_eq!(both["model"], "ensemble+kf");
+    let ade = |v: &Value| v["ade"].as_f64().unwrap();
+    assert!(ade(&both) <= ade(&kf).max(ade(&net)) + 1e-9, "{} {} {}", ade(&both), ade(&kf), ade(&net));
+    assert_ne!(ade(&both), ade(&net));
+    let slow = run(&["--model", "ensemble", "--combine", "online", "--combine-eta", "0.01"]);
+    assert_ne!(ade(&slow), ade(&both), "the learning rate moves the weights");
+    for (args, want) in [
+        (vec!["--model", "kf", "--combine", "online"], "--combine has no effect"),
+        (vec!["--model", "ensemble", "--combine-eta", "0.1"], "--combine-eta has no effect without --combine online"),
+        (
+            vec!["--model", "ensemble", "--combine", "online", "--combine-eta", "-1"],
+            "--combine-eta must be a number > 0",
+        ),
+    ] {
+        let out =
+            pedcast().args(["eval", "--source", "scenarios", "--scene", "turn_left"]).args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains(want),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}

@@ -37,6 +37,13 @@ impl CalibrationArg {
     }
 }
 
+/// `--combine`: the network alone, or weighted online with the filter.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CombineArg {
+    None,
+    Online,
+}
+
 /// What one row of `pedcast eval` covers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Default)]
 pub enum Per {
@@ -82,6 +89,16 @@ pub struct EvalArgs {
     /// Forecast with the network as trained, without its fitted shrink toward the filter.
     #[arg(long)]
     pub no_shrink: bool,
+    /// Combine the network with the filter: none; online (per horizon step, a weight
+    /// on each, the forecast their mixture, the weight updated by exponentiated gradient
+    /// on the squared error as each step's truth arrives, along the test stream in time
+    /// order per scene).
+    #[arg(long, value_enum, default_value_t = CombineArg::None)]
+    pub combine: CombineArg,
+    /// Learning rate eta of --combine online (of the gradient over the mean squared
+    /// distance of the two forecasts; default 0.1).
+    #[arg(long)]
+    pub combine_eta: Option<f64>,
     /// Scenes (comma-separated or all): ETH/UCY scenes, VRU behaviours or scenario names.
     #[arg(long, default_value = "all")]
     pub scene: String,
@@ -503,6 +520,37 @@ impl Buckets {
     }
 }
 
+/// The network's forecasts of a group's windows weighted online with the filter's
+/// ([`crate::combine`]), made block by block along the group, as a forecaster that
+/// serves each window its combined forecast (by the window's identity).
+fn combined_online(net: &dyn Forecaster, g: &Group, sensing: &Sensing, eta: f64, threads: usize) -> Precomputed {
+    let mut online = crate::combine::OnlineCombination::new(eta, crate::data::PRED_LEN);
+    let mut by_id = std::collections::HashMap::new();
+    let kf = crate::forecast::KalmanBaseline;
+    for (_, windows) in g.blocks() {
+        let of = |f: &dyn Forecaster| Pipeline::new(f, sensing).threads(threads).map(&windows, |_, _, f| f.clone());
+        let combined = online.run(&windows, &of(&kf), &of(net));
+        by_id.extend(windows.iter().map(|w| w.noise_seed(0)).zip(combined));
+    }
+    Precomputed { name: format!("{}+kf", net.name()), by_id }
+}
+
+/// Forecasts made beforehand, served by window identity ([`crate::forecast::Observation::id`]).
+struct Precomputed {
+    name: String,
+    by_id: std::collections::HashMap<u64, crate::forecast::Forecast>,
+}
+
+impl Forecaster for Precomputed {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn forecast(&self, obs: &crate::forecast::Observation) -> crate::forecast::Forecast {
+        self.by_id.get(&obs.id).cloned().expect("a window of the group it was made for")
+    }
+}
+
 /// A group's metrics per row of `per` (raw, and with the offline recalibration when
 /// given) and the coverage under online recalibration (when asked for), from one
 /// forecast per window, block by block; with each row's pedestrian and first frame.
@@ -616,12 +664,21 @@ impl Check for EvalArgs {
         if self.aci_gamma.is_some() && !self.calibration.online() {
             return ignored("--aci-gamma", "without --calibration online or both");
         }
+        if self.combine_eta.is_some() && self.combine != CombineArg::Online {
+            return ignored("--combine-eta", "without --combine online");
+        }
+        if let Some(eta) = self.combine_eta {
+            if !(eta > 0.0 && eta.is_finite()) {
+                return Err(ParamError::Invalid(format!("--combine-eta must be a number > 0, got {eta}")));
+            }
+        }
         if self.q.is_some() && self.r_level == RLevelChoice::Auto {
             return ignored("--q", "with --r-level auto, which estimates q with the noise");
         }
         if self.model.baseline().is_some() {
             for (flag, given) in [
                 ("--model-file", self.model_file.is_some()),
+                ("--combine", self.combine != CombineArg::None),
                 ("--members", self.members.is_some()),
                 ("--passes", self.passes.is_some()),
                 ("--no-shrink", self.no_shrink),
@@ -675,6 +732,13 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
     for g in groups(dir, args)? {
         let (sensing, estimated) = group_sensing(args, &g)?;
         let (forecaster, _) = labelled_forecaster(args, &models_dir, &g)?;
+        let forecaster = match args.combine {
+            CombineArg::None => forecaster,
+            CombineArg::Online => {
+                let eta = args.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA);
+                Box::new(combined_online(forecaster.as_ref(), &g, &sensing, eta, threads))
+            }
+        };
         let calibration = if offline && !g.val.is_empty() {
             fit_calibration(forecaster.as_ref(), &g.val, &sensing, threads)
         } else {

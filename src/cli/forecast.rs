@@ -168,6 +168,8 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         recalibrate: false,
         calibration: CalibrationArg::None,
         aci_gamma: None,
+        combine: super::eval::CombineArg::None,
+        combine_eta: None,
         no_shrink: false,
         scene: args.scene.clone(),
         source: args.source,

@@ -226,6 +226,8 @@ fn resolve(
         recalibrate: false,
         calibration: super::eval::CalibrationArg::None,
         aci_gamma: None,
+        combine: super::eval::CombineArg::None,
+        combine_eta: None,
         no_shrink: false,
         scene: scene.into(),
         source,

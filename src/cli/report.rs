@@ -108,6 +108,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             recalibrate: false,
             calibration: if model == ModelKind::Cv { CalibrationArg::None } else { calibration },
             aci_gamma: None,
+            combine: super::eval::CombineArg::None,
+            combine_eta: None,
             no_shrink: false,
             scene: args.scene.clone(),
             source: args.source,
