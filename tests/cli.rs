@@ -978,6 +978,34 @@ fn combine_online_weights_the_network_with_the_filter() {
     let ade = |v: &Value| v["ade"].as_f64().unwrap();
     assert!(ade(&both) <= ade(&kf).max(ade(&net)) + 1e-9, "{} {} {}", ade(&both), ade(&kf), ade(&net));
     assert_ne!(ade(&both), ade(&net));
+    // `pedcast forecast --combine online` writes the forecasts whose ADE eval reports.
+    let out = pedcast()
+        .args([
+            "forecast",
+            "--source",
+            "scenarios",
+            "--scene",
+            "turn_left",
+            "--model",
+            "ensemble",
+            "--combine",
+            "online",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let records: Vec<Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(records[0]["model"].as_str().unwrap().contains("weighted online"), "{}", records[0]["model"]);
+    let per_window = |r: &Value| {
+        let (m, t) = (r["mean"].as_array().unwrap(), r["truth"].as_array().unwrap());
+        let d = |a: &Value, b: &Value| {
+            (a[0].as_f64().unwrap() - b[0].as_f64().unwrap()).hypot(a[1].as_f64().unwrap() - b[1].as_f64().unwrap())
+        };
+        m.iter().zip(t).map(|(a, b)| d(a, b)).sum::<f64>() / m.len() as f64
+    };
+    let ade_lines = records.iter().map(per_window).sum::<f64>() / records.len() as f64;
+    assert!((ade_lines - ade(&both)).abs() < 1e-9, "{ade_lines} vs {}", ade(&both));
     let slow = run(&["--model", "ensemble", "--combine", "online", "--combine-eta", "0.01"]);
     assert_ne!(ade(&slow), ade(&both), "the learning rate moves the weights");
     for (args, want) in [

@@ -520,6 +520,26 @@ impl Buckets {
     }
 }
 
+/// The forecaster of a group and its provenance label: [`labelled_forecaster`]'s, or,
+/// with `--combine online`, it weighted online with the filter.
+pub(super) fn group_forecaster(
+    args: &EvalArgs,
+    models_dir: &Path,
+    g: &Group,
+    sensing: &Sensing,
+    threads: usize,
+) -> Result<(Box<dyn Forecaster>, String), Error> {
+    let (forecaster, label) = labelled_forecaster(args, models_dir, g)?;
+    Ok(match args.combine {
+        CombineArg::None => (forecaster, label),
+        CombineArg::Online => {
+            let eta = args.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA);
+            let label = format!("{label} with kf, weighted online (eta {eta})");
+            (Box::new(combined_online(forecaster.as_ref(), g, sensing, eta, threads)), label)
+        }
+    })
+}
+
 /// The network's forecasts of a group's windows weighted online with the filter's
 /// ([`crate::combine`]), made block by block along the group, as a forecaster that
 /// serves each window its combined forecast (by the window's identity).
@@ -731,14 +751,7 @@ pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>
     let threads = crate::job::workers(args.threads);
     for g in groups(dir, args)? {
         let (sensing, estimated) = group_sensing(args, &g)?;
-        let (forecaster, _) = labelled_forecaster(args, &models_dir, &g)?;
-        let forecaster = match args.combine {
-            CombineArg::None => forecaster,
-            CombineArg::Online => {
-                let eta = args.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA);
-                Box::new(combined_online(forecaster.as_ref(), &g, &sensing, eta, threads))
-            }
-        };
+        let (forecaster, _) = group_forecaster(args, &models_dir, &g, &sensing, threads)?;
         let calibration = if offline && !g.val.is_empty() {
             fit_calibration(forecaster.as_ref(), &g.val, &sensing, threads)
         } else {

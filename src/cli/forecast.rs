@@ -2,7 +2,7 @@
 //! `pedcast eval`, one record per window: JSON lines, or CSV with the same fields
 //! flattened. The metrics of these forecasts are eval's for the same arguments.
 
-use super::eval::{group_sensing, groups, labelled_forecaster, CalibrationArg, EvalArgs, Per};
+use super::eval::{group_forecaster, group_sensing, groups, CalibrationArg, CombineArg, EvalArgs, Per};
 use super::log::Selection;
 use super::{Format, SourceArg};
 use crate::data::{DataDir, Protocol, Window, PRED_LEN};
@@ -64,6 +64,12 @@ pub struct ForecastArgs {
     pub q: Option<f64>,
     #[arg(long, value_enum, default_value_t = RecordFormat::Jsonl)]
     pub format: RecordFormat,
+    /// Combine the network with the filter: none, or online (as `pedcast eval --combine`).
+    #[arg(long, value_enum, default_value_t = CombineArg::None)]
+    pub combine: CombineArg,
+    /// Learning rate of --combine online (default 0.1).
+    #[arg(long)]
+    pub combine_eta: Option<f64>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -168,8 +174,8 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         recalibrate: false,
         calibration: CalibrationArg::None,
         aci_gamma: None,
-        combine: super::eval::CombineArg::None,
-        combine_eta: None,
+        combine: args.combine,
+        combine_eta: args.combine_eta,
         no_shrink: false,
         scene: args.scene.clone(),
         source: args.source,
@@ -199,7 +205,7 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
     };
     for g in groups(dir, &eval_args)? {
         let (sensing, _) = group_sensing(&eval_args, &g)?;
-        let (forecaster, label) = labelled_forecaster(&eval_args, &models_dir, &g)?;
+        let (forecaster, label) = group_forecaster(&eval_args, &models_dir, &g, &sensing, threads)?;
         // Block by block, as eval: memory is bounded by the block, not by the input.
         let selection = Selection::new(args.windows.as_deref(), args.tracks.as_deref(), g.len())?;
         for (first, windows) in g.blocks() {
