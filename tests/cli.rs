@@ -1026,3 +1026,22 @@ fn combine_online_weights_the_network_with_the_filter() {
         );
     }
 }
+
+/// Told an R level outside the range its sensing head was trained on (2 to 20 %), a
+/// network serves the filter's own future sensing covariance (what the head learned to
+/// predict, in closed form): no perception error at 0 and 1 %; inside the range, the
+/// head's prediction (an error above zero).
+#[test]
+fn outside_its_training_range_the_sensing_covariance_is_the_filter_s() {
+    let sensing = |r: &str| -> f64 {
+        let out = pedcast()
+            .args(["eval", "--model", "ensemble", "--source", "scenarios", "--scene", "turn_left"])
+            .args(["--r-level", r, "--format", "json"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<Value>(&out.stdout).unwrap()[0]["sensing_mse"].as_f64().unwrap()
+    };
+    assert!(sensing("0") < 1e-20 && sensing("1") < 1e-20, "{} {}", sensing("0"), sensing("1"));
+    assert!(sensing("5") > 1e-8, "{}", sensing("5"));
+}

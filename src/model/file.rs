@@ -208,6 +208,7 @@ pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(N
     Ok((
         NetworkForecaster {
             shrink: settings.shrink.clone(),
+            sensing_range: Some(settings.r_range_percent),
             ..NetworkForecaster::new(params, settings.train.method, name, settings.train.seed)
         },
         settings,

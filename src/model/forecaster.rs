@@ -43,6 +43,11 @@ pub struct NetworkForecaster {
     /// the network as trained, 0: the filter's mean), fitted on validation windows
     /// after training (`calibration::fit_shrink`); `None`: the network as trained.
     pub shrink: Option<Shrink>,
+    /// The R levels (percent, inclusive) the sensing head was trained on. Told a level
+    /// outside them, the forecast's sensing covariance is the filter's own (what the head
+    /// learned to predict, computed exactly: the filter's covariance had the future been
+    /// measured), not the head's extrapolation. `None`: always the head's.
+    pub sensing_range: Option<[f64; 2]>,
 }
 
 /// Upper edges of the bins of the filter's consistency ([`Observation::nis`], 1 when
@@ -102,7 +107,7 @@ impl NetworkForecaster {
 
     /// A forecaster with the network as trained (no shrink toward the filter).
     pub fn new(params: Params, method: Method, name: impl Into<String>, mask_seed: u64) -> Self {
-        NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None }
+        NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None, sensing_range: None }
     }
 
     fn samples(&self, examples: &[Example]) -> Vec<SampleOutputs> {
@@ -192,7 +197,19 @@ impl Forecaster for NetworkForecaster {
 
     fn forecast_batch(&self, obs: &[Observation]) -> Vec<Forecast> {
         let examples: Vec<Example> = obs.iter().map(Example::from_observation).collect();
-        self.forecast_examples(&examples)
+        let mut forecasts = self.forecast_examples(&examples);
+        if let Some([lo, hi]) = self.sensing_range {
+            for (o, f) in obs.iter().zip(&mut forecasts) {
+                let p = o.r_level.percent();
+                if p < lo || p > hi {
+                    let last = o.run.posterior[o.run.posterior.len() - 1];
+                    for (s, c) in f.steps.iter_mut().zip(o.filter.future_sensing_cov(&last, PRED_LEN)) {
+                        s.sensing = c;
+                    }
+                }
+            }
+        }
+        forecasts
     }
 }
 
