@@ -1045,3 +1045,31 @@ fn outside_its_training_range_the_sensing_covariance_is_the_filter_s() {
     assert!(sensing("0") < 1e-20 && sensing("1") < 1e-20, "{} {}", sensing("0"), sensing("1"));
     assert!(sensing("5") > 1e-8, "{}", sensing("5"));
 }
+
+/// `pedcast stream --calibration online` serves regions rescaled as the truths arrive
+/// (the means as without it), and `--aci-gamma` alone is refused.
+#[test]
+fn the_stream_recalibrates_online() {
+    let tmp = tempfile::tempdir().unwrap();
+    let input = tmp.path().join("in.jsonl");
+    let mut text = String::new();
+    for k in 0..120 {
+        let t = k as f64 * 0.2;
+        let wobble = 0.3 * (k as f64 * 1.7).sin();
+        text.push_str(&format!("{{\"t\": {t}, \"agents\": [{{\"id\": 1, \"x\": {}, \"y\": {wobble}}}]}}\n", 1.1 * t));
+    }
+    std::fs::write(&input, text).unwrap();
+    let run = |extra: &[&str]| -> Vec<Value> {
+        let out = pedcast().args(["stream", "--model", "kf", "--in"]).arg(&input).args(extra).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    let (raw, online) = (run(&[]), run(&["--calibration", "online", "--aci-gamma", "0.05"]));
+    assert_eq!(raw.len(), online.len());
+    assert_eq!(raw[50]["mean"], online[50]["mean"]);
+    assert_eq!(raw[0]["predictive"], online[0]["predictive"], "nothing has arrived before the first forecast");
+    assert_ne!(raw[50]["predictive"], online[50]["predictive"], "the regions moved with the truths");
+    let out = pedcast().args(["stream", "--model", "kf", "--aci-gamma", "0.1", "--in"]).arg(&input).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--aci-gamma has no effect without --calibration online"));
+}

@@ -9,7 +9,7 @@
 //! sample going back in time or not finite is refused for its agent only.
 
 use super::forecast::ForecastRecord;
-use crate::data::{SourceKind, Window, FRAME_S, FRAME_STEP, OBS_LEN, WINDOW_LEN};
+use crate::data::{SourceKind, Window, FRAME_S, FRAME_STEP, OBS_LEN, PRED_LEN, WINDOW_LEN};
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecast, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
@@ -39,6 +39,21 @@ pub struct StreamArgs {
     /// CSV replayed as a stream names its windows as `pedcast forecast --csv` does).
     #[arg(long, default_value = "stream")]
     pub scene: String,
+    /// Recalibration of the regions along the stream: none; online (adaptive conformal
+    /// inference on the 1-sigma predictive region, per horizon step, updated as each
+    /// step's truth arrives: the agent's own sample 0.4 s (h + 1) later).
+    #[arg(long, value_enum, default_value_t = StreamCalibration::None)]
+    pub calibration: StreamCalibration,
+    /// Step size gamma of --calibration online (default 0.02).
+    #[arg(long)]
+    pub aci_gamma: Option<f64>,
+}
+
+/// `pedcast stream --calibration`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum StreamCalibration {
+    None,
+    Online,
 }
 
 /// The most a raw sample may follow the one before it and still be interpolated.
@@ -157,17 +172,95 @@ impl Agent {
     }
 }
 
+/// Adaptive conformal inference along the stream, per horizon step, on the 1-sigma
+/// predictive region: the miscoverage `alpha_h` it draws at (the region whose
+/// chi-square(2) radius^2 is `-2 ln alpha_h`) moves by `gamma (alpha - err)` as each
+/// forecast's step-`h` truth arrives, `alpha` the nominal `exp(-1/2)`.
+struct OnlineScale {
+    gamma: f64,
+    alpha: [f64; PRED_LEN],
+    /// Per agent, its forecasts whose truths have not all arrived: the frame of the last
+    /// observed sample, the means and predictive covariances as the model gave them,
+    /// and the radius^2 drawn at each step.
+    pending: HashMap<String, Vec<Served>>,
+}
+
+/// A forecast served and awaiting its truths: the frame of its last observed sample,
+/// its means and predictive covariances as the model gave them, and the radius^2 drawn
+/// at each step.
+type Served = (i64, Vec<[f64; 2]>, Vec<crate::uncertainty::Cov2>, [f64; PRED_LEN]);
+
+/// The nominal miscoverage of the 1-sigma region of a 2D Gaussian.
+fn one_sigma_alpha() -> f64 {
+    (-0.5f64).exp()
+}
+
+impl OnlineScale {
+    fn new(gamma: f64) -> Self {
+        OnlineScale { gamma, alpha: [one_sigma_alpha(); PRED_LEN], pending: HashMap::new() }
+    }
+
+    /// The radius^2 drawn at step `h` now.
+    fn radius2(&self, h: usize) -> f64 {
+        if self.alpha[h] <= 0.0 {
+            f64::INFINITY
+        } else {
+            -2.0 * self.alpha[h].ln()
+        }
+    }
+
+    /// An agent's new grid sample at `frame`: the truths it brings.
+    fn arrive(&mut self, id: &str, frame: i64, p: [f64; 2]) {
+        let Some(list) = self.pending.get_mut(id) else { return };
+        for (f0, means, covs, drawn) in list.iter() {
+            let k = (frame - f0) / FRAME_STEP;
+            if (frame - f0) % FRAME_STEP == 0 && (1..=PRED_LEN as i64).contains(&k) {
+                let h = (k - 1) as usize;
+                let d = [p[0] - means[h][0], p[1] - means[h][1]];
+                let err = if covs[h].mahalanobis2(d) <= drawn[h] { 0.0 } else { 1.0 };
+                self.alpha[h] = (self.alpha[h] + self.gamma * (one_sigma_alpha() - err)).clamp(0.0, 1.0);
+            }
+        }
+        list.retain(|(f0, ..)| frame - f0 < PRED_LEN as i64 * FRAME_STEP);
+    }
+
+    /// Scales a forecast's regions to the radii drawn now and keeps it for its truths.
+    fn serve(&mut self, w: &Window, f: &mut Forecast) {
+        if !f.has_uncertainty {
+            return;
+        }
+        let drawn: [f64; PRED_LEN] = std::array::from_fn(|h| self.radius2(h));
+        let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
+        let means = f.steps.iter().map(|s| s.mean).collect();
+        let covs = f.steps.iter().map(|s| s.predictive).collect();
+        self.pending.entry(w.ped_id.clone()).or_default().push((f0, means, covs, drawn));
+        for (s, r2) in f.steps.iter_mut().zip(drawn) {
+            // The 1-sigma ellipse of the scaled covariance is the drawn region.
+            let k = if r2.is_finite() { r2 } else { 1e6 };
+            s.aleatoric = s.aleatoric.scale(k);
+            s.epistemic = s.epistemic.scale(k);
+            s.predictive = s.predictive.scale(k);
+        }
+    }
+}
+
 /// The stream's state: each agent's resampling, and the forecaster that serves them.
 pub struct Streamer {
     forecaster: Arc<dyn Forecaster>,
     sensing: Sensing,
     scene: String,
     agents: HashMap<String, Agent>,
+    online: Option<OnlineScale>,
 }
 
 impl Streamer {
     pub fn new(forecaster: Arc<dyn Forecaster>, sensing: Sensing, scene: &str) -> Self {
-        Streamer { forecaster, sensing, scene: scene.to_string(), agents: HashMap::new() }
+        Streamer { forecaster, sensing, scene: scene.to_string(), agents: HashMap::new(), online: None }
+    }
+
+    /// The same stream with its regions recalibrated online (step size `gamma`).
+    pub fn with_online_calibration(self, gamma: f64) -> Self {
+        Streamer { online: Some(OnlineScale::new(gamma)), ..self }
     }
 
     /// One input frame at `t` (s) with each agent's position: the windows that fall
@@ -185,15 +278,26 @@ impl Streamer {
                 refused.push(format!("agent {id}: time {t} s does not come after {} s: sample refused", agent.last.0));
                 continue;
             }
+            let before = agent.run.last().map(|r| r.0);
             for upto in agent.push(t, *p) {
                 windows.push(agent.window(id, &self.scene, upto));
+            }
+            if let Some(online) = self.online.as_mut() {
+                for (frame, q) in agent.run.iter().filter(|(f, _)| before.is_none_or(|b| *f > b)) {
+                    online.arrive(id, *frame, *q);
+                }
             }
         }
         if windows.is_empty() {
             return (Vec::new(), refused);
         }
         let obs: Vec<_> = windows.iter().map(|w| self.sensing.observe(w)).collect();
-        let forecasts = self.forecaster.forecast_batch(&obs);
+        let mut forecasts = self.forecaster.forecast_batch(&obs);
+        if let Some(online) = self.online.as_mut() {
+            for (w, f) in windows.iter().zip(&mut forecasts) {
+                online.serve(w, f);
+            }
+        }
         (windows.into_iter().zip(forecasts).collect(), refused)
     }
 }
@@ -224,6 +328,21 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         None => Box::new(std::io::BufWriter::new(std::io::stdout())),
     };
     let mut streamer = Streamer::new(forecaster, sensing, &args.scene);
+    match (args.calibration, args.aci_gamma) {
+        (StreamCalibration::Online, g) => {
+            let gamma = g.unwrap_or(super::eval::DEFAULT_ACI_GAMMA);
+            if !(gamma > 0.0 && gamma <= 1.0) {
+                return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {gamma}")).into());
+            }
+            streamer = streamer.with_online_calibration(gamma);
+        }
+        (StreamCalibration::None, Some(_)) => {
+            return Err(
+                ParamError::Invalid("--aci-gamma has no effect without --calibration online: drop it".into()).into()
+            );
+        }
+        (StreamCalibration::None, None) => {}
+    }
     for (i, line) in reader.lines().enumerate() {
         let n = i + 1;
         let line = line.map_err(|e| Error::io(&input_name, e))?;
@@ -258,4 +377,60 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         out.flush().map_err(|e| Error::io(&out_name, e))?;
     }
     out.flush().map_err(|e| Error::io(&out_name, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::forecast::KalmanBaseline;
+    use rand::{Rng, SeedableRng};
+
+    /// The share of served 1-sigma predictive regions that hold their truth, over 30
+    /// agents walking 60 s with measurement noise the filter is not told about.
+    fn coverage(online: bool) -> f64 {
+        let sensing = Sensing::new(0.036, RLevel::from_percent(0.5).unwrap(), 1).unwrap();
+        let mut s = Streamer::new(Arc::new(KalmanBaseline), sensing, "test");
+        if online {
+            s = s.with_online_calibration(0.02);
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut paths: Vec<Vec<[f64; 2]>> = vec![Vec::new(); 30];
+        let mut served = Vec::new();
+        for step in 0..600 {
+            let t = step as f64 * 0.1;
+            let samples: Vec<(String, [f64; 2])> = (0..30)
+                .map(|a| {
+                    let turn = 0.3 * (t * 0.2 + a as f64).sin();
+                    let clean = [t * 1.2 * turn.cos() + a as f64 * 10.0, t * 1.2 * turn.sin()];
+                    paths[a].push(clean);
+                    let noisy = [clean[0] + rng.random_range(-0.25..0.25), clean[1] + rng.random_range(-0.25..0.25)];
+                    (a.to_string(), noisy)
+                })
+                .collect();
+            served.extend(s.frame(t, &samples).0);
+        }
+        let (mut hit, mut n) = (0, 0);
+        for (w, f) in &served {
+            let a: usize = w.ped_id.parse().unwrap();
+            let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
+            for (h, st) in f.steps.iter().enumerate() {
+                // Input samples are 0.1 s apart from t = 0: grid frame F is sample F / 2.5.
+                let idx = ((f0 + (h as i64 + 1) * FRAME_STEP) as f64 * FRAME_S / 0.1).round() as usize;
+                if let Some(p) = paths[a].get(idx) {
+                    n += 1;
+                    hit += (st.predictive.mahalanobis2([p[0] - st.mean[0], p[1] - st.mean[1]]) <= 1.0) as usize;
+                }
+            }
+        }
+        hit as f64 / n as f64
+    }
+
+    #[test]
+    fn online_calibration_brings_the_one_sigma_coverage_to_nominal() {
+        let nominal = 1.0 - (-0.5f64).exp();
+        let (raw, calibrated) = (coverage(false), coverage(true));
+        eprintln!("1-sigma coverage: raw {raw:.3}, online {calibrated:.3}, nominal {nominal:.3}");
+        assert!((raw - nominal).abs() > 0.1, "raw {raw}");
+        assert!((calibrated - nominal).abs() < 0.05, "calibrated {calibrated} (raw {raw}, nominal {nominal:.3})");
+    }
 }
