@@ -281,7 +281,10 @@ pub struct StreamPoint {
 /// inference (SPEC 7), per horizon step `h` and level `a`: the region drawn is the
 /// chi-square(2) ellipse of level `1 - alpha_t`; when the truth of a forecast made `h`
 /// steps (`h * frame_step` frames) earlier arrives, `alpha_{t+1} = alpha_t + gamma
-/// (alpha - err_t)` with `alpha = 1 - a`, clipped to [0, 1]. Points must come in
+/// (alpha - err_t)` with `alpha = 1 - a`, not clipped: at or below 0 the region is the
+/// whole plane, at or above 1 it is empty (clipping `alpha_t` to [0, 1] broke the
+/// long-run guarantee where many forecasts share a frame: their updates come in bursts
+/// that overshoot the bounds, and the clipped overshoot was lost). Points must come in
 /// stream order and, within a stream, by frame; a stream's pending truths all arrive
 /// before the next stream starts. Returns the coverage of the regions as drawn.
 pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> Option<[f64; 9]> {
@@ -306,7 +309,7 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
                         pending.pop_front();
                         let err = if truth <= drawn { 0.0 } else { 1.0 };
                         hits[li] += (err == 0.0) as usize;
-                        *alpha = (*alpha + gamma * (target - err)).clamp(0.0, 1.0);
+                        *alpha += gamma * (target - err);
                     }
                 };
             for p in points {
@@ -315,7 +318,14 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
                     stream = p.stream;
                 }
                 settle(&mut pending, Some(p.frame), &mut alpha);
-                let drawn = if alpha <= 0.0 { f64::INFINITY } else { chi2_2_radius2(1.0 - alpha) };
+                let drawn = if alpha <= 0.0 {
+                    f64::INFINITY
+                } else if alpha >= 1.0 {
+                    // The empty region: no truth is inside it.
+                    -1.0
+                } else {
+                    chi2_2_radius2(1.0 - alpha)
+                };
                 pending.push_back((p.frame + (h as i64 + 1) * frame_step, drawn, p.radii2[h]));
             }
             settle(&mut pending, None, &mut alpha);
@@ -512,6 +522,27 @@ mod tests {
         for (c, a) in fixed.iter().zip(CALIBRATION_LEVELS) {
             let want = 1.0 - (1.0f64 - a).powf(1.0 / 1.69);
             assert!((c - want).abs() < 0.01, "fixed coverage {c}, closed form {want}");
+        }
+    }
+
+    /// Forty forecasts at every frame (a crowd, windows at stride 1): their updates come
+    /// in bursts. The long-run coverage still meets every level (it did not while
+    /// `alpha_t` was clipped to [0, 1]: univ's online MACE was 0.068).
+    #[test]
+    fn online_coverage_meets_the_levels_under_bursts_of_updates() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        let points: Vec<StreamPoint> = (0..1500)
+            .flat_map(|f| (0..40).map(move |_| f))
+            .map(|f| {
+                // Truths much closer than the model says (regions far too wide).
+                let radii2 = (0..3).map(|_| -2.0 * (1.0 - rng.random::<f64>()).ln() * 0.2).collect();
+                StreamPoint { stream: 0, frame: f * 10, radii2 }
+            })
+            .collect();
+        let c = online_coverage(&points, 10, 0.02).unwrap();
+        for (got, level) in c.iter().zip(CALIBRATION_LEVELS) {
+            assert!((got - level).abs() < 0.01, "level {level}: coverage {got}");
         }
     }
 }

@@ -204,6 +204,8 @@ impl OnlineScale {
     fn radius2(&self, h: usize) -> f64 {
         if self.alpha[h] <= 0.0 {
             f64::INFINITY
+        } else if self.alpha[h] >= 1.0 {
+            0.0
         } else {
             -2.0 * self.alpha[h].ln()
         }
@@ -218,7 +220,9 @@ impl OnlineScale {
                 let h = (k - 1) as usize;
                 let d = [p[0] - means[h][0], p[1] - means[h][1]];
                 let err = if covs[h].mahalanobis2(d) <= drawn[h] { 0.0 } else { 1.0 };
-                self.alpha[h] = (self.alpha[h] + self.gamma * (one_sigma_alpha() - err)).clamp(0.0, 1.0);
+                // Not clipped: bursts of updates (many agents at one frame) would lose
+                // what they overshoot by (see `metrics::online_coverage`).
+                self.alpha[h] += self.gamma * (one_sigma_alpha() - err);
             }
         }
         list.retain(|(f0, ..)| frame - f0 < PRED_LEN as i64 * FRAME_STEP);
