@@ -177,43 +177,50 @@ fn gru_backward(
     }
 }
 
-/// The row loops compiled twice: with AVX2 and FMA (8 lanes, fused multiply-add)
-/// where the CPU has them, checked at run time, and for the baseline x86-64 (SSE2).
-#[cfg(target_arch = "x86_64")]
-mod wide {
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn lstm_forward(
-        acts: &mut [f32],
-        c_prev: &[f32],
-        c: &mut [f32],
-        tc: &mut [f32],
-        hout: &mut [f32],
-        h: usize,
-    ) {
-        super::lstm_forward(acts, c_prev, c, tc, hout, h)
-    }
+/// Each row loop compiled twice: with AVX2 and FMA (8 lanes, fused multiply-add) where
+/// the CPU has them, checked at run time, and for the baseline x86-64 (SSE2); the
+/// public function calls the one the CPU can run. Each loop's signature is written
+/// once, here.
+macro_rules! vectorised {
+    ($($(#[$doc:meta])* $public:ident => $base:ident($($arg:ident: $ty:ty),* $(,)?);)*) => {
+        #[cfg(target_arch = "x86_64")]
+        mod wide {
+            $(
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                pub(super) fn $base($($arg: $ty),*) {
+                    super::$base($($arg),*)
+                }
+            )*
+        }
+        $(
+            $(#[$doc])*
+            #[allow(clippy::too_many_arguments)]
+            pub(crate) fn $public($($arg: $ty),*) {
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                    // SAFETY: the CPU supports the features the function was compiled for.
+                    return unsafe { wide::$base($($arg),*) };
+                }
+                $base($($arg),*)
+            }
+        )*
+    };
+}
 
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn lstm_backward(
-        acts: &[f32],
-        c_prev: &[f32],
-        tc: &[f32],
-        dh: &[f32],
-        dc: &mut [f32],
-        dg: &mut [f32],
-        h: usize,
-    ) {
-        super::lstm_backward(acts, c_prev, tc, dh, dc, dg, h)
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) fn gru_forward(acts: &mut [f32], rec: &[f32], h_prev: &[f32], hout: &mut [f32], h: usize) {
-        super::gru_forward(acts, rec, h_prev, hout, h)
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    pub(super) fn gru_backward(
+vectorised! {
+    /// [`lstm_forward`], with AVX2 and FMA where the CPU has them.
+    lstm_step_forward => lstm_forward(
+        acts: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], hout: &mut [f32], h: usize,
+    );
+    /// [`lstm_backward`], with AVX2 and FMA where the CPU has them.
+    lstm_step_backward => lstm_backward(
+        acts: &[f32], c_prev: &[f32], tc: &[f32], dh: &[f32], dc: &mut [f32], dg: &mut [f32], h: usize,
+    );
+    /// [`gru_forward`], with AVX2 and FMA where the CPU has them.
+    gru_step_forward => gru_forward(acts: &mut [f32], rec: &[f32], h_prev: &[f32], hout: &mut [f32], h: usize);
+    /// [`gru_backward`], with AVX2 and FMA where the CPU has them.
+    gru_step_backward => gru_backward(
         acts: &[f32],
         rec: &[f32],
         h_prev: &[f32],
@@ -222,73 +229,7 @@ mod wide {
         d_rec: &mut [f32],
         d_prev: &mut [f32],
         h: usize,
-    ) {
-        super::gru_backward(acts, rec, h_prev, dh, d_acts, d_rec, d_prev, h)
-    }
-}
-
-/// Calls the AVX2 + FMA build of a row loop when the CPU has both, else the baseline.
-macro_rules! dispatch {
-    ($f:ident($($arg:expr),*)) => {{
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                // SAFETY: the CPU supports the features the function was compiled for.
-                unsafe { wide::$f($($arg),*) }
-            } else {
-                $f($($arg),*)
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        {
-            $f($($arg),*)
-        }
-    }};
-}
-
-/// [`lstm_forward`], with AVX2 and FMA where the CPU has them.
-pub(crate) fn lstm_step_forward(
-    acts: &mut [f32],
-    c_prev: &[f32],
-    c: &mut [f32],
-    tc: &mut [f32],
-    hout: &mut [f32],
-    h: usize,
-) {
-    dispatch!(lstm_forward(acts, c_prev, c, tc, hout, h))
-}
-
-/// [`lstm_backward`], with AVX2 and FMA where the CPU has them.
-pub(crate) fn lstm_step_backward(
-    acts: &[f32],
-    c_prev: &[f32],
-    tc: &[f32],
-    dh: &[f32],
-    dc: &mut [f32],
-    dg: &mut [f32],
-    h: usize,
-) {
-    dispatch!(lstm_backward(acts, c_prev, tc, dh, dc, dg, h))
-}
-
-/// [`gru_forward`], with AVX2 and FMA where the CPU has them.
-pub(crate) fn gru_step_forward(acts: &mut [f32], rec: &[f32], h_prev: &[f32], hout: &mut [f32], h: usize) {
-    dispatch!(gru_forward(acts, rec, h_prev, hout, h))
-}
-
-/// [`gru_backward`], with AVX2 and FMA where the CPU has them.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn gru_step_backward(
-    acts: &[f32],
-    rec: &[f32],
-    h_prev: &[f32],
-    dh: &[f32],
-    d_acts: &mut [f32],
-    d_rec: &mut [f32],
-    d_prev: &mut [f32],
-    h: usize,
-) {
-    dispatch!(gru_backward(acts, rec, h_prev, dh, d_acts, d_rec, d_prev, h))
+    );
 }
 
 #[cfg(test)]
