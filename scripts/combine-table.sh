@@ -5,11 +5,8 @@
 # markdown table; with --readme also puts it into docs/evaluation.md (the combine section).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin=${PEDCAST_BIN:-}
-if [[ -z "$bin" ]]; then
-  cargo build --release --locked >&2
-  bin="${CARGO_TARGET_DIR:-target}/release/pedcast"
-fi
+# shellcheck source=scripts/pedcast-bin.sh
+source scripts/pedcast-bin.sh
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 etas=(0.01 0.03 0.1 0.3)
 # name, then the eval arguments of the source.

@@ -17,11 +17,8 @@ while [[ $# -gt 0 ]]; do
   esac
   shift
 done
-bin=${PEDCAST_BIN:-}
-if [[ -z "$bin" ]]; then
-  cargo build --release --locked >&2
-  bin="${CARGO_TARGET_DIR:-target}/release/pedcast"
-fi
+# shellcheck source=scripts/pedcast-bin.sh
+source scripts/pedcast-bin.sh
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 for s in eth hotel univ zara1 zara2; do
   "$bin" eval --model ensemble --scene "$s" --format json > "$tmp/lstm-$s.json"

@@ -5,11 +5,8 @@
 # --readme also puts it into docs/evaluation.md (the sensing section).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin=${PEDCAST_BIN:-}
-if [[ -z "$bin" ]]; then
-  cargo build --release --locked >&2
-  bin="${CARGO_TARGET_DIR:-target}/release/pedcast"
-fi
+# shellcheck source=scripts/pedcast-bin.sh
+source scripts/pedcast-bin.sh
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 levels=(0 0.5 1 2 5 10 20 auto)
 for m in ensemble dropout; do

@@ -26,11 +26,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 groups=("${@:-all}")
-bin=${PEDCAST_BIN:-}
-if [[ -z "$bin" ]]; then
-  cargo build --release --locked
-  bin="${CARGO_TARGET_DIR:-target}/release/pedcast"
-fi
+# shellcheck source=scripts/pedcast-bin.sh
+source scripts/pedcast-bin.sh
 out=data/models/shipped
 mkdir -p "$out" data/models/experiments
 recipe=(--noise robust --redraw --mean-inputs 0.5 --nis-input --val-windows 2000)
