@@ -286,16 +286,19 @@ pub fn fit_q_on_tracks(tracks: &[Track]) -> Result<f64, ParamError> {
 /// At most this many windows (evenly spaced) feed the sensor-noise estimate.
 pub const NOISE_FIT_WINDOWS: usize = 3000;
 
+/// The indices of the windows, of `n`, that feed the sensor-noise estimate: evenly
+/// spaced, at most about [`NOISE_FIT_WINDOWS`].
+pub fn noise_fit_sample(n: usize) -> std::iter::StepBy<std::ops::Range<usize>> {
+    (0..n).step_by((n / NOISE_FIT_WINDOWS).max(1))
+}
+
 /// Estimates the sensor noise and q (SPEC 7, `--r-level auto`) from the observed
 /// samples of windows as `sensing` measures them (as recorded for real tracks; with
 /// its simulated noise otherwise): never from the future samples.
 pub fn estimate_noise(windows: &[Window], sensing: &Sensing) -> Result<crate::filter::NoiseEstimate, ParamError> {
-    let step = (windows.len() / NOISE_FIT_WINDOWS).max(1);
-    let tracks: Vec<Vec<[f64; 2]>> = windows
-        .iter()
-        .step_by(step)
-        .map(|w| {
-            let mut z = sensing.measure(w);
+    let tracks: Vec<Vec<[f64; 2]>> = noise_fit_sample(windows.len())
+        .map(|i| {
+            let mut z = sensing.measure(&windows[i]);
             z.truncate(OBS_LEN);
             z
         })
@@ -359,9 +362,14 @@ impl Sensing {
     pub fn observe(&self, window: &Window) -> Observation {
         let mut measured = self.measure(window);
         measured.truncate(OBS_LEN);
+        self.observation(measured, window.noise_seed(0))
+    }
+
+    /// The observation of 8 measured positions with identity `id`: the filter over them.
+    pub fn observation(&self, measured: Vec<[f64; 2]>, id: u64) -> Observation {
         let filter = self.filter();
         let run = filter.run(&measured);
-        Observation { measured, filter, run, r_level: self.r_level, id: window.noise_seed(0) }
+        Observation { measured, filter, run, r_level: self.r_level, id }
     }
 }
 

@@ -18,6 +18,19 @@ pub fn chi2_2_radius2(level: f64) -> f64 {
     -2.0 * (1.0 - level).ln()
 }
 
+/// The squared Mahalanobis radius of the region adaptive conformal inference draws at
+/// miscoverage `alpha`: the whole plane at or below 0, the empty region (-1: no truth
+/// is inside it) at or above 1, else the chi-square(2) region of mass `1 - alpha`.
+pub fn aci_radius2(alpha: f64) -> f64 {
+    if alpha <= 0.0 {
+        f64::INFINITY
+    } else if alpha >= 1.0 {
+        -1.0
+    } else {
+        chi2_2_radius2(1.0 - alpha)
+    }
+}
+
 /// The metrics of a set of forecasts. Uncertainty metrics are `None` for a forecaster
 /// without uncertainty (constant velocity).
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -318,14 +331,7 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
                     stream = p.stream;
                 }
                 settle(&mut pending, Some(p.frame), &mut alpha);
-                let drawn = if alpha <= 0.0 {
-                    f64::INFINITY
-                } else if alpha >= 1.0 {
-                    // The empty region: no truth is inside it.
-                    -1.0
-                } else {
-                    chi2_2_radius2(1.0 - alpha)
-                };
+                let drawn = aci_radius2(alpha);
                 pending.push_back((p.frame + (h as i64 + 1) * frame_step, drawn, p.radii2[h]));
             }
             settle(&mut pending, None, &mut alpha);

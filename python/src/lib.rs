@@ -6,9 +6,9 @@
 use numpy::ndarray::Array;
 use numpy::{IntoPyArray, PyArray3, PyArray4, PyReadonlyArray3};
 use pedcast::data::{load_user_csv_dir, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Window, OBS_LEN};
-use pedcast::filter::{fit_noise, CvFilter, RLevel};
+use pedcast::filter::{fit_noise, RLevel};
+use pedcast::forecast::{noise_fit_sample, Sensing};
 use pedcast::forecast::{Forecast as Fc, Forecaster, ModelKind, Observation, Region, DEFAULT_NOISE_SEED, DEFAULT_Q};
-use pedcast::forecast::{Sensing, NOISE_FIT_WINDOWS};
 use pedcast::metrics::MetricsAccumulator;
 use pedcast::source::{external_q, Source};
 use pyo3::exceptions::PyValueError;
@@ -255,22 +255,17 @@ impl Model {
         let q = q.or(self.train_q).unwrap_or(DEFAULT_Q);
         let forecasts = py.detach(|| -> PyResult<Vec<Fc>> {
             let (level, q) = if auto {
-                let step = (rows.len() / NOISE_FIT_WINDOWS).max(1);
-                let sample: Vec<Vec<[f64; 2]>> = rows.iter().step_by(step).cloned().collect();
+                let sample: Vec<Vec<[f64; 2]>> = noise_fit_sample(rows.len()).map(|i| rows[i].clone()).collect();
                 let e = fit_noise(&sample).map_err(value_error)?;
                 (e.r_level(), e.q)
             } else {
                 (fixed, q)
             };
-            let filter = CvFilter::for_r_level(q, level).map_err(value_error)?;
+            let sensing = Sensing::new(q, level, DEFAULT_NOISE_SEED).map_err(value_error)?;
             let obs: Vec<Observation> = rows
                 .into_iter()
                 .enumerate()
-                .map(|(i, measured)| {
-                    let run = filter.run(&measured);
-                    let id = ids.as_ref().map_or(i as u64, |ids| ids[i]);
-                    Observation { measured, filter, run, r_level: level, id }
-                })
+                .map(|(i, measured)| sensing.observation(measured, ids.as_ref().map_or(i as u64, |ids| ids[i])))
                 .collect();
             // One thread per call: Python threads then forecast side by side.
             let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(value_error)?;

@@ -472,8 +472,7 @@ pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool
             let level = sim.unwrap_or(RLevel::DEFAULT);
             let probe = Sensing::new(g.q, level, args.seed)?;
             // The evenly spaced windows the estimate reads, made from the tracks.
-            let step = (g.len() / crate::forecast::NOISE_FIT_WINDOWS).max(1);
-            let est = estimate_noise(&g.windows_at((0..g.len()).step_by(step)), &probe)?;
+            let est = estimate_noise(&g.windows_at(crate::forecast::noise_fit_sample(g.len())), &probe)?;
             eprintln!("{}: sensor noise {est}", g.scene);
             Ok((Sensing::new(est.q, est.r_level(), args.seed)?.with_sim_level(level), true))
         }

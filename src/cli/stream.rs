@@ -200,17 +200,6 @@ impl OnlineScale {
         OnlineScale { gamma, alpha: [one_sigma_alpha(); PRED_LEN], pending: HashMap::new() }
     }
 
-    /// The radius^2 drawn at step `h` now.
-    fn radius2(&self, h: usize) -> f64 {
-        if self.alpha[h] <= 0.0 {
-            f64::INFINITY
-        } else if self.alpha[h] >= 1.0 {
-            0.0
-        } else {
-            -2.0 * self.alpha[h].ln()
-        }
-    }
-
     /// An agent's new grid sample at `frame`: the truths it brings.
     fn arrive(&mut self, id: &str, frame: i64, p: [f64; 2]) {
         let Some(list) = self.pending.get_mut(id) else { return };
@@ -233,14 +222,14 @@ impl OnlineScale {
         if !f.has_uncertainty {
             return;
         }
-        let drawn: [f64; PRED_LEN] = std::array::from_fn(|h| self.radius2(h));
+        let drawn: [f64; PRED_LEN] = std::array::from_fn(|h| crate::metrics::aci_radius2(self.alpha[h]));
         let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
         let means = f.steps.iter().map(|s| s.mean).collect();
         let covs = f.steps.iter().map(|s| s.predictive).collect();
         self.pending.entry(w.ped_id.clone()).or_default().push((f0, means, covs, drawn));
         for (s, r2) in f.steps.iter_mut().zip(drawn) {
             // The 1-sigma ellipse of the scaled covariance is the drawn region.
-            let k = if r2.is_finite() { r2 } else { 1e6 };
+            let k = if r2.is_finite() { r2.max(0.0) } else { 1e6 };
             s.aleatoric = s.aleatoric.scale(k);
             s.epistemic = s.epistemic.scale(k);
             s.predictive = s.predictive.scale(k);
