@@ -80,17 +80,19 @@ for s in SCENES:
 md.append("\nPer scene at R = 0 %:\n")
 md.append(table(["scene", "ensemble ADE", "cv ADE", "change", "ensemble FDE", "cv FDE", "change"], per_scene))
 
-# --- B. both paper protocols, eth (ETH-hotel pooled) and hotel, with the paper's Table III
+# --- B. both paper protocols on the paper's five scenes, with the paper's Table III
 c0 = len(commands)
-paper = {(p, m): ev("--model", m, "--scene", "eth,hotel", "--protocol", p, "--r-level", "5")
+paper = {(p, m): ev("--model", m, "--scene", ",".join(SCENES), "--protocol", p, "--r-level", "5")
          for p in ["paper", "paper-windows"] for m in ["ensemble", "dropout", "kf", "cv"]}
-md.append("\n## The paper's protocols (eth, hotel), R = 5 %, beside the paper's Table III\n")
+md.append("\n## The paper's protocols on its five scenes, R = 5 %, beside the paper's Table III\n")
 md.append(cmd_block(c0))
 md.append("\nTwo within-scene protocols. `paper`: pedestrians split 80/20 (no walk on both sides); "
           "`paper-windows`: the paper's own split, sliding windows cut first and then split at random, so "
           "overlapping windows of one walk fall on both sides. `eth` is the paper's ETH set, the eth and hotel "
           "recordings pooled (1561 windows here against the paper's 1597). The difference between the two "
-          "rows of a model is how much the overlap flatters the test figures.\n")
+          "rows of a model is how much the overlap flatters the test figures. Each scene's networks "
+          "(`paper-SCENE-ensemble`, M = 5, and `paper-SCENE-dropout`, and the same with `paper-windows-`) are "
+          "trained on that scene's own training split by `scripts/train-shipped.sh paper`.\n")
 table3 = {  # copied from the paper's Table III: ADE, FDE, PICP (total), MPIW
     ("ensemble", "eth"): (0.60, 1.11, 0.80, 2.23), ("ensemble", "hotel"): (0.40, 0.67, 0.88, 1.44),
     ("ensemble", "zara1"): (0.53, 0.97, 0.81, 1.82), ("ensemble", "zara2"): (0.56, 1.12, 0.87, 2.08),
@@ -100,7 +102,7 @@ table3 = {  # copied from the paper's Table III: ADE, FDE, PICP (total), MPIW
     ("dropout", "univ"): (0.27, 0.54, 0.94, 1.59),
 }
 rows = []
-for s_ in ["eth", "hotel"]:
+for s_ in SCENES:
     for m in ["ensemble", "dropout", "kf", "cv"]:
         for p in ["paper", "paper-windows"]:
             r = next(x for x in paper[(p, m)] if x["scene"] == s_)
@@ -110,26 +112,46 @@ for s_ in ["eth", "hotel"]:
             a, b, c, d = table3[(m, s_)]
             rows.append([s_, m, "paper's Table III (copied)", "-", f(a, 2), f(b, 2), f(c, 2), f(d, 2), "-", "-"])
 md.append(table(["scene", "model", "protocol", "windows", "ADE", "FDE", "PICP total", "MPIW", "NLL", "MACE"], rows))
-md.append("\nThe paper's Table III for the other scenes (copied): " + "; ".join(
-    f"{m} {s} {a:.2f}/{b:.2f}/{c:.2f}/{d:.2f}" for (m, s), (a, b, c, d) in table3.items() if s not in ("eth", "hotel"))
-    + " (ADE/FDE/PICP/MPIW).")
+# Where the paper's ADE falls between our two protocols' (or beyond them), scene by scene.
+summary = []
+for m in ["ensemble", "dropout"]:
+    for s_ in SCENES:
+        ours = [next(x for x in paper[(p, m)] if x["scene"] == s_)["ade"] for p in ["paper", "paper-windows"]]
+        summary.append(f"{m} {s_} {ours[0]:.2f} / {ours[1]:.2f} against {table3[(m, s_)][0]:.2f}")
+md.append("\nADE by scene, ours under `paper` / `paper-windows` against the paper's: " + "; ".join(summary) + ".")
 
-# --- C. Table II: separately trained ensembles
+# --- C. Table II: separately trained ensembles, in both NLL forms
 c0 = len(commands)
 t2 = []
 paper_t2 = {1: (-0.335, 0.214), 2: (-0.362, 0.205), 3: (-0.377, 0.205), 4: (-0.371, 0.208), 5: (-0.379, 0.200)}
 for k in range(1, 6):
     extra = [] if k == 5 else ["--model-file", f"data/models/experiments/table2-paper-windows-eth-m{k}.json"]
     r = ev("--model", "ensemble", "--scene", "eth", "--protocol", "paper-windows", *extra)[0]
-    t2.append([k, f(r["nll"]), f(r["mse"]), f(r["ade"]), f(r["mace"]), f(paper_t2[k][0]), f(paper_t2[k][1])])
+    t2.append([k, f(r["nll"]), f(r["nll_paper"]), f(r["mse"]), f(r["mse"] / 2), f(r["ade"]), f(r["mace"]),
+               f(paper_t2[k][0]), f(paper_t2[k][1])])
 kf2 = ev("--model", "kf", "--scene", "eth", "--protocol", "paper-windows")[0]
-t2.append(["kf", f(kf2["nll"]), f(kf2["mse"]), f(kf2["ade"]), f(kf2["mace"]), "-", "-"])
+t2.append(["kf", f(kf2["nll"]), "-", f(kf2["mse"]), f(kf2["mse"] / 2), f(kf2["ade"]), f(kf2["mace"]), "-", "-"])
 md.append("\n## Ensemble size (the paper's Table II), ETH-hotel, paper-windows protocol, R = 5 %\n")
 md.append(cmd_block(c0))
+ade3 = table3[("ensemble", "eth")][0]
 md.append("\nAn ensemble of each size trained on its own (seed 10 + M, `scripts/train-shipped.sh table2`; M = 5 "
-          "is the shipped `paper-windows-eth-ensemble`), as the paper did. MSE is the mean squared position "
-          "error (m^2).\n")
-md.append(table(["M", "NLL", "MSE", "ADE", "MACE", "paper NLL (copied)", "paper MSE (copied)"], t2))
+          "is the shipped `paper-windows-eth-ensemble`), as the paper did. Two forms of each figure, each named:\n\n"
+          "- **NLL, mixture**: the NLL used everywhere else in these docs, of the ensemble's mixture (one Gaussian "
+          "with the members' spread), per point, with the `log 2 pi` constant.\n"
+          "- **NLL, paper's form**: the paper's training loss, `||y - mu||^2 / Sigma + log(Sigma) / 2` with no "
+          "constant, read with the 2x2 covariance as the squared Mahalanobis distance plus half the "
+          "log-determinant, of each network's own Gaussian, averaged over the networks of the ensemble (`nll_paper` "
+          "in eval's JSON), on the test windows.\n"
+          "- **MSE per point** is the mean squared position error (m^2); **MSE per coordinate** is half of it, the "
+          "mean over x and y.\n\n"
+          f"The paper's MSE is inferred to be per coordinate: by Jensen's inequality the MSE per point is at least "
+          f"the ADE squared, and the paper's own ETH ensemble ADE (Table III, {ade3:.2f} m) gives at least "
+          f"{ade3 ** 2:.2f} m^2, above every MSE of its Table II ({min(v[1] for v in paper_t2.values()):.3f} to "
+          f"{max(v[1] for v in paper_t2.values()):.3f}); per coordinate the bound is {ade3 ** 2 / 2:.2f}, which they "
+          f"meet. The paper does not say whether its NLL is on training or test windows; ours is on the test "
+          f"windows.\n")
+md.append(table(["M", "NLL, mixture", "NLL, paper's form", "MSE per point", "MSE per coordinate", "ADE", "MACE",
+                 "paper NLL (copied)", "paper MSE (copied)"], t2))
 
 # --- C2. CTS against FFBS
 c0 = len(commands)
@@ -209,6 +231,28 @@ for (src, m), rs in ood.items():
                      f(r["mace"]), f(r["mace_recal"]), f(r["mace_online"])])
 md.append(table(["source", "scene", "model", "windows", "ADE", "FDE", "PICP total", "NLL", "MACE", "MACE recal",
                  "MACE online"], rows))
+
+# --- E1. the standing pedestrians pooled
+c0 = len(commands)
+standing = {m: ev("--model", m, "--source", "vru", "--scene", "starting,waiting,standing", "--r-level", "5",
+                  "--calibration", "both") for m in ["ensemble", "dropout", "kf"]}
+md.append("\n## VRU's standing pedestrians pooled (`--scene standing`)\n")
+md.append(cmd_block(c0))
+md.append("\nA pedestrian who stands still for the observed 3.2 s either stays (`waiting`) or walks off "
+          "(`starting`), and nothing in the observed positions tells the two apart: a forecaster that is "
+          "calibrated over standing pedestrians must be too wide for those who stay and too narrow for those who "
+          "start, so per-behaviour calibration is out of reach from positions alone. `standing` pools the two "
+          "behaviours into one test stream (in time order, as every online figure here), where calibration is a "
+          "fair ask.\n")
+rows = []
+for m, rs in standing.items():
+    for r in rs:
+        rows.append([r["scene"], m, r["windows"], f(r["picp_pred"]), f(r["mace"]), f(r["mace_recal"]),
+                     f(r["mace_online"])])
+md.append(table(["behaviour", "model", "windows", "PICP pred", "MACE", "MACE recal", "MACE online"], rows))
+pooled = {m: next(x for x in rs if x["scene"] == "standing") for m, rs in standing.items()}
+md.append("\nPooled, online recalibration gives MACE " + ", ".join(
+    f"{pooled[m]['mace_online']:.3f} ({m})" for m in ["ensemble", "dropout", "kf"]) + ".")
 
 # --- E2. never worse than the filter, per source
 c0 = len(commands)

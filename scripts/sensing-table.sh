@@ -26,13 +26,47 @@ for m in ["ensemble", "dropout"]:
         rows = {x["scene"]: x for x in json.load(open(f"{tmp}/{m}-{r}.json"))}
         rel = [rows[s]["sensing_rel_rmse"] for s in scenes]
         cm2 = [rows[s]["sensing_mse"] ** 0.5 * 1e4 for s in scenes]
-        served = "filter" if max(cm2) == 0.0 else ("head" if r != "auto" else "head (estimate in 2-20 %)")
+        by_filter = [s for s, c in zip(scenes, cm2) if c == 0.0]
+        if len(by_filter) == len(scenes):
+            served = "filter"
+        elif not by_filter:
+            served = "head"
+        else:
+            served = "filter on " + ", ".join(by_filter) + ", head elsewhere"
         cells = " | ".join(f"{a:.2f} ({b:.1f} cm^2)" for a, b in zip(rel, cm2))
         print(f"| {m} | {r} | {served} | {cells} | {max(rel):.2f} |")
         if max(rel) > 0.2:
             fails.append(f"{m} at {r}")
 print()
 print("Above the target of 0.2: " + (", ".join(fails) if fails else "none") + ".")
+# Where each loo model's head serves, from its model file's check (the rule of
+# SensingCheckRow::head_range: the longest run of checked levels within the gate).
+def head_range(levels, gate):
+    best, start = None, None
+    for i, (_, rel) in enumerate(levels):
+        if rel <= gate:
+            start = i if start is None else start
+            if best is None or i - start > best[1] - best[0]:
+                best = (start, i)
+        else:
+            start = None
+    if best is None:
+        return "none"
+    lo, hi = levels[best[0]][0], levels[best[1]][0]
+    return f"{lo:g} % only" if lo == hi else f"{lo:g} to {hi:g} %"
+print()
+print("Where the head serves, from each model file's `sensing_check` (told q as a factor of the training q):")
+print()
+factors = None
+rows = []
+for m in ["ensemble", "dropout"]:
+    for s in scenes:
+        c = json.load(open(f"data/models/shipped/loo-{s}-{m}.json"))["sensing_check"]
+        factors = [r["q_factor"] for r in c["rows"]]
+        rows.append(f"| loo-{s}-{m} | " + " | ".join(head_range(r["levels"], c["gate"]) for r in c["rows"]) + " |")
+print("| model | " + " | ".join(f"q x {f:g}" for f in factors) + " |")
+print("|" + "---|" * (len(factors) + 1))
+print("\n".join(rows))
 PY
 )
 echo "$table"

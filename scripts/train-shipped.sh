@@ -2,7 +2,7 @@
 # Trains the shipped models into data/models/shipped/ (embedded in the binary), and the
 # separately trained ensembles of the Table II analogue into data/models/experiments/.
 #
-#   scripts/train-shipped.sh [ensembles|dropouts|paper|table2|gru|all]...
+#   scripts/train-shipped.sh [ensembles|dropouts|paper|table2|gru|sensing|all]...
 #
 # Every model is made here exactly as its JSON says (the settings below, the
 # reference network: embed 32, hidden 64, M = 3 or p = 0.5):
@@ -21,8 +21,9 @@
 #   leave-one-scene-out (`pedcast tune --cross-fit`: each loo model on its own test
 #   scene), which needs the loo models of the same kind first.
 # One thread per job (RAYON_NUM_THREADS=1 is fastest for this small net): run two
-# groups side by side to use both cores. A model already there is kept (delete it to
-# retrain).
+# instances side by side to use both cores (of the same group or of two: a model one
+# instance is training is locked, `NAME.lock/`, and the other goes on to the next). A
+# model already there is kept (delete it to retrain).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 groups=("${@:-all}")
@@ -38,9 +39,11 @@ paper_common=(--epochs 150 --patience 20 "${recipe[@]}")
 job() { # path, args...
   local path=$1; shift
   if [[ -f $path.json ]]; then echo "== $path: already there"; return; fi
+  if ! mkdir "$path.lock" 2>/dev/null; then echo "== $path: another instance is training it"; return; fi
   echo "== $path: $bin train $* --out $path"
   local t0=$SECONDS
-  RAYON_NUM_THREADS=1 "$bin" train "$@" --out "$path"
+  RAYON_NUM_THREADS=1 "$bin" train "$@" --out "$path" || { rmdir "$path.lock"; return 1; }
+  rmdir "$path.lock"
   echo "== $path took $((SECONDS - t0)) s"
 }
 want() { local g; for g in "${groups[@]}"; do [[ $g == "$1" || $g == all ]] && return 0; done; return 1; }
@@ -56,9 +59,10 @@ if want dropouts; then
 fi
 if want paper; then
   # Both paper protocols: by pedestrian (paper) and the paper's own random window
-  # split (paper-windows); M = 5 as in the paper's Table III. eth is ETH-hotel pooled.
-  for p in paper paper-windows; do
-    for s in eth hotel; do
+  # split (paper-windows); M = 5 as in the paper's Table III, on its five scenes. eth
+  # is ETH-hotel pooled. The largest (univ) first, so that two instances end together.
+  for s in univ eth hotel zara2 zara1; do
+    for p in paper paper-windows; do
       job "$out/$p-$s-ensemble" --model ensemble --scene "$s" --protocol "$p" --members 5 "${paper_common[@]}"
       job "$out/$p-$s-dropout" --model dropout --scene "$s" --protocol "$p" --p 0.5 "${paper_common[@]}"
     done
@@ -78,4 +82,10 @@ if want table2; then
     job "data/models/experiments/table2-paper-windows-eth-m$m" --model ensemble --scene eth --protocol paper-windows \
       --members "$m" --seed $((10 + m)) "${paper_common[@]}"
   done
+fi
+if want sensing; then
+  # The sensing head of every shipped model checked against the filter's covariance by
+  # R level on its validation windows (`pedcast tune --sensing-only`; `train` does it
+  # too): the check says where the head serves. Cheap, so it runs over all of them.
+  for f in "$out"/*.json; do "$bin" tune --model-file "$f" --sensing-only; done
 fi

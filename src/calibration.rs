@@ -13,7 +13,10 @@ use crate::data::{Window, PRED_LEN};
 use crate::filter::{MeasurementNoise, RLevel};
 use crate::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, Pipeline, Sensing};
 use crate::metrics::{conformal_radii2, MetricsAccumulator};
-use crate::model::forecaster::{nis_bin, Shrink, NIS_EDGES};
+use crate::model::forecaster::{
+    nis_bin, SensingCheck, SensingCheckRow, Shrink, NIS_EDGES, SENSING_CHECK_PERCENT, SENSING_CHECK_Q_FACTORS,
+    SENSING_GATE,
+};
 
 /// Base seed of the noise of the tuning conditions (apart from evaluation's).
 pub const TUNING_SEED: u64 = 9;
@@ -67,6 +70,32 @@ fn constrained_factor(groups: &[[f64; 3]]) -> f64 {
 /// filter's. `network` must forecast without a shrink.
 pub fn fit_shrink(network: &dyn Forecaster, windows: &[Window], q: f64, threads: usize) -> Shrink {
     fit_shrink_parts(&[(network, windows)], q, threads)
+}
+
+/// Measures a network's sensing head against the filter's own future sensing
+/// covariance on validation windows, told each q of [`SENSING_CHECK_Q_FACTORS`] (times
+/// the training q `q`) and each R level of [`SENSING_CHECK_PERCENT`] (measurements
+/// simulated at the told level, as eval does): the relative error `sensing_rel_rmse`
+/// of each, which says where the head serves. `network` must serve its head everywhere
+/// (`sensing_gate: None`).
+pub fn check_sensing(network: &dyn Forecaster, windows: &[Window], q: f64, threads: usize) -> SensingCheck {
+    let rows = SENSING_CHECK_Q_FACTORS
+        .iter()
+        .map(|&q_factor| {
+            let levels = SENSING_CHECK_PERCENT
+                .iter()
+                .map(|&p| {
+                    let level = RLevel::from_percent(p).expect("valid level");
+                    let sensing =
+                        Sensing::new(q * q_factor, level, TUNING_SEED).expect("q and R level checked by the caller");
+                    let pipeline = Pipeline::new(network, &sensing).threads(threads);
+                    [p, pipeline.evaluate(windows).finish().sensing_rel_rmse.unwrap_or(f64::INFINITY)]
+                })
+                .collect();
+            SensingCheckRow { q_factor, levels }
+        })
+        .collect();
+    SensingCheck { gate: SENSING_GATE, q, rows, windows: windows.len() }
 }
 
 /// [`fit_shrink`] over several (network, windows) parts at once, every scene of every
@@ -249,7 +278,7 @@ mod tests {
             let kf = KalmanBaseline.forecast(obs);
             let steps =
                 kf.steps.iter().map(|s| StepForecast::gaussian(s.mean, Cov2::isotropic(1e-4), s.sensing)).collect();
-            Forecast { steps, has_uncertainty: true }
+            Forecast::new(steps, true)
         }
     }
 

@@ -149,7 +149,7 @@ impl OnlineCombination {
                     mix(a, b, weight)
                 })
                 .collect();
-            out[i] = Some(Forecast { steps, has_uncertainty: kf[i].has_uncertainty || net[i].has_uncertainty });
+            out[i] = Some(Forecast::new(steps, kf[i].has_uncertainty || net[i].has_uncertainty));
         }
         out.into_iter().map(|f| f.expect("every window combined")).collect()
     }
@@ -177,12 +177,10 @@ mod tests {
     }
 
     fn point_forecast(means: impl Fn(usize) -> [f64; 2]) -> Forecast {
-        Forecast {
-            steps: (0..12)
-                .map(|k| StepForecast::gaussian(means(k), Cov2::isotropic(0.1), Cov2::isotropic(0.01)))
-                .collect(),
-            has_uncertainty: true,
-        }
+        Forecast::new(
+            (0..12).map(|k| StepForecast::gaussian(means(k), Cov2::isotropic(0.1), Cov2::isotropic(0.01))).collect(),
+            true,
+        )
     }
 
     #[test]

@@ -106,9 +106,22 @@ pub struct Forecast {
     pub steps: Vec<StepForecast>,
     /// False for point forecasters: their covariances are meaningless zeros.
     pub has_uncertainty: bool,
+    /// An ensemble's members one by one, step by step: each network's own mean and
+    /// predictive covariance, as the networks gave them (before any recalibration or
+    /// weighting). Empty for every other forecaster, MC dropout included. What the
+    /// paper's form of the NLL averages over ([`crate::metrics::Metrics::nll_paper`]).
+    pub members: Vec<Vec<MemberStep>>,
 }
 
+/// One ensemble member's forecast of one step: its mean (m) and predictive covariance (m^2).
+pub type MemberStep = ([f64; 2], Cov2);
+
 impl Forecast {
+    /// A forecast of these steps, with no member kept.
+    pub fn new(steps: Vec<StepForecast>, has_uncertainty: bool) -> Self {
+        Forecast { steps, has_uncertainty, members: Vec::new() }
+    }
+
     /// Per step, the squared Mahalanobis radius of the truth under the predictive
     /// covariance (what calibration and recalibration count).
     pub fn radii2(&self, future: &[[f64; 2]]) -> Vec<f64> {
@@ -180,7 +193,7 @@ impl Forecaster for ConstantVelocity {
         let steps = (1..=PRED_LEN)
             .map(|k| StepForecast::point([last[0] + k as f64 * v[0], last[1] + k as f64 * v[1]]))
             .collect();
-        Forecast { steps, has_uncertainty: false }
+        Forecast::new(steps, false)
     }
 }
 
@@ -203,7 +216,7 @@ impl Forecaster for KalmanBaseline {
             .zip(sensing)
             .map(|(s, sens)| StepForecast::gaussian(s.position(), s.position_cov(), sens))
             .collect();
-        Forecast { steps, has_uncertainty: true }
+        Forecast::new(steps, true)
     }
 }
 

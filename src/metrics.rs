@@ -44,6 +44,11 @@ pub struct Metrics {
     pub mpiw_y: Option<f64>,
     pub mpiw: Option<f64>,
     pub nll: Option<f64>,
+    /// The paper's form of the NLL (its training loss, Table II): per point,
+    /// [`paper_nll`] of each ensemble member's own Gaussian, averaged over the members
+    /// (not the mixture's, and with no `log 2 pi`). `None` unless the forecasts kept
+    /// their members.
+    pub nll_paper: Option<f64>,
     /// Coverage at each of [`CALIBRATION_LEVELS`].
     pub calibration: Option<[f64; 9]>,
     pub mace: Option<f64>,
@@ -82,6 +87,9 @@ pub struct MetricsAccumulator {
     sum_width_major: f64,
     sum_width_minor: f64,
     sum_nll: f64,
+    /// Over every member's point: the count and the summed [`paper_nll`].
+    member_points: usize,
+    sum_member_nll: f64,
     sum_sq: f64,
     sensing_points: usize,
     sum_sensing_sq: f64,
@@ -149,6 +157,12 @@ impl MetricsAccumulator {
                 self.add_uncertain_point(k, step.predictive, step.sensing, d);
             }
         }
+        for member in &forecast.members {
+            for ((mean, cov), truth) in member.iter().zip(future) {
+                self.member_points += 1;
+                self.sum_member_nll += paper_nll(*cov, [truth[0] - mean[0], truth[1] - mean[1]]);
+            }
+        }
     }
 
     fn add_uncertain_point(&mut self, step: usize, predictive: Cov2, sensing: Cov2, d: [f64; 2]) {
@@ -181,6 +195,8 @@ impl MetricsAccumulator {
         self.sum_width_major += o.sum_width_major;
         self.sum_width_minor += o.sum_width_minor;
         self.sum_nll += o.sum_nll;
+        self.member_points += o.member_points;
+        self.sum_member_nll += o.sum_member_nll;
         self.sum_sq += o.sum_sq;
         self.sensing_points += o.sensing_points;
         self.sum_sensing_sq += o.sum_sensing_sq;
@@ -229,6 +245,7 @@ impl MetricsAccumulator {
             mpiw_y,
             mpiw: mpiw_x.zip(mpiw_y).map(|(x, y)| (x * x / 2.0 + y * y / 2.0).sqrt()),
             nll: unc(self.sum_nll),
+            nll_paper: (self.member_points > 0).then(|| self.sum_member_nll / self.member_points as f64),
             calibration,
             mace: calibration.map(|c| mace(&c)),
             mse: per_point(self.sum_sq),
@@ -241,6 +258,14 @@ impl MetricsAccumulator {
             step_sigma: (self.uncertain_points > 0).then(|| self.per_step(&self.step_sigma)),
         }
     }
+}
+
+/// The paper's loss at one point, its form of the NLL: `||y - mu||^2 / Sigma +
+/// log(Sigma) / 2`, read with the 2x2 covariance as the squared Mahalanobis distance of
+/// the error `d = y - mu` plus half the log-determinant. Unlike the Gaussian's NLL
+/// ([`Cov2::nll`]) its distance term has no factor 1/2, and there is no `log 2 pi`.
+pub fn paper_nll(cov: Cov2, d: [f64; 2]) -> f64 {
+    cov.mahalanobis2(d) + 0.5 * cov.det().ln()
 }
 
 /// The metrics of one window's forecast against its clean future positions (m).
@@ -407,7 +432,7 @@ mod tests {
         let r = Cov2::new(0.04, 0.01, 0.09);
         let step = |s: Cov2| crate::forecast::StepForecast::gaussian([0.0, 0.0], Cov2::new(0.1, 0.0, 0.1), s);
         for (scale, want) in [(2.0, 1.0), (0.5, 0.5), (1.0, 0.0)] {
-            let f = Forecast { steps: vec![step(r.scale(scale)); 12], has_uncertainty: true };
+            let f = Forecast::new(vec![step(r.scale(scale)); 12], true);
             let mut acc = MetricsAccumulator::new();
             acc.add(&f, &[[0.0, 0.0]; 12]);
             acc.add_sensing_reference(&f, &[r; 12]);
@@ -422,8 +447,8 @@ mod tests {
         // isotropic predictive and sensing sigmas 0.04 and 0.01 m: the total sigma is
         // sqrt(0.04^2 + 0.01^2).
         let future: Vec<[f64; 2]> = (0..PRED_LEN).map(|k| [k as f64, 0.0]).collect();
-        let forecast = |miss: f64| Forecast {
-            steps: future
+        let forecast = |miss: f64| {
+            let steps = future
                 .iter()
                 .enumerate()
                 .map(|(k, t)| {
@@ -433,8 +458,8 @@ mod tests {
                         Cov2::isotropic(0.01),
                     )
                 })
-                .collect(),
-            has_uncertainty: true,
+                .collect();
+            Forecast::new(steps, true)
         };
         let mut acc = MetricsAccumulator::new();
         acc.add(&forecast(0.1), &future);
@@ -455,6 +480,29 @@ mod tests {
     use rand_distr::{Distribution, StandardNormal};
 
     #[test]
+    fn the_paper_s_nll_averages_the_members_own_gaussians() {
+        // Two members at one step: member a at the truth with variance 0.25 in x and 1 in
+        // y, member b 1 m off in x with variance 4 in both. The paper's loss is
+        // d' S^-1 d + ln|S| / 2: a gives 0 + ln(0.25) / 2, b gives 1 / 4 + ln(16) / 2. The
+        // mixture's NLL differs (it sees one Gaussian with the epistemic spread).
+        let truth = [2.0, 3.0];
+        let a = ([2.0, 3.0], Cov2::new(0.25, 0.0, 1.0));
+        let b = ([1.0, 3.0], Cov2::new(4.0, 0.0, 4.0));
+        let mut fc = Forecast::new(vec![StepForecast::gaussian([1.5, 3.0], Cov2::isotropic(1.0), Cov2::ZERO)], true);
+        fc.members = vec![vec![a], vec![b]];
+        let mut acc = MetricsAccumulator::new();
+        acc.add(&fc, &[truth]);
+        let expected = (0.5 * 0.25f64.ln() + (0.25 + 0.5 * 16f64.ln())) / 2.0;
+        let m = acc.finish();
+        assert!((m.nll_paper.unwrap() - expected).abs() < 1e-12, "{:?} against {expected}", m.nll_paper);
+        assert!((m.nll.unwrap() - m.nll_paper.unwrap()).abs() > 0.1);
+        // Without members there is no paper form.
+        let mut plain = MetricsAccumulator::new();
+        plain.add(&Forecast::new(fc.steps.clone(), true), &[truth]);
+        assert_eq!(plain.finish().nll_paper, None);
+    }
+
+    #[test]
     fn gaussian_draws_cover_39_percent_at_one_sigma_and_are_calibrated() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
         let cov = Cov2::new(0.5, 0.2, 0.3);
@@ -464,7 +512,7 @@ mod tests {
         for _ in 0..20_000 {
             let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
             let truth = [1.0 + l11 * a, -1.0 + l21 * a + l22 * b];
-            acc.add(&Forecast { steps: vec![step], has_uncertainty: true }, &[truth]);
+            acc.add(&Forecast::new(vec![step], true), &[truth]);
         }
         let m = acc.finish();
         let expected = 1.0 - (-0.5f64).exp();
@@ -478,7 +526,7 @@ mod tests {
         // radii fitted on one half of the points cover the other half at every level.
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         let step = StepForecast::gaussian([0.0, 0.0], Cov2::isotropic(1.0), Cov2::isotropic(1e-6));
-        let fc = Forecast { steps: vec![step], has_uncertainty: true };
+        let fc = Forecast::new(vec![step], true);
         let mut draw = || -> [f64; 2] {
             let (a, b): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
             [2.0 * a, 2.0 * b]

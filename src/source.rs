@@ -31,6 +31,9 @@ pub enum Source {
     Recording(Scene),
     /// The VRU tracks of one behaviour.
     Vru(Behaviour),
+    /// The VRU tracks of the standing pedestrians pooled ([`Behaviour::STANDING`]:
+    /// `starting` with `waiting`), scene `standing`.
+    VruStanding,
     /// A built-in scenario.
     Scenario(Scenario),
     /// One scene (file stem) of the user's CSV tracks under `path` (a file or folder).
@@ -97,6 +100,7 @@ impl Source {
         match self {
             Source::Split { scene, .. } | Source::Recording(scene) => scene.name().into(),
             Source::Vru(b) => b.name().into(),
+            Source::VruStanding => Behaviour::STANDING_NAME.into(),
             Source::Scenario(s) => s.name().into(),
             Source::Csv { scene, .. } => scene.clone(),
         }
@@ -108,7 +112,7 @@ impl Source {
         match self {
             Source::Split { scene, protocol } => ModelScope::Scene { protocol: *protocol, scene: *scene },
             Source::Recording(scene) => ModelScope::Scene { protocol: Protocol::Loo, scene: *scene },
-            Source::Vru(_) | Source::Scenario(_) | Source::Csv { .. } => ModelScope::AllScenes,
+            Source::Vru(_) | Source::VruStanding | Source::Scenario(_) | Source::Csv { .. } => ModelScope::AllScenes,
         }
     }
 
@@ -117,7 +121,7 @@ impl Source {
         match self {
             Source::Split { .. } => group::ETH_UCY,
             Source::Recording(_) => group::RECORDING,
-            Source::Vru(_) => group::VRU,
+            Source::Vru(_) | Source::VruStanding => group::VRU,
             Source::Scenario(_) => group::SCENARIO,
             Source::Csv { .. } => group::CSV,
         }
@@ -147,6 +151,14 @@ impl Source {
             Source::Vru(b) => {
                 let tracks = load_vru(&dir.vru(), *b)?;
                 check_windows(&scene, &tracks, &dir.vru().join(b.name()))?;
+                tracks
+            }
+            Source::VruStanding => {
+                let mut tracks = Vec::new();
+                for b in Behaviour::STANDING {
+                    tracks.extend(load_vru(&dir.vru(), b)?);
+                }
+                check_windows(&scene, &tracks, &dir.vru())?;
                 tracks
             }
             Source::Scenario(s) => s.tracks(DEFAULT_SEED),

@@ -191,6 +191,7 @@ fn small_model() -> (String, Vec<u8>) {
         best_val_nll: 1.0,
         train_seconds: 0.0,
         shrink: Some(pedcast::model::forecaster::Shrink::uniform([0.5; 12])),
+        sensing_check: None,
     };
     let dir = tempfile::tempdir().unwrap();
     let base = dir.path().join("m");

@@ -35,6 +35,7 @@ fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
         best_val_nll: history[0].val_nll,
         train_seconds: 0.0,
         shrink: None,
+        sensing_check: None,
     };
     (NetworkForecaster::new(params, method, "m", cfg.seed), settings)
 }

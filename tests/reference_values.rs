@@ -112,7 +112,7 @@ fn metrics_of_fixed_forecasts() {
                     )
                 })
                 .collect();
-            acc.add(&Forecast { steps, has_uncertainty: true }, &truth);
+            acc.add(&Forecast::new(steps, true), &truth);
         }
         let m = acc.finish();
         let at = |k: &str| f(&doc[k]);

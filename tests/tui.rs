@@ -82,7 +82,7 @@ impl Forecaster for Fixed {
                 }
             })
             .collect();
-        Forecast { steps, has_uncertainty: true }
+        Forecast::new(steps, true)
     }
 }
 

@@ -124,6 +124,8 @@ fn read_scene(py: Python<'_>, name: &str, split: &str, data_dir: &str, protocol:
             Source::Split { scene, protocol }
         } else if let Ok(b) = name.parse::<Behaviour>() {
             Source::Vru(b)
+        } else if name == Behaviour::STANDING_NAME {
+            Source::VruStanding
         } else if let Ok([s]) = pedcast::data::scenarios::Scenario::parse_list(name).as_deref() {
             Source::Scenario(*s)
         } else {

@@ -168,6 +168,9 @@ pub struct EvalRow {
     pub mpiw_y: Option<f64>,
     pub mpiw: Option<f64>,
     pub nll: Option<f64>,
+    /// The paper's form of the NLL (its Table II): the members' own Gaussians, averaged
+    /// over the members of an ensemble, without `log 2 pi` (None for other models).
+    pub nll_paper: Option<f64>,
     pub mace: Option<f64>,
     pub mace_recal: Option<f64>,
     /// Perception error (m^4); the table shows its square root in cm^2.
@@ -211,6 +214,7 @@ impl EvalRow {
             mpiw_y: m.mpiw_y,
             mpiw: m.mpiw,
             nll: m.nll,
+            nll_paper: m.nll_paper,
             mace: m.mace,
             mace_recal: m.mace_recal,
             sensing_mse: m.sensing_mse,
@@ -374,9 +378,31 @@ fn sources(args: &EvalArgs) -> Result<Vec<Source>, Error> {
             .into_iter()
             .map(|scene| Source::Split { scene, protocol: args.protocol })
             .collect(),
-        SourceArg::Vru => Behaviour::parse_list(&args.scene)?.into_iter().map(Source::Vru).collect(),
+        SourceArg::Vru => vru_sources(&args.scene)?,
         SourceArg::Scenarios => Scenario::parse_list(&args.scene)?.into_iter().map(Source::Scenario).collect(),
     })
+}
+
+/// The VRU sources of `--scene`: behaviours, `all` of them, and `standing` (the
+/// standing pedestrians pooled).
+fn vru_sources(scenes: &str) -> Result<Vec<Source>, ParamError> {
+    let mut out = Vec::new();
+    let mut rest = Vec::new();
+    for name in scenes.split(',').map(str::trim) {
+        if name == Behaviour::STANDING_NAME {
+            out.push(Source::VruStanding);
+        } else {
+            rest.push(name);
+        }
+    }
+    if out.len() > 1 {
+        return Err(ParamError::Invalid(format!("--scene {scenes}: {} is named twice", Behaviour::STANDING_NAME)));
+    }
+    if !rest.is_empty() {
+        let behaviours = Behaviour::parse_list(&rest.join(","))?;
+        out.splice(0..0, behaviours.into_iter().map(Source::Vru));
+    }
+    Ok(out)
 }
 
 pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {

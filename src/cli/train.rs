@@ -2,7 +2,7 @@
 //! training split (or on all five scenes' whole recordings), with a progress bar, and
 //! writes the model atomically to `DATA_DIR/models/NAME` or `--out`.
 
-use crate::calibration::{fit_shrink, fit_shrink_parts};
+use crate::calibration::{check_sensing, fit_shrink, fit_shrink_parts};
 use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Track, Window, FNV_OFFSET};
 use crate::error::Check;
 use crate::error::{Error, ParamError};
@@ -10,7 +10,7 @@ use crate::filter::Sampler;
 use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
 use crate::model::features::ExampleRecipe;
 use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
-use crate::model::forecaster::{Method, NetworkForecaster, Shrink};
+use crate::model::forecaster::{Method, NetworkForecaster, SensingCheck, Shrink};
 use crate::model::layers::CellKind;
 use crate::model::network::NetConfig;
 use crate::model::store::{load_network, ModelScope, NetKind};
@@ -314,6 +314,9 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         eprintln!("shrink toward the filter per step (fitted on the validation windows):\n{}", fmt_shrink(&s));
         Some(s)
     };
+    let net = NetworkForecaster::new(params.clone(), cfg.method, "net", cfg.seed);
+    let sensing_check = check_sensing(&net, &val_w, q, crate::job::workers(None));
+    eprintln!("{}", fmt_sensing_check(&sensing_check));
     let settings = ModelSettings {
         format_version: FORMAT_VERSION,
         pedcast_version: env!("CARGO_PKG_VERSION").into(),
@@ -328,6 +331,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         best_val_nll,
         train_seconds: started.elapsed().as_secs_f64(),
         shrink,
+        sensing_check: Some(sensing_check),
     };
     save(&out, &params, &settings)?;
     if let Some(rec) = recording {
@@ -366,6 +370,28 @@ fn load_tracks(dir: &DataDir, scope: ModelScope) -> Result<(Vec<Track>, Vec<Trac
     })
 }
 
+/// The sensing check as lines: per checked q, the relative error per level and where
+/// the head serves.
+fn fmt_sensing_check(c: &SensingCheck) -> String {
+    let mut out = format!(
+        "sensing head against the filter ({} validation windows, relative RMSE; the head serves within {}, \
+         the filter's covariance elsewhere):",
+        c.windows, c.gate
+    );
+    for row in &c.rows {
+        let levels: Vec<String> = row.levels.iter().map(|[p, rel]| format!("{p} %: {rel:.3}")).collect();
+        let range = row.head_range(c.gate);
+        let serves = match (range.start(), range.end()) {
+            _ if range.is_empty() => "no level".to_string(),
+            (a, b) if a == b => format!("{a} % only"),
+            (a, b) => format!("{a} to {b} %"),
+        };
+        let q = c.q * row.q_factor;
+        out.push_str(&format!("\n  q = {q:.4} ({} x): {}; head at {serves}", row.q_factor, levels.join(", ")));
+    }
+    out
+}
+
 /// The shrink as lines: per consistency bin, its windows and factors per step.
 fn fmt_shrink(s: &Shrink) -> String {
     let mut lo = 0.0;
@@ -391,6 +417,10 @@ pub struct TuneArgs {
     /// Remove the shrink instead of fitting it.
     #[arg(long)]
     pub clear: bool,
+    /// Only check the sensing head against the filter by R level on the validation
+    /// windows (which says where it serves), keeping the shrink.
+    #[arg(long, conflicts_with_all = ["clear", "cross_fit"])]
+    pub sensing_only: bool,
     /// For an all-scene model: fit the shrink leave-one-scene-out instead, each scene's
     /// loo model of the same kind on that scene's test split (never seen by it), so that
     /// the factors say how much of the correction carries over to a place the network
@@ -402,54 +432,37 @@ pub struct TuneArgs {
     pub threads: Option<usize>,
 }
 
-/// `pedcast tune`: fits a trained model's shrink toward the filter on the validation
-/// windows of its own training data (never its test scene) and rewrites its JSON.
+/// `pedcast tune`: fits a trained model's shrink toward the filter and checks its
+/// sensing head, on the validation windows of its own training data (never its test
+/// scene), and rewrites its JSON.
 pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
     let (net, mut settings) = crate::model::file::load(&args.model_file)?;
     let json = args.model_file.with_extension("json");
     let scope = ModelScope::of_settings(&settings)
         .map_err(|e| Error::data(&json, format!("{e}: not a protocol and scene pedcast knows")))?;
+    if args.cross_fit && scope != ModelScope::AllScenes {
+        return Err(ParamError::Invalid(format!(
+            "--cross-fit is for all-scene models; {} is a {scope} model",
+            json.display()
+        ))
+        .into());
+    }
     if args.clear {
         settings.shrink = None;
-    } else if args.cross_fit {
-        if scope != ModelScope::AllScenes {
-            return Err(ParamError::Invalid(format!(
-                "--cross-fit is for all-scene models; {} is a {scope} model",
-                json.display()
-            ))
-            .into());
-        }
-        let kind = NetKind::of(&settings.train.method);
-        let models_dir = dir.root.join("models");
-        let mut nets = Vec::new();
-        let mut tests = Vec::new();
-        for scene in Scene::ALL {
-            let loo = ModelScope::Scene { protocol: Protocol::Loo, scene };
-            let (f, _, origin) = load_network(&models_dir, loo, kind)?;
-            let name = loo.model_name(kind);
-            eprintln!("cross-fit: {name} ({origin}) on the {} test split", scene.name());
-            nets.push(NetworkForecaster { shrink: None, ..f });
-            let n = args.val_windows / Scene::ALL.len();
-            tests.push(crate::data::thin(
-                crate::data::windows_of(&dir.load_split(scene, Split::Test, Protocol::Loo)?),
-                n,
-            ));
-        }
-        let parts: Vec<(&dyn crate::forecast::Forecaster, &[Window])> =
-            nets.iter().zip(&tests).map(|(f, w)| (f as &dyn crate::forecast::Forecaster, w.as_slice())).collect();
-        let s = fit_shrink_parts(&parts, settings.train.q, crate::job::workers(args.threads));
-        let n: usize = tests.iter().map(Vec::len).sum();
-        println!(
-            "{}: shrink toward the filter, cross-fitted ({n} test windows of the loo models' own scenes):\n{}",
-            json.display(),
-            fmt_shrink(&s)
-        );
-        settings.shrink = Some(s);
-    } else {
-        let (_, val_tracks) = load_tracks(dir, scope)?;
-        let val_w = crate::data::thin(crate::data::windows_of(&val_tracks), args.val_windows);
-        let net = NetworkForecaster { shrink: None, ..net };
-        let s = fit_shrink(&net, &val_w, settings.train.q, crate::job::workers(args.threads));
+        return crate::model::file::save_settings(&args.model_file, &settings);
+    }
+    let threads = crate::job::workers(args.threads);
+    let (_, val_tracks) = load_tracks(dir, scope)?;
+    let val_w = crate::data::thin(crate::data::windows_of(&val_tracks), args.val_windows);
+    // The network as trained: its own sensing head at every level and no shrink.
+    let net = NetworkForecaster { sensing_gate: None, shrink: None, ..net };
+    let check = check_sensing(&net, &val_w, settings.train.q, threads);
+    println!("{}: {}", json.display(), fmt_sensing_check(&check));
+    settings.sensing_check = Some(check);
+    if args.cross_fit {
+        settings.shrink = Some(cross_fitted_shrink(dir, &settings, &json, args.val_windows, threads)?);
+    } else if !args.sensing_only {
+        let s = fit_shrink(&net, &val_w, settings.train.q, threads);
         println!(
             "{}: shrink toward the filter ({} validation windows):\n{}",
             json.display(),
@@ -459,6 +472,40 @@ pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
         settings.shrink = Some(s);
     }
     crate::model::file::save_settings(&args.model_file, &settings)
+}
+
+/// An all-scene model's shrink fitted leave-one-scene-out: each scene's loo model of
+/// the same kind on that scene's test split (`tune --cross-fit`).
+fn cross_fitted_shrink(
+    dir: &DataDir,
+    settings: &ModelSettings,
+    json: &std::path::Path,
+    val_windows: usize,
+    threads: usize,
+) -> Result<Shrink, Error> {
+    let kind = NetKind::of(&settings.train.method);
+    let models_dir = dir.root.join("models");
+    let mut nets = Vec::new();
+    let mut tests = Vec::new();
+    for scene in Scene::ALL {
+        let loo = ModelScope::Scene { protocol: Protocol::Loo, scene };
+        let (f, _, origin) = load_network(&models_dir, loo, kind)?;
+        let name = loo.model_name(kind);
+        eprintln!("cross-fit: {name} ({origin}) on the {} test split", scene.name());
+        nets.push(NetworkForecaster { shrink: None, ..f });
+        let n = val_windows / Scene::ALL.len();
+        tests.push(crate::data::thin(crate::data::windows_of(&dir.load_split(scene, Split::Test, Protocol::Loo)?), n));
+    }
+    let parts: Vec<(&dyn crate::forecast::Forecaster, &[Window])> =
+        nets.iter().zip(&tests).map(|(f, w)| (f as &dyn crate::forecast::Forecaster, w.as_slice())).collect();
+    let s = fit_shrink_parts(&parts, settings.train.q, threads);
+    let n: usize = tests.iter().map(Vec::len).sum();
+    println!(
+        "{}: shrink toward the filter, cross-fitted ({n} test windows of the loo models' own scenes):\n{}",
+        json.display(),
+        fmt_shrink(&s)
+    );
+    Ok(s)
 }
 
 fn summary_markdown(name: &str, cfg: &TrainConfig, n_train: usize, n_val: usize) -> String {

@@ -31,6 +31,14 @@ impl Behaviour {
         }
     }
 
+    /// The pedestrians who stand still while observed, pooled as `standing`: whether
+    /// one stays (`waiting`) or walks off (`starting`) is not in the observed
+    /// positions, so calibration can be asked of them only together.
+    pub const STANDING: [Behaviour; 2] = [Behaviour::Starting, Behaviour::Waiting];
+
+    /// The name of [`Behaviour::STANDING`] pooled.
+    pub const STANDING_NAME: &'static str = "standing";
+
     pub fn parse_list(s: &str) -> Result<Vec<Behaviour>, ParamError> {
         if s == "all" {
             return Ok(Behaviour::ALL.to_vec());
@@ -51,7 +59,7 @@ impl FromStr for Behaviour {
         Behaviour::ALL.into_iter().find(|b| b.name() == s).ok_or_else(|| ParamError::Unknown {
             what: "VRU behaviour",
             value: s.into(),
-            expected: "moving, starting, stopping, waiting, all",
+            expected: "moving, starting, stopping, waiting, all, or standing (starting and waiting pooled)",
         })
     }
 }

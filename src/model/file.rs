@@ -36,6 +36,23 @@ pub struct ModelSettings {
     /// forecast, fitted on the validation split (`pedcast tune`); absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shrink: Option<super::forecaster::Shrink>,
+    /// The sensing head against the filter's covariance on the validation split, by q
+    /// and R level (`pedcast tune`): where it serves. Absent: it serves over
+    /// `r_range_percent`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensing_check: Option<super::forecaster::SensingCheck>,
+}
+
+impl ModelSettings {
+    /// Where the network's sensing head serves (elsewhere the filter's covariance
+    /// does): where its check passed, or without a check over the training range.
+    pub fn sensing_gate(&self) -> super::forecaster::SensingGate {
+        use super::forecaster::SensingGate;
+        match &self.sensing_check {
+            Some(c) => SensingGate::Checked(c.clone()),
+            None => SensingGate::Levels(self.r_range_percent[0]..=self.r_range_percent[1]),
+        }
+    }
 }
 
 fn json_path(base: &Path) -> PathBuf {
@@ -208,7 +225,7 @@ pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(N
     Ok((
         NetworkForecaster {
             shrink: settings.shrink.clone(),
-            sensing_range: Some(settings.r_range_percent),
+            sensing_gate: Some(settings.sensing_gate()),
             ..NetworkForecaster::new(params, settings.train.method, name, settings.train.seed)
         },
         settings,

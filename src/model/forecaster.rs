@@ -10,6 +10,7 @@ use crate::data::PRED_LEN;
 use crate::filter::DT_S;
 use crate::forecast::{Forecast, Forecaster, Observation, StepForecast};
 use crate::uncertainty::{mixture_moments, Cov2};
+use std::ops::RangeInclusive;
 
 /// How the network's uncertainty over its own weights is sampled.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -43,11 +44,111 @@ pub struct NetworkForecaster {
     /// the network as trained, 0: the filter's mean), fitted on validation windows
     /// after training (`calibration::fit_shrink`); `None`: the network as trained.
     pub shrink: Option<Shrink>,
-    /// The R levels (percent, inclusive) the sensing head was trained on. Told a level
-    /// outside them, the forecast's sensing covariance is the filter's own (what the head
-    /// learned to predict, computed exactly: the filter's covariance had the future been
-    /// measured), not the head's extrapolation. `None`: always the head's.
-    pub sensing_range: Option<[f64; 2]>,
+    /// Where the sensing head serves. Elsewhere the forecast's sensing covariance is the
+    /// filter's own (what the head learned to predict, computed exactly: the filter's
+    /// covariance had the future been measured), not the head's. `None`: the head
+    /// serves everywhere (a network made in memory, or being checked).
+    pub sensing_gate: Option<SensingGate>,
+}
+
+/// The told R levels (%) at which [`SensingCheck`] measures the sensing head: the
+/// training range, 2 to 20 %, at about even ratios.
+pub const SENSING_CHECK_PERCENT: [f64; 8] = [2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 14.0, 20.0];
+
+/// The told q at which [`SensingCheck`] measures the sensing head, as factors of the
+/// model's training q: a scene's own q (fitted on its tracks, or estimated under
+/// `--r-level auto`) ranges from about a fifth of the training q (hotel's slow walkers)
+/// to about twice it, and the filter's covariance, which the head learned at one q,
+/// moves with it.
+pub const SENSING_CHECK_Q_FACTORS: [f64; 5] = [0.25, 0.5, 1.0, 2.0, 4.0];
+
+/// The largest relative error (`sensing_rel_rmse` on the validation windows) at which
+/// the sensing head serves. Below the 0.2 that the test scenes are held to, for the
+/// margin that a scene the network never saw takes.
+pub const SENSING_GATE: f64 = 0.15;
+
+/// The sensing head measured against the filter's own covariance on the validation
+/// windows of the model's training data, by told q and R level (`pedcast tune`; made
+/// by `calibration::check_sensing`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SensingCheck {
+    /// The largest relative error at which the head serves.
+    pub gate: f64,
+    /// The q that the rows' factors multiply (m^2/s^3): the model's training q.
+    pub q: f64,
+    /// One row per checked q, by increasing factor.
+    pub rows: Vec<SensingCheckRow>,
+    /// The validation windows measured.
+    pub windows: usize,
+}
+
+/// The sensing head checked at one told q.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SensingCheckRow {
+    /// The told q over the training q.
+    pub q_factor: f64,
+    /// `[R level %, sensing_rel_rmse]`, by increasing level.
+    pub levels: Vec<[f64; 2]>,
+}
+
+impl SensingCheckRow {
+    /// Where the head serves at this q: from the lowest to the highest level of the
+    /// longest run of consecutive checked levels within `gate` (the first such run on a
+    /// tie); empty when no level is.
+    pub fn head_range(&self, gate: f64) -> RangeInclusive<f64> {
+        let mut best: Option<(usize, usize)> = None;
+        let mut start = None;
+        for (i, [_, rel]) in self.levels.iter().enumerate() {
+            if *rel <= gate {
+                let s = *start.get_or_insert(i);
+                if best.is_none_or(|(a, b)| i - s > b - a) {
+                    best = Some((s, i));
+                }
+            } else {
+                start = None;
+            }
+        }
+        match best {
+            Some((a, b)) => self.levels[a][0]..=self.levels[b][0],
+            None => RangeInclusive::new(1.0, 0.0),
+        }
+    }
+}
+
+impl SensingCheck {
+    /// The row that speaks for a told `q`: the nearest checked q on a log scale, if `q`
+    /// is within half a step (a factor sqrt 2) of it; `None` beyond the checked qs.
+    pub fn row_for(&self, q: f64) -> Option<&SensingCheckRow> {
+        let ratio = (q / self.q).ln();
+        let (row, distance) =
+            self.rows.iter().map(|r| (r, (ratio - r.q_factor.ln()).abs())).min_by(|a, b| a.1.total_cmp(&b.1))?;
+        (distance <= 0.5 * std::f64::consts::LN_2 + 1e-9).then_some(row)
+    }
+
+    /// Whether the head serves a forecast told this R level (%) and q.
+    pub fn head_serves(&self, r_percent: f64, q: f64) -> bool {
+        self.row_for(q).is_some_and(|row| row.head_range(self.gate).contains(&r_percent))
+    }
+}
+
+/// Where a network's sensing head serves ([`NetworkForecaster::sensing_gate`]).
+#[derive(Clone, Debug, PartialEq)]
+pub enum SensingGate {
+    /// At these told R levels (%), at any q: the training range of a model that was
+    /// never checked.
+    Levels(RangeInclusive<f64>),
+    /// Where its check passed.
+    Checked(SensingCheck),
+}
+
+impl SensingGate {
+    /// Whether the head serves a forecast told this R level (%) and q.
+    pub fn head_serves(&self, r_percent: f64, q: f64) -> bool {
+        match self {
+            SensingGate::Levels(range) => range.contains(&r_percent),
+            SensingGate::Checked(check) => check.head_serves(r_percent, q),
+        }
+    }
 }
 
 /// Upper edges of the bins of the filter's consistency ([`Observation::nis`], 1 when
@@ -107,7 +208,7 @@ impl NetworkForecaster {
 
     /// A forecaster with the network as trained (no shrink toward the filter).
     pub fn new(params: Params, method: Method, name: impl Into<String>, mask_seed: u64) -> Self {
-        NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None, sensing_range: None }
+        NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None, sensing_gate: None }
     }
 
     fn samples(&self, examples: &[Example]) -> Vec<SampleOutputs> {
@@ -159,9 +260,23 @@ impl NetworkForecaster {
         result
     }
 
-    /// Forecasts from examples.
+    /// Forecasts from examples; an ensemble's keep its members.
     pub fn forecast_examples(&self, examples: &[Example]) -> Vec<Forecast> {
-        self.samples(examples).into_iter().map(combine).collect()
+        let ensemble = matches!(self.method, Method::Ensemble);
+        self.samples(examples)
+            .into_iter()
+            .map(|samples| {
+                let members = if ensemble {
+                    samples
+                        .iter()
+                        .map(|m| m.iter().map(|&(mean, predictive, _)| (mean, predictive)).collect())
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                Forecast { members, ..combine(samples) }
+            })
+            .collect()
     }
 }
 
@@ -183,7 +298,7 @@ pub fn combine(samples: SampleOutputs) -> Forecast {
             }
         })
         .collect();
-    Forecast { steps, has_uncertainty: true }
+    Forecast::new(steps, true)
 }
 
 impl Forecaster for NetworkForecaster {
@@ -198,10 +313,9 @@ impl Forecaster for NetworkForecaster {
     fn forecast_batch(&self, obs: &[Observation]) -> Vec<Forecast> {
         let examples: Vec<Example> = obs.iter().map(Example::from_observation).collect();
         let mut forecasts = self.forecast_examples(&examples);
-        if let Some([lo, hi]) = self.sensing_range {
+        if let Some(gate) = &self.sensing_gate {
             for (o, f) in obs.iter().zip(&mut forecasts) {
-                let p = o.r_level.percent();
-                if p < lo || p > hi {
+                if !gate.head_serves(o.r_level.percent(), o.filter.q) {
                     let last = o.run.posterior[o.run.posterior.len() - 1];
                     for (s, c) in f.steps.iter_mut().zip(o.filter.future_sensing_cov(&last, PRED_LEN)) {
                         s.sensing = c;
@@ -221,6 +335,36 @@ mod tests {
     fn example(v: [f64; 2]) -> Example {
         let positions: Vec<[f64; 2]> = (0..8).map(|k| [v[0] * 0.4 * k as f64, v[1] * 0.4 * k as f64]).collect();
         Example::new(&positions, &[Cov2::isotropic(0.1); 8], v, positions[7])
+    }
+
+    #[test]
+    fn the_head_serves_over_the_longest_run_of_levels_within_the_gate() {
+        let row = |q_factor: f64, rel: &[f64]| SensingCheckRow {
+            q_factor,
+            levels: SENSING_CHECK_PERCENT.iter().zip(rel).map(|(&p, &r)| [p, r]).collect(),
+        };
+        // 2 and 3 % fail, 4 to 20 % pass: the head serves from 4 to 20 %.
+        assert_eq!(row(1.0, &[0.9, 0.3, 0.15, 0.1, 0.05, 0.04, 0.05, 0.1]).head_range(0.15), 4.0..=20.0);
+        // A pass at 2 % cut off by a failure at 3 %, a longer run from 5 to 10 %.
+        let r = row(1.0, &[0.1, 0.3, 0.2, 0.1, 0.1, 0.1, 0.16, 0.1]).head_range(0.15);
+        assert_eq!(r, 5.0..=10.0);
+        assert!(!r.contains(&2.0) && !r.contains(&20.0) && r.contains(&7.5));
+        // Nothing passes: the filter serves at every level.
+        let none = row(1.0, &[0.5; 8]).head_range(0.15);
+        assert!(none.is_empty() && !none.contains(&5.0));
+        // By q: the nearest checked q within a factor sqrt 2 speaks; beyond the checked
+        // qs the filter serves.
+        let check = SensingCheck {
+            gate: 0.15,
+            q: 0.04,
+            rows: vec![row(0.5, &[0.5; 8]), row(1.0, &[0.9, 0.3, 0.15, 0.1, 0.05, 0.04, 0.05, 0.1])],
+            windows: 10,
+        };
+        assert!(check.head_serves(5.0, 0.04) && check.head_serves(5.0, 0.055) && !check.head_serves(3.0, 0.04));
+        assert!(!check.head_serves(5.0, 0.025), "nearer 0.5 x, which fails everywhere");
+        assert!(!check.head_serves(5.0, 0.06) && !check.head_serves(5.0, 0.013), "beyond the checked qs");
+        let gate = SensingGate::Levels(2.0..=20.0);
+        assert!(gate.head_serves(2.0, 1.0) && !gate.head_serves(1.0, 0.04));
     }
 
     #[test]

@@ -237,13 +237,23 @@ mod tests {
         assert_eq!(ModelScope::parse("hotel", Protocol::Paper).unwrap().to_string(), "paper-hotel");
         assert_eq!(ModelScope::parse("all", Protocol::Paper).unwrap(), ModelScope::AllScenes);
         assert!(ModelScope::parse("eth,hotel", Protocol::Loo).unwrap_err().to_string().contains("one scene"));
-        let dir = tempfile::tempdir().unwrap();
         let paper_zara2 = ModelScope::Scene { protocol: Protocol::Paper, scene: Scene::Zara2 };
-        let e = load_network(dir.path(), paper_zara2, NetKind::Ensemble).err().unwrap().to_string();
-        assert!(e.contains("paper-zara2-ensemble.json") && e.contains("--scene zara2 --protocol paper"), "{e}");
+        let hint = train_hint(paper_zara2, NetKind::Ensemble);
+        assert_eq!(hint, "'pedcast train --model ensemble --scene zara2 --protocol paper'");
         // A protocol with a '-' in its name (the hint once split the model's name on it).
         let windows_zara2 = ModelScope::Scene { protocol: Protocol::PaperWindows, scene: Scene::Zara2 };
-        let e = load_network(dir.path(), windows_zara2, NetKind::Dropout).err().unwrap().to_string();
-        assert!(e.contains("--model dropout --scene zara2 --protocol paper-windows"), "{e}");
+        let hint = train_hint(windows_zara2, NetKind::Dropout);
+        assert!(hint.contains("--model dropout --scene zara2 --protocol paper-windows"), "{hint}");
+        // Every scope's networks are shipped: an empty models folder falls back to them.
+        let dir = tempfile::tempdir().unwrap();
+        for scope in [paper_zara2, windows_zara2, ModelScope::AllScenes] {
+            for kind in [NetKind::Ensemble, NetKind::Dropout] {
+                let (_, _, origin) = load_network(dir.path(), scope, kind).unwrap();
+                assert_eq!(origin, Origin::Shipped, "{scope} {kind}");
+            }
+        }
+        // A name nothing has: the error names the file and says what to do.
+        let e = load_by_name(dir.path(), "paper-zara2-gru").err().unwrap().to_string();
+        assert!(e.contains("paper-zara2-gru.json") && e.contains("loo-hotel-ensemble"), "{e}");
     }
 }
