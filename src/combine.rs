@@ -52,6 +52,15 @@ pub fn mix(a: &StepForecast, b: &StepForecast, w: f64) -> StepForecast {
     }
 }
 
+/// One step of a combined forecast as it was served: the filter's weight and the two
+/// experts' means, what the step's truth is scored against when it arrives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Served {
+    pub weight: f64,
+    pub kf: [f64; 2],
+    pub net: [f64; 2],
+}
+
 /// A forecast whose truth for one step has not arrived yet.
 struct Pending {
     arrive: i64,
@@ -100,21 +109,45 @@ impl OnlineCombination {
                 break;
             }
             let p = self.pending.pop_front().expect("a front");
-            let w = p.weight;
-            let mixed = [w * p.kf[0] + (1.0 - w) * p.net[0], w * p.kf[1] + (1.0 - w) * p.net[1]];
-            let d = [p.kf[0] - p.net[0], p.kf[1] - p.net[1]];
-            let g = 2.0 * ((mixed[0] - p.truth[0]) * d[0] + (mixed[1] - p.truth[1]) * d[1]);
-            // The gradient over the mean squared distance of the two means so far: a
-            // step that does not depend on the scale of the motion (metres or millimetres).
-            let s = &mut self.scale[p.step];
-            s.0 += d[0] * d[0] + d[1] * d[1];
-            s.1 += 1;
-            let norm = s.0 / s.1 as f64;
-            if norm > 0.0 {
-                // Bounded log-odds keep a weight from freezing at 0 or 1 for good.
-                self.theta[p.step] = (self.theta[p.step] - self.eta * g / norm).clamp(-30.0, 30.0);
-            }
+            self.learn(p.step, &Served { weight: p.weight, kf: p.kf, net: p.net }, p.truth);
         }
+    }
+
+    /// Learns from the truth `truth` of step `step` of a forecast served as `served`:
+    /// one exponentiated-gradient step on that step's weight.
+    pub fn learn(&mut self, step: usize, served: &Served, truth: [f64; 2]) {
+        let (w, kf, net) = (served.weight, served.kf, served.net);
+        let mixed = [w * kf[0] + (1.0 - w) * net[0], w * kf[1] + (1.0 - w) * net[1]];
+        let d = [kf[0] - net[0], kf[1] - net[1]];
+        let g = 2.0 * ((mixed[0] - truth[0]) * d[0] + (mixed[1] - truth[1]) * d[1]);
+        // The gradient over the mean squared distance of the two means so far: a
+        // step that does not depend on the scale of the motion (metres or millimetres).
+        let s = &mut self.scale[step];
+        s.0 += d[0] * d[0] + d[1] * d[1];
+        s.1 += 1;
+        let norm = s.0 / s.1 as f64;
+        if norm > 0.0 {
+            // Bounded log-odds keep a weight from freezing at 0 or 1 for good.
+            self.theta[step] = (self.theta[step] - self.eta * g / norm).clamp(-30.0, 30.0);
+        }
+    }
+
+    /// The filter's forecast `kf` and the network's `net` mixed with the weights of
+    /// now, with what each step needs to learn from its truth later ([`Self::learn`]).
+    pub fn mix_now(&mut self, kf: &Forecast, net: &Forecast) -> (Forecast, Vec<Served>) {
+        let (steps, served) = kf
+            .steps
+            .iter()
+            .zip(&net.steps)
+            .enumerate()
+            .map(|(h, (a, b))| {
+                let weight = sigmoid(self.theta[h]);
+                self.used[h].0 += weight;
+                self.used[h].1 += 1;
+                (mix(a, b, weight), Served { weight, kf: a.mean, net: b.mean })
+            })
+            .unzip();
+        (Forecast::new(steps, kf.has_uncertainty || net.has_uncertainty), served)
     }
 
     /// The combined forecasts of a block of windows (in the windows' order) from the
@@ -133,23 +166,15 @@ impl OnlineCombination {
             }
             let frame = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
             self.settle(Some(frame));
-            let steps = kf[i]
-                .steps
-                .iter()
-                .zip(&net[i].steps)
-                .enumerate()
-                .map(|(h, (a, b))| {
-                    let weight = sigmoid(self.theta[h]);
-                    self.used[h].0 += weight;
-                    self.used[h].1 += 1;
-                    let arrive = frame + (h as i64 + 1) * FRAME_STEP;
-                    let at = self.pending.partition_point(|p| p.arrive <= arrive);
-                    let truth = w.future()[h];
-                    self.pending.insert(at, Pending { arrive, step: h, weight, kf: a.mean, net: b.mean, truth });
-                    mix(a, b, weight)
-                })
-                .collect();
-            out[i] = Some(Forecast::new(steps, kf[i].has_uncertainty || net[i].has_uncertainty));
+            let (combined, served) = self.mix_now(&kf[i], &net[i]);
+            for (h, (served, truth)) in served.into_iter().zip(w.future()).enumerate() {
+                let arrive = frame + (h as i64 + 1) * FRAME_STEP;
+                let at = self.pending.partition_point(|p| p.arrive <= arrive);
+                let p =
+                    Pending { arrive, step: h, weight: served.weight, kf: served.kf, net: served.net, truth: *truth };
+                self.pending.insert(at, p);
+            }
+            out[i] = Some(combined);
         }
         out.into_iter().map(|f| f.expect("every window combined")).collect()
     }

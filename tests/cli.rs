@@ -116,6 +116,7 @@ fn eval_json_rows_have_the_documented_keys() {
         "mpiw_y",
         "mpiw",
         "nll",
+        "nll_paper",
         "mace",
         "mace_recal",
         "sensing_mse",

@@ -682,3 +682,65 @@ fn a_stalled_viewer_is_an_error_and_the_file_is_still_written() {
     assert_eq!(leftovers(dir.path()), Vec::<String>::new());
     drop(holder);
 }
+
+/// `pedcast stream --record` saves the live scene and `--connect` streams it to a viewer
+/// as it comes: each agent with its forecasts under its own entity, cleared once it has
+/// left, the latency per input frame with forecasts; the file is whole and the viewer
+/// got the same.
+#[test]
+fn a_stream_records_its_live_scene_and_streams_it_to_a_viewer() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("in.jsonl");
+    let mut text = String::new();
+    // Three agents at 10 Hz for 15 s; agent 2 leaves after 6 s.
+    for k in 0..150 {
+        let t = k as f64 * 0.1;
+        let agents: Vec<String> = (0..3)
+            .filter(|&a| a != 2 || t <= 6.0)
+            .map(|a| format!("{{\"id\": \"{a}\", \"x\": {}, \"y\": {}}}", 3.0 * a as f64 + 1.3 * t, 0.2 * a as f64 * t))
+            .collect();
+        text.push_str(&format!("{{\"t\": {t}, \"agents\": [{}]}}\n", agents.join(", ")));
+    }
+    std::fs::write(&input, text).unwrap();
+    let received = dir.path().join("received.rrd");
+    let viewer = common::SavingViewer::start(&received);
+    let rrd = dir.path().join("live.rrd");
+    let out = pedcast()
+        .args(["stream", "--model", "ensemble", "--combine", "online", "--in"])
+        .arg(&input)
+        .arg("--record")
+        .arg(&rrd)
+        .args(["--connect", &viewer.url()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    verify(&rrd);
+    let forecasts: Vec<Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let rows = rows_per_entity(&rrd);
+    for a in ["0", "1", "2"] {
+        let n = forecasts.iter().filter(|f| f["pedestrian"] == a).count();
+        assert!(n > 0);
+        for what in ["forecast", "position", "track", "regions/total"] {
+            assert_eq!(rows.get(&format!("/scene/pedestrians/{a}/{what}")), Some(&n), "{a} {what}: {rows:?}");
+        }
+    }
+    // The agent that left is cleared (a row at its own entity); the others are not.
+    assert_eq!(rows.get("/scene/pedestrians/2"), Some(&1), "{rows:?}");
+    assert_eq!(rows.get("/scene/pedestrians/0"), None);
+    let due_frames: std::collections::BTreeSet<String> = forecasts.iter().map(|f| f["t"].to_string()).collect();
+    assert_eq!(rows.get("/metrics/latency_ms"), Some(&due_frames.len()));
+    for e in ["/summary", "/scene/frame", "/key/total"] {
+        assert!(rows.contains_key(e), "{e}");
+    }
+    let start = std::time::Instant::now();
+    loop {
+        let got = if received.exists() { rows_per_entity(&received) } else { BTreeMap::new() };
+        if got.get("/metrics/latency_ms") == rows.get("/metrics/latency_ms") {
+            assert_eq!(got.get("/scene/pedestrians/1/forecast"), rows.get("/scene/pedestrians/1/forecast"));
+            break;
+        }
+        assert!(start.elapsed().as_secs() < 30, "the viewer received {got:?}");
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+}

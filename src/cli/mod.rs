@@ -108,6 +108,7 @@ impl Cli {
         match &self.command {
             Some(Command::Log(a)) => a.connect.is_some() || a.spawn,
             Some(Command::Tui(a)) => a.connect.is_some(),
+            Some(Command::Stream(a)) => a.connect.is_some(),
             _ => false,
         }
     }

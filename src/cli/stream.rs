@@ -7,13 +7,21 @@
 //! JSON object per forecast in `pedcast forecast`'s format (no `truth`) with
 //! `latency_ms`. A malformed line gets one line on stderr and the stream goes on; a
 //! sample going back in time or not finite is refused for its agent only.
+//!
+//! `--combine online` weights the network with the filter per horizon step, the weights
+//! learning from each agent's own later samples ([`crate::combine`]); `--calibration
+//! online` then scales the regions by adaptive conformal inference the same way.
+//! `--record FILE.rrd` saves the live scene, and `--connect` also draws it in a Rerun
+//! viewer as it comes ([`crate::record::live`]).
 
 use super::forecast::ForecastRecord;
+use crate::combine::OnlineCombination;
 use crate::data::{SourceKind, Window, FRAME_S, FRAME_STEP, OBS_LEN, PRED_LEN, WINDOW_LEN};
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
-use crate::forecast::{Forecast, Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
+use crate::forecast::{Forecast, Forecaster, KalmanBaseline, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::store::{describe, load_network, ModelScope};
+use crate::record::live::LiveScene;
 use clap::Args;
 use serde::Deserialize;
 use std::collections::HashMap;
@@ -47,7 +55,27 @@ pub struct StreamArgs {
     /// Step size gamma of --calibration online (default 0.02).
     #[arg(long)]
     pub aci_gamma: Option<f64>,
+    /// Combine the network with the filter: none; online (per horizon step, a weight
+    /// on each, the forecast their mixture, the weight updated by exponentiated gradient
+    /// on the squared error as each step's truth arrives from the agent's own samples).
+    #[arg(long, value_enum, default_value_t = super::eval::CombineArg::None)]
+    pub combine: super::eval::CombineArg,
+    /// Learning rate eta of --combine online (default 0.1).
+    #[arg(long)]
+    pub combine_eta: Option<f64>,
+    /// Save the live scene as a Rerun recording (must end in .rrd); written atomically
+    /// when the stream ends (its end, or Ctrl-C).
+    #[arg(long, value_name = "FILE.rrd")]
+    pub record: Option<PathBuf>,
+    /// Also draw the live scene in a running Rerun viewer: alone, one on this machine
+    /// (rerun+http://127.0.0.1:9876/proxy), or the URL given. Without --record the scene
+    /// is saved to recordings/stream.rrd too.
+    #[arg(long, num_args = 0..=1, default_missing_value = crate::record::DEFAULT_VIEWER_URL, value_name = "URL")]
+    pub connect: Option<String>,
 }
+
+/// Where `--connect` saves the live scene when no `--record` is given.
+pub const DEFAULT_STREAM_RECORDING: &str = "recordings/stream.rrd";
 
 /// `pedcast stream --calibration`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -237,6 +265,38 @@ impl OnlineScale {
     }
 }
 
+/// The network weighted online with the filter along the stream: the weights, and per
+/// agent its combined forecasts whose truths have not all arrived (the frame of the last
+/// observed sample, and each step as served).
+struct OnlineMix {
+    weights: OnlineCombination,
+    pending: HashMap<String, Vec<(i64, Vec<crate::combine::Served>)>>,
+}
+
+impl OnlineMix {
+    /// An agent's new grid sample at `frame`: the truths it brings.
+    fn arrive(&mut self, id: &str, frame: i64, p: [f64; 2]) {
+        let Some(list) = self.pending.get_mut(id) else { return };
+        for (f0, served) in list.iter() {
+            let k = (frame - f0) / FRAME_STEP;
+            if (frame - f0) % FRAME_STEP == 0 && (1..=PRED_LEN as i64).contains(&k) {
+                let h = (k - 1) as usize;
+                self.weights.learn(h, &served[h], p);
+            }
+        }
+        list.retain(|(f0, _)| frame - f0 < PRED_LEN as i64 * FRAME_STEP);
+    }
+
+    /// The window's combined forecast from the filter's and the network's, kept for its
+    /// truths.
+    fn serve(&mut self, w: &Window, kf: &Forecast, net: &Forecast) -> Forecast {
+        let (combined, served) = self.weights.mix_now(kf, net);
+        let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
+        self.pending.entry(w.ped_id.clone()).or_default().push((f0, served));
+        combined
+    }
+}
+
 /// The stream's state: each agent's resampling, and the forecaster that serves them.
 pub struct Streamer {
     forecaster: Arc<dyn Forecaster>,
@@ -244,11 +304,25 @@ pub struct Streamer {
     scene: String,
     agents: HashMap<String, Agent>,
     online: Option<OnlineScale>,
+    mix: Option<OnlineMix>,
 }
 
 impl Streamer {
     pub fn new(forecaster: Arc<dyn Forecaster>, sensing: Sensing, scene: &str) -> Self {
-        Streamer { forecaster, sensing, scene: scene.to_string(), agents: HashMap::new(), online: None }
+        Streamer { forecaster, sensing, scene: scene.to_string(), agents: HashMap::new(), online: None, mix: None }
+    }
+
+    /// The same stream with the forecaster weighted online with the filter (learning
+    /// rate `eta`), before any online recalibration.
+    pub fn with_online_combination(self, eta: f64) -> Self {
+        let mix = OnlineMix { weights: OnlineCombination::new(eta, PRED_LEN), pending: HashMap::new() };
+        Streamer { mix: Some(mix), ..self }
+    }
+
+    /// Per horizon step, the mean weight the filter had in the combined forecasts so far
+    /// (`None` without `--combine online`).
+    pub fn mean_filter_weights(&self) -> Option<Vec<f64>> {
+        self.mix.as_ref().map(|m| m.weights.mean_filter_weights())
     }
 
     /// The same stream with its regions recalibrated online (step size `gamma`).
@@ -275,8 +349,11 @@ impl Streamer {
             for upto in agent.push(t, *p) {
                 windows.push(agent.window(id, &self.scene, upto));
             }
-            if let Some(online) = self.online.as_mut() {
-                for (frame, q) in agent.run.iter().filter(|(f, _)| before.is_none_or(|b| *f > b)) {
+            for (frame, q) in agent.run.iter().filter(|(f, _)| before.is_none_or(|b| *f > b)) {
+                if let Some(mix) = self.mix.as_mut() {
+                    mix.arrive(id, *frame, *q);
+                }
+                if let Some(online) = self.online.as_mut() {
                     online.arrive(id, *frame, *q);
                 }
             }
@@ -286,6 +363,10 @@ impl Streamer {
         }
         let obs: Vec<_> = windows.iter().map(|w| self.sensing.observe(w)).collect();
         let mut forecasts = self.forecaster.forecast_batch(&obs);
+        if let Some(mix) = self.mix.as_mut() {
+            let kf = KalmanBaseline.forecast_batch(&obs);
+            forecasts = windows.iter().zip(kf.iter().zip(&forecasts)).map(|(w, (k, n))| mix.serve(w, k, n)).collect();
+        }
         if let Some(online) = self.online.as_mut() {
             for (w, f) in windows.iter().zip(&mut forecasts) {
                 online.serve(w, f);
@@ -336,7 +417,45 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         }
         (StreamCalibration::None, None) => {}
     }
+    streamer = match (args.combine, args.combine_eta) {
+        (super::eval::CombineArg::Online, eta) => {
+            if args.model.net().is_none() {
+                return Err(ParamError::Invalid(format!(
+                    "--combine online weights a network with the filter; --model {} is no network: give --model ensemble or dropout",
+                    args.model
+                ))
+                .into());
+            }
+            let eta = eta.unwrap_or(crate::combine::DEFAULT_ETA);
+            if !(eta.is_finite() && eta > 0.0) {
+                return Err(ParamError::Invalid(format!("--combine-eta must be a number above 0, got {eta}")).into());
+            }
+            streamer.with_online_combination(eta)
+        }
+        (super::eval::CombineArg::None, Some(_)) => {
+            return Err(
+                ParamError::Invalid("--combine-eta has no effect without --combine online: drop it".into()).into()
+            );
+        }
+        (super::eval::CombineArg::None, None) => streamer,
+    };
+    let label = match streamer.mean_filter_weights() {
+        Some(_) => format!("{label} with kf, weighted online"),
+        None => label,
+    };
+    let record = args.record.clone().or_else(|| args.connect.as_ref().map(|_| PathBuf::from(DEFAULT_STREAM_RECORDING)));
+    let mut live = match &record {
+        Some(path) => {
+            Some(LiveScene::create(path, args.connect.as_deref(), &label, &args.r_level.to_string(), &args.scene)?)
+        }
+        None => None,
+    };
+    // Ctrl-C ends the stream after the line being read, so that the recording is whole.
+    let stop = crate::job::ctrl_c().cloned().unwrap_or_default();
     for (i, line) in reader.lines().enumerate() {
+        if stop.is_cancelled() {
+            break;
+        }
         let n = i + 1;
         let line = line.map_err(|e| Error::io(&input_name, e))?;
         if line.trim().is_empty() {
@@ -355,10 +474,13 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         for why in refused {
             eprintln!("error: {input_name}:{n}: {why}");
         }
+        let latency_ms = started.elapsed().as_secs_f64() * 1e3;
+        if let Some(scene) = live.as_mut() {
+            scene.frame(frame.t, &due, latency_ms)?;
+        }
         if due.is_empty() {
             continue;
         }
-        let latency_ms = started.elapsed().as_secs_f64() * 1e3;
         for (w, f) in &due {
             let mut record = ForecastRecord::new(w, f, &label);
             record.truth = None;
@@ -369,7 +491,15 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         }
         out.flush().map_err(|e| Error::io(&out_name, e))?;
     }
-    out.flush().map_err(|e| Error::io(&out_name, e))
+    out.flush().map_err(|e| Error::io(&out_name, e))?;
+    if let Some(scene) = live {
+        let path = scene.finish()?;
+        eprintln!("recorded the live scene to {}", path.display());
+    }
+    if stop.is_cancelled() {
+        return Err(Error::Interrupted("the forecasts above were written, and the recording is whole".into()));
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -416,6 +546,53 @@ mod tests {
             }
         }
         hit as f64 / n as f64
+    }
+
+    /// A forecaster whose means are the filter's pushed 0.6 m sideways: worse than the
+    /// filter on straight walks.
+    struct Biased;
+
+    impl Forecaster for Biased {
+        fn name(&self) -> &str {
+            "biased"
+        }
+
+        fn forecast(&self, obs: &crate::forecast::Observation) -> Forecast {
+            let mut f = KalmanBaseline.forecast(obs);
+            for s in &mut f.steps {
+                s.mean[1] += 0.6;
+            }
+            f
+        }
+    }
+
+    #[test]
+    fn online_combination_learns_from_the_agents_later_samples() {
+        // Ten agents walking straight at 1.2 m/s, sampled at 10 Hz without noise: the
+        // filter is about right, the biased expert 0.6 m off. The filter's weight starts
+        // at 0.5 and rises as the truths arrive; the combined error falls below the
+        // biased expert's by far.
+        let sensing = Sensing::new(0.036, RLevel::from_percent(1.0).unwrap(), 1).unwrap();
+        let mut s = Streamer::new(Arc::new(Biased), sensing, "test").with_online_combination(0.1);
+        let mut served = Vec::new();
+        for step in 0..600 {
+            let t = step as f64 * 0.1;
+            let samples: Vec<(String, [f64; 2])> =
+                (0..10).map(|a| (a.to_string(), [1.2 * t, a as f64 * 5.0])).collect();
+            served.extend(s.frame(t, &samples).0);
+        }
+        let weights = s.mean_filter_weights().unwrap();
+        assert!(weights.iter().all(|w| *w > 0.7), "mean filter weights {weights:?}");
+        // The last forecasts: at every step nearer the truth than the biased 0.6 m.
+        let (w, f) = served.last().unwrap();
+        let a: usize = w.ped_id.parse().unwrap();
+        let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
+        for (h, st) in f.steps.iter().enumerate() {
+            let t = (f0 + (h as i64 + 1) * FRAME_STEP) as f64 * FRAME_S;
+            let truth = [1.2 * t, a as f64 * 5.0];
+            let e = ((st.mean[0] - truth[0]).powi(2) + (st.mean[1] - truth[1]).powi(2)).sqrt();
+            assert!(e < 0.2, "step {h}: error {e} m");
+        }
     }
 
     #[test]

@@ -100,7 +100,7 @@ const REGION_RADII: [f32; 4] = [0.9, 0.9, 0.9, 1.4];
 const ELLIPSE_POINTS: usize = 48;
 
 /// The y-up mirror of the ground plane and the calibration panel.
-fn y_up() -> Transform3D {
+pub(super) fn y_up() -> Transform3D {
     Transform3D::from_scale([1.0, -1.0, 1.0])
 }
 
@@ -208,7 +208,7 @@ pub fn last_observed_seconds(w: &Window) -> f64 {
 
 /// The entity of a pedestrian: `scene/pedestrians/{id}` (with its file when a scene
 /// has several, `{file}:{id}`).
-fn pedestrian_path(w: &Window, with_file: bool) -> EntityPath {
+pub fn pedestrian_path(w: &Window, with_file: bool) -> EntityPath {
     let id = if with_file { format!("{}:{}", w.file, w.ped_id) } else { w.ped_id.clone() };
     EntityPath::new(vec![EntityPathPart::new("scene"), EntityPathPart::new("pedestrians"), EntityPathPart::new(id)])
 }
@@ -253,6 +253,31 @@ fn truth_line(w: &Window, upto: usize) -> Vec<[f32; 2]> {
     pts(&std::iter::once(last).chain(w.future()[..upto].iter().copied()).collect::<Vec<_>>())
 }
 
+/// Logs a pedestrian's own entity `ped` with one window's forecast: its observed track,
+/// its position (labelled by id), the mean forecast and the regions at `steps`.
+pub fn log_pedestrian(rec: &Recording, ped: &EntityPath, w: &Window, f: &Forecast, steps: &[usize]) -> Result<()> {
+    let observed = pts(w.observed());
+    let last = observed[OBS_LEN - 1];
+    rec.log(child(ped, &["track"]), &LineStrips2D::new([observed.clone()]).with_colors([color(OBSERVED)]))?;
+    rec.log(
+        child(ped, &["track", "points"]),
+        &Points2D::new(observed).with_colors([color(OBSERVED)]).with_radii([0.035]),
+    )?;
+    rec.log(
+        child(ped, &["position"]),
+        &Points2D::new([last])
+            .with_colors([color(OBSERVED)])
+            .with_radii([0.07])
+            .with_labels([w.ped_id.clone()])
+            .with_show_labels(false),
+    )?;
+    rec.log(
+        child(ped, &["forecast"]),
+        &LineStrips2D::new([mean_line(w, f, f.steps.len())]).with_colors([color(FORECAST)]).with_draw_order(20.0),
+    )?;
+    log_regions(rec, &child(ped, &["regions"]), f, steps)
+}
+
 /// How one window is drawn.
 pub struct WindowDraw<'a> {
     /// Its pedestrian's entity, `scene/pedestrians/{id}`.
@@ -279,28 +304,9 @@ pub fn log_window(
     rec.set_time_sequence("window", index);
     rec.set_duration_secs("time", t);
     let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
-    let observed = pts(w.observed());
-    let last = observed[OBS_LEN - 1];
+    let last = pts(&w.observed()[OBS_LEN - 1..])[0];
     // The pedestrian's own entity: what the crowd shows as the scene plays.
-    let ped = &draw.pedestrian;
-    rec.log(child(ped, &["track"]), &LineStrips2D::new([observed.clone()]).with_colors([color(OBSERVED)]))?;
-    rec.log(
-        child(ped, &["track", "points"]),
-        &Points2D::new(observed.clone()).with_colors([color(OBSERVED)]).with_radii([0.035]),
-    )?;
-    rec.log(
-        child(ped, &["position"]),
-        &Points2D::new([last])
-            .with_colors([color(OBSERVED)])
-            .with_radii([0.07])
-            .with_labels([w.ped_id.clone()])
-            .with_show_labels(false),
-    )?;
-    rec.log(
-        child(ped, &["forecast"]),
-        &LineStrips2D::new([mean_line(w, f, f.steps.len())]).with_colors([color(FORECAST)]).with_draw_order(20.0),
-    )?;
-    log_regions(rec, &child(ped, &["regions"]), f, draw.steps)?;
+    log_pedestrian(rec, &draw.pedestrian, w, f, draw.steps)?;
     // The highlighted window: its truth, its measurements and a ring around it.
     log("scene/window/truth", &Points2D::new(pts(w.future())).with_colors([color(TRUTH)]).with_radii([0.04]))?;
     log("scene/window/truth/line", &LineStrips2D::new([truth_line(w, w.future().len())]).with_colors([color(TRUTH)]))?;
@@ -426,8 +432,18 @@ impl Bounds {
         }
     }
 
-    fn is_empty(&self) -> bool {
+    pub fn is_empty(&self) -> bool {
         !(self.min[0] <= self.max[0] && self.min[1] <= self.max[1])
+    }
+
+    /// Whether `o` lies inside (an empty box lies inside every box).
+    pub fn contains(&self, o: &Bounds) -> bool {
+        o.is_empty() || (0..2).all(|i| self.min[i] <= o.min[i] && o.max[i] <= self.max[i])
+    }
+
+    /// The box with `margin` (m) added on every side.
+    pub fn grown(&self, margin: f64) -> Bounds {
+        Bounds { min: self.min.map(|v| v - margin), max: self.max.map(|v| v + margin) }
     }
 }
 
@@ -441,7 +457,7 @@ pub fn tick_step(span: f64) -> f64 {
 /// Logs the static frame of the scene view: `b` with a margin, ticks every round number
 /// of metres along the bottom and left edges, labelled. Being static, it is in view on
 /// every timeline, so the view's bounds stay fixed while the data inside it changes.
-fn log_frame(rec: &Recording, b: &Bounds) -> Result<()> {
+pub(super) fn log_frame(rec: &Recording, b: &Bounds) -> Result<()> {
     if b.is_empty() {
         return Ok(());
     }
@@ -474,7 +490,7 @@ fn log_frame(rec: &Recording, b: &Bounds) -> Result<()> {
 }
 
 /// The colour key (static), drawn in its own small view beside the scene.
-fn log_key(rec: &Recording) -> Result<()> {
+pub(super) fn log_key(rec: &Recording) -> Result<()> {
     let entries: [(&str, &str, [u8; 3]); 9] = [
         ("observed", "observed", OBSERVED),
         ("truth", "truth", TRUTH),

@@ -7,6 +7,7 @@
 //! by the next writer; one whose writer runs is never touched.
 
 pub mod forecast;
+pub mod live;
 pub mod training;
 
 use crate::error::{Error, Result};
