@@ -38,6 +38,8 @@ pub struct Metrics {
     pub windows: usize,
     pub ade: f64,
     pub fde: f64,
+    /// Mean squared position error (m^2), the "MSE" of the paper's Table II.
+    pub mse: f64,
     pub picp_pred: Option<f64>,
     pub picp_total: Option<f64>,
     pub mpiw_x: Option<f64>,
@@ -49,14 +51,7 @@ pub struct Metrics {
     /// (not the mixture's, and with no `log 2 pi`). `None` unless the forecasts kept
     /// their members.
     pub nll_paper: Option<f64>,
-    /// Coverage at each of [`CALIBRATION_LEVELS`].
-    pub calibration: Option<[f64; 9]>,
     pub mace: Option<f64>,
-    /// Mean squared position error (m^2), the "MSE" of the paper's Table II.
-    pub mse: f64,
-    /// Coverage at each level with the recalibrated radii, and its MACE (when the
-    /// accumulator was given radii).
-    pub calibration_recal: Option<[f64; 9]>,
     pub mace_recal: Option<f64>,
     /// Perception error (SPEC 5): the mean over future points of the squared
     /// differences of the three entries (xx, xy, yy) of the predicted sensing
@@ -66,6 +61,11 @@ pub struct Metrics {
     /// predicted and the reference sensing covariance over the RMS of the reference,
     /// over windows, future steps and the 4 entries (`sensing_rel_rmse`).
     pub sensing_rel_rmse: Option<f64>,
+    /// Coverage at each of [`CALIBRATION_LEVELS`].
+    pub calibration: Option<[f64; 9]>,
+    /// Coverage at each level with the recalibrated radii, and its MACE (when the
+    /// accumulator was given radii).
+    pub calibration_recal: Option<[f64; 9]>,
     /// Per future step (0.4 to 4.8 s): the mean displacement error (m).
     pub step_error: Vec<f64>,
     /// Per future step: the mean 1-sigma major semi-axis of the total region (sensing

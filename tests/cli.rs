@@ -521,7 +521,7 @@ fn every_shipped_model_loads() {
         let (f, s) = pedcast::model::store::load_shipped(n).unwrap().unwrap();
         let kind = pedcast::model::store::NetKind::of(&s.train.method);
         assert_eq!(f.name, kind.to_string());
-        assert_eq!(pedcast::model::store::ModelScope::of_settings(&s).unwrap().model_name(kind), n);
+        assert_eq!(s.scope.model_name(kind), n);
     }
 }
 

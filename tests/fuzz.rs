@@ -182,8 +182,10 @@ fn small_model() -> (String, Vec<u8>) {
         pedcast_version: "test".into(),
         train: TrainConfig { net, method: Method::Ensemble, ..TrainConfig::ensemble(1, 0.036) },
         r_range_percent: [2.0, 20.0],
-        protocol: "loo".into(),
-        scene: "eth".into(),
+        scope: pedcast::model::store::ModelScope::Scene {
+            protocol: pedcast::data::Protocol::Loo,
+            scene: pedcast::data::Scene::Eth,
+        },
         data_fingerprint: "x".into(),
         train_windows: 1,
         val_windows: 1,

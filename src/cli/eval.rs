@@ -158,29 +158,11 @@ pub struct EvalRow {
     pub start_frame: Option<i64>,
     pub protocol: String,
     pub r_level: f64,
-    pub windows: usize,
-    pub ade: f64,
-    pub fde: f64,
-    pub mse: f64,
-    pub picp_pred: Option<f64>,
-    pub picp_total: Option<f64>,
-    pub mpiw_x: Option<f64>,
-    pub mpiw_y: Option<f64>,
-    pub mpiw: Option<f64>,
-    pub nll: Option<f64>,
-    /// The paper's form of the NLL (its Table II): the members' own Gaussians, averaged
-    /// over the members of an ensemble, without `log 2 pi` (None for other models).
-    pub nll_paper: Option<f64>,
-    pub mace: Option<f64>,
-    pub mace_recal: Option<f64>,
-    /// Perception error (m^4); the table shows its square root in cm^2.
-    pub sensing_mse: Option<f64>,
-    /// The perception error over the RMS of the filter's own sensing covariance (same
-    /// windows, steps and the 4 entries): 0 is exact, 1 as large as the covariance.
-    pub sensing_rel_rmse: Option<f64>,
-    /// Coverage at the nominal levels 0.1 ... 0.9 (before and after recalibration).
-    pub calibration: Option<[f64; 9]>,
-    pub calibration_recal: Option<[f64; 9]>,
+    /// `windows`, `ade`, `fde`, `mse`, the coverage, widths, NLLs, MACEs, perception
+    /// errors and calibration curves, and per step the error and region size: the JSON
+    /// holds its fields beside the others.
+    #[serde(flatten)]
+    pub metrics: Metrics,
     /// MACE and coverage under online recalibration (adaptive conformal inference).
     pub mace_online: Option<f64>,
     pub calibration_online: Option<[f64; 9]>,
@@ -189,10 +171,6 @@ pub struct EvalRow {
     pub q: f64,
     /// Whether `r_level` and `q` were estimated from the test windows.
     pub r_level_estimated: bool,
-    /// Per future step: the mean displacement error (m) and the mean 1-sigma size of
-    /// the total region (m).
-    pub step_error: Vec<f64>,
-    pub step_sigma: Option<Vec<f64>>,
 }
 
 impl EvalRow {
@@ -204,47 +182,30 @@ impl EvalRow {
             start_frame: None,
             protocol: protocol.into(),
             r_level: r_level.percent(),
-            windows: m.windows,
-            ade: m.ade,
-            fde: m.fde,
-            mse: m.mse,
-            picp_pred: m.picp_pred,
-            picp_total: m.picp_total,
-            mpiw_x: m.mpiw_x,
-            mpiw_y: m.mpiw_y,
-            mpiw: m.mpiw,
-            nll: m.nll,
-            nll_paper: m.nll_paper,
-            mace: m.mace,
-            mace_recal: m.mace_recal,
-            sensing_mse: m.sensing_mse,
-            sensing_rel_rmse: m.sensing_rel_rmse,
-            calibration: m.calibration,
-            calibration_recal: m.calibration_recal,
+            metrics: m.clone(),
             mace_online: None,
             calibration_online: None,
             q: f64::NAN,
             r_level_estimated: false,
-            step_error: m.step_error.clone(),
-            step_sigma: m.step_sigma.clone(),
         }
     }
 
     fn values(&self) -> [Option<f64>; 13] {
+        let m = &self.metrics;
         [
-            Some(self.ade),
-            Some(self.fde),
-            Some(self.mse),
-            self.picp_pred,
-            self.picp_total,
-            self.mpiw_x,
-            self.mpiw_y,
-            self.mpiw,
-            self.nll,
-            self.mace,
-            self.mace_recal,
+            Some(m.ade),
+            Some(m.fde),
+            Some(m.mse),
+            m.picp_pred,
+            m.picp_total,
+            m.mpiw_x,
+            m.mpiw_y,
+            m.mpiw,
+            m.nll,
+            m.mace,
+            m.mace_recal,
             self.mace_online,
-            self.sensing_mse.map(|v| v.sqrt() * 1e4),
+            m.sensing_mse.map(|v| v.sqrt() * 1e4),
         ]
     }
 }
@@ -285,7 +246,7 @@ impl Row for EvalRow {
         c.extend([
             self.protocol.clone(),
             if self.r_level_estimated { format!("auto {:.2}%", self.r_level) } else { format!("{}%", self.r_level) },
-            self.windows.to_string(),
+            self.metrics.windows.to_string(),
         ]);
         c.extend(self.values().iter().map(|v| cell(*v, 3)));
         c
@@ -757,7 +718,7 @@ pub fn eval(dir: &DataDir, args: EvalArgs) -> Result<(), Error> {
             "-".into()
         };
         let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), level];
-        mean.push(rows.iter().map(|r| r.windows).sum::<usize>().to_string());
+        mean.push(rows.iter().map(|r| r.metrics.windows).sum::<usize>().to_string());
         for i in 0..13 {
             let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
             mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));

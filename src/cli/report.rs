@@ -158,7 +158,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         style: Style::Dashed,
     }];
     for (m, rows) in &at5 {
-        if let Some(c) = mean_vec(rows, |r| r.calibration.map(|c| c.to_vec())) {
+        if let Some(c) = mean_vec(rows, |r| r.metrics.calibration.map(|c| c.to_vec())) {
             series.push(Series {
                 name: m.to_string(),
                 color: color(*m),
@@ -198,7 +198,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // one axis in metres they would flatten the differences that matter).
     let kf5 = &at5.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1;
     for (stem, what, get) in [("scenes_ade", "ADE", 0usize), ("scenes_fde", "FDE", 1)] {
-        let value = |r: &EvalRow| if get == 0 { r.ade } else { r.fde };
+        let value = |r: &EvalRow| if get == 0 { r.metrics.ade } else { r.metrics.fde };
         let series = at5
             .iter()
             .map(|(m, rows)| Series {
@@ -248,9 +248,9 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
                     .zip(&kf_by_level)
                     .map(|((p, rs), (_, kf))| {
                         if what == "ADE" {
-                            Some((*p, mean(rs, |r| Some(r.ade))? / mean(kf, |r| Some(r.ade))?))
+                            Some((*p, mean(rs, |r| Some(r.metrics.ade))? / mean(kf, |r| Some(r.metrics.ade))?))
                         } else {
-                            mean(rs, |r| r.nll).map(|v| (*p, v))
+                            mean(rs, |r| r.metrics.nll).map(|v| (*p, v))
                         }
                     })
                     .collect();
@@ -290,16 +290,16 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             "ensemble_size_picp",
             fig4,
             "1-sigma coverage (PICP)",
-            vec![("PICP predictive", |r| r.picp_pred), ("PICP total", |r| r.picp_total)],
+            vec![("PICP predictive", |r| r.metrics.picp_pred), ("PICP total", |r| r.metrics.picp_total)],
         ),
         (
             "ensemble_size_mpiw",
             fig4,
             "1-sigma width of the predictive ellipse (m)",
-            vec![("MPIW_x (major axis)", |r| r.mpiw_x), ("MPIW_y (minor axis)", |r| r.mpiw_y)],
+            vec![("MPIW_x (major axis)", |r| r.metrics.mpiw_x), ("MPIW_y (minor axis)", |r| r.metrics.mpiw_y)],
         ),
-        ("ensemble_size", "", "NLL (nats per point)", vec![("NLL (nats per point)", |r| r.nll)]),
-        ("ensemble_size_ade", "", "ADE (m)", vec![("ADE (m)", |r| Some(r.ade))]),
+        ("ensemble_size", "", "NLL (nats per point)", vec![("NLL (nats per point)", |r| r.metrics.nll)]),
+        ("ensemble_size_ade", "", "ADE (m)", vec![("ADE (m)", |r| Some(r.metrics.ade))]),
     ];
     for (stem, note, y_label, lines) in figures {
         let series = lines
@@ -330,7 +330,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         v.into_iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, e)).collect()
     };
     let kf_raw = &raw5.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1;
-    let kf_error = mean_vec(kf_raw, |r| Some(r.step_error.clone()));
+    let kf_error = mean_vec(kf_raw, |r| Some(r.metrics.step_error.clone()));
     for (stem, what, sigma) in [
         ("horizon_error", "mean displacement error / kf's", false),
         ("horizon_sigma", "1-sigma size of the total region (m)", true),
@@ -339,10 +339,10 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             .iter()
             .filter_map(|(m, rows)| {
                 let v = if sigma {
-                    mean_vec(rows, |r| r.step_sigma.clone())?
+                    mean_vec(rows, |r| r.metrics.step_sigma.clone())?
                 } else {
                     let kf = kf_error.as_ref()?;
-                    mean_vec(rows, |r| Some(r.step_error.clone()))?.iter().zip(kf).map(|(e, k)| e / k).collect()
+                    mean_vec(rows, |r| Some(r.metrics.step_error.clone()))?.iter().zip(kf).map(|(e, k)| e / k).collect()
                 };
                 Some(Series { name: m.to_string(), color: color(*m), points: step(v), style: Style::Line })
             })

@@ -322,8 +322,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         pedcast_version: env!("CARGO_PKG_VERSION").into(),
         train: TrainConfig::clone(&cfg),
         r_range_percent: [2.0, 20.0],
-        protocol: scope.protocol_name().into(),
-        scene: scope.scene_name().into(),
+        scope,
         data_fingerprint: fingerprint(&train_w),
         train_windows: train_w.len(),
         val_windows: val_w.len(),
@@ -438,8 +437,7 @@ pub struct TuneArgs {
 pub fn tune(dir: &DataDir, args: &TuneArgs) -> Result<(), Error> {
     let (net, mut settings) = crate::model::file::load(&args.model_file)?;
     let json = args.model_file.with_extension("json");
-    let scope = ModelScope::of_settings(&settings)
-        .map_err(|e| Error::data(&json, format!("{e}: not a protocol and scene pedcast knows")))?;
+    let scope = settings.scope;
     if args.cross_fit && scope != ModelScope::AllScenes {
         return Err(ParamError::Invalid(format!(
             "--cross-fit is for all-scene models; {} is a {scope} model",

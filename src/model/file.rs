@@ -23,8 +23,10 @@ pub struct ModelSettings {
     pub train: TrainConfig,
     /// Range of the domain-randomised R level in training (%).
     pub r_range_percent: [f64; 2],
-    pub protocol: String,
-    pub scene: String,
+    /// Which models it is (`protocol` and `scene` in the JSON; both `all` for the
+    /// all-scene models).
+    #[serde(flatten)]
+    pub scope: super::scope::ModelScope,
     /// FNV-1a hash of the training windows (source ids and positions).
     pub data_fingerprint: String,
     pub train_windows: usize,

@@ -12,5 +12,6 @@ pub mod layers;
 pub mod loss;
 pub mod network;
 mod ops;
+pub mod scope;
 pub mod store;
 pub mod train;

@@ -6,122 +6,14 @@
 //! `data/models/shipped/`).
 
 use super::file::{from_parts, load, ModelSettings};
-use super::forecaster::{Method, NetworkForecaster};
+use super::forecaster::NetworkForecaster;
+pub use super::scope::{ModelScope, NetKind};
+#[cfg(test)]
 use crate::data::{Protocol, Scene};
-use crate::error::{Error, ParamError, Result};
+use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
 include!(concat!(env!("OUT_DIR"), "/shipped_models.rs"));
-
-/// The kinds of network (the networks of [`crate::forecast::ModelKind`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum NetKind {
-    Ensemble,
-    Dropout,
-}
-
-impl crate::forecast::ModelKind {
-    /// The network kind of a network model; `None` for the baselines.
-    pub fn net(self) -> Option<NetKind> {
-        use crate::forecast::ModelKind;
-        match self {
-            ModelKind::Ensemble => Some(NetKind::Ensemble),
-            ModelKind::Dropout => Some(NetKind::Dropout),
-            ModelKind::Cv | ModelKind::Kf => None,
-        }
-    }
-}
-
-impl NetKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            NetKind::Ensemble => "ensemble",
-            NetKind::Dropout => "dropout",
-        }
-    }
-
-    /// The kind of a trained network's method.
-    pub fn of(method: &Method) -> Self {
-        match method {
-            Method::Ensemble => NetKind::Ensemble,
-            Method::Dropout { .. } => NetKind::Dropout,
-        }
-    }
-}
-
-impl std::fmt::Display for NetKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// Which trained models serve a group of windows: those of one ETH/UCY scene under a
-/// protocol (trained without that scene's test pedestrians), or those trained on all
-/// five scenes, which serve every source outside ETH/UCY (VRU, the scenarios, user
-/// CSV tracks).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum ModelScope {
-    Scene { protocol: Protocol, scene: Scene },
-    AllScenes,
-}
-
-impl ModelScope {
-    /// The model's name: `PROTOCOL-SCENE-KIND`, or `all-KIND`.
-    pub fn model_name(self, kind: NetKind) -> String {
-        match self {
-            ModelScope::Scene { protocol, scene } => format!("{protocol}-{}-{kind}", scene.name()),
-            ModelScope::AllScenes => format!("all-{kind}"),
-        }
-    }
-
-    /// The protocol as tables and model files write it: `loo`, `paper`,
-    /// `paper-windows`, or `all` for the all-scene models.
-    pub fn protocol_name(self) -> &'static str {
-        match self {
-            ModelScope::Scene { protocol, .. } => protocol.name(),
-            ModelScope::AllScenes => "all",
-        }
-    }
-
-    /// The scene as tables and model files write it (`all` for the all-scene models).
-    pub fn scene_name(self) -> &'static str {
-        match self {
-            ModelScope::Scene { scene, .. } => scene.name(),
-            ModelScope::AllScenes => "all",
-        }
-    }
-
-    /// The scope of `--scene` (one ETH/UCY scene, or `all`) under `protocol`.
-    pub fn parse(scene: &str, protocol: Protocol) -> std::result::Result<Self, ParamError> {
-        if scene == "all" {
-            return Ok(ModelScope::AllScenes);
-        }
-        match Scene::parse_list(scene)?.as_slice() {
-            [one] => Ok(ModelScope::Scene { protocol, scene: *one }),
-            _ => Err(ParamError::Invalid(format!(
-                "--scene takes one scene or all, got '{scene}': train one scene at a time"
-            ))),
-        }
-    }
-
-    /// The scope of a model file's settings (its `protocol` and `scene`).
-    pub fn of_settings(settings: &ModelSettings) -> std::result::Result<Self, ParamError> {
-        if settings.protocol == "all" {
-            return Ok(ModelScope::AllScenes);
-        }
-        ModelScope::parse(&settings.scene, settings.protocol.parse()?)
-    }
-}
-
-impl std::fmt::Display for ModelScope {
-    /// `loo-eth`, `paper-hotel`, `all`.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ModelScope::Scene { protocol, scene } => write!(f, "{protocol}-{}", scene.name()),
-            ModelScope::AllScenes => f.write_str("all"),
-        }
-    }
-}
 
 /// Where a loaded model came from.
 #[derive(Clone, Debug, PartialEq)]
