@@ -18,6 +18,10 @@ use crate::model::forecaster::{
     SENSING_GATE,
 };
 
+/// At most this many validation windows (evenly spaced) fit the offline recalibration,
+/// as many as early stopping uses.
+pub const CALIBRATION_WINDOWS: usize = 2000;
+
 /// Base seed of the noise of the tuning conditions (apart from evaluation's).
 pub const TUNING_SEED: u64 = 9;
 

@@ -22,6 +22,9 @@
 //!   filter, offline recalibration).
 //! - [`source`]: what to forecast: a source's test windows, the filter's q, the model
 //!   scope that serves it ([`model::store::ModelScope`]).
+//! - [`request`]: a forecast request (sources, model, R level or `auto`, simulated
+//!   level, seed, q) resolved once into groups of windows with their sensing, forecaster
+//!   and provenance: what eval, forecast, log, plans and report build.
 //! - [`figure`], [`record`]: SVG/PNG figures; Rerun recordings of forecasts and training
 //!   runs.
 //! - [`tui`]: the terminal app.
@@ -40,6 +43,7 @@ pub mod job;
 pub mod metrics;
 pub mod model;
 pub mod record;
+pub mod request;
 pub mod source;
 pub mod tui;
 pub mod uncertainty;

@@ -805,7 +805,7 @@ fn a_csv_larger_than_a_block_evaluates_block_by_block() {
     };
     let whole = run("scene");
     let n = whole[0]["windows"].as_u64().unwrap();
-    assert!(n > pedcast::cli::eval::BLOCK_WINDOWS as u64, "{n} windows fit one block");
+    assert!(n > pedcast::request::BLOCK_WINDOWS as u64, "{n} windows fit one block");
     let tracks = run("track");
     assert_eq!(tracks.len(), 70);
     assert_eq!(tracks.iter().map(|r| r["windows"].as_u64().unwrap()).sum::<u64>(), n);

@@ -3,18 +3,15 @@
 use super::output::{cell, print_rows, Format, Row};
 use super::SourceArg;
 use crate::calibration::{fit_calibration, Calibration};
-use crate::data::scenarios::Scenario;
-use crate::data::{Behaviour, DataDir, Protocol, Scene, Split, Track, Window};
+use crate::data::{DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Check, Checked, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
-use crate::forecast::{estimate_noise, fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
+use crate::forecast::{fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
 use crate::metrics::{add_forecast, mace, online_window_coverage, Metrics, MetricsAccumulator};
-use crate::model::forecaster::{Method, NetworkForecaster};
-use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin};
-use crate::source::{csv_scenes, Source};
+use crate::request::{Combine, ForecastRequest, Group};
 use clap::Args;
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum CalibrationArg {
@@ -29,10 +26,10 @@ pub enum CalibrationArg {
 }
 
 impl CalibrationArg {
-    fn offline(self) -> bool {
+    pub fn offline(self) -> bool {
         matches!(self, CalibrationArg::Offline | CalibrationArg::Both)
     }
-    fn online(self) -> bool {
+    pub fn online(self) -> bool {
         matches!(self, CalibrationArg::Online | CalibrationArg::Both)
     }
 }
@@ -140,10 +137,6 @@ pub const DEFAULT_ACI_GAMMA: f64 = 0.02;
 
 /// The most worker threads a command takes (as `pedcast bench`).
 pub const MAX_THREADS: usize = 256;
-
-/// At most this many validation windows (evenly spaced) fit the offline recalibration,
-/// as many as early stopping uses.
-pub const CALIBRATION_WINDOWS: usize = 2000;
 
 /// One row of `pedcast eval`.
 #[derive(Clone, Debug, Serialize)]
@@ -253,219 +246,6 @@ impl Row for EvalRow {
     }
 }
 
-/// A named group of test windows with the filter's q for it.
-pub(super) struct Group {
-    pub scene: String,
-    pub scope: ModelScope,
-    /// The test tracks. Their windows are made a block at a time, so that memory is
-    /// bounded by the block, not by the input (a CSV of a million windows).
-    pub tracks: Vec<Track>,
-    /// `starts[i]`: the index of track `i`'s first window; the last entry is the count.
-    starts: Vec<usize>,
-    /// Validation windows for recalibration (empty unless asked for).
-    pub val: Vec<Window>,
-    pub q: f64,
-}
-
-/// Windows made and forecast at a time by `pedcast eval` (whole tracks, so a block can
-/// hold more): about 30 MB of windows.
-pub const BLOCK_WINDOWS: usize = 65_536;
-
-impl Group {
-    fn new(scene: String, scope: ModelScope, tracks: Vec<Track>, val: Vec<Window>, q: f64) -> Self {
-        let mut starts = Vec::with_capacity(tracks.len() + 1);
-        let mut n = 0;
-        for t in &tracks {
-            starts.push(n);
-            n += t.window_count();
-        }
-        starts.push(n);
-        Group { scene, scope, tracks, starts, val, q }
-    }
-
-    /// How many windows the tracks give.
-    pub fn len(&self) -> usize {
-        self.starts.last().copied().unwrap_or(0)
-    }
-
-    /// Every window, in order (for a recording, which holds them anyway).
-    pub fn windows(&self) -> Vec<Window> {
-        crate::data::windows_of(&self.tracks)
-    }
-
-    /// The windows at the increasing global `indices`.
-    fn windows_at(&self, indices: impl Iterator<Item = usize>) -> Vec<Window> {
-        let mut out = Vec::new();
-        let mut t = 0;
-        let mut current: Option<Vec<Window>> = None;
-        for i in indices {
-            while self.starts[t + 1] <= i {
-                t += 1;
-                current = None;
-            }
-            let ws = current.get_or_insert_with(|| self.tracks[t].windows().collect());
-            out.push(ws[i - self.starts[t]].clone());
-        }
-        out
-    }
-
-    /// The windows in blocks of whole tracks, about [`BLOCK_WINDOWS`] each: (the global
-    /// index of the block's first window, its windows).
-    pub(super) fn blocks(&self) -> impl Iterator<Item = (usize, Vec<Window>)> + '_ {
-        let mut t = 0;
-        std::iter::from_fn(move || {
-            if t >= self.tracks.len() {
-                return None;
-            }
-            let first = self.starts[t];
-            let mut end = t + 1;
-            while end < self.tracks.len() && self.starts[end + 1] - first <= BLOCK_WINDOWS {
-                end += 1;
-            }
-            let windows = crate::data::windows_of(&self.tracks[t..end]);
-            t = end;
-            Some((first, windows))
-        })
-    }
-}
-
-/// The sources that `--csv`, `--source` and `--scene` name.
-fn sources(args: &EvalArgs) -> Result<Vec<Source>, Error> {
-    if let Some(csv) = &args.csv {
-        return Ok(csv_scenes(csv)?.into_iter().map(|scene| Source::Csv { path: csv.clone(), scene }).collect());
-    }
-    Ok(match args.source {
-        SourceArg::EthUcy => Scene::parse_list(&args.scene)?
-            .into_iter()
-            .map(|scene| Source::Split { scene, protocol: args.protocol })
-            .collect(),
-        SourceArg::Vru => vru_sources(&args.scene)?,
-        SourceArg::Scenarios => Scenario::parse_list(&args.scene)?.into_iter().map(Source::Scenario).collect(),
-    })
-}
-
-/// The VRU sources of `--scene`: behaviours, `all` of them, and `standing` (the
-/// standing pedestrians pooled).
-fn vru_sources(scenes: &str) -> Result<Vec<Source>, ParamError> {
-    let mut out = Vec::new();
-    let mut rest = Vec::new();
-    for name in scenes.split(',').map(str::trim) {
-        if name == Behaviour::STANDING_NAME {
-            out.push(Source::VruStanding);
-        } else {
-            rest.push(name);
-        }
-    }
-    if out.len() > 1 {
-        return Err(ParamError::Invalid(format!("--scene {scenes}: {} is named twice", Behaviour::STANDING_NAME)));
-    }
-    if !rest.is_empty() {
-        let behaviours = Behaviour::parse_list(&rest.join(","))?;
-        out.splice(0..0, behaviours.into_iter().map(Source::Vru));
-    }
-    Ok(out)
-}
-
-pub(super) fn groups(dir: &DataDir, args: &EvalArgs) -> Result<Vec<Group>, Error> {
-    let mut external = None;
-    let mut out = Vec::new();
-    for src in sources(args)? {
-        let loaded = src.load_tracks(dir)?;
-        let q = match args.q {
-            Some(q) => q,
-            None => src.q(dir, &mut external)?,
-        };
-        let val = if args.recalibrate || args.calibration.offline() {
-            crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS)
-        } else {
-            Vec::new()
-        };
-        out.push(Group::new(loaded.scene, loaded.scope, loaded.tracks, val, q));
-    }
-    Ok(out)
-}
-
-/// The network for a group (`--model-file`, or the group's own model by name) with its
-/// provenance label, as the terminal app shows it: `loo-zara2-ensemble (M = 3, shipped)`.
-pub(super) fn labelled_network(
-    args: &EvalArgs,
-    models_dir: &Path,
-    g: &Group,
-) -> Result<(NetworkForecaster, String), Error> {
-    let Some(kind) = args.model.net() else {
-        return Err(ParamError::Invalid(format!("--model {}: a baseline has no trained network", args.model)).into());
-    };
-    let (mut f, settings, name, from) = match &args.model_file {
-        Some(p) => {
-            let (f, s) = crate::model::file::load(p)?;
-            let origin = p.with_extension("json");
-            check_kind(&f, &s, kind, &origin.display().to_string())?;
-            let name = p.file_stem().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
-            (f, s, name, Origin::File(origin))
-        }
-        None => {
-            let (f, s, origin) = load_network(models_dir, g.scope, kind)?;
-            (f, s, g.scope.model_name(kind), origin)
-        }
-    };
-    let is_ensemble = matches!(settings.train.method, Method::Ensemble);
-    if let Some(k) = args.members {
-        let m = f.params.config().members;
-        if !is_ensemble || k > m {
-            return Err(ParamError::Invalid(format!("--members {k}: the model has {m} member(s)")).into());
-        }
-        f.params = f.params.members(0..k);
-        f.name = format!("ensemble-m{k}");
-    }
-    if let (Some(b), Method::Dropout { p, .. }) = (args.passes, f.method) {
-        f.method = Method::Dropout { p, passes: b };
-    }
-    if args.no_shrink {
-        f.shrink = None;
-    }
-    let label = describe(&name, &f, &from);
-    Ok((f, label))
-}
-
-/// The forecaster of a group with its provenance label: the baseline (labelled by its
-/// name) or [`labelled_network`].
-pub(super) fn labelled_forecaster(
-    args: &EvalArgs,
-    models_dir: &Path,
-    g: &Group,
-) -> Result<(Box<dyn Forecaster>, String), Error> {
-    match args.model.baseline() {
-        Some(f) => {
-            let name = f.name().to_string();
-            Ok((f, name))
-        }
-        None => {
-            let (f, label) = labelled_network(args, models_dir, g)?;
-            Ok((Box::new(f), label))
-        }
-    }
-}
-
-/// The sensing of a group: the told R level and q (estimated under `auto`) and the
-/// simulated noise level.
-pub(super) fn group_sensing(args: &EvalArgs, g: &Group) -> Result<(Sensing, bool), Error> {
-    let sim = args.sim_r_level;
-    match args.r_level {
-        RLevelChoice::Fixed(r) => {
-            let s = Sensing::new(g.q, r, args.seed)?;
-            Ok((sim.map_or(s, |l| s.with_sim_level(l)), false))
-        }
-        RLevelChoice::Auto => {
-            let level = sim.unwrap_or(RLevel::DEFAULT);
-            let probe = Sensing::new(g.q, level, args.seed)?;
-            // The evenly spaced windows the estimate reads, made from the tracks.
-            let est = estimate_noise(&g.windows_at(crate::forecast::noise_fit_sample(g.len())), &probe)?;
-            eprintln!("{}: sensor noise {est}", g.scene);
-            Ok((Sensing::new(est.q, est.r_level(), args.seed)?.with_sim_level(level), true))
-        }
-    }
-}
-
 /// One row's key (pedestrian, first frame), metrics and online coverage.
 type RowMetrics = ((String, i64), Metrics, Option<[f64; 9]>);
 
@@ -503,57 +283,6 @@ impl Buckets {
                 b
             })
             .collect()
-    }
-}
-
-/// The forecaster of a group and its provenance label: [`labelled_forecaster`]'s, or,
-/// with `--combine online`, it weighted online with the filter.
-pub(super) fn group_forecaster(
-    args: &EvalArgs,
-    models_dir: &Path,
-    g: &Group,
-    sensing: &Sensing,
-    threads: usize,
-) -> Result<(Box<dyn Forecaster>, String), Error> {
-    let (forecaster, label) = labelled_forecaster(args, models_dir, g)?;
-    Ok(match args.combine {
-        CombineArg::None => (forecaster, label),
-        CombineArg::Online => {
-            let eta = args.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA);
-            let label = format!("{label} with kf, weighted online (eta {eta})");
-            (Box::new(combined_online(forecaster.as_ref(), g, sensing, eta, threads)), label)
-        }
-    })
-}
-
-/// The network's forecasts of a group's windows weighted online with the filter's
-/// ([`crate::combine`]), made block by block along the group, as a forecaster that
-/// serves each window its combined forecast (by the window's identity).
-fn combined_online(net: &dyn Forecaster, g: &Group, sensing: &Sensing, eta: f64, threads: usize) -> Precomputed {
-    let mut online = crate::combine::OnlineCombination::new(eta, crate::data::PRED_LEN);
-    let mut by_id = std::collections::HashMap::new();
-    let kf = crate::forecast::KalmanBaseline;
-    for (_, windows) in g.blocks() {
-        let of = |f: &dyn Forecaster| Pipeline::new(f, sensing).threads(threads).map(&windows, |_, _, f| f.clone());
-        let combined = online.run(&windows, &of(&kf), &of(net));
-        by_id.extend(windows.iter().map(|w| w.noise_seed(0)).zip(combined));
-    }
-    Precomputed { name: format!("{}+kf", net.name()), by_id }
-}
-
-/// Forecasts made beforehand, served by window identity ([`crate::forecast::Observation::id`]).
-struct Precomputed {
-    name: String,
-    by_id: std::collections::HashMap<u64, crate::forecast::Forecast>,
-}
-
-impl Forecaster for Precomputed {
-    fn name(&self) -> &str {
-        &self.name
-    }
-
-    fn forecast(&self, obs: &crate::forecast::Observation) -> crate::forecast::Forecast {
-        self.by_id.get(&obs.id).cloned().expect("a window of the group it was made for")
     }
 }
 
@@ -645,71 +374,93 @@ fn group_metrics(
 
 impl Check for EvalArgs {
     fn problems(&self) -> Result<(), ParamError> {
-        if let Some(q) = self.q {
-            if !(q.is_finite() && q >= 0.0) {
-                return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
-            }
-        }
-        for (flag, v) in [("--members", self.members), ("--passes", self.passes)] {
-            if v == Some(0) {
-                return Err(ParamError::Invalid(format!("{flag} must be at least 1")));
-            }
-        }
+        self.request().problems()?;
         if let Some(g) = self.aci_gamma {
             if !(g > 0.0 && g <= 1.0) {
                 return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {g}")));
             }
         }
-        if let Some(t) = self.threads {
-            if !(1..=MAX_THREADS).contains(&t) {
-                return Err(ParamError::Invalid(format!("--threads must be 1 to {MAX_THREADS}, got {t}")));
-            }
-        }
-        // A flag that does nothing in this combination is refused, never ignored.
-        let ignored = |flag: &str, why: &str| Err(ParamError::Invalid(format!("{flag} has no effect {why}: drop it")));
-        if self.aci_gamma.is_some() && !self.calibration.online() {
-            return ignored("--aci-gamma", "without --calibration online or both");
-        }
-        if self.combine_eta.is_some() && self.combine != CombineArg::Online {
-            return ignored("--combine-eta", "without --combine online");
-        }
-        if let Some(eta) = self.combine_eta {
-            if !(eta > 0.0 && eta.is_finite()) {
-                return Err(ParamError::Invalid(format!("--combine-eta must be a number > 0, got {eta}")));
-            }
-        }
-        if self.q.is_some() && self.r_level == RLevelChoice::Auto {
-            return ignored("--q", "with --r-level auto, which estimates q with the noise");
-        }
-        if self.model.baseline().is_some() {
-            for (flag, given) in [
-                ("--model-file", self.model_file.is_some()),
-                ("--combine", self.combine != CombineArg::None),
-                ("--members", self.members.is_some()),
-                ("--passes", self.passes.is_some()),
-                ("--no-shrink", self.no_shrink),
-            ] {
-                if given {
-                    return ignored(flag, &format!("with --model {}, which has no network", self.model));
-                }
-            }
-        }
-        if self.model == ModelKind::Ensemble && self.passes.is_some() {
-            return ignored("--passes", "with --model ensemble (dropout's passes)");
-        }
-        if self.model == ModelKind::Dropout && self.members.is_some() {
-            return ignored("--members", "with --model dropout (an ensemble's members)");
-        }
-        if self.csv.is_some() && self.scene != "all" {
-            return ignored("--scene", "with --csv, whose files are the scenes");
+        check_threads(self.threads)?;
+        if self.aci_gamma.is_some() && !self.calibration().online() {
+            return Err(ParamError::Invalid(
+                "--aci-gamma has no effect without --calibration online or both: drop it".into(),
+            ));
         }
         Ok(())
     }
 }
 
+/// `--threads`, when given, is 1 to [`MAX_THREADS`].
+pub fn check_threads(threads: Option<usize>) -> Result<(), ParamError> {
+    match threads {
+        Some(t) if !(1..=MAX_THREADS).contains(&t) => {
+            Err(ParamError::Invalid(format!("--threads must be 1 to {MAX_THREADS}, got {t}")))
+        }
+        _ => Ok(()),
+    }
+}
+
+impl EvalArgs {
+    /// The forecast request the flags make.
+    pub fn request(&self) -> ForecastRequest {
+        ForecastRequest {
+            source: self.source.into(),
+            scene: self.scene.clone(),
+            csv: self.csv.clone(),
+            protocol: self.protocol,
+            model: self.model,
+            model_file: self.model_file.clone(),
+            members: self.members,
+            passes: self.passes,
+            no_shrink: self.no_shrink,
+            combine: match self.combine {
+                CombineArg::None => Combine::None,
+                CombineArg::Online => Combine::Online,
+            },
+            combine_eta: self.combine_eta,
+            r_level: self.r_level,
+            sim_r_level: self.sim_r_level,
+            seed: self.seed,
+            q: self.q,
+        }
+    }
+
+    /// The recalibration asked for (`--recalibrate` is `--calibration offline`).
+    fn calibration(&self) -> CalibrationArg {
+        match (self.recalibrate, self.calibration) {
+            (true, CalibrationArg::None) => CalibrationArg::Offline,
+            (true, CalibrationArg::Online) => CalibrationArg::Both,
+            (_, c) => c,
+        }
+    }
+
+    /// How the forecasts are scored.
+    pub fn options(&self) -> EvalOptions {
+        EvalOptions { calibration: self.calibration(), aci_gamma: self.aci_gamma, per: self.per, threads: self.threads }
+    }
+}
+
+/// How `pedcast eval` scores a request's forecasts.
+#[derive(Clone, Copy, Debug)]
+pub struct EvalOptions {
+    pub calibration: CalibrationArg,
+    /// The step size of online recalibration (default [`DEFAULT_ACI_GAMMA`]).
+    pub aci_gamma: Option<f64>,
+    pub per: Per,
+    pub threads: Option<usize>,
+}
+
+impl EvalOptions {
+    /// Scenes, raw regions, all cores.
+    pub fn new(calibration: CalibrationArg) -> Self {
+        EvalOptions { calibration, aci_gamma: None, per: Per::Scene, threads: None }
+    }
+}
+
 pub fn eval(dir: &DataDir, args: EvalArgs) -> Result<(), Error> {
-    let args = &args.check()?;
-    let rows = eval_rows(dir, args)?;
+    let args = args.check()?;
+    let options = args.options();
+    let rows = eval_rows(dir, &args.request().check()?, &options)?;
     let mut footer = Vec::new();
     if rows.len() > 1 && args.per == Per::Scene {
         let level = if rows.iter().all(|r| r.r_level == rows[0].r_level) {
@@ -730,14 +481,19 @@ pub fn eval(dir: &DataDir, args: EvalArgs) -> Result<(), Error> {
 
 /// The rows of `pedcast eval`: one per group of test windows (scene), as the JSON has
 /// them; what `pedcast report` draws.
-pub fn eval_rows(dir: &DataDir, args: &Checked<EvalArgs>) -> Result<Vec<EvalRow>, Error> {
-    let offline = args.recalibrate || args.calibration.offline();
+pub fn eval_rows(
+    dir: &DataDir,
+    request: &Checked<ForecastRequest>,
+    options: &EvalOptions,
+) -> Result<Vec<EvalRow>, Error> {
+    let args = options;
+    let offline = args.calibration.offline();
     let models_dir = dir.root.join("models");
     let mut rows = Vec::new();
     let threads = crate::job::workers(args.threads);
-    for g in groups(dir, args)? {
-        let (sensing, estimated) = group_sensing(args, &g)?;
-        let (forecaster, _) = group_forecaster(args, &models_dir, &g, &sensing, threads)?;
+    for g in request.groups(dir, offline)? {
+        let (sensing, estimated) = request.sensing(&g)?;
+        let (forecaster, _) = request.forecaster(&models_dir, &g, &sensing, threads)?;
         let calibration = if offline && !g.val.is_empty() {
             fit_calibration(forecaster.as_ref(), &g.val, &sensing, threads)
         } else {

@@ -2,14 +2,15 @@
 //! `pedcast eval`, one record per window: JSON lines, or CSV with the same fields
 //! flattened. The metrics of these forecasts are eval's for the same arguments.
 
-use super::eval::{group_forecaster, group_sensing, groups, CalibrationArg, CombineArg, EvalArgs, Per};
+use super::eval::CombineArg;
 use super::log::Selection;
-use super::{Format, SourceArg};
+use super::SourceArg;
 use crate::data::{DataDir, Protocol, Window, PRED_LEN};
 use crate::error::{Check, Error};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecast, ModelKind, Pipeline, DEFAULT_NOISE_SEED};
 use crate::record::forecast::last_observed_seconds;
+use crate::request::{Combine, ForecastRequest};
 use crate::uncertainty::Cov2;
 use clap::Args;
 use serde::Serialize;
@@ -166,30 +167,25 @@ fn stdout_error(e: impl std::fmt::Display) -> Error {
 }
 
 pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
-    let eval_args = EvalArgs {
-        model: args.model,
-        model_file: args.model_file.clone(),
-        members: None,
-        passes: None,
-        recalibrate: false,
-        calibration: CalibrationArg::None,
-        aci_gamma: None,
-        combine: args.combine,
-        combine_eta: args.combine_eta,
-        no_shrink: false,
+    let request = ForecastRequest {
+        source: args.source.into(),
         scene: args.scene.clone(),
-        source: args.source,
         csv: args.csv.clone(),
+        protocol: args.protocol,
+        model_file: args.model_file.clone(),
+        combine: match args.combine {
+            CombineArg::None => Combine::None,
+            CombineArg::Online => Combine::Online,
+        },
+        combine_eta: args.combine_eta,
         r_level: args.r_level,
         sim_r_level: args.sim_r_level,
-        protocol: args.protocol,
-        format: Format::Json,
-        per: Per::Scene,
         seed: args.seed,
         q: args.q,
-        threads: args.threads,
+        ..ForecastRequest::new(args.model)
     }
     .check()?;
+    super::eval::check_threads(args.threads)?;
     let threads = crate::job::workers(args.threads);
     let models_dir = dir.root.join("models");
     let stdout = std::io::stdout();
@@ -203,9 +199,9 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         }
         RecordFormat::Jsonl => false,
     };
-    for g in groups(dir, &eval_args)? {
-        let (sensing, _) = group_sensing(&eval_args, &g)?;
-        let (forecaster, label) = group_forecaster(&eval_args, &models_dir, &g, &sensing, threads)?;
+    for g in request.groups(dir, false)? {
+        let (sensing, _) = request.sensing(&g)?;
+        let (forecaster, label) = request.forecaster(&models_dir, &g, &sensing, threads)?;
         // Block by block, as eval: memory is bounded by the block, not by the input.
         let selection = Selection::new(args.windows.as_deref(), args.tracks.as_deref(), g.len())?;
         for (first, windows) in g.blocks() {

@@ -4,8 +4,7 @@
 //! written under a temporary name and renamed when whole; Ctrl-C stops every job
 //! cleanly, each keeping a valid recording of the windows it had done.
 
-use super::eval::{group_sensing, groups, labelled_forecaster, EvalArgs, Group};
-use super::{Format, SourceArg};
+use super::SourceArg;
 use crate::data::crowd::Crowd;
 use crate::data::{DataDir, Protocol, Window};
 use crate::error::{Check, Error, ParamError};
@@ -14,6 +13,7 @@ use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::job::{side_by_side, Cancel, Control};
 use crate::record::forecast::{windows_text, write_windows, Provenance};
 use crate::record::DEFAULT_VIEWER_URL;
+use crate::request::{ForecastRequest, Group};
 use clap::Args;
 use serde::Deserialize;
 use std::io::IsTerminal;
@@ -218,31 +218,17 @@ fn resolve(
     if out.extension().and_then(|e| e.to_str()) != Some("rrd") {
         return Err(Error::data(out, "a recording must end in .rrd: give e.g. --out recordings/NAME.rrd"));
     }
-    let args = EvalArgs {
-        model,
-        model_file: None,
-        members: None,
-        passes: None,
-        recalibrate: false,
-        calibration: super::eval::CalibrationArg::None,
-        aci_gamma: None,
-        combine: super::eval::CombineArg::None,
-        combine_eta: None,
-        no_shrink: false,
+    let request = ForecastRequest {
+        source: source.into(),
         scene: scene.into(),
-        source,
         csv: csv.clone(),
-        r_level,
-        sim_r_level: None,
         protocol,
-        format: Format::Table,
-        per: super::eval::Per::Scene,
+        r_level,
         seed,
-        q: None,
-        threads: Some(1),
+        ..ForecastRequest::new(model)
     }
     .check()?;
-    let mut gs = groups(dir, &args)?;
+    let mut gs = request.groups(dir, false)?;
     let g: Group = match (&csv, gs.len()) {
         (Some(path), n) if n > 1 => {
             let names: Vec<&str> = gs.iter().map(|g| g.scene.as_str()).collect();
@@ -260,7 +246,7 @@ fn resolve(
         }
         _ => gs.remove(0),
     };
-    let (sensing, estimated) = group_sensing(&args, &g)?;
+    let (sensing, estimated) = request.sensing(&g)?;
     let all = g.windows();
     let selection = Selection::new(windows, tracks, all.len())?;
     let chosen: Vec<Window> =
@@ -274,7 +260,7 @@ fn resolve(
         .into());
     }
     let models_dir = dir.root.join("models");
-    let (forecaster, label) = labelled_forecaster(&args, &models_dir, &g)?;
+    let (forecaster, label) = request.forecaster(&models_dir, &g, &sensing, 1)?;
     let provenance = Provenance {
         model: label,
         r_level: sensing.r_level.describe(estimated),

@@ -89,6 +89,17 @@ pub enum SourceArg {
     Scenarios,
 }
 
+impl From<SourceArg> for crate::request::SourceSet {
+    fn from(s: SourceArg) -> Self {
+        use crate::request::SourceSet;
+        match s {
+            SourceArg::EthUcy => SourceSet::EthUcy,
+            SourceArg::Vru => SourceSet::Vru,
+            SourceArg::Scenarios => SourceSet::Scenarios,
+        }
+    }
+}
+
 impl std::fmt::Display for SourceArg {
     /// The names the terminal app shows.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {

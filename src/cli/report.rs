@@ -4,16 +4,17 @@
 //! ensemble size, and the error and region size per horizon step. Every number comes
 //! from `pedcast eval`'s rows ([`super::eval::eval_rows`]), means over the scenes.
 
-use super::eval::{eval_rows, CalibrationArg, EvalArgs, EvalRow};
-use super::{Format, SourceArg};
-use crate::data::{DataDir, Protocol};
+use super::eval::{eval_rows, CalibrationArg, EvalOptions, EvalRow};
+use super::SourceArg;
+use crate::data::DataDir;
 use crate::error::{Check, Error, ParamError};
 use crate::figure::{Figure, Series, Style, COLORS};
 use crate::filter::{RLevel, RLevelChoice};
-use crate::forecast::{ModelKind, DEFAULT_NOISE_SEED};
+use crate::forecast::ModelKind;
 use crate::metrics::calibration_curve;
+use crate::request::ForecastRequest;
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
 pub struct ReportArgs {
@@ -100,30 +101,16 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             members.map_or(String::new(), |m| format!(", M = {m}"))
         ));
         bar.inc(1);
-        let a = EvalArgs {
-            model,
-            model_file: None,
-            members,
-            passes: None,
-            recalibrate: false,
-            calibration: if model == ModelKind::Cv { CalibrationArg::None } else { calibration },
-            aci_gamma: None,
-            combine: super::eval::CombineArg::None,
-            combine_eta: None,
-            no_shrink: false,
+        let request = ForecastRequest {
+            source: args.source.into(),
             scene: args.scene.clone(),
-            source: args.source,
-            csv: None,
+            members,
             r_level: RLevelChoice::Fixed(r),
-            sim_r_level: None,
-            protocol: Protocol::Loo,
-            format: Format::Json,
-            per: super::eval::Per::Scene,
-            seed: DEFAULT_NOISE_SEED,
-            q: None,
-            threads: args.threads,
+            ..ForecastRequest::new(model)
         };
-        eval_rows(dir, &a.check()?)
+        let calibration = if model == ModelKind::Cv { CalibrationArg::None } else { calibration };
+        let options = EvalOptions { threads: args.threads, ..EvalOptions::new(calibration) };
+        eval_rows(dir, &request.check()?, &options)
     };
     // At 5 %: with both recalibrations for the calibration figure (ADE and FDE do
     // not depend on them), and as forecast for the figures of NLL and region size,
@@ -141,6 +128,45 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         format!("{} {}", args.source, if args.scene == "all" { "(every scene)".into() } else { args.scene.clone() });
     let mut written = Vec::new();
 
+    written.extend(calibration_figures(&args.out, &at5, &where_)?);
+    written.extend(scene_figures(&args.out, &at5, &scenes, args.source)?);
+    // Against the R level.
+    let mut by_level: Vec<(ModelKind, ByLevel)> = Vec::new();
+    for m in ModelKind::ALL {
+        let mut rows = Vec::new();
+        for r in &levels {
+            let rs = if r.percent() == 5.0 {
+                raw5.iter().find(|(k, _)| *k == m).map(|(_, rs)| rs.clone()).unwrap_or_default()
+            } else {
+                eval(m, *r, CalibrationArg::None, None)?
+            };
+            rows.push((r.percent(), rs));
+        }
+        by_level.push((m, rows));
+    }
+    written.extend(r_level_figures(&args.out, &by_level, &where_)?);
+    // Ensemble size: the first M members of the shipped ensemble; NLL and ADE each on
+    // its own axis, and the paper's Fig. 4 (coverage and widths against M).
+    let by_size: Vec<(f64, Vec<EvalRow>)> = (1..=ENSEMBLE_MEMBERS)
+        .map(|m| Ok((m as f64, eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?)))
+        .collect::<Result<_, Error>>()?;
+    written.extend(ensemble_size_figures(&args.out, &by_size, &where_)?);
+    written.extend(horizon_figures(&args.out, &raw5, &where_)?);
+    bar.finish_and_clear();
+    for stem in written {
+        println!("wrote {}", args.out.join(format!("{stem}.svg")).display());
+        println!("wrote {}", args.out.join(format!("{stem}.png")).display());
+    }
+    Ok(())
+}
+
+/// The rows of each model.
+type ByModel = [(ModelKind, Vec<EvalRow>)];
+
+/// The calibration figures: as forecast, and under online recalibration as the gap to
+/// the ideal.
+fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'static str>, Error> {
+    let mut written = Vec::new();
     // Calibration curves: as forecast (coverage against nominal level, the ideal
     // diagonal dashed black), and under online recalibration as the gap to the ideal
     // (coverage minus nominal level), on an axis of its own so that the curves near
@@ -157,7 +183,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         points: vec![(0.0, 0.0), (1.0, 0.0)],
         style: Style::Dashed,
     }];
-    for (m, rows) in &at5 {
+    for (m, rows) in at5 {
         if let Some(c) = mean_vec(rows, |r| r.metrics.calibration.map(|c| c.to_vec())) {
             series.push(Series {
                 name: m.to_string(),
@@ -180,7 +206,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         categories: Vec::new(),
         series,
     }
-    .write(&args.out, "calibration")?;
+    .write(&out, "calibration")?;
     written.push("calibration");
     Figure {
         title: format!("Under online recalibration (ACI) at R = 5 %, {where_}"),
@@ -191,9 +217,14 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         categories: Vec::new(),
         series: gaps,
     }
-    .write(&args.out, "calibration_online")?;
+    .write(&out, "calibration_online")?;
     written.push("calibration_online");
+    Ok(written)
+}
 
+/// ADE and FDE per scene over kf's.
+fn scene_figures(out: &Path, at5: &ByModel, scenes: &[String], source: SourceArg) -> Result<Vec<&'static str>, Error> {
+    let mut written = Vec::new();
     // ADE and FDE per scene, over kf's (cv's errors are several times the others': on
     // one axis in metres they would flatten the differences that matter).
     let kf5 = &at5.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1;
@@ -210,34 +241,26 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             .collect();
         let (series, y_range, cv) = without_cv(series);
         Figure {
-            title: format!("{what} per scene over kf's at R = 5 %, {} (below 1 beats the filter)", args.source),
+            title: format!("{what} per scene over kf's at R = 5 %, {} (below 1 beats the filter)", source),
             x_label: format!("scene{cv}"),
             y_label: format!("{what} / kf's {what}"),
             x_range: None,
             y_range,
-            categories: scenes.clone(),
+            categories: scenes.to_vec(),
             series,
         }
-        .write(&args.out, stem)?;
+        .write(&out, stem)?;
         written.push(stem);
     }
+    Ok(written)
+}
 
-    // Against the R level.
-    // Per model, the rows at each R level (percent).
-    type ByLevel = Vec<(f64, Vec<EvalRow>)>;
-    let mut by_level: Vec<(ModelKind, ByLevel)> = Vec::new();
-    for m in ModelKind::ALL {
-        let mut rows = Vec::new();
-        for r in &levels {
-            let rs = if r.percent() == 5.0 {
-                raw5.iter().find(|(k, _)| *k == m).map(|(_, rs)| rs.clone()).unwrap_or_default()
-            } else {
-                eval(m, *r, CalibrationArg::None, None)?
-            };
-            rows.push((r.percent(), rs));
-        }
-        by_level.push((m, rows));
-    }
+/// Per model, the rows at each R level (percent).
+type ByLevel = Vec<(f64, Vec<EvalRow>)>;
+
+/// ADE over kf's and NLL against the R level.
+fn r_level_figures(out: &Path, by_level: &[(ModelKind, ByLevel)], where_: &str) -> Result<Vec<&'static str>, Error> {
+    let mut written = Vec::new();
     let kf_by_level = by_level.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1.clone();
     for (stem, what, unit) in [("r_level_ade", "ADE", ""), ("r_level_nll", "NLL", " (nats per point)")] {
         let series = by_level
@@ -272,15 +295,19 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             categories: Vec::new(),
             series,
         }
-        .write(&args.out, stem)?;
+        .write(&out, stem)?;
         written.push(stem);
     }
+    Ok(written)
+}
 
-    // Ensemble size: the first M members of the shipped ensemble; NLL and ADE each on
-    // its own axis, and the paper's Fig. 4 (coverage and widths against M).
-    let by_size: Vec<(f64, Vec<EvalRow>)> = (1..=ENSEMBLE_MEMBERS)
-        .map(|m| Ok((m as f64, eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?)))
-        .collect::<Result<_, Error>>()?;
+/// Against the ensemble size: coverage and widths (the paper's Fig. 4), NLL and ADE.
+fn ensemble_size_figures(
+    out: &Path,
+    by_size: &[(f64, Vec<EvalRow>)],
+    where_: &str,
+) -> Result<Vec<&'static str>, Error> {
+    let mut written = Vec::new();
     type Get = fn(&EvalRow) -> Option<f64>;
     let fig4 = " (the paper's Fig. 4)";
     /// A figure: its stem, a note for its title, its y label and its lines.
@@ -321,10 +348,15 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             categories: Vec::new(),
             series,
         }
-        .write(&args.out, stem)?;
+        .write(&out, stem)?;
         written.push(stem);
     }
+    Ok(written)
+}
 
+/// Per horizon step: the error over kf's, and the size of the total region.
+fn horizon_figures(out: &Path, raw5: &ByModel, where_: &str) -> Result<Vec<&'static str>, Error> {
+    let mut written = Vec::new();
     // Per horizon step: the error over kf's, and the size of the total region.
     let step = |v: Vec<f64>| -> Vec<(f64, f64)> {
         v.into_iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, e)).collect()
@@ -357,13 +389,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             categories: Vec::new(),
             series,
         }
-        .write(&args.out, stem)?;
+        .write(&out, stem)?;
         written.push(stem);
     }
-    bar.finish_and_clear();
-    for stem in written {
-        println!("wrote {}", args.out.join(format!("{stem}.svg")).display());
-        println!("wrote {}", args.out.join(format!("{stem}.png")).display());
-    }
-    Ok(())
+    Ok(written)
 }

@@ -1,0 +1,449 @@
+//! A forecast request: what to forecast (a source's scenes, or the user's CSV tracks)
+//! with which model, told which R level (or `auto`), under which simulated noise level,
+//! seed and q. It is resolved in one place into groups of test windows (one per
+//! scene), each with its sensing, its forecaster and that forecaster's provenance
+//! label. `pedcast eval`, `forecast`, `log` (and its plans) and `report` all build one;
+//! none builds another front end's arguments.
+
+use crate::calibration::CALIBRATION_WINDOWS;
+use crate::data::scenarios::Scenario;
+use crate::data::{Behaviour, DataDir, Protocol, Scene, Track, Window};
+use crate::error::{Check, Error, ParamError};
+use crate::filter::{RLevel, RLevelChoice};
+use crate::forecast::{estimate_noise, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
+use crate::model::forecaster::{Method, NetworkForecaster};
+use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin};
+use crate::source::{csv_scenes, Source};
+use std::path::{Path, PathBuf};
+
+/// Which named sources the scenes are of.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SourceSet {
+    /// ETH/UCY scenes (eth, hotel, univ, zara1, zara2) under a protocol.
+    #[default]
+    EthUcy,
+    /// VRU behaviours (moving, starting, stopping, waiting, and standing pooled).
+    Vru,
+    /// The built-in scenarios.
+    Scenarios,
+}
+
+impl std::fmt::Display for SourceSet {
+    /// The names the terminal app and the recordings show.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::source::group;
+        f.write_str(match self {
+            SourceSet::EthUcy => group::ETH_UCY,
+            SourceSet::Vru => group::VRU,
+            SourceSet::Scenarios => group::SCENARIO,
+        })
+    }
+}
+
+/// The network alone, or weighted online with the filter ([`crate::combine`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Combine {
+    #[default]
+    None,
+    Online,
+}
+
+/// What to forecast and with what.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ForecastRequest {
+    pub source: SourceSet,
+    /// Scenes of `source`, comma-separated, or `all`.
+    pub scene: String,
+    /// The user's CSV tracks (a file or a folder, its files the scenes) instead of
+    /// `source` and `scene`.
+    pub csv: Option<PathBuf>,
+    /// The ETH/UCY protocol whose test splits (and models) serve.
+    pub protocol: Protocol,
+    pub model: ModelKind,
+    /// This model file for every scene instead of each scene's own model.
+    pub model_file: Option<PathBuf>,
+    /// Only the first K members of an ensemble.
+    pub members: Option<usize>,
+    /// MC-dropout passes (default: the model's).
+    pub passes: Option<usize>,
+    /// The network as trained, without its shrink toward the filter.
+    pub no_shrink: bool,
+    pub combine: Combine,
+    /// The learning rate of [`Combine::Online`] (default [`crate::combine::DEFAULT_ETA`]).
+    pub combine_eta: Option<f64>,
+    /// The R level the filter is told, or `auto` (estimated with q from the windows).
+    pub r_level: RLevelChoice,
+    /// The level of the simulated noise when it is not the told level (`auto`: 5 %).
+    pub sim_r_level: Option<RLevel>,
+    /// Base seed of the simulated measurement noise.
+    pub seed: u64,
+    /// This process noise q instead of the fit.
+    pub q: Option<f64>,
+}
+
+impl ForecastRequest {
+    /// Every scene of ETH/UCY's loo test splits with `model`, told the default R level.
+    pub fn new(model: ModelKind) -> Self {
+        ForecastRequest {
+            source: SourceSet::EthUcy,
+            scene: "all".into(),
+            csv: None,
+            protocol: Protocol::Loo,
+            model,
+            model_file: None,
+            members: None,
+            passes: None,
+            no_shrink: false,
+            combine: Combine::None,
+            combine_eta: None,
+            r_level: RLevelChoice::Fixed(RLevel::DEFAULT),
+            sim_r_level: None,
+            seed: DEFAULT_NOISE_SEED,
+            q: None,
+        }
+    }
+
+    /// The sources that `csv`, `source` and `scene` name.
+    pub fn sources(&self) -> Result<Vec<Source>, Error> {
+        if let Some(csv) = &self.csv {
+            return Ok(csv_scenes(csv)?.into_iter().map(|scene| Source::Csv { path: csv.clone(), scene }).collect());
+        }
+        Ok(match self.source {
+            SourceSet::EthUcy => Scene::parse_list(&self.scene)?
+                .into_iter()
+                .map(|scene| Source::Split { scene, protocol: self.protocol })
+                .collect(),
+            SourceSet::Vru => vru_sources(&self.scene)?,
+            SourceSet::Scenarios => Scenario::parse_list(&self.scene)?.into_iter().map(Source::Scenario).collect(),
+        })
+    }
+
+    /// The groups of test windows, one per scene (with the validation windows of their
+    /// models when `validation`, for offline recalibration).
+    pub fn groups(&self, dir: &DataDir, validation: bool) -> Result<Vec<Group>, Error> {
+        groups_of(self, dir, validation)
+    }
+
+    /// A group's sensing (the told R level and q, estimated under `auto`, and the
+    /// simulated level) and whether it was estimated.
+    pub fn sensing(&self, g: &Group) -> Result<(Sensing, bool), Error> {
+        group_sensing(self, g)
+    }
+
+    /// A group's forecaster (the model, weighted online with the filter under
+    /// [`Combine::Online`]) with its provenance label, as the terminal app shows it:
+    /// `loo-zara2-ensemble (M = 3, shipped)`.
+    pub fn forecaster(
+        &self,
+        models_dir: &Path,
+        g: &Group,
+        sensing: &Sensing,
+        threads: usize,
+    ) -> Result<(Box<dyn Forecaster>, String), Error> {
+        group_forecaster(self, models_dir, g, sensing, threads)
+    }
+
+    /// A group's network (an error for a baseline) with its provenance label.
+    pub fn network(&self, models_dir: &Path, g: &Group) -> Result<(NetworkForecaster, String), Error> {
+        labelled_network(self, models_dir, g)
+    }
+}
+
+impl Check for ForecastRequest {
+    /// A setting out of range, or one that does nothing in this combination, is
+    /// refused (never ignored); messages name the command line's flags.
+    fn problems(&self) -> Result<(), ParamError> {
+        if let Some(q) = self.q {
+            if !(q.is_finite() && q >= 0.0) {
+                return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
+            }
+        }
+        for (flag, v) in [("--members", self.members), ("--passes", self.passes)] {
+            if v == Some(0) {
+                return Err(ParamError::Invalid(format!("{flag} must be at least 1")));
+            }
+        }
+        let ignored = |flag: &str, why: &str| Err(ParamError::Invalid(format!("{flag} has no effect {why}: drop it")));
+        if self.combine_eta.is_some() && self.combine != Combine::Online {
+            return ignored("--combine-eta", "without --combine online");
+        }
+        if let Some(eta) = self.combine_eta {
+            if !(eta > 0.0 && eta.is_finite()) {
+                return Err(ParamError::Invalid(format!("--combine-eta must be a number > 0, got {eta}")));
+            }
+        }
+        if self.q.is_some() && self.r_level == RLevelChoice::Auto {
+            return ignored("--q", "with --r-level auto, which estimates q with the noise");
+        }
+        if self.model.baseline().is_some() {
+            for (flag, given) in [
+                ("--model-file", self.model_file.is_some()),
+                ("--combine", self.combine != Combine::None),
+                ("--members", self.members.is_some()),
+                ("--passes", self.passes.is_some()),
+                ("--no-shrink", self.no_shrink),
+            ] {
+                if given {
+                    return ignored(flag, &format!("with --model {}, which has no network", self.model));
+                }
+            }
+        }
+        if self.model == ModelKind::Ensemble && self.passes.is_some() {
+            return ignored("--passes", "with --model ensemble (dropout's passes)");
+        }
+        if self.model == ModelKind::Dropout && self.members.is_some() {
+            return ignored("--members", "with --model dropout (an ensemble's members)");
+        }
+        if self.csv.is_some() && self.scene != "all" {
+            return ignored("--scene", "with --csv, whose files are the scenes");
+        }
+        Ok(())
+    }
+}
+
+/// A named group of test windows with the filter's q for it.
+pub struct Group {
+    pub scene: String,
+    pub scope: ModelScope,
+    /// The test tracks. Their windows are made a block at a time, so that memory is
+    /// bounded by the block, not by the input (a CSV of a million windows).
+    pub tracks: Vec<Track>,
+    /// `starts[i]`: the index of track `i`'s first window; the last entry is the count.
+    starts: Vec<usize>,
+    /// Validation windows for recalibration (empty unless asked for).
+    pub val: Vec<Window>,
+    pub q: f64,
+}
+
+/// Windows made and forecast at a time by `pedcast eval` (whole tracks, so a block can
+/// hold more): about 30 MB of windows.
+pub const BLOCK_WINDOWS: usize = 65_536;
+
+impl Group {
+    pub fn new(scene: String, scope: ModelScope, tracks: Vec<Track>, val: Vec<Window>, q: f64) -> Self {
+        let mut starts = Vec::with_capacity(tracks.len() + 1);
+        let mut n = 0;
+        for t in &tracks {
+            starts.push(n);
+            n += t.window_count();
+        }
+        starts.push(n);
+        Group { scene, scope, tracks, starts, val, q }
+    }
+
+    /// How many windows the tracks give.
+    pub fn len(&self) -> usize {
+        self.starts.last().copied().unwrap_or(0)
+    }
+
+    /// Every window, in order (for a recording, which holds them anyway).
+    pub fn windows(&self) -> Vec<Window> {
+        crate::data::windows_of(&self.tracks)
+    }
+
+    /// The windows at the increasing global `indices`.
+    pub fn windows_at(&self, indices: impl Iterator<Item = usize>) -> Vec<Window> {
+        let mut out = Vec::new();
+        let mut t = 0;
+        let mut current: Option<Vec<Window>> = None;
+        for i in indices {
+            while self.starts[t + 1] <= i {
+                t += 1;
+                current = None;
+            }
+            let ws = current.get_or_insert_with(|| self.tracks[t].windows().collect());
+            out.push(ws[i - self.starts[t]].clone());
+        }
+        out
+    }
+
+    /// The windows in blocks of whole tracks, about [`BLOCK_WINDOWS`] each: (the global
+    /// index of the block's first window, its windows).
+    pub fn blocks(&self) -> impl Iterator<Item = (usize, Vec<Window>)> + '_ {
+        let mut t = 0;
+        std::iter::from_fn(move || {
+            if t >= self.tracks.len() {
+                return None;
+            }
+            let first = self.starts[t];
+            let mut end = t + 1;
+            while end < self.tracks.len() && self.starts[end + 1] - first <= BLOCK_WINDOWS {
+                end += 1;
+            }
+            let windows = crate::data::windows_of(&self.tracks[t..end]);
+            t = end;
+            Some((first, windows))
+        })
+    }
+}
+
+/// The VRU sources of `--scene`: behaviours, `all` of them, and `standing` (the
+/// standing pedestrians pooled).
+fn vru_sources(scenes: &str) -> Result<Vec<Source>, ParamError> {
+    let mut out = Vec::new();
+    let mut rest = Vec::new();
+    for name in scenes.split(',').map(str::trim) {
+        if name == Behaviour::STANDING_NAME {
+            out.push(Source::VruStanding);
+        } else {
+            rest.push(name);
+        }
+    }
+    if out.len() > 1 {
+        return Err(ParamError::Invalid(format!("--scene {scenes}: {} is named twice", Behaviour::STANDING_NAME)));
+    }
+    if !rest.is_empty() {
+        let behaviours = Behaviour::parse_list(&rest.join(","))?;
+        out.splice(0..0, behaviours.into_iter().map(Source::Vru));
+    }
+    Ok(out)
+}
+
+/// The request's groups of test windows, one per scene, with the validation windows
+/// of their models when `validation` (for offline recalibration).
+fn groups_of(request: &ForecastRequest, dir: &DataDir, validation: bool) -> Result<Vec<Group>, Error> {
+    let mut external = None;
+    let mut out = Vec::new();
+    for src in request.sources()? {
+        let loaded = src.load_tracks(dir)?;
+        let q = match request.q {
+            Some(q) => q,
+            None => src.q(dir, &mut external)?,
+        };
+        let val = if validation { crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS) } else { Vec::new() };
+        out.push(Group::new(loaded.scene, loaded.scope, loaded.tracks, val, q));
+    }
+    Ok(out)
+}
+
+/// The network for a group (`--model-file`, or the group's own model by name) with its
+/// provenance label, as the terminal app shows it: `loo-zara2-ensemble (M = 3, shipped)`.
+fn labelled_network(
+    args: &ForecastRequest,
+    models_dir: &Path,
+    g: &Group,
+) -> Result<(NetworkForecaster, String), Error> {
+    let Some(kind) = args.model.net() else {
+        return Err(ParamError::Invalid(format!("--model {}: a baseline has no trained network", args.model)).into());
+    };
+    let (mut f, settings, name, from) = match &args.model_file {
+        Some(p) => {
+            let (f, s) = crate::model::file::load(p)?;
+            let origin = p.with_extension("json");
+            check_kind(&f, &s, kind, &origin.display().to_string())?;
+            let name = p.file_stem().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+            (f, s, name, Origin::File(origin))
+        }
+        None => {
+            let (f, s, origin) = load_network(models_dir, g.scope, kind)?;
+            (f, s, g.scope.model_name(kind), origin)
+        }
+    };
+    let is_ensemble = matches!(settings.train.method, Method::Ensemble);
+    if let Some(k) = args.members {
+        let m = f.params.config().members;
+        if !is_ensemble || k > m {
+            return Err(ParamError::Invalid(format!("--members {k}: the model has {m} member(s)")).into());
+        }
+        f.params = f.params.members(0..k);
+        f.name = format!("ensemble-m{k}");
+    }
+    if let (Some(b), Method::Dropout { p, .. }) = (args.passes, f.method) {
+        f.method = Method::Dropout { p, passes: b };
+    }
+    if args.no_shrink {
+        f.shrink = None;
+    }
+    let label = describe(&name, &f, &from);
+    Ok((f, label))
+}
+
+/// The forecaster of a group with its provenance label: the baseline (labelled by its
+/// name) or [`labelled_network`].
+fn labelled_forecaster(
+    args: &ForecastRequest,
+    models_dir: &Path,
+    g: &Group,
+) -> Result<(Box<dyn Forecaster>, String), Error> {
+    match args.model.baseline() {
+        Some(f) => {
+            let name = f.name().to_string();
+            Ok((f, name))
+        }
+        None => {
+            let (f, label) = labelled_network(args, models_dir, g)?;
+            Ok((Box::new(f), label))
+        }
+    }
+}
+
+/// The sensing of a group: the told R level and q (estimated under `auto`) and the
+/// simulated noise level.
+fn group_sensing(args: &ForecastRequest, g: &Group) -> Result<(Sensing, bool), Error> {
+    let sim = args.sim_r_level;
+    match args.r_level {
+        RLevelChoice::Fixed(r) => {
+            let s = Sensing::new(g.q, r, args.seed)?;
+            Ok((sim.map_or(s, |l| s.with_sim_level(l)), false))
+        }
+        RLevelChoice::Auto => {
+            let level = sim.unwrap_or(RLevel::DEFAULT);
+            let probe = Sensing::new(g.q, level, args.seed)?;
+            // The evenly spaced windows the estimate reads, made from the tracks.
+            let est = estimate_noise(&g.windows_at(crate::forecast::noise_fit_sample(g.len())), &probe)?;
+            eprintln!("{}: sensor noise {est}", g.scene);
+            Ok((Sensing::new(est.q, est.r_level(), args.seed)?.with_sim_level(level), true))
+        }
+    }
+}
+
+/// The forecaster of a group and its provenance label: [`labelled_forecaster`]'s, or,
+/// with `--combine online`, it weighted online with the filter.
+fn group_forecaster(
+    args: &ForecastRequest,
+    models_dir: &Path,
+    g: &Group,
+    sensing: &Sensing,
+    threads: usize,
+) -> Result<(Box<dyn Forecaster>, String), Error> {
+    let (forecaster, label) = labelled_forecaster(args, models_dir, g)?;
+    Ok(match args.combine {
+        Combine::None => (forecaster, label),
+        Combine::Online => {
+            let eta = args.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA);
+            let label = format!("{label} with kf, weighted online (eta {eta})");
+            (Box::new(combined_online(forecaster.as_ref(), g, sensing, eta, threads)), label)
+        }
+    })
+}
+
+/// The network's forecasts of a group's windows weighted online with the filter's
+/// ([`crate::combine`]), made block by block along the group, as a forecaster that
+/// serves each window its combined forecast (by the window's identity).
+fn combined_online(net: &dyn Forecaster, g: &Group, sensing: &Sensing, eta: f64, threads: usize) -> Precomputed {
+    let mut online = crate::combine::OnlineCombination::new(eta, crate::data::PRED_LEN);
+    let mut by_id = std::collections::HashMap::new();
+    let kf = crate::forecast::KalmanBaseline;
+    for (_, windows) in g.blocks() {
+        let of = |f: &dyn Forecaster| Pipeline::new(f, sensing).threads(threads).map(&windows, |_, _, f| f.clone());
+        let combined = online.run(&windows, &of(&kf), &of(net));
+        by_id.extend(windows.iter().map(|w| w.noise_seed(0)).zip(combined));
+    }
+    Precomputed { name: format!("{}+kf", net.name()), by_id }
+}
+
+/// Forecasts made beforehand, served by window identity ([`crate::forecast::Observation::id`]).
+struct Precomputed {
+    name: String,
+    by_id: std::collections::HashMap<u64, crate::forecast::Forecast>,
+}
+
+impl Forecaster for Precomputed {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn forecast(&self, obs: &crate::forecast::Observation) -> crate::forecast::Forecast {
+        self.by_id.get(&obs.id).cloned().expect("a window of the group it was made for")
+    }
+}
