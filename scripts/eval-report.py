@@ -31,7 +31,7 @@ md.append("\nADE, FDE, MPIW in m; PICP at 1 sigma (a calibrated Gaussian gives 0
           "predictive ellipse); NLL in nats per point; MACE over the nominal levels 0.1 ... 0.9, "
           "before and after offline recalibration on the validation split of the model's training data (never the "
           "test scene; per horizon step, under matched and mismatched noise), and under online recalibration "
-          "(adaptive conformal inference along the test stream, gamma 0.02). PICP, MPIW and NLL are those of the "
+          "(adaptive conformal inference along the test stream, gamma 0.03). PICP, MPIW and NLL are those of the "
           "offline-recalibrated regions. Perception RMSE: the square "
           "root of the perception error (the mean squared difference of the three covariance entries), the predicted sensing covariance against the filter's had the "
           "future been measured (zero for kf, whose prediction is that covariance).\n")
@@ -253,6 +253,29 @@ md.append(table(["behaviour", "model", "windows", "PICP pred", "MACE", "MACE rec
 pooled = {m: next(x for x in rs if x["scene"] == "standing") for m, rs in standing.items()}
 md.append("\nPooled, online recalibration gives MACE " + ", ".join(
     f"{pooled[m]['mace_online']:.3f} ({m})" for m in ["ensemble", "dropout", "kf"]) + ".")
+
+# --- E1b. online recalibration's step size
+c0 = len(commands)
+gammas = ["0.02", "0.03", "0.05"]
+aci = {(src, m, g): ev("--model", m, *(["--source", "vru"] if src == "vru" else []), "--scene", "all", "--r-level", "5",
+                       "--calibration", "online", "--aci-gamma", g)
+       for src in ["loo", "vru"] for m in ["ensemble", "dropout"] for g in gammas}
+md.append("\n## Online recalibration's step size gamma (MACE online, R = 5 %)\n")
+md.append(cmd_block(c0))
+md.append("\nAdaptive conformal inference's long-run gap to the nominal coverage shrinks as `1 / (gamma T)` over a "
+          "stream of `T` forecasts, so the short VRU streams (85 to 656 windows) need a larger gamma than the loo "
+          "scenes; a larger gamma also makes the regions' size follow the recent misses more closely. The default "
+          "is 0.03 (it was 0.02).\n")
+rows = []
+for src in ["loo", "vru"]:
+    for r in aci[(src, "ensemble", gammas[0])]:
+        s_ = r["scene"]
+        cells = [src, s_]
+        for m in ["ensemble", "dropout"]:
+            for g in gammas:
+                cells.append(f(next(x for x in aci[(src, m, g)] if x["scene"] == s_)["mace_online"]))
+        rows.append(cells)
+md.append(table(["source", "scene"] + [f"{m}, gamma {g}" for m in ["ensemble", "dropout"] for g in gammas], rows))
 
 # --- E2. never worse than the filter, per source
 c0 = len(commands)

@@ -31,6 +31,14 @@ pub fn aci_radius2(alpha: f64) -> f64 {
     }
 }
 
+/// The default step size gamma of online recalibration (adaptive conformal inference),
+/// in SPEC's range of 0.005 to 0.05. ACI's long-run gap to the nominal coverage shrinks
+/// as `1 / (gamma T)` over a stream of `T` forecasts: 0.02 left MC dropout's VRU
+/// `moving` stream (85 windows) at MACE 0.108, 0.03 brings every VRU stream under 0.1
+/// (docs/evaluation.md shows 0.02, 0.03 and 0.05 side by side). A larger gamma makes
+/// the regions' size follow the recent misses more closely, so it moves more.
+pub const DEFAULT_ACI_GAMMA: f64 = 0.03;
+
 /// The metrics of a set of forecasts. Uncertainty metrics are `None` for a forecaster
 /// without uncertainty (constant velocity).
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -236,6 +236,11 @@ impl Group {
         self.starts.last().copied().unwrap_or(0)
     }
 
+    /// Whether the tracks give no window.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
     /// Every window, in order (for a recording, which holds them anyway).
     pub fn windows(&self) -> Vec<Window> {
         crate::data::windows_of(&self.tracks)

@@ -79,7 +79,7 @@ pub struct EvalArgs {
     /// (adaptive conformal inference along the test stream, `mace_online`); both.
     #[arg(long, value_enum, default_value_t = CalibrationArg::None)]
     pub calibration: CalibrationArg,
-    /// Step size gamma of the online recalibration (default 0.02; with --calibration
+    /// Step size gamma of the online recalibration (default 0.03; with --calibration
     /// online or both).
     #[arg(long)]
     pub aci_gamma: Option<f64>,
@@ -132,8 +132,7 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
-/// The default step size of the online recalibration.
-pub const DEFAULT_ACI_GAMMA: f64 = 0.02;
+pub use crate::metrics::DEFAULT_ACI_GAMMA;
 
 /// The most worker threads a command takes (as `pedcast bench`).
 pub const MAX_THREADS: usize = 256;

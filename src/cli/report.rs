@@ -206,7 +206,7 @@ fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'
         categories: Vec::new(),
         series,
     }
-    .write(&out, "calibration")?;
+    .write(out, "calibration")?;
     written.push("calibration");
     Figure {
         title: format!("Under online recalibration (ACI) at R = 5 %, {where_}"),
@@ -217,7 +217,7 @@ fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'
         categories: Vec::new(),
         series: gaps,
     }
-    .write(&out, "calibration_online")?;
+    .write(out, "calibration_online")?;
     written.push("calibration_online");
     Ok(written)
 }
@@ -249,7 +249,7 @@ fn scene_figures(out: &Path, at5: &ByModel, scenes: &[String], source: SourceArg
             categories: scenes.to_vec(),
             series,
         }
-        .write(&out, stem)?;
+        .write(out, stem)?;
         written.push(stem);
     }
     Ok(written)
@@ -295,7 +295,7 @@ fn r_level_figures(out: &Path, by_level: &[(ModelKind, ByLevel)], where_: &str) 
             categories: Vec::new(),
             series,
         }
-        .write(&out, stem)?;
+        .write(out, stem)?;
         written.push(stem);
     }
     Ok(written)
@@ -348,7 +348,7 @@ fn ensemble_size_figures(
             categories: Vec::new(),
             series,
         }
-        .write(&out, stem)?;
+        .write(out, stem)?;
         written.push(stem);
     }
     Ok(written)
@@ -389,7 +389,7 @@ fn horizon_figures(out: &Path, raw5: &ByModel, where_: &str) -> Result<Vec<&'sta
             categories: Vec::new(),
             series,
         }
-        .write(&out, stem)?;
+        .write(out, stem)?;
         written.push(stem);
     }
     Ok(written)

@@ -14,11 +14,12 @@
 //! `--record FILE.rrd` saves the live scene, and `--connect` also draws it in a Rerun
 //! viewer as it comes ([`crate::record::live`]).
 
+use super::eval::CombineArg;
 use super::forecast::ForecastRecord;
 use crate::combine::OnlineCombination;
 use crate::data::{SourceKind, Window, FRAME_S, FRAME_STEP, OBS_LEN, PRED_LEN, WINDOW_LEN};
-use crate::error::{Error, ParamError};
-use crate::filter::RLevel;
+use crate::error::{Check, Error, ParamError};
+use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecast, Forecaster, KalmanBaseline, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::store::{describe, load_network, ModelScope};
 use crate::record::live::LiveScene;
@@ -34,9 +35,11 @@ pub struct StreamArgs {
     /// ensemble, dropout (the all-scene models, as for user CSV tracks), kf or cv.
     #[arg(long)]
     pub model: ModelKind,
-    /// Sensor noise level the filter is told, in percent (0 to 20).
-    #[arg(long, default_value_t = RLevel::DEFAULT)]
-    pub r_level: RLevel,
+    /// Sensor noise level the filter is told, in percent (0 to 20), or auto: estimated
+    /// with q from the windows seen so far (at 32 windows, then each time their number
+    /// doubles, up to 2048; the default level until the first estimate).
+    #[arg(long, default_value_t = RLevelChoice::Fixed(RLevel::DEFAULT))]
+    pub r_level: RLevelChoice,
     /// The input, JSON lines (default: standard input).
     #[arg(long = "in", value_name = "FILE")]
     pub input: Option<PathBuf>,
@@ -52,14 +55,14 @@ pub struct StreamArgs {
     /// step's truth arrives: the agent's own sample 0.4 s (h + 1) later).
     #[arg(long, value_enum, default_value_t = StreamCalibration::None)]
     pub calibration: StreamCalibration,
-    /// Step size gamma of --calibration online (default 0.02).
+    /// Step size gamma of --calibration online (default 0.03).
     #[arg(long)]
     pub aci_gamma: Option<f64>,
     /// Combine the network with the filter: none; online (per horizon step, a weight
     /// on each, the forecast their mixture, the weight updated by exponentiated gradient
     /// on the squared error as each step's truth arrives from the agent's own samples).
-    #[arg(long, value_enum, default_value_t = super::eval::CombineArg::None)]
-    pub combine: super::eval::CombineArg,
+    #[arg(long, value_enum, default_value_t = CombineArg::None)]
+    pub combine: CombineArg,
     /// Learning rate eta of --combine online (default 0.1).
     #[arg(long)]
     pub combine_eta: Option<f64>,
@@ -297,6 +300,39 @@ impl OnlineMix {
     }
 }
 
+/// `--r-level auto` along the stream: the windows seen so far, from which the sensor
+/// noise and q are estimated anew each time their number doubles.
+struct AutoNoise {
+    seen: Vec<Window>,
+    next_at: usize,
+}
+
+/// The windows of the first estimate under `--r-level auto`.
+const AUTO_FIRST_WINDOWS: usize = 32;
+
+/// The windows of the last estimate (later windows do not move it).
+const AUTO_LAST_WINDOWS: usize = 2048;
+
+impl AutoNoise {
+    /// Takes the windows that fell due; a new estimate when their number reached the
+    /// next doubling.
+    fn observe(&mut self, windows: &[Window], probe: &Sensing) -> Option<crate::filter::NoiseEstimate> {
+        if self.next_at > AUTO_LAST_WINDOWS {
+            return None;
+        }
+        self.seen.extend(windows.iter().take(AUTO_LAST_WINDOWS - self.seen.len().min(AUTO_LAST_WINDOWS)).cloned());
+        if self.seen.len() < self.next_at {
+            return None;
+        }
+        self.next_at *= 2;
+        let estimate = crate::forecast::estimate_noise(&self.seen, probe).ok();
+        if self.next_at > AUTO_LAST_WINDOWS {
+            self.seen = Vec::new();
+        }
+        estimate
+    }
+}
+
 /// The stream's state: each agent's resampling, and the forecaster that serves them.
 pub struct Streamer {
     forecaster: Arc<dyn Forecaster>,
@@ -305,11 +341,32 @@ pub struct Streamer {
     agents: HashMap<String, Agent>,
     online: Option<OnlineScale>,
     mix: Option<OnlineMix>,
+    auto: Option<AutoNoise>,
 }
 
 impl Streamer {
     pub fn new(forecaster: Arc<dyn Forecaster>, sensing: Sensing, scene: &str) -> Self {
-        Streamer { forecaster, sensing, scene: scene.to_string(), agents: HashMap::new(), online: None, mix: None }
+        Streamer {
+            forecaster,
+            sensing,
+            scene: scene.to_string(),
+            agents: HashMap::new(),
+            online: None,
+            mix: None,
+            auto: None,
+        }
+    }
+
+    /// The same stream with the R level and q estimated from the windows seen so far
+    /// (`--r-level auto`), starting from its sensing's.
+    pub fn with_auto_noise(self) -> Self {
+        Streamer { auto: Some(AutoNoise { seen: Vec::new(), next_at: AUTO_FIRST_WINDOWS }), ..self }
+    }
+
+    /// The sensing the next forecasts are told (under `--r-level auto`, the latest
+    /// estimate's).
+    pub fn sensing(&self) -> &Sensing {
+        &self.sensing
     }
 
     /// The same stream with the forecaster weighted online with the filter (learning
@@ -361,6 +418,12 @@ impl Streamer {
         if windows.is_empty() {
             return (Vec::new(), refused);
         }
+        if let Some(est) = self.auto.as_mut().and_then(|a| a.observe(&windows, &self.sensing)) {
+            if let Ok(sensing) = Sensing::new(est.q, est.r_level(), self.sensing.noise_seed) {
+                eprintln!("{}: sensor noise {est}", self.scene);
+                self.sensing = sensing;
+            }
+        }
         let obs: Vec<_> = windows.iter().map(|w| self.sensing.observe(w)).collect();
         let mut forecasts = self.forecaster.forecast_batch(&obs);
         if let Some(mix) = self.mix.as_mut() {
@@ -376,21 +439,77 @@ impl Streamer {
     }
 }
 
-pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
-    let (forecaster, label): (Arc<dyn Forecaster>, String) = match args.model.baseline() {
+impl Check for StreamArgs {
+    fn problems(&self) -> Result<(), ParamError> {
+        let ignored = |flag: &str, why: &str| Err(ParamError::Invalid(format!("{flag} has no effect {why}: drop it")));
+        if let Some(g) = self.aci_gamma {
+            if self.calibration != StreamCalibration::Online {
+                return ignored("--aci-gamma", "without --calibration online");
+            }
+            if !(g > 0.0 && g <= 1.0) {
+                return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {g}")));
+            }
+        }
+        if let Some(eta) = self.combine_eta {
+            if self.combine != CombineArg::Online {
+                return ignored("--combine-eta", "without --combine online");
+            }
+            if !(eta.is_finite() && eta > 0.0) {
+                return Err(ParamError::Invalid(format!("--combine-eta must be a number above 0, got {eta}")));
+            }
+        }
+        if self.combine == CombineArg::Online && self.model.net().is_none() {
+            return Err(ParamError::Invalid(format!(
+                "--combine online weights a network with the filter; --model {} is no network: give --model ensemble or dropout",
+                self.model
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The stream's forecaster (a baseline, or the all-scene network) and its provenance
+/// label.
+fn stream_forecaster(dir: &crate::data::DataDir, model: ModelKind) -> Result<(Arc<dyn Forecaster>, String), Error> {
+    Ok(match model.baseline() {
         Some(f) => {
             let name = f.name().to_string();
             (f.into(), name)
         }
         None => {
-            let kind = args.model.net().ok_or_else(|| ParamError::Invalid("--model has no network".into()))?;
+            let kind = model.net().ok_or_else(|| ParamError::Invalid("--model has no network".into()))?;
             let (f, _, origin) = load_network(&dir.root.join("models"), ModelScope::AllScenes, kind)?;
             let label = describe(&ModelScope::AllScenes.model_name(kind), &f, &origin);
             (Arc::new(f), label)
         }
-    };
+    })
+}
+
+/// The streamer the checked flags ask for: online combination, then online
+/// recalibration.
+fn build_streamer(args: &StreamArgs, forecaster: Arc<dyn Forecaster>, sensing: Sensing) -> Streamer {
+    let mut streamer = Streamer::new(forecaster, sensing, &args.scene);
+    if args.r_level == RLevelChoice::Auto {
+        streamer = streamer.with_auto_noise();
+    }
+    if args.combine == CombineArg::Online {
+        streamer = streamer.with_online_combination(args.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA));
+    }
+    if args.calibration == StreamCalibration::Online {
+        streamer = streamer.with_online_calibration(args.aci_gamma.unwrap_or(crate::metrics::DEFAULT_ACI_GAMMA));
+    }
+    streamer
+}
+
+pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
+    args.problems()?;
+    let (forecaster, label) = stream_forecaster(dir, args.model)?;
     let q = crate::source::external_q(dir)?;
-    let sensing = Sensing::new(q, args.r_level, DEFAULT_NOISE_SEED)?;
+    let told = match args.r_level {
+        RLevelChoice::Fixed(r) => r,
+        RLevelChoice::Auto => RLevel::DEFAULT,
+    };
+    let sensing = Sensing::new(q, told, DEFAULT_NOISE_SEED)?;
     let input_name = args.input.as_ref().map_or("<stdin>".to_string(), |p| p.display().to_string());
     let reader: Box<dyn BufRead> = match &args.input {
         Some(p) => Box::new(std::io::BufReader::new(std::fs::File::open(p).map_err(|e| Error::io(p, e))?)),
@@ -401,44 +520,7 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         Some(p) => Box::new(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| Error::io(p, e))?)),
         None => Box::new(std::io::BufWriter::new(std::io::stdout())),
     };
-    let mut streamer = Streamer::new(forecaster, sensing, &args.scene);
-    match (args.calibration, args.aci_gamma) {
-        (StreamCalibration::Online, g) => {
-            let gamma = g.unwrap_or(super::eval::DEFAULT_ACI_GAMMA);
-            if !(gamma > 0.0 && gamma <= 1.0) {
-                return Err(ParamError::Invalid(format!("--aci-gamma must be in (0, 1], got {gamma}")).into());
-            }
-            streamer = streamer.with_online_calibration(gamma);
-        }
-        (StreamCalibration::None, Some(_)) => {
-            return Err(
-                ParamError::Invalid("--aci-gamma has no effect without --calibration online: drop it".into()).into()
-            );
-        }
-        (StreamCalibration::None, None) => {}
-    }
-    streamer = match (args.combine, args.combine_eta) {
-        (super::eval::CombineArg::Online, eta) => {
-            if args.model.net().is_none() {
-                return Err(ParamError::Invalid(format!(
-                    "--combine online weights a network with the filter; --model {} is no network: give --model ensemble or dropout",
-                    args.model
-                ))
-                .into());
-            }
-            let eta = eta.unwrap_or(crate::combine::DEFAULT_ETA);
-            if !(eta.is_finite() && eta > 0.0) {
-                return Err(ParamError::Invalid(format!("--combine-eta must be a number above 0, got {eta}")).into());
-            }
-            streamer.with_online_combination(eta)
-        }
-        (super::eval::CombineArg::None, Some(_)) => {
-            return Err(
-                ParamError::Invalid("--combine-eta has no effect without --combine online: drop it".into()).into()
-            );
-        }
-        (super::eval::CombineArg::None, None) => streamer,
-    };
+    let mut streamer = build_streamer(args, forecaster, sensing);
     let label = match streamer.mean_filter_weights() {
         Some(_) => format!("{label} with kf, weighted online"),
         None => label,
@@ -486,6 +568,7 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
             record.truth = None;
             let mut v = serde_json::to_value(&record).map_err(|e| Error::io(&out_name, e.into()))?;
             v["latency_ms"] = serde_json::json!((latency_ms * 1e3).round() / 1e3);
+            v["r_level"] = serde_json::json!(streamer.sensing().r_level.percent());
             serde_json::to_writer(&mut out, &v).map_err(|e| Error::io(&out_name, e.into()))?;
             out.write_all(b"\n").map_err(|e| Error::io(&out_name, e))?;
         }
@@ -593,6 +676,33 @@ mod tests {
             let e = ((st.mean[0] - truth[0]).powi(2) + (st.mean[1] - truth[1]).powi(2)).sqrt();
             assert!(e < 0.2, "step {h}: error {e} m");
         }
+    }
+
+    #[test]
+    fn auto_estimates_the_sensor_noise_from_the_windows_seen() {
+        // Twenty agents walking straight at 1.3 m/s, sampled every 0.4 s with white
+        // noise of sigma 0.3 m (10 %, as the R levels are defined); the stream starts at
+        // the default 5 % and ends told about 10 %.
+        let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1).unwrap();
+        let mut s = Streamer::new(Arc::new(KalmanBaseline), sensing, "test").with_auto_noise();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let normal = rand_distr::Normal::new(0.0, 0.3).unwrap();
+        let mut told = Vec::new();
+        for step in 0..150 {
+            let t = step as f64 * 0.4;
+            let samples: Vec<(String, [f64; 2])> = (0..20)
+                .map(|a| {
+                    let clean = [1.3 * t, a as f64 * 4.0];
+                    (a.to_string(), [clean[0] + rng.sample(normal), clean[1] + rng.sample(normal)])
+                })
+                .collect();
+            s.frame(t, &samples);
+            told.push(s.sensing().r_level.percent());
+        }
+        assert_eq!(told[0], RLevel::DEFAULT.percent(), "the default until the first estimate");
+        let last = *told.last().unwrap();
+        let sigma_10 = RLevel::from_percent(10.0).unwrap().sigma_r_m();
+        assert!((last - 10.0).abs() < 1.5, "told {last} % at the end (10 % is sigma {sigma_10} m)");
     }
 
     #[test]

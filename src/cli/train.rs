@@ -241,11 +241,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     };
     let cfg = TrainConfig { q, ..cfg.into_inner() }.check()?;
     let recording = match &args.record {
-        Some(path) => {
-            let rec = Recording::create(path, &format!("pedcast train {name}"), Some(&training::blueprint))?;
-            training::log_summary(&rec, &summary_markdown(&name, &cfg, train_w.len(), val_w.len()))?;
-            Some(rec)
-        }
+        Some(path) => Some(training_recording(path, &name, &cfg, train_w.len(), val_w.len())?),
         None => None,
     };
     eprintln!(
@@ -306,17 +302,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
             "training diverged: no epoch had a finite validation NLL; nothing was written: lower --lr",
         ));
     }
-    let shrink = if args.no_shrink {
-        None
-    } else {
-        let net = NetworkForecaster::new(params.clone(), cfg.method, "net", cfg.seed);
-        let s = fit_shrink(&net, &val_w, q, crate::job::workers(None));
-        eprintln!("shrink toward the filter per step (fitted on the validation windows):\n{}", fmt_shrink(&s));
-        Some(s)
-    };
-    let net = NetworkForecaster::new(params.clone(), cfg.method, "net", cfg.seed);
-    let sensing_check = check_sensing(&net, &val_w, q, crate::job::workers(None));
-    eprintln!("{}", fmt_sensing_check(&sensing_check));
+    let fitted = Fitted::on(&params, &cfg, &val_w, !args.no_shrink);
     let settings = ModelSettings {
         format_version: FORMAT_VERSION,
         pedcast_version: env!("CARGO_PKG_VERSION").into(),
@@ -329,8 +315,8 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         epochs_run: history.len(),
         best_val_nll,
         train_seconds: started.elapsed().as_secs_f64(),
-        shrink,
-        sensing_check: Some(sensing_check),
+        shrink: fitted.shrink,
+        sensing_check: Some(fitted.sensing_check),
     };
     save(&out, &params, &settings)?;
     if let Some(rec) = recording {
@@ -367,6 +353,42 @@ fn load_tracks(dir: &DataDir, scope: ModelScope) -> Result<(Vec<Track>, Vec<Trac
             (dir.load_split(scene, Split::Train, protocol)?, dir.load_split(scene, Split::Val, protocol)?)
         }
     })
+}
+
+/// The recording of a training run at `path`, its summary logged.
+fn training_recording(
+    path: &std::path::Path,
+    name: &str,
+    cfg: &TrainConfig,
+    n_train: usize,
+    n_val: usize,
+) -> Result<Recording, Error> {
+    let rec = Recording::create(path, &format!("pedcast train {name}"), Some(&training::blueprint))?;
+    training::log_summary(&rec, &summary_markdown(name, cfg, n_train, n_val))?;
+    Ok(rec)
+}
+
+/// What is fitted on the validation windows after training.
+struct Fitted {
+    shrink: Option<Shrink>,
+    sensing_check: SensingCheck,
+}
+
+impl Fitted {
+    /// The shrink toward the filter (when `shrink`) and the sensing check of the trained
+    /// `params`, fitted on `val_w`; each printed on stderr.
+    fn on(params: &crate::model::network::Params, cfg: &TrainConfig, val_w: &[Window], shrink: bool) -> Self {
+        let net = NetworkForecaster::new(params.clone(), cfg.method, "net", cfg.seed);
+        let threads = crate::job::workers(None);
+        let shrink = shrink.then(|| {
+            let s = fit_shrink(&net, val_w, cfg.q, threads);
+            eprintln!("shrink toward the filter per step (fitted on the validation windows):\n{}", fmt_shrink(&s));
+            s
+        });
+        let sensing_check = check_sensing(&net, val_w, cfg.q, threads);
+        eprintln!("{}", fmt_sensing_check(&sensing_check));
+        Fitted { shrink, sensing_check }
+    }
 }
 
 /// The sensing check as lines: per checked q, the relative error per level and where

@@ -38,7 +38,7 @@
 //! | `identity/{scene,pedestrian}` | TextDocument | which scene and pedestrian the window is (a query can group by them) |
 //! | `identity/{start_frame,observed_speed}` | Scalars | its first observed frame and its observed speed (m/s, first to last observed position) |
 //! | `calibration` | Transform3D (static) | the same y-up mirror |
-//! | `calibration/{ideal,before,after}` | LineStrips2D, Points2D (static) | coverage against nominal level over the logged windows: the ideal diagonal, as forecast, and under online recalibration (ACI, gamma 0.02), labelled with their MACE |
+//! | `calibration/{ideal,before,after}` | LineStrips2D, Points2D (static) | coverage against nominal level over the logged windows: the ideal diagonal, as forecast, and under online recalibration (ACI, gamma 0.03), labelled with their MACE |
 //! | `horizon/error` | BarChart (static) | mean displacement error (m) per future step, against its horizon in seconds (0.4 to 4.8) |
 //! | `summary` | TextDocument (static) | model (its provenance label), R level, seed, scene, pedcast version |
 //! | `window_info` | TextDocument | the current window's id and metrics |
@@ -539,7 +539,7 @@ fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window],
     let seconds: Vec<f64> = (1..=m.step_error.len()).map(|k| k as f64 * DT_S).collect();
     rec.log_static("horizon/error", &BarChart::new(m.step_error.clone()).with_abscissa(seconds))?;
     let Some(before) = m.calibration else { return Ok(()) };
-    let after = online_window_coverage(windows, &t.radii2, 0.02);
+    let after = online_window_coverage(windows, &t.radii2, crate::metrics::DEFAULT_ACI_GAMMA);
     let mut extra = format!(
         "\n**Calibration of the {} windows** (the calibration panel): MACE {:.3} as forecast (orange)",
         windows.len(),
