@@ -129,46 +129,62 @@ impl<T> Job<T> {
     }
 }
 
-/// The latest job of one kind, with what it is and how much work it has in all.
+/// Work waiting for the running job of its kind to stop.
+struct Pending<T> {
+    what: String,
+    total: usize,
+    work: Box<dyn FnOnce(&Control) -> T + Send>,
+}
+
+/// The latest job of one kind, with what it is and how much work it has in all: at
+/// most one running and one pending. A new request while one runs cancels it and
+/// waits as the pending one (replacing any pending before it, which never starts), so
+/// that requests in quick succession (a key held down) start no thread each; the
+/// running job's result is dropped when a pending one follows it.
 pub struct Slot<T> {
     job: Option<Job<T>>,
     what: String,
     total: usize,
+    pending: Option<Pending<T>>,
 }
 
 impl<T> Default for Slot<T> {
     fn default() -> Self {
-        Slot { job: None, what: String::new(), total: 0 }
+        Slot { job: None, what: String::new(), total: 0, pending: None }
     }
 }
 
 impl<T: Send + 'static> Slot<T> {
-    /// Starts `work` (`what`, `total` units), cancelling the job before it, whose
-    /// result will not be seen.
+    /// Asks for `work` (`what`, `total` units): started now when the slot is free, else
+    /// after the running job, which is cancelled and whose result will not be seen.
     pub fn start(&mut self, what: &str, total: usize, work: impl FnOnce(&Control) -> T + Send + 'static) {
-        self.cancel();
-        self.job = Some(Job::spawn(work));
-        self.what = what.into();
-        self.total = total;
-    }
-}
-
-impl<T> Slot<T> {
-    /// Whether a job is running.
-    pub fn busy(&self) -> bool {
-        self.job.is_some()
-    }
-
-    /// Tells the running job to stop (it reports what it did).
-    pub fn cancel(&self) {
-        if let Some(j) = &self.job {
-            j.control.cancel();
+        let pending = Pending { what: what.into(), total, work: Box::new(work) };
+        match &self.job {
+            Some(running) => {
+                running.control.cancel();
+                self.pending = Some(pending);
+            }
+            None => self.spawn(pending),
         }
     }
 
-    /// `(what, done, total)` of the running job.
-    pub fn progress(&self) -> Option<(&str, usize, usize)> {
-        self.job.as_ref().map(|j| (self.what.as_str(), j.control.done(), self.total))
+    fn spawn(&mut self, p: Pending<T>) {
+        self.job = Some(Job::spawn(p.work));
+        self.what = p.what;
+        self.total = p.total;
+    }
+
+    /// The running job has ended (with a result or without): the pending one starts,
+    /// and the result counts only when none was pending.
+    fn ended(&mut self, result: Option<T>) -> Option<T> {
+        self.job = None;
+        match self.pending.take() {
+            Some(p) => {
+                self.spawn(p);
+                None
+            }
+            None => result,
+        }
     }
 
     /// The latest job's result, once, when it has come. A job that died without one
@@ -176,33 +192,52 @@ impl<T> Slot<T> {
     pub fn poll(&mut self) -> Option<T> {
         let job = self.job.as_ref()?;
         match job.try_result() {
-            Ok(r) => {
-                self.job = None;
-                Some(r)
-            }
-            Err(running) => {
-                if !running {
-                    self.job = None;
-                }
-                None
-            }
+            Ok(r) => self.ended(Some(r)),
+            Err(true) => None,
+            Err(false) => self.ended(None),
         }
     }
 
-    /// Waits up to `timeout` for the latest job's result.
+    /// Waits up to `timeout` for the latest job's result (through a pending one).
     pub fn wait(&mut self, timeout: Duration) -> Option<T> {
-        let job = self.job.as_ref()?;
-        match job.rx.recv_timeout(timeout) {
-            Ok(r) => {
-                self.job = None;
-                Some(r)
-            }
-            Err(RecvTimeoutError::Timeout) => None,
-            Err(RecvTimeoutError::Disconnected) => {
-                self.job = None;
-                None
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            let job = self.job.as_ref()?;
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            let result = match job.rx.recv_timeout(left) {
+                Ok(r) => Some(r),
+                Err(RecvTimeoutError::Timeout) => return None,
+                Err(RecvTimeoutError::Disconnected) => None,
+            };
+            let pending = self.pending.is_some();
+            let r = self.ended(result);
+            if !pending {
+                return r;
             }
         }
+    }
+}
+
+impl<T> Slot<T> {
+    /// Whether a job is running or waiting.
+    pub fn busy(&self) -> bool {
+        self.job.is_some() || self.pending.is_some()
+    }
+
+    /// Tells the running job to stop (it reports what it did) and drops the pending one.
+    pub fn cancel(&mut self) {
+        self.pending = None;
+        if let Some(j) = &self.job {
+            j.control.cancel();
+        }
+    }
+
+    /// `(what, done, total)` of the latest job (a pending one has done nothing yet).
+    pub fn progress(&self) -> Option<(&str, usize, usize)> {
+        if let Some(p) = &self.pending {
+            return Some((p.what.as_str(), 0, p.total));
+        }
+        self.job.as_ref().map(|j| (self.what.as_str(), j.control.done(), self.total))
     }
 }
 
@@ -259,6 +294,30 @@ mod tests {
         // The first job saw its cancel; only the second's result comes.
         seen_rx.recv_timeout(Duration::from_secs(10)).expect("the replaced job is told to stop");
         assert_eq!(slot.wait(Duration::from_secs(10)), Some("fast"));
+        assert!(!slot.busy() && slot.poll().is_none());
+    }
+
+    #[test]
+    fn requests_in_quick_succession_start_one_thread_and_one_pending() {
+        // A key held down: 50 requests while the first job runs start 2 threads (the
+        // running one and the last pending one), and the last request's result comes.
+        let started = Arc::new(AtomicUsize::new(0));
+        let mut slot: Slot<usize> = Slot::default();
+        for i in 0..50 {
+            let s = started.clone();
+            slot.start("forecast", 1, move |c| {
+                s.fetch_add(1, Ordering::SeqCst);
+                let t0 = std::time::Instant::now();
+                while !c.is_cancelled() && t0.elapsed() < Duration::from_millis(50) {
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                i
+            });
+            assert!(slot.busy());
+        }
+        assert_eq!(slot.progress(), Some(("forecast", 0, 1)), "the pending job has done nothing yet");
+        assert_eq!(slot.wait(Duration::from_secs(10)), Some(49));
+        assert_eq!(started.load(Ordering::SeqCst), 2);
         assert!(!slot.busy() && slot.poll().is_none());
     }
 

@@ -33,8 +33,8 @@ pub struct Jobs {
     pub load: Slot<LoadDone>,
     /// The open source's sensor-noise estimate (R level auto).
     pub estimate: Slot<Result<NoiseEstimate, String>>,
-    /// The selected window's forecast.
-    pub forecast: Slot<(usize, Box<Observation>, Forecast)>,
+    /// The selected window's forecast (`None` when cancelled before it began).
+    pub forecast: Slot<Option<(usize, Box<Observation>, Forecast)>>,
     /// A summary or a recording (one at a time, with a progress gauge).
     pub work: Slot<WorkDone>,
 }
@@ -137,9 +137,13 @@ impl App {
         };
         let (Some(l), Some(sensing)) = (&self.loaded, self.sensing()) else { return };
         let w = l.windows[index].clone();
-        self.jobs.forecast.start("forecast", 1, move |_| {
+        self.jobs.forecast.start("forecast", 1, move |control| {
+            // A job cancelled before it began (a newer request came) does no work.
+            if control.is_cancelled() {
+                return None;
+            }
             let (obs, forecast) = Pipeline::new(f.as_ref(), &sensing).one(&w);
-            (index, Box::new(obs), forecast)
+            Some((index, Box::new(obs), forecast))
         });
     }
 
@@ -260,7 +264,7 @@ impl App {
             any = true;
             self.on_estimated(result);
         }
-        if let Some((index, obs, forecast)) = self.jobs.forecast.poll() {
+        if let Some(Some((index, obs, forecast))) = self.jobs.forecast.poll() {
             any = true;
             if let Some(l) = self.loaded.as_ref().filter(|l| index < l.windows.len()) {
                 let (metrics, wm) = WinMetrics::of(&forecast, &l.windows[index]);
