@@ -103,13 +103,32 @@ pub struct Job<T> {
     rx: Receiver<T>,
 }
 
+/// Called when a job's result has come (or its work died): the terminal app's loop
+/// sleeps on one channel of input and results, and this puts a wake-up on it.
+pub type Waker = Arc<dyn Fn() + Send + Sync>;
+
 impl<T: Send + 'static> Job<T> {
     /// Starts `work` on a new thread.
     pub fn spawn(work: impl FnOnce(&Control) -> T + Send + 'static) -> Self {
+        Self::spawn_waking(work, None)
+    }
+
+    /// Starts `work` on a new thread, calling `waker` once it has ended.
+    pub fn spawn_waking(work: impl FnOnce(&Control) -> T + Send + 'static, waker: Option<Waker>) -> Self {
         let control = Control::default();
         let (tx, rx) = channel();
         let c = control.clone();
         std::thread::spawn(move || {
+            /// Wakes on the way out, a panic included.
+            struct WakeOnDrop(Option<Waker>);
+            impl Drop for WakeOnDrop {
+                fn drop(&mut self) {
+                    if let Some(w) = &self.0 {
+                        w();
+                    }
+                }
+            }
+            let _wake = WakeOnDrop(waker);
             // The receiver is gone when the job was replaced: nobody wants the result.
             let _ = tx.send(work(&c));
         });
@@ -146,11 +165,12 @@ pub struct Slot<T> {
     what: String,
     total: usize,
     pending: Option<Pending<T>>,
+    waker: Option<Waker>,
 }
 
 impl<T> Default for Slot<T> {
     fn default() -> Self {
-        Slot { job: None, what: String::new(), total: 0, pending: None }
+        Slot { job: None, what: String::new(), total: 0, pending: None, waker: None }
     }
 }
 
@@ -169,7 +189,7 @@ impl<T: Send + 'static> Slot<T> {
     }
 
     fn spawn(&mut self, p: Pending<T>) {
-        self.job = Some(Job::spawn(p.work));
+        self.job = Some(Job::spawn_waking(p.work, self.waker.clone()));
         self.what = p.what;
         self.total = p.total;
     }
@@ -219,6 +239,18 @@ impl<T: Send + 'static> Slot<T> {
 }
 
 impl<T> Slot<T> {
+    /// Calls `waker` each time one of this slot's jobs ends.
+    pub fn set_waker(&mut self, waker: Waker) {
+        self.waker = Some(waker);
+    }
+
+    /// Forgets the running and the pending job (the running one is cancelled and its
+    /// result never seen); the waker stays.
+    pub fn clear(&mut self) {
+        self.cancel();
+        self.job = None;
+    }
+
     /// Whether a job is running or waiting.
     pub fn busy(&self) -> bool {
         self.job.is_some() || self.pending.is_some()
@@ -319,6 +351,20 @@ mod tests {
         assert_eq!(slot.wait(Duration::from_secs(10)), Some(49));
         assert_eq!(started.load(Ordering::SeqCst), 2);
         assert!(!slot.busy() && slot.poll().is_none());
+    }
+
+    #[test]
+    fn a_slot_wakes_its_waker_when_a_job_ends() {
+        let (tx, rx) = channel();
+        let mut slot: Slot<u8> = Slot::default();
+        slot.set_waker(Arc::new(move || {
+            let _ = tx.send(());
+        }));
+        slot.start("one", 1, |_| 7);
+        rx.recv_timeout(Duration::from_secs(10)).expect("woken by the result");
+        assert_eq!(slot.poll(), Some(7));
+        slot.start("dies", 1, |_| panic!("a job that dies"));
+        rx.recv_timeout(Duration::from_secs(10)).expect("woken by a job that died too");
     }
 
     #[test]

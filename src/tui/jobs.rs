@@ -26,6 +26,24 @@ pub enum WorkDone {
 /// A source opened (or why not), with the external q it computed.
 type LoadDone = (Result<Box<Loaded>, String>, Option<f64>);
 
+/// Background work that an action or a result asks for ([`App::apply`] returns them;
+/// [`App::run_effects`] starts them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Effect {
+    /// Open the selected source.
+    OpenSource,
+    /// Estimate the open source's sensor noise (R level auto).
+    Estimate,
+    /// Forecast the selected window.
+    Forecast,
+    /// Summarise the open source.
+    Summary,
+    /// Record the selected window, or the whole source.
+    Record { whole: bool },
+    /// Cancel the running summary or recording.
+    CancelJob,
+}
+
 /// The app's background work, one slot per kind.
 #[derive(Default)]
 pub struct Jobs {
@@ -40,12 +58,34 @@ pub struct Jobs {
 }
 
 impl Jobs {
-    fn busy(&self) -> bool {
+    /// Calls `waker` whenever a job of any kind ends.
+    pub fn set_waker(&mut self, waker: crate::job::Waker) {
+        self.load.set_waker(waker.clone());
+        self.estimate.set_waker(waker.clone());
+        self.forecast.set_waker(waker.clone());
+        self.work.set_waker(waker);
+    }
+
+    pub fn busy(&self) -> bool {
         self.load.busy() || self.estimate.busy() || self.forecast.busy() || self.work.busy()
     }
 }
 
 impl App {
+    /// Starts the background work that `effects` ask for, in order.
+    pub fn run_effects(&mut self, effects: Vec<Effect>) {
+        for e in effects {
+            match e {
+                Effect::OpenSource => self.open_source(),
+                Effect::Estimate => self.request_estimate(),
+                Effect::Forecast => self.request_forecast(),
+                Effect::Summary => self.request_summary(),
+                Effect::Record { whole } => self.request_record(whole),
+                Effect::CancelJob => self.cancel_job(),
+            }
+        }
+    }
+
     /// Opens the selected source in the background (reading univ and fitting its q
     /// takes a noticeable moment); a missing one only gets a status line.
     pub fn open_source(&mut self) {
@@ -67,7 +107,7 @@ impl App {
         });
     }
 
-    fn on_loaded(&mut self, loaded: Loaded) {
+    fn on_loaded(&mut self, loaded: Loaded, fx: &mut Vec<Effect>) {
         self.status = format!("{} {}: {} windows", loaded.entry.group(), loaded.entry.name, loaded.windows.len());
         self.loaded = Some(loaded);
         self.filter.clear();
@@ -77,11 +117,11 @@ impl App {
         self.current = None;
         self.focus = Pane::Windows;
         // What was asked of the source before belongs to it.
-        self.jobs.estimate = Slot::default();
+        self.jobs.estimate.clear();
         if self.r_auto {
-            self.request_estimate();
+            fx.push(Effect::Estimate);
         }
-        self.request_forecast();
+        fx.push(Effect::Forecast);
     }
 
     /// Estimates the open source's sensor noise in the background (R level auto); the
@@ -124,7 +164,7 @@ impl App {
     pub fn request_forecast(&mut self) {
         let Some(index) = self.selected_window() else {
             self.current = None;
-            self.jobs.forecast = Slot::default();
+            self.jobs.forecast.clear();
             return;
         };
         let f = match self.forecaster_of(self.model) {
@@ -250,19 +290,21 @@ impl App {
     /// Applies every result that has come; true when one did (the screen is redrawn).
     pub fn poll_jobs(&mut self) -> bool {
         let mut any = false;
+        // The work the results ask for next, started once they are all applied.
+        let mut fx = Vec::new();
         if let Some((result, external)) = self.jobs.load.poll() {
             any = true;
             if external.is_some() {
                 self.external_q = external;
             }
             match result {
-                Ok(l) => self.on_loaded(*l),
+                Ok(l) => self.on_loaded(*l, &mut fx),
                 Err(e) => self.status = format!("error: {e}"),
             }
         }
         if let Some(result) = self.jobs.estimate.poll() {
             any = true;
-            self.on_estimated(result);
+            self.on_estimated(result, &mut fx);
         }
         if let Some(Some((index, obs, forecast))) = self.jobs.forecast.poll() {
             any = true;
@@ -276,10 +318,11 @@ impl App {
             any = true;
             self.on_work_done(done);
         }
+        self.run_effects(fx);
         any
     }
 
-    fn on_estimated(&mut self, result: Result<NoiseEstimate, String>) {
+    fn on_estimated(&mut self, result: Result<NoiseEstimate, String>, fx: &mut Vec<Effect>) {
         match result {
             Ok(e) => {
                 if let Some(l) = self.loaded.as_mut() {
@@ -289,7 +332,7 @@ impl App {
                     self.status = Self::auto_status(&e);
                     self.window_metrics.clear();
                     self.summary = None;
-                    self.request_forecast();
+                    fx.push(Effect::Forecast);
                 }
             }
             Err(e) => self.status = format!("R level auto: {e}"),

@@ -6,7 +6,9 @@
 //! the one forecasting pipeline); [`ui`] draws the state without changing it. The
 //! event loop [`run_app`] redraws when something happened (an event, a result, a
 //! job's progress), not on a timer; it is generic over ratatui's `Backend` so that
-//! the tests drive it on a `TestBackend`.
+//! the tests drive it on a `TestBackend`. In a terminal, input and the jobs' results
+//! arrive on one channel ([`Msg`]): the loop sleeps on it while nothing runs, and
+//! wakes every 100 ms for a running job's progress.
 
 pub mod jobs;
 pub mod state;
@@ -25,12 +27,22 @@ use std::io::IsTerminal;
 use std::path::Path;
 use std::time::Duration;
 
-/// Draws and handles events until the user quits; `next_event` returns `None` when no
-/// event is waiting.
+/// What wakes the terminal app's loop: input, or a job that has ended.
+pub enum Msg {
+    Input(event::Event),
+    JobEnded,
+}
+
+/// How long the loop waits for a message while a job runs (its progress is redrawn).
+pub const PROGRESS_TICK: Duration = Duration::from_millis(100);
+
+/// Draws and handles events until the user quits. `next_event(wait)` gives the next
+/// event, waiting at most `wait` (`None`: until something comes, an event or a job's
+/// end), or `None` when none came.
 pub fn run_app<B: Backend>(
     terminal: &mut Terminal<B>,
     app: &mut App,
-    mut next_event: impl FnMut() -> std::io::Result<Option<event::Event>>,
+    mut next_event: impl FnMut(Option<Duration>) -> std::io::Result<Option<event::Event>>,
 ) -> std::io::Result<()>
 where
     std::io::Error: From<B::Error>,
@@ -50,7 +62,8 @@ where
             terminal.draw(|f| ui::draw(f, app))?;
             dirty = false;
         }
-        if let Some(ev) = next_event()? {
+        let wait = if app.jobs.busy() { Some(PROGRESS_TICK) } else { None };
+        if let Some(ev) = next_event(wait)? {
             app.on_event(ev);
             dirty = true;
         }
@@ -76,12 +89,34 @@ pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>) -> Result<
         hook(info);
     }));
     let _ = execute!(std::io::stdout(), EnableMouseCapture);
-    let result = run_app(&mut terminal, &mut app, || {
-        if event::poll(Duration::from_millis(50))? {
-            event::read().map(Some)
-        } else {
-            Ok(None)
+    // Input and the jobs' ends on one channel.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let woken = tx.clone();
+    app.jobs.set_waker(std::sync::Arc::new(move || {
+        let _ = woken.send(Msg::JobEnded);
+    }));
+    std::thread::spawn(move || {
+        while let Ok(ev) = event::read() {
+            if tx.send(Msg::Input(ev)).is_err() {
+                break;
+            }
         }
+    });
+    let result = run_app(&mut terminal, &mut app, |wait| {
+        let msg = match wait {
+            Some(d) => match rx.recv_timeout(d) {
+                Ok(m) => m,
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => return Ok(None),
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                    return Err(std::io::Error::other("the terminal's input ended"))
+                }
+            },
+            None => rx.recv().map_err(|_| std::io::Error::other("the terminal's input ended"))?,
+        };
+        Ok(match msg {
+            Msg::Input(ev) => Some(ev),
+            Msg::JobEnded => None,
+        })
     });
     let _ = execute!(std::io::stdout(), DisableMouseCapture);
     ratatui::restore();

@@ -2,6 +2,7 @@
 //! the state and changes nothing), and [`App::apply`] carries it out: it changes the
 //! state and starts the effects (`super::jobs`).
 
+use super::jobs::Effect;
 use super::state::{list_offset, list_rows, App, Input, Pane, R_LEVELS};
 use super::ui::layout;
 use crate::filter::{RLevel, RLevelChoice};
@@ -183,7 +184,8 @@ impl App {
             self.screen = Rect::new(0, 0, w, h);
         }
         if let Some(a) = action(self, &ev) {
-            self.apply(a);
+            let effects = self.apply(a);
+            self.run_effects(effects);
         }
     }
 
@@ -192,8 +194,16 @@ impl App {
         self.on_event(Event::Key(k));
     }
 
-    /// Carries out an action: the state changes, and the effects it starts.
-    pub fn apply(&mut self, a: Action) {
+    /// Carries out an action on the state, and returns the effects it asks for (the
+    /// background work that [`App::run_effects`] starts); nothing starts here.
+    #[must_use]
+    pub fn apply(&mut self, a: Action) -> Vec<Effect> {
+        let mut fx = Vec::new();
+        self.apply_into(a, &mut fx);
+        fx
+    }
+
+    fn apply_into(&mut self, a: Action, fx: &mut Vec<Effect>) {
         match a {
             Action::Quit => self.quit = true,
             Action::ShowHelp => self.help = true,
@@ -205,7 +215,7 @@ impl App {
                 } else if !self.filter.is_empty() {
                     self.filter.clear();
                     self.apply_filter();
-                    self.request_forecast();
+                    fx.push(Effect::Forecast);
                 } else {
                     self.focus = match self.focus {
                         Pane::Canvas => Pane::Windows,
@@ -213,27 +223,27 @@ impl App {
                     };
                 }
             }
-            Action::Move(delta) => self.move_sel(delta),
+            Action::Move(delta) => self.move_sel(delta, fx),
             Action::Scroll { pane, delta } => {
                 self.focus = pane;
-                self.move_sel(delta);
+                self.move_sel(delta, fx);
             }
             Action::Pan(dx, dy) => {
                 self.pan.0 += dx;
                 self.pan.1 += dy;
             }
             Action::Enter => match self.focus {
-                Pane::Sources => self.open_source(),
+                Pane::Sources => fx.push(Effect::OpenSource),
                 Pane::Windows => {
                     self.focus = Pane::Canvas;
-                    self.request_forecast();
+                    fx.push(Effect::Forecast);
                 }
                 Pane::Canvas => {}
             },
             Action::NextModel => {
                 let all = ModelKind::ALL;
                 let i = all.iter().position(|m| *m == self.model).unwrap_or(0);
-                self.set_model(all[(i + 1) % all.len()]);
+                self.set_model(all[(i + 1) % all.len()], fx);
             }
             Action::NextRLevel => {
                 // 0, 2, 5, 10, 15, 20 %, then auto, then round again.
@@ -243,9 +253,9 @@ impl App {
                     Some(i) if i + 1 == R_LEVELS.len() => None,
                     _ => Some(R_LEVELS[i.map_or(0, |i| i + 1)]),
                 };
-                self.set_r_level(next.map(|p| RLevel::from_percent(p).expect("listed levels are valid")));
+                self.set_r_level(next.map(|p| RLevel::from_percent(p).expect("listed levels are valid")), fx);
             }
-            Action::SetRLevel(r) => self.set_r_level(r),
+            Action::SetRLevel(r) => self.set_r_level(r, fx),
             Action::StartInput(i) | Action::EditInput(i) => self.input = Some(i),
             Action::CancelInput => self.input = None,
             Action::SubmitInput(input) => {
@@ -254,15 +264,15 @@ impl App {
                     Input::Filter(text) => {
                         self.filter = text;
                         self.apply_filter();
-                        self.request_forecast();
+                        fx.push(Effect::Forecast);
                     }
                     Input::RLevel(text) => match text.parse::<RLevelChoice>() {
-                        Ok(RLevelChoice::Fixed(r)) => self.set_r_level(Some(r)),
-                        Ok(RLevelChoice::Auto) => self.set_r_level(None),
-                        Err(_) => self.apply(Action::Status(format!(
-                            "R level '{}': type a percentage from 0 to 20 (e.g. 5) or auto",
-                            text.trim()
-                        ))),
+                        Ok(RLevelChoice::Fixed(r)) => self.set_r_level(Some(r), fx),
+                        Ok(RLevelChoice::Auto) => self.set_r_level(None, fx),
+                        Err(_) => {
+                            self.status =
+                                format!("R level '{}': type a percentage from 0 to 20 (e.g. 5) or auto", text.trim())
+                        }
                     },
                 }
             }
@@ -274,27 +284,27 @@ impl App {
                 self.zoom = 1.0;
                 self.pan = (0.0, 0.0);
             }
-            Action::Summary => self.request_summary(),
+            Action::Summary => fx.push(Effect::Summary),
             Action::ToggleSummary => {
                 if self.summary.is_none() && !self.show_summary {
                     self.status = "no summary yet: press s to compute one".into();
                 }
                 self.show_summary = !self.show_summary && self.summary.is_some();
             }
-            Action::CancelJob => self.cancel_job(),
-            Action::Record { whole } => self.request_record(whole),
+            Action::CancelJob => fx.push(Effect::CancelJob),
+            Action::Record { whole } => fx.push(Effect::Record { whole }),
             Action::ClickSource(i) => {
                 self.focus = Pane::Sources;
                 if i < self.sources.len() {
                     self.source_sel = i;
-                    self.open_source();
+                    fx.push(Effect::OpenSource);
                 }
             }
             Action::ClickWindow(i) => {
                 self.focus = Pane::Windows;
                 if i < self.visible.len() && i != self.win_sel {
                     self.win_sel = i;
-                    self.request_forecast();
+                    fx.push(Effect::Forecast);
                 }
             }
             Action::Status(s) => self.status = s,
@@ -311,14 +321,14 @@ impl App {
         self.win_sel = 0;
     }
 
-    fn set_model(&mut self, m: ModelKind) {
+    fn set_model(&mut self, m: ModelKind, fx: &mut Vec<Effect>) {
         self.model = m;
         self.window_metrics.clear();
         self.summary = None;
-        self.request_forecast();
+        fx.push(Effect::Forecast);
     }
 
-    fn set_r_level(&mut self, r: Option<RLevel>) {
+    fn set_r_level(&mut self, r: Option<RLevel>, fx: &mut Vec<Effect>) {
         self.r_auto = r.is_none();
         if let Some(r) = r {
             self.r_level = r;
@@ -331,12 +341,12 @@ impl App {
             (false, _) => format!("R level {}", self.r_level_label()),
         };
         if self.r_auto {
-            self.request_estimate();
+            fx.push(Effect::Estimate);
         }
-        self.request_forecast();
+        fx.push(Effect::Forecast);
     }
 
-    fn move_sel(&mut self, delta: isize) {
+    fn move_sel(&mut self, delta: isize, fx: &mut Vec<Effect>) {
         match self.focus {
             Pane::Sources => {
                 let n = self.sources.len() as isize;
@@ -350,7 +360,7 @@ impl App {
                 let new = (self.win_sel as isize + delta).clamp(0, n - 1) as usize;
                 if new != self.win_sel {
                     self.win_sel = new;
-                    self.request_forecast();
+                    fx.push(Effect::Forecast);
                 }
             }
             Pane::Canvas => self.pan.1 += 0.1 * delta as f64,
@@ -417,6 +427,22 @@ mod tests {
         let row: String =
             (a.sources.x..a.sources.x + a.sources.width).map(|x| buf[(x, a.sources.y + 3)].symbol()).collect();
         assert!(row.contains(&app.sources[i].name) && row.contains(app.sources[i].group()), "{row} / {i}");
+    }
+
+    #[test]
+    fn actions_return_their_effects_and_start_nothing() {
+        let (_t, mut app) = app_on_scenarios();
+        assert_eq!(app.apply(Action::Enter), vec![Effect::OpenSource]);
+        assert!(!app.jobs.load.busy(), "apply starts no job");
+        assert_eq!(app.apply(Action::NextModel), vec![Effect::Forecast]);
+        assert_eq!(app.apply(Action::SetRLevel(None)), vec![Effect::Estimate, Effect::Forecast]);
+        assert!(app.r_auto);
+        assert_eq!(app.apply(Action::Summary), vec![Effect::Summary]);
+        assert_eq!(app.apply(Action::ToggleCrowd), vec![]);
+        assert!(!app.jobs.estimate.busy() && !app.jobs.forecast.busy() && !app.jobs.work.busy());
+        // Run, the source opens.
+        app.run_effects(vec![Effect::OpenSource]);
+        assert!(app.jobs.load.busy());
     }
 
     #[test]
