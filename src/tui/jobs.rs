@@ -1,30 +1,18 @@
-//! The terminal app's effects: its background work, each kind in one [`Slot`] of the
+//! The terminal app's effects: its background work, each kind in one [`crate::job::Slot`] of the
 //! one job type (`crate::job`), so that the latest request wins (starting one cancels
 //! the one before, whose result is never seen). Forecasts go through the one
 //! [`Pipeline`]; networks are found by `model::store::load_network`, as in the CLI.
 
-use super::state::{App, Current, Loaded, Pane, WinMetrics};
+use super::state::{App, Current, Loaded, Pane, WinMetrics, WorkDone};
 use crate::data::crowd::Crowd;
 use crate::data::Window;
 use crate::filter::{NoiseEstimate, RLevel};
-use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Pipeline, Sensing, DEFAULT_NOISE_SEED};
-use crate::job::Slot;
-use crate::metrics::{add_forecast, Metrics, MetricsAccumulator};
+use crate::forecast::{Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
+use crate::metrics::{add_forecast, MetricsAccumulator};
 use crate::model::store::{describe, load_network};
 use crate::record::forecast::{windows_text, write_windows, Provenance};
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-/// What a summary or a recording ends with.
-pub enum WorkDone {
-    Summary { rows: Vec<(String, Metrics)>, per_window: Vec<(usize, WinMetrics)> },
-    Recorded { path: PathBuf, done: usize, total: usize },
-    Failed(String),
-}
-
-/// A source opened (or why not), with the external q it computed.
-type LoadDone = (Result<Box<Loaded>, String>, Option<f64>);
 
 /// Background work that an action or a result asks for ([`App::apply`] returns them;
 /// [`App::run_effects`] starts them).
@@ -42,33 +30,6 @@ pub enum Effect {
     Record { whole: bool },
     /// Cancel the running summary or recording.
     CancelJob,
-}
-
-/// The app's background work, one slot per kind.
-#[derive(Default)]
-pub struct Jobs {
-    /// Opening a source: its windows and q, and the external q it computed.
-    pub load: Slot<LoadDone>,
-    /// The open source's sensor-noise estimate (R level auto).
-    pub estimate: Slot<Result<NoiseEstimate, String>>,
-    /// The selected window's forecast (`None` when cancelled before it began).
-    pub forecast: Slot<Option<(usize, Box<Observation>, Forecast)>>,
-    /// A summary or a recording (one at a time, with a progress gauge).
-    pub work: Slot<WorkDone>,
-}
-
-impl Jobs {
-    /// Calls `waker` whenever a job of any kind ends.
-    pub fn set_waker(&mut self, waker: crate::job::Waker) {
-        self.load.set_waker(waker.clone());
-        self.estimate.set_waker(waker.clone());
-        self.forecast.set_waker(waker.clone());
-        self.work.set_waker(waker);
-    }
-
-    pub fn busy(&self) -> bool {
-        self.load.busy() || self.estimate.busy() || self.forecast.busy() || self.work.busy()
-    }
 }
 
 impl App {

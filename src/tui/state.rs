@@ -2,12 +2,12 @@
 //! that fill it in. [`super::update`] changes it (key -> action -> effect),
 //! [`super::jobs`] runs the work, [`super::ui`] draws it without changing it.
 
-use super::jobs::Jobs;
 use crate::data::crowd::Crowd;
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
 use crate::filter::{NoiseEstimate, RLevel};
 use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Region, Sensing, DEFAULT_NOISE_SEED};
+use crate::job::Slot;
 use crate::metrics::Metrics;
 use crate::model::store::ModelScope;
 use crate::source::{csv_scenes, Source};
@@ -329,5 +329,42 @@ impl Shown {
 
     pub fn toggle(&mut self, region: Region) {
         self.0[region as usize] ^= true;
+    }
+}
+
+/// What a summary or a recording ends with.
+pub enum WorkDone {
+    Summary { rows: Vec<(String, Metrics)>, per_window: Vec<(usize, WinMetrics)> },
+    Recorded { path: PathBuf, done: usize, total: usize },
+    Failed(String),
+}
+
+/// A source opened (or why not), with the external q it computed.
+pub type LoadDone = (Result<Box<Loaded>, String>, Option<f64>);
+
+/// The app's background work, one slot per kind.
+#[derive(Default)]
+pub struct Jobs {
+    /// Opening a source: its windows and q, and the external q it computed.
+    pub load: Slot<LoadDone>,
+    /// The open source's sensor-noise estimate (R level auto).
+    pub estimate: Slot<Result<NoiseEstimate, String>>,
+    /// The selected window's forecast (`None` when cancelled before it began).
+    pub forecast: Slot<Option<(usize, Box<Observation>, Forecast)>>,
+    /// A summary or a recording (one at a time, with a progress gauge).
+    pub work: Slot<WorkDone>,
+}
+
+impl Jobs {
+    /// Calls `waker` whenever a job of any kind ends.
+    pub fn set_waker(&mut self, waker: crate::job::Waker) {
+        self.load.set_waker(waker.clone());
+        self.estimate.set_waker(waker.clone());
+        self.forecast.set_waker(waker.clone());
+        self.work.set_waker(waker);
+    }
+
+    pub fn busy(&self) -> bool {
+        self.load.busy() || self.estimate.busy() || self.forecast.busy() || self.work.busy()
     }
 }
