@@ -81,6 +81,30 @@ fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
+/// Where a figure's data fall on the canvas: the data ranges and the plot area.
+#[derive(Clone, Copy)]
+struct Plot {
+    x: (f64, f64),
+    y: (f64, f64),
+    pw: f64,
+    ph: f64,
+}
+
+impl Plot {
+    fn of(f: &Figure) -> Self {
+        let (x, y) = f.ranges();
+        Plot { x, y, pw: W - LEFT - RIGHT, ph: H - TOP - BOTTOM }
+    }
+
+    fn sx(&self, x: f64) -> f64 {
+        LEFT + (x - self.x.0) / (self.x.1 - self.x.0).max(1e-12) * self.pw
+    }
+
+    fn sy(&self, y: f64) -> f64 {
+        TOP + self.ph - (y - self.y.0) / (self.y.1 - self.y.0).max(1e-12) * self.ph
+    }
+}
+
 impl Figure {
     fn ranges(&self) -> ((f64, f64), (f64, f64)) {
         let pts = || self.series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
@@ -115,10 +139,7 @@ impl Figure {
 
     /// The figure as an SVG document.
     pub fn svg(&self) -> String {
-        let ((x0, x1), (y0, y1)) = self.ranges();
-        let (pw, ph) = (W - LEFT - RIGHT, H - TOP - BOTTOM);
-        let sx = |x: f64| LEFT + (x - x0) / (x1 - x0).max(1e-12) * pw;
-        let sy = |y: f64| TOP + ph - (y - y0) / (y1 - y0).max(1e-12) * ph;
+        let plot = Plot::of(self);
         let mut o = String::new();
         let _ = writeln!(
             o,
@@ -131,7 +152,17 @@ impl Figure {
             W / 2.0,
             escape(&self.title)
         );
-        // Grid and ticks.
+        self.svg_axes(&mut o, &plot);
+        self.svg_series(&mut o, &plot);
+        self.svg_legend(&mut o);
+        o.push_str("</svg>\n");
+        o
+    }
+
+    /// The grid, the ticks, the frame and the axis labels.
+    fn svg_axes(&self, o: &mut String, plot: &Plot) {
+        let Plot { x: (x0, x1), y: (y0, y1), pw, ph } = *plot;
+        let (sx, sy) = (|x| plot.sx(x), |y| plot.sy(y));
         for t in ticks(y0, y1) {
             let y = sy(t);
             let _ =
@@ -187,7 +218,12 @@ impl Figure {
             TOP + ph / 2.0,
             escape(&self.y_label)
         );
-        // Series.
+    }
+
+    /// The series: bars side by side per category, lines with their points.
+    fn svg_series(&self, o: &mut String, plot: &Plot) {
+        let y0 = plot.y.0;
+        let (sx, sy) = (|x| plot.sx(x), |y| plot.sy(y));
         let bar_series: Vec<&Series> = self.series.iter().filter(|s| s.style == Style::Bars).collect();
         let group = 0.8 / bar_series.len().max(1) as f64;
         for s in &self.series {
@@ -229,7 +265,10 @@ impl Figure {
                 }
             }
         }
-        // Legend, top left inside the plot.
+    }
+
+    /// The legend, top left inside the plot.
+    fn svg_legend(&self, o: &mut String) {
         for (i, s) in self.series.iter().enumerate() {
             let y = TOP + 14.0 + 16.0 * i as f64;
             let dash = if s.style == Style::Dashed { r#" stroke-dasharray="6 4""# } else { "" };
@@ -245,8 +284,6 @@ impl Figure {
             );
             let _ = writeln!(o, r#"<text x="{:.1}" y="{y:.1}">{}</text>"#, LEFT + 36.0, escape(&s.name));
         }
-        o.push_str("</svg>\n");
-        o
     }
 
     /// Writes `STEM.svg` and `STEM.png` into `dir` (each atomically: a temporary name,
