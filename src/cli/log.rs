@@ -391,45 +391,9 @@ fn run_job(
 pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
     let jobs = match &args.plan {
         Some(plan) => read_plan(dir, plan)?,
-        None => {
-            let (Some(model), Some(out)) = (args.model, &args.out) else {
-                return Err(ParamError::Invalid("give --scene, --model and --out, or --plan FILE".into()).into());
-            };
-            let from = match (&args.csv, &args.scene) {
-                (Some(path), scene) => JobSource::Csv { path, scene: scene.as_deref() },
-                (None, Some(scene)) => JobSource::Named { scene, source: args.source },
-                (None, None) => {
-                    return Err(ParamError::Invalid(
-                        "give --scene (or --csv), --model and --out, or --plan FILE".into(),
-                    )
-                    .into())
-                }
-            };
-            vec![resolve(
-                dir,
-                from,
-                args.all_steps,
-                model,
-                args.r_level,
-                args.protocol,
-                args.windows.as_deref(),
-                args.tracks.as_deref(),
-                args.seed,
-                out,
-            )?]
-        }
+        None => vec![command_line_job(dir, args)?],
     };
-    let connect = if args.spawn {
-        rerun::spawn(&rerun::SpawnOptions::default()).map_err(|e| {
-            Error::data(
-                "rerun",
-                format!("cannot start the Rerun viewer ({e}): install it with pip install rerun-sdk==0.36.3"),
-            )
-        })?;
-        Some(DEFAULT_VIEWER_URL.to_string())
-    } else {
-        args.connect.clone()
-    };
+    let connect = viewer(args)?;
     // Ctrl-C stops every job after its current batch; each keeps its windows so far.
     let cancel = crate::job::ctrl_c().cloned().unwrap_or_default();
     let multi = indicatif::MultiProgress::new();
@@ -452,6 +416,58 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
         bars[i].finish_and_clear();
         r
     });
+    outcome(args, &jobs, results, cancel.is_cancelled())
+}
+
+/// The one job of the command line's flags.
+fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
+    let (Some(model), Some(out)) = (args.model, &args.out) else {
+        return Err(ParamError::Invalid("give --scene, --model and --out, or --plan FILE".into()).into());
+    };
+    let from = match (&args.csv, &args.scene) {
+        (Some(path), scene) => JobSource::Csv { path, scene: scene.as_deref() },
+        (None, Some(scene)) => JobSource::Named { scene, source: args.source },
+        (None, None) => {
+            return Err(ParamError::Invalid("give --scene (or --csv), --model and --out, or --plan FILE".into()).into())
+        }
+    };
+    resolve(
+        dir,
+        from,
+        args.all_steps,
+        model,
+        args.r_level,
+        args.protocol,
+        args.windows.as_deref(),
+        args.tracks.as_deref(),
+        args.seed,
+        out,
+    )
+}
+
+/// The viewer to stream to: one started here (`--spawn`), the `--connect` URL, or none.
+fn viewer(args: &LogArgs) -> Result<Option<String>, Error> {
+    if args.spawn {
+        rerun::spawn(&rerun::SpawnOptions::default()).map_err(|e| {
+            Error::data(
+                "rerun",
+                format!("cannot start the Rerun viewer ({e}): install it with pip install rerun-sdk==0.36.3"),
+            )
+        })?;
+        Ok(Some(DEFAULT_VIEWER_URL.to_string()))
+    } else {
+        Ok(args.connect.clone())
+    }
+}
+
+/// What the jobs wrote, one line each, and the command's error: a failed job's, a
+/// count of several, or Ctrl-C's.
+fn outcome(
+    args: &LogArgs,
+    jobs: &[Job],
+    results: Vec<Result<(usize, usize), Error>>,
+    interrupted: bool,
+) -> Result<(), Error> {
     let mut errors = Vec::new();
     for (job, r) in jobs.iter().zip(results) {
         match r {
@@ -481,9 +497,7 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
     };
     match first_err {
         Some(e) => Err(e),
-        None if cancel.is_cancelled() => {
-            Err(Error::Interrupted("the recordings above hold the windows done before it".into()))
-        }
+        None if interrupted => Err(Error::Interrupted("the recordings above hold the windows done before it".into())),
         None => Ok(()),
     }
 }
