@@ -200,32 +200,7 @@ pub fn train(
             Some(w) => order = (0..train_windows.len()).map(|_| w.sample(&mut rng)).collect(),
             None => order.shuffle(&mut rng),
         }
-        let (mut loss_sum, mut sens_sum, mut n) = (0.0, 0.0, 0usize);
-        let mut member_loss = vec![0.0; members];
-        let mut member_sens = vec![0.0; members];
-        for idx in order.chunks(cfg.batch) {
-            let data: Vec<Vec<(Example, Targets)>> =
-                (0..members).map(|m| map_on_pool(idx, |&i| example(m, i, epoch as u64))).collect();
-            let batch = Batch {
-                examples: data.iter().map(|d| d.iter().map(|e| &e.0).collect()).collect(),
-                targets: data.iter().map(|d| d.iter().map(|e| &e.1).collect()).collect(),
-            };
-            let masks = match cfg.method {
-                Method::Dropout { p, .. } => Some(Masks::draw(&cfg.net, idx.len(), p, &mut rng)),
-                Method::Ensemble => None,
-            };
-            let parts = trainer.loss_and_grad(&batch, masks.as_ref(), cfg.beta, cfg.sensing_weight);
-            trainer.adam_step(lr);
-            loss_sum += parts.total;
-            sens_sum += parts.sensing_mse;
-            for (acc, v) in member_loss.iter_mut().zip(&parts.member_beta_nll) {
-                *acc += v;
-            }
-            for (acc, v) in member_sens.iter_mut().zip(&parts.member_sensing_mse) {
-                *acc += v;
-            }
-            n += 1;
-        }
+        let sums = train_epoch(&mut trainer, cfg, &order, &|m, i| example(m, i, epoch as u64), lr, &mut rng);
         let params = trainer.weights.clone();
         let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing);
         let member_val_nll = if member_validation && members > 1 {
@@ -235,17 +210,7 @@ pub fn train(
         } else {
             Vec::new()
         };
-        let per_batch = |v: Vec<f64>| v.into_iter().map(|x| x / n.max(1) as f64).collect();
-        let report = EpochReport {
-            epoch,
-            loss: loss_sum / n.max(1) as f64,
-            sensing_mse: sens_sum / n.max(1) as f64,
-            val_nll,
-            member_loss: per_batch(member_loss),
-            member_sensing_mse: per_batch(member_sens),
-            member_val_nll,
-            seconds: start.elapsed().as_secs_f64(),
-        };
+        let report = sums.report(epoch, val_nll, member_val_nll, start.elapsed().as_secs_f64());
         let keep_going = on_epoch(&report);
         history.push(report);
         if best.as_ref().is_none_or(|(b, _)| val_nll < *b) {
@@ -263,6 +228,78 @@ pub fn train(
         Some((_, p)) => Ok((p, history)),
         None => Ok((trainer.weights, history)),
     }
+}
+
+/// One epoch's sums over its batches: the loss and the sensing error, in all and per
+/// member.
+struct EpochSums {
+    loss: f64,
+    sensing: f64,
+    member_loss: Vec<f64>,
+    member_sensing: Vec<f64>,
+    batches: usize,
+}
+
+impl EpochSums {
+    /// The epoch's report: the sums as means per batch, with the validation NLLs.
+    fn report(self, epoch: usize, val_nll: f64, member_val_nll: Vec<f64>, seconds: f64) -> EpochReport {
+        let n = self.batches.max(1) as f64;
+        let per_batch = |v: Vec<f64>| v.into_iter().map(|x| x / n).collect();
+        EpochReport {
+            epoch,
+            loss: self.loss / n,
+            sensing_mse: self.sensing / n,
+            val_nll,
+            member_loss: per_batch(self.member_loss),
+            member_sensing_mse: per_batch(self.member_sensing),
+            member_val_nll,
+            seconds,
+        }
+    }
+}
+
+/// One pass over the training windows in `order`, batch by batch: each member's
+/// examples (`example(member, window)`), the dropout masks from `rng`, the gradient and
+/// an Adam step at learning rate `lr`.
+fn train_epoch(
+    trainer: &mut Trainer,
+    cfg: &TrainConfig,
+    order: &[usize],
+    example: &(dyn Fn(usize, usize) -> (Example, Targets) + Sync),
+    lr: f64,
+    rng: &mut rand::rngs::StdRng,
+) -> EpochSums {
+    let members = cfg.net.members;
+    let mut sums = EpochSums {
+        loss: 0.0,
+        sensing: 0.0,
+        member_loss: vec![0.0; members],
+        member_sensing: vec![0.0; members],
+        batches: 0,
+    };
+    for idx in order.chunks(cfg.batch) {
+        let data: Vec<Vec<(Example, Targets)>> = (0..members).map(|m| map_on_pool(idx, |&i| example(m, i))).collect();
+        let batch = Batch {
+            examples: data.iter().map(|d| d.iter().map(|e| &e.0).collect()).collect(),
+            targets: data.iter().map(|d| d.iter().map(|e| &e.1).collect()).collect(),
+        };
+        let masks = match cfg.method {
+            Method::Dropout { p, .. } => Some(Masks::draw(&cfg.net, idx.len(), p, rng)),
+            Method::Ensemble => None,
+        };
+        let parts = trainer.loss_and_grad(&batch, masks.as_ref(), cfg.beta, cfg.sensing_weight);
+        trainer.adam_step(lr);
+        sums.loss += parts.total;
+        sums.sensing += parts.sensing_mse;
+        for (acc, v) in sums.member_loss.iter_mut().zip(&parts.member_beta_nll) {
+            *acc += v;
+        }
+        for (acc, v) in sums.member_sensing.iter_mut().zip(&parts.member_sensing_mse) {
+            *acc += v;
+        }
+        sums.batches += 1;
+    }
+    sums
 }
 
 /// Window weights `n_scene^-balance` for scene-balanced batches (`None` for 0).
