@@ -65,9 +65,7 @@ pub struct Served {
 struct Pending {
     arrive: i64,
     step: usize,
-    weight: f64,
-    kf: [f64; 2],
-    net: [f64; 2],
+    served: Served,
     truth: [f64; 2],
 }
 
@@ -109,7 +107,7 @@ impl OnlineCombination {
                 break;
             }
             let p = self.pending.pop_front().expect("a front");
-            self.learn(p.step, &Served { weight: p.weight, kf: p.kf, net: p.net }, p.truth);
+            self.learn(p.step, &p.served, p.truth);
         }
     }
 
@@ -170,8 +168,7 @@ impl OnlineCombination {
             for (h, (served, truth)) in served.into_iter().zip(w.future()).enumerate() {
                 let arrive = frame + (h as i64 + 1) * FRAME_STEP;
                 let at = self.pending.partition_point(|p| p.arrive <= arrive);
-                let p =
-                    Pending { arrive, step: h, weight: served.weight, kf: served.kf, net: served.net, truth: *truth };
+                let p = Pending { arrive, step: h, served, truth: *truth };
                 self.pending.insert(at, p);
             }
             out[i] = Some(combined);

@@ -121,13 +121,94 @@ impl ForecastRequest {
     /// The groups of test windows, one per scene (with the validation windows of their
     /// models when `validation`, for offline recalibration).
     pub fn groups(&self, dir: &DataDir, validation: bool) -> Result<Vec<Group>, Error> {
-        groups_of(self, dir, validation)
+        let mut external = None;
+        let mut out = Vec::new();
+        for src in self.sources()? {
+            let loaded = src.load_tracks(dir)?;
+            let q = match self.q {
+                Some(q) => q,
+                None => src.q(dir, &mut external)?,
+            };
+            let val =
+                if validation { crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS) } else { Vec::new() };
+            out.push(Group::new(loaded.scene, loaded.scope, loaded.tracks, val, q));
+        }
+        Ok(out)
+    }
+
+    /// The network for a group (`--model-file`, or the group's own model by name) with its
+    /// provenance label, as the terminal app shows it: `loo-zara2-ensemble (M = 3, shipped)`.
+    fn network(&self, models_dir: &Path, g: &Group) -> Result<(NetworkForecaster, String), Error> {
+        let Some(kind) = self.model.net() else {
+            return Err(
+                ParamError::Invalid(format!("--model {}: a baseline has no trained network", self.model)).into()
+            );
+        };
+        let (mut f, settings, name, from) = match &self.model_file {
+            Some(p) => {
+                let (f, s) = crate::model::file::load(p)?;
+                let origin = p.with_extension("json");
+                check_kind(&f, &s, kind, &origin.display().to_string())?;
+                let name = p.file_stem().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
+                (f, s, name, Origin::File(origin))
+            }
+            None => {
+                let (f, s, origin) = load_network(models_dir, g.scope, kind)?;
+                (f, s, g.scope.model_name(kind), origin)
+            }
+        };
+        let is_ensemble = matches!(settings.train.method, Method::Ensemble);
+        if let Some(k) = self.members {
+            let m = f.params.config().members;
+            if !is_ensemble || k > m {
+                return Err(ParamError::Invalid(format!("--members {k}: the model has {m} member(s)")).into());
+            }
+            f.params = f.params.members(0..k);
+            f.name = format!("ensemble-m{k}");
+        }
+        if let (Some(b), Method::Dropout { p, .. }) = (self.passes, f.method) {
+            f.method = Method::Dropout { p, passes: b };
+        }
+        if self.no_shrink {
+            f.shrink = None;
+        }
+        let label = describe(&name, &f, &from);
+        Ok((f, label))
+    }
+
+    /// The forecaster of a group with its provenance label: the baseline (labelled by its
+    /// name) or [`Self::network`]'s.
+    fn model(&self, models_dir: &Path, g: &Group) -> Result<(Box<dyn Forecaster>, String), Error> {
+        match self.model.baseline() {
+            Some(f) => {
+                let name = f.name().to_string();
+                Ok((f, name))
+            }
+            None => {
+                let (f, label) = self.network(models_dir, g)?;
+                Ok((Box::new(f), label))
+            }
+        }
     }
 
     /// A group's sensing (the told R level and q, estimated under `auto`, and the
     /// simulated level) and whether it was estimated.
     pub fn sensing(&self, g: &Group) -> Result<(Sensing, bool), Error> {
-        group_sensing(self, g)
+        let sim = self.sim_r_level;
+        match self.r_level {
+            RLevelChoice::Fixed(r) => {
+                let s = Sensing::new(g.q, r, self.seed)?;
+                Ok((sim.map_or(s, |l| s.with_sim_level(l)), false))
+            }
+            RLevelChoice::Auto => {
+                let level = sim.unwrap_or(RLevel::DEFAULT);
+                let probe = Sensing::new(g.q, level, self.seed)?;
+                // The evenly spaced windows the estimate reads, made from the tracks.
+                let est = estimate_noise(&g.windows_at(crate::forecast::noise_fit_sample(g.len())), &probe)?;
+                eprintln!("{}: sensor noise {est}", g.scene);
+                Ok((Sensing::new(est.q, est.r_level(), self.seed)?.with_sim_level(level), true))
+            }
+        }
     }
 
     /// A group's forecaster (the model, weighted online with the filter under
@@ -140,12 +221,15 @@ impl ForecastRequest {
         sensing: &Sensing,
         threads: usize,
     ) -> Result<(Box<dyn Forecaster>, String), Error> {
-        group_forecaster(self, models_dir, g, sensing, threads)
-    }
-
-    /// A group's network (an error for a baseline) with its provenance label.
-    pub fn network(&self, models_dir: &Path, g: &Group) -> Result<(NetworkForecaster, String), Error> {
-        labelled_network(self, models_dir, g)
+        let (forecaster, label) = self.model(models_dir, g)?;
+        Ok(match self.combine {
+            Combine::None => (forecaster, label),
+            Combine::Online => {
+                let eta = self.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA);
+                let label = format!("{label} with kf, weighted online (eta {eta})");
+                (Box::new(combined_online(forecaster.as_ref(), g, sensing, eta, threads)), label)
+            }
+        })
     }
 }
 
@@ -302,124 +386,6 @@ fn vru_sources(scenes: &str) -> Result<Vec<Source>, ParamError> {
         out.splice(0..0, behaviours.into_iter().map(Source::Vru));
     }
     Ok(out)
-}
-
-/// The request's groups of test windows, one per scene, with the validation windows
-/// of their models when `validation` (for offline recalibration).
-fn groups_of(request: &ForecastRequest, dir: &DataDir, validation: bool) -> Result<Vec<Group>, Error> {
-    let mut external = None;
-    let mut out = Vec::new();
-    for src in request.sources()? {
-        let loaded = src.load_tracks(dir)?;
-        let q = match request.q {
-            Some(q) => q,
-            None => src.q(dir, &mut external)?,
-        };
-        let val = if validation { crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS) } else { Vec::new() };
-        out.push(Group::new(loaded.scene, loaded.scope, loaded.tracks, val, q));
-    }
-    Ok(out)
-}
-
-/// The network for a group (`--model-file`, or the group's own model by name) with its
-/// provenance label, as the terminal app shows it: `loo-zara2-ensemble (M = 3, shipped)`.
-fn labelled_network(
-    args: &ForecastRequest,
-    models_dir: &Path,
-    g: &Group,
-) -> Result<(NetworkForecaster, String), Error> {
-    let Some(kind) = args.model.net() else {
-        return Err(ParamError::Invalid(format!("--model {}: a baseline has no trained network", args.model)).into());
-    };
-    let (mut f, settings, name, from) = match &args.model_file {
-        Some(p) => {
-            let (f, s) = crate::model::file::load(p)?;
-            let origin = p.with_extension("json");
-            check_kind(&f, &s, kind, &origin.display().to_string())?;
-            let name = p.file_stem().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned());
-            (f, s, name, Origin::File(origin))
-        }
-        None => {
-            let (f, s, origin) = load_network(models_dir, g.scope, kind)?;
-            (f, s, g.scope.model_name(kind), origin)
-        }
-    };
-    let is_ensemble = matches!(settings.train.method, Method::Ensemble);
-    if let Some(k) = args.members {
-        let m = f.params.config().members;
-        if !is_ensemble || k > m {
-            return Err(ParamError::Invalid(format!("--members {k}: the model has {m} member(s)")).into());
-        }
-        f.params = f.params.members(0..k);
-        f.name = format!("ensemble-m{k}");
-    }
-    if let (Some(b), Method::Dropout { p, .. }) = (args.passes, f.method) {
-        f.method = Method::Dropout { p, passes: b };
-    }
-    if args.no_shrink {
-        f.shrink = None;
-    }
-    let label = describe(&name, &f, &from);
-    Ok((f, label))
-}
-
-/// The forecaster of a group with its provenance label: the baseline (labelled by its
-/// name) or [`labelled_network`].
-fn labelled_forecaster(
-    args: &ForecastRequest,
-    models_dir: &Path,
-    g: &Group,
-) -> Result<(Box<dyn Forecaster>, String), Error> {
-    match args.model.baseline() {
-        Some(f) => {
-            let name = f.name().to_string();
-            Ok((f, name))
-        }
-        None => {
-            let (f, label) = labelled_network(args, models_dir, g)?;
-            Ok((Box::new(f), label))
-        }
-    }
-}
-
-/// The sensing of a group: the told R level and q (estimated under `auto`) and the
-/// simulated noise level.
-fn group_sensing(args: &ForecastRequest, g: &Group) -> Result<(Sensing, bool), Error> {
-    let sim = args.sim_r_level;
-    match args.r_level {
-        RLevelChoice::Fixed(r) => {
-            let s = Sensing::new(g.q, r, args.seed)?;
-            Ok((sim.map_or(s, |l| s.with_sim_level(l)), false))
-        }
-        RLevelChoice::Auto => {
-            let level = sim.unwrap_or(RLevel::DEFAULT);
-            let probe = Sensing::new(g.q, level, args.seed)?;
-            // The evenly spaced windows the estimate reads, made from the tracks.
-            let est = estimate_noise(&g.windows_at(crate::forecast::noise_fit_sample(g.len())), &probe)?;
-            eprintln!("{}: sensor noise {est}", g.scene);
-            Ok((Sensing::new(est.q, est.r_level(), args.seed)?.with_sim_level(level), true))
-        }
-    }
-}
-
-/// The forecaster of a group and its provenance label: [`labelled_forecaster`]'s, or,
-/// with `--combine online`, it weighted online with the filter.
-fn group_forecaster(
-    args: &ForecastRequest,
-    models_dir: &Path,
-    g: &Group,
-    sensing: &Sensing,
-    threads: usize,
-) -> Result<(Box<dyn Forecaster>, String), Error> {
-    let (forecaster, label) = labelled_forecaster(args, models_dir, g)?;
-    Ok(match args.combine {
-        Combine::None => (forecaster, label),
-        Combine::Online => {
-            let eta = args.combine_eta.unwrap_or(crate::combine::DEFAULT_ETA);
-            let label = format!("{label} with kf, weighted online (eta {eta})");
-            (Box::new(combined_online(forecaster.as_ref(), g, sensing, eta, threads)), label)
-        }
-    })
 }
 
 /// The network's forecasts of a group's windows weighted online with the filter's

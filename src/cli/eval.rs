@@ -41,6 +41,15 @@ pub enum CombineArg {
     Online,
 }
 
+impl From<CombineArg> for Combine {
+    fn from(c: CombineArg) -> Self {
+        match c {
+            CombineArg::None => Combine::None,
+            CombineArg::Online => Combine::Online,
+        }
+    }
+}
+
 /// What one row of `pedcast eval` covers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Default)]
 pub enum Per {
@@ -412,10 +421,7 @@ impl EvalArgs {
             members: self.members,
             passes: self.passes,
             no_shrink: self.no_shrink,
-            combine: match self.combine {
-                CombineArg::None => Combine::None,
-                CombineArg::Online => Combine::Online,
-            },
+            combine: self.combine.into(),
             combine_eta: self.combine_eta,
             r_level: self.r_level,
             sim_r_level: self.sim_r_level,

@@ -10,7 +10,7 @@ use crate::error::{Check, Error};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecast, ModelKind, Pipeline, DEFAULT_NOISE_SEED};
 use crate::record::forecast::last_observed_seconds;
-use crate::request::{Combine, ForecastRequest};
+use crate::request::ForecastRequest;
 use crate::uncertainty::Cov2;
 use clap::Args;
 use serde::Serialize;
@@ -173,10 +173,7 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         csv: args.csv.clone(),
         protocol: args.protocol,
         model_file: args.model_file.clone(),
-        combine: match args.combine {
-            CombineArg::None => Combine::None,
-            CombineArg::Online => Combine::Online,
-        },
+        combine: args.combine.into(),
         combine_eta: args.combine_eta,
         r_level: args.r_level,
         sim_r_level: args.sim_r_level,

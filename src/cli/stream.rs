@@ -203,6 +203,39 @@ impl Agent {
     }
 }
 
+/// Forecasts awaiting their truths, per agent: what each step of a forecast is scored
+/// against when the agent's grid sample `h + 1` steps after the last observed one
+/// arrives (the lag of step `h`'s label).
+struct AwaitingTruths<S> {
+    /// Per agent: the frame of each forecast's last observed sample, and what it keeps.
+    by_agent: HashMap<String, Vec<(i64, S)>>,
+}
+
+impl<S> AwaitingTruths<S> {
+    fn new() -> Self {
+        AwaitingTruths { by_agent: HashMap::new() }
+    }
+
+    /// Keeps `kept` for the forecast of window `w` (made at its last observed sample).
+    fn push(&mut self, w: &Window, kept: S) {
+        let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
+        self.by_agent.entry(w.ped_id.clone()).or_default().push((f0, kept));
+    }
+
+    /// Agent `id`'s new grid sample at `frame`: `score(h, kept)` for each forecast whose
+    /// step `h` it is the truth of; forecasts with every truth in are dropped.
+    fn arrive(&mut self, id: &str, frame: i64, mut score: impl FnMut(usize, &S)) {
+        let Some(list) = self.by_agent.get_mut(id) else { return };
+        for (f0, kept) in list.iter() {
+            let k = (frame - f0) / FRAME_STEP;
+            if (frame - f0) % FRAME_STEP == 0 && (1..=PRED_LEN as i64).contains(&k) {
+                score((k - 1) as usize, kept);
+            }
+        }
+        list.retain(|(f0, _)| frame - f0 < PRED_LEN as i64 * FRAME_STEP);
+    }
+}
+
 /// Adaptive conformal inference along the stream, per horizon step, on the 1-sigma
 /// predictive region: the miscoverage `alpha_h` it draws at (the region whose
 /// chi-square(2) radius^2 is `-2 ln alpha_h`) moves by `gamma (alpha - err)` as each
@@ -210,16 +243,12 @@ impl Agent {
 struct OnlineScale {
     gamma: f64,
     alpha: [f64; PRED_LEN],
-    /// Per agent, its forecasts whose truths have not all arrived: the frame of the last
-    /// observed sample, the means and predictive covariances as the model gave them,
-    /// and the radius^2 drawn at each step.
-    pending: HashMap<String, Vec<Served>>,
+    pending: AwaitingTruths<Drawn>,
 }
 
-/// A forecast served and awaiting its truths: the frame of its last observed sample,
-/// its means and predictive covariances as the model gave them, and the radius^2 drawn
-/// at each step.
-type Served = (i64, Vec<[f64; 2]>, Vec<crate::uncertainty::Cov2>, [f64; PRED_LEN]);
+/// A forecast served under online recalibration: its means and predictive covariances
+/// as the model gave them, and the radius^2 drawn at each step.
+type Drawn = (Vec<[f64; 2]>, Vec<crate::uncertainty::Cov2>, [f64; PRED_LEN]);
 
 /// The nominal miscoverage of the 1-sigma region of a 2D Gaussian.
 fn one_sigma_alpha() -> f64 {
@@ -228,24 +257,19 @@ fn one_sigma_alpha() -> f64 {
 
 impl OnlineScale {
     fn new(gamma: f64) -> Self {
-        OnlineScale { gamma, alpha: [one_sigma_alpha(); PRED_LEN], pending: HashMap::new() }
+        OnlineScale { gamma, alpha: [one_sigma_alpha(); PRED_LEN], pending: AwaitingTruths::new() }
     }
 
     /// An agent's new grid sample at `frame`: the truths it brings.
     fn arrive(&mut self, id: &str, frame: i64, p: [f64; 2]) {
-        let Some(list) = self.pending.get_mut(id) else { return };
-        for (f0, means, covs, drawn) in list.iter() {
-            let k = (frame - f0) / FRAME_STEP;
-            if (frame - f0) % FRAME_STEP == 0 && (1..=PRED_LEN as i64).contains(&k) {
-                let h = (k - 1) as usize;
-                let d = [p[0] - means[h][0], p[1] - means[h][1]];
-                let err = if covs[h].mahalanobis2(d) <= drawn[h] { 0.0 } else { 1.0 };
-                // Not clipped: bursts of updates (many agents at one frame) would lose
-                // what they overshoot by (see `metrics::online_coverage`).
-                self.alpha[h] += self.gamma * (one_sigma_alpha() - err);
-            }
-        }
-        list.retain(|(f0, ..)| frame - f0 < PRED_LEN as i64 * FRAME_STEP);
+        let (alpha, gamma) = (&mut self.alpha, self.gamma);
+        self.pending.arrive(id, frame, |h, (means, covs, drawn)| {
+            let d = [p[0] - means[h][0], p[1] - means[h][1]];
+            let err = if covs[h].mahalanobis2(d) <= drawn[h] { 0.0 } else { 1.0 };
+            // Not clipped: bursts of updates (many agents at one frame) would lose what
+            // they overshoot by (see `metrics::online_coverage`).
+            alpha[h] += gamma * (one_sigma_alpha() - err);
+        });
     }
 
     /// Scales a forecast's regions to the radii drawn now and keeps it for its truths.
@@ -254,10 +278,9 @@ impl OnlineScale {
             return;
         }
         let drawn: [f64; PRED_LEN] = std::array::from_fn(|h| crate::metrics::aci_radius2(self.alpha[h]));
-        let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
         let means = f.steps.iter().map(|s| s.mean).collect();
         let covs = f.steps.iter().map(|s| s.predictive).collect();
-        self.pending.entry(w.ped_id.clone()).or_default().push((f0, means, covs, drawn));
+        self.pending.push(w, (means, covs, drawn));
         for (s, r2) in f.steps.iter_mut().zip(drawn) {
             // The 1-sigma ellipse of the scaled covariance is the drawn region.
             let k = if r2.is_finite() { r2.max(0.0) } else { 1e6 };
@@ -268,34 +291,26 @@ impl OnlineScale {
     }
 }
 
-/// The network weighted online with the filter along the stream: the weights, and per
-/// agent its combined forecasts whose truths have not all arrived (the frame of the last
-/// observed sample, and each step as served).
+/// The network weighted online with the filter along the stream: the weights, and the
+/// combined forecasts served (each step's weight and experts' means) awaiting their
+/// truths.
 struct OnlineMix {
     weights: OnlineCombination,
-    pending: HashMap<String, Vec<(i64, Vec<crate::combine::Served>)>>,
+    pending: AwaitingTruths<Vec<crate::combine::Served>>,
 }
 
 impl OnlineMix {
     /// An agent's new grid sample at `frame`: the truths it brings.
     fn arrive(&mut self, id: &str, frame: i64, p: [f64; 2]) {
-        let Some(list) = self.pending.get_mut(id) else { return };
-        for (f0, served) in list.iter() {
-            let k = (frame - f0) / FRAME_STEP;
-            if (frame - f0) % FRAME_STEP == 0 && (1..=PRED_LEN as i64).contains(&k) {
-                let h = (k - 1) as usize;
-                self.weights.learn(h, &served[h], p);
-            }
-        }
-        list.retain(|(f0, _)| frame - f0 < PRED_LEN as i64 * FRAME_STEP);
+        let weights = &mut self.weights;
+        self.pending.arrive(id, frame, |h, served| weights.learn(h, &served[h], p));
     }
 
     /// The window's combined forecast from the filter's and the network's, kept for its
     /// truths.
     fn serve(&mut self, w: &Window, kf: &Forecast, net: &Forecast) -> Forecast {
         let (combined, served) = self.weights.mix_now(kf, net);
-        let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
-        self.pending.entry(w.ped_id.clone()).or_default().push((f0, served));
+        self.pending.push(w, served);
         combined
     }
 }
@@ -320,7 +335,8 @@ impl AutoNoise {
         if self.next_at > AUTO_LAST_WINDOWS {
             return None;
         }
-        self.seen.extend(windows.iter().take(AUTO_LAST_WINDOWS - self.seen.len().min(AUTO_LAST_WINDOWS)).cloned());
+        let room = AUTO_LAST_WINDOWS.saturating_sub(self.seen.len());
+        self.seen.extend(windows.iter().take(room).cloned());
         if self.seen.len() < self.next_at {
             return None;
         }
@@ -372,7 +388,7 @@ impl Streamer {
     /// The same stream with the forecaster weighted online with the filter (learning
     /// rate `eta`), before any online recalibration.
     pub fn with_online_combination(self, eta: f64) -> Self {
-        let mix = OnlineMix { weights: OnlineCombination::new(eta, PRED_LEN), pending: HashMap::new() };
+        let mix = OnlineMix { weights: OnlineCombination::new(eta, PRED_LEN), pending: AwaitingTruths::new() };
         Streamer { mix: Some(mix), ..self }
     }
 
@@ -521,9 +537,9 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         None => Box::new(std::io::BufWriter::new(std::io::stdout())),
     };
     let mut streamer = build_streamer(args, forecaster, sensing);
-    let label = match streamer.mean_filter_weights() {
-        Some(_) => format!("{label} with kf, weighted online"),
-        None => label,
+    let label = match args.combine {
+        CombineArg::Online => format!("{label} with kf, weighted online"),
+        CombineArg::None => label,
     };
     let record = args.record.clone().or_else(|| args.connect.as_ref().map(|_| PathBuf::from(DEFAULT_STREAM_RECORDING)));
     let mut live = match &record {

@@ -51,7 +51,7 @@ impl ModelSettings {
     pub fn sensing_gate(&self) -> super::forecaster::SensingGate {
         use super::forecaster::SensingGate;
         match &self.sensing_check {
-            Some(c) => SensingGate::Checked(c.clone()),
+            Some(c) => SensingGate::checked(c),
             None => SensingGate::Levels(self.r_range_percent[0]..=self.r_range_percent[1]),
         }
     }

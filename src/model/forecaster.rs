@@ -115,38 +115,37 @@ impl SensingCheckRow {
     }
 }
 
-impl SensingCheck {
-    /// The row that speaks for a told `q`: the nearest checked q on a log scale, if `q`
-    /// is within half a step (a factor sqrt 2) of it; `None` beyond the checked qs.
-    pub fn row_for(&self, q: f64) -> Option<&SensingCheckRow> {
-        let ratio = (q / self.q).ln();
-        let (row, distance) =
-            self.rows.iter().map(|r| (r, (ratio - r.q_factor.ln()).abs())).min_by(|a, b| a.1.total_cmp(&b.1))?;
-        (distance <= 0.5 * std::f64::consts::LN_2 + 1e-9).then_some(row)
-    }
-
-    /// Whether the head serves a forecast told this R level (%) and q.
-    pub fn head_serves(&self, r_percent: f64, q: f64) -> bool {
-        self.row_for(q).is_some_and(|row| row.head_range(self.gate).contains(&r_percent))
-    }
-}
-
 /// Where a network's sensing head serves ([`NetworkForecaster::sensing_gate`]).
 #[derive(Clone, Debug, PartialEq)]
 pub enum SensingGate {
     /// At these told R levels (%), at any q: the training range of a model that was
     /// never checked.
     Levels(RangeInclusive<f64>),
-    /// Where its check passed.
-    Checked(SensingCheck),
+    /// Where a [`SensingCheck`] passed: the training q, and per checked q (as the log
+    /// of its factor) the levels at which the head serves.
+    Checked { q: f64, rows: Vec<(f64, RangeInclusive<f64>)> },
 }
 
 impl SensingGate {
-    /// Whether the head serves a forecast told this R level (%) and q.
+    /// The gate of a check, its ranges found once (not per forecast).
+    pub fn checked(check: &SensingCheck) -> Self {
+        let rows = check.rows.iter().map(|r| (r.q_factor.ln(), r.head_range(check.gate))).collect();
+        SensingGate::Checked { q: check.q, rows }
+    }
+
+    /// Whether the head serves a forecast told this R level (%) and q. Under a check,
+    /// the row of the nearest checked q on a log scale speaks, if `q` is within half a
+    /// step (a factor sqrt 2) of it; beyond the checked qs the filter serves.
     pub fn head_serves(&self, r_percent: f64, q: f64) -> bool {
         match self {
             SensingGate::Levels(range) => range.contains(&r_percent),
-            SensingGate::Checked(check) => check.head_serves(r_percent, q),
+            SensingGate::Checked { q: q_train, rows } => {
+                let ratio = (q / q_train).ln();
+                rows.iter()
+                    .map(|(ln_factor, range)| ((ratio - ln_factor).abs(), range))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .is_some_and(|(d, range)| d <= 0.5 * std::f64::consts::LN_2 + 1e-9 && range.contains(&r_percent))
+            }
         }
     }
 }
@@ -360,6 +359,7 @@ mod tests {
             rows: vec![row(0.5, &[0.5; 8]), row(1.0, &[0.9, 0.3, 0.15, 0.1, 0.05, 0.04, 0.05, 0.1])],
             windows: 10,
         };
+        let check = SensingGate::checked(&check);
         assert!(check.head_serves(5.0, 0.04) && check.head_serves(5.0, 0.055) && !check.head_serves(3.0, 0.04));
         assert!(!check.head_serves(5.0, 0.025), "nearer 0.5 x, which fails everywhere");
         assert!(!check.head_serves(5.0, 0.06) && !check.head_serves(5.0, 0.013), "beyond the checked qs");

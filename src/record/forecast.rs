@@ -108,8 +108,7 @@ pub(super) fn y_up() -> Transform3D {
 /// that the views have the room (each opens with a click; the collapsed time panel
 /// keeps its play button and scrubber, on `timeline`).
 pub fn blueprint(timeline: &str) -> Blueprint {
-    let collapsed = || rerun::blueprint::components::PanelState::Collapsed;
-    Blueprint::new(
+    let layout = Blueprint::new(
         Horizontal::new([
             Horizontal::new([
                 // The origin is the root so that the transform at `scene` (y up) applies.
@@ -141,10 +140,18 @@ pub fn blueprint(timeline: &str) -> Blueprint {
         ])
         .with_column_shares([3.0, 2.0]),
     )
-    .with_auto_views(false)
-    .with_blueprint_panel(BlueprintPanel::new().with_state(collapsed()))
-    .with_selection_panel(SelectionPanel::new().with_state(collapsed()))
-    .with_time_panel(TimePanel::new().with_state(collapsed()).with_timeline(timeline))
+    .with_auto_views(false);
+    with_collapsed_panels(layout, timeline)
+}
+
+/// The blueprint with the blueprint, selection and time panels collapsed (each opens
+/// with a click; the collapsed time panel keeps its play button and scrubber, on
+/// `timeline`), so that the views have the room.
+pub(super) fn with_collapsed_panels(b: Blueprint, timeline: &str) -> Blueprint {
+    let collapsed = || rerun::blueprint::components::PanelState::Collapsed;
+    b.with_blueprint_panel(BlueprintPanel::new().with_state(collapsed()))
+        .with_selection_panel(SelectionPanel::new().with_state(collapsed()))
+        .with_time_panel(TimePanel::new().with_state(collapsed()).with_timeline(timeline))
 }
 
 fn color(c: [u8; 3]) -> Color {

@@ -10,15 +10,12 @@
 //! | `metrics/latency_ms` | Scalars | the time to forecast each input frame that had forecasts due (ms) |
 //! | `summary` | TextDocument (static) | model, R level, scene, pedcast version |
 
-use super::forecast::{log_frame, log_key, log_pedestrian, pedestrian_path, y_up, Bounds};
+use super::forecast::{log_frame, log_key, log_pedestrian, pedestrian_path, with_collapsed_panels, y_up, Bounds};
 use super::Recording;
 use crate::data::Window;
 use crate::error::Result;
 use crate::forecast::{drawn_steps, Forecast};
-use rerun::blueprint::{
-    Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextDocumentView, TimePanel, TimeSeriesView,
-    Vertical,
-};
+use rerun::blueprint::{Blueprint, Horizontal, Spatial2DView, TextDocumentView, TimeSeriesView, Vertical};
 use rerun::{Clear, EntityPath, Scalars, TextDocument};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -28,8 +25,7 @@ const GONE_S: f64 = 0.5;
 
 /// The layout: the scene with the key beside it, the latency and the summary under it.
 fn blueprint() -> Blueprint {
-    let collapsed = || rerun::blueprint::components::PanelState::Collapsed;
-    Blueprint::new(
+    let layout = Blueprint::new(
         Vertical::new([
             Horizontal::new([
                 Spatial2DView::new("scene (m, y up)").with_origin("/").with_contents(["/scene/**"]).into(),
@@ -45,10 +41,8 @@ fn blueprint() -> Blueprint {
         ])
         .with_row_shares([4.0, 1.0]),
     )
-    .with_auto_views(false)
-    .with_blueprint_panel(BlueprintPanel::new().with_state(collapsed()))
-    .with_selection_panel(SelectionPanel::new().with_state(collapsed()))
-    .with_time_panel(TimePanel::new().with_state(collapsed()).with_timeline("time"))
+    .with_auto_views(false);
+    with_collapsed_panels(layout, "time")
 }
 
 /// The live scene being recorded.
