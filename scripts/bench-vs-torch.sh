@@ -1,13 +1,30 @@
 #!/usr/bin/env bash
-# Speed of the networks against the same network in PyTorch, on this machine in one
-# run, one thread each (`pedcast bench --threads 1` / torch.set_num_threads(1)):
-# training windows per second at batch 64 (M = 1 and M = 3) and inference time per
-# window of an M = 3 ensemble at batch 1 and 256. Sets up its own venv with torch
-# (PEDCAST_TORCH_VENV, default ~/.cache/pedcast-torch). Prints a markdown table;
-# with --readme, also puts it into docs/speed.md (the speed section).
+# Speed of the networks against the same network in PyTorch, on this machine, one
+# thread each (`pedcast bench --threads 1` / torch.set_num_threads(1)): training
+# windows per second at batch 64 (M = 1 and M = 3) and inference time per window of an
+# M = 3 ensemble at batch 1 and 256; and pedcast on two threads over one.
+#
+#   scripts/bench-vs-torch.sh [--readme] [--rounds N]
+#
+# The machine's speed drifts by more than the ratios measured, so the two run
+# interleaved in rounds (pedcast on one thread, PyTorch, pedcast on two threads; again,
+# N rounds, default 5): each round gives its own ratios, and the table has their median
+# with the range over the rounds. Sets up its own venv with torch (PEDCAST_TORCH_VENV,
+# default ~/.cache/pedcast-torch). Prints a markdown table; with --readme, also puts it
+# into docs/speed.md (the speed section).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"
+readme=false
+rounds=5
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    --readme) readme=true ;;
+    --rounds) rounds="${2:?--rounds needs a number}"; shift ;;
+    *) echo "usage: scripts/bench-vs-torch.sh [--readme] [--rounds N]" >&2; exit 2 ;;
+  esac
+  shift
+done
 venv="${PEDCAST_TORCH_VENV:-$HOME/.cache/pedcast-torch}"
 if ! "$venv/bin/python" -c "import torch" 2>/dev/null; then
   python3 -m venv "$venv"
@@ -15,35 +32,56 @@ if ! "$venv/bin/python" -c "import torch" 2>/dev/null; then
 fi
 cargo build --release --locked --quiet
 bin="$CARGO_TARGET_DIR/release/pedcast"
-ours1="$("$bin" bench --threads 1 --format json)"
-ours2="$("$bin" bench --threads 2 --format json)"
-torch_json="$("$venv/bin/python" scripts/torch-reference.py 1)"
-table="$(python3 - "$ours1" "$ours2" "$torch_json" <<'PY'
-import json, sys
-o, o2, t = (json.loads(a) for a in sys.argv[1:4])
-m1, m3 = o["train_windows_per_s_m1"], o["train_windows_per_s_m3"]
-b1, b256 = o["infer_ms_per_window_m3_b1"], o["infer_ms_per_window_m3_b256"]
+runs="$(mktemp)"
+trap 'rm -f "$runs"' EXIT
+for ((r = 1; r <= rounds; r++)); do
+  echo "round $r of $rounds" >&2
+  {
+    printf '{"ours1": %s, ' "$("$bin" bench --threads 1 --format json)"
+    printf '"torch": %s, ' "$("$venv/bin/python" scripts/torch-reference.py 1)"
+    printf '"ours2": %s}\n' "$("$bin" bench --threads 2 --format json)"
+  } >>"$runs"
+done
+table="$(python3 - "$runs" <<'PY'
+import json, statistics, sys
+rounds = [json.loads(line) for line in open(sys.argv[1])]
+def of(get):
+    """The median over the rounds, and the range."""
+    v = sorted(get(r) for r in rounds)
+    return statistics.median(v), v[0], v[-1]
+def ratio(get):
+    m, lo, hi = of(get)
+    return f"{m:.2f}x ({lo:.2f} to {hi:.2f})"
+def value(get, windows):
+    m, lo, hi = of(get)
+    f = (lambda v: f"{v:,.0f}") if windows else (lambda v: f"{v:.3f}")
+    return f"{f(m)} ({f(lo)} to {f(hi)})"
 rows = [
-    ("training, one network (windows/s)", m1, t["train_windows_per_s_m1"], m1 / t["train_windows_per_s_m1"]),
-    ("training, M = 3 ensemble (windows/s)", m3, t["train_windows_per_s_m3"], m3 / t["train_windows_per_s_m3"]),
-    ("M = 3 time over one network", m1 / m3, t["train_windows_per_s_m1"] / t["train_windows_per_s_m3"], None),
-    ("inference M = 3, batch 1 (ms per window)", b1, t["infer_ms_per_window_m3_b1"], t["infer_ms_per_window_m3_b1"] / b1),
-    ("inference M = 3, batch 256 (ms per window)", b256, t["infer_ms_per_window_m3_b256"], t["infer_ms_per_window_m3_b256"] / b256),
+    ("training, one network (windows/s)", "train_windows_per_s_m1", True),
+    ("training, M = 3 ensemble (windows/s)", "train_windows_per_s_m3", True),
+    ("inference M = 3, batch 1 (ms per window)", "infer_ms_per_window_m3_b1", False),
+    ("inference M = 3, batch 256 (ms per window)", "infer_ms_per_window_m3_b256", False),
 ]
-print(f"| benchmark | pedcast | PyTorch {t['torch']} | pedcast speed-up |")
+t = rounds[0]["torch"]["torch"]
+print(f"| benchmark | pedcast | PyTorch {t} | pedcast speed-up |")
 print("|---|---|---|---|")
-for name, a, b, r in rows:
-    fmt = (lambda v: f"{v:,.0f}") if "windows/s" in name else (lambda v: f"{v:.3f}")
-    print(f"| {name} | {fmt(a)} | {fmt(b)} | {'-' if r is None else f'{r:.2f}x'} |")
+for name, key, windows in rows:
+    ours, theirs = (lambda r: r["ours1"][key]), (lambda r: r["torch"][key])
+    speedup = (lambda r: ours(r) / theirs(r)) if windows else (lambda r: theirs(r) / ours(r))
+    print(f"| {name} | {value(ours, windows)} | {value(theirs, windows)} | {ratio(speedup)} |")
+m3 = lambda side: lambda r: r[side]["train_windows_per_s_m1"] / r[side]["train_windows_per_s_m3"]
+print(f"| M = 3 time over one network | {of(m3('ours1'))[0]:.2f} | {of(m3('torch'))[0]:.2f} | - |")
 print()
-print(f"Two threads (`pedcast bench --threads 2`) over one: training M = 1 "
-      f"{o2['train_windows_per_s_m1'] / m1:.2f}x, M = 3 {o2['train_windows_per_s_m3'] / m3:.2f}x, "
-      f"inference batch 256 {b256 / o2['infer_ms_per_window_m3_b256']:.2f}x. "
-      f"Training one network runs the matrix products at {o['train_gflops_m1']:.1f} GFLOP/s "
-      f"(the whole epoch, sampling included, over the FLOPs of its products).")
+two = lambda key, faster: lambda r: (r["ours2"][key] / r["ours1"][key]) if faster else (r["ours1"][key] / r["ours2"][key])
+print(f"Medians over {len(rounds)} interleaved rounds, the range in brackets. Two threads "
+      f"(`pedcast bench --threads 2`) over one: training M = 1 {ratio(two('train_windows_per_s_m1', True))}, "
+      f"M = 3 {ratio(two('train_windows_per_s_m3', True))}, inference batch 256 "
+      f"{ratio(two('infer_ms_per_window_m3_b256', False))}. Training one network runs the matrix "
+      f"products at {of(lambda r: r['ours1']['train_gflops_m1'])[0]:.1f} GFLOP/s (the whole epoch, "
+      f"sampling included, over the FLOPs of its products).")
 PY
 )"
 echo "$table"
-if [[ "${1:-}" == --readme ]]; then
+if $readme; then
   echo "$table" | python3 scripts/readme-section.py speed scripts/bench-vs-torch.sh
 fi

@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """The import graph of src/ by module file, and its cycles (strongly connected
 components of more than one file): `scripts/import-cycles.py [--edges]`. A file imports
-another when it names a path into it (`crate::a::b`, `super::x`), tests left out."""
+another when it names a path into it (`crate::a::b`, `super::x`), tests left out. Also
+checks the layer order that lib.rs's doc list gives (a module imports only those listed
+before it): each import against it is printed, and fails the run as a cycle does."""
 import os
 import re
 import sys
@@ -91,4 +93,19 @@ cycles = [sorted(name(m) for m in c) for c in sccs if len(c) > 1]
 for c in cycles:
     print("cycle:", " <-> ".join(c))
 print(f"{len(cycles)} import cycle(s) among {len(files)} files")
-sys.exit(1 if cycles else 0)
+# The layers of lib.rs's doc list, bottom up: "//! - [`a`], [`b`]: ..." (one layer a line).
+layer = {}
+listed = [l for l in open(os.path.join(root, "lib.rs")) if l.startswith("//! - ")]
+for k, line in enumerate(listed):
+    for m in re.findall(r"\[`(\w+)`\]", line.split(":")[0]):
+        layer[m] = k
+against = sorted(
+    (name(v), name(w))
+    for v in edges
+    for w in edges[v]
+    if v and w and v[0] in layer and w[0] in layer and layer[w[0]] > layer[v[0]]
+)
+for v, w in against:
+    print(f"against lib.rs's layer order: {v} imports {w}")
+print(f"{len(against)} import(s) against the layer order of lib.rs ({len(layer)} modules listed)")
+sys.exit(1 if cycles or against else 0)

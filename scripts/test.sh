@@ -42,6 +42,9 @@ if ! command -v tmux >/dev/null; then
   fi
 fi
 
+echo "== layers (no import cycle, and the layer order lib.rs documents)"
+python3 scripts/import-cycles.py | tail -n 2
+
 echo "== tests"
 cargo test --release --locked "$@"
 

@@ -1,27 +1,34 @@
-//! A forecast request: what to forecast (a source's scenes, or the user's CSV tracks)
-//! with which model, told which R level (or `auto`), under which simulated noise level,
-//! seed and q. It is resolved in one place into groups of test windows (one per
-//! scene), each with its sensing, its forecaster and that forecaster's provenance
-//! label. `pedcast eval`, `forecast`, `log` (and its plans) and `report` all build one;
-//! none builds another front end's arguments.
+//! A forecast request: what to forecast (a source's scenes, or the user's CSV tracks,
+//! and which of their windows) with which model, told which R level (or `auto`), under
+//! which simulated noise level, seed and q. It is resolved in one place into groups of
+//! test windows (one per scene), each with its sensing, its forecaster and the
+//! provenance of what was made. `pedcast eval`, `forecast`, `log`, the plans of `log`
+//! (a plan is a list of requests, read with serde), `report` and the terminal app all
+//! build one; none builds another front end's arguments.
 
 use crate::calibration::CALIBRATION_WINDOWS;
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Track, Window};
 use crate::error::{Check, Error, ParamError};
-use crate::filter::{RLevel, RLevelChoice};
+use crate::filter::{NoiseEstimate, RLevel, RLevelChoice};
 use crate::forecast::{estimate_noise, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin};
 use crate::source::{csv_scenes, Source};
+use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 /// Which named sources the scenes are of.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum SourceSet {
-    /// ETH/UCY scenes (eth, hotel, univ, zara1, zara2) under a protocol.
+    /// ETH/UCY scenes' test splits (eth, hotel, univ, zara1, zara2) under a protocol.
     #[default]
+    #[serde(alias = "ethucy")]
     EthUcy,
+    /// ETH/UCY scenes' whole recordings (`all_data/`), each forecast by its `loo` model
+    /// (which never saw it).
+    EthUcyFull,
     /// VRU behaviours (moving, starting, stopping, waiting, and standing pooled).
     Vru,
     /// The built-in scenarios.
@@ -34,6 +41,7 @@ impl std::fmt::Display for SourceSet {
         use crate::source::group;
         f.write_str(match self {
             SourceSet::EthUcy => group::ETH_UCY,
+            SourceSet::EthUcyFull => group::ETH_UCY_FULL,
             SourceSet::Vru => group::VRU,
             SourceSet::Scenarios => group::SCENARIO,
         })
@@ -41,24 +49,30 @@ impl std::fmt::Display for SourceSet {
 }
 
 /// The network alone, or weighted online with the filter ([`crate::combine`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Combine {
     #[default]
     None,
     Online,
 }
 
-/// What to forecast and with what.
-#[derive(Clone, Debug, PartialEq)]
+/// What to forecast and with what. Read from a plan file (TOML or JSON), its fields
+/// are the command line's flags with `_` for `-`, each with the flag's default; a
+/// text field is read as the flag reads it (`r_level = "auto"`, `r_level = 5`).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(default)]
 pub struct ForecastRequest {
     pub source: SourceSet,
-    /// Scenes of `source`, comma-separated, or `all`.
+    /// Scenes of `source` (with `csv`: of the CSV's scenes), comma-separated, or `all`.
     pub scene: String,
     /// The user's CSV tracks (a file or a folder, its files the scenes) instead of
-    /// `source` and `scene`.
+    /// `source`.
     pub csv: Option<PathBuf>,
     /// The ETH/UCY protocol whose test splits (and models) serve.
+    #[serde(deserialize_with = "text::parsed")]
     pub protocol: Protocol,
+    #[serde(deserialize_with = "text::parsed")]
     pub model: ModelKind,
     /// This model file for every scene instead of each scene's own model.
     pub model_file: Option<PathBuf>,
@@ -72,13 +86,56 @@ pub struct ForecastRequest {
     /// The learning rate of [`Combine::Online`] (default [`crate::combine::DEFAULT_ETA`]).
     pub combine_eta: Option<f64>,
     /// The R level the filter is told, or `auto` (estimated with q from the windows).
+    #[serde(deserialize_with = "text::parsed")]
     pub r_level: RLevelChoice,
     /// The level of the simulated noise when it is not the told level (`auto`: 5 %).
+    #[serde(deserialize_with = "text::parsed_some")]
     pub sim_r_level: Option<RLevel>,
     /// Base seed of the simulated measurement noise.
     pub seed: u64,
     /// This process noise q instead of the fit.
     pub q: Option<f64>,
+    /// Only these windows of each scene, by index: `0..50`, `3,7,10..20`.
+    pub windows: Option<String>,
+    /// Only the windows of these pedestrian ids (comma-separated).
+    pub tracks: Option<String>,
+}
+
+impl Default for ForecastRequest {
+    /// What the command line's flags default to (`--model ensemble`).
+    fn default() -> Self {
+        ForecastRequest::new(ModelKind::Ensemble)
+    }
+}
+
+/// Fields that a plan gives as text (or as a number) and that are read as the command
+/// line reads them, by their `FromStr`, so that the two take the same values and
+/// refuse others with the same message.
+mod text {
+    use serde::de::{Deserializer, Error};
+    use serde::Deserialize;
+    use std::str::FromStr;
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Raw {
+        Number(f64),
+        Text(String),
+    }
+
+    pub fn parsed<'de, D: Deserializer<'de>, T: FromStr<Err: std::fmt::Display>>(d: D) -> Result<T, D::Error> {
+        let text = match Raw::deserialize(d).map_err(|_| D::Error::custom("expected a number or a string"))? {
+            Raw::Number(n) => n.to_string(),
+            Raw::Text(t) => t,
+        };
+        text.parse().map_err(D::Error::custom)
+    }
+
+    pub fn parsed_some<'de, D: Deserializer<'de>, T: FromStr<Err: std::fmt::Display>>(
+        d: D,
+    ) -> Result<Option<T>, D::Error> {
+        parsed(d).map(Some)
+    }
 }
 
 impl ForecastRequest {
@@ -100,19 +157,40 @@ impl ForecastRequest {
             sim_r_level: None,
             seed: DEFAULT_NOISE_SEED,
             q: None,
+            windows: None,
+            tracks: None,
+        }
+    }
+
+    /// The request of one source (as the terminal app lists them) with `model`.
+    pub fn of_source(source: &Source, model: ModelKind) -> Self {
+        let named = |set, scene: String| ForecastRequest { source: set, scene, ..ForecastRequest::new(model) };
+        match source {
+            Source::Split { scene, protocol } => {
+                ForecastRequest { protocol: *protocol, ..named(SourceSet::EthUcy, scene.name().into()) }
+            }
+            Source::Recording(scene) => named(SourceSet::EthUcyFull, scene.name().into()),
+            Source::Vru(_) | Source::VruStanding => named(SourceSet::Vru, source.scene()),
+            Source::Scenario(s) => named(SourceSet::Scenarios, s.name().into()),
+            Source::Csv { path, scene } => ForecastRequest {
+                csv: Some(path.clone()),
+                scene: scene.clone(),
+                ..named(SourceSet::EthUcy, String::new())
+            },
         }
     }
 
     /// The sources that `csv`, `source` and `scene` name.
     pub fn sources(&self) -> Result<Vec<Source>, Error> {
         if let Some(csv) = &self.csv {
-            return Ok(csv_scenes(csv)?.into_iter().map(|scene| Source::Csv { path: csv.clone(), scene }).collect());
+            return csv_sources(csv, &self.scene);
         }
         Ok(match self.source {
             SourceSet::EthUcy => Scene::parse_list(&self.scene)?
                 .into_iter()
                 .map(|scene| Source::Split { scene, protocol: self.protocol })
                 .collect(),
+            SourceSet::EthUcyFull => Scene::parse_list(&self.scene)?.into_iter().map(Source::Recording).collect(),
             SourceSet::Vru => vru_sources(&self.scene)?,
             SourceSet::Scenarios => Scenario::parse_list(&self.scene)?.into_iter().map(Source::Scenario).collect(),
         })
@@ -121,19 +199,23 @@ impl ForecastRequest {
     /// The groups of test windows, one per scene (with the validation windows of their
     /// models when `validation`, for offline recalibration).
     pub fn groups(&self, dir: &DataDir, validation: bool) -> Result<Vec<Group>, Error> {
-        let mut external = None;
         let mut out = Vec::new();
         for src in self.sources()? {
             let loaded = src.load_tracks(dir)?;
             let q = match self.q {
                 Some(q) => q,
-                None => src.q(dir, &mut external)?,
+                None => src.q(dir)?,
             };
             let val =
                 if validation { crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS) } else { Vec::new() };
-            out.push(Group::new(loaded.scene, loaded.scope, loaded.tracks, val, q));
+            out.push(Group::new(src, loaded.scene, loaded.scope, loaded.tracks, val, q));
         }
         Ok(out)
+    }
+
+    /// The windows `windows` and `tracks` keep of a scene's `n`.
+    pub fn selection(&self, n: usize) -> Result<Selection, ParamError> {
+        Selection::new(self.windows.as_deref(), self.tracks.as_deref(), n)
     }
 
     /// The network for a group (`--model-file`, or the group's own model by name) with its
@@ -176,9 +258,9 @@ impl ForecastRequest {
         Ok((f, label))
     }
 
-    /// The forecaster of a group with its provenance label: the baseline (labelled by its
-    /// name) or [`Self::network`]'s.
-    fn model(&self, models_dir: &Path, g: &Group) -> Result<(Box<dyn Forecaster>, String), Error> {
+    /// The model alone (never combined) for a group, with its provenance label: the
+    /// baseline (labelled by its name) or [`Self::network`]'s.
+    pub fn model(&self, models_dir: &Path, g: &Group) -> Result<(Box<dyn Forecaster>, String), Error> {
         match self.model.baseline() {
             Some(f) => {
                 let name = f.name().to_string();
@@ -192,22 +274,42 @@ impl ForecastRequest {
     }
 
     /// A group's sensing (the told R level and q, estimated under `auto`, and the
-    /// simulated level) and whether it was estimated.
-    pub fn sensing(&self, g: &Group) -> Result<(Sensing, bool), Error> {
+    /// simulated level), with the estimate under `auto`.
+    pub fn sensing(&self, g: &Group) -> Result<(Sensing, Option<NoiseEstimate>), Error> {
         let sim = self.sim_r_level;
         match self.r_level {
             RLevelChoice::Fixed(r) => {
                 let s = Sensing::new(g.q, r, self.seed)?;
-                Ok((sim.map_or(s, |l| s.with_sim_level(l)), false))
+                Ok((sim.map_or(s, |l| s.with_sim_level(l)), None))
             }
             RLevelChoice::Auto => {
                 let level = sim.unwrap_or(RLevel::DEFAULT);
                 let probe = Sensing::new(g.q, level, self.seed)?;
                 // The evenly spaced windows the estimate reads, made from the tracks.
                 let est = estimate_noise(&g.windows_at(crate::forecast::noise_fit_sample(g.len())), &probe)?;
-                eprintln!("{}: sensor noise {est}", g.scene);
-                Ok((Sensing::new(est.q, est.r_level(), self.seed)?.with_sim_level(level), true))
+                Ok((Sensing::new(est.q, est.r_level(), self.seed)?.with_sim_level(level), Some(est)))
             }
+        }
+    }
+
+    /// What a recording of `windows` of a group says it shows: the forecaster's `label`,
+    /// the R level as told (`auto 1.19 %` when estimated), the seed and the source.
+    pub fn provenance(
+        &self,
+        g: &Group,
+        label: String,
+        sensing: &Sensing,
+        windows: usize,
+        all_steps: bool,
+    ) -> Provenance {
+        Provenance {
+            model: label,
+            r_level: sensing.r_level.describe(self.r_level == RLevelChoice::Auto),
+            seed: self.seed,
+            scene: g.scene.clone(),
+            source: g.source.group().to_string(),
+            windows,
+            all_steps,
         }
     }
 
@@ -278,15 +380,31 @@ impl Check for ForecastRequest {
         if self.model == ModelKind::Dropout && self.members.is_some() {
             return ignored("--members", "with --model dropout (an ensemble's members)");
         }
-        if self.csv.is_some() && self.scene != "all" {
-            return ignored("--scene", "with --csv, whose files are the scenes");
-        }
         Ok(())
     }
 }
 
+/// What a recording says it shows (its summary and its properties).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Provenance {
+    /// The model's provenance label, as the terminal app shows it:
+    /// `loo-zara2-ensemble (M = 3, shipped)`, or `kf`.
+    pub model: String,
+    /// The R level as [`crate::filter::RLevel::describe`] gives it.
+    pub r_level: String,
+    pub seed: u64,
+    pub scene: String,
+    /// The group of sources it is of, as the terminal app lists it ([`Source::group`]).
+    pub source: String,
+    pub windows: usize,
+    /// Draw the regions of all 12 steps (else the drawn steps, 1.2 to 4.8 s).
+    pub all_steps: bool,
+}
+
 /// A named group of test windows with the filter's q for it.
 pub struct Group {
+    /// The source the windows are of.
+    pub source: Source,
     pub scene: String,
     pub scope: ModelScope,
     /// The test tracks. Their windows are made a block at a time, so that memory is
@@ -304,7 +422,7 @@ pub struct Group {
 pub const BLOCK_WINDOWS: usize = 65_536;
 
 impl Group {
-    pub fn new(scene: String, scope: ModelScope, tracks: Vec<Track>, val: Vec<Window>, q: f64) -> Self {
+    pub fn new(source: Source, scene: String, scope: ModelScope, tracks: Vec<Track>, val: Vec<Window>, q: f64) -> Self {
         let mut starts = Vec::with_capacity(tracks.len() + 1);
         let mut n = 0;
         for t in &tracks {
@@ -312,7 +430,7 @@ impl Group {
             n += t.window_count();
         }
         starts.push(n);
-        Group { scene, scope, tracks, starts, val, q }
+        Group { source, scene, scope, tracks, starts, val, q }
     }
 
     /// How many windows the tracks give.
@@ -366,6 +484,89 @@ impl Group {
     }
 }
 
+/// Window indices from `--windows` syntax (`0..50`, `3,7,10..20`) for a scene of `n`
+/// windows.
+pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
+    let bad = |part: &str| {
+        ParamError::Invalid(format!(
+            "--windows: cannot read '{part}': give indices or half-open ranges like 0..50 or 3,7,10..20"
+        ))
+    };
+    let mut out = Vec::new();
+    for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        if let Some((a, b)) = part.split_once("..") {
+            let a: usize = if a.is_empty() { 0 } else { a.parse().map_err(|_| bad(part))? };
+            let b: usize = if b.is_empty() { n } else { b.parse().map_err(|_| bad(part))? };
+            if a >= b {
+                return Err(ParamError::Invalid(format!(
+                    "--windows: {part} is an empty range: give START..END with START < END (half-open)"
+                )));
+            }
+            if b > n {
+                return Err(ParamError::Invalid(format!(
+                    "--windows: {part} runs past the last window: the scene has {n} windows (0..{n})"
+                )));
+            }
+            out.extend(a..b);
+        } else {
+            out.push(part.parse().map_err(|_| bad(part))?);
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    if out.is_empty() {
+        return Err(ParamError::Invalid(format!("--windows '{spec}' names no window: give e.g. 0..50")));
+    }
+    if let Some(&i) = out.iter().find(|&&i| i >= n) {
+        return Err(ParamError::Invalid(format!("--windows: window {i} does not exist: the scene has {n} windows")));
+    }
+    Ok(out)
+}
+
+/// The windows `--windows` (indices into a scene's `n` windows) and `--tracks`
+/// (pedestrian ids) keep: `log`, `forecast` and the
+/// plans select alike.
+pub struct Selection {
+    indices: Option<std::collections::HashSet<usize>>,
+    ids: Option<Vec<String>>,
+}
+
+impl Selection {
+    pub fn new(windows: Option<&str>, tracks: Option<&str>, n: usize) -> Result<Self, ParamError> {
+        Ok(Selection {
+            indices: windows.map(|spec| parse_indices(spec, n)).transpose()?.map(|v| v.into_iter().collect()),
+            ids: tracks.map(|t| t.split(',').map(|s| s.trim().to_string()).collect()),
+        })
+    }
+
+    /// Whether the window at `index` of the scene is kept.
+    pub fn keeps(&self, index: usize, w: &Window) -> bool {
+        self.indices.as_ref().is_none_or(|s| s.contains(&index))
+            && self.ids.as_ref().is_none_or(|ids| ids.contains(&w.ped_id))
+    }
+}
+
+/// The scenes of the user's CSV tracks under `csv` that `scenes` names (`all`, or
+/// file stems, comma-separated).
+fn csv_sources(csv: &Path, scenes: &str) -> Result<Vec<Source>, Error> {
+    let all = csv_scenes(csv)?;
+    let of = |scene: String| Source::Csv { path: csv.to_path_buf(), scene };
+    if scenes.trim() == "all" {
+        return Ok(all.into_iter().map(of).collect());
+    }
+    let mut out = Vec::new();
+    for name in scenes.split(',').map(str::trim) {
+        if !all.iter().any(|s| s == name) {
+            return Err(Error::data(
+                csv,
+                format!("no CSV scene '{name}': give --scene all or one of {}", all.join(", ")),
+            ));
+        }
+        out.push(of(name.to_string()));
+    }
+    Ok(out)
+}
+
 /// The VRU sources of `--scene`: behaviours, `all` of them, and `standing` (the
 /// standing pedestrians pooled).
 fn vru_sources(scenes: &str) -> Result<Vec<Source>, ParamError> {
@@ -416,5 +617,66 @@ impl Forecaster for Precomputed {
 
     fn forecast(&self, obs: &crate::forecast::Observation) -> crate::forecast::Forecast {
         self.by_id.get(&obs.id).cloned().expect("a window of the group it was made for")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The request of each source the terminal app lists names that source and no other.
+    #[test]
+    fn a_sources_request_names_that_source() {
+        let dir = tempfile::tempdir().unwrap();
+        let csv = dir.path().join("tracks");
+        std::fs::create_dir(&csv).unwrap();
+        for name in ["a", "b"] {
+            std::fs::write(csv.join(format!("{name}.csv")), "id,t,x,y\n1,0,0,0\n").unwrap();
+        }
+        let mut sources = vec![
+            Source::Split { scene: Scene::Hotel, protocol: Protocol::Paper },
+            Source::Recording(Scene::Zara1),
+            Source::Vru(Behaviour::Moving),
+            Source::VruStanding,
+            Source::Scenario(Scenario::TurnLeft),
+        ];
+        sources.extend(["a", "b"].map(|s| Source::Csv { path: csv.clone(), scene: s.into() }));
+        for s in sources {
+            let r = ForecastRequest::of_source(&s, ModelKind::Kf).check().unwrap();
+            assert_eq!(r.sources().unwrap(), vec![s.clone()], "{s:?}");
+        }
+        // A CSV scene that is none of the files' is refused with the ones there are.
+        let r = ForecastRequest { csv: Some(csv.clone()), scene: "c".into(), ..ForecastRequest::new(ModelKind::Kf) };
+        let err = r.sources().unwrap_err().to_string();
+        assert!(err.contains("'c'") && err.contains("a, b"), "{err}");
+    }
+
+    /// A plan's request reads its fields as the command line reads its flags, with the
+    /// flags' defaults, and refuses a bad value with the command line's message.
+    #[test]
+    fn a_request_reads_as_the_command_line() {
+        let r: ForecastRequest = toml::from_str(
+            "source = \"vru\"\nscene = \"moving\"\nmodel = \"dropout\"\nr_level = \"auto\"\nsim_r_level = 10\n\
+             protocol = \"paper-windows\"\ncombine = \"online\"\nwindows = \"0..3\"\n",
+        )
+        .unwrap();
+        let expected = ForecastRequest {
+            source: SourceSet::Vru,
+            scene: "moving".into(),
+            protocol: Protocol::PaperWindows,
+            combine: Combine::Online,
+            r_level: RLevelChoice::Auto,
+            sim_r_level: Some(RLevel::from_percent(10.0).unwrap()),
+            windows: Some("0..3".into()),
+            ..ForecastRequest::new(ModelKind::Dropout)
+        };
+        assert_eq!(r, expected);
+        let r: ForecastRequest = serde_json::from_str("{\"r_level\": 2.5}").unwrap();
+        assert_eq!(r, ForecastRequest { r_level: "2.5".parse().unwrap(), ..ForecastRequest::default() });
+        let err = toml::from_str::<ForecastRequest>("model = \"lstm\"\n").unwrap_err().to_string();
+        let cli = "lstm".parse::<ModelKind>().unwrap_err().to_string();
+        assert!(err.contains(&cli), "{err} / {cli}");
+        let err = serde_json::from_str::<ForecastRequest>("{\"r_level\": 40}").unwrap_err().to_string();
+        assert!(err.contains(&"40".parse::<RLevelChoice>().unwrap_err().to_string()), "{err}");
     }
 }

@@ -15,8 +15,12 @@ use std::path::{Path, PathBuf};
 /// The names of the groups of sources, as the terminal app lists them and the
 /// recordings' summaries show them.
 pub mod group {
+    /// ETH/UCY as a whole (`--source eth_ucy`, in figures).
     pub const ETH_UCY: &str = "ETH/UCY";
-    pub const RECORDING: &str = "recording";
+    /// A scene's test split.
+    pub const ETH_UCY_TEST: &str = "ETH/UCY test";
+    /// A scene's whole recording (`--source eth_ucy_full`).
+    pub const ETH_UCY_FULL: &str = "ETH/UCY full";
     pub const VRU: &str = "VRU";
     pub const SCENARIO: &str = "scenario";
     pub const CSV: &str = "CSV";
@@ -50,13 +54,20 @@ pub struct SourceWindows {
 }
 
 /// q for data outside ETH/UCY: fitted on all ETH/UCY recordings when they are on
-/// disk, else [`DEFAULT_Q`] (that fit, as a constant).
+/// disk, else [`DEFAULT_Q`] (that fit, as a constant). The fit reads every recording,
+/// so it is made once per data folder and process.
 pub fn external_q(dir: &DataDir) -> Result<f64> {
-    if dir.has_eth_ucy() {
-        Ok(fit_q_on_tracks(&dir.load_all_recordings()?)?)
-    } else {
-        Ok(DEFAULT_Q)
+    static FITTED: std::sync::Mutex<Vec<(PathBuf, f64)>> = std::sync::Mutex::new(Vec::new());
+    if !dir.has_eth_ucy() {
+        return Ok(DEFAULT_Q);
     }
+    let known = |fitted: &[(PathBuf, f64)]| fitted.iter().find(|(root, _)| *root == dir.root).map(|(_, q)| *q);
+    if let Some(q) = known(&FITTED.lock().unwrap_or_else(|e| e.into_inner())) {
+        return Ok(q);
+    }
+    let q = fit_q_on_tracks(&dir.load_all_recordings()?)?;
+    FITTED.lock().unwrap_or_else(|e| e.into_inner()).push((dir.root.clone(), q));
+    Ok(q)
 }
 
 /// The scenes of the user's CSV tracks under `path`, in file order.
@@ -119,8 +130,8 @@ impl Source {
     /// The group it is listed under, as the terminal app and the recordings show it.
     pub fn group(&self) -> &'static str {
         match self {
-            Source::Split { .. } => group::ETH_UCY,
-            Source::Recording(_) => group::RECORDING,
+            Source::Split { .. } => group::ETH_UCY_TEST,
+            Source::Recording(_) => group::ETH_UCY_FULL,
             Source::Vru(_) | Source::VruStanding => group::VRU,
             Source::Scenario(_) => group::SCENARIO,
             Source::Csv { .. } => group::CSV,
@@ -177,21 +188,14 @@ impl Source {
     }
 
     /// The filter's q: fitted on the scene's training split for ETH/UCY, else the
-    /// external q (computed once into `external`).
-    pub fn q(&self, dir: &DataDir, external: &mut Option<f64>) -> Result<f64> {
+    /// external q ([`external_q`]).
+    pub fn q(&self, dir: &DataDir) -> Result<f64> {
         match self {
             Source::Split { scene, protocol } => {
                 Ok(fit_q_on_tracks(&dir.load_split(*scene, Split::Train, *protocol)?)?)
             }
             Source::Recording(scene) => Ok(fit_q_on_tracks(&dir.load_split(*scene, Split::Train, Protocol::Loo)?)?),
-            _ => match external {
-                Some(q) => Ok(*q),
-                None => {
-                    let q = external_q(dir)?;
-                    *external = Some(q);
-                    Ok(q)
-                }
-            },
+            _ => external_q(dir),
         }
     }
 

@@ -298,6 +298,40 @@ fn eval_per_track_and_per_window() {
     assert!(table.lines().next().unwrap().contains("pedestrian"), "{table}");
 }
 
+/// With `--csv FOLDER`, `--scene` picks the CSV scenes (file stems) to forecast; a name
+/// that is none of them is refused with the ones there are.
+#[test]
+fn scene_picks_a_csv_folders_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, speed) in [("north", 1.0), ("east", 0.5), ("west", 1.5)] {
+        let mut text = String::from("id,t,x,y\n");
+        for k in 0..30 {
+            let t = k as f64 * 0.4;
+            text.push_str(&format!("a,{t},{},0\n", speed * t));
+        }
+        std::fs::write(tmp.path().join(format!("{name}.csv")), text).unwrap();
+    }
+    let eval = |scene: &str| {
+        pedcast()
+            .args(["eval", "--model", "kf", "--format", "json", "--csv"])
+            .arg(tmp.path())
+            .args(["--scene", scene])
+            .output()
+            .unwrap()
+    };
+    let o = eval("west,north");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows: Vec<Value> = serde_json::from_slice(&o.stdout).unwrap();
+    let scenes: Vec<&str> = rows.iter().map(|r| r["scene"].as_str().unwrap()).collect();
+    assert_eq!(scenes, ["west", "north"]);
+    let all: Vec<Value> = serde_json::from_slice(&eval("all").stdout).unwrap();
+    assert_eq!(all.len(), 3);
+    let o = eval("south");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("'south'") && err.contains("east, north, west") && err.lines().count() == 1, "{err}");
+}
+
 #[test]
 fn user_csv_tracks_and_their_errors() {
     let tmp = tempfile::tempdir().unwrap();
@@ -705,10 +739,6 @@ fn data_list_and_stats_agree_on_a_missing_scene() {
 /// header naming a column twice are refused too.
 #[test]
 fn flags_with_no_effect_are_refused() {
-    let tmp = tempfile::tempdir().unwrap();
-    let csv = tmp.path().join("walk.csv");
-    std::fs::write(&csv, "id,t,x,y\na,0,0,0\n").unwrap();
-    let csv = csv.to_str().unwrap();
     for (args, names) in [
         (vec!["--model", "kf", "--aci-gamma", "0.05"], "--aci-gamma"),
         (vec!["--model", "kf", "--r-level", "auto", "--q", "0.03"], "--q"),
@@ -716,7 +746,6 @@ fn flags_with_no_effect_are_refused() {
         (vec!["--model", "dropout", "--members", "2"], "--members"),
         (vec!["--model", "kf", "--no-shrink"], "--no-shrink"),
         (vec!["--model", "cv", "--model-file", "x.json"], "--model-file"),
-        (vec!["--model", "kf", "--csv", csv, "--scene", "hotel"], "--scene"),
         (vec!["--model", "kf", "--threads", "999999999999"], "--threads"),
         (vec!["--model", "kf", "--scene", "hotel,hotel"], "hotel twice"),
         (vec!["--model", "kf", "--passes", "0"], "--passes must be at least 1"),
@@ -741,6 +770,7 @@ fn flags_with_no_effect_are_refused() {
         "json",
     ]);
     assert!(rows[0]["mace_online"].as_f64().is_some());
+    let tmp = tempfile::tempdir().unwrap();
     let twice = tmp.path().join("twice.csv");
     std::fs::write(&twice, "id,t,x,y,x\na,0,0,0,1\n").unwrap();
     let o = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&twice).output().unwrap();

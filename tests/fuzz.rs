@@ -165,7 +165,7 @@ fn plan_files_toml_and_json() {
 #[test]
 fn windows_syntax() {
     fuzz("windows", "0..50,3,7,10..20,..5,8..", 6, |b| {
-        pedcast::cli::log::parse_indices(&String::from_utf8_lossy(b), 1000).is_ok()
+        pedcast::request::parse_indices(&String::from_utf8_lossy(b), 1000).is_ok()
     });
 }
 

@@ -133,8 +133,7 @@ fn read_scene(py: Python<'_>, name: &str, split: &str, data_dir: &str, protocol:
                 "'{name}' is no ETH/UCY scene, VRU behaviour or scenario (e.g. hotel, walking, turn_left)"
             )));
         };
-        let mut external = None;
-        let q = source.q(&dir, &mut external).map_err(value_error)?;
+        let q = source.q(&dir).map_err(value_error)?;
         let windows = match (&source, split) {
             (_, Split::Test) => source.load(&dir).map_err(value_error)?.windows,
             (Source::Split { scene, protocol }, s) => {

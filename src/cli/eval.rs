@@ -427,6 +427,8 @@ impl EvalArgs {
             sim_r_level: self.sim_r_level,
             seed: self.seed,
             q: self.q,
+            windows: None,
+            tracks: None,
         }
     }
 
@@ -497,7 +499,8 @@ pub fn eval_rows(
     let mut rows = Vec::new();
     let threads = crate::job::workers(args.threads);
     for g in request.groups(dir, offline)? {
-        let (sensing, estimated) = request.sensing(&g)?;
+        let sensing = super::sensing_of(request, &g)?;
+        let estimated = request.r_level == RLevelChoice::Auto;
         let (forecaster, _) = request.forecaster(&models_dir, &g, &sensing, threads)?;
         let calibration = if offline && !g.val.is_empty() {
             fit_calibration(forecaster.as_ref(), &g.val, &sensing, threads)

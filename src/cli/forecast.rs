@@ -3,7 +3,6 @@
 //! flattened. The metrics of these forecasts are eval's for the same arguments.
 
 use super::eval::CombineArg;
-use super::log::Selection;
 use super::SourceArg;
 use crate::data::{DataDir, Protocol, Window, PRED_LEN};
 use crate::error::{Check, Error};
@@ -179,6 +178,8 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         sim_r_level: args.sim_r_level,
         seed: args.seed,
         q: args.q,
+        windows: args.windows.clone(),
+        tracks: args.tracks.clone(),
         ..ForecastRequest::new(args.model)
     }
     .check()?;
@@ -197,10 +198,10 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         RecordFormat::Jsonl => false,
     };
     for g in request.groups(dir, false)? {
-        let (sensing, _) = request.sensing(&g)?;
+        let sensing = super::sensing_of(&request, &g)?;
         let (forecaster, label) = request.forecaster(&models_dir, &g, &sensing, threads)?;
         // Block by block, as eval: memory is bounded by the block, not by the input.
-        let selection = Selection::new(args.windows.as_deref(), args.tracks.as_deref(), g.len())?;
+        let selection = request.selection(g.len())?;
         for (first, windows) in g.blocks() {
             let chosen: Vec<Window> = windows
                 .into_iter()

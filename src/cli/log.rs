@@ -69,49 +69,23 @@ pub struct LogArgs {
     pub spawn: bool,
 }
 
-/// One job of a plan (the same fields as the command line).
+/// One job of a plan: a forecast request of one scene (the fields of
+/// [`ForecastRequest`], named as the command line's flags) and the recording it writes.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct JobSpec {
-    scene: String,
-    #[serde(default)]
-    source: Option<String>,
-    model: String,
-    /// A percentage or "auto", as the command line takes it.
-    #[serde(default)]
-    r_level: Option<PlanRLevel>,
-    #[serde(default)]
-    protocol: Option<String>,
-    #[serde(default)]
-    windows: Option<String>,
-    #[serde(default)]
-    tracks: Option<String>,
-    #[serde(default)]
-    seed: Option<u64>,
+pub struct PlanJob {
     out: PathBuf,
-}
-
-/// A plan's R level: a number (percent) or a string (`"auto"`, `"5"`, `"5%"`).
-#[derive(Debug, Deserialize)]
-#[serde(untagged)]
-enum PlanRLevel {
-    Percent(f64),
-    Text(String),
-}
-
-impl PlanRLevel {
-    fn choice(&self) -> Result<RLevelChoice, ParamError> {
-        match self {
-            PlanRLevel::Percent(p) => Ok(RLevelChoice::Fixed(RLevel::from_percent(*p)?)),
-            PlanRLevel::Text(t) => t.parse(),
-        }
-    }
+    /// Draw the regions of all 12 future steps (`--all-steps`).
+    #[serde(default)]
+    all_steps: bool,
+    #[serde(flatten)]
+    request: ForecastRequest,
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct PlanFile {
-    job: Vec<JobSpec>,
+    job: Vec<PlanJob>,
 }
 
 /// A job ready to run: everything resolved and checked.
@@ -125,151 +99,42 @@ struct Job {
     out: PathBuf,
 }
 
-/// Parses `0..50`, `3,7,10..20` into sorted unique indices below `n`.
-/// Window indices from `--windows` syntax (`0..50`, `3,7,10..20`) for a scene of `n`
-/// windows.
-pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
-    let bad = |part: &str| {
-        ParamError::Invalid(format!(
-            "--windows: cannot read '{part}': give indices or half-open ranges like 0..50 or 3,7,10..20"
-        ))
-    };
-    let mut out = Vec::new();
-    for part in spec.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        if let Some((a, b)) = part.split_once("..") {
-            let a: usize = if a.is_empty() { 0 } else { a.parse().map_err(|_| bad(part))? };
-            let b: usize = if b.is_empty() { n } else { b.parse().map_err(|_| bad(part))? };
-            if a >= b {
-                return Err(ParamError::Invalid(format!(
-                    "--windows: {part} is an empty range: give START..END with START < END (half-open)"
-                )));
-            }
-            if b > n {
-                return Err(ParamError::Invalid(format!(
-                    "--windows: {part} runs past the last window: the scene has {n} windows (0..{n})"
-                )));
-            }
-            out.extend(a..b);
-        } else {
-            out.push(part.parse().map_err(|_| bad(part))?);
-        }
-    }
-    out.sort_unstable();
-    out.dedup();
-    if out.is_empty() {
-        return Err(ParamError::Invalid(format!("--windows '{spec}' names no window: give e.g. 0..50")));
-    }
-    if let Some(&i) = out.iter().find(|&&i| i >= n) {
-        return Err(ParamError::Invalid(format!("--windows: window {i} does not exist: the scene has {n} windows")));
-    }
-    Ok(out)
-}
-
-/// Where a job's windows come from.
-enum JobSource<'a> {
-    /// A scene of ETH/UCY, VRU or the scenarios.
-    Named { scene: &'a str, source: SourceArg },
-    /// The user's CSV file or folder, with the scene to pick from a folder.
-    Csv { path: &'a Path, scene: Option<&'a str> },
-}
-
-/// The windows `--windows` (indices into a scene's `n` windows) and `--tracks`
-/// (pedestrian ids) keep: `log` and `forecast` select alike.
-pub struct Selection {
-    indices: Option<std::collections::HashSet<usize>>,
-    ids: Option<Vec<String>>,
-}
-
-impl Selection {
-    pub fn new(windows: Option<&str>, tracks: Option<&str>, n: usize) -> Result<Self, ParamError> {
-        Ok(Selection {
-            indices: windows.map(|spec| parse_indices(spec, n)).transpose()?.map(|v| v.into_iter().collect()),
-            ids: tracks.map(|t| t.split(',').map(|s| s.trim().to_string()).collect()),
-        })
-    }
-
-    /// Whether the window at `index` of the scene is kept.
-    pub fn keeps(&self, index: usize, w: &Window) -> bool {
-        self.indices.as_ref().is_none_or(|s| s.contains(&index))
-            && self.ids.as_ref().is_none_or(|ids| ids.contains(&w.ped_id))
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn resolve(
-    dir: &DataDir,
-    from: JobSource,
-    all_steps: bool,
-    model: ModelKind,
-    r_level: RLevelChoice,
-    protocol: Protocol,
-    windows: Option<&str>,
-    tracks: Option<&str>,
-    seed: u64,
-    out: &Path,
-) -> Result<Job, Error> {
-    let (scene, source, csv) = match from {
-        JobSource::Named { scene, source } => (scene, source, None),
-        JobSource::Csv { path, scene } => (scene.unwrap_or("all"), SourceArg::EthUcy, Some(path.to_path_buf())),
-    };
-    if csv.is_none() && (scene.contains(',') || scene == "all") {
+/// The job of a request of one scene, checked against the data; nothing is written.
+fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path) -> Result<Job, Error> {
+    let request = request.check()?;
+    let scene = request.scene.as_str();
+    if request.csv.is_none() && (scene.contains(',') || scene == "all") {
         return Err(ParamError::Invalid(format!("--scene takes one scene per recording, got '{scene}'")).into());
     }
     if out.extension().and_then(|e| e.to_str()) != Some("rrd") {
         return Err(Error::data(out, "a recording must end in .rrd: give e.g. --out recordings/NAME.rrd"));
     }
-    let request = ForecastRequest {
-        source: source.into(),
-        scene: scene.into(),
-        csv: csv.clone(),
-        protocol,
-        r_level,
-        seed,
-        ..ForecastRequest::new(model)
-    }
-    .check()?;
     let mut gs = request.groups(dir, false)?;
-    let g: Group = match (&csv, gs.len()) {
-        (Some(path), n) if n > 1 => {
-            let names: Vec<&str> = gs.iter().map(|g| g.scene.as_str()).collect();
-            let Some(i) = gs.iter().position(|g| g.scene == scene) else {
-                return Err(Error::data(
-                    path,
-                    format!(
-                        "{n} CSV scenes ({}): give --scene NAME to pick the one to record{}",
-                        names.join(", "),
-                        if scene == "all" { String::new() } else { format!(" ('{scene}' is none of them)") }
-                    ),
-                ));
-            };
-            gs.swap_remove(i)
-        }
-        _ => gs.remove(0),
-    };
-    let (sensing, estimated) = request.sensing(&g)?;
+    if let (Some(path), n @ 2..) = (&request.csv, gs.len()) {
+        let names: Vec<&str> = gs.iter().map(|g| g.scene.as_str()).collect();
+        return Err(Error::data(
+            path,
+            format!("{n} CSV scenes ({}): give --scene NAME to pick the one to record", names.join(", ")),
+        ));
+    }
+    let g: Group = gs.remove(0);
+    let sensing = super::sensing_of(&request, &g)?;
     let all = g.windows();
-    let selection = Selection::new(windows, tracks, all.len())?;
+    let selection = request.selection(all.len())?;
     let chosen: Vec<Window> =
         all.iter().enumerate().filter(|(i, w)| selection.keeps(*i, w)).map(|(_, w)| w.clone()).collect();
-    if let (Some(ids), true) = (tracks, chosen.is_empty()) {
+    if let (Some(ids), true) = (&request.tracks, chosen.is_empty()) {
         let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
         return Err(ParamError::Invalid(format!(
-            "--tracks {}: no windows of these pedestrians in {scene}",
-            ids.join(",")
+            "--tracks {}: no windows of these pedestrians in {}",
+            ids.join(","),
+            g.scene
         ))
         .into());
     }
     let models_dir = dir.root.join("models");
     let (forecaster, label) = request.forecaster(&models_dir, &g, &sensing, 1)?;
-    let provenance = Provenance {
-        model: label,
-        r_level: sensing.r_level.describe(estimated),
-        seed,
-        scene: g.scene.clone(),
-        source: if csv.is_some() { crate::source::group::CSV.to_string() } else { source.to_string() },
-        windows: chosen.len(),
-        all_steps,
-    };
+    let provenance = request.provenance(&g, label, &sensing, chosen.len(), all_steps);
     let crowd = Crowd::from_windows(&all);
     Ok(Job { windows: chosen, crowd, sensing, forecaster, provenance, out: out.to_path_buf() })
 }
@@ -284,13 +149,13 @@ fn read_plan(dir: &DataDir, path: &Path) -> Result<Vec<Job>, Error> {
 
 /// Parses a plan's text (JSON when `path` ends in `.json`, else TOML) into its jobs'
 /// fields, checked for shape only; `path` names it in errors.
-pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<JobSpec>, Error> {
+pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<PlanJob>, Error> {
     let is_json = path.extension().and_then(|e| e.to_str()) == Some("json");
-    let specs: Vec<JobSpec> = if is_json {
+    let specs: Vec<PlanJob> = if is_json {
         // A list of jobs or {"job": [...]}, told apart by the first character so that an
         // error names its line and key (an untagged enum hid both).
         let parsed = if text.trim_start().starts_with('[') {
-            serde_json::from_str::<Vec<JobSpec>>(text)
+            serde_json::from_str::<Vec<PlanJob>>(text)
         } else {
             serde_json::from_str::<PlanFile>(text).map(|p| p.job)
         };
@@ -312,11 +177,10 @@ pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<JobSpec>, Error> {
 }
 
 /// The jobs of a parsed plan, each checked against the data; nothing is written.
-fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job>, Error> {
+fn resolve_plan(dir: &DataDir, path: &Path, specs: &[PlanJob]) -> Result<Vec<Job>, Error> {
     let mut outs = std::collections::HashSet::new();
     let mut jobs = Vec::new();
     for (i, s) in specs.iter().enumerate() {
-        let ctx = |e: Error| Error::data(path, format!("job {}: {e}", i + 1));
         // The same file, however it is spelled (`a/p.rrd`, `a/./sub/../p.rrd`).
         if !outs.insert(crate::record::file_identity(&s.out)) {
             return Err(Error::data(
@@ -328,39 +192,8 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[JobSpec]) -> Result<Vec<Job
                 ),
             ));
         }
-        let source = match s.source.as_deref().unwrap_or("eth_ucy") {
-            "eth_ucy" => SourceArg::EthUcy,
-            "vru" => SourceArg::Vru,
-            "scenarios" => SourceArg::Scenarios,
-            other => {
-                return Err(ctx(ParamError::Unknown {
-                    what: "source",
-                    value: other.into(),
-                    expected: "eth_ucy, vru, scenarios",
-                }
-                .into()))
-            }
-        };
-        let model: ModelKind = s.model.parse().map_err(|e: ParamError| ctx(e.into()))?;
-        let r_level = match &s.r_level {
-            Some(r) => r.choice().map_err(|e| ctx(e.into()))?,
-            None => RLevelChoice::Fixed(RLevel::DEFAULT),
-        };
-        let protocol: Protocol =
-            s.protocol.as_deref().unwrap_or("loo").parse().map_err(|e: ParamError| ctx(e.into()))?;
-        let job = resolve(
-            dir,
-            JobSource::Named { scene: &s.scene, source },
-            false,
-            model,
-            r_level,
-            protocol,
-            s.windows.as_deref(),
-            s.tracks.as_deref(),
-            s.seed.unwrap_or(DEFAULT_NOISE_SEED),
-            &s.out,
-        )
-        .map_err(ctx)?;
+        let job = resolve(dir, s.request.clone(), s.all_steps, &s.out)
+            .map_err(|e| Error::data(path, format!("job {}: {e}", i + 1)))?;
         jobs.push(job);
     }
     Ok(jobs)
@@ -424,25 +257,18 @@ fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
     let (Some(model), Some(out)) = (args.model, &args.out) else {
         return Err(ParamError::Invalid("give --scene, --model and --out, or --plan FILE".into()).into());
     };
-    let from = match (&args.csv, &args.scene) {
-        (Some(path), scene) => JobSource::Csv { path, scene: scene.as_deref() },
-        (None, Some(scene)) => JobSource::Named { scene, source: args.source },
-        (None, None) => {
-            return Err(ParamError::Invalid("give --scene (or --csv), --model and --out, or --plan FILE".into()).into())
-        }
+    let request = ForecastRequest {
+        source: args.source.into(),
+        scene: args.scene.clone().unwrap_or_else(|| "all".into()),
+        csv: args.csv.clone(),
+        protocol: args.protocol,
+        r_level: args.r_level,
+        seed: args.seed,
+        windows: args.windows.clone(),
+        tracks: args.tracks.clone(),
+        ..ForecastRequest::new(model)
     };
-    resolve(
-        dir,
-        from,
-        args.all_steps,
-        model,
-        args.r_level,
-        args.protocol,
-        args.windows.as_deref(),
-        args.tracks.as_deref(),
-        args.seed,
-        out,
-    )
+    resolve(dir, request, args.all_steps, out)
 }
 
 /// The viewer to stream to: one started here (`--spawn`), the `--connect` URL, or none.
@@ -504,7 +330,7 @@ fn outcome(
 
 #[cfg(test)]
 mod tests {
-    use super::parse_indices;
+    use crate::request::parse_indices;
 
     #[test]
     fn window_ranges() {

@@ -83,6 +83,9 @@ pub enum SourceArg {
     /// ETH/UCY (scenes eth, hotel, univ, zara1, zara2).
     #[value(name = "eth_ucy", alias = "ethucy")]
     EthUcy,
+    /// ETH/UCY scenes' whole recordings (all_data/), each forecast by its loo model.
+    #[value(name = "eth_ucy_full")]
+    EthUcyFull,
     /// The VRU real-world tracks (scenes: behaviours moving, starting, stopping, waiting).
     Vru,
     /// The built-in scenarios (walk_normal, walk_slow, walk_fast, turn_left, turn_right).
@@ -94,6 +97,7 @@ impl From<SourceArg> for crate::request::SourceSet {
         use crate::request::SourceSet;
         match s {
             SourceArg::EthUcy => SourceSet::EthUcy,
+            SourceArg::EthUcyFull => SourceSet::EthUcyFull,
             SourceArg::Vru => SourceSet::Vru,
             SourceArg::Scenarios => SourceSet::Scenarios,
         }
@@ -103,13 +107,20 @@ impl From<SourceArg> for crate::request::SourceSet {
 impl std::fmt::Display for SourceArg {
     /// The names the terminal app shows.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        use crate::source::group;
-        f.write_str(match self {
-            SourceArg::EthUcy => group::ETH_UCY,
-            SourceArg::Vru => group::VRU,
-            SourceArg::Scenarios => group::SCENARIO,
-        })
+        crate::request::SourceSet::from(*self).fmt(f)
     }
+}
+
+/// A group's sensing for `request`, with the estimate on stderr under `--r-level auto`.
+pub fn sensing_of(
+    request: &crate::request::ForecastRequest,
+    g: &crate::request::Group,
+) -> Result<crate::forecast::Sensing, Error> {
+    let (sensing, estimate) = request.sensing(g)?;
+    if let Some(est) = estimate {
+        eprintln!("{}: sensor noise {est}", g.scene);
+    }
+    Ok(sensing)
 }
 
 impl Cli {

@@ -166,20 +166,7 @@ fn pts(v: &[[f64; 2]]) -> Vec<[f32; 2]> {
     v.iter().map(|p| [p[0] as f32, p[1] as f32]).collect()
 }
 
-/// What produced a recording, for its summary.
-pub struct Provenance {
-    /// The model's provenance label, as the terminal app shows it:
-    /// `loo-zara2-ensemble (M = 3, shipped)`, or `kf`.
-    pub model: String,
-    /// The R level as [`crate::filter::RLevel::describe`] gives it.
-    pub r_level: String,
-    pub seed: u64,
-    pub scene: String,
-    pub source: String,
-    pub windows: usize,
-    /// Draw the regions of all 12 steps (else the drawn steps, 1.2 to 4.8 s).
-    pub all_steps: bool,
-}
+pub use crate::request::Provenance;
 
 /// Logs the summary (static).
 pub fn log_summary(rec: &Recording, p: &Provenance) -> Result<()> {

@@ -1,16 +1,18 @@
 //! The terminal app's effects: its background work, each kind in one [`crate::job::Slot`] of the
 //! one job type (`crate::job`), so that the latest request wins (starting one cancels
 //! the one before, whose result is never seen). Forecasts go through the one
-//! [`Pipeline`]; networks are found by `model::store::load_network`, as in the CLI.
+//! [`Pipeline`]; the windows, the sensing, the models and the provenance come from the
+//! open source's [`ForecastRequest`], as in the CLI.
 
 use super::state::{App, Current, Loaded, Pane, WinMetrics, WorkDone};
 use crate::data::crowd::Crowd;
 use crate::data::Window;
-use crate::filter::{NoiseEstimate, RLevel};
-use crate::forecast::{Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
+use crate::error::Check;
+use crate::filter::{NoiseEstimate, RLevelChoice};
+use crate::forecast::{Forecaster, ModelKind, Pipeline, Sensing};
 use crate::metrics::{add_forecast, MetricsAccumulator};
-use crate::model::store::{describe, load_network};
-use crate::record::forecast::{windows_text, write_windows, Provenance};
+use crate::record::forecast::{windows_text, write_windows};
+use crate::request::ForecastRequest;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -56,15 +58,17 @@ impl App {
             return;
         }
         self.status = format!("loading {} {}...", entry.group(), entry.name);
-        let (dir, cached) = (self.dir.clone(), self.external_q);
+        let request = ForecastRequest::of_source(&entry.id, self.model);
+        let dir = self.dir.clone();
         self.jobs.load.start("load", 1, move |_| {
-            let mut external = cached;
-            let result = entry.id.load(&dir).and_then(|l| {
-                let q = entry.id.q(&dir, &mut external)?;
-                let crowd = Crowd::from_windows(&l.windows);
-                Ok(Loaded { entry, windows: l.windows, q, scope: l.scope, estimate: None, crowd })
-            });
-            (result.map(Box::new).map_err(|e| e.to_string()), external)
+            let load = || -> Result<Box<Loaded>, crate::error::Error> {
+                // One source is one group.
+                let group = request.check()?.groups(&dir, false)?.remove(0);
+                let windows = group.windows();
+                let crowd = Crowd::from_windows(&windows);
+                Ok(Box::new(Loaded { entry, group: Arc::new(group), windows, estimate: None, crowd }))
+            };
+            load().map_err(|e| e.to_string())
         });
     }
 
@@ -93,11 +97,13 @@ impl App {
             return;
         }
         self.status = format!("R level auto: estimating the sensor noise of {} {}...", l.entry.group(), l.entry.name);
-        let (windows, q) = (l.windows.clone(), l.q);
-        self.jobs.estimate.start("estimate", 1, move |_| {
-            Sensing::new(q, RLevel::DEFAULT, DEFAULT_NOISE_SEED)
-                .and_then(|probe| crate::forecast::estimate_noise(&windows, &probe))
-                .map_err(|e| e.to_string())
+        let request =
+            ForecastRequest { r_level: RLevelChoice::Auto, ..ForecastRequest::of_source(&l.entry.id, self.model) };
+        let group = l.group.clone();
+        self.jobs.estimate.start("estimate", 1, move |_| match request.sensing(&group) {
+            Ok((sensing, Some(e))) => Ok((e, sensing)),
+            Ok((_, None)) => Err("no estimate was made".into()),
+            Err(e) => Err(e.to_string()),
         });
     }
 
@@ -107,16 +113,11 @@ impl App {
         if let Some((f, _)) = self.forecasters.get(&key) {
             return Ok(f.clone());
         }
-        let (f, label): (Arc<dyn Forecaster>, String) = match (model.baseline(), model.net()) {
-            (Some(b), _) => (Arc::from(b), key.clone()),
-            (None, Some(kind)) => {
-                let scope = self.loaded.as_ref().ok_or("open a source first")?.scope;
-                let (f, _, origin) = load_network(&self.models_dir, scope, kind).map_err(|e| e.to_string())?;
-                let label = describe(&key, &f, &origin);
-                (Arc::new(f), label)
-            }
-            (None, None) => return Err(format!("{model}: neither a baseline nor a network")),
+        let (Some(l), Some(request)) = (&self.loaded, self.request(model)) else {
+            return Err("open a source first".into());
         };
+        let (f, label) = request.model(&self.models_dir, &l.group).map_err(|e| e.to_string())?;
+        let f: Arc<dyn Forecaster> = Arc::from(f);
         self.forecasters.insert(key, (f.clone(), label));
         Ok(f)
     }
@@ -227,15 +228,8 @@ impl App {
         };
         let all = l.windows.clone();
         let connect = self.connect.clone();
-        let provenance = Provenance {
-            model: self.model_label(),
-            r_level: sensing.r_level.describe(self.r_auto),
-            seed: DEFAULT_NOISE_SEED,
-            scene: l.entry.name.clone(),
-            source: l.entry.group().to_string(),
-            windows: windows.len(),
-            all_steps: self.all_steps,
-        };
+        let Some(request) = self.request(self.model) else { return };
+        let provenance = request.provenance(&l.group, self.model_label(), &sensing, windows.len(), self.all_steps);
         self.jobs.work.start("recording", windows.len(), move |control| {
             let total = windows.len();
             let crowd = Crowd::from_windows(&all);
@@ -253,11 +247,8 @@ impl App {
         let mut any = false;
         // The work the results ask for next, started once they are all applied.
         let mut fx = Vec::new();
-        if let Some((result, external)) = self.jobs.load.poll() {
+        if let Some(result) = self.jobs.load.poll() {
             any = true;
-            if external.is_some() {
-                self.external_q = external;
-            }
             match result {
                 Ok(l) => self.on_loaded(*l, &mut fx),
                 Err(e) => self.status = format!("error: {e}"),
@@ -283,11 +274,11 @@ impl App {
         any
     }
 
-    fn on_estimated(&mut self, result: Result<NoiseEstimate, String>, fx: &mut Vec<Effect>) {
+    fn on_estimated(&mut self, result: Result<(NoiseEstimate, Sensing), String>, fx: &mut Vec<Effect>) {
         match result {
-            Ok(e) => {
+            Ok((e, sensing)) => {
                 if let Some(l) = self.loaded.as_mut() {
-                    l.estimate = Some(e);
+                    l.estimate = Some((e, sensing));
                 }
                 if self.r_auto {
                     self.status = Self::auto_status(&e);

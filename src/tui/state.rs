@@ -5,11 +5,11 @@
 use crate::data::crowd::Crowd;
 use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
-use crate::filter::{NoiseEstimate, RLevel};
-use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Region, Sensing, DEFAULT_NOISE_SEED};
+use crate::filter::{NoiseEstimate, RLevel, RLevelChoice};
+use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Region, Sensing};
 use crate::job::Slot;
 use crate::metrics::Metrics;
-use crate::model::store::ModelScope;
+use crate::request::{ForecastRequest, Group};
 use crate::source::{csv_scenes, Source};
 use ratatui::layout::Rect;
 use std::collections::HashMap;
@@ -31,25 +31,20 @@ impl SourceEntry {
     /// The group it is listed under: `ETH/UCY test` (a scene's leave-one-out test
     /// split), `ETH/UCY full` (the scene's whole recording), `VRU`, `scenario`, `CSV`.
     pub fn group(&self) -> &'static str {
-        match self.id {
-            Source::Split { .. } => "ETH/UCY test",
-            Source::Recording(_) => "ETH/UCY full",
-            _ => self.id.group(),
-        }
+        self.id.group()
     }
 }
 
 /// The windows of the open source.
 pub struct Loaded {
     pub entry: SourceEntry,
+    /// Its tracks, q and model scope, as the request resolved them.
+    pub group: Arc<Group>,
     pub windows: Vec<Window>,
-    pub q: f64,
-    /// Whose trained models serve it.
-    pub scope: ModelScope,
     /// The sensor noise and q estimated from the observed samples (for R level
-    /// `auto`; simulated sources measured at 5 %), computed in the background the
-    /// first time `auto` is used on the source.
-    pub estimate: Option<NoiseEstimate>,
+    /// `auto`; simulated sources measured at 5 %) with the sensing they give,
+    /// computed in the background the first time `auto` is used on the source.
+    pub estimate: Option<(NoiseEstimate, Sensing)>,
     /// Every pedestrian of the source, drawn around the current window.
     pub crowd: Crowd,
 }
@@ -142,8 +137,6 @@ pub struct App {
     pub(super) jobs: Jobs,
     /// Loaded forecasters by model name, with their labels.
     pub(super) forecasters: HashMap<String, (Arc<dyn Forecaster>, String)>,
-    /// q for sources outside ETH/UCY, once computed.
-    pub(super) external_q: Option<f64>,
 }
 
 /// The sources, with missing ones marked.
@@ -220,7 +213,6 @@ impl App {
             screen: Rect::new(0, 0, 100, 30),
             jobs: Jobs::default(),
             forecasters: HashMap::new(),
-            external_q: None,
         }
     }
 
@@ -240,7 +232,7 @@ impl App {
         let l = self.loaded.as_ref()?;
         Some(match model.net() {
             None => model.to_string(),
-            Some(kind) => l.scope.model_name(kind),
+            Some(kind) => l.group.scope.model_name(kind),
         })
     }
 
@@ -259,15 +251,21 @@ impl App {
         }
     }
 
-    /// How the open source's windows are measured at the current R level.
+    /// The forecast request of the open source with `model` at the current R level.
+    pub(super) fn request(&self, model: ModelKind) -> Option<ForecastRequest> {
+        let l = self.loaded.as_ref()?;
+        let r_level = if self.r_auto { RLevelChoice::Auto } else { RLevelChoice::Fixed(self.r_level) };
+        Some(ForecastRequest { r_level, ..ForecastRequest::of_source(&l.entry.id, model) })
+    }
+
+    /// How the open source's windows are measured at the current R level (under
+    /// `auto`, once estimated).
     pub fn sensing(&self) -> Option<Sensing> {
         let l = self.loaded.as_ref()?;
         if self.r_auto {
-            let e = l.estimate?;
-            let sensing = Sensing::new(e.q, e.r_level(), DEFAULT_NOISE_SEED).ok()?;
-            return Some(sensing.with_sim_level(RLevel::DEFAULT));
+            return l.estimate.map(|(_, s)| s);
         }
-        Sensing::new(l.q, self.r_level, DEFAULT_NOISE_SEED).ok()
+        self.request(self.model)?.sensing(&l.group).ok().map(|(s, _)| s)
     }
 
     /// The R level as shown: `5 %`, or `auto 1.19 %` with the estimate.
@@ -276,7 +274,7 @@ impl App {
             return format!("{} %", self.r_level.percent());
         }
         match self.loaded.as_ref().and_then(|l| l.estimate) {
-            Some(e) => format!("auto {:.2} %", e.r_level().percent()),
+            Some((e, _)) => format!("auto {:.2} %", e.r_level().percent()),
             None => "auto".into(),
         }
     }
@@ -339,16 +337,16 @@ pub enum WorkDone {
     Failed(String),
 }
 
-/// A source opened (or why not), with the external q it computed.
-pub type LoadDone = (Result<Box<Loaded>, String>, Option<f64>);
+/// A source opened, or why not.
+pub type LoadDone = Result<Box<Loaded>, String>;
 
 /// The app's background work, one slot per kind.
 #[derive(Default)]
 pub struct Jobs {
-    /// Opening a source: its windows and q, and the external q it computed.
+    /// Opening a source: its windows and q.
     pub load: Slot<LoadDone>,
     /// The open source's sensor-noise estimate (R level auto).
-    pub estimate: Slot<Result<NoiseEstimate, String>>,
+    pub estimate: Slot<Result<(NoiseEstimate, Sensing), String>>,
     /// The selected window's forecast (`None` when cancelled before it began).
     pub forecast: Slot<Option<(usize, Box<Observation>, Forecast)>>,
     /// A summary or a recording (one at a time, with a progress gauge).

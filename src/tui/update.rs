@@ -336,7 +336,7 @@ impl App {
         self.window_metrics.clear();
         self.summary = None;
         self.status = match (self.r_auto, self.loaded.as_ref().and_then(|l| l.estimate)) {
-            (true, Some(e)) => Self::auto_status(&e),
+            (true, Some((e, _))) => Self::auto_status(&e),
             (true, None) => "R level auto: open a source to estimate it".into(),
             (false, _) => format!("R level {}", self.r_level_label()),
         };
@@ -486,7 +486,7 @@ mod tests {
         app.on_key(key(KeyCode::Enter));
         app.wait_jobs(std::time::Duration::from_secs(30));
         assert!(app.r_auto && app.status.contains("estimated"), "{}", app.status);
-        let est = app.loaded.as_ref().unwrap().estimate.unwrap().r_level().percent();
+        let est = app.loaded.as_ref().unwrap().estimate.unwrap().0.r_level().percent();
         assert!((est / 5.0 - 1.0).abs() < 0.25, "estimated {est} % of simulated 5 %");
         assert!(app.r_level_label().starts_with("auto "), "{}", app.r_level_label());
         app.on_key(key(KeyCode::Char('r')));
