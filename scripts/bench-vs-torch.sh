@@ -34,17 +34,23 @@ cargo build --release --locked --quiet
 bin="$CARGO_TARGET_DIR/release/pedcast"
 runs="$(mktemp)"
 trap 'rm -f "$runs"' EXIT
+one_line() { python3 -c 'import json, sys; print(json.dumps(json.load(sys.stdin)))'; }
 for ((r = 1; r <= rounds; r++)); do
   echo "round $r of $rounds" >&2
   {
-    printf '{"ours1": %s, ' "$("$bin" bench --threads 1 --format json)"
-    printf '"torch": %s, ' "$("$venv/bin/python" scripts/torch-reference.py 1)"
-    printf '"ours2": %s}\n' "$("$bin" bench --threads 2 --format json)"
+    printf '{"ours1": %s, ' "$("$bin" bench --threads 1 --format json | one_line)"
+    printf '"torch": %s, ' "$("$venv/bin/python" scripts/torch-reference.py 1 | one_line)"
+    printf '"ours2": %s}\n' "$("$bin" bench --threads 2 --format json | one_line)"
   } >>"$runs"
 done
 table="$(python3 - "$runs" <<'PY'
-import json, statistics, sys
+import json, os, statistics, sys
 rounds = [json.loads(line) for line in open(sys.argv[1])]
+cpu = open("/proc/cpuinfo").read()
+model = next((l.split(":", 1)[1].strip() for l in cpu.splitlines() if l.startswith("model name")), "unknown CPU")
+avx512 = "with AVX-512 (pedcast's own microkernel)" if "avx512f" in cpu else "without AVX-512 (the gemm crate's kernels)"
+print(f"On {model}, {os.cpu_count()} cores, {avx512}:")
+print()
 def of(get):
     """The median over the rounds, and the range."""
     v = sorted(get(r) for r in rounds)
