@@ -55,6 +55,7 @@ use crate::filter::DT_S;
 use crate::forecast::{drawn_steps, Forecast, Forecaster, Observation, Pipeline, Region, Sensing};
 use crate::job::Control;
 use crate::metrics::{calibration_curve, mace, online_window_coverage, Metrics, MetricsAccumulator};
+use crate::request::Provenance;
 use rerun::blueprint::{
     BarChartView, Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextDocumentView, TimePanel,
     TimeSeriesView, Vertical,
@@ -165,8 +166,6 @@ fn rgba(c: [u8; 4]) -> Color {
 fn pts(v: &[[f64; 2]]) -> Vec<[f32; 2]> {
     v.iter().map(|p| [p[0] as f32, p[1] as f32]).collect()
 }
-
-pub use crate::request::Provenance;
 
 /// Logs the summary (static).
 pub fn log_summary(rec: &Recording, p: &Provenance) -> Result<()> {

@@ -93,12 +93,12 @@ impl App {
     /// forecasts wait for it.
     pub(super) fn request_estimate(&mut self) {
         let Some(l) = self.loaded.as_ref().filter(|l| l.estimate.is_none()) else { return };
+        let Some(request) = self.request(self.model) else { return };
         if self.jobs.estimate.busy() {
             return;
         }
         self.status = format!("R level auto: estimating the sensor noise of {} {}...", l.entry.group(), l.entry.name);
-        let request =
-            ForecastRequest { r_level: RLevelChoice::Auto, ..ForecastRequest::of_source(&l.entry.id, self.model) };
+        let request = ForecastRequest { r_level: RLevelChoice::Auto, ..request };
         let group = l.group.clone();
         self.jobs.estimate.start("estimate", 1, move |_| match request.sensing(&group) {
             Ok((sensing, Some(e))) => Ok((e, sensing)),
