@@ -89,7 +89,9 @@ pub fn entity_rows(path: &Path, entity: &str, index: &str) -> Vec<Value> {
 }
 
 /// A Rerun process listening on a free loopback port that saves everything it receives
-/// to `path`; killed when dropped.
+/// to `path`; killed when dropped, with its process group: the venv's `rerun` is a
+/// Python wrapper that starts the real viewer as its child, which killing the wrapper
+/// alone left running after the tests.
 pub struct SavingViewer {
     pub port: u16,
     child: std::process::Child,
@@ -99,9 +101,11 @@ impl SavingViewer {
     pub fn start(path: &Path) -> Self {
         // A free port: bind, read it, release it for the viewer process.
         let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        use std::os::unix::process::CommandExt;
         let child = std::process::Command::new(rerun_cli())
             .args(["--port", &port.to_string(), "--save"])
             .arg(path)
+            .process_group(0)
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
@@ -121,7 +125,8 @@ impl SavingViewer {
 
 impl Drop for SavingViewer {
     fn drop(&mut self) {
-        let _ = self.child.kill();
+        // SAFETY: kill(2) on the group this child leads (`process_group(0)`).
+        unsafe { libc::kill(-(self.child.id() as i32), libc::SIGKILL) };
         let _ = self.child.wait();
     }
 }
