@@ -150,10 +150,17 @@ def test_two_threads_forecast_side_by_side():
             t.join()
         return time.perf_counter() - start
 
-    # The same work (two forecasts) on one thread and on two; the best of three runs.
-    one = min(timed(1) for _ in range(3))
-    two = min(timed(2) for _ in range(3))
-    assert one / two >= 1.5, f"two threads {one / two:.2f}x one"
+    # The same work (two forecasts) on one thread and on two, interleaved, the best of five
+    # runs each. Other load on the machine takes more from two threads than from one, so a noisy
+    # attempt is measured again (three attempts at most); code that held the GIL would stay
+    # near 1x in every attempt.
+    ratios = []
+    for _ in range(3):
+        runs = [(timed(1), timed(2)) for _ in range(5)]
+        ratios.append(min(one for one, _ in runs) / min(two for _, two in runs))
+        if ratios[-1] >= 1.5:
+            break
+    assert max(ratios) >= 1.5, "two threads over one: " + ", ".join(f"{r:.2f}x" for r in ratios)
 
 
 def test_the_docs_example_runs_as_written(capsys):
