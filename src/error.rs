@@ -1,13 +1,17 @@
 //! Errors of the library: parameter errors (a value the user gave is out of range or
 //! unknown) apart from run errors (a file that is missing or malformed). Every message
 //! says what to do about it.
+//!
+//! A message names a setting by its field name in backticks (`` `members` ``,
+//! `` `r_level` ``): the name a plan's keys and the Python API use. Each front end spells
+//! it its own way with [`respell`]; the command line writes its flag (`--members`).
 
 use std::path::PathBuf;
 
 /// A parameter that cannot be used; checked before any work is done.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ParamError {
-    #[error("invalid R level '{0}': give a percentage from 0 to 20, e.g. --r-level 5")]
+    #[error("invalid R level '{0}': give a percentage from 0 to 20, e.g. 5")]
     RLevel(String),
     #[error("unknown {what} '{value}': expected one of {expected}")]
     Unknown { what: &'static str, value: String, expected: &'static str },
@@ -86,6 +90,40 @@ impl Error {
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// `text` with each setting named in backticks (`` `combine_eta` ``) spelled as `spell`
+/// gives it; a name `spell` does not know, and any other backticked text, is left as is.
+pub fn respell(text: &str, spell: impl Fn(&str) -> Option<String>) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find('`') {
+        out.push_str(&rest[..start]);
+        let after = &rest[start + 1..];
+        let name = after.find('`').map(|end| &after[..end]).filter(|n| is_setting_name(n));
+        match name.and_then(|n| spell(n).map(|s| (n, s))) {
+            Some((n, s)) => {
+                out.push_str(&s);
+                rest = &after[n.len() + 1..];
+            }
+            None => {
+                out.push('`');
+                rest = after;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// `text` with its settings as plain names (`` `members` `` → `members`): a plan's keys.
+pub fn as_keys(text: &str) -> String {
+    respell(text, |n| Some(n.to_string()))
+}
+
+fn is_setting_name(n: &str) -> bool {
+    n.starts_with(|c: char| c.is_ascii_lowercase())
+        && n.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+}
+
 /// `list` as given, refused when it names one thing twice (`--scene hotel,hotel`
 /// evaluated hotel twice).
 pub fn no_repeats<T: PartialEq + std::fmt::Display>(what: &str, list: Vec<T>) -> Result<Vec<T>, ParamError> {
@@ -105,4 +143,22 @@ pub fn quoted(text: &str) -> String {
         out.push_str("...");
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn respell_renames_the_settings_it_knows_and_leaves_other_text() {
+        let flag = |n: &str| (n != "lr").then(|| format!("--{}", n.replace('_', "-")));
+        let text =
+            "`combine_eta` has no effect without `combine` online; lower `lr`; `a b` and `X` stay, as does a lone `";
+        assert_eq!(
+            respell(text, flag),
+            "--combine-eta has no effect without --combine online; lower `lr`; `a b` and `X` stay, as does a lone `"
+        );
+        assert_eq!(as_keys("`r_level` 5 or `"), "r_level 5 or `");
+        assert_eq!(as_keys("no settings"), "no settings");
+    }
 }

@@ -27,7 +27,7 @@ fn main() -> ExitCode {
     match pedcast::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            eprintln!("error: {}", pedcast::cli::message(&e));
             match e {
                 pedcast::Error::Param(_) => ExitCode::from(2),
                 pedcast::Error::Interrupted(_) => ExitCode::from(130),

@@ -223,7 +223,7 @@ impl ForecastRequest {
     fn network(&self, models_dir: &Path, g: &Group) -> Result<(NetworkForecaster, String), Error> {
         let Some(kind) = self.model.net() else {
             return Err(
-                ParamError::Invalid(format!("--model {}: a baseline has no trained network", self.model)).into()
+                ParamError::Invalid(format!("`model` {}: a baseline has no trained network", self.model)).into()
             );
         };
         let (mut f, settings, name, from) = match &self.model_file {
@@ -243,7 +243,7 @@ impl ForecastRequest {
         if let Some(k) = self.members {
             let m = f.params.config().members;
             if !is_ensemble || k > m {
-                return Err(ParamError::Invalid(format!("--members {k}: the model has {m} member(s)")).into());
+                return Err(ParamError::Invalid(format!("`members` {k}: the model has {m} member(s)")).into());
             }
             f.params = f.params.members(0..k);
             f.name = format!("ensemble-m{k}");
@@ -337,48 +337,48 @@ impl ForecastRequest {
 
 impl Check for ForecastRequest {
     /// A setting out of range, or one that does nothing in this combination, is
-    /// refused (never ignored); messages name the command line's flags.
+    /// refused (never ignored); messages name the settings in backticks (see [`crate::error::respell`]).
     fn problems(&self) -> Result<(), ParamError> {
         if let Some(q) = self.q {
             if !(q.is_finite() && q >= 0.0) {
-                return Err(ParamError::Filter(format!("--q must be a number >= 0, got {q}")));
+                return Err(ParamError::Filter(format!("`q` must be a number >= 0, got {q}")));
             }
         }
-        for (flag, v) in [("--members", self.members), ("--passes", self.passes)] {
+        for (flag, v) in [("`members`", self.members), ("`passes`", self.passes)] {
             if v == Some(0) {
                 return Err(ParamError::Invalid(format!("{flag} must be at least 1")));
             }
         }
         let ignored = |flag: &str, why: &str| Err(ParamError::Invalid(format!("{flag} has no effect {why}: drop it")));
         if self.combine_eta.is_some() && self.combine != Combine::Online {
-            return ignored("--combine-eta", "without --combine online");
+            return ignored("`combine_eta`", "without `combine` online");
         }
         if let Some(eta) = self.combine_eta {
             if !(eta > 0.0 && eta.is_finite()) {
-                return Err(ParamError::Invalid(format!("--combine-eta must be a number > 0, got {eta}")));
+                return Err(ParamError::Invalid(format!("`combine_eta` must be a number > 0, got {eta}")));
             }
         }
         if self.q.is_some() && self.r_level == RLevelChoice::Auto {
-            return ignored("--q", "with --r-level auto, which estimates q with the noise");
+            return ignored("`q`", "with `r_level` auto, which estimates q with the noise");
         }
         if self.model.baseline().is_some() {
             for (flag, given) in [
-                ("--model-file", self.model_file.is_some()),
-                ("--combine", self.combine != Combine::None),
-                ("--members", self.members.is_some()),
-                ("--passes", self.passes.is_some()),
-                ("--no-shrink", self.no_shrink),
+                ("`model_file`", self.model_file.is_some()),
+                ("`combine`", self.combine != Combine::None),
+                ("`members`", self.members.is_some()),
+                ("`passes`", self.passes.is_some()),
+                ("`no_shrink`", self.no_shrink),
             ] {
                 if given {
-                    return ignored(flag, &format!("with --model {}, which has no network", self.model));
+                    return ignored(flag, &format!("with `model` {}, which has no network", self.model));
                 }
             }
         }
         if self.model == ModelKind::Ensemble && self.passes.is_some() {
-            return ignored("--passes", "with --model ensemble (dropout's passes)");
+            return ignored("`passes`", "with `model` ensemble (dropout's passes)");
         }
         if self.model == ModelKind::Dropout && self.members.is_some() {
-            return ignored("--members", "with --model dropout (an ensemble's members)");
+            return ignored("`members`", "with `model` dropout (an ensemble's members)");
         }
         Ok(())
     }
@@ -489,7 +489,7 @@ impl Group {
 pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
     let bad = |part: &str| {
         ParamError::Invalid(format!(
-            "--windows: cannot read '{part}': give indices or half-open ranges like 0..50 or 3,7,10..20"
+            "`windows`: cannot read '{part}': give indices or half-open ranges like 0..50 or 3,7,10..20"
         ))
     };
     let mut out = Vec::new();
@@ -499,12 +499,12 @@ pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
             let b: usize = if b.is_empty() { n } else { b.parse().map_err(|_| bad(part))? };
             if a >= b {
                 return Err(ParamError::Invalid(format!(
-                    "--windows: {part} is an empty range: give START..END with START < END (half-open)"
+                    "`windows`: {part} is an empty range: give START..END with START < END (half-open)"
                 )));
             }
             if b > n {
                 return Err(ParamError::Invalid(format!(
-                    "--windows: {part} runs past the last window: the scene has {n} windows (0..{n})"
+                    "`windows`: {part} runs past the last window: the scene has {n} windows (0..{n})"
                 )));
             }
             out.extend(a..b);
@@ -515,10 +515,10 @@ pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
     out.sort_unstable();
     out.dedup();
     if out.is_empty() {
-        return Err(ParamError::Invalid(format!("--windows '{spec}' names no window: give e.g. 0..50")));
+        return Err(ParamError::Invalid(format!("`windows` '{spec}' names no window: give e.g. 0..50")));
     }
     if let Some(&i) = out.iter().find(|&&i| i >= n) {
-        return Err(ParamError::Invalid(format!("--windows: window {i} does not exist: the scene has {n} windows")));
+        return Err(ParamError::Invalid(format!("`windows`: window {i} does not exist: the scene has {n} windows")));
     }
     Ok(out)
 }
@@ -559,7 +559,7 @@ fn csv_sources(csv: &Path, scenes: &str) -> Result<Vec<Source>, Error> {
         if !all.iter().any(|s| s == name) {
             return Err(Error::data(
                 csv,
-                format!("no CSV scene '{name}': give --scene all or one of {}", all.join(", ")),
+                format!("no CSV scene '{name}': give `scene` all or one of {}", all.join(", ")),
             ));
         }
         out.push(of(name.to_string()));
@@ -580,7 +580,7 @@ fn vru_sources(scenes: &str) -> Result<Vec<Source>, ParamError> {
         }
     }
     if out.len() > 1 {
-        return Err(ParamError::Invalid(format!("--scene {scenes}: {} is named twice", Behaviour::STANDING_NAME)));
+        return Err(ParamError::Invalid(format!("`scene` {scenes}: {} is named twice", Behaviour::STANDING_NAME)));
     }
     if !rest.is_empty() {
         let behaviours = Behaviour::parse_list(&rest.join(","))?;

@@ -1040,7 +1040,7 @@ fn combine_online_weights_the_network_with_the_filter() {
     let slow = run(&["--model", "ensemble", "--combine", "online", "--combine-eta", "0.01"]);
     assert_ne!(ade(&slow), ade(&both), "the learning rate moves the weights");
     for (args, want) in [
-        (vec!["--model", "kf", "--combine", "online"], "--combine has no effect"),
+        (vec!["--model", "kf", "--combine", "online"], "--combine has no effect with --model kf, which has no network"),
         (vec!["--model", "ensemble", "--combine-eta", "0.1"], "--combine-eta has no effect without --combine online"),
         (
             vec!["--model", "ensemble", "--combine", "online", "--combine-eta", "-1"],

@@ -642,6 +642,16 @@ fn a_plan_takes_auto_and_names_an_unknown_key_with_its_line() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("plan.json:3:") && err.contains("modle"), "{err}");
+
+    // A job's settings are named as the plan spells its keys, where the command line
+    // names its flags (`--combine has no effect with --model kf`).
+    std::fs::write(&plan, "[[job]]\nscene = \"hotel\"\nmodel = \"kf\"\ncombine = \"online\"\nout = \"c.rrd\"\n")
+        .unwrap();
+    let o = pedcast().args(["log", "--plan"]).arg(&plan).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(err.contains("job 1: combine has no effect with model kf, which has no network"), "{err}");
+    assert!(!err.contains("--") && !err.contains('`'), "{err}");
 }
 
 /// A viewer that accepts the connection and never answers: the run ends within a

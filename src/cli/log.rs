@@ -7,7 +7,7 @@
 use super::SourceArg;
 use crate::data::crowd::Crowd;
 use crate::data::{DataDir, Protocol, Window};
-use crate::error::{Check, Error, ParamError};
+use crate::error::{as_keys, Check, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::job::{side_by_side, Cancel, Control};
@@ -160,13 +160,17 @@ pub fn parse_plan(path: &Path, text: &str) -> Result<Vec<PlanJob>, Error> {
             serde_json::from_str::<PlanFile>(text).map(|p| p.job)
         };
         parsed.map_err(|e| {
-            Error::parse(path, e.line().max(1), format!("not a pedcast plan ({e}): see 'pedcast log --help'"))
+            Error::parse(
+                path,
+                e.line().max(1),
+                format!("not a pedcast plan ({}): see 'pedcast log --help'", as_keys(&e.to_string())),
+            )
         })?
     } else {
         toml::from_str::<PlanFile>(text)
             .map_err(|e| {
                 let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].lines().count().max(1));
-                Error::parse(path, line, format!("not a pedcast plan: {}", e.message()))
+                Error::parse(path, line, format!("not a pedcast plan: {}", as_keys(e.message())))
             })?
             .job
     };
@@ -193,7 +197,7 @@ fn resolve_plan(dir: &DataDir, path: &Path, specs: &[PlanJob]) -> Result<Vec<Job
             ));
         }
         let job = resolve(dir, s.request.clone(), s.all_steps, &s.out)
-            .map_err(|e| Error::data(path, format!("job {}: {e}", i + 1)))?;
+            .map_err(|e| Error::data(path, format!("job {}: {}", i + 1, as_keys(&e.to_string()))))?;
         jobs.push(job);
     }
     Ok(jobs)
@@ -313,7 +317,7 @@ fn outcome(
         0 | 1 => errors.pop(),
         _ => {
             for e in &errors {
-                eprintln!("error: {e}");
+                eprintln!("error: {}", super::message(e));
             }
             Some(Error::data(
                 args.plan.as_deref().unwrap_or(Path::new("plan")),

@@ -16,6 +16,22 @@ use std::path::PathBuf;
 
 pub use output::Format;
 
+/// `e` as the command line reports it: the settings the library names in backticks
+/// spelled as this program's flags (`` `combine_eta` `` → `--combine-eta`).
+pub fn message(e: &Error) -> String {
+    use clap::CommandFactory;
+    fn longs(c: &clap::Command, out: &mut std::collections::HashSet<String>) {
+        out.extend(c.get_arguments().filter_map(|a| a.get_long()).map(str::to_string));
+        c.get_subcommands().for_each(|s| longs(s, out));
+    }
+    let mut flags = std::collections::HashSet::new();
+    longs(&Cli::command(), &mut flags);
+    crate::error::respell(&e.to_string(), |name| {
+        let flag = name.replace('_', "-");
+        flags.contains(&flag).then(|| format!("--{flag}"))
+    })
+}
+
 /// Pedestrian trajectory forecasting under sensing uncertainty.
 #[derive(Debug, Parser)]
 #[command(name = "pedcast", version, about, long_about = None, args_override_self = true)]

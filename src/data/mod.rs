@@ -236,7 +236,7 @@ impl Scene {
         if s == "all" {
             return Ok(Scene::ALL.to_vec());
         }
-        crate::error::no_repeats("--scene", s.split(',').map(|p| p.trim().parse()).collect::<Result<Vec<_>, _>>()?)
+        crate::error::no_repeats("`scene`", s.split(',').map(|p| p.trim().parse()).collect::<Result<Vec<_>, _>>()?)
     }
 }
 
@@ -397,7 +397,10 @@ impl DataDir {
     }
 
     fn missing_eth_ucy(&self) -> Error {
-        Error::data(self.eth_ucy(), "no ETH/UCY data here: run scripts/fetch-data.sh (or pass --data-dir)")
+        Error::data(
+            self.eth_ucy(),
+            "no ETH/UCY data here: run scripts/fetch-data.sh, or point pedcast at the data folder (`data_dir`)",
+        )
     }
 
     /// The tracks of one scene and split under a protocol.

@@ -78,7 +78,7 @@ impl Scenario {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        crate::error::no_repeats("--scene", list.into_iter().map(Named).collect())
+        crate::error::no_repeats("`scene`", list.into_iter().map(Named).collect())
             .map(|v| v.into_iter().map(|n| n.0).collect())
     }
 

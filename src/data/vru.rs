@@ -43,7 +43,7 @@ impl Behaviour {
         if s == "all" {
             return Ok(Behaviour::ALL.to_vec());
         }
-        crate::error::no_repeats("--scene", s.split(',').map(|p| p.trim().parse()).collect::<Result<Vec<_>, _>>()?)
+        crate::error::no_repeats("`scene`", s.split(',').map(|p| p.trim().parse()).collect::<Result<Vec<_>, _>>()?)
     }
 }
 

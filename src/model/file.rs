@@ -136,14 +136,14 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
     if let Some(name) = params.first_non_finite() {
         return Err(Error::data(
             weights_path(base),
-            format!("weight '{name}' is not finite (a diverging training run): nothing written, lower --lr"),
+            format!("weight '{name}' is not finite (a diverging training run): nothing written, lower `lr`"),
         ));
     }
     if !(settings.best_val_nll.is_finite() && settings.train_seconds.is_finite()) {
         return Err(Error::data(
             json_path(base),
             format!(
-                "the best validation NLL is {} (no epoch gave a finite one): nothing written, lower --lr",
+                "the best validation NLL is {} (no epoch gave a finite one): nothing written, lower `lr`",
                 settings.best_val_nll
             ),
         ));
@@ -189,7 +189,7 @@ pub fn load(base: &Path) -> Result<(NetworkForecaster, ModelSettings)> {
     let base = base.with_extension("");
     let jp = json_path(&base);
     let text = std::fs::read_to_string(&jp)
-        .map_err(|e| Error::data(&jp, format!("{e}: train a model with 'pedcast train' or give --model-file")))?;
+        .map_err(|e| Error::data(&jp, format!("{e}: train a model with 'pedcast train' or give `model_file`")))?;
     let wp = weights_path(&base);
     let weights = std::fs::read(&wp).map_err(|e| {
         Error::data(&wp, format!("cannot read the weights ({e}): the file is missing, retrain the model"))
@@ -217,7 +217,7 @@ pub fn from_parts(text: &str, weights: &[u8], jp: &Path, wp: &Path) -> Result<(N
     if let Some(name) = params.first_non_finite() {
         return Err(Error::data(
             wp,
-            format!("weight '{name}' is not finite (a diverging training run): retrain the model with a lower --lr"),
+            format!("weight '{name}' is not finite (a diverging training run): retrain the model with a lower `lr`"),
         ));
     }
     let name = match settings.train.method {

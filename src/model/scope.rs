@@ -93,7 +93,7 @@ impl ModelScope {
         match Scene::parse_list(scene)?.as_slice() {
             [one] => Ok(ModelScope::Scene { protocol, scene: *one }),
             _ => Err(ParamError::Invalid(format!(
-                "--scene takes one scene or all, got '{scene}': train one scene at a time"
+                "`scene` takes one scene or all, got '{scene}': train one scene at a time"
             ))),
         }
     }

@@ -96,7 +96,7 @@ pub fn load_network(
 /// An error naming `origin` when the model is not a network of `kind`.
 pub fn check_kind(f: &NetworkForecaster, settings: &ModelSettings, kind: NetKind, origin: &str) -> Result<()> {
     if NetKind::of(&settings.train.method) != kind {
-        return Err(Error::data(origin, format!("this model is {}, not {kind}: give --model {}", f.name, f.name)));
+        return Err(Error::data(origin, format!("this model is {}, not {kind}: give `model` {}", f.name, f.name)));
     }
     Ok(())
 }

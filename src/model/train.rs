@@ -85,24 +85,24 @@ impl TrainConfig {
     }
 }
 
-/// The ranges of `--members` (1 to 10), `--p` ([0, 1)) and `--passes` (at least 1):
+/// The ranges of `members` (1 to 10), `p` ([0, 1)) and `passes` (at least 1):
 /// [`TrainConfig`]'s check, which `pedcast train` also runs on the flags that the
 /// kind of network it trains does not use (an out-of-range flag is an error either way).
 pub fn check_network_sizes(members: usize, p: f64, passes: usize) -> std::result::Result<(), ParamError> {
     if !(1..=10).contains(&members) {
-        return Err(ParamError::Invalid(format!("--members must be 1 to 10, got {members}")));
+        return Err(ParamError::Invalid(format!("`members` must be 1 to 10, got {members}")));
     }
     if !(0.0..1.0).contains(&p) {
-        return Err(ParamError::Invalid(format!("--p must be in [0, 1), got {p}")));
+        return Err(ParamError::Invalid(format!("`p` must be in [0, 1), got {p}")));
     }
     if passes == 0 {
-        return Err(ParamError::Invalid("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into()));
+        return Err(ParamError::Invalid("`passes`, `epochs`, `batch`, `embed` and `hidden` must be at least 1".into()));
     }
     Ok(())
 }
 
 impl Check for TrainConfig {
-    /// The ranges of `pedcast train`'s options (named as its flags).
+    /// The ranges of the training settings (named in backticks, as `pedcast train` spells them in its flags).
     fn problems(&self) -> std::result::Result<(), ParamError> {
         let bad = |m: String| Err(ParamError::Invalid(m));
         let (p, passes) = match self.method {
@@ -111,33 +111,33 @@ impl Check for TrainConfig {
         };
         check_network_sizes(self.net.members, p, passes)?;
         if self.epochs == 0 || self.batch == 0 || self.net.embed == 0 || self.net.hidden == 0 {
-            return bad("--passes, --epochs, --batch, --embed and --hidden must be at least 1".into());
+            return bad("`passes`, `epochs`, `batch`, `embed` and `hidden` must be at least 1".into());
         }
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad(format!("--lr must be a number > 0, got {}", self.learning_rate));
+            return bad(format!("`lr` must be a number > 0, got {}", self.learning_rate));
         }
         if !(self.lr_plateau_factor > 0.0 && self.lr_plateau_factor <= 1.0) {
-            return bad(format!("--lr-plateau-factor must be in (0, 1], got {}", self.lr_plateau_factor));
+            return bad(format!("`lr_plateau_factor` must be in (0, 1], got {}", self.lr_plateau_factor));
         }
         if !(0.0..=1.0).contains(&self.beta) {
-            return bad(format!("--beta must be in [0, 1], got {}", self.beta));
+            return bad(format!("`beta` must be in [0, 1], got {}", self.beta));
         }
         if !(self.sensing_weight >= 0.0 && self.sensing_weight.is_finite()) {
-            return bad(format!("--sensing-weight must be a number >= 0, got {}", self.sensing_weight));
+            return bad(format!("`sensing_weight` must be a number >= 0, got {}", self.sensing_weight));
         }
         if !(self.q.is_finite() && self.q >= 0.0) {
-            return Err(ParamError::Filter(format!("--q must be a number >= 0, got {}", self.q)));
+            return Err(ParamError::Filter(format!("`q` must be a number >= 0, got {}", self.q)));
         }
         let r = &self.recipe;
         if !(0.0..=1.0).contains(&r.mean_inputs) || !(0.0..=1.0).contains(&self.scene_balance) {
             return bad(format!(
-                "--mean-inputs and --scene-balance must be in [0, 1], got {} and {}",
+                "`mean_inputs` and `scene_balance` must be in [0, 1], got {} and {}",
                 r.mean_inputs, self.scene_balance
             ));
         }
         if let Some([lo, hi]) = r.scale {
             if !(lo > 0.0 && hi >= lo && hi.is_finite()) {
-                return bad(format!("--scale takes LO..HI with 0 < LO <= HI (e.g. 0.5..2.5), got {lo}..{hi}"));
+                return bad(format!("`scale` takes LO..HI with 0 < LO <= HI (e.g. 0.5..2.5), got {lo}..{hi}"));
             }
         }
         Ok(())
@@ -336,14 +336,14 @@ mod tests {
         let base = TrainConfig::ensemble(3, 0.036);
         assert!(base.clone().check().is_ok());
         let e = TrainConfig { learning_rate: -1.0, ..base.clone() }.check().unwrap_err();
-        assert!(e.to_string().contains("--lr must be a number > 0, got -1"), "{e}");
-        assert!(TrainConfig::ensemble(11, 0.036).check().unwrap_err().to_string().contains("--members"));
+        assert!(e.to_string().contains("`lr` must be a number > 0, got -1"), "{e}");
+        assert!(TrainConfig::ensemble(11, 0.036).check().unwrap_err().to_string().contains("`members`"));
         let dropout = TrainConfig { method: Method::Dropout { p: 1.0, passes: 30 }, ..base.clone() };
-        assert!(dropout.check().unwrap_err().to_string().contains("--p must be in [0, 1)"));
+        assert!(dropout.check().unwrap_err().to_string().contains("`p` must be in [0, 1)"));
         let e = TrainConfig { q: f64::NAN, ..base.clone() }.check().unwrap_err();
         assert!(matches!(e, ParamError::Filter(_)), "{e}");
         let scale = ExampleRecipe { scale: Some([2.0, 1.0]), ..Default::default() };
-        assert!(TrainConfig { recipe: scale, ..base }.check().unwrap_err().to_string().contains("--scale"));
+        assert!(TrainConfig { recipe: scale, ..base }.check().unwrap_err().to_string().contains("`scale`"));
     }
 
     fn small_config(members: usize) -> TrainConfig {

@@ -184,7 +184,7 @@ impl Recording {
         connect: Option<&str>,
     ) -> Result<Self> {
         if dest.extension().and_then(|e| e.to_str()) != Some("rrd") {
-            return Err(Error::data(dest, "a recording must end in .rrd: give e.g. --out recordings/NAME.rrd"));
+            return Err(Error::data(dest, "a recording must end in .rrd: give a path like recordings/NAME.rrd"));
         }
         if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -198,7 +198,7 @@ impl Recording {
                 Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) => Some((url.to_string(), uri)),
                 _ => {
                     return Err(crate::error::ParamError::Invalid(format!(
-                        "--connect {url}: not a viewer address; give e.g. {DEFAULT_VIEWER_URL}"
+                        "`connect` {url}: not a viewer address; give e.g. {DEFAULT_VIEWER_URL}"
                     ))
                     .into())
                 }

@@ -368,7 +368,8 @@ fn draw_status(f: &mut Frame, app: &App, area: Rect) {
         Span::styled(format!(" {} ", app.model), Style::new().fg(Color::Black).bg(Color::Cyan)),
         Span::styled(format!(" R {} ", app.r_level_label()), Style::new().fg(Color::Black).bg(Color::White)),
         Span::raw(input),
-        Span::raw(format!(" {} ", app.status)),
+        // The library names settings in backticks; the app has no flags, so plain names.
+        Span::raw(format!(" {} ", crate::error::as_keys(&app.status))),
         Span::styled(" ? help  q quit", Style::new().fg(Color::DarkGray)),
     ]);
     f.render_widget(Paragraph::new(line), area);
