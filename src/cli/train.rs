@@ -4,7 +4,7 @@
 
 use crate::calibration::{check_sensing, fit_shrink, fit_shrink_parts};
 use crate::data::{fnv1a, DataDir, Protocol, Scene, Split, Track, Window, FNV_OFFSET};
-use crate::error::Check;
+use crate::error::{Check, Checked};
 use crate::error::{Error, ParamError};
 use crate::filter::Sampler;
 use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
@@ -12,7 +12,7 @@ use crate::model::features::ExampleRecipe;
 use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
 use crate::model::forecaster::{Method, NetworkForecaster, SensingCheck, Shrink};
 use crate::model::layers::CellKind;
-use crate::model::network::NetConfig;
+use crate::model::network::{NetConfig, Params};
 use crate::model::store::{load_network, ModelScope, NetKind};
 use crate::model::train::{check_network_sizes, train, EpochReport, TrainConfig};
 use crate::record::{training, Recording};
@@ -252,33 +252,8 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     );
     // Ctrl-C stops after the current epoch; the best model so far is saved.
     let stop = crate::job::ctrl_c().cloned().unwrap_or_default();
-    let tty = std::io::stderr().is_terminal();
-    let bar =
-        crate::job::progress_bar(cfg.epochs as u64, "{bar:30} epoch {pos}/{len} {msg} [{elapsed} elapsed, {eta} left]");
     let started = std::time::Instant::now();
-    let mut best = f64::INFINITY;
-    let on_epoch = |r: &EpochReport| {
-        best = best.min(r.val_nll);
-        let msg = format!(
-            "loss {:.3} sensing MSE {:.4} val NLL {:.3} (best {best:.3}) {:.1} s",
-            r.loss, r.sensing_mse, r.val_nll, r.seconds
-        );
-        if tty {
-            bar.set_position(r.epoch as u64);
-            bar.set_message(msg);
-        } else {
-            eprintln!("epoch {}/{} {msg}", r.epoch, cfg.epochs);
-        }
-        if let Some(rec) = &recording {
-            if let Err(e) = training::log_epoch(rec, r) {
-                eprintln!("warning: {e}");
-            }
-        }
-        !stop.is_cancelled()
-    };
-    let result = train(&cfg, &train_w, &val_w, recording.is_some(), on_epoch);
-    bar.finish_and_clear();
-    let (params, history) = match result {
+    let (params, history) = match train_with_progress(&cfg, &train_w, &val_w, recording.as_ref(), &stop) {
         Ok(r) => r,
         Err(e) => {
             if let Some(rec) = recording {
@@ -302,22 +277,8 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
             "training diverged: no epoch had a finite validation NLL; nothing was written: lower --lr",
         ));
     }
-    let fitted = Fitted::on(&params, &cfg, &val_w, !args.no_shrink);
-    let settings = ModelSettings {
-        format_version: FORMAT_VERSION,
-        pedcast_version: env!("CARGO_PKG_VERSION").into(),
-        train: TrainConfig::clone(&cfg),
-        r_range_percent: [2.0, 20.0],
-        scope,
-        data_fingerprint: fingerprint(&train_w),
-        train_windows: train_w.len(),
-        val_windows: val_w.len(),
-        epochs_run: history.len(),
-        best_val_nll,
-        train_seconds: started.elapsed().as_secs_f64(),
-        shrink: fitted.shrink,
-        sensing_check: Some(fitted.sensing_check),
-    };
+    let run = Run { scope, train_w: &train_w, val_w: &val_w, history: &history, best_val_nll, started };
+    let settings = run.settings(&cfg, Fitted::on(&params, &cfg, &val_w, !args.no_shrink));
     save(&out, &params, &settings)?;
     if let Some(rec) = recording {
         let path = rec.finish()?;
@@ -341,6 +302,74 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
         )));
     }
     Ok(())
+}
+
+/// Trains with a progress bar (on a terminal; else a line per epoch on stderr), logging
+/// each epoch to `recording`; stops after the epoch in which `stop` is set.
+fn train_with_progress(
+    cfg: &Checked<TrainConfig>,
+    train_w: &[Window],
+    val_w: &[Window],
+    recording: Option<&Recording>,
+    stop: &crate::job::Cancel,
+) -> Result<(Params, Vec<EpochReport>), Error> {
+    let tty = std::io::stderr().is_terminal();
+    let bar =
+        crate::job::progress_bar(cfg.epochs as u64, "{bar:30} epoch {pos}/{len} {msg} [{elapsed} elapsed, {eta} left]");
+    let mut best = f64::INFINITY;
+    let on_epoch = |r: &EpochReport| {
+        best = best.min(r.val_nll);
+        let msg = format!(
+            "loss {:.3} sensing MSE {:.4} val NLL {:.3} (best {best:.3}) {:.1} s",
+            r.loss, r.sensing_mse, r.val_nll, r.seconds
+        );
+        if tty {
+            bar.set_position(r.epoch as u64);
+            bar.set_message(msg);
+        } else {
+            eprintln!("epoch {}/{} {msg}", r.epoch, cfg.epochs);
+        }
+        if let Some(rec) = recording {
+            if let Err(e) = training::log_epoch(rec, r) {
+                eprintln!("warning: {e}");
+            }
+        }
+        !stop.is_cancelled()
+    };
+    let result = train(cfg, train_w, val_w, recording.is_some(), on_epoch);
+    bar.finish_and_clear();
+    result
+}
+
+/// What a finished training run saves beside its weights.
+struct Run<'a> {
+    scope: ModelScope,
+    train_w: &'a [Window],
+    val_w: &'a [Window],
+    history: &'a [EpochReport],
+    best_val_nll: f64,
+    started: std::time::Instant,
+}
+
+impl Run<'_> {
+    /// The model's settings file: how it was trained, on what, and what was fitted after.
+    fn settings(&self, cfg: &TrainConfig, fitted: Fitted) -> ModelSettings {
+        ModelSettings {
+            format_version: FORMAT_VERSION,
+            pedcast_version: env!("CARGO_PKG_VERSION").into(),
+            train: cfg.clone(),
+            r_range_percent: [2.0, 20.0],
+            scope: self.scope,
+            data_fingerprint: fingerprint(self.train_w),
+            train_windows: self.train_w.len(),
+            val_windows: self.val_w.len(),
+            epochs_run: self.history.len(),
+            best_val_nll: self.best_val_nll,
+            train_seconds: self.started.elapsed().as_secs_f64(),
+            shrink: fitted.shrink,
+            sensing_check: Some(fitted.sensing_check),
+        }
+    }
 }
 
 /// The training and validation tracks of a model scope.
@@ -377,7 +406,7 @@ struct Fitted {
 impl Fitted {
     /// The shrink toward the filter (when `shrink`) and the sensing check of the trained
     /// `params`, fitted on `val_w`; each printed on stderr.
-    fn on(params: &crate::model::network::Params, cfg: &TrainConfig, val_w: &[Window], shrink: bool) -> Self {
+    fn on(params: &Params, cfg: &TrainConfig, val_w: &[Window], shrink: bool) -> Self {
         let net = NetworkForecaster::new(params.clone(), cfg.method, "net", cfg.seed);
         let threads = crate::job::workers(None);
         let shrink = shrink.then(|| {

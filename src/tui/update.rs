@@ -209,20 +209,7 @@ impl App {
             Action::ShowHelp => self.help = true,
             Action::CloseHelp => self.help = false,
             Action::Focus(p) => self.focus = p,
-            Action::Back => {
-                if self.show_summary {
-                    self.show_summary = false;
-                } else if !self.filter.is_empty() {
-                    self.filter.clear();
-                    self.apply_filter();
-                    fx.push(Effect::Forecast);
-                } else {
-                    self.focus = match self.focus {
-                        Pane::Canvas => Pane::Windows,
-                        _ => Pane::Sources,
-                    };
-                }
-            }
+            Action::Back => self.back(fx),
             Action::Move(delta) => self.move_sel(delta, fx),
             Action::Scroll { pane, delta } => {
                 self.focus = pane;
@@ -245,37 +232,11 @@ impl App {
                 let i = all.iter().position(|m| *m == self.model).unwrap_or(0);
                 self.set_model(all[(i + 1) % all.len()], fx);
             }
-            Action::NextRLevel => {
-                // 0, 2, 5, 10, 15, 20 %, then auto, then round again.
-                let i = R_LEVELS.iter().position(|r| (*r - self.r_level.percent()).abs() < 1e-9);
-                let next = match i {
-                    _ if self.r_auto => Some(R_LEVELS[0]),
-                    Some(i) if i + 1 == R_LEVELS.len() => None,
-                    _ => Some(R_LEVELS[i.map_or(0, |i| i + 1)]),
-                };
-                self.set_r_level(next.map(|p| RLevel::from_percent(p).expect("listed levels are valid")), fx);
-            }
+            Action::NextRLevel => self.next_r_level(fx),
             Action::SetRLevel(r) => self.set_r_level(r, fx),
             Action::StartInput(i) | Action::EditInput(i) => self.input = Some(i),
             Action::CancelInput => self.input = None,
-            Action::SubmitInput(input) => {
-                self.input = None;
-                match input {
-                    Input::Filter(text) => {
-                        self.filter = text;
-                        self.apply_filter();
-                        fx.push(Effect::Forecast);
-                    }
-                    Input::RLevel(text) => match text.parse::<RLevelChoice>() {
-                        Ok(RLevelChoice::Fixed(r)) => self.set_r_level(Some(r), fx),
-                        Ok(RLevelChoice::Auto) => self.set_r_level(None, fx),
-                        Err(_) => {
-                            self.status =
-                                format!("R level '{}': type a percentage from 0 to 20 (e.g. 5) or auto", text.trim())
-                        }
-                    },
-                }
-            }
+            Action::SubmitInput(input) => self.submit_input(input, fx),
             Action::ToggleRegion(r) => self.show.toggle(r),
             Action::ToggleCrowd => self.show_crowd = !self.show_crowd,
             Action::ToggleAllSteps => self.all_steps = !self.all_steps,
@@ -308,6 +269,52 @@ impl App {
                 }
             }
             Action::Status(s) => self.status = s,
+        }
+    }
+
+    /// Esc: closes the summary, else clears the filter, else steps focus back a pane.
+    fn back(&mut self, fx: &mut Vec<Effect>) {
+        if self.show_summary {
+            self.show_summary = false;
+        } else if !self.filter.is_empty() {
+            self.filter.clear();
+            self.apply_filter();
+            fx.push(Effect::Forecast);
+        } else {
+            self.focus = match self.focus {
+                Pane::Canvas => Pane::Windows,
+                _ => Pane::Sources,
+            };
+        }
+    }
+
+    /// `r`: 0, 2, 5, 10, 15, 20 %, then auto, then round again.
+    fn next_r_level(&mut self, fx: &mut Vec<Effect>) {
+        let i = R_LEVELS.iter().position(|r| (*r - self.r_level.percent()).abs() < 1e-9);
+        let next = match i {
+            _ if self.r_auto => Some(R_LEVELS[0]),
+            Some(i) if i + 1 == R_LEVELS.len() => None,
+            _ => Some(R_LEVELS[i.map_or(0, |i| i + 1)]),
+        };
+        self.set_r_level(next.map(|p| RLevel::from_percent(p).expect("listed levels are valid")), fx);
+    }
+
+    /// Enter in a text input: the window filter, or a typed R level.
+    fn submit_input(&mut self, input: Input, fx: &mut Vec<Effect>) {
+        self.input = None;
+        match input {
+            Input::Filter(text) => {
+                self.filter = text;
+                self.apply_filter();
+                fx.push(Effect::Forecast);
+            }
+            Input::RLevel(text) => match text.parse::<RLevelChoice>() {
+                Ok(RLevelChoice::Fixed(r)) => self.set_r_level(Some(r), fx),
+                Ok(RLevelChoice::Auto) => self.set_r_level(None, fx),
+                Err(_) => {
+                    self.status = format!("R level '{}': type a percentage from 0 to 20 (e.g. 5) or auto", text.trim())
+                }
+            },
         }
     }
 
