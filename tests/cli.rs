@@ -526,6 +526,16 @@ fn train_writes_a_model_that_eval_loads() {
     one_line_error(Path::new("data"), &["train", "--model", "ensemble", "--scene", "eth,hotel"], &["one scene"]);
     one_line_error(
         Path::new("data"),
+        &["log", "--model", "kf", "--scene", "all", "--out", "all.rrd"],
+        &["--scene takes one scene per recording"],
+    );
+    one_line_error(
+        Path::new("data"),
+        &["log", "--model", "kf", "--scene", "hotel", "--out", "hotel.txt"],
+        &["hotel.txt: a recording must end in .rrd"],
+    );
+    one_line_error(
+        Path::new("data"),
         &["train", "--model", "ensemble", "--scene", "eth", "--members", "11"],
         &["1 to 10"],
     );

@@ -652,6 +652,10 @@ fn a_plan_takes_auto_and_names_an_unknown_key_with_its_line() {
     assert!(!o.status.success(), "{err}");
     assert!(err.contains("job 1: combine has no effect with model kf, which has no network"), "{err}");
     assert!(!err.contains("--") && !err.contains('`'), "{err}");
+    std::fs::write(&plan, "[[job]]\nscene = \"all\"\nmodel = \"kf\"\nout = \"d.rrd\"\n").unwrap();
+    let o = pedcast().args(["log", "--plan"]).arg(&plan).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("job 1: scene takes one scene per recording, got 'all'"), "{err}");
 }
 
 /// A viewer that accepts the connection and never answers: the run ends within a

@@ -104,17 +104,15 @@ fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path)
     let request = request.check()?;
     let scene = request.scene.as_str();
     if request.csv.is_none() && (scene.contains(',') || scene == "all") {
-        return Err(ParamError::Invalid(format!("--scene takes one scene per recording, got '{scene}'")).into());
+        return Err(ParamError::Invalid(format!("`scene` takes one scene per recording, got '{scene}'")).into());
     }
-    if out.extension().and_then(|e| e.to_str()) != Some("rrd") {
-        return Err(Error::data(out, "a recording must end in .rrd: give e.g. --out recordings/NAME.rrd"));
-    }
+    crate::record::check_rrd_path(out)?;
     let mut gs = request.groups(dir, false)?;
     if let (Some(path), n @ 2..) = (&request.csv, gs.len()) {
         let names: Vec<&str> = gs.iter().map(|g| g.scene.as_str()).collect();
         return Err(Error::data(
             path,
-            format!("{n} CSV scenes ({}): give --scene NAME to pick the one to record", names.join(", ")),
+            format!("{n} CSV scenes ({}): give `scene` NAME to pick the one to record", names.join(", ")),
         ));
     }
     let g: Group = gs.remove(0);
@@ -126,7 +124,7 @@ fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path)
     if let (Some(ids), true) = (&request.tracks, chosen.is_empty()) {
         let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
         return Err(ParamError::Invalid(format!(
-            "--tracks {}: no windows of these pedestrians in {}",
+            "`tracks` {}: no windows of these pedestrians in {}",
             ids.join(","),
             g.scene
         ))

@@ -165,6 +165,15 @@ pub fn file_identity(path: &Path) -> PathBuf {
 /// The address `--connect` uses when given no URL: a viewer on this machine.
 pub const DEFAULT_VIEWER_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
 
+/// Refuses a recording path that does not end in `.rrd` (what the viewer opens), so that
+/// a front end can check it before any work.
+pub fn check_rrd_path(dest: &Path) -> Result<()> {
+    if dest.extension().and_then(|e| e.to_str()) != Some("rrd") {
+        return Err(Error::data(dest, "a recording must end in .rrd: give a path like recordings/NAME.rrd"));
+    }
+    Ok(())
+}
+
 impl Recording {
     /// Starts a recording that will become `dest`, with an optional default blueprint.
     pub fn create(
@@ -183,9 +192,7 @@ impl Recording {
         blueprint: Option<&dyn Fn() -> rerun::blueprint::Blueprint>,
         connect: Option<&str>,
     ) -> Result<Self> {
-        if dest.extension().and_then(|e| e.to_str()) != Some("rrd") {
-            return Err(Error::data(dest, "a recording must end in .rrd: give a path like recordings/NAME.rrd"));
-        }
+        check_rrd_path(dest)?;
         if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
