@@ -187,7 +187,7 @@ fn step_radii2(
 ) -> Vec<(f64, [f64; PRED_LEN])> {
     Pipeline::new(forecaster, sensing).threads(threads).map(windows, |w: &Window, o: &Observation, f: &Forecast| {
         let mut r = [f64::NAN; PRED_LEN];
-        for (k, v) in f.radii2(w.future()).into_iter().enumerate() {
+        for (k, v) in f.radii2(w.future(), o.id).into_iter().enumerate() {
             r[k] = v;
         }
         (o.nis(), r)
@@ -254,10 +254,8 @@ impl Calibration {
     pub fn apply(&self, obs: &Observation, mut f: Forecast) -> Forecast {
         if f.has_uncertainty {
             let b = nis_bin(&self.nis_edges, obs.nis());
-            for (step, c) in f.steps.iter_mut().zip(self.scale[b.min(self.scale.len() - 1)]) {
-                step.aleatoric = step.aleatoric.scale(c);
-                step.epistemic = step.epistemic.scale(c);
-                step.predictive = step.predictive.scale(c);
+            for (k, c) in self.scale[b.min(self.scale.len() - 1)].into_iter().enumerate().take(f.steps.len()) {
+                f.scale_step(k, c);
             }
         }
         f

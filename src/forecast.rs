@@ -111,25 +111,90 @@ pub struct Forecast {
     /// weighting). Empty for every other forecaster, MC dropout included. What the
     /// paper's form of the NLL averages over ([`crate::metrics::Metrics::nll_paper`]).
     pub members: Vec<Vec<MemberStep>>,
+    /// The predictive distribution as a mixture of paths: every member's (or dropout
+    /// pass's) modes pooled, each with its weight over the whole forecast (a mode's
+    /// weight over M), as the networks gave them (before any recalibration or
+    /// weighting with the filter). Empty where the moment Gaussian is the whole
+    /// distribution (the filter, a combination with it); see [`Forecast::mixture`].
+    pub components: Vec<Component>,
+    /// Modes per member (K): 1 for a network of one mode and for the baselines. Where K
+    /// is 1 the regions and calibration use the moment Gaussian (each member's own
+    /// distribution is one Gaussian); above 1 they use the mixture's highest-density
+    /// regions ([`crate::modes`]).
+    pub modes: usize,
 }
 
 /// One ensemble member's forecast of one step: its mean (m) and predictive covariance (m^2).
 pub type MemberStep = ([f64; 2], Cov2);
 
+/// One component of a forecast's mixture: a path of 12 Gaussians, independent given
+/// the component, and its weight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Component {
+    /// The component's share of the forecast's mass (the weights of a forecast sum to 1).
+    pub weight: f64,
+    /// Per future step: the mean (m) and the predictive covariance (m^2).
+    pub steps: Vec<MemberStep>,
+}
+
 impl Forecast {
-    /// A forecast of these steps, with no member kept.
+    /// A forecast of these steps, with no member or component kept.
     pub fn new(steps: Vec<StepForecast>, has_uncertainty: bool) -> Self {
-        Forecast { steps, has_uncertainty, members: Vec::new() }
+        Forecast { steps, has_uncertainty, members: Vec::new(), components: Vec::new(), modes: 1 }
+    }
+
+    /// The forecast's predictive distribution as a mixture of paths: its components,
+    /// or the moment Gaussian of each step as one component where it kept none; empty
+    /// for a forecaster without uncertainty.
+    pub fn mixture(&self) -> std::borrow::Cow<'_, [Component]> {
+        if !self.components.is_empty() {
+            std::borrow::Cow::Borrowed(&self.components)
+        } else if self.has_uncertainty {
+            let steps = self.steps.iter().map(|s| (s.mean, s.predictive)).collect();
+            std::borrow::Cow::Owned(vec![Component { weight: 1.0, steps }])
+        } else {
+            std::borrow::Cow::Owned(Vec::new())
+        }
+    }
+
+    /// Whether the regions and calibration use the mixture's highest-density regions
+    /// (a network of more than one mode) rather than the moment Gaussian.
+    pub fn is_multimodal(&self) -> bool {
+        self.modes > 1 && !self.components.is_empty()
     }
 
     /// Per step, the squared Mahalanobis radius of the truth under the predictive
-    /// covariance (what calibration and recalibration count).
-    pub fn radii2(&self, future: &[[f64; 2]]) -> Vec<f64> {
+    /// covariance (what calibration and recalibration count). For a multimodal
+    /// forecast, the radius of the chi-square(2) region of the same mass as the truth's
+    /// highest-density level ([`crate::modes::hdr_level`], drawn with seeds from the
+    /// window's identity `id`): `-2 ln(1 - u)`, so that every level reads the same way.
+    pub fn radii2(&self, future: &[[f64; 2]], id: u64) -> Vec<f64> {
+        if self.is_multimodal() {
+            return (0..self.steps.len().min(future.len()))
+                .map(|k| crate::modes::level_radius2(crate::modes::hdr_level(&self.components, k, future[k], id)))
+                .collect();
+        }
         self.steps
             .iter()
             .zip(future)
             .map(|(s, t)| s.predictive.mahalanobis2([t[0] - s.mean[0], t[1] - s.mean[1]]))
             .collect()
+    }
+
+    /// Scales step `k`'s predictive distribution about its mean by `c` in variance
+    /// (a recalibration): the moment covariances by `c`, and each component's mean
+    /// offset by `sqrt c` and its covariance by `c`, the same map of the plane.
+    pub fn scale_step(&mut self, k: usize, c: f64) {
+        let s = &mut self.steps[k];
+        s.aleatoric = s.aleatoric.scale(c);
+        s.epistemic = s.epistemic.scale(c);
+        s.predictive = s.predictive.scale(c);
+        let (mean, root) = (s.mean, c.sqrt());
+        for comp in &mut self.components {
+            let (m, cov) = &mut comp.steps[k];
+            *m = [mean[0] + root * (m[0] - mean[0]), mean[1] + root * (m[1] - mean[1])];
+            *cov = cov.scale(c);
+        }
     }
 }
 

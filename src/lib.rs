@@ -13,6 +13,8 @@
 //! - [`forecast`]: the one forecasting pipeline ([`forecast::Pipeline`]: window ->
 //!   observation -> batch -> forecast -> the caller), the `Forecaster` trait, the
 //!   baselines.
+//! - [`modes`]: several futures: a forecast's mixture of paths, its highest-density
+//!   levels, sampled paths and their best-of-N scores.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE of forecasts, and the
 //!   pipeline's `evaluate`.
 //! - [`combine`]: the online weighting of the filter and a network along a stream.
@@ -42,6 +44,7 @@ pub mod forecast;
 pub mod job;
 pub mod metrics;
 pub mod model;
+pub mod modes;
 pub mod record;
 pub mod request;
 pub mod source;

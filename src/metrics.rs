@@ -7,6 +7,10 @@
 
 use crate::data::{Window, PRED_LEN};
 use crate::forecast::{Forecast, Observation, Pipeline};
+use crate::modes::{
+    hdr_level, hdr_level_total, level_radius2, mixture_nll, sample_paths, score_paths, MISS_DISTANCE_M,
+    ONE_SIGMA_MASS,
+};
 use crate::uncertainty::{minkowski_contains, Cov2};
 use serde::Serialize;
 
@@ -79,6 +83,24 @@ pub struct Metrics {
     /// Per future step: the mean 1-sigma major semi-axis of the total region (sensing
     /// plus predictive covariance, m), the size of what is drawn.
     pub step_sigma: Option<Vec<f64>>,
+    /// The truth's NLL (nats per point) under the predictive mixture itself (every
+    /// member's modes), not its moment Gaussian; `nll` for one Gaussian.
+    pub nll_mixture: Option<f64>,
+    /// Paths drawn per window for the best-of-N keys (`None`: none drawn).
+    pub samples: Option<usize>,
+    /// The best of the sampled paths: ADE and FDE, each minimised on its own (m).
+    pub min_ade: Option<f64>,
+    pub min_fde: Option<f64>,
+    /// The best of the at most N heaviest mode means (no noise added; m).
+    pub min_ade_modes: Option<f64>,
+    pub min_fde_modes: Option<f64>,
+    /// The share of windows whose best sampled path ends more than 2 m from the truth.
+    pub miss_rate: Option<f64>,
+    /// The FDE of the mode that ends nearest the truth plus `(1 - p)^2`, `p` its weight.
+    pub brier_min_fde: Option<f64>,
+    /// The truth's negated log-density under a kernel density estimate of the sampled
+    /// paths per step (clipped at -20; nats).
+    pub nll_kde: Option<f64>,
 }
 
 /// Sums from which [`Metrics`] are computed; windows can be added in any order and
@@ -112,6 +134,23 @@ pub struct MetricsAccumulator {
     step_points: [usize; PRED_LEN],
     step_dist: [f64; PRED_LEN],
     step_sigma: [f64; PRED_LEN],
+    sum_nll_mixture: f64,
+    /// Paths drawn per window (0: no best-of-N keys).
+    samples: usize,
+    paths: PathSums,
+}
+
+/// The sums of the best-of-N scores over the windows that drew paths.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct PathSums {
+    windows: usize,
+    min_ade: f64,
+    min_fde: f64,
+    min_ade_modes: f64,
+    min_fde_modes: f64,
+    misses: usize,
+    brier_min_fde: f64,
+    nll_kde: f64,
 }
 
 impl MetricsAccumulator {
@@ -140,13 +179,28 @@ impl MetricsAccumulator {
         MetricsAccumulator { recal_radii2: Some(radii2), ..Self::default() }
     }
 
-    /// Adds one window's forecast against its clean future positions (m).
+    /// The same accumulator, drawing `n` paths per window for the best-of-N keys
+    /// (0: none).
+    pub fn with_samples(self, n: usize) -> Self {
+        MetricsAccumulator { samples: n, ..self }
+    }
+
+    /// Adds one window's forecast against its clean future positions (m), the window's
+    /// identity 0 (see [`Self::add_with_id`]).
     pub fn add(&mut self, forecast: &Forecast, future: &[[f64; 2]]) {
+        self.add_with_id(forecast, future, 0);
+    }
+
+    /// Adds one window's forecast against its clean future positions (m); `id`, the
+    /// window's identity, seeds its draws (sampled paths, a mixture's HDR levels).
+    pub fn add_with_id(&mut self, forecast: &Forecast, future: &[[f64; 2]], id: u64) {
         let n = forecast.steps.len().min(future.len());
         if n == 0 {
             return;
         }
         self.windows += 1;
+        let mixture = forecast.mixture();
+        let multimodal = forecast.is_multimodal();
         for (k, (step, truth)) in forecast.steps.iter().zip(future).enumerate() {
             let d = [truth[0] - step.mean[0], truth[1] - step.mean[1]];
             let e = (d[0] * d[0] + d[1] * d[1]).sqrt();
@@ -162,8 +216,29 @@ impl MetricsAccumulator {
                 self.step_sigma[k] += (step.predictive + step.sensing).axes().var_major.sqrt();
             }
             if forecast.has_uncertainty {
-                self.add_uncertain_point(k, step.predictive, step.sensing, d);
+                // A mixture of modes: the truth's HDR levels, as a Gaussian's squared radius.
+                let (m2, in_total) = if multimodal {
+                    let total = hdr_level_total(&mixture, step.sensing, k, *truth, id);
+                    (level_radius2(hdr_level(&mixture, k, *truth, id)), total <= ONE_SIGMA_MASS)
+                } else {
+                    (step.predictive.mahalanobis2(d), minkowski_contains(step.sensing, step.predictive, d))
+                };
+                self.add_uncertain_point(k, step.predictive, d, m2, in_total);
+                self.sum_nll_mixture += mixture_nll(&mixture, k, *truth);
             }
+        }
+        if self.samples > 0 && !mixture.is_empty() {
+            let paths = sample_paths(&mixture, self.samples, id);
+            let s = score_paths(&mixture, &paths, &future[..n]);
+            let p = &mut self.paths;
+            p.windows += 1;
+            p.min_ade += s.min_ade;
+            p.min_fde += s.min_fde;
+            p.min_ade_modes += s.min_ade_modes;
+            p.min_fde_modes += s.min_fde_modes;
+            p.misses += (s.min_fde > MISS_DISTANCE_M) as usize;
+            p.brier_min_fde += s.brier_min_fde;
+            p.nll_kde += s.nll_kde;
         }
         for member in &forecast.members {
             for ((mean, cov), truth) in member.iter().zip(future) {
@@ -173,11 +248,12 @@ impl MetricsAccumulator {
         }
     }
 
-    fn add_uncertain_point(&mut self, step: usize, predictive: Cov2, sensing: Cov2, d: [f64; 2]) {
+    /// One point with uncertainty: `m2` the truth's squared radius (or its HDR level
+    /// as one), `in_total` whether it lies in the total region.
+    fn add_uncertain_point(&mut self, step: usize, predictive: Cov2, d: [f64; 2], m2: f64, in_total: bool) {
         self.uncertain_points += 1;
-        let m2 = predictive.mahalanobis2(d);
         self.inside_pred += (m2 <= 1.0) as usize;
-        self.inside_total += minkowski_contains(sensing, predictive, d) as usize;
+        self.inside_total += in_total as usize;
         let axes = predictive.axes();
         self.sum_width_major += 2.0 * axes.var_major.sqrt();
         self.sum_width_minor += 2.0 * axes.var_minor.sqrt();
@@ -221,6 +297,16 @@ impl MetricsAccumulator {
             self.step_dist[k] += o.step_dist[k];
             self.step_sigma[k] += o.step_sigma[k];
         }
+        self.sum_nll_mixture += o.sum_nll_mixture;
+        let (p, q) = (&mut self.paths, &o.paths);
+        p.windows += q.windows;
+        p.min_ade += q.min_ade;
+        p.min_fde += q.min_fde;
+        p.min_ade_modes += q.min_ade_modes;
+        p.min_fde_modes += q.min_fde_modes;
+        p.misses += q.misses;
+        p.brier_min_fde += q.brier_min_fde;
+        p.nll_kde += q.nll_kde;
     }
 
     pub fn windows(&self) -> usize {
@@ -243,6 +329,8 @@ impl MetricsAccumulator {
             .as_ref()
             .filter(|_| self.uncertain_points > 0)
             .map(|_| self.recal_hits.map(|h| h as f64 / u));
+        let p = &self.paths;
+        let paths = |x: f64| (p.windows > 0).then(|| x / p.windows as f64);
         Metrics {
             windows: self.windows,
             ade: per_point(self.sum_dist),
@@ -264,6 +352,15 @@ impl MetricsAccumulator {
                 .then(|| (self.sum_sensing_sq4 / self.sum_reference_sq4).sqrt()),
             step_error: self.per_step(&self.step_dist),
             step_sigma: (self.uncertain_points > 0).then(|| self.per_step(&self.step_sigma)),
+            nll_mixture: unc(self.sum_nll_mixture),
+            samples: (self.samples > 0).then_some(self.samples),
+            min_ade: paths(p.min_ade),
+            min_fde: paths(p.min_fde),
+            min_ade_modes: paths(p.min_ade_modes),
+            min_fde_modes: paths(p.min_fde_modes),
+            miss_rate: paths(p.misses as f64),
+            brier_min_fde: paths(p.brier_min_fde),
+            nll_kde: paths(p.nll_kde),
         }
     }
 }
@@ -413,7 +510,7 @@ pub fn online_window_coverage(windows: &[Window], radii2: &[Option<Vec<f64>>], g
 /// future, and the perception error against the filter's covariance had the future
 /// been measured.
 pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) {
-    acc.add(f, w.future());
+    acc.add_with_id(f, w.future(), o.id);
     let last = o.run.posterior[o.run.posterior.len() - 1];
     acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
 }

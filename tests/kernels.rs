@@ -69,11 +69,15 @@ fn relative_gap(a: &[f32], b: &[f32]) -> f64 {
 }
 
 fn check_against_candle(config: NetConfig, dropout: Option<f64>) {
+    check_against_candle_at(config, dropout, BETA);
+}
+
+fn check_against_candle_at(config: NetConfig, dropout: Option<f64>, beta: f64) {
     let p = random_params(config, 7);
     let data = examples(config.members, 11, 3);
     let masks = dropout.map(|q| Masks::draw(&config, 11, q, &mut rand::rngs::StdRng::seed_from_u64(5)));
     let r = Reference::new(&p);
-    let (raw_ref, loss_ref) = reference::graph(&r, &data, masks.as_ref(), BETA, SENSING_WEIGHT);
+    let (raw_ref, loss_ref) = reference::graph(&r, &data, masks.as_ref(), beta, SENSING_WEIGHT);
     let grad_ref = r.to_params(Some(&loss_ref.backward().unwrap()));
     let raw_ref: Vec<f32> = raw_ref.flatten_all().unwrap().to_vec1().unwrap();
     let loss_ref = loss_ref.to_scalar::<f32>().unwrap() as f64;
@@ -84,8 +88,12 @@ fn check_against_candle(config: NetConfig, dropout: Option<f64>) {
     assert!(relative_gap(&raw, &raw_ref) < 1e-5, "raw outputs: {}", relative_gap(&raw, &raw_ref));
     // The loss and its gradient as training runs them.
     let mut trainer = Trainer::new(p.clone());
-    let l = trainer.loss_and_grad(&batch_of(&data), masks.as_ref(), BETA, SENSING_WEIGHT);
-    assert!((l.total - loss_ref).abs() < 1e-5 * (1.0 + loss_ref.abs()), "loss {} vs {loss_ref}", l.total);
+    let l = trainer.loss_and_grad(&batch_of(&data), masks.as_ref(), beta, SENSING_WEIGHT);
+    // (With several modes and beta > 0 the reference's value is not the loss, only its
+    // gradient is.)
+    if config.modes == 1 || beta == 0.0 {
+        assert!((l.total - loss_ref).abs() < 1e-5 * (1.0 + loss_ref.abs()), "loss {} vs {loss_ref}", l.total);
+    }
     let grad = Params { data: trainer.grad.clone(), ..p.clone() };
     for slot in &p.net.layout.slots {
         let (ours, theirs) = (grad.tensor(slot).1, grad_ref.tensor(slot).1);
@@ -96,7 +104,7 @@ fn check_against_candle(config: NetConfig, dropout: Option<f64>) {
 }
 
 fn small(members: usize, cell: CellKind) -> NetConfig {
-    NetConfig { embed: 8, hidden: 12, members, nis_input: false, cell }
+    NetConfig { embed: 8, hidden: 12, members, nis_input: false, cell, ..Default::default() }
 }
 
 #[test]
@@ -123,13 +131,24 @@ fn both_cells_match_candle_nn_under_dropout() {
     }
 }
 
+/// Several modes: the wider head, the mode weights' layer and the path-level mixture
+/// NLL (beta = 0, and the beta-weighted gradient) against candle's autograd, for both
+/// cells and under dropout.
+#[test]
+fn several_modes_match_candle_nn() {
+    for (cell, beta, dropout) in [(CellKind::Lstm, 0.0, None), (CellKind::Gru, 0.5, None), (CellKind::Lstm, 0.5, Some(0.3))] {
+        let config = NetConfig { modes: 3, speed_floor_mps: 0.5, ..small(2, cell) };
+        check_against_candle_at(config, dropout, beta);
+    }
+}
+
 /// Central differences of the loss against the analytic gradient, at a few
 /// coordinates of every parameter; with beta = 0, since the beta-NLL's weight is behind
 /// a stop-gradient (the gradient leaves out the weight's own derivative by design).
 #[test]
 fn the_gradient_matches_finite_differences() {
     for cell in CellKind::ALL {
-        let config = NetConfig { embed: 4, hidden: 6, members: 1, nis_input: false, cell };
+        let config = NetConfig { embed: 4, hidden: 6, members: 1, nis_input: false, cell, ..Default::default() };
         let p = random_params(config, 11);
         let data = examples(1, 6, 4);
         let mut trainer = Trainer::new(p.clone());
@@ -188,7 +207,7 @@ fn adam_matches_candle_adamw() {
 fn one_seeded_epoch_gives_the_candle_validation_nll() {
     for cell in CellKind::ALL {
         let cfg = TrainConfig {
-            net: NetConfig { embed: 16, hidden: 32, members: 2, nis_input: false, cell },
+            net: NetConfig { embed: 16, hidden: 32, members: 2, nis_input: false, cell, ..Default::default() },
             ..TrainConfig::ensemble(2, 0.036)
         };
         let windows = windows_of(&all_tracks(1));
@@ -234,7 +253,7 @@ fn one_seeded_epoch_gives_the_candle_validation_nll() {
 #[test]
 fn two_threads_give_the_one_thread_results() {
     for cell in CellKind::ALL {
-        let config = NetConfig { embed: 8, hidden: 12, members: 3, nis_input: true, cell };
+        let config = NetConfig { embed: 8, hidden: 12, members: 3, nis_input: true, cell, ..Default::default() };
         let p = random_params(config, 17);
         let data = examples(3, 40, 8);
         let per_member: Vec<Vec<Example>> = data.iter().map(|d| d.iter().map(|e| e.0.clone()).collect()).collect();

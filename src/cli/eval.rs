@@ -139,6 +139,11 @@ pub struct EvalArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Paths drawn per window from the forecast's mixture for the best-of-N keys
+    /// (`min_ade`, `min_fde`, `miss_rate`, `brier_min_fde`, `nll_kde`), seeded by the
+    /// window; 0 draws none.
+    #[arg(long, default_value_t = crate::modes::DEFAULT_SAMPLES)]
+    pub samples: usize,
 }
 
 pub use crate::metrics::DEFAULT_ACI_GAMMA;
@@ -191,7 +196,7 @@ impl EvalRow {
         }
     }
 
-    fn values(&self) -> [Option<f64>; 13] {
+    fn values(&self) -> [Option<f64>; 19] {
         let m = &self.metrics;
         [
             Some(m.ade),
@@ -207,6 +212,12 @@ impl EvalRow {
             m.mace_recal,
             self.mace_online,
             m.sensing_mse.map(|v| v.sqrt() * 1e4),
+            m.nll_mixture,
+            m.min_ade,
+            m.min_fde,
+            m.miss_rate,
+            m.brier_min_fde,
+            m.nll_kde,
         ]
     }
 }
@@ -237,6 +248,12 @@ impl Row for EvalRow {
             "mace_recal",
             "mace_online",
             "sens_rmse_cm2",
+            "nll_mixture",
+            "min_ade",
+            "min_fde",
+            "miss_rate",
+            "brier_min_fde",
+            "nll_kde",
         ]);
         keys
     }
@@ -305,16 +322,20 @@ fn group_metrics(
     sensing: &Sensing,
     calibration: Option<&Calibration>,
     online_gamma: Option<f64>,
+    options: &EvalOptions,
     threads: usize,
-    per: Per,
     control: &crate::job::Control,
 ) -> Vec<RowMetrics> {
+    let (per, samples) = (options.per, options.samples);
     /// A row's sums.
     struct Sums {
         raw: MetricsAccumulator,
         calibrated: Option<MetricsAccumulator>,
     }
-    let new_sums = || Sums { raw: MetricsAccumulator::new(), calibrated: calibration.map(|c| c.accumulator()) };
+    let new_sums = || Sums {
+        raw: MetricsAccumulator::new().with_samples(samples),
+        calibrated: calibration.map(|c| c.accumulator().with_samples(samples)),
+    };
     /// One chunk's sums by row, and per window its squared radii for online
     /// recalibration.
     struct Part {
@@ -339,7 +360,7 @@ fn group_metrics(
             if let (Some(c), Some(acc)) = (calibration, s.calibrated.as_mut()) {
                 add_forecast(acc, w, o, &c.apply(o, f.clone()));
             }
-            p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then(|| f.radii2(w.future())));
+            p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then(|| f.radii2(w.future(), o.id)));
         });
         let mut radii2 = Vec::with_capacity(windows.len());
         for p in parts {
@@ -443,7 +464,13 @@ impl EvalArgs {
 
     /// How the forecasts are scored.
     pub fn options(&self) -> EvalOptions {
-        EvalOptions { calibration: self.calibration(), aci_gamma: self.aci_gamma, per: self.per, threads: self.threads }
+        EvalOptions {
+            calibration: self.calibration(),
+            aci_gamma: self.aci_gamma,
+            per: self.per,
+            threads: self.threads,
+            samples: self.samples,
+        }
     }
 }
 
@@ -455,12 +482,20 @@ pub struct EvalOptions {
     pub aci_gamma: Option<f64>,
     pub per: Per,
     pub threads: Option<usize>,
+    /// Paths drawn per window for the best-of-N keys (0: none).
+    pub samples: usize,
 }
 
 impl EvalOptions {
-    /// Scenes, raw regions, all cores.
+    /// Scenes, raw regions, all cores, [`crate::modes::DEFAULT_SAMPLES`] paths.
     pub fn new(calibration: CalibrationArg) -> Self {
-        EvalOptions { calibration, aci_gamma: None, per: Per::Scene, threads: None }
+        EvalOptions {
+            calibration,
+            aci_gamma: None,
+            per: Per::Scene,
+            threads: None,
+            samples: crate::modes::DEFAULT_SAMPLES,
+        }
     }
 }
 
@@ -477,7 +512,7 @@ pub fn eval(dir: &DataDir, args: EvalArgs) -> Result<(), Error> {
         };
         let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), level];
         mean.push(rows.iter().map(|r| r.metrics.windows).sum::<usize>().to_string());
-        for i in 0..13 {
+        for i in 0..rows[0].values().len() {
             let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
             mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
         }
@@ -515,7 +550,7 @@ pub fn eval_rows(
         let control =
             crate::job::Control::new(crate::job::Cancel::default()).with_progress(move |d| b.set_position(d as u64));
         let per =
-            group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, threads, args.per, &control);
+            group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, args, threads, &control);
         bar.finish_and_clear();
         for ((ped, start_frame), metrics, online) in per {
             let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);

@@ -73,6 +73,10 @@ pub struct ForecastArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Add N paths drawn from each forecast's mixture to its record (`samples`, seeded
+    /// by the window, as `pedcast eval --samples` draws them).
+    #[arg(long, default_value_t = 0)]
+    pub samples: usize,
 }
 
 /// One window's forecast, as `pedcast forecast` (and later `pedcast stream`) writes it.
@@ -97,6 +101,21 @@ pub struct ForecastRecord {
     /// The 12 true future positions, where the source has them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<Vec<[f64; 2]>>,
+    /// The forecast's mixture: every member's (or pass's) modes pooled, each with its
+    /// weight over the whole forecast, its mean (12 points) and covariance (12
+    /// `[xx, xy, yy]`); the filter's one Gaussian; empty for constant velocity.
+    pub modes: Vec<ModeRecord>,
+    /// `--samples N`: N paths of 12 points drawn from the mixture, seeded by the window.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub samples: Option<Vec<Vec<[f64; 2]>>>,
+}
+
+/// One mode of a forecast record.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct ModeRecord {
+    pub weight: f64,
+    pub mean: Vec<[f64; 2]>,
+    pub cov: Vec<[f64; 3]>,
 }
 
 fn entries(c: Cov2) -> [f64; 3] {
@@ -120,7 +139,24 @@ impl ForecastRecord {
             sensing: per(|s| s.sensing),
             total_outer: per(|s| s.total_outer()),
             truth: Some(w.future().to_vec()),
+            modes: f
+                .mixture()
+                .iter()
+                .map(|c| ModeRecord {
+                    weight: c.weight,
+                    mean: c.steps.iter().map(|s| s.0).collect(),
+                    cov: c.steps.iter().map(|s| entries(s.1)).collect(),
+                })
+                .collect(),
+            samples: None,
         }
+    }
+
+    /// The record with `n` paths drawn from its forecast's mixture (seeded by the
+    /// window's identity `id`; none for 0 or a forecast without uncertainty).
+    pub fn with_samples(self, f: &Forecast, n: usize, id: u64) -> Self {
+        let samples = (n > 0 && f.has_uncertainty).then(|| crate::modes::sample_paths(&f.mixture(), n, id));
+        ForecastRecord { samples, ..self }
     }
 
     /// The CSV header of the flattened fields.
@@ -137,6 +173,8 @@ impl ForecastRecord {
         for k in 1..=PRED_LEN {
             h.extend([format!("truth_{k}_x"), format!("truth_{k}_y")]);
         }
+        // Of a length that varies from model to model: one field each, as JSON.
+        h.extend(["modes", "samples"].map(String::from));
         h
     }
 
@@ -157,6 +195,8 @@ impl ForecastRecord {
             Some(t) => r.extend(t.iter().flat_map(|p| p.map(|v| v.to_string()))),
             None => r.extend(std::iter::repeat_n(String::new(), 2 * PRED_LEN)),
         }
+        r.push(serde_json::to_string(&self.modes).unwrap_or_default());
+        r.push(self.samples.as_ref().map_or(String::new(), |s| serde_json::to_string(s).unwrap_or_default()));
         r
     }
 }
@@ -209,8 +249,8 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
                 .filter(|(j, w)| selection.keeps(first + j, w))
                 .map(|(_, w)| w)
                 .collect();
-            Pipeline::new(forecaster.as_ref(), &sensing).threads(threads).for_each(&chosen, |_, w, _, f| {
-                let record = ForecastRecord::new(w, f, &label);
+            Pipeline::new(forecaster.as_ref(), &sensing).threads(threads).for_each(&chosen, |_, w, o, f| {
+                let record = ForecastRecord::new(w, f, &label).with_samples(f, args.samples, o.id);
                 if csv {
                     let mut line = csv::Writer::from_writer(Vec::new());
                     line.write_record(record.csv_row()).map_err(stdout_error)?;

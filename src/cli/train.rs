@@ -115,6 +115,14 @@ pub struct TrainArgs {
     /// The recurrent cell of the encoder and the decoder.
     #[arg(long, value_enum, default_value_t = CellArg::Lstm)]
     pub cell: CellArg,
+    /// Modes per member (K, 1 to 20): K weighted paths per forecast, trained on the
+    /// path-level mixture NLL. 1 is the one-mode network.
+    #[arg(long, default_value_t = 1)]
+    pub modes: usize,
+    /// With --modes above 1: the lower bound of the speed (m/s) that scales each mode's
+    /// correction to constant velocity, so that a standing pedestrian's modes can move.
+    #[arg(long, default_value_t = crate::model::network::DEFAULT_SPEED_FLOOR_MPS)]
+    pub speed_floor: f64,
 }
 
 /// `--model`: the kind of network.
@@ -194,6 +202,8 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
             members,
             nis_input: args.nis_input,
             cell: args.cell.into(),
+            modes: args.modes,
+            speed_floor_mps: if args.modes > 1 { args.speed_floor } else { 0.0 },
         },
         method,
         epochs: args.epochs,

@@ -5,10 +5,10 @@
 use super::features::Example;
 use super::features::SENSING_SCALE_M2;
 use super::kernels;
-use super::network::{decode_point, Masks, NetConfig, Params, OUT_FEATURES};
+use super::network::{decode_mode, decode_point, mode_weights, Masks, NetConfig, Params, MODE_FEATURES};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
-use crate::forecast::{Forecast, Forecaster, Observation, StepForecast};
+use crate::forecast::{Component, Forecast, Forecaster, MemberStep, Observation, StepForecast};
 use crate::uncertainty::{mixture_moments, Cov2};
 use std::ops::RangeInclusive;
 
@@ -192,8 +192,31 @@ pub fn dropout_row_seed(mask_seed: u64, id: u64, pass: usize) -> u64 {
     crate::data::splitmix64(mask_seed ^ crate::data::splitmix64(id ^ crate::data::splitmix64(pass as u64 + 1)))
 }
 
-/// Per-sample outputs in the world frame: `[sample][step] -> (mean, predictive, sensing)`.
-type SampleOutputs = Vec<Vec<([f64; 2], Cov2, Cov2)>>;
+/// One sample's outputs (an ensemble member, or a dropout pass) in the world frame:
+/// its modes, each with its weight and per step its mean and predictive covariance, and
+/// per step its sensing covariance.
+struct Sample {
+    modes: Vec<(f64, Vec<MemberStep>)>,
+    sensing: Vec<Cov2>,
+}
+
+impl Sample {
+    /// The sample's own distribution at step `k` as its moments (SPEC's decomposition
+    /// with modes): the mean `m = sum_j w_j mu_j` and `A = sum_j w_j (Sigma_j + (mu_j -
+    /// m)(mu_j - m)')`; one mode's own mean and covariance.
+    fn moments(&self, k: usize) -> MemberStep {
+        if let [(_, steps)] = self.modes.as_slice() {
+            return steps[k];
+        }
+        let mean = self.modes.iter().fold([0.0, 0.0], |acc, (w, st)| [acc[0] + w * st[k].0[0], acc[1] + w * st[k].0[1]]);
+        let cov = self.modes.iter().fold(Cov2::ZERO, |acc, (w, st)| {
+            let (mu, c) = st[k];
+            let (dx, dy) = (mu[0] - mean[0], mu[1] - mean[1]);
+            acc + (c + Cov2::new(dx * dx, dx * dy, dy * dy)).scale(*w)
+        });
+        (mean, cov)
+    }
+}
 
 impl NetworkForecaster {
     /// Its size as the recordings and the terminal app show it: `M = 3`, or
@@ -210,12 +233,13 @@ impl NetworkForecaster {
         NetworkForecaster { params, method, name: name.into(), mask_seed, shrink: None, sensing_gate: None }
     }
 
-    fn samples(&self, examples: &[Example]) -> Vec<SampleOutputs> {
+    fn samples(&self, examples: &[Example]) -> Vec<Vec<Sample>> {
         let b = examples.len();
+        let config = *self.params.config();
         let (members, masks, reps) = match self.method {
-            Method::Ensemble => (self.params.config().members, None, 1),
+            Method::Ensemble => (config.members, None, 1),
             Method::Dropout { p, passes } => {
-                let cfg = NetConfig { members: 1, ..*self.params.config() };
+                let cfg = NetConfig { members: 1, ..config };
                 let seeds: Vec<u64> = (0..passes)
                     .flat_map(|s| examples.iter().map(move |e| dropout_row_seed(self.mask_seed, e.id, s)))
                     .collect();
@@ -227,67 +251,104 @@ impl NetworkForecaster {
             if reps == 1 { Vec::new() } else { (0..reps).flat_map(|_| examples.iter().cloned()).collect() };
         let rows = if reps == 1 { examples } else { repeated.as_slice() };
         let per_member: Vec<&[Example]> = (0..members).map(|_| rows).collect();
-        // [P, M, rows, 8]
+        // [P, M, rows, F], then the mode logits [M, rows, K] of several modes.
         let raw = kernels::forward(&self.params, &per_member, masks.as_ref());
-        let n_rows = rows.len();
+        let (n_rows, f, modes) = (rows.len(), config.out_features(), config.modes);
+        let head_len = PRED_LEN * members * n_rows * f;
         let n_samples = members * reps;
-        let mut result: Vec<SampleOutputs> = vec![vec![Vec::with_capacity(PRED_LEN); n_samples]; b];
-        for (w, (ex, window_samples)) in examples.iter().zip(result.iter_mut()).enumerate() {
-            for (s, sample) in window_samples.iter_mut().enumerate() {
-                let (m, col) = match self.method {
-                    Method::Ensemble => (s, w),
-                    Method::Dropout { .. } => (0, s * b + w),
-                };
+        examples
+            .iter()
+            .enumerate()
+            .map(|(w, ex)| {
                 let shrink = self.shrink.as_ref().map(|s| s.factors_for(ex.nis));
-                for k in 0..PRED_LEN {
-                    let r = &raw[((k * members + m) * n_rows + col) * OUT_FEATURES..][..OUT_FEATURES];
-                    let out = decode_point(r, ex.speed, k);
-                    let mut mu = out.mean.map(|v| v as f64);
-                    if let Some(shrink) = shrink {
-                        // The filter's forecast in the heading frame is (speed k dt, 0).
-                        let cv = ex.speed as f64 * (k + 1) as f64 * DT_S;
-                        mu = [cv + shrink[k] * (mu[0] - cv), shrink[k] * mu[1]];
-                    }
-                    let (sx, sy, r) = ((out.log_sx as f64).exp(), (out.log_sy as f64).exp(), out.rho as f64);
-                    let pred = Cov2::new(sx * sx, r * sx * sy, sy * sy);
-                    let se = out.sensing;
-                    let sensing = Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2);
-                    sample.push((ex.to_world(mu), ex.cov_to_world(pred), ex.cov_to_world(sensing)));
-                }
-            }
-        }
-        result
+                let scale = config.correction_scale(ex.speed);
+                (0..n_samples)
+                    .map(|s| {
+                        let (m, col) = match self.method {
+                            Method::Ensemble => (s, w),
+                            Method::Dropout { .. } => (0, s * b + w),
+                        };
+                        let weights = if modes > 1 {
+                            mode_weights(&raw[head_len + (m * n_rows + col) * modes..][..modes])
+                        } else {
+                            vec![1.0]
+                        };
+                        let head = |k: usize| &raw[((k * members + m) * n_rows + col) * f..][..f];
+                        let decode = |k: usize, j: usize| {
+                            let r = head(k);
+                            if modes == 1 {
+                                decode_point(r, ex.speed, k)
+                            } else {
+                                decode_mode(&r[MODE_FEATURES * j..][..MODE_FEATURES], &r[MODE_FEATURES * modes..], ex.speed, scale, k)
+                            }
+                        };
+                        let sensing = (0..PRED_LEN)
+                            .map(|k| {
+                                let se = decode(k, 0).sensing;
+                                ex.cov_to_world(Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2))
+                            })
+                            .collect();
+                        let modes = weights
+                            .iter()
+                            .enumerate()
+                            .map(|(j, &weight)| {
+                                let steps = (0..PRED_LEN)
+                                    .map(|k| {
+                                        let out = decode(k, j);
+                                        let mut mu = out.mean.map(|v| v as f64);
+                                        if let Some(shrink) = shrink {
+                                            // The filter's forecast in the heading frame is (speed k dt, 0).
+                                            let cv = ex.speed as f64 * (k + 1) as f64 * DT_S;
+                                            mu = [cv + shrink[k] * (mu[0] - cv), shrink[k] * mu[1]];
+                                        }
+                                        let (sx, sy, r) =
+                                            ((out.log_sx as f64).exp(), (out.log_sy as f64).exp(), out.rho as f64);
+                                        let pred = Cov2::new(sx * sx, r * sx * sy, sy * sy);
+                                        (ex.to_world(mu), ex.cov_to_world(pred))
+                                    })
+                                    .collect();
+                                (weight, steps)
+                            })
+                            .collect();
+                        Sample { modes, sensing }
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
-    /// Forecasts from examples; an ensemble's keep its members.
+    /// Forecasts from examples, each with its mixture's components (every member's or
+    /// pass's modes, of weight `w_k / M` or `w_k / B`); an ensemble's keep their members
+    /// (each member's own moments).
     pub fn forecast_examples(&self, examples: &[Example]) -> Vec<Forecast> {
         let ensemble = matches!(self.method, Method::Ensemble);
+        let modes = self.params.config().modes;
         self.samples(examples)
             .into_iter()
             .map(|samples| {
-                let members = if ensemble {
-                    samples
-                        .iter()
-                        .map(|m| m.iter().map(|&(mean, predictive, _)| (mean, predictive)).collect())
-                        .collect()
-                } else {
-                    Vec::new()
-                };
-                Forecast { members, ..combine(samples) }
+                let n = samples.len() as f64;
+                let components = samples
+                    .iter()
+                    .flat_map(|s| s.modes.iter().map(move |(w, steps)| Component { weight: w / n, steps: steps.clone() }))
+                    .collect();
+                let members =
+                    if ensemble { samples.iter().map(|s| (0..PRED_LEN).map(|k| s.moments(k)).collect()).collect() } else { Vec::new() };
+                Forecast { members, components, modes, ..combine(&samples) }
             })
             .collect()
     }
 }
 
-/// Mixture moments of the samples of one window, step by step.
-pub fn combine(samples: SampleOutputs) -> Forecast {
+/// Mixture moments of the samples of one window, step by step: over the samples'
+/// own moments (their modes' mixture), the mean, aleatoric, epistemic and predictive
+/// covariances; the sensing covariance their mean.
+fn combine(samples: &[Sample]) -> Forecast {
     let steps = (0..PRED_LEN)
         .map(|k| {
-            let means: Vec<[f64; 2]> = samples.iter().map(|s| s[k].0).collect();
-            let covs: Vec<Cov2> = samples.iter().map(|s| s[k].1).collect();
+            let (means, covs): (Vec<[f64; 2]>, Vec<Cov2>) = samples.iter().map(|s| s.moments(k)).unzip();
             let mm = mixture_moments(&means, &covs);
             let n = samples.len() as f64;
-            let sensing = samples.iter().fold(Cov2::ZERO, |acc, s| acc + s[k].2).scale(1.0 / n);
+            let sensing = samples.iter().fold(Cov2::ZERO, |acc, s| acc + s.sensing[k]).scale(1.0 / n);
             StepForecast {
                 mean: mm.mean,
                 aleatoric: mm.aleatoric,

@@ -5,8 +5,8 @@
 //! the flat parameter vector.
 
 use super::features::{Example, Targets};
-use super::loss::{loss_and_gradient, LossSums};
-use super::network::{Cache, Masks, NetConfig, Network, Params, OUT_FEATURES};
+use super::loss::{loss_and_gradient, mixture_loss_and_gradient, LossSums, MixtureOutputs};
+use super::network::{Cache, Masks, NetConfig, Network, Params};
 use crate::data::PRED_LEN;
 use rayon::prelude::*;
 
@@ -53,9 +53,11 @@ fn blocks_per_member(members: usize, rows: usize, threads: usize) -> usize {
 /// The most batch rows of one inference job.
 const INFER_BLOCK: usize = 64;
 
-/// The raw head outputs `[P, M, B, 8]` of the networks on `per_member` examples (one
-/// list per member, all of the same length), with dropout `masks` when given (rows
-/// per member = the batch).
+/// The raw head outputs `[P, M, B, F]` of the networks on `per_member` examples (one
+/// list per member, all of the same length; `F` the head's numbers per step,
+/// [`NetConfig::out_features`]), followed, for a network of several modes, by the
+/// mode logits `[M, B, K]`; with dropout `masks` when given (rows per member = the
+/// batch).
 pub fn forward(params: &Params, per_member: &[&[Example]], masks: Option<&Masks>) -> Vec<f32> {
     let c = params.config();
     let members = c.members;
@@ -70,18 +72,22 @@ pub fn forward(params: &Params, per_member: &[&[Example]], masks: Option<&Masks>
         let ex: Vec<&Example> = per_member[*m][range.clone()].iter().collect();
         CACHE.with_borrow_mut(|cache| {
             params.net.forward(params.member(*m), &ex, masks.map(|mk| mk.rows_of(c, *m, range)), cache);
-            cache.raw().to_vec()
+            (cache.raw().to_vec(), cache.logits().to_vec())
         })
     };
-    let outs: Vec<Vec<f32>> = map_on_pool(&jobs, run);
-    let mut raw = vec![0.0f32; PRED_LEN * members * b * OUT_FEATURES];
-    for ((m, range), out) in jobs.iter().zip(&outs) {
+    let outs: Vec<(Vec<f32>, Vec<f32>)> = map_on_pool(&jobs, run);
+    let (f, k_modes) = (c.out_features(), if c.modes > 1 { c.modes } else { 0 });
+    let head_len = PRED_LEN * members * b * f;
+    let mut raw = vec![0.0f32; head_len + members * b * k_modes];
+    for ((m, range), (out, logits)) in jobs.iter().zip(&outs) {
         let rows = range.len();
         for k in 0..PRED_LEN {
-            let src = &out[k * rows * OUT_FEATURES..(k + 1) * rows * OUT_FEATURES];
-            let at = ((k * members + m) * b + range.start) * OUT_FEATURES;
+            let src = &out[k * rows * f..(k + 1) * rows * f];
+            let at = ((k * members + m) * b + range.start) * f;
             raw[at..at + src.len()].copy_from_slice(src);
         }
+        let at = head_len + (m * b + range.start) * k_modes;
+        raw[at..at + logits.len()].copy_from_slice(logits);
     }
     raw
 }
@@ -142,15 +148,18 @@ impl Trainer {
             net.forward(p, ex, mk, cache);
             let mut d_raw = std::mem::take(&mut cache.d_raw);
             d_raw.resize(cache.raw().len(), 0.0);
-            let sums = loss_and_gradient(
-                cache.raw(),
-                ex,
-                &batch.targets[*m][range.clone()],
-                beta as f32,
-                sensing_weight as f32,
-                points,
-                &mut d_raw,
-            );
+            let targets = &batch.targets[*m][range.clone()];
+            let (beta, sensing_weight) = (beta as f32, sensing_weight as f32);
+            let sums = if c.modes > 1 {
+                let mut d_logits = std::mem::take(&mut cache.d_logits);
+                d_logits.resize(cache.logits().len(), 0.0);
+                let out = MixtureOutputs { raw: cache.raw(), logits: cache.logits(), config: &c };
+                let sums = mixture_loss_and_gradient(&out, ex, targets, beta, sensing_weight, points, &mut d_raw, &mut d_logits);
+                cache.d_logits = d_logits;
+                sums
+            } else {
+                loss_and_gradient(cache.raw(), ex, targets, beta, sensing_weight, points, &mut d_raw)
+            };
             cache.d_raw = d_raw;
             grad.fill(0.0);
             net.backward(p, mk, cache, grad);

@@ -7,9 +7,16 @@
 //! variance by `sigma^(2 beta)`; for a full covariance the determinant is the
 //! rotation-invariant analogue). `stop` is a stop-gradient: the weight scales the
 //! gradient of the NLL and contributes none of its own. `beta = 0` is the plain NLL.
+//!
+//! A network of several modes ([`mixture_loss_and_gradient`]) is trained on the
+//! path-level mixture NLL `-log sum_k w_k prod_t N(y_t; mu_kt, Sigma_kt)` (a
+//! log-sum-exp over the modes), per window; the beta weight scales each mode's own
+//! gradient at each step (behind a stop-gradient, as above), so that the gradient of
+//! mode `k` at step `t` is `r_k stop(det(Sigma_kt)^(beta/2)) d nll_kt`, `r_k` the mode's
+//! responsibility for the path, and the logits' gradient is `w_k - r_k`.
 
 use super::features::{Example, Targets};
-use super::network::{decode_point, OUT_FEATURES};
+use super::network::{decode_mode, decode_point, NetConfig, MODE_FEATURES, OUT_FEATURES};
 use crate::data::PRED_LEN;
 
 /// The loss's sums over one job's points: the beta-weighted NLL and the squared
@@ -36,7 +43,6 @@ pub fn loss_and_gradient(
     d_raw: &mut [f32],
 ) -> LossSums {
     let b = ex.len();
-    let ln_2pi = (2.0 * std::f32::consts::PI).ln();
     let (mut sums, inv_n, inv_3n) = (LossSums::default(), 1.0 / points, 1.0 / (3.0 * points));
     for k in 0..PRED_LEN {
         for j in 0..b {
@@ -46,36 +52,140 @@ pub fn loss_and_gradient(
             let (target, sens) = (targets[j].future[k], targets[j].sensing[k]);
             let out = decode_point(r, s, k);
             // The Gaussian NLL of the offsets (mean = (cv + r0, r1) s).
-            let (dx, dy) = (target[0] - out.mean[0], target[1] - out.mean[1]);
-            let (sx, sy, rho) = (r[2].exp(), r[3].exp(), out.rho);
-            let (z1, z2) = (dx / sx, dy / sy);
-            let raw_omr = 1.0 - rho * rho;
-            let omr = raw_omr.clamp(1e-6, 1.0);
-            let q = z1 * z1 + z2 * z2 - 2.0 * rho * z1 * z2;
-            let half_log_det = r[2] + r[3] + 0.5 * omr.ln();
-            let nll = half_log_det + 0.5 * q / omr + ln_2pi;
-            let weight = if beta == 0.0 { 1.0 } else { (beta * half_log_det).exp() };
-            sums.weighted_nll += (weight * nll) as f64;
+            let g = PointNll::new(&r[..MODE_FEATURES], out.mean, out.rho, target);
+            let weight = if beta == 0.0 { 1.0 } else { (beta * g.half_log_det).exp() };
+            sums.weighted_nll += (weight * g.nll) as f64;
             let gw = weight * inv_n;
-            // d nll / d (dx, dy), then through the mean (mean = (cv + r0, r1) s).
-            let (gdx, gdy) = ((z1 - rho * z2) / (omr * sx), (z2 - rho * z1) / (omr * sy));
-            d[0] = -gw * gdx * s;
-            d[1] = -gw * gdy * s;
-            d[2] = gw * (1.0 - z1 * (z1 - rho * z2) / omr);
-            d[3] = gw * (1.0 - z2 * (z2 - rho * z1) / omr);
-            // d nll / d rho, the clamp's gradient zero where it holds.
-            let inside = raw_omr > 1e-6 && raw_omr < 1.0;
-            let d_rho = if inside { -rho / omr - z1 * z2 / omr + q * rho / (omr * omr) } else { -z1 * z2 / omr };
-            d[4] = gw * d_rho * (1.0 - rho * rho);
-            // The sensing covariance from its Cholesky factor.
-            let (l11, l21, l22) = (r[5].exp(), r[6], r[7].exp());
-            let pred = out.sensing;
-            let e = [pred[0] - sens[0], pred[1] - sens[1], pred[2] - sens[2]];
-            sums.sensing_sq += (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) as f64;
-            let ge = e.map(|x| 2.0 * sensing_weight * x * inv_3n);
-            d[5] = ge[0] * 2.0 * l11 * l11 + ge[1] * l11 * l21;
-            d[6] = ge[1] * l11 + ge[2] * 2.0 * l21;
-            d[7] = ge[2] * 2.0 * l22 * l22;
+            g.write_gradient(gw, s, &mut d[..MODE_FEATURES]);
+            let sens_d = &mut d[MODE_FEATURES..];
+            sums.sensing_sq += sensing_gradient(&r[MODE_FEATURES..], out.sensing, sens, [sensing_weight, inv_3n], sens_d);
+        }
+    }
+    sums
+}
+
+/// The bivariate Gaussian NLL of one point and its derivatives with respect to the
+/// mean (before the mean's own scale), `log sigma_x`, `log sigma_y` and `rho`.
+struct PointNll {
+    nll: f32,
+    half_log_det: f32,
+    /// `d nll / d (y - mean)`.
+    gdx: f32,
+    gdy: f32,
+    g_log_sx: f32,
+    g_log_sy: f32,
+    d_rho: f32,
+    rho: f32,
+}
+
+impl PointNll {
+    /// `raw` a mode's 5 outputs, `mean` and `rho` as decoded from them.
+    fn new(raw: &[f32], mean: [f32; 2], rho: f32, target: [f32; 2]) -> Self {
+        let ln_2pi = (2.0 * std::f32::consts::PI).ln();
+        let (dx, dy) = (target[0] - mean[0], target[1] - mean[1]);
+        let (sx, sy) = (raw[2].exp(), raw[3].exp());
+        let (z1, z2) = (dx / sx, dy / sy);
+        let raw_omr = 1.0 - rho * rho;
+        let omr = raw_omr.clamp(1e-6, 1.0);
+        let q = z1 * z1 + z2 * z2 - 2.0 * rho * z1 * z2;
+        let half_log_det = raw[2] + raw[3] + 0.5 * omr.ln();
+        // d nll / d rho, the clamp's gradient zero where it holds.
+        let inside = raw_omr > 1e-6 && raw_omr < 1.0;
+        let d_rho = if inside { -rho / omr - z1 * z2 / omr + q * rho / (omr * omr) } else { -z1 * z2 / omr };
+        PointNll {
+            nll: half_log_det + 0.5 * q / omr + ln_2pi,
+            half_log_det,
+            gdx: (z1 - rho * z2) / (omr * sx),
+            gdy: (z2 - rho * z1) / (omr * sy),
+            g_log_sx: 1.0 - z1 * (z1 - rho * z2) / omr,
+            g_log_sy: 1.0 - z2 * (z2 - rho * z1) / omr,
+            d_rho,
+            rho,
+        }
+    }
+
+    /// Writes `gw` times the NLL's gradient of a mode's 5 raw outputs into `d`, the
+    /// mean's correction scaled by `scale`.
+    fn write_gradient(&self, gw: f32, scale: f32, d: &mut [f32]) {
+        d[0] = -gw * self.gdx * scale;
+        d[1] = -gw * self.gdy * scale;
+        d[2] = gw * self.g_log_sx;
+        d[3] = gw * self.g_log_sy;
+        d[4] = gw * self.d_rho * (1.0 - self.rho * self.rho);
+    }
+}
+
+/// The squared error of the sensing covariance `pred` (decoded from the Cholesky
+/// outputs `raw`) against `target`, and its gradient times the sensing weight over the
+/// entries counted (`[weight, 1 / entries]`) into `d`.
+fn sensing_gradient(raw: &[f32], pred: [f32; 3], target: [f32; 3], [weight, inv]: [f32; 2], d: &mut [f32]) -> f64 {
+    let (l11, l21, l22) = (raw[0].exp(), raw[1], raw[2].exp());
+    let e = [pred[0] - target[0], pred[1] - target[1], pred[2] - target[2]];
+    let ge = e.map(|x| 2.0 * weight * x * inv);
+    d[0] = ge[0] * 2.0 * l11 * l11 + ge[1] * l11 * l21;
+    d[1] = ge[1] * l11 + ge[2] * 2.0 * l21;
+    d[2] = ge[2] * 2.0 * l22 * l22;
+    (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) as f64
+}
+
+/// The outputs of a network of several modes over one job's rows: the head's `[P B,
+/// 5 K + 3]` (row `k B + b`) and the mode logits `[B, K]`.
+pub struct MixtureOutputs<'a> {
+    pub raw: &'a [f32],
+    pub logits: &'a [f32],
+    pub config: &'a NetConfig,
+}
+
+/// The loss of a network of several modes (the module's mixture NLL per window, plus
+/// the sensing term as [`loss_and_gradient`]'s) and its gradients into `d_raw` and
+/// `d_logits`, for points that count `1 / points` each. The sums' `weighted_nll` is
+/// the mixture NLL of the paths.
+#[allow(clippy::too_many_arguments)]
+pub fn mixture_loss_and_gradient(
+    out: &MixtureOutputs,
+    ex: &[&Example],
+    targets: &[&Targets],
+    beta: f32,
+    sensing_weight: f32,
+    points: f32,
+    d_raw: &mut [f32],
+    d_logits: &mut [f32],
+) -> LossSums {
+    let (b, modes, f) = (ex.len(), out.config.modes, out.config.out_features());
+    let sens_at = MODE_FEATURES * modes;
+    let (mut sums, inv_n, inv_3n) = (LossSums::default(), 1.0 / points, 1.0 / (3.0 * points));
+    for j in 0..b {
+        let (s, scale) = (ex[j].speed, out.config.correction_scale(ex[j].speed));
+        let row = |k: usize| &out.raw[(k * b + j) * f..][..f];
+        let point = |k: usize, m: usize| {
+            let r = row(k);
+            let mode = &r[MODE_FEATURES * m..][..MODE_FEATURES];
+            let o = decode_mode(mode, &r[sens_at..], s, scale, k);
+            PointNll::new(mode, o.mean, o.rho, targets[j].future[k])
+        };
+        // Each mode's path score `log w_k - sum_t nll_kt`, then the responsibilities.
+        let w = super::network::mode_weights(&out.logits[j * modes..(j + 1) * modes]);
+        let scores: Vec<f64> = (0..modes)
+            .map(|m| w[m].max(1e-300).ln() - (0..PRED_LEN).map(|k| point(k, m).nll as f64).sum::<f64>())
+            .collect();
+        let top = scores.iter().fold(f64::NEG_INFINITY, |a, &v| a.max(v));
+        let z: f64 = scores.iter().map(|v| (v - top).exp()).sum();
+        sums.weighted_nll -= top + z.ln();
+        let resp: Vec<f64> = scores.iter().map(|v| (v - top).exp() / z).collect();
+        for (m, d) in d_logits[j * modes..(j + 1) * modes].iter_mut().enumerate() {
+            *d = ((w[m] - resp[m]) as f32) * inv_n;
+        }
+        for k in 0..PRED_LEN {
+            let d = &mut d_raw[(k * b + j) * f..][..f];
+            for (m, r) in resp.iter().enumerate() {
+                let g = point(k, m);
+                let weight = if beta == 0.0 { 1.0 } else { (beta * g.half_log_det).exp() };
+                g.write_gradient(*r as f32 * weight * inv_n, scale, &mut d[MODE_FEATURES * m..][..MODE_FEATURES]);
+            }
+            let r = row(k);
+            let sensing = decode_mode(&r[..MODE_FEATURES], &r[sens_at..], s, scale, k).sensing;
+            let target = targets[j].sensing[k];
+            sums.sensing_sq += sensing_gradient(&r[sens_at..], sensing, target, [sensing_weight, inv_3n], &mut d[sens_at..]);
         }
     }
     sums

@@ -14,6 +14,14 @@
 //!   sensing covariance `0.3^2 L L^T`, `L = [[exp(d), 0], [e, exp(f)]]`. Both are
 //!   positive definite by construction ([`decode_point`]).
 //!
+//! With `K > 1` modes (`NetConfig::modes`) the head gives `5 K + 3` numbers per step:
+//! the mean and covariance of each mode as above (a mode's correction scaled by
+//! `max(s, speed_floor)`, so that a standing pedestrian's modes can still move), then
+//! the sensing covariance; and a linear layer of its own (`modes`) maps the encoder's
+//! last `h` to the K mode weights' logits (a softmax), one set per window. With K = 1
+//! neither changes: the head, the parameters and their initialisation are the
+//! one-mode network's.
+//!
 //! The names, shapes and initialisation of the parameters, the gradient's and Adam's
 //! layout, the model files' tensors and the FLOP count all come from [`Network::new`].
 //! Parameters are initialised from a seeded RNG, in the sorted order of their names,
@@ -27,8 +35,18 @@ use crate::data::{OBS_LEN, PRED_LEN};
 use crate::filter::DT_S;
 use rand::{Rng, SeedableRng};
 
-/// Numbers per future step.
+/// Numbers per future step of a one-mode network.
 pub const OUT_FEATURES: usize = 8;
+/// Numbers per future step and mode: the mean correction, `log sigma_x`, `log sigma_y`
+/// and `atanh rho`.
+pub const MODE_FEATURES: usize = 5;
+/// Numbers per future step of the sensing covariance's Cholesky factor.
+pub const SENSING_FEATURES: usize = 3;
+/// The most modes a network may have.
+pub const MAX_MODES: usize = 20;
+/// The lower bound of the speed that scales a mode's correction (m/s) where a network
+/// of several modes does not say.
+pub const DEFAULT_SPEED_FLOOR_MPS: f64 = 0.5;
 /// Initial predictive standard deviation per axis (m): the head's bias.
 pub const INITIAL_SIGMA_M: f64 = 0.5;
 
@@ -46,6 +64,26 @@ pub struct NetConfig {
     /// are LSTMs).
     #[serde(default)]
     pub cell: CellKind,
+    /// Modes per member (K): paths, each with its weight (model files from before the
+    /// choice have one).
+    #[serde(default = "one_mode", skip_serializing_if = "is_one")]
+    pub modes: usize,
+    /// With several modes: the lower bound of the speed that scales each mode's
+    /// correction to constant velocity (m/s).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub speed_floor_mps: f64,
+}
+
+fn one_mode() -> usize {
+    1
+}
+
+fn is_one(k: &usize) -> bool {
+    *k == 1
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl NetConfig {
@@ -62,11 +100,25 @@ impl NetConfig {
     pub fn params_per_member(&self) -> usize {
         Network::new(*self).layout.len
     }
+
+    /// The head's numbers per future step: `5 K + 3` (8 for one mode).
+    pub fn out_features(&self) -> usize {
+        MODE_FEATURES * self.modes + SENSING_FEATURES
+    }
+
+    /// What scales a mode's correction for a window observed at `speed` (m/s).
+    pub fn correction_scale(&self, speed: f32) -> f32 {
+        if self.modes > 1 {
+            speed.max(self.speed_floor_mps as f32)
+        } else {
+            speed
+        }
+    }
 }
 
 impl Default for NetConfig {
     fn default() -> Self {
-        NetConfig { embed: 32, hidden: 64, members: 1, nis_input: false, cell: CellKind::Lstm }
+        NetConfig { embed: 32, hidden: 64, members: 1, nis_input: false, cell: CellKind::Lstm, modes: 1, speed_floor_mps: 0.0 }
     }
 }
 
@@ -79,6 +131,8 @@ pub struct Network {
     encoder: Recurrent,
     decoder: Recurrent,
     head: Linear,
+    /// The mode weights' logits from the encoder's last `h` (several modes only).
+    mode_weights: Option<Linear>,
 }
 
 /// What one job's forward keeps for its backward (per layer), and the backward's
@@ -92,10 +146,15 @@ pub struct Cache {
     emb: Vec<f32>,
     encoder: RecurrentCache,
     decoder: RecurrentCache,
-    /// The decoder's `h` after dropout in, the raw outputs `[P B, 8]` out.
+    /// The decoder's `h` after dropout in, the raw outputs `[P B, F]` out.
     head: LinearCache,
-    /// The loss's gradient of the raw outputs, `[P B, 8]`, set before the backward.
+    /// The encoder's last `h` in, the mode logits `[B, K]` out (several modes).
+    mode_weights: LinearCache,
+    /// The loss's gradient of the raw outputs, `[P B, F]`, set before the backward.
     pub d_raw: Vec<f32>,
+    /// The loss's gradient of the mode logits, `[B, K]` (several modes).
+    pub d_logits: Vec<f32>,
+    d_context: Vec<f32>,
     d_dec_h: Vec<f32>,
     d_enc_h: Vec<f32>,
     dc: Vec<f32>,
@@ -105,9 +164,14 @@ pub struct Cache {
 }
 
 impl Cache {
-    /// The head's outputs of the last forward, `[P B, 8]` (row `k B + b`).
+    /// The head's outputs of the last forward, `[P B, F]` (row `k B + b`).
     pub fn raw(&self) -> &[f32] {
         &self.head.output
+    }
+
+    /// The mode logits of the last forward, `[B, K]` (empty for one mode).
+    pub fn logits(&self) -> &[f32] {
+        &self.mode_weights.output
     }
 }
 
@@ -128,10 +192,13 @@ impl Network {
         let embed = Linear::declare(&mut layout, "enc_embed", nf, e, Init::uniform(nf), Init::uniform(nf));
         let encoder = Recurrent::declare(&mut layout, "enc", config.cell, e, h);
         let decoder = Recurrent::declare(&mut layout, "dec", config.cell, h, h);
-        let ls = INITIAL_SIGMA_M.ln() as f32;
-        let head_bias = Init::Values(vec![0.0, 0.0, ls, ls, 0.0, 0.0, 0.0, 0.0]);
-        let head = Linear::declare(&mut layout, "head", h, OUT_FEATURES, Init::zeros(h * OUT_FEATURES), head_bias);
-        Network { config, layout, embed, encoder, decoder, head }
+        let out = config.out_features();
+        let head = Linear::declare(&mut layout, "head", h, out, Init::zeros(h * out), Init::Values(head_bias(config.modes)));
+        let mode_weights = (config.modes > 1).then(|| {
+            let k = config.modes;
+            Linear::declare(&mut layout, "modes", h, k, Init::uniform(h), Init::zeros(k))
+        });
+        Network { config, layout, embed, encoder, decoder, head, mode_weights }
     }
 
     /// The forward pass of one member (parameters `p`) over the batch rows `ex`;
@@ -154,6 +221,15 @@ impl Network {
         mask_rows(&mut c.emb, &c.embed.output, masks.map(|m| m.embed));
         self.encoder.forward(p, Input::Steps(&c.emb), None, OBS_LEN, b, masks.map(|m| m.enc_h), &mut c.encoder);
         let last = c.encoder.last_state();
+        match &self.mode_weights {
+            Some(mw) => {
+                c.mode_weights.size(mw, b);
+                c.mode_weights.input.copy_from_slice(last.h);
+                mw.forward(p, &mut c.mode_weights);
+            }
+            // A cache reused from a network of several modes keeps no logits.
+            None => c.mode_weights.output.clear(),
+        }
         self.decoder.forward(
             p,
             Input::Constant(last.h),
@@ -199,6 +275,14 @@ impl Network {
         for ((d, a), x) in c.d_enc_h[(OBS_LEN - 1) * bh..].iter_mut().zip(&c.d_h0).zip(&c.d_ctx) {
             *d = a + x;
         }
+        // And the mode weights' input.
+        if let Some(mw) = &self.mode_weights {
+            c.d_context.resize(bh, 0.0);
+            mw.backward(p, &mut c.mode_weights, &c.d_logits, g, Some(&mut c.d_context));
+            for (d, x) in c.d_enc_h[(OBS_LEN - 1) * bh..].iter_mut().zip(&c.d_context) {
+                *d += x;
+            }
+        }
         c.d_emb.resize(OBS_LEN * b * e, 0.0);
         self.encoder.backward(
             p,
@@ -230,6 +314,7 @@ impl Network {
             self.encoder.flops(OBS_LEN, false, false, true),
             self.decoder.flops(PRED_LEN, true, true, true),
             self.head.flops(PRED_LEN, true),
+            self.mode_weights.as_ref().map_or((0, 0), |mw| mw.flops(1, true)),
         ];
         parts.iter().map(|(f, b)| f + b).sum()
     }
@@ -417,6 +502,26 @@ fn mask_values<R: Rng + ?Sized>(rng: &mut R, keep: f64, n: usize) -> Vec<f32> {
     (0..n).map(|_| if rng.random::<f64>() < keep { (1.0 / keep) as f32 } else { 0.0 }).collect()
 }
 
+/// The head's initial bias: each mode's sigma 0.5 m; one mode's correction zero (the
+/// untrained network is constant velocity), several modes' spread apart so that they
+/// can part: mode 0 at constant velocity, the others on a circle of 0.4 (m per m/s of
+/// the scale) around it.
+fn head_bias(modes: usize) -> Vec<f32> {
+    let ls = INITIAL_SIGMA_M.ln() as f32;
+    let mut bias = Vec::with_capacity(MODE_FEATURES * modes + SENSING_FEATURES);
+    for j in 0..modes {
+        let (dx, dy) = if j == 0 {
+            (0.0, 0.0)
+        } else {
+            let a = 2.0 * std::f32::consts::PI * (j - 1) as f32 / (modes - 1) as f32;
+            (0.4 * a.cos(), 0.4 * a.sin())
+        };
+        bias.extend([dx, dy, ls, ls, 0.0]);
+    }
+    bias.extend([0.0; SENSING_FEATURES]);
+    bias
+}
+
 /// One point of the head's outputs decoded (in `f32`): the heading-frame mean (m),
 /// `log sigma_x`, `log sigma_y`, `rho`, and the sensing covariance entries `/ 0.09`.
 pub struct PointOutputs {
@@ -439,6 +544,30 @@ pub fn decode_point(raw: &[f32], speed: f32, k: usize) -> PointOutputs {
         rho: raw[4].tanh(),
         sensing: [l11 * l11, l11 * l21, l21 * l21 + l22 * l22],
     }
+}
+
+/// Decodes one mode's outputs `mode` (5 numbers) and the sensing outputs `sensing` (3)
+/// of future step `k` of a window observed at `speed` (m/s), the correction scaled by
+/// `scale` ([`NetConfig::correction_scale`]): a network of several modes' decoding
+/// ([`decode_point`] is one mode's, in its own order of operations).
+pub fn decode_mode(mode: &[f32], sensing: &[f32], speed: f32, scale: f32, k: usize) -> PointOutputs {
+    let cv = ((k + 1) as f64 * DT_S) as f32;
+    let (l11, l21, l22) = (sensing[0].exp(), sensing[1], sensing[2].exp());
+    PointOutputs {
+        mean: [cv * speed + mode[0] * scale, mode[1] * scale],
+        log_sx: mode[2],
+        log_sy: mode[3],
+        rho: mode[4].tanh(),
+        sensing: [l11 * l11, l11 * l21, l21 * l21 + l22 * l22],
+    }
+}
+
+/// The mode weights of one window from its logits (a softmax, in `f64`).
+pub fn mode_weights(logits: &[f32]) -> Vec<f64> {
+    let top = logits.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v)) as f64;
+    let e: Vec<f64> = logits.iter().map(|&v| (v as f64 - top).exp()).collect();
+    let z: f64 = e.iter().sum();
+    e.into_iter().map(|v| v / z).collect()
 }
 
 #[cfg(test)]

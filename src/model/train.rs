@@ -110,6 +110,13 @@ impl Check for TrainConfig {
             Method::Ensemble => (0.0, 1),
         };
         check_network_sizes(self.net.members, p, passes)?;
+        let max_modes = crate::model::network::MAX_MODES;
+        if !(1..=max_modes).contains(&self.net.modes) {
+            return bad(format!("`modes` must be 1 to {max_modes}, got {}", self.net.modes));
+        }
+        if !(self.net.speed_floor_mps >= 0.0 && self.net.speed_floor_mps.is_finite()) {
+            return bad(format!("`speed_floor` must be a number >= 0 (m/s), got {}", self.net.speed_floor_mps));
+        }
         if self.epochs == 0 || self.batch == 0 || self.net.embed == 0 || self.net.hidden == 0 {
             return bad("`passes`, `epochs`, `batch`, `embed` and `hidden` must be at least 1".into());
         }
@@ -315,14 +322,17 @@ fn scene_weights(windows: &[Window], balance: f64) -> Option<rand::distr::weight
     rand::distr::weighted::WeightedIndex::new(weights).ok()
 }
 
-/// The forecaster's NLL (nats per point) on validation windows at test-time inputs.
+/// The forecaster's NLL (nats per point) on validation windows at test-time inputs:
+/// under the moment Gaussian for a network of one mode, under the predictive mixture
+/// (`nll_mixture`) for several.
 pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], sensing: &Sensing) -> f64 {
     if windows.is_empty() {
         return f64::NAN;
     }
     let f = NetworkForecaster::new(params.clone(), cfg.method, "val", 1);
     let m = Pipeline::new(&f, sensing).evaluate(windows).finish();
-    m.nll.unwrap_or(f64::NAN)
+    let nll = if cfg.net.modes > 1 { m.nll_mixture } else { m.nll };
+    nll.unwrap_or(f64::NAN)
 }
 
 #[cfg(test)]

@@ -181,11 +181,13 @@ fn member_masks(masks: &Masks, m: usize, embed: usize, hidden: usize) -> [Tensor
     [part(&masks.embed, embed), part(&masks.enc_h, hidden), part(&masks.dec_h, hidden), part(&masks.head, hidden)]
 }
 
-/// The raw head outputs `[P, M, B, 8]` of every member on its own examples.
-pub fn forward(r: &Reference, per_member: &[Vec<Example>], masks: Option<&Masks>) -> Tensor {
+/// The raw head outputs `[P, M, B, F]` of every member on its own examples, and for a
+/// network of several modes the mode logits `[M, B, K]` from the encoder's last `h`.
+pub fn forward(r: &Reference, per_member: &[Vec<Example>], masks: Option<&Masks>) -> (Tensor, Option<Tensor>) {
     let dev = Device::Cpu;
     let c = *r.params.config();
     let nf = c.in_features();
+    let mut logits = Vec::new();
     let outs: Vec<Tensor> = r
         .members
         .iter()
@@ -209,6 +211,9 @@ pub fn forward(r: &Reference, per_member: &[Vec<Example>], masks: Option<&Masks>
                 state = encoder.step(&emb, &state, mk.as_ref().map(|mk| &mk[1])).unwrap();
             }
             let context = state.h().clone();
+            if c.modes > 1 {
+                logits.push(member.linear("modes").forward(&context).unwrap());
+            }
             let steps: Vec<Tensor> = (0..PRED_LEN)
                 .map(|_| {
                     state = decoder.step(&context, &state, mk.as_ref().map(|mk| &mk[2])).unwrap();
@@ -219,10 +224,11 @@ pub fn forward(r: &Reference, per_member: &[Vec<Example>], masks: Option<&Masks>
                     head.forward(&h).unwrap()
                 })
                 .collect();
-            Tensor::stack(&steps, 0).unwrap() // [P, B, 8]
+            Tensor::stack(&steps, 0).unwrap() // [P, B, F]
         })
         .collect();
-    Tensor::stack(&outs, 1).unwrap()
+    let logits = (!logits.is_empty()).then(|| Tensor::stack(&logits, 0).unwrap());
+    (Tensor::stack(&outs, 1).unwrap(), logits)
 }
 
 /// The head outputs decoded: mean `[P, M, B, 2]` (m), `log sigma_x`, `log sigma_y`,
@@ -298,8 +304,90 @@ pub fn graph(
     }
     let target = Tensor::from_vec(fut, (PRED_LEN, m, b, 2), &dev).unwrap();
     let sens_target = Tensor::from_vec(sens, (PRED_LEN, m, b, 3), &dev).unwrap();
-    let raw = forward(r, &per_member, masks);
-    let out = decode(&raw, &speed).unwrap();
-    let total = loss(&out, &target, &sens_target, beta, sensing_weight).unwrap();
-    (raw, total)
+    let (raw, logits) = forward(r, &per_member, masks);
+    match logits {
+        None => {
+            let out = decode(&raw, &speed).unwrap();
+            let total = loss(&out, &target, &sens_target, beta, sensing_weight).unwrap();
+            (raw, total)
+        }
+        Some(logits) => {
+            let c = r.params.config();
+            let scale: Vec<f32> =
+                per_member.iter().flat_map(|mem| mem.iter().map(|e| c.correction_scale(e.speed))).collect();
+            let scale = Tensor::from_vec(scale, (m, b, 1), &dev).unwrap();
+            let total =
+                mixture_loss(&raw, &logits, &speed, &scale, &target, &sens_target, c.modes, beta, sensing_weight)
+                    .unwrap();
+            // The head's outputs, then the logits, as pedcast's forward lays them out.
+            let flat = Tensor::cat(&[raw.flatten_all().unwrap(), logits.flatten_all().unwrap()], 0).unwrap();
+            (flat, total)
+        }
+    }
+}
+
+/// The Gaussian NLL per point `[P, M, B, 1]` of the head outputs `mode` (5 per point:
+/// the correction, `log sigma_x`, `log sigma_y`, `atanh rho`), the correction scaled by
+/// `scale`, and half its log-determinant.
+fn mode_nll(mode: &Tensor, speed: &Tensor, scale: &Tensor, target: &Tensor) -> Result<(Tensor, Tensor)> {
+    let dev = mode.device();
+    let cv: Vec<f32> = (1..=PRED_LEN).flat_map(|k| [(k as f64 * DT_S) as f32, 0.0]).collect();
+    let cv = Tensor::from_vec(cv, (PRED_LEN, 1, 1, 2), dev)?;
+    let mean = cv.broadcast_mul(speed)?.add(&mode.narrow(D::Minus1, 0, 2)?.broadcast_mul(scale)?)?;
+    let (log_sx, log_sy) = (mode.narrow(D::Minus1, 2, 1)?, mode.narrow(D::Minus1, 3, 1)?);
+    let rho = mode.narrow(D::Minus1, 4, 1)?.tanh()?;
+    let d = target.sub(&mean)?;
+    let z1 = d.narrow(D::Minus1, 0, 1)?.div(&log_sx.exp()?)?;
+    let z2 = d.narrow(D::Minus1, 1, 1)?.div(&log_sy.exp()?)?;
+    let one_m_r2 = rho.sqr()?.affine(-1.0, 1.0)?.clamp(1e-6, 1.0)?;
+    let quad = z1.sqr()?.add(&z2.sqr()?)?.sub(&z1.mul(&z2)?.mul(&rho)?.affine(2.0, 0.0)?)?.div(&one_m_r2)?;
+    let log_det_half = log_sx.add(&log_sy)?.add(&one_m_r2.log()?.affine(0.5, 0.0)?)?;
+    let nll = log_det_half.add(&quad.affine(0.5, 0.0)?)?.affine(1.0, (2.0 * std::f64::consts::PI).ln())?;
+    Ok((nll, log_det_half))
+}
+
+/// The path-level mixture NLL, `-log sum_k w_k prod_t N(y_t; mu_kt, Sigma_kt)` per
+/// window (`w = softmax(logits)`), over the points, plus the sensing term. With `beta >
+/// 0` a loss whose gradient is the one pedcast defines (the value differs): the
+/// logits see `-logsumexp(log w - stop(S))`, and mode `k` at step `t` sees
+/// `stop(r_k) stop(det^(beta/2)) nll_kt`, `r_k` the responsibility.
+#[allow(clippy::too_many_arguments)]
+pub fn mixture_loss(
+    raw: &Tensor,
+    logits: &Tensor,
+    speed: &Tensor,
+    scale: &Tensor,
+    target: &Tensor,
+    sensing_target: &Tensor,
+    modes: usize,
+    beta: f64,
+    sensing_weight: f64,
+) -> Result<Tensor> {
+    let points = raw.dims()[..3].iter().product::<usize>() as f64;
+    let mut nlls = Vec::new();
+    let mut half_log_dets = Vec::new();
+    for k in 0..modes {
+        let (nll, hld) = mode_nll(&raw.narrow(D::Minus1, 5 * k, 5)?, speed, scale, target)?;
+        nlls.push(nll);
+        half_log_dets.push(hld);
+    }
+    // [P, M, B, K] -> per mode and window the path's NLL [M, B, K].
+    let nll = Tensor::cat(&nlls, D::Minus1)?;
+    let path = nll.sum(0)?;
+    let log_w = candle_nn::ops::log_softmax(logits, D::Minus1)?;
+    let mixture = if beta == 0.0 {
+        log_w.sub(&path)?.log_sum_exp(D::Minus1)?.neg()?.sum_all()?
+    } else {
+        let scores = log_w.sub(&path.detach())?;
+        let resp = candle_nn::ops::softmax(&scores, D::Minus1)?.detach();
+        let weight = Tensor::cat(&half_log_dets, D::Minus1)?.affine(beta, 0.0)?.exp()?.detach();
+        let modes_part = nll.mul(&weight)?.broadcast_mul(&resp.unsqueeze(0)?)?.sum_all()?;
+        scores.log_sum_exp(D::Minus1)?.neg()?.sum_all()?.add(&modes_part)?
+    };
+    let l11 = raw.narrow(D::Minus1, 5 * modes, 1)?.exp()?;
+    let l21 = raw.narrow(D::Minus1, 5 * modes + 1, 1)?;
+    let l22 = raw.narrow(D::Minus1, 5 * modes + 2, 1)?.exp()?;
+    let sensing = Tensor::cat(&[l11.sqr()?, l11.mul(&l21)?, l21.sqr()?.add(&l22.sqr()?)?], D::Minus1)?;
+    let sensing = sensing.sub(sensing_target)?.sqr()?.mean_all()?;
+    mixture.affine(1.0 / points, 0.0)?.add(&sensing.affine(sensing_weight, 0.0)?)
 }
