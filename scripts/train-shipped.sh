@@ -83,6 +83,16 @@ if want table2; then
       --members "$m" --seed $((10 + m)) "${paper_common[@]}"
   done
 fi
+if want modes; then
+  # Networks of several modes (--modes K, the path-level mixture NLL), the loo
+  # ensembles' recipe and seed otherwise, for the comparison with K = 1
+  # (scripts/compare-modes.sh). The largest scene (univ) last: the others come first.
+  for k in ${MODES_K:-3 6}; do
+    for s in eth hotel zara1 zara2 univ; do
+      job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" "${common[@]}"
+    done
+  done
+fi
 if want sensing; then
   # The sensing head of every shipped model checked against the filter's covariance by
   # R level on its validation windows (`pedcast tune --sensing-only`; `train` does it

@@ -129,6 +129,15 @@ fn eval_json_rows_have_the_documented_keys() {
         "r_level_estimated",
         "step_error",
         "step_sigma",
+        "nll_mixture",
+        "samples",
+        "min_ade",
+        "min_fde",
+        "min_ade_modes",
+        "min_fde_modes",
+        "miss_rate",
+        "brier_min_fde",
+        "nll_kde",
     ];
     for r in &rows {
         let obj = r.as_object().unwrap();
@@ -904,9 +913,71 @@ fn forecast_records_give_evals_metrics() {
     let text = String::from_utf8(csv.stdout).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24);
-    assert_eq!((header[0], header[5], *header.last().unwrap()), ("scene", "mean_1_x", "truth_12_y"));
+    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24 + 2);
+    assert_eq!((header[0], header[5], header[header.len() - 3]), ("scene", "mean_1_x", "truth_12_y"));
+    assert_eq!(&header[header.len() - 2..], ["modes", "samples"]);
     assert_eq!(lines.count(), 3);
+}
+
+/// A record's `modes` are its mixture: the filter's one Gaussian (its mean and
+/// predictive covariance, weight 1), an ensemble's members (weight 1 / M each, their
+/// means averaging to the mean), none for cv; `--samples N` adds N paths, the same on
+/// every run.
+#[test]
+fn forecast_records_hold_their_modes_and_samples() {
+    let records = |model: &str, samples: &str| -> Vec<Value> {
+        let out = pedcast()
+            .args(["forecast", "--model", model, "--scene", "eth", "--windows", "0..4", "--samples", samples])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    for r in records("kf", "0") {
+        let modes = r["modes"].as_array().unwrap();
+        assert_eq!(modes.len(), 1);
+        assert_eq!(modes[0]["weight"], 1.0);
+        assert_eq!(modes[0]["mean"], r["mean"]);
+        assert_eq!(modes[0]["cov"], r["predictive"]);
+        assert!(r.get("samples").is_none());
+    }
+    assert!(records("cv", "5").iter().all(|r| r["modes"].as_array().unwrap().is_empty() && r.get("samples").is_none()));
+    let first = records("ensemble", "7");
+    for r in &first {
+        let modes = r["modes"].as_array().unwrap();
+        assert_eq!(modes.len(), 3, "the shipped loo ensembles have M = 3");
+        for k in 0..12 {
+            for axis in 0..2 {
+                let mean: f64 = modes.iter().map(|m| m["mean"][k][axis].as_f64().unwrap()).sum::<f64>() / 3.0;
+                assert!((mean - r["mean"][k][axis].as_f64().unwrap()).abs() < 1e-9);
+            }
+        }
+        let paths = r["samples"].as_array().unwrap();
+        assert_eq!((paths.len(), paths[0].as_array().unwrap().len()), (7, 12));
+    }
+    assert_eq!(first, records("ensemble", "7"));
+}
+
+/// The sampled-path keys are drawn per window from seeds of its own: the same figures
+/// on one thread or two (to the rounding of the sums' order).
+#[test]
+fn sampled_paths_do_not_depend_on_the_threads() {
+    let keys = ["min_ade", "min_fde", "miss_rate", "brier_min_fde", "nll_kde", "nll_mixture"];
+    let run = |threads: &str| {
+        json_rows(&["eval", "--model", "ensemble", "--scene", "eth", "--threads", threads, "--format", "json"])
+    };
+    let (one, two) = (run("1"), run("2"));
+    for k in keys {
+        // The same draws; the sums over windows differ only in their order.
+        let (a, b) = (one[0][k].as_f64().unwrap(), two[0][k].as_f64().unwrap());
+        assert!((a - b).abs() < 1e-12 * a.abs().max(1.0), "{k}: {a} against {b}");
+    }
+    // The best of 20 paths beats the mean path, and a path ends within 2 m of the truth
+    // in most windows.
+    assert!(one[0]["min_ade"].as_f64().unwrap() < one[0]["ade"].as_f64().unwrap());
+    assert!(one[0]["miss_rate"].as_f64().unwrap() < 0.5);
+    let none = json_rows(&["eval", "--model", "ensemble", "--scene", "eth", "--samples", "0", "--format", "json"]);
+    assert!(none[0]["min_ade"].is_null() && none[0]["samples"].is_null() && none[0]["nll_mixture"].is_number());
 }
 
 /// The tracks of a CSV replayed as a stream (scripts/replay.py: one line per sample
