@@ -8,8 +8,7 @@
 use crate::data::{Window, PRED_LEN};
 use crate::forecast::{Forecast, Observation, Pipeline};
 use crate::modes::{
-    hdr_level, hdr_level_total, level_radius2, mixture_nll, sample_paths, score_paths, MISS_DISTANCE_M,
-    ONE_SIGMA_MASS,
+    hdr_level, hdr_level_total, level_radius2, mixture_nll, sample_paths, score_paths, MISS_DISTANCE_M, ONE_SIGMA_MASS,
 };
 use crate::uncertainty::{minkowski_contains, Cov2};
 use serde::Serialize;

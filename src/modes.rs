@@ -118,6 +118,20 @@ impl StepMixture {
     }
 }
 
+/// The most modes the displays draw for one forecast.
+pub const DRAWN_MODES: usize = 8;
+/// The least weight of a mode the displays draw.
+pub const DRAWN_MODE_WEIGHT: f64 = 0.02;
+
+/// The components a display draws: the heaviest, by decreasing weight, at most
+/// [`DRAWN_MODES`] of them and none lighter than [`DRAWN_MODE_WEIGHT`].
+pub fn drawn_modes(components: &[Component]) -> Vec<&Component> {
+    let mut by_weight: Vec<&Component> = components.iter().filter(|c| c.weight >= DRAWN_MODE_WEIGHT).collect();
+    by_weight.sort_by(|a, b| b.weight.total_cmp(&a.weight));
+    by_weight.truncate(DRAWN_MODES);
+    by_weight
+}
+
 /// The index of the first cumulative weight above `u` times the total.
 fn pick(cumulative: &[f64], u: f64) -> usize {
     let target = u * cumulative.last().copied().unwrap_or(0.0);
@@ -344,9 +358,11 @@ mod tests {
     #[test]
     fn a_two_mode_mixture_s_level_matches_its_closed_form() {
         let (s1, s2, w1) = (0.3f64, 1.5f64, 0.7);
-        let c = [constant(w1, [0.0, 0.0], Cov2::isotropic(s1), 1), constant(1.0 - w1, [0.0, 0.0], Cov2::isotropic(s2), 1)];
+        let c =
+            [constant(w1, [0.0, 0.0], Cov2::isotropic(s1), 1), constant(1.0 - w1, [0.0, 0.0], Cov2::isotropic(s2), 1)];
         for r in [0.1, 0.3, 0.8, 2.0, 4.0] {
-            let want = w1 * (1.0 - (-r * r / (2.0 * s1 * s1)).exp()) + (1.0 - w1) * (1.0 - (-r * r / (2.0 * s2 * s2)).exp());
+            let want =
+                w1 * (1.0 - (-r * r / (2.0 * s1 * s1)).exp()) + (1.0 - w1) * (1.0 - (-r * r / (2.0 * s2 * s2)).exp());
             let got = hdr_level_sampled(&c, 0, [r * 0.6, r * 0.8], 40_000, 5);
             assert!((got - want).abs() < 0.01, "r {r}: {got} against {want}");
             // With the window's own draws (512): within their sampling error.
@@ -354,7 +370,8 @@ mod tests {
         }
         // Two far-apart modes of equal weight: the truth at one's 1-sigma circle is at
         // level 0.393, a point between them at level 1.
-        let apart = [constant(0.5, [-10.0, 0.0], Cov2::isotropic(1.0), 1), constant(0.5, [10.0, 0.0], Cov2::isotropic(1.0), 1)];
+        let apart =
+            [constant(0.5, [-10.0, 0.0], Cov2::isotropic(1.0), 1), constant(0.5, [10.0, 0.0], Cov2::isotropic(1.0), 1)];
         assert!((hdr_level_sampled(&apart, 0, [11.0, 0.0], 40_000, 1) - ONE_SIGMA_MASS).abs() < 0.01);
         assert_eq!(hdr_level_sampled(&apart, 0, [0.0, 0.0], 4_000, 1), 1.0);
         let nll = mixture_nll(&apart, 0, [10.0, 0.0]);
@@ -364,7 +381,10 @@ mod tests {
     #[test]
     fn paths_are_seeded_by_the_window_and_move_as_a_whole() {
         let c = vec![
-            Component { weight: 0.75, steps: (0..12).map(|k| ([k as f64, 0.0], Cov2::isotropic(0.1 * (k + 1) as f64))).collect() },
+            Component {
+                weight: 0.75,
+                steps: (0..12).map(|k| ([k as f64, 0.0], Cov2::isotropic(0.1 * (k + 1) as f64))).collect(),
+            },
             Component { weight: 0.25, steps: (0..12).map(|k| ([0.0, k as f64], Cov2::isotropic(0.2))).collect() },
         ];
         let a = sample_paths(&c, 20, 42);
@@ -385,8 +405,10 @@ mod tests {
     #[test]
     fn the_scores_of_a_hand_made_case() {
         let future: Vec<[f64; 2]> = (1..=4).map(|k| [k as f64, 0.0]).collect();
-        let good = Component { weight: 0.4, steps: future.iter().map(|&p| ([p[0], 0.5], Cov2::isotropic(0.1))).collect() };
-        let bad = Component { weight: 0.6, steps: future.iter().map(|&p| ([p[0], 3.0], Cov2::isotropic(0.1))).collect() };
+        let good =
+            Component { weight: 0.4, steps: future.iter().map(|&p| ([p[0], 0.5], Cov2::isotropic(0.1))).collect() };
+        let bad =
+            Component { weight: 0.6, steps: future.iter().map(|&p| ([p[0], 3.0], Cov2::isotropic(0.1))).collect() };
         let comps = [good, bad];
         let paths = vec![
             future.iter().map(|p| [p[0], 1.0]).collect::<Vec<_>>(),

@@ -195,3 +195,74 @@ fn the_kinds_have_hues_of_their_own() {
         }
     }
 }
+
+/// A fixed forecaster of two modes (weights 0.7 and 0.3): one along the filter's mean,
+/// one 2 m to its left at 4.8 s.
+struct TwoModes;
+
+impl Forecaster for TwoModes {
+    fn name(&self) -> &str {
+        "ensemble"
+    }
+    fn forecast(&self, obs: &Observation) -> Forecast {
+        let kf = KalmanBaseline.forecast(obs);
+        let cov = Cov2::isotropic(0.05);
+        let straight: Vec<([f64; 2], Cov2)> = kf.steps.iter().map(|s| (s.mean, cov)).collect();
+        let left: Vec<([f64; 2], Cov2)> = kf
+            .steps
+            .iter()
+            .enumerate()
+            .map(|(k, s)| ([s.mean[0], s.mean[1] + 2.0 * (k + 1) as f64 / 12.0], cov))
+            .collect();
+        let components = vec![
+            pedcast::forecast::Component { weight: 0.7, steps: straight },
+            pedcast::forecast::Component { weight: 0.3, steps: left },
+        ];
+        let steps = (0..12)
+            .map(|k| {
+                let means: Vec<[f64; 2]> = components.iter().map(|c| c.steps[k].0).collect();
+                let m = [0.7 * means[0][0] + 0.3 * means[1][0], 0.7 * means[0][1] + 0.3 * means[1][1]];
+                StepForecast::gaussian(m, Cov2::isotropic(0.3), kf.steps[k].sensing)
+            })
+            .collect();
+        Forecast { components, modes: 2, ..Forecast::new(steps, true) }
+    }
+}
+
+/// A forecast of several modes draws each mode's path (the heavier brighter) with its
+/// weight beside its end and each mode's region; `p` steps through modes and moments,
+/// modes alone, and moments alone; the info pane lists the weights.
+#[test]
+fn several_modes_are_drawn_with_their_weights() {
+    let (_t, mut app) = new_app();
+    app.set_forecaster("all-ensemble", Arc::new(TwoModes), "all-ensemble (two fixed modes)");
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    key(&mut app, KeyCode::Enter);
+    key(&mut app, KeyCode::Down);
+    assert!(app.current.as_ref().expect("a forecast").forecast.is_multimodal());
+    let text = |t: &Terminal<TestBackend>| {
+        let b = t.backend().buffer();
+        (0..b.area.height)
+            .map(|y| (0..b.area.width).map(|x| b[(x, y)].symbol()).collect::<String>())
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let t = screen(&app, 100, 30);
+    let (shown, colors) = (text(&t), canvas_colors(&t, &app));
+    assert!(shown.contains("0.70") && shown.contains("0.30"), "the weights beside the paths' ends:\n{shown}");
+    assert!(shown.contains("modes w/FDE 0.70/"), "the info pane's modes:\n{shown}");
+    use pedcast::tui::ui::{mode_color, MODE_REGION};
+    for c in [mode_color(0.7), mode_color(0.3), MODE_REGION, region_color(Region::Total)] {
+        assert!(colors.contains(&c), "{c:?} on the canvas");
+    }
+    key(&mut app, KeyCode::Char('p'));
+    let colors = canvas_colors(&screen(&app, 100, 30), &app);
+    assert!(colors.contains(&MODE_REGION) && !colors.contains(&region_color(Region::Aleatoric)), "modes alone");
+    key(&mut app, KeyCode::Char('p'));
+    let t = screen(&app, 100, 30);
+    let colors = canvas_colors(&t, &app);
+    assert!(!colors.contains(&MODE_REGION) && colors.contains(&region_color(Region::Aleatoric)), "moments alone");
+    assert!(!text(&t).contains("0.70 "), "no weights drawn with the moments alone");
+}

@@ -254,6 +254,7 @@ impl Model {
             _ => RLevel::DEFAULT,
         };
         let q = q.or(self.train_q).unwrap_or(DEFAULT_Q);
+        let window_ids: Vec<u64> = (0..rows.len()).map(|i| ids.as_ref().map_or(i as u64, |ids| ids[i])).collect();
         let forecasts = py.detach(|| -> PyResult<Vec<Fc>> {
             let (level, q) = if auto {
                 let sample: Vec<Vec<[f64; 2]>> = noise_fit_sample(rows.len()).map(|i| rows[i].clone()).collect();
@@ -274,7 +275,7 @@ impl Model {
                 obs.chunks(pedcast::forecast::BATCH).flat_map(|c| self.forecaster.forecast_batch(c)).collect()
             }))
         })?;
-        Ok(Forecasts { forecasts })
+        Ok(Forecasts { forecasts, ids: window_ids })
     }
 
     fn __repr__(&self) -> String {
@@ -286,6 +287,9 @@ impl Model {
 #[pyclass(frozen, module = "pedcast")]
 struct Forecasts {
     forecasts: Vec<Fc>,
+    /// The windows' identities, which seed their draws (sampled paths, a mixture's HDR
+    /// levels) as eval's.
+    ids: Vec<u64>,
 }
 
 fn covs<'py>(
@@ -353,6 +357,57 @@ impl Forecasts {
     #[getter]
     fn total_outer<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray4<f64>> {
         covs(py, &self.forecasts, |s| entries(s.total_outer()))
+    }
+
+    /// The forecasts' mixtures, every member's (or pass's) modes pooled: `(weights [N,
+    /// K'], means [N, K', 12, 2], covs [N, K', 12, 2, 2])`, K' the components per window
+    /// (M x K; 1 for kf, 0 for cv).
+    #[getter]
+    #[allow(clippy::type_complexity)]
+    fn modes<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, numpy::PyArray2<f64>>, Bound<'py, PyArray4<f64>>, Bound<'py, numpy::PyArray5<f64>>)> {
+        let mixtures: Vec<Vec<pedcast::forecast::Component>> =
+            self.forecasts.iter().map(|f| f.mixture().into_owned()).collect();
+        let k = mixtures.first().map_or(0, |m| m.len());
+        if mixtures.iter().any(|m| m.len() != k) {
+            return Err(value_error("the forecasts have mixtures of different sizes"));
+        }
+        let (n, steps) = (mixtures.len(), self.forecasts.first().map_or(12, |f| f.steps.len()));
+        let weights: Vec<f64> = mixtures.iter().flat_map(|m| m.iter().map(|c| c.weight)).collect();
+        let means: Vec<f64> = mixtures.iter().flatten().flat_map(|c| c.steps.iter().flat_map(|s| s.0)).collect();
+        let covs: Vec<f64> = mixtures
+            .iter()
+            .flatten()
+            .flat_map(|c| c.steps.iter().flat_map(|s| [s.1.xx, s.1.xy, s.1.xy, s.1.yy]))
+            .collect();
+        Ok((
+            Array::from_shape_vec((n, k), weights).expect("weights").into_pyarray(py),
+            Array::from_shape_vec((n, k, steps, 2), means).expect("means").into_pyarray(py),
+            Array::from_shape_vec((n, k, steps, 2, 2), covs).expect("covs").into_pyarray(py),
+        ))
+    }
+
+    /// `n` paths per window drawn from its mixture, `[N, n, 12, 2]`: a component by its
+    /// weight, then one standard normal shared by the 12 steps. `seed=None` draws eval's
+    /// paths (seeded by the windows' identities); another seed draws others.
+    #[pyo3(signature = (n = 20, seed = None))]
+    fn samples<'py>(&self, py: Python<'py>, n: usize, seed: Option<u64>) -> PyResult<Bound<'py, PyArray4<f64>>> {
+        if self.forecasts.iter().any(|f| !f.has_uncertainty) {
+            return Err(value_error("this model has no uncertainty (cv): there is nothing to draw paths from"));
+        }
+        let steps = self.forecasts.first().map_or(12, |f| f.steps.len());
+        let v: Vec<f64> = self
+            .forecasts
+            .iter()
+            .zip(&self.ids)
+            .flat_map(|(f, &id)| {
+                let id = seed.map_or(id, |s| id ^ pedcast::data::splitmix64(s));
+                pedcast::modes::sample_paths(&f.mixture(), n, id).into_iter().flatten().flatten()
+            })
+            .collect();
+        Ok(Array::from_shape_vec((self.forecasts.len(), n, steps, 2), v).expect("whole paths").into_pyarray(py))
     }
 
     /// The exact boundary of the total region at 1 sigma, `points` points per step,
@@ -439,13 +494,17 @@ impl Predictor {
 }
 
 /// The metrics of forecasts against the true future positions (`[N, 12, 2]`), as
-/// `pedcast eval` reports them: ade, fde, nll, picp_pred, picp_total, mace (None where
-/// the model has no uncertainty).
+/// `pedcast eval` reports them: ade, fde, nll, picp_pred, picp_total, mace, and from
+/// `samples` paths per window (eval's draws; 0 for none) nll_mixture, min_ade,
+/// min_fde, min_ade_modes, min_fde_modes, miss_rate, brier_min_fde and nll_kde (None
+/// where the model has no uncertainty).
 #[pyfunction]
+#[pyo3(signature = (forecasts, future, samples = 20))]
 fn metrics<'py>(
     py: Python<'py>,
     forecasts: &Forecasts,
     future: PyReadonlyArray3<'_, f64>,
+    samples: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let fut = future.as_array();
     let shape = fut.shape();
@@ -456,10 +515,10 @@ fn metrics<'py>(
             forecasts.forecasts.len()
         )));
     }
-    let mut acc = MetricsAccumulator::new();
-    for (f, w) in forecasts.forecasts.iter().zip(fut.outer_iter()) {
+    let mut acc = MetricsAccumulator::new().with_samples(samples);
+    for ((f, w), &id) in forecasts.forecasts.iter().zip(fut.outer_iter()).zip(&forecasts.ids) {
         let truth: Vec<[f64; 2]> = w.outer_iter().map(|p| [p[0], p[1]]).collect();
-        acc.add(f, &truth);
+        acc.add_with_id(f, &truth, id);
     }
     let m = acc.finish();
     let d = PyDict::new(py);
@@ -470,6 +529,15 @@ fn metrics<'py>(
     d.set_item("picp_pred", m.picp_pred)?;
     d.set_item("picp_total", m.picp_total)?;
     d.set_item("mace", m.mace)?;
+    d.set_item("nll_mixture", m.nll_mixture)?;
+    d.set_item("samples", m.samples)?;
+    d.set_item("min_ade", m.min_ade)?;
+    d.set_item("min_fde", m.min_fde)?;
+    d.set_item("min_ade_modes", m.min_ade_modes)?;
+    d.set_item("min_fde_modes", m.min_fde_modes)?;
+    d.set_item("miss_rate", m.miss_rate)?;
+    d.set_item("brier_min_fde", m.brier_min_fde)?;
+    d.set_item("nll_kde", m.nll_kde)?;
     Ok(d)
 }
 

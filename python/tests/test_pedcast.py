@@ -15,7 +15,10 @@ import pytest
 import pedcast
 
 BIN = os.environ.get("PEDCAST_BIN", "pedcast")
-KEYS = ["ade", "fde", "nll", "picp_pred", "picp_total", "mace"]
+KEYS = ["ade", "fde", "nll", "picp_pred", "picp_total", "mace", "nll_mixture"]
+# The best-of-N keys: drawn per window from seeds of its identity, so equal to eval's
+# where the forecasts were given the windows' ids.
+SAMPLED = ["min_ade", "min_fde", "min_ade_modes", "min_fde_modes", "miss_rate", "brier_min_fde", "nll_kde"]
 
 
 def eval_rows(*args):
@@ -23,8 +26,8 @@ def eval_rows(*args):
     return json.loads(out.stdout)
 
 
-def assert_same(ours, theirs, tol=1e-9):
-    for k in KEYS:
+def assert_same(ours, theirs, tol=1e-9, keys=KEYS):
+    for k in keys:
         a, b = ours[k], theirs[k]
         if b is None:
             assert a is None, k
@@ -58,16 +61,39 @@ def test_metrics_equal_eval_on_a_scene(hotel, model, r):
     m = pedcast.load("loo-hotel-ensemble" if model == "ensemble" else model)
     # kf has no training q: eval's q for the windows is theirs.
     q = None if model == "ensemble" else hotel.q
-    ours = pedcast.metrics(m.forecast(hotel.measured(r), r_level=r, q=q), hotel.future)
+    ours = pedcast.metrics(m.forecast(hotel.measured(r), r_level=r, q=q, ids=hotel.ids), hotel.future)
     assert ours["windows"] == theirs["windows"]
-    assert_same(ours, theirs)
+    assert_same(ours, theirs, keys=KEYS + SAMPLED)
 
 
 def test_dropout_with_the_windows_ids_equals_eval():
     w = pedcast.read_scene("zara1")
     theirs = eval_rows("--model", "dropout", "--scene", "zara1")[0]
     fc = pedcast.load("loo-zara1-dropout").forecast(w.measured(5.0), r_level=5.0, ids=w.ids)
-    assert_same(pedcast.metrics(fc, w.future), theirs)
+    assert_same(pedcast.metrics(fc, w.future), theirs, keys=KEYS + SAMPLED)
+
+
+def test_modes_and_samples_have_their_shapes_and_seeds(hotel):
+    n = 50
+    fc = pedcast.load("loo-hotel-ensemble").forecast(hotel.measured(5.0)[:n], r_level=5.0, ids=hotel.ids[:n])
+    weights, means, covs = fc.modes
+    # The shipped loo ensembles have M = 3 members of one mode: weight 1/3 each, their
+    # means averaging to the forecast's mean.
+    assert weights.shape == (n, 3) and means.shape == (n, 3, 12, 2) and covs.shape == (n, 3, 12, 2, 2)
+    assert np.allclose(weights, 1.0 / 3.0) and np.allclose(means.mean(axis=1), fc.mean)
+    assert np.allclose(covs[..., 0, 1], covs[..., 1, 0])
+    paths = fc.samples(20)
+    assert paths.shape == (n, 20, 12, 2)
+    assert np.array_equal(paths, fc.samples(20)) and not np.array_equal(paths, fc.samples(20, seed=3))
+    # minADE over the paths, recomputed here, is the metrics' min_ade.
+    d = np.linalg.norm(paths - hotel.future[:n, None], axis=-1)
+    m = pedcast.metrics(fc, hotel.future[:n])
+    assert abs(d.mean(axis=-1).min(axis=-1).mean() - m["min_ade"]) < 1e-9
+    assert abs(d[..., -1].min(axis=-1).mean() - m["min_fde"]) < 1e-9
+    kf = pedcast.load("kf").forecast(hotel.measured(5.0)[:n], r_level=5.0)
+    assert kf.modes[0].shape == (n, 1)
+    with pytest.raises(ValueError, match="no uncertainty"):
+        pedcast.load("cv").forecast(hotel.measured(5.0)[:n]).samples(5)
 
 
 def test_auto_equals_eval_auto(hotel):

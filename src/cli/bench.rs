@@ -53,6 +53,10 @@ pub struct BenchReport {
     pub cell: CellKind,
     pub train_windows_per_s_m1: Option<f64>,
     pub train_windows_per_s_m3: Option<f64>,
+    /// One member of six modes (`train --modes 6`).
+    pub train_windows_per_s_m1_k6: Option<f64>,
+    /// The time per epoch of six modes over one (M = 1, the same windows).
+    pub train_epoch_ratio_k6_over_k1: Option<f64>,
     pub infer_ms_per_window_m3_b1: Option<f64>,
     pub infer_ms_per_window_m3_b256: Option<f64>,
     /// Floating-point operations per second of training one network (forward,
@@ -82,12 +86,13 @@ fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
 pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport, Error> {
     let all = windows_of(&all_tracks(1));
     let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
-    let mut train_rate = [None; 2];
+    let mut train_rate = [None; 3];
     if part != Part::Infer {
-        for (slot, members) in [1usize, 3].into_iter().enumerate() {
+        for (slot, (members, modes)) in [(1usize, 1usize), (3, 1), (1, 6)].into_iter().enumerate() {
+            let speed_floor_mps = if modes > 1 { crate::model::network::DEFAULT_SPEED_FLOOR_MPS } else { 0.0 };
             let cfg = TrainConfig {
                 epochs: 1,
-                net: NetConfig { members, cell, ..Default::default() },
+                net: NetConfig { members, cell, modes, speed_floor_mps, ..Default::default() },
                 ..TrainConfig::ensemble(members, 0.036)
             }
             .check()?;
@@ -155,6 +160,8 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
         cell,
         train_windows_per_s_m1: train_rate[0],
         train_windows_per_s_m3: train_rate[1],
+        train_windows_per_s_m1_k6: train_rate[2],
+        train_epoch_ratio_k6_over_k1: train_rate[0].zip(train_rate[2]).map(|(k1, k6)| k1 / k6),
         infer_ms_per_window_m3_b1: b1,
         infer_ms_per_window_m3_b256: b256,
         train_gflops_m1: train_rate[0].map(|r| r * flops / 1e9),

@@ -208,7 +208,8 @@ impl Sample {
         if let [(_, steps)] = self.modes.as_slice() {
             return steps[k];
         }
-        let mean = self.modes.iter().fold([0.0, 0.0], |acc, (w, st)| [acc[0] + w * st[k].0[0], acc[1] + w * st[k].0[1]]);
+        let mean =
+            self.modes.iter().fold([0.0, 0.0], |acc, (w, st)| [acc[0] + w * st[k].0[0], acc[1] + w * st[k].0[1]]);
         let cov = self.modes.iter().fold(Cov2::ZERO, |acc, (w, st)| {
             let (mu, c) = st[k];
             let (dx, dy) = (mu[0] - mean[0], mu[1] - mean[1]);
@@ -279,13 +280,21 @@ impl NetworkForecaster {
                             if modes == 1 {
                                 decode_point(r, ex.speed, k)
                             } else {
-                                decode_mode(&r[MODE_FEATURES * j..][..MODE_FEATURES], &r[MODE_FEATURES * modes..], ex.speed, scale, k)
+                                decode_mode(
+                                    &r[MODE_FEATURES * j..][..MODE_FEATURES],
+                                    &r[MODE_FEATURES * modes..],
+                                    ex.speed,
+                                    scale,
+                                    k,
+                                )
                             }
                         };
                         let sensing = (0..PRED_LEN)
                             .map(|k| {
                                 let se = decode(k, 0).sensing;
-                                ex.cov_to_world(Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2))
+                                ex.cov_to_world(
+                                    Cov2::new(se[0] as f64, se[1] as f64, se[2] as f64).scale(SENSING_SCALE_M2),
+                                )
                             })
                             .collect();
                         let modes = weights
@@ -329,10 +338,15 @@ impl NetworkForecaster {
                 let n = samples.len() as f64;
                 let components = samples
                     .iter()
-                    .flat_map(|s| s.modes.iter().map(move |(w, steps)| Component { weight: w / n, steps: steps.clone() }))
+                    .flat_map(|s| {
+                        s.modes.iter().map(move |(w, steps)| Component { weight: w / n, steps: steps.clone() })
+                    })
                     .collect();
-                let members =
-                    if ensemble { samples.iter().map(|s| (0..PRED_LEN).map(|k| s.moments(k)).collect()).collect() } else { Vec::new() };
+                let members = if ensemble {
+                    samples.iter().map(|s| (0..PRED_LEN).map(|k| s.moments(k)).collect()).collect()
+                } else {
+                    Vec::new()
+                };
                 Forecast { members, components, modes, ..combine(&samples) }
             })
             .collect()

@@ -154,7 +154,16 @@ impl Trainer {
                 let mut d_logits = std::mem::take(&mut cache.d_logits);
                 d_logits.resize(cache.logits().len(), 0.0);
                 let out = MixtureOutputs { raw: cache.raw(), logits: cache.logits(), config: &c };
-                let sums = mixture_loss_and_gradient(&out, ex, targets, beta, sensing_weight, points, &mut d_raw, &mut d_logits);
+                let sums = mixture_loss_and_gradient(
+                    &out,
+                    ex,
+                    targets,
+                    beta,
+                    sensing_weight,
+                    points,
+                    &mut d_raw,
+                    &mut d_logits,
+                );
                 cache.d_logits = d_logits;
                 sums
             } else {

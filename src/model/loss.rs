@@ -58,7 +58,8 @@ pub fn loss_and_gradient(
             let gw = weight * inv_n;
             g.write_gradient(gw, s, &mut d[..MODE_FEATURES]);
             let sens_d = &mut d[MODE_FEATURES..];
-            sums.sensing_sq += sensing_gradient(&r[MODE_FEATURES..], out.sensing, sens, [sensing_weight, inv_3n], sens_d);
+            sums.sensing_sq +=
+                sensing_gradient(&r[MODE_FEATURES..], out.sensing, sens, [sensing_weight, inv_3n], sens_d);
         }
     }
     sums
@@ -185,7 +186,8 @@ pub fn mixture_loss_and_gradient(
             let r = row(k);
             let sensing = decode_mode(&r[..MODE_FEATURES], &r[sens_at..], s, scale, k).sensing;
             let target = targets[j].sensing[k];
-            sums.sensing_sq += sensing_gradient(&r[sens_at..], sensing, target, [sensing_weight, inv_3n], &mut d[sens_at..]);
+            sums.sensing_sq +=
+                sensing_gradient(&r[sens_at..], sensing, target, [sensing_weight, inv_3n], &mut d[sens_at..]);
         }
     }
     sums

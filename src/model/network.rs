@@ -118,7 +118,15 @@ impl NetConfig {
 
 impl Default for NetConfig {
     fn default() -> Self {
-        NetConfig { embed: 32, hidden: 64, members: 1, nis_input: false, cell: CellKind::Lstm, modes: 1, speed_floor_mps: 0.0 }
+        NetConfig {
+            embed: 32,
+            hidden: 64,
+            members: 1,
+            nis_input: false,
+            cell: CellKind::Lstm,
+            modes: 1,
+            speed_floor_mps: 0.0,
+        }
     }
 }
 
@@ -193,7 +201,8 @@ impl Network {
         let encoder = Recurrent::declare(&mut layout, "enc", config.cell, e, h);
         let decoder = Recurrent::declare(&mut layout, "dec", config.cell, h, h);
         let out = config.out_features();
-        let head = Linear::declare(&mut layout, "head", h, out, Init::zeros(h * out), Init::Values(head_bias(config.modes)));
+        let head =
+            Linear::declare(&mut layout, "head", h, out, Init::zeros(h * out), Init::Values(head_bias(config.modes)));
         let mode_weights = (config.modes > 1).then(|| {
             let k = config.modes;
             Linear::declare(&mut layout, "modes", h, k, Init::uniform(h), Init::zeros(k))

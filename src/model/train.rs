@@ -330,9 +330,27 @@ pub fn validation_nll(params: &Params, cfg: &TrainConfig, windows: &[Window], se
         return f64::NAN;
     }
     let f = NetworkForecaster::new(params.clone(), cfg.method, "val", 1);
-    let m = Pipeline::new(&f, sensing).evaluate(windows).finish();
-    let nll = if cfg.net.modes > 1 { m.nll_mixture } else { m.nll };
-    nll.unwrap_or(f64::NAN)
+    if cfg.net.modes == 1 {
+        return Pipeline::new(&f, sensing).evaluate(windows).finish().nll.unwrap_or(f64::NAN);
+    }
+    // The mixture's NLL alone (none of the other metrics' draws).
+    let parts = Pipeline::new(&f, sensing).fold(
+        windows,
+        || (0.0, 0usize),
+        |acc, _, w, _, fc| {
+            let mixture = fc.mixture();
+            for (k, truth) in w.future().iter().enumerate() {
+                acc.0 += crate::modes::mixture_nll(&mixture, k, *truth);
+                acc.1 += 1;
+            }
+        },
+    );
+    let (sum, n) = parts.into_iter().fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        sum / n as f64
+    }
 }
 
 #[cfg(test)]

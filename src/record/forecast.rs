@@ -27,9 +27,10 @@
 //! | `scene/pedestrians/{id}/position` | Points2D | where it is at its last observed second, labelled by id |
 //! | `scene/pedestrians/{id}/forecast` | LineStrips2D | its mean forecast from the last observed position (white) |
 //! | `scene/pedestrians/{id}/regions/{aleatoric,epistemic,sensing,total}` | LineStrips2D | 1-sigma regions at the drawn steps (1.2, 2.4, 3.6, 4.8 s; all 12 with `--all-steps`): ellipses of A, E, S and the exact Minkowski boundary of S + Sigma* |
+//! | `scene/pedestrians/{id}/forecast/modes`, `.../regions/modes` | LineStrips2D | a network of several modes only: each drawn mode's path (at most 8, the heaviest, labelled with its weight, more opaque for a heavier mode) and its own region at the drawn steps (its covariance's Minkowski sum with the sensing ellipse) |
 //! | `scene/window/{truth,truth/line,measured,marker}` | Points2D, LineStrips2D | the highlighted window: its 12 future positions (red), the 8 measured positions the model saw (grey), a ring around its pedestrian |
 //! | `scene/crowd/tracks`, `scene/crowd/positions` | LineStrips2D, Points2D | every other pedestrian present at the window's last observed frame, also those without a window of their own (faint) |
-//! | `scene/playout/{observed,truth,mean}`, `scene/playout/regions/{kind}` | LineStrips2D, Points2D | on `horizon` only: the first window's track, truth and mean up to the step, its regions up to the step |
+//! | `scene/playout/{observed,truth,mean,modes}`, `scene/playout/regions/{kind,modes}` | LineStrips2D, Points2D | on `horizon` only: the first window's track, truth and mean (and modes) up to the step, its regions up to the step |
 //! | `key/{name}` | LineStrips2D (static) | the colour key beside the scene, one labelled line per colour |
 //! | `window_info/playout` | TextDocument | on `horizon`: which window plays out |
 //! | `metrics/error/{ade,fde}` | Scalars | the window's displacement errors (m) |
@@ -76,6 +77,9 @@ pub const ALEATORIC: [u8; 3] = [235, 140, 0];
 pub const EPISTEMIC: [u8; 3] = [140, 60, 230];
 pub const SENSING: [u8; 3] = [0, 180, 195];
 pub const TOTAL: [u8; 3] = [225, 0, 170];
+/// A mode's path (blue as the mean, its opacity its weight) and its own region.
+pub const MODE: [u8; 3] = [60, 150, 255];
+pub const MODE_REGION: [u8; 3] = [245, 120, 215];
 /// The other pedestrians: faint grey.
 pub const CROWD: [u8; 4] = [160, 160, 160, 110];
 /// The scene's frame and its ticks.
@@ -234,6 +238,53 @@ fn log_regions(rec: &Recording, base: &EntityPath, f: &Forecast, steps: &[usize]
     Ok(())
 }
 
+/// Logs the drawn modes of a forecast of several modes under `path` (one strip each,
+/// labelled with its weight, more opaque for a heavier mode, up to step `upto`) and
+/// their regions at `steps` under `regions`; nothing for one mode.
+fn log_modes(
+    rec: &Recording,
+    (path, regions): (EntityPath, EntityPath),
+    w: &Window,
+    f: &Forecast,
+    steps: &[usize],
+    upto: usize,
+) -> Result<()> {
+    if !f.is_multimodal() {
+        return Ok(());
+    }
+    let modes = crate::modes::drawn_modes(&f.components);
+    let last = w.observed()[OBS_LEN - 1];
+    let strips: Vec<Vec<[f32; 2]>> = modes
+        .iter()
+        .map(|c| pts(&std::iter::once(last).chain(c.steps[..upto].iter().map(|s| s.0)).collect::<Vec<_>>()))
+        .collect();
+    let alpha = |weight: f64| (90.0 + 165.0 * weight.clamp(0.0, 1.0).sqrt()) as u8;
+    rec.log(
+        path,
+        &LineStrips2D::new(strips)
+            .with_colors(modes.iter().map(|c| rgba([MODE[0], MODE[1], MODE[2], alpha(c.weight)])))
+            .with_labels(modes.iter().map(|c| format!("{:.2}", c.weight)))
+            .with_draw_order(19.0),
+    )?;
+    let rings: Vec<Vec<[f32; 2]>> = modes
+        .iter()
+        .flat_map(|c| {
+            steps.iter().map(move |&k| {
+                let (mean, cov) = c.steps[k];
+                pts(&crate::uncertainty::minkowski_boundary(f.steps[k].sensing, cov, mean, ELLIPSE_POINTS))
+            })
+        })
+        .collect();
+    rec.log(
+        regions,
+        &LineStrips2D::new(rings)
+            .with_colors([color(MODE_REGION)])
+            .with_radii([rerun::Radius::new_ui_points(0.8)])
+            .with_draw_order(9.0),
+    )?;
+    Ok(())
+}
+
 /// The mean forecast as a line from the last observed position.
 fn mean_line(w: &Window, f: &Forecast, upto: usize) -> Vec<[f32; 2]> {
     let last = w.observed()[OBS_LEN - 1];
@@ -268,6 +319,8 @@ pub fn log_pedestrian(rec: &Recording, ped: &EntityPath, w: &Window, f: &Forecas
         child(ped, &["forecast"]),
         &LineStrips2D::new([mean_line(w, f, f.steps.len())]).with_colors([color(FORECAST)]).with_draw_order(20.0),
     )?;
+    let modes = (child(ped, &["forecast", "modes"]), child(ped, &["regions", "modes"]));
+    log_modes(rec, modes, w, f, steps, f.steps.len())?;
     log_regions(rec, &child(ped, &["regions"]), f, steps)
 }
 
@@ -382,6 +435,7 @@ pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -
         )?;
         let upto: Vec<usize> = steps.iter().copied().filter(|&s| s < k).chain([k]).collect();
         log_regions(rec, &"scene/playout/regions".into(), f, &upto)?;
+        log_modes(rec, ("scene/playout/modes".into(), "scene/playout/regions/modes".into()), w, f, &upto, k + 1)?;
     }
     rec.disable_timeline("horizon");
     Ok(())
@@ -484,7 +538,7 @@ pub(super) fn log_frame(rec: &Recording, b: &Bounds) -> Result<()> {
 
 /// The colour key (static), drawn in its own small view beside the scene.
 pub(super) fn log_key(rec: &Recording) -> Result<()> {
-    let entries: [(&str, &str, [u8; 3]); 9] = [
+    let entries: [(&str, &str, [u8; 3]); 11] = [
         ("observed", "observed", OBSERVED),
         ("truth", "truth", TRUTH),
         ("measured", "measured", MEASURED),
@@ -494,12 +548,14 @@ pub(super) fn log_key(rec: &Recording) -> Result<()> {
         ("epistemic", "epistemic", EPISTEMIC),
         ("sensing", "sensing", SENSING),
         ("total", "total", TOTAL),
+        ("modes", "modes (opaque: heavy)", MODE),
+        ("mode_regions", "a mode's total", MODE_REGION),
     ];
     // A margin of zero width (invisible), so that the view, fitted to its content, has
     // room for the last label.
     rec.log_static(
         "key/margin",
-        &LineStrips2D::new([[[-0.3, -0.6], [1.3, 8.9]]])
+        &LineStrips2D::new([[[-0.3, -0.6], [1.3, 10.9]]])
             .with_colors([color(MEASURED)])
             .with_radii([rerun::Radius::new_ui_points(0.0)]),
     )?;

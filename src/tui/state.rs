@@ -120,6 +120,8 @@ pub struct App {
     pub show_crowd: bool,
     /// Draw the regions of all 12 future steps (else 1.2, 2.4, 3.6 and 4.8 s).
     pub all_steps: bool,
+    /// What a forecast of several modes is drawn as: its modes, its moments, or both.
+    pub paths: Paths,
     /// The Rerun viewer that recordings (`w`, `W`) also stream to.
     pub connect: Option<String>,
     pub zoom: f64,
@@ -200,6 +202,7 @@ impl App {
             show: Shown::ALL,
             show_crowd: true,
             all_steps: false,
+            paths: Paths::Both,
             connect: None,
             zoom: 1.0,
             pan: (0.0, 0.0),
@@ -327,6 +330,43 @@ impl Shown {
 
     pub fn toggle(&mut self, region: Region) {
         self.0[region as usize] ^= true;
+    }
+}
+
+/// What a forecast of several modes is drawn as (`p` steps through them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Paths {
+    /// Each mode's path and regions, and the moments' mean and regions.
+    Both,
+    /// The modes alone.
+    Modes,
+    /// The moments alone (the mean and the regions of the moment Gaussian).
+    Moments,
+}
+
+impl Paths {
+    pub fn next(self) -> Self {
+        match self {
+            Paths::Both => Paths::Modes,
+            Paths::Modes => Paths::Moments,
+            Paths::Moments => Paths::Both,
+        }
+    }
+
+    pub fn modes(self) -> bool {
+        self != Paths::Moments
+    }
+
+    pub fn moments(self) -> bool {
+        self != Paths::Modes
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Paths::Both => "modes+moments",
+            Paths::Modes => "modes",
+            Paths::Moments => "moments",
+        }
     }
 }
 

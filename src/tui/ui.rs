@@ -40,6 +40,21 @@ pub fn region_color(region: Region) -> Color {
     }
 }
 
+/// The colour of a mode's own region (its covariance's Minkowski sum with the sensing
+/// ellipse), beside the moments' total in magenta.
+pub const MODE_REGION: Color = Color::LightMagenta;
+
+/// The colour of a mode's path by its weight: the heavier, the brighter.
+pub fn mode_color(weight: f64) -> Color {
+    if weight >= 0.25 {
+        Color::White
+    } else if weight >= 0.08 {
+        Color::Gray
+    } else {
+        Color::DarkGray
+    }
+}
+
 /// The order the regions are drawn in: largest first (total, aleatoric, epistemic,
 /// sensing), so that the smaller kinds stay visible on top.
 const DRAW_ORDER: [Region; 4] = [Region::Total, Region::Aleatoric, Region::Epistemic, Region::Sensing];
@@ -218,6 +233,11 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     let w = &l.windows[cur.index];
     let mut pts: Vec<[f64; 2]> = w.xy.to_vec();
     pts.extend(cur.forecast.steps.iter().map(|s| s.mean));
+    if cur.forecast.is_multimodal() && app.paths.modes() {
+        for c in crate::modes::drawn_modes(&cur.forecast.components) {
+            pts.extend(c.steps.iter().map(|s| s.0));
+        }
+    }
     if cur.forecast.has_uncertainty {
         for region in Region::ALL.iter().filter(|r| app.show.contains(**r)) {
             for k in drawn_steps(app.all_steps) {
@@ -267,7 +287,12 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
     let crowd_style = if app.show_crowd { Style::new().fg(Color::Gray) } else { Style::new().fg(CROWD).crossed_out() };
     legend.push(Span::raw(" o "));
     legend.push(Span::styled("crowd", crowd_style));
-    legend.push(Span::raw(if app.all_steps { " a 12 steps " } else { " a 1.2-4.8 s " }));
+    legend.push(Span::raw(if app.all_steps { " a 12 steps" } else { " a 1.2-4.8 s" }));
+    if app.current.as_ref().is_some_and(|c| c.forecast.is_multimodal()) {
+        legend.push(Span::raw(" p "));
+        legend.push(Span::styled(app.paths.name(), Style::new().fg(MODE_REGION)));
+    }
+    legend.push(Span::raw(" "));
     let title = format!(" forecast (m) zoom {:.2}x ", app.zoom);
     let block = pane_block(&title, app.focus == Pane::Canvas).title_bottom(Line::from(legend));
     let (Some(cur), Some(l), Some((xb, yb))) = (&app.current, &app.loaded, view_bounds(app, area)) else {
@@ -285,7 +310,23 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
             }
         }
         ctx.layer();
-        if cur.forecast.has_uncertainty {
+        let modes = if cur.forecast.is_multimodal() && app.paths.modes() {
+            crate::modes::drawn_modes(&cur.forecast.components)
+        } else {
+            Vec::new()
+        };
+        if app.show.contains(Region::Total) {
+            // Each mode's own region: its covariance's Minkowski sum with the sensing ellipse.
+            for c in &modes {
+                for k in drawn_steps(app.all_steps) {
+                    let (mean, cov) = c.steps[k];
+                    let ring = crate::uncertainty::minkowski_boundary(cur.forecast.steps[k].sensing, cov, mean, 32);
+                    polyline(ctx, &ring, MODE_REGION);
+                }
+            }
+            ctx.layer();
+        }
+        if cur.forecast.has_uncertainty && app.paths.moments() {
             // The drawn steps only (1.2, 2.4, 3.6, 4.8 s; `a` toggles all 12), so that
             // they read as rings growing with the horizon.
             let steps = drawn_steps(app.all_steps);
@@ -309,8 +350,17 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         let last = w.xy[7];
         let truth: Vec<[f64; 2]> = std::iter::once(last).chain(w.future().iter().copied()).collect();
         let fc: Vec<[f64; 2]> = std::iter::once(last).chain(cur.forecast.steps.iter().map(|s| s.mean)).collect();
+        // Each mode's path, brighter for a heavier mode, its weight beside its end.
+        for c in &modes {
+            let path: Vec<[f64; 2]> = std::iter::once(last).chain(c.steps.iter().map(|s| s.0)).collect();
+            polyline(ctx, &path, mode_color(c.weight));
+            let end = path[path.len() - 1];
+            ctx.print(end[0], end[1], Line::styled(format!("{:.2}", c.weight), Style::new().fg(mode_color(c.weight))));
+        }
         polyline(ctx, &truth, TRUTH);
-        polyline(ctx, &fc, FORECAST);
+        if app.paths.moments() || modes.is_empty() {
+            polyline(ctx, &fc, FORECAST);
+        }
         polyline(ctx, w.observed(), OBSERVED);
         let coords = |v: &[[f64; 2]]| v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
         ctx.draw(&Points { coords: &coords(&cur.obs.measured), color: MEASURED });
@@ -335,6 +385,15 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
         )),
         Line::from(format!("NLL {}  PICP pred {} total {}", opt(m.nll), opt(m.picp_pred), opt(m.picp_total))),
     ];
+    if cur.forecast.is_multimodal() {
+        // The drawn modes: weight and FDE (m).
+        let mut row = "modes w/FDE".to_string();
+        for c in crate::modes::drawn_modes(&cur.forecast.components) {
+            let (end, truth) = (c.steps[PRED_LEN - 1].0, w.future()[PRED_LEN - 1]);
+            row.push_str(&format!(" {:.2}/{:.1}", c.weight, (end[0] - truth[0]).hypot(end[1] - truth[1])));
+        }
+        lines.push(Line::from(row));
+    }
     if cur.forecast.has_uncertainty {
         let steps = [0usize, 2, 4, 6, 9, PRED_LEN - 1];
         // Rows: major-axis 1-sigma (m) of the predictive, sensing and total (outer
@@ -495,6 +554,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("1 2 3 4", "toggle: aleatoric epistemic sensing total"),
     ("a", "regions at all 12 steps / at 1.2 2.4 3.6 4.8 s"),
     ("o", "toggle the other pedestrians (the crowd)"),
+    ("p", "several modes: modes+moments / modes / moments"),
     ("+ - 0, wheel", "zoom in, out, reset; the wheel zooms"),
     ("Left Right", "pan in the canvas"),
     ("s / S", "summary of the whole source / show it"),

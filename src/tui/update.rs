@@ -44,6 +44,8 @@ pub enum Action {
     ToggleCrowd,
     /// Draw the regions of all 12 steps, or of 1.2, 2.4, 3.6 and 4.8 s.
     ToggleAllSteps,
+    /// Modes and moments, modes, moments.
+    NextPaths,
     Zoom(f64),
     ResetView,
     Summary,
@@ -109,6 +111,7 @@ fn key_action(app: &App, k: &KeyEvent) -> Option<Action> {
         KeyCode::Char(c @ '1'..='4') => Action::ToggleRegion(Region::ALL[c as usize - '1' as usize]),
         KeyCode::Char('o') => Action::ToggleCrowd,
         KeyCode::Char('a') => Action::ToggleAllSteps,
+        KeyCode::Char('p') => Action::NextPaths,
         KeyCode::Char('+') | KeyCode::Char('=') => Action::Zoom(1.25),
         KeyCode::Char('-') => Action::Zoom(1.0 / 1.25),
         KeyCode::Char('0') => Action::ResetView,
@@ -240,6 +243,7 @@ impl App {
             Action::ToggleRegion(r) => self.show.toggle(r),
             Action::ToggleCrowd => self.show_crowd = !self.show_crowd,
             Action::ToggleAllSteps => self.all_steps = !self.all_steps,
+            Action::NextPaths => self.paths = self.paths.next(),
             Action::Zoom(f) => self.zoom = (self.zoom * f).clamp(0.1, 50.0),
             Action::ResetView => {
                 self.zoom = 1.0;
