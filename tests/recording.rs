@@ -162,6 +162,51 @@ fn a_recording_reads_back_with_every_documented_entity() {
     assert_eq!(leftovers(dir.path()), Vec::<String>::new());
 }
 
+/// A network of several modes (a small one, trained here for two epochs) records each
+/// window's modes and their regions under its pedestrian, and plays them out on
+/// `horizon`; the one-mode networks record none, and the key names both.
+#[test]
+fn a_network_of_several_modes_records_its_modes() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("k3");
+    let status = pedcast()
+        .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "2"])
+        .args(["--modes", "3", "--epochs", "2", "--embed", "8", "--hidden", "16", "--no-shrink"])
+        .args(["--val-windows", "200", "--out"])
+        .arg(&model)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = dir.path().join("modes.rrd");
+    let status = pedcast()
+        .args(["log", "--scene", "eth", "--model", "ensemble", "--windows", "10..14", "--model-file"])
+        .arg(model.with_extension("json"))
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    verify(&out);
+    let rows = rows_per_entity(&out);
+    for e in ["forecast/modes", "regions/modes"] {
+        assert_eq!(pedestrian_rows(&rows, e), 4, "{e}: {rows:?}");
+    }
+    for e in ["/scene/playout/modes", "/scene/playout/regions/modes"] {
+        assert_eq!(rows.get(e), Some(&12), "{e}: {rows:?}");
+    }
+    for e in ["/key/modes", "/key/mode_regions"] {
+        assert_eq!(rows.get(e), Some(&1), "{e}: {rows:?}");
+    }
+    let one = dir.path().join("one.rrd");
+    let status = pedcast()
+        .args(["log", "--scene", "eth", "--model", "ensemble", "--windows", "10..12", "--out"])
+        .arg(&one)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    assert_eq!(pedestrian_rows(&rows_per_entity(&one), "forecast/modes"), 0, "one mode: no modes entity");
+}
+
 /// A left turn turns left on screen: the scenario's track turns counter-clockwise in
 /// the ground plane, and the recording's transform at `/scene` mirrors y so that the
 /// 2D view, which draws +y downward, shows it counter-clockwise too.

@@ -43,6 +43,10 @@ pub struct LogArgs {
     /// ensemble, dropout, kf or cv.
     #[arg(long, required_unless_present = "plan")]
     pub model: Option<ModelKind>,
+    /// Use this model file (NAME.json with NAME.safetensors) instead of the scene's own
+    /// model (as `pedcast eval --model-file`).
+    #[arg(long, conflicts_with = "plan")]
+    pub model_file: Option<PathBuf>,
     /// Sensor noise level in percent (0 to 20), or auto (estimated from the windows).
     #[arg(long, default_value_t = RLevelChoice::Fixed(RLevel::DEFAULT))]
     pub r_level: RLevelChoice,
@@ -268,6 +272,7 @@ fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
         seed: args.seed,
         windows: args.windows.clone(),
         tracks: args.tracks.clone(),
+        model_file: args.model_file.clone(),
         ..ForecastRequest::new(model)
     };
     resolve(dir, request, args.all_steps, out)
