@@ -86,7 +86,7 @@ fi
 if want modes; then
   # Networks of several modes (--modes K, the path-level mixture NLL), the loo
   # ensembles' recipe and seed otherwise, for the comparison with K = 1
-  # (scripts/compare-modes.sh). The largest scene (univ) last: the others come first.
+  # (scripts/modes-table.sh). The largest scene (univ) last: the others come first.
   for k in ${MODES_K:-3 6}; do
     for s in eth hotel zara1 zara2 univ; do
       job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" "${common[@]}"

@@ -167,6 +167,12 @@ pub fn level_radius2(u: f64) -> f64 {
     -2.0 * (1.0 - u.clamp(0.0, 1.0)).ln()
 }
 
+/// A window identity `id` mixed with a seed of the caller's: draws of other paths of
+/// the same window (Python's `Forecasts.samples(n, seed)`).
+pub fn reseeded(id: u64, seed: u64) -> u64 {
+    splitmix64(id ^ splitmix64(seed ^ 0x5eed_0f_0a7b))
+}
+
 /// The seed of draw `j` of the window with identity `id` (sampled paths).
 fn path_seed(id: u64, j: usize) -> u64 {
     splitmix64(id ^ splitmix64(0x9a7e_5eed ^ j as u64))

@@ -403,7 +403,7 @@ impl Forecasts {
             .iter()
             .zip(&self.ids)
             .flat_map(|(f, &id)| {
-                let id = seed.map_or(id, |s| id ^ pedcast::data::splitmix64(s));
+                let id = seed.map_or(id, |s| pedcast::modes::reseeded(id, s));
                 pedcast::modes::sample_paths(&f.mixture(), n, id).into_iter().flatten().flatten()
             })
             .collect();

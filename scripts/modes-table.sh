@@ -1,0 +1,125 @@
+#!/usr/bin/env bash
+# Several futures, measured: the shipped one-mode ensembles (K = 1) against networks of
+# K modes (data/models/experiments/loo-SCENE-kK-ensemble and all-kK-ensemble, made by
+# `scripts/train-shipped.sh modes`) and kf.
+#
+#   scripts/modes-table.sh [--docs] [K ...]      (default K: 6)
+#
+# 1. Best of 20 per loo scene at R = 0: sampled paths (min_ade / min_fde) and, for K
+#    modes, the mode means (min_ade_modes / min_fde_modes); the published means beside
+#    them, named as such (their own papers' figures, not measured here).
+# 2. The mean and the fit per loo scene at R = 0 and 5 %: ADE, FDE, nll (moment
+#    Gaussian), nll_mixture, nll_kde, PICP total, MACE and online MACE.
+# 3. VRU by behaviour (the all-scene models, R = 5 %): miss rate, PICP total before
+#    recalibration, NLL (mixture) and minFDE.
+# Prints markdown; --docs also puts it into docs/evaluation.md (the modes section).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+docs=false
+if [[ ${1:-} == --docs ]]; then docs=true; shift; fi
+ks=("${@:-6}")
+source scripts/pedcast-bin.sh
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+run() { # file, eval args...
+  local f=$1; shift
+  "$bin" eval "$@" --calibration online --format json > "$tmp/$f.json"
+}
+for s in eth hotel univ zara1 zara2; do
+  for r in 0 5; do
+    run "kf-$s-$r" --model kf --scene "$s" --r-level "$r"
+    run "k1-$s-$r" --model ensemble --scene "$s" --r-level "$r"
+    for k in "${ks[@]}"; do
+      f="data/models/experiments/loo-$s-k$k-ensemble.json"
+      [[ -f $f ]] && run "k$k-$s-$r" --model ensemble --model-file "$f" --scene "$s" --r-level "$r"
+    done
+  done
+done
+behaviours=moving,starting,stopping,waiting
+run "kf-vru" --model kf --source vru --scene "$behaviours"
+run "k1-vru" --model ensemble --source vru --scene "$behaviours"
+for k in "${ks[@]}"; do
+  f="data/models/experiments/all-k$k-ensemble.json"
+  [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
+done
+table=$(python3 - "$tmp" "${ks[@]}" <<'PY'
+import json, os, sys
+tmp, ks = sys.argv[1], sys.argv[2:]
+scenes = ["eth", "hotel", "univ", "zara1", "zara2"]
+def rows(name):
+    p = f"{tmp}/{name}.json"
+    return json.load(open(p)) if os.path.exists(p) else None
+def one(name):
+    r = rows(name)
+    return r[0] if r else None
+models = ["kf", "k1"] + [f"k{k}" for k in ks]
+label = {"kf": "kf", "k1": "ensemble, K = 1 (shipped)"}
+for k in ks:
+    label[f"k{k}"] = f"ensemble, K = {k}"
+have = [m for m in models if all(one(f"{m}-{s}-0") for s in scenes)]
+f2 = lambda v: "-" if v is None else f"{v:.3f}"
+def pair(r, a, b):
+    return f"{f2(r[a])} / {f2(r[b])}"
+print("Best of 20 on the loo test windows at R = 0 (minADE20 / minFDE20, m): sampled paths, and for a network")
+print("of several modes its mode means (the at most 20 heaviest of the M x K, no noise added).")
+print()
+print("| model | paths from | " + " | ".join(scenes) + " | mean |")
+print("|" + "---|" * (len(scenes) + 3))
+for m in have:
+    forms = [("min_ade", "min_fde", "20 sampled paths")]
+    if m not in ("kf", "k1"):
+        forms.append(("min_ade_modes", "min_fde_modes", "the mode means"))
+    for a, b, what in forms:
+        rs = [one(f"{m}-{s}-0") for s in scenes]
+        mean_a = sum(r[a] for r in rs) / len(rs)
+        mean_b = sum(r[b] for r in rs) / len(rs)
+        print(f"| {label[m]} | {what} | " + " | ".join(pair(r, a, b) for r in rs) + f" | {mean_a:.3f} / {mean_b:.3f} |")
+for name, a, b in [("EqMotion", 0.21, 0.35), ("LED", 0.21, 0.33), ("SingularTrajectory", 0.21, 0.32), ("MoFlow", 0.20, 0.32)]:
+    print(f"| {name} (published mean) | its own best of 20 | " + " | ".join("-" for _ in scenes) + f" | {a:.2f} / {b:.2f} |")
+print()
+print("The mean and the fit on the same windows (per scene; `nll` is the moment Gaussian's, `nll_mixture` the")
+print("mixture's, `nll_kde` the 20 paths' kernel density's; `mace_online` under online recalibration).")
+print()
+keys = ["ade", "fde", "nll", "nll_mixture", "nll_kde", "picp_total", "mace", "mace_online"]
+print("| model | R level | " + " | ".join(["scene"] + keys) + " |")
+print("|" + "---|" * (len(keys) + 3))
+for r in ["0", "5"]:
+    for s in scenes + ["mean"]:
+        for m in have:
+            if s == "mean":
+                rs = [one(f"{m}-{x}-{r}") for x in scenes]
+                vals = [None if any(x[k] is None for x in rs) else sum(x[k] for x in rs) / len(rs) for k in keys]
+            else:
+                x = one(f"{m}-{s}-{r}")
+                vals = [x[k] for k in keys]
+            print(f"| {label[m]} | {r} % | {s} | " + " | ".join(f2(v) for v in vals) + " |")
+print()
+vru = {m: rows(f"{m}-vru") for m in models}
+vm = [m for m in models if vru[m]]
+print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off;")
+print("PICP total before recalibration, nominal 0.393; NLL under the mixture).")
+print()
+print("| behaviour | " + " | ".join(f"{label[m]}: miss / PICP total / NLL / minFDE" for m in vm) + " |")
+print("|" + "---|" * (len(vm) + 1))
+for i, b in enumerate(vru["kf"]):
+    cells = []
+    for m in vm:
+        x = vru[m][i]
+        cells.append(f"{f2(x['miss_rate'])} / {f2(x['picp_total'])} / {f2(x['nll_mixture'])} / {f2(x['min_fde'])}")
+    print(f"| {b['scene']} ({b['windows']} windows) | " + " | ".join(cells) + " |")
+PY
+)
+echo "$table"
+if $docs; then
+  python3 - "$table" <<'PY'
+import re, sys
+path = "docs/evaluation.md"
+text = open(path).read()
+begin, end = "<!-- modes:begin (made by scripts/modes-table.sh) -->", "<!-- modes:end -->"
+block = f"{begin}\n{sys.argv[1]}\n{end}"
+if begin in text:
+    text = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S)
+else:
+    text = text.rstrip("\n") + "\n\n## Several futures\n\n" + block + "\n"
+open(path, "w").write(text)
+PY
+fi
