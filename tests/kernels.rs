@@ -136,10 +136,10 @@ fn both_cells_match_candle_nn_under_dropout() {
 /// cells and under dropout.
 #[test]
 fn several_modes_match_candle_nn() {
-    for (cell, beta, dropout) in
-        [(CellKind::Lstm, 0.0, None), (CellKind::Gru, 0.5, None), (CellKind::Lstm, 0.5, Some(0.3))]
+    for (cell, beta, dropout, still_mode) in
+        [(CellKind::Lstm, 0.0, None, false), (CellKind::Gru, 0.5, None, true), (CellKind::Lstm, 0.5, Some(0.3), true)]
     {
-        let config = NetConfig { modes: 3, speed_floor_mps: 0.5, ..small(2, cell) };
+        let config = NetConfig { modes: 3, speed_floor_mps: 0.5, still_mode, ..small(2, cell) };
         check_against_candle_at(config, dropout, beta);
     }
 }

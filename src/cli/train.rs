@@ -123,6 +123,10 @@ pub struct TrainArgs {
     /// correction to constant velocity, so that a standing pedestrian's modes can move.
     #[arg(long, default_value_t = crate::model::network::DEFAULT_SPEED_FLOOR_MPS)]
     pub speed_floor: f64,
+    /// With --modes above 1: mode 0 scaled by the observed speed alone (no floor), so
+    /// that a standing pedestrian keeps a mode that stays put.
+    #[arg(long)]
+    pub still_mode: bool,
 }
 
 /// `--model`: the kind of network.
@@ -204,6 +208,7 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
             cell: args.cell.into(),
             modes: args.modes,
             speed_floor_mps: if args.modes > 1 { args.speed_floor } else { 0.0 },
+            still_mode: args.modes > 1 && args.still_mode,
         },
         method,
         epochs: args.epochs,

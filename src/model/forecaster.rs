@@ -262,7 +262,6 @@ impl NetworkForecaster {
             .enumerate()
             .map(|(w, ex)| {
                 let shrink = self.shrink.as_ref().map(|s| s.factors_for(ex.nis));
-                let scale = config.correction_scale(ex.speed);
                 (0..n_samples)
                     .map(|s| {
                         let (m, col) = match self.method {
@@ -284,7 +283,7 @@ impl NetworkForecaster {
                                     &r[MODE_FEATURES * j..][..MODE_FEATURES],
                                     &r[MODE_FEATURES * modes..],
                                     ex.speed,
-                                    scale,
+                                    config.correction_scale(ex.speed, j),
                                     k,
                                 )
                             }

@@ -156,12 +156,13 @@ pub fn mixture_loss_and_gradient(
     let sens_at = MODE_FEATURES * modes;
     let (mut sums, inv_n, inv_3n) = (LossSums::default(), 1.0 / points, 1.0 / (3.0 * points));
     for j in 0..b {
-        let (s, scale) = (ex[j].speed, out.config.correction_scale(ex[j].speed));
+        let s = ex[j].speed;
+        let scale = |m: usize| out.config.correction_scale(s, m);
         let row = |k: usize| &out.raw[(k * b + j) * f..][..f];
         let point = |k: usize, m: usize| {
             let r = row(k);
             let mode = &r[MODE_FEATURES * m..][..MODE_FEATURES];
-            let o = decode_mode(mode, &r[sens_at..], s, scale, k);
+            let o = decode_mode(mode, &r[sens_at..], s, scale(m), k);
             PointNll::new(mode, o.mean, o.rho, targets[j].future[k])
         };
         // Each mode's path score `log w_k - sum_t nll_kt`, then the responsibilities.
@@ -181,10 +182,11 @@ pub fn mixture_loss_and_gradient(
             for (m, r) in resp.iter().enumerate() {
                 let g = point(k, m);
                 let weight = if beta == 0.0 { 1.0 } else { (beta * g.half_log_det).exp() };
-                g.write_gradient(*r as f32 * weight * inv_n, scale, &mut d[MODE_FEATURES * m..][..MODE_FEATURES]);
+                let gw = *r as f32 * weight * inv_n;
+                g.write_gradient(gw, scale(m), &mut d[MODE_FEATURES * m..][..MODE_FEATURES]);
             }
             let r = row(k);
-            let sensing = decode_mode(&r[..MODE_FEATURES], &r[sens_at..], s, scale, k).sensing;
+            let sensing = decode_mode(&r[..MODE_FEATURES], &r[sens_at..], s, scale(0), k).sensing;
             let target = targets[j].sensing[k];
             sums.sensing_sq +=
                 sensing_gradient(&r[sens_at..], sensing, target, [sensing_weight, inv_3n], &mut d[sens_at..]);

@@ -72,6 +72,15 @@ pub struct NetConfig {
     /// correction to constant velocity (m/s).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub speed_floor_mps: f64,
+    /// With several modes: mode 0 keeps the one-mode network's scale, the observed
+    /// speed alone (no floor), so that a standing pedestrian has a mode that stays put
+    /// exactly while the others may start.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub still_mode: bool,
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 fn one_mode() -> usize {
@@ -106,9 +115,9 @@ impl NetConfig {
         MODE_FEATURES * self.modes + SENSING_FEATURES
     }
 
-    /// What scales a mode's correction for a window observed at `speed` (m/s).
-    pub fn correction_scale(&self, speed: f32) -> f32 {
-        if self.modes > 1 {
+    /// What scales mode `mode`'s correction for a window observed at `speed` (m/s).
+    pub fn correction_scale(&self, speed: f32, mode: usize) -> f32 {
+        if self.modes > 1 && !(self.still_mode && mode == 0) {
             speed.max(self.speed_floor_mps as f32)
         } else {
             speed
@@ -126,6 +135,7 @@ impl Default for NetConfig {
             cell: CellKind::Lstm,
             modes: 1,
             speed_floor_mps: 0.0,
+            still_mode: false,
         }
     }
 }

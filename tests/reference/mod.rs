@@ -313,9 +313,14 @@ pub fn graph(
         }
         Some(logits) => {
             let c = r.params.config();
-            let scale: Vec<f32> =
-                per_member.iter().flat_map(|mem| mem.iter().map(|e| c.correction_scale(e.speed))).collect();
-            let scale = Tensor::from_vec(scale, (m, b, 1), &dev).unwrap();
+            // Per mode, what scales its correction.
+            let scale: Vec<Tensor> = (0..c.modes)
+                .map(|k| {
+                    let v: Vec<f32> =
+                        per_member.iter().flat_map(|mem| mem.iter().map(|e| c.correction_scale(e.speed, k))).collect();
+                    Tensor::from_vec(v, (m, b, 1), &dev).unwrap()
+                })
+                .collect();
             let total =
                 mixture_loss(&raw, &logits, &speed, &scale, &target, &sens_target, c.modes, beta, sensing_weight)
                     .unwrap();
@@ -356,7 +361,7 @@ pub fn mixture_loss(
     raw: &Tensor,
     logits: &Tensor,
     speed: &Tensor,
-    scale: &Tensor,
+    scale: &[Tensor],
     target: &Tensor,
     sensing_target: &Tensor,
     modes: usize,
@@ -367,7 +372,7 @@ pub fn mixture_loss(
     let mut nlls = Vec::new();
     let mut half_log_dets = Vec::new();
     for k in 0..modes {
-        let (nll, hld) = mode_nll(&raw.narrow(D::Minus1, 5 * k, 5)?, speed, scale, target)?;
+        let (nll, hld) = mode_nll(&raw.narrow(D::Minus1, 5 * k, 5)?, speed, &scale[k], target)?;
         nlls.push(nll);
         half_log_dets.push(hld);
     }
