@@ -606,6 +606,51 @@ mod tests {
         assert_eq!(plain.finish().nll_paper, None);
     }
 
+    /// One mode per member keeps the moment Gaussian's figures (the members kept as
+    /// components change no coverage, NLL or MACE); two modes per member read the
+    /// mixture's HDR levels. Truths drawn from a mixture of two far-apart modes: the
+    /// moment Gaussian (one wide ellipse between them) misjudges the levels, the
+    /// mixture's HDR is calibrated.
+    #[test]
+    fn one_mode_keeps_the_moment_figures_and_several_read_the_mixture() {
+        use crate::forecast::Component;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let (a, b) = ([-3.0, 0.0], [3.0, 0.0]);
+        let comps = vec![
+            Component { weight: 0.5, steps: vec![(a, Cov2::isotropic(0.5))] },
+            Component { weight: 0.5, steps: vec![(b, Cov2::isotropic(0.5))] },
+        ];
+        let means: Vec<[f64; 2]> = comps.iter().map(|c| c.steps[0].0).collect();
+        let covs: Vec<Cov2> = comps.iter().map(|c| c.steps[0].1).collect();
+        let mm = crate::uncertainty::mixture_moments(&means, &covs);
+        let step = StepForecast::gaussian(mm.mean, mm.predictive, Cov2::isotropic(0.01));
+        let moment = Forecast::new(vec![step], true);
+        let members = Forecast { components: comps.clone(), modes: 1, ..moment.clone() };
+        let modes = Forecast { components: comps, modes: 2, ..moment.clone() };
+        let (mut acc_moment, mut acc_members, mut acc_modes) =
+            (MetricsAccumulator::new(), MetricsAccumulator::new(), MetricsAccumulator::new());
+        for i in 0..4000u64 {
+            let (z1, z2): (f64, f64) = (StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng));
+            let c = if i % 2 == 0 { a } else { b };
+            let truth = [c[0] + 0.5 * z1, c[1] + 0.5 * z2];
+            acc_moment.add_with_id(&moment, &[truth], i);
+            acc_members.add_with_id(&members, &[truth], i);
+            acc_modes.add_with_id(&modes, &[truth], i);
+        }
+        let (m0, m1, m2) = (acc_moment.finish(), acc_members.finish(), acc_modes.finish());
+        assert_eq!(
+            (m0.calibration, m0.picp_pred, m0.picp_total, m0.nll),
+            (m1.calibration, m1.picp_pred, m1.picp_total, m1.nll)
+        );
+        assert!(m0.mace.unwrap() > 0.1, "the moment Gaussian is not calibrated here: {:?}", m0.mace);
+        assert!(m2.mace.unwrap() < 0.03, "the mixture's HDR is: {:?}", m2.mace);
+        assert!((m2.picp_pred.unwrap() - 0.3935).abs() < 0.03, "{:?}", m2.picp_pred);
+        // The mixture's NLL is the same for one mode per member or two (the same mixture),
+        // and below the moment Gaussian's.
+        assert_eq!(m1.nll_mixture, m2.nll_mixture);
+        assert!(m2.nll_mixture.unwrap() < m0.nll_mixture.unwrap());
+    }
+
     #[test]
     fn gaussian_draws_cover_39_percent_at_one_sigma_and_are_calibrated() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
