@@ -88,9 +88,13 @@ if want modes; then
   # ensembles' recipe and seed otherwise, for the comparison with K = 1
   # (scripts/modes-table.sh). The largest scene (univ) last: the others come first.
   for k in ${MODES_K:-3 6}; do
-    for s in eth hotel zara1 zara2 univ; do
+    for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
       job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" "${common[@]}"
     done
+    # The all-scene ensemble of K modes, for the VRU table.
+    if [[ -z ${MODES_SCENES:-} ]]; then
+      job "data/models/experiments/all-k$k-ensemble" --model ensemble --scene all --members 3 --modes "$k" "${common[@]}"
+    fi
   done
 fi
 if want sensing; then

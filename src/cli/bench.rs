@@ -53,10 +53,14 @@ pub struct BenchReport {
     pub cell: CellKind,
     pub train_windows_per_s_m1: Option<f64>,
     pub train_windows_per_s_m3: Option<f64>,
-    /// One member of six modes (`train --modes 6`).
+    /// One member of 3, 6 and 12 modes (`train --modes K`).
+    pub train_windows_per_s_m1_k3: Option<f64>,
     pub train_windows_per_s_m1_k6: Option<f64>,
+    pub train_windows_per_s_m1_k12: Option<f64>,
     /// The time per epoch of six modes over one (M = 1, the same windows).
     pub train_epoch_ratio_k6_over_k1: Option<f64>,
+    /// An M = 3 ensemble of six modes forecasting 256 windows at once (ms per window).
+    pub infer_ms_per_window_m3_k6_b256: Option<f64>,
     pub infer_ms_per_window_m3_b1: Option<f64>,
     pub infer_ms_per_window_m3_b256: Option<f64>,
     /// Floating-point operations per second of training one network (forward,
@@ -86,9 +90,9 @@ fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
 pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport, Error> {
     let all = windows_of(&all_tracks(1));
     let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
-    let mut train_rate = [None; 3];
+    let mut train_rate = [None; 5];
     if part != Part::Infer {
-        for (slot, (members, modes)) in [(1usize, 1usize), (3, 1), (1, 6)].into_iter().enumerate() {
+        for (slot, (members, modes)) in [(1usize, 1usize), (3, 1), (1, 3), (1, 6), (1, 12)].into_iter().enumerate() {
             let speed_floor_mps = if modes > 1 { crate::model::network::DEFAULT_SPEED_FLOOR_MPS } else { 0.0 };
             let cfg = TrainConfig {
                 epochs: 1,
@@ -106,10 +110,18 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
             train_rate[slot] = Some(windows.len() as f64 / t);
         }
     }
-    let (mut b1, mut b256) = (None, None);
+    let (mut b1, mut b256, mut b256_k6) = (None, None, None);
     if part != Part::Train {
         let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1)?;
         let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
+        let k6 = NetConfig { members: 3, cell, modes: 6, speed_floor_mps: 0.5, ..Default::default() };
+        let f6 = NetworkForecaster::new(Params::init(k6, &[1, 2, 3]), Method::Ensemble, "ensemble", 0);
+        b256_k6 = Some(
+            median_seconds(5, || {
+                std::hint::black_box(f6.forecast_batch(&obs));
+            }) / 256.0
+                * 1e3,
+        );
         let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
         b1 = Some(
@@ -160,8 +172,11 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
         cell,
         train_windows_per_s_m1: train_rate[0],
         train_windows_per_s_m3: train_rate[1],
-        train_windows_per_s_m1_k6: train_rate[2],
-        train_epoch_ratio_k6_over_k1: train_rate[0].zip(train_rate[2]).map(|(k1, k6)| k1 / k6),
+        train_windows_per_s_m1_k3: train_rate[2],
+        train_windows_per_s_m1_k6: train_rate[3],
+        train_windows_per_s_m1_k12: train_rate[4],
+        train_epoch_ratio_k6_over_k1: train_rate[0].zip(train_rate[3]).map(|(k1, k6)| k1 / k6),
+        infer_ms_per_window_m3_k6_b256: b256_k6,
         infer_ms_per_window_m3_b1: b1,
         infer_ms_per_window_m3_b256: b256,
         train_gflops_m1: train_rate[0].map(|r| r * flops / 1e9),
@@ -192,8 +207,13 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
             let rows = [
                 ("train_windows_per_s_m1", num(report.train_windows_per_s_m1, 0), "windows/s"),
                 ("train_windows_per_s_m3", num(report.train_windows_per_s_m3, 0), "windows/s"),
+                ("train_windows_per_s_m1_k3", num(report.train_windows_per_s_m1_k3, 0), "windows/s"),
+                ("train_windows_per_s_m1_k6", num(report.train_windows_per_s_m1_k6, 0), "windows/s"),
+                ("train_windows_per_s_m1_k12", num(report.train_windows_per_s_m1_k12, 0), "windows/s"),
+                ("train_epoch_ratio_k6_over_k1", num(report.train_epoch_ratio_k6_over_k1, 3), "x"),
                 ("infer_ms_per_window_m3_b1", num(report.infer_ms_per_window_m3_b1, 4), "ms"),
                 ("infer_ms_per_window_m3_b256", num(report.infer_ms_per_window_m3_b256, 4), "ms"),
+                ("infer_ms_per_window_m3_k6_b256", num(report.infer_ms_per_window_m3_k6_b256, 4), "ms"),
                 ("train_gflops_m1", num(report.train_gflops_m1, 1), "GFLOP/s"),
                 ("stream_p99_ms_50_agents", num(report.stream_p99_ms_50_agents, 3), "ms"),
                 ("threads", report.threads.to_string(), ""),
