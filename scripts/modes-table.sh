@@ -12,7 +12,11 @@
 #    Gaussian), nll_mixture, nll_kde, PICP total, MACE and online MACE.
 # 3. VRU by behaviour (the all-scene models, R = 5 %): miss rate, PICP total before
 #    recalibration, NLL (mixture) and minFDE.
-# Prints markdown; --docs also puts it into docs/evaluation.md (the modes section).
+# 4. K side by side on hotel and zara1 (K = 1, 3, 6, 12 and 6 with --still-mode, where
+#    trained): the mean, best of 20, NLL and MACE at R = 0, and the cost: `pedcast bench
+#    --part train` (one member, the same epoch) and the trained models' seconds per epoch.
+# Prints markdown; --docs also puts 1-3 into docs/evaluation.md and 4 into
+# docs/models.md (their modes sections).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 docs=false
@@ -34,6 +38,13 @@ for s in eth hotel univ zara1 zara2; do
     done
   done
 done
+for s in hotel zara1; do
+  for k in 3 6s 12; do
+    f="data/models/experiments/loo-$s-k$k-ensemble.json"
+    [[ -f $f && ! -f $tmp/k$k-$s-0.json ]] && run "k$k-$s-0" --model ensemble --model-file "$f" --scene "$s" --r-level 0
+  done
+done
+"$bin" bench --part train --format json > "$tmp/bench.json"
 behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --source vru --scene "$behaviours"
@@ -108,18 +119,51 @@ for i, b in enumerate(vru["kf"]):
     print(f"| {b['scene']} ({b['windows']} windows) | " + " | ".join(cells) + " |")
 PY
 )
+ktable=$(python3 - "$tmp" <<'PY'
+import json, os, sys
+tmp = sys.argv[1]
+bench = json.load(open(f"{tmp}/bench.json"))
+rate = {"1": bench["train_windows_per_s_m1"], "3": bench["train_windows_per_s_m1_k3"],
+        "6": bench["train_windows_per_s_m1_k6"], "6s": bench["train_windows_per_s_m1_k6"],
+        "12": bench["train_windows_per_s_m1_k12"]}
+f2 = lambda v: "-" if v is None else f"{v:.3f}"
+print("K side by side on the loo test windows at R = 0 (M = 3 each; `6 still` is K = 6 with `--still-mode`).")
+print("Cost: one member's training epoch over the same 640 windows by `pedcast bench --part train`, relative to")
+print("K = 1, and each trained model's seconds per epoch (validation included; the runs shared the machine's two")
+print("cores with one to three others, so these are rough).")
+print()
+print("| scene | K | ADE / FDE | minADE20 / minFDE20 (paths) | (mode means) | nll | nll_mixture | MACE | epoch cost (bench) | s per epoch (trained) |")
+print("|---|---|---|---|---|---|---|---|---|---|")
+for s in ["hotel", "zara1"]:
+    for k in ["1", "3", "6", "6s", "12"]:
+        p = f"{tmp}/k{k}-{s}-0.json"
+        if not os.path.exists(p):
+            continue
+        r = json.load(open(p))[0]
+        model = "data/models/shipped/loo-%s-ensemble.json" % s if k == "1" else f"data/models/experiments/loo-{s}-k{k}-ensemble.json"
+        m = json.load(open(model))
+        per_epoch = m["train_seconds"] / max(1, m["epochs_run"])
+        modes = "-" if k == "1" else f"{f2(r['min_ade_modes'])} / {f2(r['min_fde_modes'])}"
+        label = "6 still" if k == "6s" else k
+        print(f"| {s} | {label} | {f2(r['ade'])} / {f2(r['fde'])} | {f2(r['min_ade'])} / {f2(r['min_fde'])} | {modes} | "
+              f"{f2(r['nll'])} | {f2(r['nll_mixture'])} | {f2(r['mace'])} | {rate['1'] / rate[k]:.2f} x | {per_epoch:.1f} |")
+PY
+)
 echo "$table"
+echo
+echo "$ktable"
 if $docs; then
-  python3 - "$table" <<'PY'
+  python3 - "$table" "$ktable" <<'PY'
 import re, sys
-path = "docs/evaluation.md"
-text = open(path).read()
-begin, end = "<!-- modes:begin (made by scripts/modes-table.sh) -->", "<!-- modes:end -->"
-block = f"{begin}\n{sys.argv[1]}\n{end}"
-if begin in text:
-    text = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S)
-else:
-    text = text.rstrip("\n") + "\n\n## Several futures\n\n" + block + "\n"
-open(path, "w").write(text)
+for path, name, body, heading in [("docs/evaluation.md", "modes", sys.argv[1], "## Several futures"),
+                                  ("docs/models.md", "modes-k", sys.argv[2], "## How many modes")]:
+    text = open(path).read()
+    begin, end = f"<!-- {name}:begin (made by scripts/modes-table.sh) -->", f"<!-- {name}:end -->"
+    block = f"{begin}\n{body}\n{end}"
+    if begin in text:
+        text = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S)
+    else:
+        text = text.rstrip("\n") + f"\n\n{heading}\n\n" + block + "\n"
+    open(path, "w").write(text)
 PY
 fi
