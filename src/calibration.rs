@@ -93,7 +93,7 @@ pub fn check_sensing(network: &dyn Forecaster, windows: &[Window], q: f64, threa
                     let sensing =
                         Sensing::new(q * q_factor, level, TUNING_SEED).expect("q and R level checked by the caller");
                     let pipeline = Pipeline::new(network, &sensing).threads(threads);
-                    [p, pipeline.evaluate(windows).finish().sensing_rel_rmse.unwrap_or(f64::INFINITY)]
+                    [p, pipeline.evaluate_sensing(windows).finish().sensing_rel_rmse.unwrap_or(f64::INFINITY)]
                 })
                 .collect();
             SensingCheckRow { q_factor, levels }

@@ -515,6 +515,20 @@ pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f
 }
 
 impl Pipeline<'_> {
+    /// The perception error of every window alone (no other metric, and none of a
+    /// mixture's draws): what the sensing head's check reads.
+    pub fn evaluate_sensing(&self, windows: &[Window]) -> MetricsAccumulator {
+        let mut total = MetricsAccumulator::new();
+        let parts = self.fold(windows, MetricsAccumulator::new, |acc, _, w, o, f| {
+            let last = o.run.posterior[o.run.posterior.len() - 1];
+            acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
+        });
+        for p in parts {
+            total.merge(&p);
+        }
+        total
+    }
+
     /// The metrics of every window, perception error included ([`add_forecast`]).
     pub fn evaluate(&self, windows: &[Window]) -> MetricsAccumulator {
         let mut total = MetricsAccumulator::new();
