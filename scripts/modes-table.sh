@@ -12,7 +12,7 @@
 #    Gaussian), nll_mixture, nll_kde, PICP total, MACE and online MACE.
 # 3. VRU by behaviour (the all-scene models, R = 5 %): miss rate, PICP total before
 #    recalibration, NLL (mixture) and minFDE.
-# 4. K side by side on hotel and zara1 (K = 1, 3, 6, 12 and 6 with --still-mode, where
+# 4. K side by side on hotel (K = 1, 3, 6, 12, and 6 without --still-mode, where
 #    trained): the mean, best of 20, NLL and MACE at R = 0, and the cost: `pedcast bench
 #    --part train` (one member, the same epoch) and the trained models' seconds per epoch.
 # Prints markdown; --docs also puts 1-3 into docs/evaluation.md and 4 into
@@ -38,8 +38,8 @@ for s in eth hotel univ zara1 zara2; do
     done
   done
 done
-for s in hotel zara1; do
-  for k in 3 6s 12; do
+for s in hotel; do
+  for k in 3 6-nostill 12; do
     f="data/models/experiments/loo-$s-k$k-ensemble.json"
     [[ -f $f && ! -f $tmp/k$k-$s-0.json ]] && run "k$k-$s-0" --model ensemble --model-file "$f" --scene "$s" --r-level 0
   done
@@ -124,18 +124,19 @@ import json, os, sys
 tmp = sys.argv[1]
 bench = json.load(open(f"{tmp}/bench.json"))
 rate = {"1": bench["train_windows_per_s_m1"], "3": bench["train_windows_per_s_m1_k3"],
-        "6": bench["train_windows_per_s_m1_k6"], "6s": bench["train_windows_per_s_m1_k6"],
+        "6": bench["train_windows_per_s_m1_k6"], "6-nostill": bench["train_windows_per_s_m1_k6"],
         "12": bench["train_windows_per_s_m1_k12"]}
 f2 = lambda v: "-" if v is None else f"{v:.3f}"
-print("K side by side on the loo test windows at R = 0 (M = 3 each; `6 still` is K = 6 with `--still-mode`).")
+print("K side by side on hotel's loo test windows at R = 0 (M = 3 each, `--still-mode` for K > 1; `6, no still")
+print("mode` is K = 6 without it, every mode's correction scaled by at least 0.5 m/s).")
 print("Cost: one member's training epoch over the same 640 windows by `pedcast bench --part train`, relative to")
 print("K = 1, and each trained model's seconds per epoch (validation included; the runs shared the machine's two")
 print("cores with one to three others, so these are rough).")
 print()
 print("| scene | K | ADE / FDE | minADE20 / minFDE20 (paths) | (mode means) | nll | nll_mixture | MACE | epoch cost (bench) | s per epoch (trained) |")
 print("|---|---|---|---|---|---|---|---|---|---|")
-for s in ["hotel", "zara1"]:
-    for k in ["1", "3", "6", "6s", "12"]:
+for s in ["hotel"]:
+    for k in ["1", "3", "6", "6-nostill", "12"]:
         p = f"{tmp}/k{k}-{s}-0.json"
         if not os.path.exists(p):
             continue
@@ -144,7 +145,7 @@ for s in ["hotel", "zara1"]:
         m = json.load(open(model))
         per_epoch = m["train_seconds"] / max(1, m["epochs_run"])
         modes = "-" if k == "1" else f"{f2(r['min_ade_modes'])} / {f2(r['min_fde_modes'])}"
-        label = "6 still" if k == "6s" else k
+        label = "6, no still mode" if k == "6-nostill" else k
         print(f"| {s} | {label} | {f2(r['ade'])} / {f2(r['fde'])} | {f2(r['min_ade'])} / {f2(r['min_fde'])} | {modes} | "
               f"{f2(r['nll'])} | {f2(r['nll_mixture'])} | {f2(r['mace'])} | {rate['1'] / rate[k]:.2f} x | {per_epoch:.1f} |")
 PY

@@ -84,17 +84,18 @@ if want table2; then
   done
 fi
 if want modes; then
-  # Networks of several modes (--modes K, the path-level mixture NLL), the loo
-  # ensembles' recipe and seed otherwise, for the comparison with K = 1
-  # (scripts/modes-table.sh). The largest scene (univ) last: the others come first.
-  for k in ${MODES_K:-3 6}; do
-    for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
-      job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" "${common[@]}"
-    done
-    # The all-scene ensemble of K modes, for the VRU table.
+  # Networks of several modes (--modes K, the path-level mixture NLL; --still-mode: mode
+  # 0 keeps the observed speed's scale, so that a standing pedestrian keeps a mode that
+  # stays put), the loo ensembles' recipe and seed otherwise, for the comparison with
+  # K = 1 (scripts/modes-table.sh): the all-scene ensemble (for VRU) first, then the loo
+  # ones (MODES_K, default 6; MODES_SCENES, default the five, leaves out the all-scene one).
+  for k in ${MODES_K:-6}; do
     if [[ -z ${MODES_SCENES:-} ]]; then
-      job "data/models/experiments/all-k$k-ensemble" --model ensemble --scene all --members 3 --modes "$k" "${common[@]}"
+      job "data/models/experiments/all-k$k-ensemble" --model ensemble --scene all --members 3 --modes "$k" --still-mode "${common[@]}"
     fi
+    for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
+      job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" --still-mode "${common[@]}"
+    done
   done
 fi
 if want sensing; then
