@@ -45,6 +45,12 @@ for s in hotel; do
   done
 done
 "$bin" bench --part train --format json > "$tmp/bench.json"
+# Per window on hotel at R = 0, for the standing pedestrians' drift.
+"$bin" eval --model ensemble --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k1.json"
+for k in 6 6-nostill; do
+  f="data/models/experiments/loo-hotel-k$k-ensemble.json"
+  [[ -f $f ]] && "$bin" eval --model ensemble --model-file "$f" --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k$k.json"
+done
 behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --source vru --scene "$behaviours"
@@ -148,6 +154,22 @@ for s in ["hotel"]:
         label = "6, no still mode" if k == "6-nostill" else k
         print(f"| {s} | {label} | {f2(r['ade'])} / {f2(r['fde'])} | {f2(r['min_ade'])} / {f2(r['min_fde'])} | {modes} | "
               f"{f2(r['nll'])} | {f2(r['nll_mixture'])} | {f2(r['mace'])} | {rate['1'] / rate[k]:.2f} x | {per_epoch:.1f} |")
+print()
+print("Standing and moving on the same hotel windows (R = 0): the mean ADE over the windows whose K = 1 forecast")
+print("ends within 0.6 m of the truth (mostly standing pedestrians) and over the rest.")
+print()
+print("| K | windows K = 1 ends within 0.6 m | the rest |")
+print("|---|---|---|")
+base = json.load(open(f"{tmp}/win-k1.json"))
+slow = [i for i, r in enumerate(base) if r["fde"] < 0.6]
+rest = [i for i, r in enumerate(base) if r["fde"] >= 0.6]
+for k, label in [("1", "1"), ("6", "6"), ("6-nostill", "6, no still mode")]:
+    p = f"{tmp}/win-k{k}.json"
+    if not os.path.exists(p):
+        continue
+    rows = json.load(open(p))
+    mean = lambda idx: sum(rows[i]["ade"] for i in idx) / len(idx)
+    print(f"| {label} | {mean(slow):.3f} ({len(slow)} windows) | {mean(rest):.3f} ({len(rest)} windows) |")
 PY
 )
 echo "$table"
