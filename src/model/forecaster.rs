@@ -221,11 +221,15 @@ impl Sample {
 
 impl NetworkForecaster {
     /// Its size as the recordings and the terminal app show it: `M = 3`, or
-    /// `p = 0.5, B = 30`.
+    /// `p = 0.5, B = 30`, with `, K = 6` for a network of several modes.
     pub fn detail(&self) -> String {
-        match self.method {
+        let size = match self.method {
             Method::Ensemble => format!("M = {}", self.params.config().members),
             Method::Dropout { p, passes } => format!("p = {p}, B = {passes}"),
+        };
+        match self.params.config().modes {
+            1 => size,
+            k => format!("{size}, K = {k}"),
         }
     }
 

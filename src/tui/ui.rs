@@ -350,12 +350,20 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         let last = w.xy[7];
         let truth: Vec<[f64; 2]> = std::iter::once(last).chain(w.future().iter().copied()).collect();
         let fc: Vec<[f64; 2]> = std::iter::once(last).chain(cur.forecast.steps.iter().map(|s| s.mean)).collect();
-        // Each mode's path, brighter for a heavier mode, its weight beside its end.
+        // Each mode's path, brighter for a heavier mode, its weight beside its end where
+        // no heavier mode's label is already (within 5 cells across, 1 down).
+        let cell = ((xb[1] - xb[0]) / area.width.max(1) as f64, (yb[1] - yb[0]) / area.height.max(1) as f64);
+        let mut labelled: Vec<[f64; 2]> = Vec::new();
         for c in &modes {
             let path: Vec<[f64; 2]> = std::iter::once(last).chain(c.steps.iter().map(|s| s.0)).collect();
             polyline(ctx, &path, mode_color(c.weight));
             let end = path[path.len() - 1];
-            ctx.print(end[0], end[1], Line::styled(format!("{:.2}", c.weight), Style::new().fg(mode_color(c.weight))));
+            let free = labelled.iter().all(|p| (p[0] - end[0]).abs() > 5.0 * cell.0 || (p[1] - end[1]).abs() > cell.1);
+            if free {
+                labelled.push(end);
+                let label = Line::styled(format!("{:.2}", c.weight), Style::new().fg(mode_color(c.weight)));
+                ctx.print(end[0], end[1], label);
+            }
         }
         polyline(ctx, &truth, TRUTH);
         if app.paths.moments() || modes.is_empty() {
