@@ -548,8 +548,8 @@ pub(super) fn log_key(rec: &Recording) -> Result<()> {
         ("epistemic", "epistemic", EPISTEMIC),
         ("sensing", "sensing", SENSING),
         ("total", "total", TOTAL),
-        ("modes", "modes (opaque: heavy)", MODE),
-        ("mode_regions", "a mode's total", MODE_REGION),
+        ("modes", "modes", MODE),
+        ("mode_regions", "mode total", MODE_REGION),
     ];
     // A margin of zero width (invisible), so that the view, fitted to its content, has
     // room for the last label.
