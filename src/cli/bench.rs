@@ -11,7 +11,7 @@ use super::output::Format;
 use super::train::CellArg;
 use crate::data::scenarios::all_tracks;
 use crate::data::windows_of;
-use crate::error::Check;
+use crate::error::{Check, Checked};
 use crate::error::{Error, ParamError};
 use crate::filter::RLevel;
 use crate::forecast::{Forecaster, Sensing};
@@ -90,24 +90,42 @@ fn median_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
 pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport, Error> {
     let all = windows_of(&all_tracks(1));
     let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
+    // Every configuration's epoch in interleaved rounds (a warm-up round, then 5), so
+    // that the machine's drift falls on each alike; the median round of each.
     let mut train_rate = [None; 5];
     if part != Part::Infer {
-        for (slot, (members, modes)) in [(1usize, 1usize), (3, 1), (1, 3), (1, 6), (1, 12)].into_iter().enumerate() {
-            let speed_floor_mps = if modes > 1 { crate::model::network::DEFAULT_SPEED_FLOOR_MPS } else { 0.0 };
-            let cfg = TrainConfig {
-                epochs: 1,
-                net: NetConfig { members, cell, modes, speed_floor_mps, ..Default::default() },
-                ..TrainConfig::ensemble(members, 0.036)
-            }
-            .check()?;
-            let mut result = Ok(());
-            let t = median_seconds(5, || {
-                if let Err(e) = train(&cfg, &windows, &[], false, |_| true) {
-                    result = Err(e);
+        let configs: Vec<Checked<TrainConfig>> = [(1usize, 1usize), (3, 1), (1, 3), (1, 6), (1, 12)]
+            .into_iter()
+            .map(|(members, modes)| {
+                let speed_floor_mps = if modes > 1 { crate::model::network::DEFAULT_SPEED_FLOOR_MPS } else { 0.0 };
+                TrainConfig {
+                    epochs: 1,
+                    net: NetConfig {
+                        members,
+                        cell,
+                        modes,
+                        speed_floor_mps,
+                        still_mode: modes > 1,
+                        ..Default::default()
+                    },
+                    ..TrainConfig::ensemble(members, 0.036)
                 }
-            });
-            result?;
-            train_rate[slot] = Some(windows.len() as f64 / t);
+                .check()
+            })
+            .collect::<Result<_, _>>()?;
+        let mut times: Vec<Vec<f64>> = vec![Vec::new(); configs.len()];
+        for round in 0..6 {
+            for (cfg, t) in configs.iter().zip(&mut times) {
+                let start = Instant::now();
+                train(cfg, &windows, &[], false, |_| true)?;
+                if round > 0 {
+                    t.push(start.elapsed().as_secs_f64());
+                }
+            }
+        }
+        for (slot, mut t) in times.into_iter().enumerate() {
+            t.sort_by(f64::total_cmp);
+            train_rate[slot] = Some(windows.len() as f64 / t[t.len() / 2]);
         }
     }
     let (mut b1, mut b256, mut b256_k6) = (None, None, None);
