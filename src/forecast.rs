@@ -10,6 +10,7 @@ use crate::data::{SourceKind, Track, Window, OBS_LEN, PRED_LEN};
 use crate::error::{ParamError, Result};
 use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, MeasurementNoise, RLevel};
 use crate::job::Control;
+use crate::modes::Component;
 use crate::uncertainty::{minkowski_boundary, minkowski_contains, outer_ellipse, Cov2};
 use rand::SeedableRng;
 use std::fmt;
@@ -126,16 +127,6 @@ pub struct Forecast {
 
 /// One ensemble member's forecast of one step: its mean (m) and predictive covariance (m^2).
 pub type MemberStep = ([f64; 2], Cov2);
-
-/// One component of a forecast's mixture: a path of 12 Gaussians, independent given
-/// the component, and its weight.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Component {
-    /// The component's share of the forecast's mass (the weights of a forecast sum to 1).
-    pub weight: f64,
-    /// Per future step: the mean (m) and the predictive covariance (m^2).
-    pub steps: Vec<MemberStep>,
-}
 
 impl Forecast {
     /// A forecast of these steps, with no member or component kept.

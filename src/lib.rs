@@ -10,11 +10,11 @@
 //! - [`data`]: ETH/UCY, VRU, user CSV and built-in scenario tracks; windows; protocols.
 //! - [`job`]: the one background-job type: cancel and progress ([`job::Control`]), the
 //!   latest request wins ([`job::Slot`]), Ctrl-C as a cancel.
+//! - [`modes`]: several futures: a forecast's mixture of paths ([`modes::Component`]),
+//!   its highest-density levels, sampled paths and their best-of-N scores.
 //! - [`forecast`]: the one forecasting pipeline ([`forecast::Pipeline`]: window ->
 //!   observation -> batch -> forecast -> the caller), the `Forecaster` trait, the
 //!   baselines.
-//! - [`modes`]: several futures: a forecast's mixture of paths, its highest-density
-//!   levels, sampled paths and their best-of-N scores.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE of forecasts, and the
 //!   pipeline's `evaluate`.
 //! - [`combine`]: the online weighting of the filter and a network along a stream.

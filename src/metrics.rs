@@ -627,7 +627,7 @@ mod tests {
     /// mixture's HDR is calibrated.
     #[test]
     fn one_mode_keeps_the_moment_figures_and_several_read_the_mixture() {
-        use crate::forecast::Component;
+        use crate::modes::Component;
         let mut rng = rand::rngs::StdRng::seed_from_u64(4);
         let (a, b) = ([-3.0, 0.0], [3.0, 0.0]);
         let comps = vec![

@@ -18,10 +18,19 @@
 //!   clipped at -20, as Trajectron++ reports it), and the NLL under the mixture itself.
 
 use crate::data::splitmix64;
-use crate::forecast::Component;
 use crate::uncertainty::{outer_ellipse, Cov2};
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
+
+/// One component of a forecast's mixture: a path of 12 Gaussians, independent given
+/// the component, and its weight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Component {
+    /// The component's share of the forecast's mass (the weights of a forecast sum to 1).
+    pub weight: f64,
+    /// Per future step: the mean (m) and the predictive covariance (m^2).
+    pub steps: Vec<([f64; 2], Cov2)>,
+}
 
 /// Draws per window and step from which a mixture's HDR level is estimated.
 pub const HDR_DRAWS: usize = 512;

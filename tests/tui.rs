@@ -215,8 +215,8 @@ impl Forecaster for TwoModes {
             .map(|(k, s)| ([s.mean[0], s.mean[1] + 2.0 * (k + 1) as f64 / 12.0], cov))
             .collect();
         let components = vec![
-            pedcast::forecast::Component { weight: 0.7, steps: straight },
-            pedcast::forecast::Component { weight: 0.3, steps: left },
+            pedcast::modes::Component { weight: 0.7, steps: straight },
+            pedcast::modes::Component { weight: 0.3, steps: left },
         ];
         let steps = (0..12)
             .map(|k| {

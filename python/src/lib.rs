@@ -368,7 +368,7 @@ impl Forecasts {
         &self,
         py: Python<'py>,
     ) -> PyResult<(Bound<'py, numpy::PyArray2<f64>>, Bound<'py, PyArray4<f64>>, Bound<'py, numpy::PyArray5<f64>>)> {
-        let mixtures: Vec<Vec<pedcast::forecast::Component>> =
+        let mixtures: Vec<Vec<pedcast::modes::Component>> =
             self.forecasts.iter().map(|f| f.mixture().into_owned()).collect();
         let k = mixtures.first().map_or(0, |m| m.len());
         if mixtures.iter().any(|m| m.len() != k) {

@@ -8,7 +8,8 @@ use super::kernels;
 use super::network::{decode_mode, decode_point, mode_weights, Masks, NetConfig, Params, MODE_FEATURES};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
-use crate::forecast::{Component, Forecast, Forecaster, MemberStep, Observation, StepForecast};
+use crate::forecast::{Forecast, Forecaster, MemberStep, Observation, StepForecast};
+use crate::modes::Component;
 use crate::uncertainty::{mixture_moments, Cov2};
 use std::ops::RangeInclusive;
 
