@@ -96,6 +96,10 @@ pub struct TrainArgs {
     /// Mirror half of the training windows.
     #[arg(long)]
     pub mirror: bool,
+    /// Fraction of the walking training windows made into starts (standing for the 8
+    /// observed samples, then walking the window's first 12 steps).
+    #[arg(long, default_value_t = 0.0)]
+    pub starts: f64,
     /// Rescale training windows about their last observed position by a log-uniform
     /// factor in LO..HI (e.g. 0.5..2.5).
     #[arg(long)]
@@ -229,6 +233,7 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
             mean_inputs: args.mean_inputs,
             mirror: args.mirror,
             scale: args.scale.as_deref().map(parse_scale).transpose()?,
+            starts: args.starts,
         },
         redraw: args.redraw,
         scene_balance: args.scene_balance,

@@ -138,7 +138,19 @@ pub struct ExampleRecipe {
     /// log-uniformly from this range (the same walk slower or faster).
     #[serde(default)]
     pub scale: Option<[f64; 2]>,
+    /// Fraction of the windows that walk (over 2 m in their 20 samples) made into a
+    /// start: the pedestrian stands at its first position for the 8 observed samples,
+    /// then walks the window's own first 12 steps.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub starts: f64,
 }
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// How far a window must walk (m, first to last of its 20 samples) to be made a start.
+const START_MIN_WALK_M: f64 = 2.0;
 
 /// A window's clean positions after the recipe's mirroring and rescaling (no random
 /// draws when both are off, so the paper's recipe draws what it always drew).
@@ -152,7 +164,19 @@ fn augmented<R: Rng + ?Sized>(window: &Window, recipe: &ExampleRecipe, rng: &mut
         let o = xy[OBS_LEN - 1];
         xy.iter_mut().for_each(|p| *p = [o[0] + f * (p[0] - o[0]), o[1] + f * (p[1] - o[1])]);
     }
+    if recipe.starts > 0.0 && rng.random::<f64>() < recipe.starts {
+        let (first, last) = (xy[0], xy[xy.len() - 1]);
+        if (last[0] - first[0]).hypot(last[1] - first[1]) > START_MIN_WALK_M {
+            return as_start(&xy);
+        }
+    }
     xy
+}
+
+/// A walk made into a start: 8 samples standing at its first position, then its first
+/// 12 steps.
+fn as_start(xy: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    std::iter::repeat_n(xy[0], OBS_LEN).chain(xy[1..=PRED_LEN].iter().copied()).collect()
 }
 
 /// One training example of a window for one member: noisy measurements at a randomised
@@ -200,6 +224,15 @@ pub fn training_example<R: Rng + ?Sized>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_start_stands_then_walks_the_window_s_first_steps() {
+        let walk: Vec<[f64; 2]> = (0..20).map(|k| [0.5 * k as f64, 0.1 * k as f64]).collect();
+        let s = as_start(&walk);
+        assert_eq!(s.len(), 20);
+        assert!(s[..OBS_LEN].iter().all(|p| *p == walk[0]));
+        assert_eq!(&s[OBS_LEN..], &walk[1..13]);
+    }
 
     #[test]
     fn heading_frame_round_trips() {

@@ -142,6 +142,9 @@ impl Check for TrainConfig {
                 r.mean_inputs, self.scene_balance
             ));
         }
+        if !(0.0..=1.0).contains(&r.starts) {
+            return bad(format!("`starts` must be in [0, 1], got {}", r.starts));
+        }
         if let Some([lo, hi]) = r.scale {
             if !(lo > 0.0 && hi >= lo && hi.is_finite()) {
                 return bad(format!("`scale` takes LO..HI with 0 < LO <= HI (e.g. 0.5..2.5), got {lo}..{hi}"));
