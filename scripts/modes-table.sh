@@ -11,7 +11,8 @@
 # 2. The mean and the fit per loo scene at R = 0 and 5 %: ADE, FDE, nll (moment
 #    Gaussian), nll_mixture, nll_kde, PICP total, MACE and online MACE.
 # 3. VRU by behaviour (the all-scene models, R = 5 %): miss rate, PICP total before
-#    recalibration, NLL (mixture) and minFDE.
+#    recalibration, NLL (mixture) and minFDE; also K = 6 trained with --starts 0.1 and
+#    0.3 (all-k6-starts10-ensemble, all-k6-starts30-ensemble) where they are there.
 # 4. K side by side on hotel (K = 1, 3, 6, 12, and 6 without --still-mode, where
 #    trained): the mean, best of 20, NLL and MACE at R = 0, and the cost: `pedcast bench
 #    --part train` (one member, the same epoch) and the trained models' seconds per epoch.
@@ -54,7 +55,7 @@ done
 behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --source vru --scene "$behaviours"
-for k in "${ks[@]}"; do
+for k in "${ks[@]}" 6-starts10 6-starts30; do
   f="data/models/experiments/all-k$k-ensemble.json"
   [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
 done
@@ -110,6 +111,9 @@ for r in ["0", "5"]:
                 vals = [x[k] for k in keys]
             print(f"| {label[m]} | {r} % | {s} | " + " | ".join(f2(v) for v in vals) + " |")
 print()
+label["k6-starts10"] = "K = 6, --starts 0.1"
+label["k6-starts30"] = "K = 6, --starts 0.3"
+models += ["k6-starts10", "k6-starts30"]
 vru = {m: rows(f"{m}-vru") for m in models}
 vm = [m for m in models if vru[m]]
 print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off;")

@@ -97,6 +97,13 @@ if want modes; then
       job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" --still-mode "${common[@]}"
     done
   done
+  # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble again.
+  if [[ -z ${MODES_SCENES:-} ]]; then
+    for f in 10 30; do
+      job "data/models/experiments/all-k6-starts$f-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
+        --starts "0.$f" "${common[@]}"
+    done
+  fi
 fi
 if want sensing; then
   # The sensing head of every shipped model checked against the filter's covariance by
