@@ -179,7 +179,7 @@ pub fn level_radius2(u: f64) -> f64 {
 /// A window identity `id` mixed with a seed of the caller's: draws of other paths of
 /// the same window (Python's `Forecasts.samples(n, seed)`).
 pub fn reseeded(id: u64, seed: u64) -> u64 {
-    splitmix64(id ^ splitmix64(seed ^ 0x5eed_0f_0a7b))
+    splitmix64(id ^ splitmix64(seed ^ 0x005e_ed0f_0a7b))
 }
 
 /// The seed of draw `j` of the window with identity `id` (sampled paths).

@@ -371,8 +371,8 @@ pub fn mixture_loss(
     let points = raw.dims()[..3].iter().product::<usize>() as f64;
     let mut nlls = Vec::new();
     let mut half_log_dets = Vec::new();
-    for k in 0..modes {
-        let (nll, hld) = mode_nll(&raw.narrow(D::Minus1, 5 * k, 5)?, speed, &scale[k], target)?;
+    for (k, scale) in scale.iter().enumerate().take(modes) {
+        let (nll, hld) = mode_nll(&raw.narrow(D::Minus1, 5 * k, 5)?, speed, scale, target)?;
         nlls.push(nll);
         half_log_dets.push(hld);
     }
