@@ -22,6 +22,21 @@ fn verify(path: &Path) {
     assert!(out.status.success(), "rerun rrd verify {}: {}", path.display(), String::from_utf8_lossy(&out.stderr));
 }
 
+/// A small ensemble (M = 2, embed 8, hidden 16) trained on the paper's ETH set with
+/// `extra` flags, written to `out`, its run recorded to `record` when given.
+fn small_training(extra: &[&str], out: &Path, record: Option<&Path>) -> std::process::Output {
+    let mut c = pedcast();
+    c.args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "2"])
+        .args(["--embed", "8", "--hidden", "16"])
+        .args(extra)
+        .arg("--out")
+        .arg(out);
+    if let Some(r) = record {
+        c.arg("--record").arg(r);
+    }
+    c.output().unwrap()
+}
+
 /// The temporary files and locks in `dir` (a recording being written, or left).
 fn leftovers(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -169,14 +184,8 @@ fn a_recording_reads_back_with_every_documented_entity() {
 fn a_network_of_several_modes_records_its_modes() {
     let dir = tempfile::tempdir().unwrap();
     let model = dir.path().join("k3");
-    let status = pedcast()
-        .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "2"])
-        .args(["--modes", "3", "--epochs", "2", "--embed", "8", "--hidden", "16", "--no-shrink"])
-        .args(["--val-windows", "200", "--out"])
-        .arg(&model)
-        .status()
-        .unwrap();
-    assert!(status.success());
+    let out = small_training(&["--modes", "3", "--epochs", "2", "--no-shrink", "--val-windows", "200"], &model, None);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let out = dir.path().join("modes.rrd");
     let status = pedcast()
         .args(["log", "--scene", "eth", "--model", "ensemble", "--windows", "10..14", "--model-file"])
@@ -525,14 +534,7 @@ fn sigint_leaves_a_valid_recording_or_none() {
 fn a_training_run_records_loss_and_validation_per_member() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("train.rrd");
-    let out = pedcast()
-        .args(["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--members", "2"])
-        .args(["--epochs", "3", "--patience", "5", "--embed", "8", "--hidden", "16", "--out"])
-        .arg(dir.path().join("m"))
-        .arg("--record")
-        .arg(&rec)
-        .output()
-        .unwrap();
+    let out = small_training(&["--epochs", "3", "--patience", "5"], &dir.path().join("m"), Some(&rec));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     verify(&rec);
     let rows = rows_per_entity(&rec);
