@@ -39,6 +39,18 @@ pub const HDR_DRAWS: usize = 512;
 pub const ONE_SIGMA_MASS: f64 = 0.393_469_340_287_366_6;
 /// Paths drawn per window by default (`eval --samples`): the field's best-of-20.
 pub const DEFAULT_SAMPLES: usize = 20;
+/// The most paths drawn per window (`--samples`, Python's `samples(n)`).
+pub const MAX_SAMPLES: usize = 10_000;
+
+/// `samples` paths per window are at most [`MAX_SAMPLES`].
+pub fn check_samples(samples: usize) -> Result<(), crate::ParamError> {
+    if samples > MAX_SAMPLES {
+        return Err(crate::ParamError::Invalid(format!(
+            "`samples` must be 0 to {MAX_SAMPLES} paths per window, got {samples}"
+        )));
+    }
+    Ok(())
+}
 /// A window misses when its best path ends further than this from the truth (m).
 pub const MISS_DISTANCE_M: f64 = 2.0;
 /// The floor of the kernel density estimate's log-density (Trajectron++'s clip).

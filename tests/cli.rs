@@ -978,6 +978,14 @@ fn sampled_paths_do_not_depend_on_the_threads() {
     assert!(one[0]["miss_rate"].as_f64().unwrap() < 0.5);
     let none = json_rows(&["eval", "--model", "ensemble", "--scene", "eth", "--samples", "0", "--format", "json"]);
     assert!(none[0]["min_ade"].is_null() && none[0]["samples"].is_null() && none[0]["nll_mixture"].is_number());
+    // Too many paths is a parameter error (exit 2), named as the flag, before any work.
+    for command in ["eval", "forecast"] {
+        let out = pedcast().args([command, "--model", "kf", "--scene", "eth", "--samples", "20000"]).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{command}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--samples must be 0 to 10000 paths per window, got 20000"), "{command}: {err}");
+        assert!(out.stdout.is_empty(), "{command} wrote nothing");
+    }
 }
 
 /// The tracks of a CSV replayed as a stream (scripts/replay.py: one line per sample

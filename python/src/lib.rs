@@ -394,6 +394,7 @@ impl Forecasts {
     /// paths (seeded by the windows' identities); another seed draws others.
     #[pyo3(signature = (n = 20, seed = None))]
     fn samples<'py>(&self, py: Python<'py>, n: usize, seed: Option<u64>) -> PyResult<Bound<'py, PyArray4<f64>>> {
+        pedcast::modes::check_samples(n).map_err(value_error)?;
         if self.forecasts.iter().any(|f| !f.has_uncertainty) {
             return Err(value_error("this model has no uncertainty (cv): there is nothing to draw paths from"));
         }
@@ -515,6 +516,7 @@ fn metrics<'py>(
             forecasts.forecasts.len()
         )));
     }
+    pedcast::modes::check_samples(samples).map_err(value_error)?;
     let mut acc = MetricsAccumulator::new().with_samples(samples);
     for ((f, w), &id) in forecasts.forecasts.iter().zip(fut.outer_iter()).zip(&forecasts.ids) {
         let truth: Vec<[f64; 2]> = w.outer_iter().map(|p| [p[0], p[1]]).collect();

@@ -94,6 +94,8 @@ def test_modes_and_samples_have_their_shapes_and_seeds(hotel):
     assert kf.modes[0].shape == (n, 1)
     with pytest.raises(ValueError, match="no uncertainty"):
         pedcast.load("cv").forecast(hotel.measured(5.0)[:n]).samples(5)
+    with pytest.raises(ValueError, match="0 to 10000 paths per window"):
+        fc.samples(20_000)
 
 
 def test_auto_equals_eval_auto(hotel):

@@ -410,6 +410,7 @@ impl Check for EvalArgs {
             }
         }
         check_threads(self.threads)?;
+        crate::modes::check_samples(self.samples)?;
         if self.aci_gamma.is_some() && !self.calibration().online() {
             return Err(ParamError::Invalid(
                 "--aci-gamma has no effect without --calibration online or both: drop it".into(),

@@ -224,6 +224,7 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
     }
     .check()?;
     super::eval::check_threads(args.threads)?;
+    crate::modes::check_samples(args.samples)?;
     let threads = crate::job::workers(args.threads);
     let models_dir = dir.root.join("models");
     let stdout = std::io::stdout();
