@@ -463,6 +463,38 @@ mod tests {
         }
     }
 
+    /// A network of several modes, as an ensemble or under MC dropout: M x K (or B x K)
+    /// components whose weights sum to 1, whose weighted means are the forecast's mean,
+    /// and whose spread about each sample's own mean is aleatoric (SPEC's decomposition).
+    #[test]
+    fn several_modes_pool_into_the_mixture_and_its_moments() {
+        for (members, method) in [(2, Method::Ensemble), (1, Method::Dropout { p: 0.3, passes: 4 })] {
+            let config = NetConfig { members, modes: 3, speed_floor_mps: 0.5, still_mode: true, ..Default::default() };
+            let mut params = Params::init(config, &[7, 8][..members]);
+            params.fill("head.w", 0.03).unwrap();
+            let mut ex = example([1.0, 0.3]);
+            ex.id = 5;
+            let f =
+                NetworkForecaster::new(params, method, "m", 2).forecast_examples(std::slice::from_ref(&ex)).remove(0);
+            let samples = if members == 2 { 2 } else { 4 };
+            assert_eq!((f.components.len(), f.modes), (3 * samples, 3));
+            assert!(f.is_multimodal());
+            assert!((f.components.iter().map(|c| c.weight).sum::<f64>() - 1.0).abs() < 1e-12);
+            for k in 0..PRED_LEN {
+                let mean = f
+                    .components
+                    .iter()
+                    .fold([0.0, 0.0], |a, c| [a[0] + c.weight * c.steps[k].0[0], a[1] + c.weight * c.steps[k].0[1]]);
+                assert!((mean[0] - f.steps[k].mean[0]).abs() < 1e-9 && (mean[1] - f.steps[k].mean[1]).abs() < 1e-9);
+                // The modes start apart: their spread shows as aleatoric, beyond their own covariances.
+                let own = f.components.iter().fold(0.0, |a, c| a + c.weight * c.steps[k].1.trace());
+                assert!(f.steps[k].aleatoric.trace() > own + 1e-6, "step {k}");
+            }
+            // An ensemble keeps its members' own moments (for the paper's NLL); dropout none.
+            assert_eq!(f.members.len(), if members == 2 { 2 } else { 0 });
+        }
+    }
+
     #[test]
     fn dropout_with_p_zero_has_no_epistemic_variance() {
         let mut params = Params::init(NetConfig::default(), &[5]);
