@@ -8,7 +8,7 @@
 use crate::data::{Window, PRED_LEN};
 use crate::forecast::{Forecast, Observation, Pipeline};
 use crate::modes::{
-    hdr_level, hdr_level_total, level_radius2, mixture_nll, sample_paths, score_paths, MISS_DISTANCE_M, ONE_SIGMA_MASS,
+    hdr_level_total, mixture_nll, sample_paths, score_paths, PathScores, MISS_DISTANCE_M, ONE_SIGMA_MASS,
 };
 use crate::uncertainty::{minkowski_contains, Cov2};
 use serde::Serialize;
@@ -152,6 +152,33 @@ struct PathSums {
     nll_kde: f64,
 }
 
+impl PathSums {
+    /// One window's scores.
+    fn of(s: &PathScores) -> Self {
+        PathSums {
+            windows: 1,
+            min_ade: s.min_ade,
+            min_fde: s.min_fde,
+            min_ade_modes: s.min_ade_modes,
+            min_fde_modes: s.min_fde_modes,
+            misses: (s.min_fde > MISS_DISTANCE_M) as usize,
+            brier_min_fde: s.brier_min_fde,
+            nll_kde: s.nll_kde,
+        }
+    }
+
+    fn add(&mut self, o: &PathSums) {
+        self.windows += o.windows;
+        self.min_ade += o.min_ade;
+        self.min_fde += o.min_fde;
+        self.min_ade_modes += o.min_ade_modes;
+        self.min_fde_modes += o.min_fde_modes;
+        self.misses += o.misses;
+        self.brier_min_fde += o.brier_min_fde;
+        self.nll_kde += o.nll_kde;
+    }
+}
+
 impl MetricsAccumulator {
     pub fn new() -> Self {
         Self::default()
@@ -192,14 +219,17 @@ impl MetricsAccumulator {
 
     /// Adds one window's forecast against its clean future positions (m); `id`, the
     /// window's identity, seeds its draws (sampled paths, a mixture's HDR levels).
-    pub fn add_with_id(&mut self, forecast: &Forecast, future: &[[f64; 2]], id: u64) {
+    /// Returns the truth's squared radius per step ([`Forecast::radii2`], what online
+    /// recalibration reads; empty for a forecast without uncertainty).
+    pub fn add_with_id(&mut self, forecast: &Forecast, future: &[[f64; 2]], id: u64) -> Vec<f64> {
         let n = forecast.steps.len().min(future.len());
         if n == 0 {
-            return;
+            return Vec::new();
         }
         self.windows += 1;
         let mixture = forecast.mixture();
         let multimodal = forecast.is_multimodal();
+        let radii2 = if forecast.has_uncertainty { forecast.radii2(future, id) } else { Vec::new() };
         for (k, (step, truth)) in forecast.steps.iter().zip(future).enumerate() {
             let d = [truth[0] - step.mean[0], truth[1] - step.mean[1]];
             let e = (d[0] * d[0] + d[1] * d[1]).sqrt();
@@ -215,29 +245,19 @@ impl MetricsAccumulator {
                 self.step_sigma[k] += (step.predictive + step.sensing).axes().var_major.sqrt();
             }
             if forecast.has_uncertainty {
-                // A mixture of modes: the truth's HDR levels, as a Gaussian's squared radius.
-                let (m2, in_total) = if multimodal {
-                    let total = hdr_level_total(&mixture, step.sensing, k, *truth, id);
-                    (level_radius2(hdr_level(&mixture, k, *truth, id)), total <= ONE_SIGMA_MASS)
+                // A mixture of modes: the truth's HDR level in the total mixture.
+                let in_total = if multimodal {
+                    hdr_level_total(&mixture, step.sensing, k, *truth, id) <= ONE_SIGMA_MASS
                 } else {
-                    (step.predictive.mahalanobis2(d), minkowski_contains(step.sensing, step.predictive, d))
+                    minkowski_contains(step.sensing, step.predictive, d)
                 };
-                self.add_uncertain_point(k, step.predictive, d, m2, in_total);
+                self.add_uncertain_point(k, step.predictive, d, radii2[k], in_total);
                 self.sum_nll_mixture += mixture_nll(&mixture, k, *truth);
             }
         }
         if self.samples > 0 && !mixture.is_empty() {
             let paths = sample_paths(&mixture, self.samples, id);
-            let s = score_paths(&mixture, &paths, &future[..n]);
-            let p = &mut self.paths;
-            p.windows += 1;
-            p.min_ade += s.min_ade;
-            p.min_fde += s.min_fde;
-            p.min_ade_modes += s.min_ade_modes;
-            p.min_fde_modes += s.min_fde_modes;
-            p.misses += (s.min_fde > MISS_DISTANCE_M) as usize;
-            p.brier_min_fde += s.brier_min_fde;
-            p.nll_kde += s.nll_kde;
+            self.paths.add(&PathSums::of(&score_paths(&mixture, &paths, &future[..n])));
         }
         for member in &forecast.members {
             for ((mean, cov), truth) in member.iter().zip(future) {
@@ -245,10 +265,11 @@ impl MetricsAccumulator {
                 self.sum_member_nll += paper_nll(*cov, [truth[0] - mean[0], truth[1] - mean[1]]);
             }
         }
+        radii2
     }
 
-    /// One point with uncertainty: `m2` the truth's squared radius (or its HDR level
-    /// as one), `in_total` whether it lies in the total region.
+    /// One point with uncertainty: `m2` the truth's squared radius ([`Forecast::radii2`]:
+    /// a mixture's HDR level read as one), `in_total` whether it lies in the total region.
     fn add_uncertain_point(&mut self, step: usize, predictive: Cov2, d: [f64; 2], m2: f64, in_total: bool) {
         self.uncertain_points += 1;
         self.inside_pred += (m2 <= 1.0) as usize;
@@ -297,15 +318,7 @@ impl MetricsAccumulator {
             self.step_sigma[k] += o.step_sigma[k];
         }
         self.sum_nll_mixture += o.sum_nll_mixture;
-        let (p, q) = (&mut self.paths, &o.paths);
-        p.windows += q.windows;
-        p.min_ade += q.min_ade;
-        p.min_fde += q.min_fde;
-        p.min_ade_modes += q.min_ade_modes;
-        p.min_fde_modes += q.min_fde_modes;
-        p.misses += q.misses;
-        p.brier_min_fde += q.brier_min_fde;
-        p.nll_kde += q.nll_kde;
+        self.paths.add(&o.paths);
     }
 
     pub fn windows(&self) -> usize {
@@ -507,9 +520,16 @@ pub fn online_window_coverage(windows: &[Window], radii2: &[Option<Vec<f64>>], g
 
 /// Adds one window's forecast to an accumulator: the metrics against its clean
 /// future, and the perception error against the filter's covariance had the future
-/// been measured.
-pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) {
-    acc.add_with_id(f, w.future(), o.id);
+/// been measured. Returns the truth's squared radii ([`MetricsAccumulator::add_with_id`]).
+pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) -> Vec<f64> {
+    let radii2 = acc.add_with_id(f, w.future(), o.id);
+    add_perception(acc, w, o, f);
+    radii2
+}
+
+/// Adds the perception error of one window's forecast: its sensing covariance against
+/// the filter's had the future been measured.
+fn add_perception(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) {
     let last = o.run.posterior[o.run.posterior.len() - 1];
     acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
 }
@@ -518,21 +538,24 @@ impl Pipeline<'_> {
     /// The perception error of every window alone (no other metric, and none of a
     /// mixture's draws): what the sensing head's check reads.
     pub fn evaluate_sensing(&self, windows: &[Window]) -> MetricsAccumulator {
-        let mut total = MetricsAccumulator::new();
-        let parts = self.fold(windows, MetricsAccumulator::new, |acc, _, w, o, f| {
-            let last = o.run.posterior[o.run.posterior.len() - 1];
-            acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
-        });
-        for p in parts {
-            total.merge(&p);
-        }
-        total
+        self.accumulate(windows, add_perception)
     }
 
     /// The metrics of every window, perception error included ([`add_forecast`]).
     pub fn evaluate(&self, windows: &[Window]) -> MetricsAccumulator {
+        self.accumulate(windows, |acc, w, o, f| {
+            add_forecast(acc, w, o, f);
+        })
+    }
+
+    /// Every window added to an accumulator by `add`, the threads' parts merged.
+    fn accumulate(
+        &self,
+        windows: &[Window],
+        add: impl Fn(&mut MetricsAccumulator, &Window, &Observation, &Forecast) + Sync,
+    ) -> MetricsAccumulator {
         let mut total = MetricsAccumulator::new();
-        for p in self.fold(windows, MetricsAccumulator::new, |acc, _, w, o, f| add_forecast(acc, w, o, f)) {
+        for p in self.fold(windows, MetricsAccumulator::new, |acc, _, w, o, f| add(acc, w, o, f)) {
             total.merge(&p);
         }
         total

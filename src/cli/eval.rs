@@ -356,11 +356,11 @@ fn group_metrics(
         let init = || Part { sums: Default::default(), radii2: Vec::new() };
         let parts = pipeline.fold(&windows, init, |p, i, w, o, f| {
             let s = p.sums.entry(bucket_of[i]).or_insert_with(new_sums);
-            add_forecast(&mut s.raw, w, o, f);
+            let radii2 = add_forecast(&mut s.raw, w, o, f);
             if let (Some(c), Some(acc)) = (calibration, s.calibrated.as_mut()) {
                 add_forecast(acc, w, o, &c.apply(o, f.clone()));
             }
-            p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then(|| f.radii2(w.future(), o.id)));
+            p.radii2.push((online_gamma.is_some() && f.has_uncertainty).then_some(radii2));
         });
         let mut radii2 = Vec::with_capacity(windows.len());
         for p in parts {

@@ -717,7 +717,7 @@ pub fn write_windows(
             rec.log(p, &Clear::recursive())?;
         }
         let mut one = MetricsAccumulator::new();
-        one.add_with_id(f, w.future(), o.id);
+        let radii2 = one.add_with_id(f, w.future(), o.id);
         let draw = WindowDraw { pedestrian: paths[i].clone(), steps: &steps };
         log_window(&rec, i as i64, w, o, f, &one.finish(), &crowd.around(w), &draw)?;
         for p in w.xy.iter().chain(f.steps.iter().map(|s| &s.mean)) {
@@ -733,7 +733,7 @@ pub fn write_windows(
             log_playout(&rec, w, f, &steps)?;
         }
         totals.metrics.merge(&one);
-        totals.radii2.push(f.has_uncertainty.then(|| f.radii2(w.future(), o.id)));
+        totals.radii2.push(f.has_uncertainty.then_some(radii2));
         if (i + 1) % FLUSH_WINDOWS == 0 {
             rec.checkpoint()?;
         }
