@@ -67,6 +67,7 @@ pub fn loss_and_gradient(
 
 /// The bivariate Gaussian NLL of one point and its derivatives with respect to the
 /// mean (before the mean's own scale), `log sigma_x`, `log sigma_y` and `rho`.
+#[derive(Clone, Copy)]
 struct PointNll {
     nll: f32,
     half_log_det: f32,
@@ -155,20 +156,33 @@ pub fn mixture_loss_and_gradient(
     let (b, modes, f) = (ex.len(), out.config.modes, out.config.out_features());
     let sens_at = MODE_FEATURES * modes;
     let (mut sums, inv_n, inv_3n) = (LossSums::default(), 1.0 / points, 1.0 / (3.0 * points));
+    // One window's points, each decoded once: mode m's step k at `m PRED_LEN + k`; and
+    // the sensing covariance per step.
+    let mut grid: Vec<PointNll> = Vec::with_capacity(modes * PRED_LEN);
+    let mut sensing = [[0.0f32; 3]; PRED_LEN];
     for j in 0..b {
         let s = ex[j].speed;
         let scale = |m: usize| out.config.correction_scale(s, m);
         let row = |k: usize| &out.raw[(k * b + j) * f..][..f];
-        let point = |k: usize, m: usize| {
-            let r = row(k);
-            let mode = &r[MODE_FEATURES * m..][..MODE_FEATURES];
-            let o = decode_mode(mode, &r[sens_at..], s, scale(m), k);
-            PointNll::new(mode, o.mean, o.rho, targets[j].future[k])
-        };
+        grid.clear();
+        for m in 0..modes {
+            for k in 0..PRED_LEN {
+                let r = row(k);
+                let mode = &r[MODE_FEATURES * m..][..MODE_FEATURES];
+                let o = decode_mode(mode, &r[sens_at..], s, scale(m), k);
+                if m == 0 {
+                    sensing[k] = o.sensing;
+                }
+                grid.push(PointNll::new(mode, o.mean, o.rho, targets[j].future[k]));
+            }
+        }
         // Each mode's path score `log w_k - sum_t nll_kt`, then the responsibilities.
         let w = super::network::mode_weights(&out.logits[j * modes..(j + 1) * modes]);
         let scores: Vec<f64> = (0..modes)
-            .map(|m| w[m].max(1e-300).ln() - (0..PRED_LEN).map(|k| point(k, m).nll as f64).sum::<f64>())
+            .map(|m| {
+                let path = &grid[m * PRED_LEN..(m + 1) * PRED_LEN];
+                w[m].max(1e-300).ln() - path.iter().map(|p| p.nll as f64).sum::<f64>()
+            })
             .collect();
         let top = scores.iter().fold(f64::NEG_INFINITY, |a, &v| a.max(v));
         let z: f64 = scores.iter().map(|v| (v - top).exp()).sum();
@@ -180,16 +194,14 @@ pub fn mixture_loss_and_gradient(
         for k in 0..PRED_LEN {
             let d = &mut d_raw[(k * b + j) * f..][..f];
             for (m, r) in resp.iter().enumerate() {
-                let g = point(k, m);
+                let g = grid[m * PRED_LEN + k];
                 let weight = if beta == 0.0 { 1.0 } else { (beta * g.half_log_det).exp() };
                 let gw = *r as f32 * weight * inv_n;
                 g.write_gradient(gw, scale(m), &mut d[MODE_FEATURES * m..][..MODE_FEATURES]);
             }
-            let r = row(k);
-            let sensing = decode_mode(&r[..MODE_FEATURES], &r[sens_at..], s, scale(0), k).sensing;
-            let target = targets[j].sensing[k];
+            let (r, target) = (row(k), targets[j].sensing[k]);
             sums.sensing_sq +=
-                sensing_gradient(&r[sens_at..], sensing, target, [sensing_weight, inv_3n], &mut d[sens_at..]);
+                sensing_gradient(&r[sens_at..], sensing[k], target, [sensing_weight, inv_3n], &mut d[sens_at..]);
         }
     }
     sums
