@@ -58,15 +58,6 @@ pub const KDE_LOG_DENSITY_FLOOR: f64 = -20.0;
 
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
-/// `log N(y; mean, cov)`; minus infinity for a covariance that is not positive
-/// definite.
-pub fn log_density(mean: [f64; 2], cov: Cov2, y: [f64; 2]) -> f64 {
-    match Gaussian::new(mean, cov) {
-        Some(g) => g.log_density(y),
-        None => f64::NEG_INFINITY,
-    }
-}
-
 /// A 2-D Gaussian ready to evaluate: its inverse and normaliser found once.
 #[derive(Clone, Copy, Debug)]
 struct Gaussian {
@@ -451,7 +442,7 @@ mod tests {
         // The KDE at step 0 of the points (1, 1), (3, 0), (1, 0), at the truth (1, 0).
         let pts = [[1.0, 1.0], [3.0, 0.0], [1.0, 0.0]];
         let cov = Cov2::new(4.0 / 3.0, -1.0 / 3.0, 1.0 / 3.0).scale(3f64.powf(-1.0 / 3.0));
-        let want: f64 = pts.iter().map(|p| log_density(*p, cov, [1.0, 0.0]).exp()).sum::<f64>() / 3.0;
+        let want: f64 = pts.iter().map(|p| (-cov.nll([1.0 - p[0], -p[1]])).exp()).sum::<f64>() / 3.0;
         assert!((kde_log_density(&pts, [1.0, 0.0]) - want.ln()).abs() < 1e-12);
         // Far from every path the log-density is clipped at -20.
         let far = score_paths(&comps, &paths, &[[100.0, 100.0]; 4]);

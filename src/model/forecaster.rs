@@ -339,19 +339,19 @@ impl NetworkForecaster {
         self.samples(examples)
             .into_iter()
             .map(|samples| {
-                let n = samples.len() as f64;
-                let components = samples
-                    .iter()
-                    .flat_map(|s| {
-                        s.modes.iter().map(move |(w, steps)| Component { weight: w / n, steps: steps.clone() })
-                    })
-                    .collect();
+                let moments = combine(&samples);
                 let members = if ensemble {
                     samples.iter().map(|s| (0..PRED_LEN).map(|k| s.moments(k)).collect()).collect()
                 } else {
                     Vec::new()
                 };
-                Forecast { members, components, modes, ..combine(&samples) }
+                // The samples' modes moved (not copied) into the mixture.
+                let n = samples.len() as f64;
+                let components = samples
+                    .into_iter()
+                    .flat_map(|s| s.modes.into_iter().map(move |(w, steps)| Component { weight: w / n, steps }))
+                    .collect();
+                Forecast { members, components, modes, ..moments }
             })
             .collect()
     }

@@ -166,14 +166,14 @@ pub fn mixture_loss_and_gradient(
         let row = |k: usize| &out.raw[(k * b + j) * f..][..f];
         grid.clear();
         for m in 0..modes {
-            for k in 0..PRED_LEN {
+            for (k, (sensing_k, target)) in sensing.iter_mut().zip(&targets[j].future).enumerate() {
                 let r = row(k);
                 let mode = &r[MODE_FEATURES * m..][..MODE_FEATURES];
                 let o = decode_mode(mode, &r[sens_at..], s, scale(m), k);
                 if m == 0 {
-                    sensing[k] = o.sensing;
+                    *sensing_k = o.sensing;
                 }
-                grid.push(PointNll::new(mode, o.mean, o.rho, targets[j].future[k]));
+                grid.push(PointNll::new(mode, o.mean, o.rho, *target));
             }
         }
         // Each mode's path score `log w_k - sum_t nll_kt`, then the responsibilities.
