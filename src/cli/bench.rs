@@ -132,7 +132,8 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
     if part != Part::Train {
         let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1)?;
         let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
-        let k6 = NetConfig { members: 3, cell, modes: 6, speed_floor_mps: 0.5, ..Default::default() };
+        let speed_floor_mps = crate::model::network::DEFAULT_SPEED_FLOOR_MPS;
+        let k6 = NetConfig { members: 3, cell, modes: 6, speed_floor_mps, still_mode: true, ..Default::default() };
         let f6 = NetworkForecaster::new(Params::init(k6, &[1, 2, 3]), Method::Ensemble, "ensemble", 0);
         b256_k6 = Some(
             median_seconds(5, || {
