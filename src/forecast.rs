@@ -123,6 +123,10 @@ pub struct Forecast {
     /// distribution is one Gaussian); above 1 they use the mixture's highest-density
     /// regions ([`crate::modes`]).
     pub modes: usize,
+    /// Paths given with the forecast (`[N][12]`, m): a forecasts file's `samples`
+    /// ([`crate::imported`]). Where there are some, the best-of-N keys score these as
+    /// given instead of drawing paths from the mixture.
+    pub samples: Vec<Vec<[f64; 2]>>,
 }
 
 /// One ensemble member's forecast of one step: its mean (m) and predictive covariance (m^2).
@@ -131,7 +135,7 @@ pub type MemberStep = ([f64; 2], Cov2);
 impl Forecast {
     /// A forecast of these steps, with no member or component kept.
     pub fn new(steps: Vec<StepForecast>, has_uncertainty: bool) -> Self {
-        Forecast { steps, has_uncertainty, members: Vec::new(), components: Vec::new(), modes: 1 }
+        Forecast { steps, has_uncertainty, members: Vec::new(), components: Vec::new(), modes: 1, samples: Vec::new() }
     }
 
     /// The forecast's predictive distribution as a mixture of paths: its components,

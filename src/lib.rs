@@ -17,6 +17,8 @@
 //!   baselines.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE of forecasts, and the
 //!   pipeline's `evaluate`.
+//! - [`imported`]: forecasts from other models: a forecasts file read, checked, matched
+//!   to a source's windows and served as a forecaster.
 //! - [`combine`]: the online weighting of the filter and a network along a stream.
 //! - [`model`]: the networks as layers, their training, ensembles, MC dropout, model
 //!   files and the store of trained and shipped models.
@@ -41,6 +43,7 @@ pub mod error;
 pub mod figure;
 pub mod filter;
 pub mod forecast;
+pub mod imported;
 pub mod job;
 pub mod metrics;
 pub mod model;

@@ -85,7 +85,8 @@ pub struct Metrics {
     /// The truth's NLL (nats per point) under the predictive mixture itself (every
     /// member's modes), not its moment Gaussian; `nll` for one Gaussian.
     pub nll_mixture: Option<f64>,
-    /// Paths drawn per window for the best-of-N keys (`None`: none drawn).
+    /// Paths scored per window for the best-of-N keys: those drawn, or those a forecast
+    /// came with (the most of any window); `None`: none.
     pub samples: Option<usize>,
     /// The best of the sampled paths: ADE and FDE, each minimised on its own (m).
     pub min_ade: Option<f64>,
@@ -143,6 +144,8 @@ pub struct MetricsAccumulator {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct PathSums {
     windows: usize,
+    /// The most paths scored in a window.
+    paths: usize,
     min_ade: f64,
     min_fde: f64,
     min_ade_modes: f64,
@@ -157,6 +160,7 @@ impl PathSums {
     fn of(s: &PathScores) -> Self {
         PathSums {
             windows: 1,
+            paths: 0,
             min_ade: s.min_ade,
             min_fde: s.min_fde,
             min_ade_modes: s.min_ade_modes,
@@ -169,6 +173,7 @@ impl PathSums {
 
     fn add(&mut self, o: &PathSums) {
         self.windows += o.windows;
+        self.paths = self.paths.max(o.paths);
         self.min_ade += o.min_ade;
         self.min_fde += o.min_fde;
         self.min_ade_modes += o.min_ade_modes;
@@ -255,9 +260,14 @@ impl MetricsAccumulator {
                 self.sum_nll_mixture += mixture_nll(&mixture, k, *truth);
             }
         }
-        if self.samples > 0 && !mixture.is_empty() {
+        // Paths given with the forecast are scored as given; else `samples` are drawn.
+        if !forecast.samples.is_empty() {
+            let scores = score_paths(&mixture, &forecast.samples, &future[..n]);
+            self.paths.add(&PathSums { paths: forecast.samples.len(), ..PathSums::of(&scores) });
+        } else if self.samples > 0 && !mixture.is_empty() {
             let paths = sample_paths(&mixture, self.samples, id);
-            self.paths.add(&PathSums::of(&score_paths(&mixture, &paths, &future[..n])));
+            let scores = score_paths(&mixture, &paths, &future[..n]);
+            self.paths.add(&PathSums { paths: paths.len(), ..PathSums::of(&scores) });
         }
         for member in &forecast.members {
             for ((mean, cov), truth) in member.iter().zip(future) {
@@ -365,7 +375,7 @@ impl MetricsAccumulator {
             step_error: self.per_step(&self.step_dist),
             step_sigma: (self.uncertain_points > 0).then(|| self.per_step(&self.step_sigma)),
             nll_mixture: unc(self.sum_nll_mixture),
-            samples: (self.samples > 0).then_some(self.samples),
+            samples: (p.paths > 0).then_some(p.paths),
             min_ade: paths(p.min_ade),
             min_fde: paths(p.min_fde),
             min_ade_modes: paths(p.min_ade_modes),

@@ -12,11 +12,13 @@ use crate::data::{Behaviour, DataDir, Protocol, Scene, Track, Window};
 use crate::error::{Check, Error, ParamError};
 use crate::filter::{NoiseEstimate, RLevel, RLevelChoice};
 use crate::forecast::{estimate_noise, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
+use crate::imported::ForecastsFile;
 use crate::model::forecaster::{Method, NetworkForecaster};
 use crate::model::store::{check_kind, describe, load_network, ModelScope, Origin};
 use crate::source::{csv_scenes, Source};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Which named sources the scenes are of.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize)]
@@ -99,6 +101,24 @@ pub struct ForecastRequest {
     pub windows: Option<String>,
     /// Only the windows of these pedestrian ids (comma-separated).
     pub tracks: Option<String>,
+    /// Forecasts from another model, read from this forecasts file (JSON lines or CSV,
+    /// as `pedcast forecast` writes them), instead of `model`.
+    pub forecasts: Option<PathBuf>,
+    /// The forecasts file once read ([`ForecastRequest::read_forecasts`]); read on
+    /// first use otherwise.
+    #[serde(skip)]
+    pub imported: Option<Imported>,
+}
+
+/// A forecasts file read once and shared by the groups of a request (equal when it is
+/// the same read).
+#[derive(Clone, Debug)]
+pub struct Imported(pub Arc<ForecastsFile>);
+
+impl PartialEq for Imported {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
 }
 
 impl Default for ForecastRequest {
@@ -159,6 +179,53 @@ impl ForecastRequest {
             q: None,
             windows: None,
             tracks: None,
+            forecasts: None,
+            imported: None,
+        }
+    }
+
+    /// The request of the forecasts in `path`, read now, of the same windows as `self`.
+    pub fn of_forecasts(&self, path: &Path) -> Result<Self, Error> {
+        let file = Arc::new(ForecastsFile::read(path)?);
+        Ok(ForecastRequest {
+            forecasts: Some(path.to_path_buf()),
+            imported: Some(Imported(file)),
+            model_file: None,
+            members: None,
+            passes: None,
+            no_shrink: false,
+            combine: Combine::None,
+            combine_eta: None,
+            ..self.clone()
+        })
+    }
+
+    /// The same request with its forecasts file read (once, for every group).
+    pub fn read_forecasts(self) -> Result<Self, Error> {
+        match (&self.forecasts, &self.imported) {
+            (Some(path), None) => {
+                let file = Arc::new(ForecastsFile::read(path)?);
+                Ok(ForecastRequest { imported: Some(Imported(file)), ..self })
+            }
+            _ => Ok(self),
+        }
+    }
+
+    /// The forecasts file of the request, read (now, when it was not yet).
+    pub fn forecasts_file(&self) -> Result<Option<Arc<ForecastsFile>>, Error> {
+        match (&self.imported, &self.forecasts) {
+            (Some(i), _) => Ok(Some(Arc::clone(&i.0))),
+            (None, Some(path)) => Ok(Some(Arc::new(ForecastsFile::read(path)?))),
+            (None, None) => Ok(None),
+        }
+    }
+
+    /// The model's name as the rows and the app show it: the forecasts file's model,
+    /// or `model`.
+    pub fn model_name(&self) -> String {
+        match &self.imported {
+            Some(i) => i.0.name.clone(),
+            None => self.model.to_string(),
         }
     }
 
@@ -261,6 +328,11 @@ impl ForecastRequest {
     /// The model alone (never combined) for a group, with its provenance label: the
     /// baseline (labelled by its name) or [`Self::network`]'s.
     pub fn model(&self, models_dir: &Path, g: &Group) -> Result<(Box<dyn Forecaster>, String), Error> {
+        if let Some(file) = self.forecasts_file()? {
+            let matched = file.matched(g.blocks().flat_map(|(_, ws)| ws));
+            let label = format!("{} (forecasts from {})", file.name, file.path.display());
+            return Ok((Box::new(matched), label));
+        }
         match self.model.baseline() {
             Some(f) => {
                 let name = f.name().to_string();
@@ -361,7 +433,19 @@ impl Check for ForecastRequest {
         if self.q.is_some() && self.r_level == RLevelChoice::Auto {
             return ignored("`q`", "with `r_level` auto, which estimates q with the noise");
         }
-        if self.model.baseline().is_some() {
+        if self.forecasts.is_some() {
+            for (flag, given) in [
+                ("`model_file`", self.model_file.is_some()),
+                ("`combine`", self.combine != Combine::None),
+                ("`members`", self.members.is_some()),
+                ("`passes`", self.passes.is_some()),
+                ("`no_shrink`", self.no_shrink),
+            ] {
+                if given {
+                    return ignored(flag, "on a forecasts file's forecasts, which have no network");
+                }
+            }
+        } else if self.model.baseline().is_some() {
             for (flag, given) in [
                 ("`model_file`", self.model_file.is_some()),
                 ("`combine`", self.combine != Combine::None),

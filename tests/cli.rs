@@ -913,9 +913,9 @@ fn forecast_records_give_evals_metrics() {
     let text = String::from_utf8(csv.stdout).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24 + 2);
-    assert_eq!((header[0], header[5], header[header.len() - 3]), ("scene", "mean_1_x", "truth_12_y"));
-    assert_eq!(&header[header.len() - 2..], ["modes", "samples"]);
+    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24 + 3);
+    assert_eq!((header[0], header[5], header[header.len() - 4]), ("scene", "mean_1_x", "truth_12_y"));
+    assert_eq!(&header[header.len() - 3..], ["modes", "modes_per_member", "samples"]);
     assert_eq!(lines.count(), 3);
 }
 
@@ -1192,4 +1192,62 @@ fn the_stream_recalibrates_online() {
     let out = pedcast().args(["stream", "--model", "kf", "--aci-gamma", "0.1", "--in"]).arg(&input).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--aci-gamma has no effect without --calibration online"));
+}
+
+/// A forecasts file written by `pedcast forecast` reads back to the same metrics: the
+/// filter's forecasts (whose sensing is the filter's, as a file's is made) to every
+/// key, in JSON lines and CSV; an ensemble's to every key but those of the sensing,
+/// which a file takes from the filter. A duplicated and an unmatched line are counted
+/// on one line of stderr, and the rows are of the windows the file has.
+#[test]
+fn forecasts_written_by_pedcast_read_back_to_the_same_metrics() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |model: &str, format: &str, name: &str| {
+        let out = pedcast()
+            .args(["forecast", "--model", model, "--scene", "hotel", "--windows", "0..40", "--format", format])
+            .args(["--samples", "8"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let path = dir.path().join(name);
+        std::fs::write(&path, &out.stdout).unwrap();
+        path
+    };
+    let rows = |model: &str, file: &Path| {
+        let out = pedcast()
+            .args(["eval", "--model", model, "--scene", "hotel", "--samples", "8", "--format", "json"])
+            .args(["--calibration", "online", "--forecasts"])
+            .arg(file)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        let rows: Vec<Value> = serde_json::from_slice(&out.stdout).unwrap();
+        (rows, stderr)
+    };
+    let sensing_keys = ["model", "picp_total", "step_sigma", "sensing_mse", "sensing_rel_rmse", "nll_paper"];
+    for (model, format, name) in [("kf", "jsonl", "kf.jsonl"), ("kf", "csv", "kf.csv"), ("ensemble", "jsonl", "e.jsonl")]
+    {
+        let file = write(model, format, name);
+        let (rows, stderr) = rows(model, &file);
+        assert_eq!(rows.len(), 2);
+        assert!(stderr.contains(": 40 lines: 40 matched to 1197 windows, 0 unmatched, 0 duplicated"), "{stderr}");
+        assert_eq!((rows[0]["windows"].as_u64(), rows[1]["windows"].as_u64()), (Some(40), Some(40)));
+        let (own, read) = (rows[0].as_object().unwrap(), rows[1].as_object().unwrap());
+        for (key, value) in own {
+            if model == "kf" && key != "model" || !sensing_keys.contains(&key.as_str()) {
+                assert_eq!(read.get(key), Some(value), "{model} {format}: {key}");
+            }
+        }
+        assert!(own["min_ade"].as_f64().unwrap() > 0.0 && own["mace_online"].as_f64().is_some());
+    }
+    // A line twice and a line of no window: counted, and the rows keep to the matched.
+    let file = dir.path().join("kf.jsonl");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let first = text.lines().next().unwrap();
+    let stray = first.replace("\"pedestrian\":\"", "\"pedestrian\":\"x");
+    std::fs::write(&file, format!("{text}{first}\n{stray}\n")).unwrap();
+    let (rows, stderr) = rows("kf", &file);
+    assert!(stderr.contains(": 42 lines: 40 matched to 1197 windows, 1 unmatched, 1 duplicated"), "{stderr}");
+    assert_eq!(rows[1]["windows"].as_u64(), Some(40));
 }

@@ -66,8 +66,16 @@ pub enum Per {
 #[command(allow_negative_numbers = true)]
 pub struct EvalArgs {
     /// The forecaster: ensemble, dropout (trained models: DATA_DIR/models/ or shipped), kf or cv.
-    #[arg(long)]
-    pub model: ModelKind,
+    /// Optional with --forecasts (its rows then come first).
+    #[arg(long, required_unless_present = "forecasts")]
+    pub model: Option<ModelKind>,
+    /// Forecasts from another model: a file of JSON lines or CSV as `pedcast forecast`
+    /// writes them (at least scene, pedestrian, start_frame and mean per line), matched
+    /// to the windows by scene, pedestrian and start_frame; its rows sit beside
+    /// --model's. May be given more than once. Every row is then of the windows that
+    /// each file has a forecast for.
+    #[arg(long, value_name = "FILE")]
+    pub forecasts: Vec<PathBuf>,
     /// Use this model file (NAME.json with NAME.safetensors) for every scene instead of
     /// the scene's own model.
     #[arg(long)]
@@ -288,15 +296,14 @@ impl Buckets {
         Buckets { per, tracks: Default::default(), keys: Vec::new() }
     }
 
-    /// The rows of a block's windows, the first at global index `first`.
-    fn of(&mut self, first: usize, windows: &[Window]) -> Vec<usize> {
+    /// The rows of a block's windows (the blocks in order).
+    fn of(&mut self, windows: &[Window]) -> Vec<usize> {
         windows
             .iter()
-            .enumerate()
-            .map(|(j, w)| {
+            .map(|w| {
                 let b = match self.per {
                     Per::Scene => 0,
-                    Per::Window => first + j,
+                    Per::Window => self.keys.len(),
                     Per::Track => {
                         let next = self.keys.len();
                         *self.tracks.entry((w.file.clone(), w.ped_id.clone())).or_insert(next)
@@ -319,6 +326,7 @@ impl Buckets {
 fn group_metrics(
     forecaster: &dyn Forecaster,
     g: &Group,
+    keep: Option<&std::collections::HashSet<u64>>,
     sensing: &Sensing,
     calibration: Option<&Calibration>,
     online_gamma: Option<f64>,
@@ -348,8 +356,11 @@ fn group_metrics(
     // window (and its radii) until the end.
     let mut stream: Vec<(usize, Window, Option<Vec<f64>>)> = Vec::new();
     let pipeline = Pipeline::new(forecaster, sensing).threads(threads).control(control);
-    for (first, windows) in g.blocks() {
-        let bucket_of = buckets.of(first, &windows);
+    for (_, mut windows) in g.blocks() {
+        if let Some(keep) = keep {
+            windows.retain(|w| keep.contains(&w.noise_seed(0)));
+        }
+        let bucket_of = buckets.of(&windows);
         while sums.len() < buckets.keys.len() {
             sums.push(new_sums());
         }
@@ -403,6 +414,22 @@ fn group_metrics(
 
 impl Check for EvalArgs {
     fn problems(&self) -> Result<(), ParamError> {
+        if self.model.is_none() {
+            for (flag, given) in [
+                ("--model-file", self.model_file.is_some()),
+                ("--members", self.members.is_some()),
+                ("--passes", self.passes.is_some()),
+                ("--no-shrink", self.no_shrink),
+                ("--combine", self.combine != CombineArg::None),
+            ] {
+                if given {
+                    return Err(ParamError::Invalid(format!(
+                        "{flag} has no effect without --model (a forecasts file's forecasts have no network): \
+                         drop it, or give --model"
+                    )));
+                }
+            }
+        }
         self.request().problems()?;
         if let Some(g) = self.aci_gamma {
             if !(g > 0.0 && g <= 1.0) {
@@ -431,14 +458,15 @@ pub fn check_threads(threads: Option<usize>) -> Result<(), ParamError> {
 }
 
 impl EvalArgs {
-    /// The forecast request the flags make.
+    /// The forecast request of `--model` the flags make (of kf's windows where only
+    /// `--forecasts` is given).
     pub fn request(&self) -> ForecastRequest {
         ForecastRequest {
             source: self.source.into(),
             scene: self.scene.clone(),
             csv: self.csv.clone(),
             protocol: self.protocol,
-            model: self.model,
+            model: self.model.unwrap_or(ModelKind::Kf),
             model_file: self.model_file.clone(),
             members: self.members,
             passes: self.passes,
@@ -451,7 +479,23 @@ impl EvalArgs {
             q: self.q,
             windows: None,
             tracks: None,
+            forecasts: None,
+            imported: None,
         }
+    }
+
+    /// The requests to evaluate side by side: `--model`'s, then each `--forecasts`
+    /// file's (read now).
+    pub fn requests(&self) -> Result<Vec<Checked<ForecastRequest>>, Error> {
+        let base = self.request();
+        let mut out = Vec::new();
+        if self.model.is_some() {
+            out.push(base.clone().check()?);
+        }
+        for path in &self.forecasts {
+            out.push(base.of_forecasts(path)?.check()?);
+        }
+        Ok(out)
     }
 
     /// The recalibration asked for (`--recalibrate` is `--calibration offline`).
@@ -503,23 +547,29 @@ impl EvalOptions {
 pub fn eval(dir: &DataDir, args: EvalArgs) -> Result<(), Error> {
     let args = args.check()?;
     let options = args.options();
-    let rows = eval_rows(dir, &args.request().check()?, &options)?;
+    let requests = args.requests()?;
+    let by_model = eval_rows_side_by_side(dir, &requests, &options)?;
     let mut footer = Vec::new();
-    if rows.len() > 1 && args.per == Per::Scene {
-        let level = if rows.iter().all(|r| r.r_level == rows[0].r_level) {
-            format!("{}%", rows[0].r_level)
-        } else {
-            "-".into()
-        };
-        let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), level];
-        mean.push(rows.iter().map(|r| r.metrics.windows).sum::<usize>().to_string());
-        for i in 0..rows[0].values().len() {
-            let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
-            mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
+    if args.per == Per::Scene {
+        for rows in by_model.iter().filter(|rows| rows.len() > 1) {
+            footer.push(mean_row(rows));
         }
-        footer.push(mean);
     }
+    let rows: Vec<EvalRow> = by_model.into_iter().flatten().collect();
     print_rows(&rows, &footer, args.format)
+}
+
+/// The table's footer row of one model's rows: the means over its scenes.
+fn mean_row(rows: &[EvalRow]) -> Vec<String> {
+    let level =
+        if rows.iter().all(|r| r.r_level == rows[0].r_level) { format!("{}%", rows[0].r_level) } else { "-".into() };
+    let mut mean = vec![rows[0].model.clone(), "mean".into(), rows[0].protocol.clone(), level];
+    mean.push(rows.iter().map(|r| r.metrics.windows).sum::<usize>().to_string());
+    for i in 0..rows[0].values().len() {
+        let vals: Option<Vec<f64>> = rows.iter().map(|r| r.values()[i]).collect();
+        mean.push(cell(vals.map(|v| v.iter().sum::<f64>() / v.len() as f64), 3));
+    }
+    mean
 }
 
 /// The rows of `pedcast eval`: one per group of test windows (scene), as the JSON has
@@ -529,16 +579,74 @@ pub fn eval_rows(
     request: &Checked<ForecastRequest>,
     options: &EvalOptions,
 ) -> Result<Vec<EvalRow>, Error> {
+    let mut by_model = eval_rows_side_by_side(dir, std::slice::from_ref(request), options)?;
+    Ok(by_model.pop().unwrap_or_default())
+}
+
+/// The rows of each request (of the same windows: they differ in the model alone),
+/// evaluated side by side. Where some are forecasts files, each file's matching is
+/// reported on stderr on one line, and every request's rows are of the windows that
+/// every file has a forecast for.
+pub fn eval_rows_side_by_side(
+    dir: &DataDir,
+    requests: &[Checked<ForecastRequest>],
+    options: &EvalOptions,
+) -> Result<Vec<Vec<EvalRow>>, Error> {
+    let Some(first) = requests.first() else {
+        return Ok(Vec::new());
+    };
     let args = options;
     let offline = args.calibration.offline();
     let models_dir = dir.root.join("models");
-    let mut rows = Vec::new();
     let threads = crate::job::workers(args.threads);
-    for g in request.groups(dir, offline)? {
-        let sensing = super::sensing_of(request, &g)?;
+    let groups = first.groups(dir, offline)?;
+    // Each file's lines matched to every group's windows, before anything is evaluated.
+    let files: Vec<_> = requests.iter().filter_map(|r| r.forecasts_file().transpose()).collect::<Result<_, _>>()?;
+    let mut keep: Vec<Option<std::collections::HashSet<u64>>> = vec![None; groups.len()];
+    if !files.is_empty() {
+        let windows: usize = groups.iter().map(Group::len).sum();
+        let mut matched = vec![0; files.len()];
+        for (gi, g) in groups.iter().enumerate() {
+            let ids: Vec<u64> = g.blocks().flat_map(|(_, ws)| ws).map(|w| w.noise_seed(0)).collect();
+            let per_file: Vec<_> = files.iter().map(|f| f.matched(g.blocks().flat_map(|(_, ws)| ws))).collect();
+            for (n, m) in matched.iter_mut().zip(&per_file) {
+                *n += m.len();
+            }
+            keep[gi] = Some(ids.into_iter().filter(|id| per_file.iter().all(|m| m.has(*id))).collect());
+        }
+        for (f, n) in files.iter().zip(matched) {
+            eprintln!("{}", f.summary(n, windows));
+        }
+        let kept: usize = keep.iter().flatten().map(|k| k.len()).sum();
+        if files.len() > 1 || requests.len() > files.len() {
+            eprintln!("every row is of the {kept} windows (of {windows}) that each forecasts file has");
+        }
+    }
+    let mut out = Vec::new();
+    for request in requests {
+        let rows = request_rows(&models_dir, request, &groups, &keep, args, threads)?;
+        out.push(rows);
+    }
+    Ok(out)
+}
+
+/// One request's rows on `groups`, each group's windows those of `keep` where given.
+fn request_rows(
+    models_dir: &std::path::Path,
+    request: &Checked<ForecastRequest>,
+    groups: &[Group],
+    keep: &[Option<std::collections::HashSet<u64>>],
+    args: &EvalOptions,
+    threads: usize,
+) -> Result<Vec<EvalRow>, Error> {
+    let offline = args.calibration.offline();
+    let mut rows = Vec::new();
+    for (g, keep) in groups.iter().zip(keep) {
+        let sensing = super::sensing_of(request, g)?;
         let estimated = request.r_level == RLevelChoice::Auto;
-        let (forecaster, _) = request.forecaster(&models_dir, &g, &sensing, threads)?;
-        let calibration = if offline && !g.val.is_empty() {
+        let (forecaster, _) = request.forecaster(models_dir, g, &sensing, threads)?;
+        // A forecasts file has no forecasts of the models' validation windows.
+        let calibration = if offline && !g.val.is_empty() && request.forecasts.is_none() {
             fit_calibration(forecaster.as_ref(), &g.val, &sensing, threads)
         } else {
             None
@@ -550,8 +658,17 @@ pub fn eval_rows(
         let b = bar.clone();
         let control =
             crate::job::Control::new(crate::job::Cancel::default()).with_progress(move |d| b.set_position(d as u64));
-        let per =
-            group_metrics(forecaster.as_ref(), &g, &sensing, calibration.as_ref(), gamma, args, threads, &control);
+        let per = group_metrics(
+            forecaster.as_ref(),
+            g,
+            keep.as_ref(),
+            &sensing,
+            calibration.as_ref(),
+            gamma,
+            args,
+            threads,
+            &control,
+        );
         bar.finish_and_clear();
         for ((ped, start_frame), metrics, online) in per {
             let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);

@@ -8,6 +8,7 @@ use crate::data::{DataDir, Protocol, Window, PRED_LEN};
 use crate::error::{Check, Error};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecast, ModelKind, Pipeline, DEFAULT_NOISE_SEED};
+pub use crate::imported::ModeRecord;
 use crate::record::forecast::last_observed_seconds;
 use crate::request::ForecastRequest;
 use crate::uncertainty::Cov2;
@@ -105,17 +106,12 @@ pub struct ForecastRecord {
     /// weight over the whole forecast, its mean (12 points) and covariance (12
     /// `[xx, xy, yy]`); the filter's one Gaussian; empty for constant velocity.
     pub modes: Vec<ModeRecord>,
+    /// Modes per member (K): where 1, the regions and calibration are the moment
+    /// Gaussian's even when `modes` holds several (an ensemble's members).
+    pub modes_per_member: usize,
     /// `--samples N`: N paths of 12 points drawn from the mixture, seeded by the window.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub samples: Option<Vec<Vec<[f64; 2]>>>,
-}
-
-/// One mode of a forecast record.
-#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
-pub struct ModeRecord {
-    pub weight: f64,
-    pub mean: Vec<[f64; 2]>,
-    pub cov: Vec<[f64; 3]>,
 }
 
 fn entries(c: Cov2) -> [f64; 3] {
@@ -148,6 +144,7 @@ impl ForecastRecord {
                     cov: c.steps.iter().map(|s| entries(s.1)).collect(),
                 })
                 .collect(),
+            modes_per_member: f.modes,
             samples: None,
         }
     }
@@ -174,7 +171,7 @@ impl ForecastRecord {
             h.extend([format!("truth_{k}_x"), format!("truth_{k}_y")]);
         }
         // Of a length that varies from model to model: one field each, as JSON.
-        h.extend(["modes", "samples"].map(String::from));
+        h.extend(["modes", "modes_per_member", "samples"].map(String::from));
         h
     }
 
@@ -196,6 +193,7 @@ impl ForecastRecord {
             None => r.extend(std::iter::repeat_n(String::new(), 2 * PRED_LEN)),
         }
         r.push(serde_json::to_string(&self.modes).unwrap_or_default());
+        r.push(self.modes_per_member.to_string());
         r.push(self.samples.as_ref().map_or(String::new(), |s| serde_json::to_string(s).unwrap_or_default()));
         r
     }
