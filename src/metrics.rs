@@ -101,6 +101,17 @@ pub struct Metrics {
     /// The truth's negated log-density under a kernel density estimate of the sampled
     /// paths per step (clipped at -20; nats).
     pub nll_kde: Option<f64>,
+    /// Each kind's share of the total variance at 1.2, 2.4, 3.6 and 4.8 s
+    /// ([`crate::forecast::DRAWN_STEPS`]): the summed trace of its covariance over the
+    /// windows, over the summed trace of aleatoric + epistemic + sensing. The three sum
+    /// to 1 at each step.
+    pub share_aleatoric: Option<[f64; 4]>,
+    pub share_epistemic: Option<[f64; 4]>,
+    pub share_sensing: Option<[f64; 4]>,
+    /// Spearman's rank correlation over the windows between the predictive sigma at
+    /// 4.8 s (`sqrt(trace / 2)`) and the displacement error at 4.8 s: does a wider
+    /// forecast mean a worse one? `None` under 3 windows or where either is constant.
+    pub sigma_error_spearman: Option<f64>,
 }
 
 /// Sums from which [`Metrics`] are computed; windows can be added in any order and
@@ -138,6 +149,40 @@ pub struct MetricsAccumulator {
     /// Paths drawn per window (0: no best-of-N keys).
     samples: usize,
     paths: PathSums,
+    /// At each drawn step, the summed traces of the aleatoric, epistemic and sensing
+    /// covariances.
+    share_sums: [[f64; 3]; 4],
+    /// Per window with uncertainty, in the order added (merged in order).
+    scores: Vec<WindowScore>,
+}
+
+/// What one window's forecast says of itself at the last step (4.8 s), for the rank
+/// statistics over windows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WindowScore {
+    /// The predictive sigma, `sqrt(trace / 2)` (m).
+    pub sigma: f64,
+    /// The displacement error (m).
+    pub error: f64,
+    /// The trace of the epistemic covariance (m^2).
+    pub epistemic: f64,
+    /// The trace of the total (predictive + sensing) covariance (m^2).
+    pub total: f64,
+}
+
+impl WindowScore {
+    /// The score of a forecast with uncertainty, the error at its last step against
+    /// `truth` (`None` for a forecast without uncertainty or steps).
+    pub fn of(forecast: &Forecast, future: &[[f64; 2]]) -> Option<WindowScore> {
+        let k = forecast.steps.len().min(future.len()).checked_sub(1)?;
+        let s = forecast.steps[k];
+        forecast.has_uncertainty.then(|| WindowScore {
+            sigma: (s.predictive.trace() / 2.0).sqrt(),
+            error: ((future[k][0] - s.mean[0]).powi(2) + (future[k][1] - s.mean[1]).powi(2)).sqrt(),
+            epistemic: s.epistemic.trace(),
+            total: s.predictive.trace() + s.sensing.trace(),
+        })
+    }
 }
 
 /// The sums of the best-of-N scores over the windows that drew paths.
@@ -260,6 +305,16 @@ impl MetricsAccumulator {
                 self.sum_nll_mixture += mixture_nll(&mixture, k, *truth);
             }
         }
+        if let Some(score) = WindowScore::of(forecast, future) {
+            self.scores.push(score);
+            for (sums, &k) in self.share_sums.iter_mut().zip(&crate::forecast::DRAWN_STEPS) {
+                if let Some(s) = forecast.steps.get(k) {
+                    sums[0] += s.aleatoric.trace();
+                    sums[1] += s.epistemic.trace();
+                    sums[2] += s.sensing.trace();
+                }
+            }
+        }
         // Paths given with the forecast are scored as given; else `samples` are drawn.
         if !forecast.samples.is_empty() {
             let scores = score_paths(&mixture, &forecast.samples, &future[..n]);
@@ -329,6 +384,17 @@ impl MetricsAccumulator {
         }
         self.sum_nll_mixture += o.sum_nll_mixture;
         self.paths.add(&o.paths);
+        for (a, b) in self.share_sums.iter_mut().zip(&o.share_sums) {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += y;
+            }
+        }
+        self.scores.extend_from_slice(&o.scores);
+    }
+
+    /// Per window with uncertainty, its score at 4.8 s, in the order added.
+    pub fn scores(&self) -> &[WindowScore] {
+        &self.scores
     }
 
     pub fn windows(&self) -> usize {
@@ -383,8 +449,75 @@ impl MetricsAccumulator {
             miss_rate: paths(p.misses as f64),
             brier_min_fde: paths(p.brier_min_fde),
             nll_kde: paths(p.nll_kde),
+            share_aleatoric: self.share(0),
+            share_epistemic: self.share(1),
+            share_sensing: self.share(2),
+            sigma_error_spearman: spearman(
+                &self.scores.iter().map(|s| s.sigma).collect::<Vec<_>>(),
+                &self.scores.iter().map(|s| s.error).collect::<Vec<_>>(),
+            ),
         }
     }
+
+    /// Kind `i`'s share of the total variance at each drawn step.
+    fn share(&self, i: usize) -> Option<[f64; 4]> {
+        let total = |s: &[f64; 3]| s.iter().sum::<f64>();
+        (self.uncertain_points > 0 && self.share_sums.iter().all(|s| total(s) > 0.0))
+            .then(|| self.share_sums.map(|s| s[i] / total(&s)))
+    }
+}
+
+/// The ranks of `xs` (1-based), ties given their mean rank.
+pub fn ranks(xs: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..xs.len()).collect();
+    order.sort_by(|&a, &b| xs[a].total_cmp(&xs[b]));
+    let mut out = vec![0.0; xs.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && xs[order[j + 1]] == xs[order[i]] {
+            j += 1;
+        }
+        let rank = (i + j) as f64 / 2.0 + 1.0;
+        for &o in &order[i..=j] {
+            out[o] = rank;
+        }
+        i = j + 1;
+    }
+    out
+}
+
+/// Spearman's rank correlation: the Pearson correlation of the ranks (ties averaged).
+/// `None` under 3 pairs or where either side is constant.
+pub fn spearman(xs: &[f64], ys: &[f64]) -> Option<f64> {
+    let n = xs.len().min(ys.len());
+    if n < 3 {
+        return None;
+    }
+    let (rx, ry) = (ranks(&xs[..n]), ranks(&ys[..n]));
+    let mean = (n as f64 + 1.0) / 2.0;
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in rx.iter().zip(&ry) {
+        sxy += (a - mean) * (b - mean);
+        sxx += (a - mean).powi(2);
+        syy += (b - mean).powi(2);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// The area under the ROC curve of a score that should be higher on `positives` than
+/// on `negatives`: the probability that a positive scores above a negative, ties
+/// counted half (the Mann-Whitney U over the product of the counts). `None` where
+/// either side is empty.
+pub fn auroc(negatives: &[f64], positives: &[f64]) -> Option<f64> {
+    if negatives.is_empty() || positives.is_empty() {
+        return None;
+    }
+    let all: Vec<f64> = negatives.iter().chain(positives).copied().collect();
+    let r = ranks(&all);
+    let (n0, n1) = (negatives.len() as f64, positives.len() as f64);
+    let rank_sum: f64 = r[negatives.len()..].iter().sum();
+    Some((rank_sum - n1 * (n1 + 1.0) / 2.0) / (n0 * n1))
 }
 
 /// The paper's loss at one point, its form of the NLL: `||y - mu||^2 / Sigma +
@@ -575,6 +708,57 @@ impl Pipeline<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rank_statistics_in_closed_form() {
+        // Ties take their mean rank.
+        assert_eq!(ranks(&[3.0, 1.0, 3.0, 2.0]), vec![3.5, 1.0, 3.5, 2.0]);
+        // A monotone relation is +1 or -1 whatever its shape; a constant side has none.
+        let x = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert!((spearman(&x, &x.map(|v: f64| v.exp())).unwrap() - 1.0).abs() < 1e-12);
+        assert!((spearman(&x, &x.map(|v| -v * v)).unwrap() + 1.0).abs() < 1e-12);
+        assert_eq!(spearman(&x, &[2.0; 5]), None);
+        // Rank differences d = (0, 0, 1, -1, 0): 1 - 6 sum d^2 / (n (n^2 - 1)) = 0.9.
+        assert!((spearman(&x, &[1.0, 2.0, 4.0, 3.0, 5.0]).unwrap() - 0.9).abs() < 1e-12);
+        // AUROC: separated 1, reversed 0, one tie of four pairs half counted.
+        assert_eq!(auroc(&[1.0, 2.0], &[3.0, 4.0]), Some(1.0));
+        assert_eq!(auroc(&[3.0, 4.0], &[1.0, 2.0]), Some(0.0));
+        assert_eq!(auroc(&[1.0, 3.0], &[3.0, 4.0]), Some(0.875));
+        assert_eq!(auroc(&[], &[1.0]), None);
+    }
+
+    /// The shares are of the summed traces at the drawn steps, and sum to 1; the
+    /// sigma-error correlation follows the windows' order.
+    #[test]
+    fn variance_shares_and_sigma_error_correlation() {
+        let step = |k: usize, scale: f64| crate::forecast::StepForecast {
+            mean: [0.0, 0.0],
+            aleatoric: Cov2::isotropic(0.3).scale(scale * (k + 1) as f64),
+            epistemic: Cov2::isotropic(0.1).scale(scale),
+            predictive: Cov2::isotropic(0.3).scale(scale * (k + 1) as f64) + Cov2::isotropic(0.1).scale(scale),
+            sensing: Cov2::isotropic(0.2),
+        };
+        let mut acc = MetricsAccumulator::new();
+        for (w, miss) in [(1.0, 0.5), (2.0, 1.5), (3.0, 1.0)] {
+            let f = Forecast::new((0..PRED_LEN).map(|k| step(k, w)).collect(), true);
+            acc.add(&f, &[[miss, 0.0]; PRED_LEN]);
+        }
+        let m = acc.finish();
+        let (a, e, s) = (m.share_aleatoric.unwrap(), m.share_epistemic.unwrap(), m.share_sensing.unwrap());
+        // At 4.8 s (step 12): aleatoric traces 0.09 2 12 (1 + 2 + 3), epistemic 0.01 2 (6),
+        // sensing 0.04 2 3.
+        let (ta, te, ts) = (0.09 * 12.0 * 6.0, 0.01 * 6.0, 0.04 * 3.0);
+        assert!((a[3] - ta / (ta + te + ts)).abs() < 1e-12 && (s[3] - ts / (ta + te + ts)).abs() < 1e-12);
+        for i in 0..4 {
+            assert!((a[i] + e[i] + s[i] - 1.0).abs() < 1e-12 && a[i] < a[(i + 1).min(3)] + 1e-12);
+        }
+        // Sigma ranks 1, 2, 3 against error ranks 1, 3, 2: 1 - 6 2 / 24 = 0.5.
+        assert!((m.sigma_error_spearman.unwrap() - 0.5).abs() < 1e-12);
+        // Without uncertainty there is nothing to share.
+        let mut cv = MetricsAccumulator::new();
+        cv.add(&Forecast::new(vec![crate::forecast::StepForecast::point([0.0, 0.0]); PRED_LEN], false), &[[1.0, 0.0]; 12]);
+        assert_eq!((cv.finish().share_aleatoric, cv.scores().len()), (None, 0));
+    }
 
     #[test]
     fn relative_perception_error_in_closed_form() {

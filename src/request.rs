@@ -229,6 +229,32 @@ impl ForecastRequest {
         }
     }
 
+    /// The same request of another source's windows (the same model, R level, seed
+    /// and q): `vru`, `scenarios`, `eth_ucy`, `eth_ucy_full`, `SOURCE:SCENES`
+    /// (`scenarios:walk_fast,turn_left`), or the path of a CSV file or folder.
+    pub fn against(&self, other: &str) -> Result<Self, Error> {
+        let (name, scene) = other.split_once(':').unwrap_or((other, "all"));
+        let source = match name.trim() {
+            "eth_ucy" | "ethucy" => Some(SourceSet::EthUcy),
+            "eth_ucy_full" => Some(SourceSet::EthUcyFull),
+            "vru" => Some(SourceSet::Vru),
+            "scenarios" => Some(SourceSet::Scenarios),
+            _ => None,
+        };
+        let base = ForecastRequest { windows: None, tracks: None, ..self.clone() };
+        match source {
+            Some(source) => Ok(ForecastRequest { source, scene: scene.trim().into(), csv: None, ..base }),
+            None if Path::new(other).exists() => {
+                Ok(ForecastRequest { csv: Some(other.into()), scene: "all".into(), ..base })
+            }
+            None => Err(ParamError::Invalid(format!(
+                "`ood_against` {other}: no source or file of that name: give vru, scenarios, eth_ucy, \
+                 SOURCE:SCENES (scenarios:walk_fast) or a CSV file or folder"
+            ))
+            .into()),
+        }
+    }
+
     /// The request of one source (as the terminal app lists them) with `model`.
     pub fn of_source(source: &Source, model: ModelKind) -> Self {
         let named = |set, scene: String| ForecastRequest { source: set, scene, ..ForecastRequest::new(model) };

@@ -138,6 +138,10 @@ fn eval_json_rows_have_the_documented_keys() {
         "miss_rate",
         "brier_min_fde",
         "nll_kde",
+        "share_aleatoric",
+        "share_epistemic",
+        "share_sensing",
+        "sigma_error_spearman",
     ];
     for r in &rows {
         let obj = r.as_object().unwrap();
@@ -151,7 +155,37 @@ fn eval_json_rows_have_the_documented_keys() {
         let picp = r["picp_pred"].as_f64().unwrap();
         assert!(picp > 0.0 && picp < 1.0);
         assert!(r["picp_total"].as_f64().unwrap() >= picp);
+        // The filter's forecast has no epistemic part, and its covariance is the same
+        // in every window: its sigma cannot rank the errors.
+        let shares: Vec<f64> = ["share_aleatoric", "share_epistemic", "share_sensing"]
+            .iter()
+            .map(|k| r[k][3].as_f64().unwrap())
+            .collect();
+        assert_eq!(shares[1], 0.0);
+        assert!((shares.iter().sum::<f64>() - 1.0).abs() < 1e-12 && shares[2] > 0.0);
+        assert!(r["sigma_error_spearman"].is_null());
     }
+}
+
+/// `--ood-against`: how well each window's variance tells another source's windows
+/// from the scene's own. The filter's variance is the same in every window, so it tells
+/// nothing (0.5); an ensemble's varies with the window.
+#[test]
+fn ood_against_gives_the_aurocs_of_the_variances() {
+    let args = |model| {
+        vec!["eval", "--model", model, "--scene", "hotel", "--format", "json", "--ood-against", "scenarios:walk_fast"]
+    };
+    let kf = json_rows(&args("kf"));
+    assert_eq!((kf[0]["epistemic_auroc"].as_f64(), kf[0]["total_auroc"].as_f64()), (Some(0.5), Some(0.5)));
+    let n = kf[0]["ood_windows"].as_u64().unwrap();
+    assert!(n > 10, "{n}");
+    let ens = json_rows(&args("ensemble"));
+    let a = ens[0]["epistemic_auroc"].as_f64().unwrap();
+    assert!(a > 0.0 && a < 1.0 && a != 0.5, "{a}");
+    assert_eq!(ens[0]["ood_windows"].as_u64(), Some(n));
+    let sp = ens[0]["sigma_error_spearman"].as_f64().unwrap();
+    assert!(sp > -1.0 && sp < 1.0, "{sp}");
+    one_line_error(Path::new("data"), &["eval", "--model", "kf", "--ood-against", "nowhere"], &["--ood-against nowhere"]);
 }
 
 #[test]
@@ -1225,7 +1259,17 @@ fn forecasts_written_by_pedcast_read_back_to_the_same_metrics() {
         let rows: Vec<Value> = serde_json::from_slice(&out.stdout).unwrap();
         (rows, stderr)
     };
-    let sensing_keys = ["model", "picp_total", "step_sigma", "sensing_mse", "sensing_rel_rmse", "nll_paper"];
+    let sensing_keys = [
+        "model",
+        "picp_total",
+        "step_sigma",
+        "sensing_mse",
+        "sensing_rel_rmse",
+        "nll_paper",
+        "share_aleatoric",
+        "share_epistemic",
+        "share_sensing",
+    ];
     for (model, format, name) in [("kf", "jsonl", "kf.jsonl"), ("kf", "csv", "kf.csv"), ("ensemble", "jsonl", "e.jsonl")]
     {
         let file = write(model, format, name);

@@ -7,7 +7,7 @@ use crate::data::{DataDir, Protocol, Scene, Split, Window};
 use crate::error::{Check, Checked, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{fit_q_on_tracks, Forecaster, ModelKind, Pipeline, Sensing, DEFAULT_NOISE_SEED};
-use crate::metrics::{add_forecast, mace, online_window_coverage, Metrics, MetricsAccumulator};
+use crate::metrics::{add_forecast, auroc, mace, online_window_coverage, Metrics, MetricsAccumulator, WindowScore};
 use crate::request::{Combine, ForecastRequest, Group};
 use clap::Args;
 use serde::Serialize;
@@ -152,6 +152,12 @@ pub struct EvalArgs {
     /// window; 0 draws none.
     #[arg(long, default_value_t = crate::modes::DEFAULT_SAMPLES)]
     pub samples: usize,
+    /// Another source's windows, forecast by each row's model, to tell from the row's
+    /// own by each window's variance at 4.8 s (`epistemic_auroc`, `total_auroc`):
+    /// `vru`, `scenarios`, `SOURCE:SCENES` (`scenarios:walk_fast,turn_left`), or a CSV
+    /// file or folder of the user's tracks.
+    #[arg(long, value_name = "SOURCE")]
+    pub ood_against: Option<String>,
 }
 
 pub use crate::metrics::DEFAULT_ACI_GAMMA;
@@ -185,6 +191,16 @@ pub struct EvalRow {
     pub q: f64,
     /// Whether `r_level` and `q` were estimated from the test windows.
     pub r_level_estimated: bool,
+    /// With `--ood-against`: how well each window's epistemic variance (trace at 4.8 s)
+    /// tells the other source's windows (higher) from this row's, as the area under
+    /// the ROC curve (0.5: no better than chance); the same for the total variance;
+    /// and how many of the other source's windows there were.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub epistemic_auroc: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub total_auroc: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ood_windows: Option<usize>,
 }
 
 impl EvalRow {
@@ -201,10 +217,13 @@ impl EvalRow {
             calibration_online: None,
             q: f64::NAN,
             r_level_estimated: false,
+            epistemic_auroc: None,
+            total_auroc: None,
+            ood_windows: None,
         }
     }
 
-    fn values(&self) -> [Option<f64>; 19] {
+    fn values(&self) -> [Option<f64>; 25] {
         let m = &self.metrics;
         [
             Some(m.ade),
@@ -226,6 +245,12 @@ impl EvalRow {
             m.miss_rate,
             m.brier_min_fde,
             m.nll_kde,
+            m.share_aleatoric.map(|s| mean4(&s)),
+            m.share_epistemic.map(|s| mean4(&s)),
+            m.share_sensing.map(|s| mean4(&s)),
+            m.sigma_error_spearman,
+            self.epistemic_auroc,
+            self.total_auroc,
         ]
     }
 }
@@ -262,6 +287,12 @@ impl Row for EvalRow {
             "miss_rate",
             "brier_min_fde",
             "nll_kde",
+            "share_aleatoric",
+            "share_epistemic",
+            "share_sensing",
+            "sigma_error_spearman",
+            "epistemic_auroc",
+            "total_auroc",
         ]);
         keys
     }
@@ -279,8 +310,14 @@ impl Row for EvalRow {
     }
 }
 
-/// One row's key (pedestrian, first frame), metrics and online coverage.
-type RowMetrics = ((String, i64), Metrics, Option<[f64; 9]>);
+/// The mean of the four drawn steps' shares (the table's column).
+fn mean4(s: &[f64; 4]) -> f64 {
+    s.iter().sum::<f64>() / 4.0
+}
+
+/// One row's key (pedestrian, first frame), metrics, online coverage and its windows'
+/// scores at 4.8 s.
+type RowMetrics = ((String, i64), Metrics, Option<[f64; 9]>, Vec<WindowScore>);
 
 /// Which row of `per` each window goes to, assigned in window order (a pedestrian's
 /// row at its first window), across the blocks of a group.
@@ -397,6 +434,7 @@ fn group_metrics(
         .enumerate()
         .map(|(b, s)| {
             let raw = s.raw.finish();
+            let scores = s.raw.scores().to_vec();
             let metrics = match s.calibrated {
                 // The raw curve and MACE are the model's own, before recalibration.
                 Some(c) => Metrics { calibration: raw.calibration, mace: raw.mace, ..c.finish() },
@@ -407,7 +445,7 @@ fn group_metrics(
                     by_row[b].iter().map(|&k| (stream[k].1.clone(), stream[k].2.clone())).unzip();
                 online_window_coverage(&ws, &rs, gamma)
             });
-            (buckets.keys[b].clone(), metrics, online)
+            (buckets.keys[b].clone(), metrics, online, scores)
         })
         .collect()
 }
@@ -515,12 +553,13 @@ impl EvalArgs {
             per: self.per,
             threads: self.threads,
             samples: self.samples,
+            ood_against: self.ood_against.clone(),
         }
     }
 }
 
 /// How `pedcast eval` scores a request's forecasts.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct EvalOptions {
     pub calibration: CalibrationArg,
     /// The step size of online recalibration (default [`DEFAULT_ACI_GAMMA`]).
@@ -529,6 +568,8 @@ pub struct EvalOptions {
     pub threads: Option<usize>,
     /// Paths drawn per window for the best-of-N keys (0: none).
     pub samples: usize,
+    /// The other source whose windows the AUROC keys tell from each row's.
+    pub ood_against: Option<String>,
 }
 
 impl EvalOptions {
@@ -540,6 +581,7 @@ impl EvalOptions {
             per: Per::Scene,
             threads: None,
             samples: crate::modes::DEFAULT_SAMPLES,
+            ood_against: None,
         }
     }
 }
@@ -600,6 +642,10 @@ pub fn eval_rows_side_by_side(
     let models_dir = dir.root.join("models");
     let threads = crate::job::workers(args.threads);
     let groups = first.groups(dir, offline)?;
+    let ood = match &args.ood_against {
+        Some(against) => first.against(against)?.groups(dir, false)?,
+        None => Vec::new(),
+    };
     // Each file's lines matched to every group's windows, before anything is evaluated.
     let files: Vec<_> = requests.iter().filter_map(|r| r.forecasts_file().transpose()).collect::<Result<_, _>>()?;
     let mut keep: Vec<Option<std::collections::HashSet<u64>>> = vec![None; groups.len()];
@@ -624,7 +670,7 @@ pub fn eval_rows_side_by_side(
     }
     let mut out = Vec::new();
     for request in requests {
-        let rows = request_rows(&models_dir, request, &groups, &keep, args, threads)?;
+        let rows = request_rows(&models_dir, request, &groups, &keep, &ood, args, threads)?;
         out.push(rows);
     }
     Ok(out)
@@ -636,6 +682,7 @@ fn request_rows(
     request: &Checked<ForecastRequest>,
     groups: &[Group],
     keep: &[Option<std::collections::HashSet<u64>>],
+    ood: &[Group],
     args: &EvalOptions,
     threads: usize,
 ) -> Result<Vec<EvalRow>, Error> {
@@ -670,7 +717,24 @@ fn request_rows(
             &control,
         );
         bar.finish_and_clear();
-        for ((ped, start_frame), metrics, online) in per {
+        // The other source's windows, by the same forecaster (a file's lines matched
+        // to them), their scores at 4.8 s.
+        let ood = if ood.is_empty() {
+            None
+        } else {
+            let mut scores = Vec::new();
+            for o in ood {
+                let of = request.forecasts.is_some().then(|| request.model(models_dir, o)).transpose()?;
+                let f = of.as_ref().map_or(forecaster.as_ref(), |(f, _)| f.as_ref());
+                for (_, windows) in o.blocks() {
+                    let part =
+                        Pipeline::new(f, &sensing).threads(threads).map(&windows, |w, _, f| WindowScore::of(f, w.future()));
+                    scores.extend(part.into_iter().flatten());
+                }
+            }
+            Some(scores)
+        };
+        for ((ped, start_frame), metrics, online, scores) in per {
             let mut row = EvalRow::new(forecaster.name(), &g.scene, g.scope.protocol_name(), sensing.r_level, &metrics);
             if args.per != Per::Scene {
                 row.pedestrian = Some(ped);
@@ -683,6 +747,12 @@ fn request_rows(
             row.r_level_estimated = estimated;
             row.calibration_online = online;
             row.mace_online = online.map(|c| mace(&c));
+            if let Some(ood) = &ood {
+                let by = |f: fn(&WindowScore) -> f64, s: &[WindowScore]| s.iter().map(f).collect::<Vec<f64>>();
+                row.epistemic_auroc = auroc(&by(|s| s.epistemic, &scores), &by(|s| s.epistemic, ood));
+                row.total_auroc = auroc(&by(|s| s.total, &scores), &by(|s| s.total, ood));
+                row.ood_windows = Some(ood.len());
+            }
             rows.push(row);
         }
     }

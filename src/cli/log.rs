@@ -41,8 +41,14 @@ pub struct LogArgs {
     #[arg(long)]
     pub all_steps: bool,
     /// ensemble, dropout, kf or cv.
-    #[arg(long, required_unless_present = "plan")]
+    #[arg(long, required_unless_present_any = ["plan", "forecasts"], conflicts_with = "forecasts")]
     pub model: Option<ModelKind>,
+    /// Record another model's forecasts instead: a forecasts file (JSON lines or CSV as
+    /// `pedcast forecast` writes them), matched to the windows by scene, pedestrian and
+    /// start_frame; the windows without a line are left out. One file per recording (a
+    /// plan's jobs each take one: `forecasts = "FILE"`).
+    #[arg(long, value_name = "FILE", conflicts_with = "plan")]
+    pub forecasts: Option<PathBuf>,
     /// Use this model file (NAME.json with NAME.safetensors) instead of the scene's own
     /// model (as `pedcast eval --model-file`).
     #[arg(long, conflicts_with = "plan")]
@@ -105,7 +111,7 @@ struct Job {
 
 /// The job of a request of one scene, checked against the data; nothing is written.
 fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path) -> Result<Job, Error> {
-    let request = request.check()?;
+    let request = request.check()?.into_inner().read_forecasts()?.check()?;
     let scene = request.scene.as_str();
     if request.csv.is_none() && (scene.contains(',') || scene == "all") {
         return Err(ParamError::Invalid(format!("`scene` takes one scene per recording, got '{scene}'")).into());
@@ -123,8 +129,20 @@ fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path)
     let sensing = super::sensing_of(&request, &g)?;
     let all = g.windows();
     let selection = request.selection(all.len())?;
-    let chosen: Vec<Window> =
+    let mut chosen: Vec<Window> =
         all.iter().enumerate().filter(|(i, w)| selection.keeps(*i, w)).map(|(_, w)| w.clone()).collect();
+    // Another model's forecasts: the chosen windows it has a line for.
+    if let Some(file) = request.forecasts_file()? {
+        let matched = file.matched(chosen.iter().cloned());
+        eprintln!("{}", file.summary(matched.len(), chosen.len()));
+        chosen.retain(|w| matched.has(w.noise_seed(0)));
+        if chosen.is_empty() {
+            return Err(Error::data(
+                &file.path,
+                format!("no line matches a chosen window of {}: nothing to record", g.scene),
+            ));
+        }
+    }
     if let (Some(ids), true) = (&request.tracks, chosen.is_empty()) {
         let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
         return Err(ParamError::Invalid(format!(
@@ -260,8 +278,8 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
 
 /// The one job of the command line's flags.
 fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
-    let (Some(model), Some(out)) = (args.model, &args.out) else {
-        return Err(ParamError::Invalid("give --scene, --model and --out, or --plan FILE".into()).into());
+    let (Some(model), Some(out)) = (args.model.or(args.forecasts.as_ref().map(|_| ModelKind::Kf)), &args.out) else {
+        return Err(ParamError::Invalid("give --scene, --model (or --forecasts) and --out, or --plan FILE".into()).into());
     };
     let request = ForecastRequest {
         source: args.source.into(),
@@ -273,6 +291,7 @@ fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
         windows: args.windows.clone(),
         tracks: args.tracks.clone(),
         model_file: args.model_file.clone(),
+        forecasts: args.forecasts.clone(),
         ..ForecastRequest::new(model)
     };
     resolve(dir, request, args.all_steps, out)

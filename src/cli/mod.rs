@@ -52,6 +52,10 @@ pub struct TuiArgs {
     /// this machine (rerun+http://127.0.0.1:9876/proxy), or to the URL given.
     #[arg(long, num_args = 0..=1, default_missing_value = crate::record::DEFAULT_VIEWER_URL, value_name = "URL")]
     pub connect: Option<String>,
+    /// Forecasts from another model (JSON lines or CSV as `pedcast forecast` writes
+    /// them): one more entry of the `m` cycle per file. May be given more than once.
+    #[arg(long, value_name = "FILE")]
+    pub forecasts: Vec<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -156,8 +160,8 @@ impl Cli {
 pub fn run(cli: Cli) -> Result<(), Error> {
     let data_dir = crate::data::DataDir::new(&cli.data_dir);
     match cli.command {
-        None => crate::tui::run(data_dir, None, None),
-        Some(Command::Tui(args)) => crate::tui::run(data_dir, args.csv.as_deref(), args.connect),
+        None => crate::tui::run(data_dir, None, None, &[]),
+        Some(Command::Tui(args)) => crate::tui::run(data_dir, args.csv.as_deref(), args.connect, &args.forecasts),
         Some(Command::Data { command: DataCommand::List }) => data::list(&data_dir),
         Some(Command::Data { command: DataCommand::Stats(args) }) => data::stats(&data_dir, &args),
         Some(Command::Eval(args)) => eval::eval(&data_dir, args),

@@ -4,7 +4,7 @@
 //! [`Pipeline`]; the windows, the sensing, the models and the provenance come from the
 //! open source's [`ForecastRequest`], as in the CLI.
 
-use super::state::{App, Current, Loaded, Pane, WinMetrics, WorkDone};
+use super::state::{App, Choice, Current, Loaded, Pane, WinMetrics, WorkDone};
 use crate::data::crowd::Crowd;
 use crate::data::Window;
 use crate::error::Check;
@@ -93,7 +93,7 @@ impl App {
     /// forecasts wait for it.
     pub(super) fn request_estimate(&mut self) {
         let Some(l) = self.loaded.as_ref().filter(|l| l.estimate.is_none()) else { return };
-        let Some(request) = self.request(self.model) else { return };
+        let Some(request) = self.request(Choice::Model(ModelKind::Kf)) else { return };
         if self.jobs.estimate.busy() {
             return;
         }
@@ -107,13 +107,13 @@ impl App {
         });
     }
 
-    /// The forecaster of `model` for the open source (loaded once).
-    fn forecaster_of(&mut self, model: ModelKind) -> Result<Arc<dyn Forecaster>, String> {
-        let key = self.model_key(model).ok_or("open a source first")?;
+    /// The forecaster of `choice` for the open source (loaded once).
+    fn forecaster_of(&mut self, choice: Choice) -> Result<Arc<dyn Forecaster>, String> {
+        let key = self.model_key(choice).ok_or("open a source first")?;
         if let Some((f, _)) = self.forecasters.get(&key) {
             return Ok(f.clone());
         }
-        let (Some(l), Some(request)) = (&self.loaded, self.request(model)) else {
+        let (Some(l), Some(request)) = (&self.loaded, self.request(choice)) else {
             return Err("open a source first".into());
         };
         let (f, label) = request.model(&self.models_dir, &l.group).map_err(|e| e.to_string())?;
@@ -129,7 +129,7 @@ impl App {
             self.jobs.forecast.clear();
             return;
         };
-        let f = match self.forecaster_of(self.model) {
+        let f = match self.forecaster_of(self.choice()) {
             Ok(f) => f,
             Err(e) => {
                 self.status = format!("error: {e}");
@@ -156,14 +156,28 @@ impl App {
             self.status = "open a source first".into();
             return;
         };
-        let windows = l.windows.clone();
+        let mut windows = l.windows.clone();
+        // Another model's forecasts: every model on the windows it has a line for.
+        if let Choice::Forecasts(i) = self.choice() {
+            let matched = self.forecasts[i].matched(windows.iter().cloned());
+            windows.retain(|w| matched.has(w.noise_seed(0)));
+        }
         let computing = format!("summary of {} {}: computing (c cancels)", l.entry.group(), l.entry.name);
         self.status = computing;
         let mut models: Vec<(String, Arc<dyn Forecaster>)> = Vec::new();
-        let current = self.model;
-        for m in std::iter::once(current).chain([ModelKind::Kf, ModelKind::Cv].into_iter().filter(|m| *m != current)) {
-            match self.forecaster_of(m) {
-                Ok(f) => models.push((m.to_string(), f)),
+        let current = self.choice();
+        let baselines = [ModelKind::Kf, ModelKind::Cv].map(Choice::Model);
+        for c in std::iter::once(current).chain(baselines.into_iter().filter(|c| *c != current)) {
+            let name = match c {
+                Choice::Model(m) => m.to_string(),
+                // Told apart from pedcast's own model of the same name.
+                Choice::Forecasts(_) if ModelKind::ALL.iter().any(|m| m.to_string() == self.choice_name()) => {
+                    format!("{} (file)", self.choice_name())
+                }
+                Choice::Forecasts(_) => self.choice_name(),
+            };
+            match self.forecaster_of(c) {
+                Ok(f) => models.push((name, f)),
                 Err(e) => self.status = format!("error: {e}"),
             }
         }
@@ -212,7 +226,7 @@ impl App {
             self.status = "select a window first".into();
             return;
         }
-        let f = match self.forecaster_of(self.model) {
+        let f = match self.forecaster_of(self.choice()) {
             Ok(f) => f,
             Err(e) => {
                 self.status = format!("error: {e}");
@@ -222,13 +236,22 @@ impl App {
         let (Some(l), Some(sensing), Some(path)) = (&self.loaded, self.sensing(), self.recording_name(index)) else {
             return;
         };
-        let windows: Vec<Window> = match index {
+        let mut windows: Vec<Window> = match index {
             Some(i) => vec![l.windows[i].clone()],
             None => l.windows.clone(),
         };
+        // Another model's forecasts: the windows it has a line for.
+        if let Choice::Forecasts(i) = self.choice() {
+            let matched = self.forecasts[i].matched(windows.iter().cloned());
+            windows.retain(|w| matched.has(w.noise_seed(0)));
+            if windows.is_empty() {
+                self.status = format!("nothing to record: {} has no line for these windows", self.forecasts[i].path.display());
+                return;
+            }
+        }
         let all = l.windows.clone();
         let connect = self.connect.clone();
-        let Some(request) = self.request(self.model) else { return };
+        let Some(request) = self.request(self.choice()) else { return };
         let provenance = request.provenance(&l.group, self.model_label(), &sensing, windows.len(), self.all_steps);
         self.jobs.work.start("recording", windows.len(), move |control| {
             let total = windows.len();
@@ -261,6 +284,19 @@ impl App {
         if let Some(Some((index, obs, forecast))) = self.jobs.forecast.poll() {
             any = true;
             if let Some(l) = self.loaded.as_ref().filter(|l| index < l.windows.len()) {
+                if forecast.steps.is_empty() {
+                    // A forecasts file without a line for this window.
+                    let w = &l.windows[index];
+                    self.status = format!(
+                        "{} has no forecast of this window (pedestrian {}, start_frame {})",
+                        self.choice_name(),
+                        w.ped_id,
+                        w.start_frame
+                    );
+                    self.current = None;
+                    self.run_effects(fx);
+                    return any;
+                }
                 let (metrics, wm) = WinMetrics::of(&forecast, &l.windows[index]);
                 self.window_metrics.insert(index, wm);
                 self.current = Some(Current { index, obs: *obs, forecast, metrics });

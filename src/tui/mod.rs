@@ -24,7 +24,9 @@ use ratatui::layout::Rect;
 use ratatui::Terminal;
 use state::App;
 use std::io::IsTerminal;
-use std::path::Path;
+use crate::imported::ForecastsFile;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// What wakes the terminal app's loop: input, or a job that has ended.
@@ -72,7 +74,12 @@ where
 }
 
 /// Opens the app in this terminal, and restores the terminal on quit, error or panic.
-pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>) -> Result<(), Error> {
+pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>, forecasts: &[PathBuf]) -> Result<(), Error> {
+    // A bad forecasts file is refused before the terminal is taken.
+    let files = forecasts
+        .iter()
+        .map(|p| ForecastsFile::read(p).map(Arc::new))
+        .collect::<Result<Vec<_>, Error>>()?;
     if !std::io::stdout().is_terminal() {
         return Err(ParamError::Invalid(
             "the terminal app needs a terminal: run pedcast in one, or use 'pedcast eval' / 'pedcast log' in scripts"
@@ -82,6 +89,7 @@ pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>) -> Result<
     }
     let mut app = App::new(dir, csv);
     app.connect = connect;
+    app.forecasts = files;
     let mut terminal = ratatui::try_init().map_err(|e| Error::io("<terminal>", e))?;
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {

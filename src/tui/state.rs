@@ -7,6 +7,7 @@ use crate::data::scenarios::Scenario;
 use crate::data::{Behaviour, DataDir, Protocol, Scene, Window};
 use crate::filter::{NoiseEstimate, RLevel, RLevelChoice};
 use crate::forecast::{Forecast, Forecaster, ModelKind, Observation, Region, Sensing};
+use crate::imported::ForecastsFile;
 use crate::job::Slot;
 use crate::metrics::Metrics;
 use crate::request::{ForecastRequest, Group};
@@ -89,6 +90,14 @@ pub struct Progress {
     pub total: usize,
 }
 
+/// The model on screen: one of pedcast's, or a forecasts file by index into
+/// [`App::forecasts`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Choice {
+    Model(ModelKind),
+    Forecasts(usize),
+}
+
 /// Text being typed: a filter or an R level.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Input {
@@ -109,6 +118,11 @@ pub struct App {
     pub win_sel: usize,
     pub focus: Pane,
     pub model: ModelKind,
+    /// Forecasts from other models (`pedcast tui --forecasts FILE`), read at start:
+    /// more entries of the `m` cycle, after pedcast's own models.
+    pub forecasts: Vec<Arc<ForecastsFile>>,
+    /// The forecasts file shown instead of `model`, by index into `forecasts`.
+    pub forecasts_sel: Option<usize>,
     /// The R level the filter is told (the estimate's when `r_auto`).
     pub r_level: RLevel,
     /// R level `auto`: estimated from the open source's observed samples.
@@ -196,6 +210,8 @@ impl App {
             win_sel: 0,
             focus: Pane::Sources,
             model: ModelKind::Ensemble,
+            forecasts: Vec::new(),
+            forecasts_sel: None,
             r_level: RLevel::DEFAULT,
             r_auto: false,
             input: None,
@@ -229,13 +245,32 @@ impl App {
         self.jobs.work.progress().map(|(what, done, total)| Progress { what: what.into(), done, total })
     }
 
-    /// The name the forecasters are cached under: the baseline's, or the network's
-    /// model name for the open source.
-    pub(super) fn model_key(&self, model: ModelKind) -> Option<String> {
+    /// The model on screen: one of pedcast's, or a forecasts file.
+    pub fn choice(&self) -> Choice {
+        match self.forecasts_sel {
+            Some(i) if i < self.forecasts.len() => Choice::Forecasts(i),
+            _ => Choice::Model(self.model),
+        }
+    }
+
+    /// The model's short name: `ensemble`, `kf`, or a forecasts file's model.
+    pub fn choice_name(&self) -> String {
+        match self.choice() {
+            Choice::Model(m) => m.to_string(),
+            Choice::Forecasts(i) => self.forecasts[i].name.clone(),
+        }
+    }
+
+    /// The name the forecasters are cached under: the baseline's, the network's model
+    /// name for the open source, or the forecasts file's path with the source.
+    pub(super) fn model_key(&self, choice: Choice) -> Option<String> {
         let l = self.loaded.as_ref()?;
-        Some(match model.net() {
-            None => model.to_string(),
-            Some(kind) => l.group.scope.model_name(kind),
+        Some(match choice {
+            Choice::Model(model) => match model.net() {
+                None => model.to_string(),
+                Some(kind) => l.group.scope.model_name(kind),
+            },
+            Choice::Forecasts(i) => format!("forecasts {} of {}", self.forecasts[i].path.display(), l.entry.id.scene()),
         })
     }
 
@@ -248,17 +283,29 @@ impl App {
 
     /// The current model with its name and size once loaded: `loo-eth-ensemble (M = 3, shipped)`.
     pub fn model_label(&self) -> String {
-        match self.model_key(self.model).and_then(|k| self.forecasters.get(&k)) {
+        match self.model_key(self.choice()).and_then(|k| self.forecasters.get(&k)) {
             Some((_, label)) => label.clone(),
-            None => self.model.to_string(),
+            None => self.choice_name(),
         }
     }
 
-    /// The forecast request of the open source with `model` at the current R level.
-    pub(super) fn request(&self, model: ModelKind) -> Option<ForecastRequest> {
+    /// The forecast request of the open source with `choice` at the current R level.
+    pub(super) fn request(&self, choice: Choice) -> Option<ForecastRequest> {
         let l = self.loaded.as_ref()?;
         let r_level = if self.r_auto { RLevelChoice::Auto } else { RLevelChoice::Fixed(self.r_level) };
-        Some(ForecastRequest { r_level, ..ForecastRequest::of_source(&l.entry.id, model) })
+        let (model, imported) = match choice {
+            Choice::Model(m) => (m, None),
+            Choice::Forecasts(i) => (ModelKind::Kf, Some(Arc::clone(&self.forecasts[i]))),
+        };
+        let base = ForecastRequest { r_level, ..ForecastRequest::of_source(&l.entry.id, model) };
+        Some(match imported {
+            Some(file) => ForecastRequest {
+                forecasts: Some(file.path.clone()),
+                imported: Some(crate::request::Imported(file)),
+                ..base
+            },
+            None => base,
+        })
     }
 
     /// How the open source's windows are measured at the current R level (under
@@ -268,7 +315,7 @@ impl App {
         if self.r_auto {
             return l.estimate.map(|(_, s)| s);
         }
-        self.request(self.model)?.sensing(&l.group).ok().map(|(s, _)| s)
+        self.request(self.choice())?.sensing(&l.group).ok().map(|(s, _)| s)
     }
 
     /// The R level as shown: `5 %`, or `auto 1.19 %` with the estimate.
@@ -295,9 +342,16 @@ impl App {
             Source::Recording(_) => format!("{}-whole", l.entry.name),
             _ => l.entry.name.clone(),
         };
+        let model = match self.choice() {
+            Choice::Model(m) => m.to_string(),
+            Choice::Forecasts(i) => self.forecasts[i]
+                .path
+                .file_stem()
+                .map_or_else(|| "forecasts".into(), |s| s.to_string_lossy().into_owned()),
+        };
         let stem = match index {
-            Some(i) => format!("{name}-{}-r{r}-w{i}", self.model),
-            None => format!("{name}-{}-r{r}", self.model),
+            Some(i) => format!("{name}-{model}-r{r}-w{i}"),
+            None => format!("{name}-{model}-r{r}"),
         };
         Some(self.recordings_dir.join(format!("{stem}.rrd")))
     }

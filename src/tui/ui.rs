@@ -432,7 +432,7 @@ fn draw_status(f: &mut Frame, app: &App, area: Rect) {
         _ => String::new(),
     };
     let line = Line::from(vec![
-        Span::styled(format!(" {} ", app.model), Style::new().fg(Color::Black).bg(Color::Cyan)),
+        Span::styled(format!(" {} ", app.choice_name()), Style::new().fg(Color::Black).bg(Color::Cyan)),
         Span::styled(format!(" R {} ", app.r_level_label()), Style::new().fg(Color::Black).bg(Color::White)),
         Span::raw(input),
         // The library names settings in backticks; the app has no flags, so plain names.

@@ -3,7 +3,7 @@
 //! state and starts the effects (`super::jobs`).
 
 use super::jobs::Effect;
-use super::state::{list_offset, list_rows, App, Input, Pane, R_LEVELS};
+use super::state::{list_offset, list_rows, App, Choice, Input, Pane, R_LEVELS};
 use super::ui::layout;
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{ModelKind, Region};
@@ -231,9 +231,16 @@ impl App {
                 Pane::Canvas => {}
             },
             Action::NextModel => {
+                // pedcast's models, then each forecasts file, then round again.
                 let all = ModelKind::ALL;
-                let i = all.iter().position(|m| *m == self.model).unwrap_or(0);
-                self.set_model(all[(i + 1) % all.len()], fx);
+                let n = all.len() + self.forecasts.len();
+                let i = match self.choice() {
+                    Choice::Model(m) => all.iter().position(|x| *x == m).unwrap_or(0),
+                    Choice::Forecasts(f) => all.len() + f,
+                };
+                let next = (i + 1) % n;
+                self.forecasts_sel = next.checked_sub(all.len());
+                self.set_model(all[next.min(all.len() - 1)], fx);
             }
             Action::NextRLevel => self.next_r_level(fx),
             Action::SetRLevel(r) => self.set_r_level(r, fx),
