@@ -33,7 +33,8 @@ fn new_app() -> (tempfile::TempDir, App) {
     (tmp, app)
 }
 
-/// Foreground colours of the canvas cells that hold a braille dot.
+/// Foreground colours of the canvas cells that hold a braille dot or a centre mark (`+`,
+/// a region narrower than a cell).
 fn canvas_colors(t: &Terminal<TestBackend>, app: &App) -> Vec<Color> {
     let buf = t.backend().buffer();
     let a = layout(app, buf.area).canvas;
@@ -41,7 +42,7 @@ fn canvas_colors(t: &Terminal<TestBackend>, app: &App) -> Vec<Color> {
     for y in a.y + 1..a.y + a.height - 1 {
         for x in a.x + 1..a.x + a.width - 1 {
             let c = &buf[(x, y)];
-            if c.symbol().chars().next().is_some_and(|ch| ('\u{2801}'..='\u{28ff}').contains(&ch)) {
+            if c.symbol() == "+" || c.symbol().chars().next().is_some_and(|ch| ('\u{2801}'..='\u{28ff}').contains(&ch)) {
                 out.push(c.fg);
             }
         }
@@ -265,4 +266,93 @@ fn several_modes_are_drawn_with_their_weights() {
     let colors = canvas_colors(&t, &app);
     assert!(!colors.contains(&MODE_REGION) && colors.contains(&region_color(Region::Aleatoric)), "moments alone");
     assert!(!text(&t).contains("0.70 "), "no weights drawn with the moments alone");
+}
+
+/// The filter's forecast with an epistemic part of 1 mm: far narrower than a cell.
+struct TinyEpistemic;
+
+impl Forecaster for TinyEpistemic {
+    fn name(&self) -> &str {
+        "ensemble"
+    }
+    fn forecast(&self, obs: &Observation) -> Forecast {
+        let mut f = KalmanBaseline.forecast(obs);
+        for s in &mut f.steps {
+            s.epistemic = Cov2::isotropic(0.001);
+            s.predictive = s.aleatoric + s.epistemic;
+        }
+        f
+    }
+}
+
+/// A region narrower than a cell is drawn as its centre mark (a `+` in its colour), and
+/// the info pane prints each kind's sigma in cm at the drawn steps and says so.
+#[test]
+fn a_region_below_the_resolution_is_marked_and_sized() {
+    let (_t, mut app) = new_app();
+    app.set_forecaster("all-ensemble", Arc::new(TinyEpistemic), "all-ensemble (tiny epistemic)");
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    key(&mut app, KeyCode::Enter);
+    let t = screen(&app, 120, 36);
+    let buf = t.backend().buffer();
+    let canvas = layout(&app, buf.area).canvas;
+    let marks = (canvas.y..canvas.y + canvas.height)
+        .flat_map(|y| (canvas.x..canvas.x + canvas.width).map(move |x| (x, y)))
+        .filter(|&(x, y)| buf[(x, y)].symbol() == "+" && buf[(x, y)].fg == region_color(Region::Epistemic))
+        .count();
+    assert_eq!(marks, 4, "one centre mark per drawn step");
+    let text = format!("{}", t.backend());
+    assert!(text.contains("epi cm") && text.contains("0.10") && text.contains("below a cell"), "{text}");
+    // The rows are at the drawn steps, as the rings are: 1.2 to 4.8 s, or all 12 with `a`.
+    assert!(text.contains("1.2   2.4   3.6   4.8") && !text.contains("0.4   1.2"), "{text}");
+    key(&mut app, KeyCode::Char('a'));
+    let text = format!("{}", screen(&app, 120, 36).backend());
+    assert!(text.contains("0.4   0.8   1.2"), "{text}");
+}
+
+/// `tui --forecasts FILE`: the file is one more entry of the `m` cycle; a window it has
+/// no line for says so instead of drawing.
+#[test]
+fn a_forecasts_file_is_one_more_model() {
+    let (tmp, mut app) = new_app();
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    key(&mut app, KeyCode::Enter);
+    // Lines for windows 0 and 2 of turn_left: the filter's mean and covariance.
+    let l = app.loaded.as_ref().unwrap();
+    let sensing = pedcast::forecast::Sensing::new(l.group.q, pedcast::filter::RLevel::DEFAULT, 42).unwrap();
+    let lines: Vec<String> = [0, 2]
+        .iter()
+        .map(|&i| {
+            let w = &l.windows[i];
+            let f = KalmanBaseline.forecast(&sensing.observe(w));
+            serde_json::json!({
+                "scene": w.scene, "pedestrian": w.ped_id, "start_frame": w.start_frame, "model": "outside",
+                "mean": f.steps.iter().map(|s| s.mean).collect::<Vec<_>>(),
+                "predictive": f.steps.iter().map(|s| [s.predictive.xx, s.predictive.xy, s.predictive.yy]).collect::<Vec<_>>(),
+            })
+            .to_string()
+        })
+        .collect();
+    let path = tmp.path().join("outside.jsonl");
+    std::fs::write(&path, lines.join("\n")).unwrap();
+    app.forecasts = vec![Arc::new(pedcast::imported::ForecastsFile::read(&path).unwrap())];
+    // ensemble, dropout, kf, cv, then the file.
+    for _ in 0..4 {
+        key(&mut app, KeyCode::Char('m'));
+    }
+    let text = format!("{}", screen(&app, 120, 36).backend());
+    assert!(text.contains(" outside ") && text.contains("forecasts from"), "{text}");
+    assert!(app.current.as_ref().is_some_and(|c| c.index == 0 && c.forecast.has_uncertainty));
+    key(&mut app, KeyCode::Down);
+    assert!(app.current.is_none());
+    assert!(app.status.contains("outside has no forecast of this window"), "{}", app.status);
+    key(&mut app, KeyCode::Down);
+    assert_eq!(app.current.as_ref().map(|c| c.index), Some(2));
+    // And round again to the ensemble.
+    key(&mut app, KeyCode::Char('m'));
+    assert!(format!("{}", screen(&app, 120, 36).backend()).contains(" ensemble "));
 }

@@ -85,7 +85,7 @@ pub fn layout(app: &App, area: Rect) -> Areas {
     let [left, right] = Layout::horizontal([Constraint::Length(left_w), Constraint::Min(40)]).areas(main);
     let src_rows = (app.sources.len() as u16 + 2).min(left.height / 2);
     let [sources, windows] = Layout::vertical([Constraint::Length(src_rows), Constraint::Min(4)]).areas(left);
-    let [canvas, info] = Layout::vertical([Constraint::Min(8), Constraint::Length(8)]).areas(right);
+    let [canvas, info] = Layout::vertical([Constraint::Min(8), Constraint::Length(10)]).areas(right);
     Areas { sources, windows, canvas, info, status }
 }
 
@@ -260,6 +260,38 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     Some(([cx - sx / 2.0, cx + sx / 2.0], [cy - sy / 2.0, cy + sy / 2.0]))
 }
 
+/// One kind's 1-sigma region at a step as drawn: an ellipse's major sigma (the total's
+/// outer ellipse), m.
+pub fn region_sigma(step: &crate::forecast::StepForecast, region: Region) -> f64 {
+    let cov = match region {
+        Region::Aleatoric => step.aleatoric,
+        Region::Epistemic => step.epistemic,
+        Region::Sensing => step.sensing,
+        Region::Total => step.total_outer(),
+    };
+    cov.axes().var_major.max(0.0).sqrt()
+}
+
+/// Whether a region spans less than a cell of `cell_m` metres across (its 1-sigma
+/// diameter): drawn as its centre mark.
+pub fn below_resolution(step: &crate::forecast::StepForecast, region: Region, cell_m: f64) -> bool {
+    2.0 * region_sigma(step, region) < cell_m
+}
+
+/// Whether the total region is within 10 % of the aleatoric one in size (sensing and
+/// epistemic add almost nothing): drawn dashed.
+pub fn nearly_aleatoric(step: &crate::forecast::StepForecast) -> bool {
+    let (a, t) = (region_sigma(step, Region::Aleatoric), region_sigma(step, Region::Total));
+    a > 0.0 && t < 1.1 * a
+}
+
+/// Every other segment of a closed polyline.
+fn dashed(ctx: &mut ratatui::widgets::canvas::Context, pts: &[[f64; 2]], color: Color) {
+    for p in pts.windows(2).step_by(2) {
+        ctx.draw(&CLine::new(p[0][0], p[0][1], p[1][0], p[1][1], color));
+    }
+}
+
 fn polyline(ctx: &mut ratatui::widgets::canvas::Context, pts: &[[f64; 2]], color: Color) {
     for p in pts.windows(2) {
         ctx.draw(&CLine::new(p[0][0], p[0][1], p[1][0], p[1][1], color));
@@ -330,9 +362,22 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
             // The drawn steps only (1.2, 2.4, 3.6, 4.8 s; `a` toggles all 12), so that
             // they read as rings growing with the horizon.
             let steps = drawn_steps(app.all_steps);
+            let cell_m = (xb[1] - xb[0]) / area.width.saturating_sub(2).max(1) as f64;
             for region in DRAW_ORDER.into_iter().filter(|r| app.show.contains(*r)) {
                 for &k in &steps {
-                    polyline(ctx, &cur.forecast.steps[k].region_boundary(region, 32), region_color(region));
+                    let step = &cur.forecast.steps[k];
+                    let color = region_color(region);
+                    if below_resolution(step, region, cell_m) {
+                        // Narrower than a cell: its centre, so that it does not vanish
+                        // (the info pane prints its size).
+                        ctx.print(step.mean[0], step.mean[1], Line::styled("+", Style::new().fg(color)));
+                    } else if region == Region::Total && nearly_aleatoric(step) {
+                        // Where sensing and epistemic add almost nothing, the total lies
+                        // on the aleatoric ring: dashed, so that both read.
+                        dashed(ctx, &step.region_boundary(region, 64), color);
+                    } else {
+                        polyline(ctx, &step.region_boundary(region, 32), color);
+                    }
                 }
                 ctx.layer();
             }
@@ -403,27 +448,42 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
         lines.push(Line::from(row));
     }
     if cur.forecast.has_uncertainty {
-        let steps = [0usize, 2, 4, 6, 9, PRED_LEN - 1];
-        // Rows: major-axis 1-sigma (m) of the predictive, sensing and total (outer
-        // ellipse) regions at some future times.
-        let mut head = "t (s)".to_string();
-        for k in steps {
+        // The drawn steps (all 12 with `a`), as the rings: each kind's 1-sigma major
+        // semi-axis in cm (the total's outer ellipse), so that a centimetre reads.
+        let steps = drawn_steps(app.all_steps);
+        let mut head = "t (s)    ".to_string();
+        for &k in &steps {
             head.push_str(&format!("{:>6.1}", (k + 1) as f64 * DT_S));
         }
         lines.push(Line::from(head).bold());
-        let sig = |c: crate::uncertainty::Cov2| c.axes().var_major.max(0.0).sqrt();
-        type Get = fn(&crate::forecast::StepForecast) -> crate::uncertainty::Cov2;
-        let rows: [(&str, Get); 3] =
-            [("pred ", |s| s.predictive), ("sens ", |s| s.sensing), ("total", |s| s.total_outer())];
-        for (name, get) in rows {
-            let mut row = name.to_string();
-            for k in steps {
-                row.push_str(&format!("{:>6.2}", sig(get(&cur.forecast.steps[k]))));
+        let canvas = layout(app, app.screen).canvas;
+        let cell_m = view_bounds(app, canvas).map(|(xb, _)| (xb[1] - xb[0]) / canvas.width.saturating_sub(2).max(1) as f64);
+        for region in Region::ALL {
+            let mut row = format!("{:<9}", format!("{} cm", &region.name()[..3]));
+            for &k in &steps {
+                row.push_str(&format!("{:>6}", cm(region_sigma(&cur.forecast.steps[k], region))));
             }
-            lines.push(Line::from(row));
+            let last = &cur.forecast.steps[steps[steps.len() - 1]];
+            let mut line = vec![Span::styled(row, Style::new().fg(region_color(region)))];
+            if let Some(c) = cell_m.filter(|&c| app.show.contains(region) && below_resolution(last, region, c)) {
+                line.push(Span::raw(format!("  below a cell ({} cm): drawn +", cm(c))));
+            }
+            lines.push(Line::from(line));
         }
     }
     f.render_widget(Paragraph::new(lines).block(block), area);
+}
+
+/// A length in metres as centimetres: two decimals under 1 cm, one under 10, whole above.
+fn cm(m: f64) -> String {
+    let c = 100.0 * m;
+    if c < 1.0 {
+        format!("{c:.2}")
+    } else if c < 10.0 {
+        format!("{c:.1}")
+    } else {
+        format!("{c:.0}")
+    }
 }
 
 fn draw_status(f: &mut Frame, app: &App, area: Rect) {
@@ -557,7 +617,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("Enter", "open a source / go to the canvas"),
     ("Esc", "close, clear the filter, go back"),
     ("/", "filter windows by pedestrian id"),
-    ("m", "next model: ensemble, dropout, kf, cv"),
+    ("m", "next model: ensemble, dropout, kf, cv, --forecasts files"),
     ("r / R", "next / type an R level (0-20 %, auto)"),
     ("1 2 3 4", "toggle: aleatoric epistemic sensing total"),
     ("a", "regions at all 12 steps / at 1.2 2.4 3.6 4.8 s"),
@@ -569,7 +629,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("w / W", "record the window / the source to .rrd"),
     ("c", "cancel the running job"),
     ("mouse", "click a source or window; scroll"),
-    ("window panel", "major-axis 1-sigma (m): pred sens total"),
+    ("window panel", "each kind's 1-sigma (cm) at the drawn steps; + under a cell"),
     ("? / q / Ctrl-C", "this help / quit"),
 ];
 
