@@ -1295,3 +1295,33 @@ fn forecasts_written_by_pedcast_read_back_to_the_same_metrics() {
     assert!(stderr.contains(": 42 lines: 40 matched to 1197 windows, 1 unmatched, 1 duplicated"), "{stderr}");
     assert_eq!(rows[1]["windows"].as_u64(), Some(40));
 }
+
+/// `pedcast report --forecasts FILE`: the file's model is drawn beside pedcast's in the
+/// figures at R = 5 %, in a colour of its own.
+#[test]
+fn report_draws_a_forecasts_file_beside_the_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = pedcast()
+        .args(["forecast", "--model", "kf", "--source", "scenarios", "--scene", "walk_normal,turn_left"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let file = dir.path().join("outside.jsonl");
+    let text = String::from_utf8(out.stdout).unwrap().replace("\"model\":\"kf\"", "\"model\":\"outside\"");
+    std::fs::write(&file, text).unwrap();
+    let figures = dir.path().join("figures");
+    pedcast()
+        .args(["report", "--source", "scenarios", "--scene", "walk_normal,turn_left", "--r-levels", "5"])
+        .arg("--out")
+        .arg(&figures)
+        .arg("--forecasts")
+        .arg(&file)
+        .assert()
+        .success();
+    for stem in ["calibration", "scenes_ade", "horizon_error"] {
+        let svg = std::fs::read_to_string(figures.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.contains(">outside<") && svg.contains(">kf<"), "{stem}");
+    }
+    let r_level = std::fs::read_to_string(figures.join("r_level_ade.svg")).unwrap();
+    assert!(!r_level.contains(">outside<"), "a file is at one R level");
+}

@@ -4,7 +4,7 @@
 //! ensemble size, and the error and region size per horizon step. Every number comes
 //! from `pedcast eval`'s rows ([`super::eval::eval_rows`]), means over the scenes.
 
-use super::eval::{eval_rows, CalibrationArg, EvalOptions, EvalRow};
+use super::eval::{eval_rows, eval_rows_side_by_side, CalibrationArg, EvalOptions, EvalRow};
 use super::SourceArg;
 use crate::data::DataDir;
 use crate::error::{Check, Error, ParamError};
@@ -32,6 +32,26 @@ pub struct ReportArgs {
     /// Worker threads (default: every core).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Forecasts from another model (as `pedcast eval --forecasts`): its lines beside
+    /// pedcast's models in the figures at R = 5 % (calibration, per scene, per horizon
+    /// step), every model then on the windows each file has. May be given more than once.
+    #[arg(long, value_name = "FILE")]
+    pub forecasts: Vec<PathBuf>,
+}
+
+/// A model drawn in the figures: one of pedcast's, or a forecasts file's.
+#[derive(Clone, Debug)]
+struct Drawn {
+    name: String,
+    color: &'static str,
+    /// pedcast's model (`None` for a forecasts file).
+    kind: Option<ModelKind>,
+}
+
+impl Drawn {
+    fn model(m: ModelKind) -> Self {
+        Drawn { name: m.to_string(), color: color(m), kind: Some(m) }
+    }
 }
 
 /// The ensemble sizes of the ensemble-size figure: the first 1, 2, ... members.
@@ -94,6 +114,19 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     let others = levels.iter().filter(|r| r.percent() != 5.0).count();
     let steps = 2 * ModelKind::ALL.len() + others * ModelKind::ALL.len() + ENSEMBLE_MEMBERS;
     let bar = crate::job::progress_bar(steps as u64, "report {bar:30} {pos}/{len} evaluations: {msg} [{eta} left]");
+    let request_of = |model: ModelKind, r: RLevel, members: Option<usize>| ForecastRequest {
+        source: args.source.into(),
+        scene: args.scene.clone(),
+        members,
+        r_level: RLevelChoice::Fixed(r),
+        ..ForecastRequest::new(model)
+    };
+    // The forecasts files, read once; checked before anything is evaluated.
+    let files: Vec<ForecastRequest> = args
+        .forecasts
+        .iter()
+        .map(|p| request_of(ModelKind::Kf, five, None).of_forecasts(p))
+        .collect::<Result<_, Error>>()?;
     let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<usize>| {
         bar.set_message(format!(
             "{model} at R = {} %{}",
@@ -101,28 +134,47 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
             members.map_or(String::new(), |m| format!(", M = {m}"))
         ));
         bar.inc(1);
-        let request = ForecastRequest {
-            source: args.source.into(),
-            scene: args.scene.clone(),
-            members,
-            r_level: RLevelChoice::Fixed(r),
-            ..ForecastRequest::new(model)
-        };
         let calibration = if model == ModelKind::Cv { CalibrationArg::None } else { calibration };
         let options = EvalOptions { threads: args.threads, ..EvalOptions::new(calibration) };
-        eval_rows(dir, &request.check()?, &options)
+        eval_rows(dir, &request_of(model, r, members).check()?, &options)
+    };
+    // At 5 % with the forecasts files: each model beside the files, on their windows
+    // (the files' rows once, beside kf).
+    let at5_with_files = |calibration: CalibrationArg| -> Result<Vec<(Drawn, Vec<EvalRow>)>, Error> {
+        let mut out = Vec::new();
+        for &m in ModelKind::ALL.iter() {
+            bar.set_message(format!("{m} at R = 5 %, beside the forecasts files"));
+            bar.inc(1);
+            // Every file beside every model, so that all are on the windows each file
+            // has; the files' rows are kept once.
+            let mut requests = vec![request_of(m, five, None).check()?];
+            requests.extend(files.iter().map(|f| f.clone().check()).collect::<Result<Vec<_>, _>>()?);
+            let with_files = m == ModelKind::Kf;
+            let calibration = if m == ModelKind::Cv { CalibrationArg::None } else { calibration };
+            let options = EvalOptions { threads: args.threads, ..EvalOptions::new(calibration) };
+            let mut rows = eval_rows_side_by_side(dir, &requests, &options)?.into_iter();
+            out.push((Drawn::model(m), rows.next().unwrap_or_default()));
+            if with_files {
+                for (k, rows) in rows.enumerate() {
+                    let name = files[k].model_name();
+                    let color = COLORS[(ModelKind::ALL.len() + k) % COLORS.len()];
+                    out.push((Drawn { name, color, kind: None }, rows));
+                }
+            }
+        }
+        Ok(out)
     };
     // At 5 %: with both recalibrations for the calibration figure (ADE and FDE do
     // not depend on them), and as forecast for the figures of NLL and region size,
     // which the offline recalibration would change.
-    let at5: Vec<(ModelKind, Vec<EvalRow>)> = ModelKind::ALL
-        .iter()
-        .map(|&m| Ok((m, eval(m, five, CalibrationArg::Both, None)?)))
-        .collect::<Result<_, Error>>()?;
-    let raw5: Vec<(ModelKind, Vec<EvalRow>)> = ModelKind::ALL
-        .iter()
-        .map(|&m| Ok((m, eval(m, five, CalibrationArg::None, None)?)))
-        .collect::<Result<_, Error>>()?;
+    let (at5, raw5): (Vec<(Drawn, Vec<EvalRow>)>, Vec<(Drawn, Vec<EvalRow>)>) = if files.is_empty() {
+        let at = |c| -> Result<Vec<(Drawn, Vec<EvalRow>)>, Error> {
+            ModelKind::ALL.iter().map(|&m| Ok((Drawn::model(m), eval(m, five, c, None)?))).collect()
+        };
+        (at(CalibrationArg::Both)?, at(CalibrationArg::None)?)
+    } else {
+        (at5_with_files(CalibrationArg::Both)?, at5_with_files(CalibrationArg::None)?)
+    };
     let scenes: Vec<String> = at5[0].1.iter().map(|r| r.scene.clone()).collect();
     let where_ =
         format!("{} {}", args.source, if args.scene == "all" { "(every scene)".into() } else { args.scene.clone() });
@@ -135,8 +187,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     for m in ModelKind::ALL {
         let mut rows = Vec::new();
         for r in &levels {
-            let rs = if r.percent() == 5.0 {
-                raw5.iter().find(|(k, _)| *k == m).map(|(_, rs)| rs.clone()).unwrap_or_default()
+            let rs = if r.percent() == 5.0 && files.is_empty() {
+                raw5.iter().find(|(k, _)| k.kind == Some(m)).map(|(_, rs)| rs.clone()).unwrap_or_default()
             } else {
                 eval(m, *r, CalibrationArg::None, None)?
             };
@@ -161,7 +213,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
 }
 
 /// The rows of each model.
-type ByModel = [(ModelKind, Vec<EvalRow>)];
+type ByModel = [(Drawn, Vec<EvalRow>)];
 
 /// The calibration figures: as forecast, and under online recalibration as the gap to
 /// the ideal.
@@ -185,16 +237,11 @@ fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'
     }];
     for (m, rows) in at5 {
         if let Some(c) = mean_vec(rows, |r| r.metrics.calibration.map(|c| c.to_vec())) {
-            series.push(Series {
-                name: m.to_string(),
-                color: color(*m),
-                points: calibration_curve(&c),
-                style: Style::Line,
-            });
+            series.push(Series { name: m.name.clone(), color: m.color, points: calibration_curve(&c), style: Style::Line });
         }
         if let Some(c) = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec())) {
             let points = calibration_curve(&c).into_iter().map(|(l, v)| (l, v - l)).collect();
-            gaps.push(Series { name: m.to_string(), color: color(*m), points, style: Style::Line });
+            gaps.push(Series { name: m.name.clone(), color: m.color, points, style: Style::Line });
         }
     }
     Figure {
@@ -227,14 +274,14 @@ fn scene_figures(out: &Path, at5: &ByModel, scenes: &[String], source: SourceArg
     let mut written = Vec::new();
     // ADE and FDE per scene, over kf's (cv's errors are several times the others': on
     // one axis in metres they would flatten the differences that matter).
-    let kf5 = &at5.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1;
+    let kf5 = &at5.iter().find(|(m, _)| m.kind == Some(ModelKind::Kf)).expect("kf is evaluated").1;
     for (stem, what, get) in [("scenes_ade", "ADE", 0usize), ("scenes_fde", "FDE", 1)] {
         let value = |r: &EvalRow| if get == 0 { r.metrics.ade } else { r.metrics.fde };
         let series = at5
             .iter()
             .map(|(m, rows)| Series {
-                name: m.to_string(),
-                color: color(*m),
+                name: m.name.clone(),
+                color: m.color,
                 points: rows.iter().zip(kf5).enumerate().map(|(i, (r, k))| (i as f64, value(r) / value(k))).collect(),
                 style: Style::Bars,
             })
@@ -361,7 +408,7 @@ fn horizon_figures(out: &Path, raw5: &ByModel, where_: &str) -> Result<Vec<&'sta
     let step = |v: Vec<f64>| -> Vec<(f64, f64)> {
         v.into_iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, e)).collect()
     };
-    let kf_raw = &raw5.iter().find(|(m, _)| *m == ModelKind::Kf).expect("kf is evaluated").1;
+    let kf_raw = &raw5.iter().find(|(m, _)| m.kind == Some(ModelKind::Kf)).expect("kf is evaluated").1;
     let kf_error = mean_vec(kf_raw, |r| Some(r.metrics.step_error.clone()));
     for (stem, what, sigma) in [
         ("horizon_error", "mean displacement error / kf's", false),
@@ -376,7 +423,7 @@ fn horizon_figures(out: &Path, raw5: &ByModel, where_: &str) -> Result<Vec<&'sta
                     let kf = kf_error.as_ref()?;
                     mean_vec(rows, |r| Some(r.metrics.step_error.clone()))?.iter().zip(kf).map(|(e, k)| e / k).collect()
                 };
-                Some(Series { name: m.to_string(), color: color(*m), points: step(v), style: Style::Line })
+                Some(Series { name: m.name.clone(), color: m.color, points: step(v), style: Style::Line })
             })
             .collect();
         let (series, y_range, cv) = if sigma { (series, None, String::new()) } else { without_cv(series) };
