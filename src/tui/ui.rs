@@ -275,7 +275,8 @@ pub fn region_sigma(step: &crate::forecast::StepForecast, region: Region) -> f64
 /// Whether a region spans less than a cell of `cell_m` metres across (its 1-sigma
 /// diameter): drawn as its centre mark.
 pub fn below_resolution(step: &crate::forecast::StepForecast, region: Region, cell_m: f64) -> bool {
-    2.0 * region_sigma(step, region) < cell_m
+    let sigma = region_sigma(step, region);
+    sigma > 0.0 && 2.0 * sigma < cell_m
 }
 
 /// Whether the total region is within 10 % of the aleatoric one in size (sensing and
@@ -367,7 +368,10 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
                 for &k in &steps {
                     let step = &cur.forecast.steps[k];
                     let color = region_color(region);
-                    if below_resolution(step, region, cell_m) {
+                    if region_sigma(step, region) == 0.0 {
+                        // The model has none of this kind (the filter's epistemic part).
+                        continue;
+                    } else if below_resolution(step, region, cell_m) {
                         // Narrower than a cell: its centre, so that it does not vanish
                         // (the info pane prints its size).
                         ctx.print(step.mean[0], step.mean[1], Line::styled("+", Style::new().fg(color)));
@@ -461,7 +465,9 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
         for region in Region::ALL {
             let mut row = format!("{:<9}", format!("{} cm", &region.name()[..3]));
             for &k in &steps {
-                row.push_str(&format!("{:>6}", cm(region_sigma(&cur.forecast.steps[k], region))));
+                // A kind the model has none of: `-`, not a size.
+                let sigma = region_sigma(&cur.forecast.steps[k], region);
+                row.push_str(&format!("{:>6}", if sigma == 0.0 { "-".to_string() } else { cm(sigma) }));
             }
             let last = &cur.forecast.steps[steps[steps.len() - 1]];
             let mut line = vec![Span::styled(row, Style::new().fg(region_color(region)))];
