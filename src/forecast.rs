@@ -53,6 +53,26 @@ impl StepForecast {
         minkowski_boundary(self.sensing, self.predictive, self.mean, n)
     }
 
+    /// One kind's 1-sigma size: the major semi-axis of its ellipse (the total's outer
+    /// ellipse), m; 0 for a kind the forecast has none of.
+    pub fn region_sigma(&self, region: Region) -> f64 {
+        let cov = match region {
+            Region::Aleatoric => self.aleatoric,
+            Region::Epistemic => self.epistemic,
+            Region::Sensing => self.sensing,
+            Region::Total => self.total_outer(),
+        };
+        cov.axes().var_major.max(0.0).sqrt()
+    }
+
+    /// Whether the total region is within 10 % of the aleatoric one in size (sensing
+    /// and epistemic add almost nothing): the displays then draw it dashed, so that the
+    /// two read apart.
+    pub fn total_on_aleatoric(&self) -> bool {
+        let (a, t) = (self.region_sigma(Region::Aleatoric), self.region_sigma(Region::Total));
+        a > 0.0 && t < 1.1 * a
+    }
+
     /// The 1-sigma boundary of one kind of region as a closed polyline of about `n`
     /// points (m): an ellipse, or the exact Minkowski boundary for the total.
     pub fn region_boundary(&self, region: Region, n: usize) -> Vec<[f64; 2]> {

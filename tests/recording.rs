@@ -311,9 +311,12 @@ fn a_one_window_recording_plays_out_its_regions_growing() {
     let out = log_hotel(dir.path(), "40", &[]);
     let rows = rows_per_entity(&out);
     assert_eq!(rows.get("/scene/playout/observed"), Some(&1));
-    let regions = entity_rows(&out, "/scene/playout/regions/total", "horizon");
+    // The aleatoric rings, one strip each (the total's are dashes where it lies on
+    // the aleatoric ring; see below).
+    let regions = entity_rows(&out, "/scene/playout/regions/aleatoric", "horizon");
+    let totals = entity_rows(&out, "/scene/playout/regions/total", "horizon");
     let truth = entity_rows(&out, "/scene/playout/truth/points", "horizon");
-    assert_eq!((regions.len(), truth.len()), (12, 12));
+    assert_eq!((regions.len(), totals.len(), truth.len()), (12, 12, 12));
     for (k, row) in truth.iter().enumerate() {
         // At 0.4 (k + 1) s, the truth up to step k.
         assert!((row["index"].as_f64().unwrap() - 0.4 * (k + 1) as f64).abs() < 1e-9, "row {k}: {row}");
@@ -342,6 +345,13 @@ fn a_one_window_recording_plays_out_its_regions_growing() {
     }
     // The window panel names the window played out.
     assert_eq!(entity_rows(&out, "/window_info/playout", "horizon").len(), 1);
+    // At 4.8 s hotel's total lies within 10 % of its aleatoric ring: dashed, every
+    // other segment of its ring as a strip of two points; a ring of its own is one
+    // strip of many.
+    let last = totals[11]["LineStrips2D:strips"].as_array().unwrap();
+    let dashes = last.iter().filter(|s| s.as_array().unwrap().len() == 2).count();
+    let whole = last.iter().filter(|s| s.as_array().unwrap().len() > 2).count();
+    assert!(dashes >= 20 && dashes + whole > 4, "{dashes} dashes, {whole} rings");
 }
 
 /// A user's CSV logs like a built-in source.
@@ -375,6 +385,12 @@ fn a_users_csv_logs_to_a_recording() {
     let summary = entity_rows(&out, "/summary", "window");
     let text = summary.last().unwrap()["TextDocument:text"].to_string();
     assert!(text.contains("all-ensemble (M = 3, shipped)") && text.contains("| R level | 5 % |"), "{text}");
+    // The shares of the total variance: a stacked bar per drawn step, its numbers in
+    // the summary (an ensemble's epistemic share, too thin to see, reads there).
+    for kind in ["aleatoric", "epistemic", "sensing"] {
+        assert_eq!(rows.get(&format!("/shares/{kind}")), Some(&1), "{rows:?}");
+    }
+    assert!(text.contains("Shares of the total variance") && text.contains("epistemic 0."), "{text}");
 }
 
 /// Logs hotel's windows `range` with kf into `dir`/hotel.rrd, with `extra` arguments.

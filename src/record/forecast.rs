@@ -41,6 +41,8 @@
 //! | `calibration` | Transform3D (static) | the same y-up mirror |
 //! | `calibration/{ideal,before,after}` | LineStrips2D, Points2D (static) | coverage against nominal level over the logged windows: the ideal diagonal, as forecast, and under online recalibration (ACI, gamma 0.03), labelled with their MACE |
 //! | `horizon/error` | BarChart (static) | mean displacement error (m) per future step, against its horizon in seconds (0.4 to 4.8) |
+//! | `shares` | Transform3D (static) | the same y-up mirror |
+//! | `shares/{aleatoric,epistemic,sensing}`, `shares/ticks` | LineStrips2D, Points2D (static) | each kind's share of the total variance (trace) at the drawn steps over the logged windows, stacked into one bar of height 1 per step (aleatoric at the bottom); the summary lists the same shares in % |
 //! | `summary` | TextDocument (static) | model (its provenance label), R level, seed, scene, pedcast version |
 //! | `window_info` | TextDocument | the current window's id and metrics |
 //!
@@ -135,6 +137,10 @@ pub fn blueprint(timeline: &str) -> Blueprint {
                         .with_contents(["/calibration/**"])
                         .into(),
                     BarChartView::new("error per horizon step (m against s)").with_origin("/horizon/error").into(),
+                    Spatial2DView::new("variance shares per step: aleatoric, epistemic, sensing")
+                        .with_origin("/")
+                        .with_contents(["/shares/**"])
+                        .into(),
                 ])
                 .into(),
                 TextDocumentView::new("summary").with_origin("/summary").into(),
@@ -229,7 +235,24 @@ fn log_regions(rec: &Recording, base: &EntityPath, f: &Forecast, steps: &[usize]
         return Ok(());
     }
     for (i, region) in Region::ALL.into_iter().enumerate() {
-        let strips = LineStrips2D::new(rings(f, region, steps))
+        let mut rings = rings(f, region, steps);
+        if region == Region::Total {
+            // Where the total lies on the aleatoric ring (sensing and epistemic add
+            // almost nothing), dashed, so that the two read apart.
+            rings = steps
+                .iter()
+                .zip(rings)
+                .flat_map(|(&k, ring)| {
+                    if f.steps[k].total_on_aleatoric() {
+                        let as_f64: Vec<[f64; 2]> = ring.iter().map(|p| [p[0] as f64, p[1] as f64]).collect();
+                        crate::uncertainty::dashes(&as_f64).into_iter().map(|d| pts(&d)).collect()
+                    } else {
+                        vec![ring]
+                    }
+                })
+                .collect();
+        }
+        let strips = LineStrips2D::new(rings)
             .with_colors([color(REGION_COLORS[i])])
             .with_radii([rerun::Radius::new_ui_points(REGION_RADII[i])])
             .with_draw_order(REGION_DRAW_ORDER[i]);
@@ -598,6 +621,9 @@ fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window],
         extra.push_str(&format!(", {:.3} under online recalibration (blue)", mace(a)));
     }
     extra.push_str(".\n");
+    if let Some(line) = log_shares(rec, &m)? {
+        extra.push_str(&line);
+    }
     log_summary_with(rec, provenance, &extra)?;
     // y upward, by the transform at `calibration`.
     rec.log_static("calibration", &y_up())?;
@@ -639,6 +665,54 @@ fn log_calibration(rec: &Recording, provenance: &Provenance, windows: &[Window],
         )?;
     }
     Ok(())
+}
+
+/// Logs the shares of the total variance per drawn step as a stacked bar chart
+/// (static, `shares`, y up): per step a bar of height 1 made of the aleatoric (bottom),
+/// epistemic and sensing shares in their colours, with the horizon's ticks; returns
+/// the summary's line of the same numbers (a share too thin to see still reads there).
+fn log_shares(rec: &Recording, m: &Metrics) -> Result<Option<String>> {
+    let (Some(a), Some(e), Some(s)) = (m.share_aleatoric, m.share_epistemic, m.share_sensing) else {
+        return Ok(None);
+    };
+    rec.log_static("shares", &y_up())?;
+    // Bars 0.15 wide on a unit square, filled with horizontal lines SHARE_FILL apart
+    // (a share under that shows no line: it reads in the summary instead).
+    let x = |i: usize| 0.15 + 0.25 * i as f32;
+    let seconds = |i: usize| (crate::forecast::DRAWN_STEPS[i] + 1) as f64 * DT_S;
+    const SHARE_FILL: f32 = 0.004;
+    let mut bottom = [0.0f32; 4];
+    for (name, share, c) in [("aleatoric", a, ALEATORIC), ("epistemic", e, EPISTEMIC), ("sensing", s, SENSING)] {
+        let mut lines: Vec<Vec<[f32; 2]>> = Vec::new();
+        for i in 0..4 {
+            let (lo, hi) = (bottom[i], bottom[i] + share[i] as f32);
+            bottom[i] = hi;
+            let mut y = (lo / SHARE_FILL).ceil() * SHARE_FILL;
+            while y <= hi {
+                lines.push(vec![[x(i) - 0.075, y], [x(i) + 0.075, y]]);
+                y += SHARE_FILL;
+            }
+        }
+        rec.log_static(
+            format!("shares/{name}"),
+            &LineStrips2D::new(lines).with_colors([color(c)]).with_radii([rerun::Radius::new_ui_points(1.0)]),
+        )?;
+    }
+    let mut ticks: Vec<[f32; 2]> = (0..4).map(|i| [x(i), -0.05]).collect();
+    let mut labels: Vec<String> = (0..4).map(|i| format!("{:.1} s", seconds(i))).collect();
+    ticks.extend([[0.0, 0.0], [0.0, 1.0]]);
+    labels.extend(["0".to_string(), "1".to_string()]);
+    rec.log_static(
+        "shares/ticks",
+        &Points2D::new(ticks).with_colors([color(IDEAL)]).with_radii([0.01]).with_labels(labels),
+    )?;
+    let pct = |v: &[f64; 4]| v.iter().map(|x| format!("{:.2}", 100.0 * x)).collect::<Vec<_>>().join(" / ");
+    Ok(Some(format!(
+        "\n**Shares of the total variance** at 1.2 / 2.4 / 3.6 / 4.8 s (%): aleatoric {}, epistemic {}, sensing {}.\n",
+        pct(&a),
+        pct(&e),
+        pct(&s)
+    )))
 }
 
 /// The order windows are recorded in: by their last observed second, then file and

@@ -260,16 +260,9 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     Some(([cx - sx / 2.0, cx + sx / 2.0], [cy - sy / 2.0, cy + sy / 2.0]))
 }
 
-/// One kind's 1-sigma region at a step as drawn: an ellipse's major sigma (the total's
-/// outer ellipse), m.
+/// One kind's 1-sigma size at a step ([`crate::forecast::StepForecast::region_sigma`]).
 pub fn region_sigma(step: &crate::forecast::StepForecast, region: Region) -> f64 {
-    let cov = match region {
-        Region::Aleatoric => step.aleatoric,
-        Region::Epistemic => step.epistemic,
-        Region::Sensing => step.sensing,
-        Region::Total => step.total_outer(),
-    };
-    cov.axes().var_major.max(0.0).sqrt()
+    step.region_sigma(region)
 }
 
 /// Whether a region spans less than a cell of `cell_m` metres across (its 1-sigma
@@ -279,17 +272,10 @@ pub fn below_resolution(step: &crate::forecast::StepForecast, region: Region, ce
     sigma > 0.0 && 2.0 * sigma < cell_m
 }
 
-/// Whether the total region is within 10 % of the aleatoric one in size (sensing and
-/// epistemic add almost nothing): drawn dashed.
-pub fn nearly_aleatoric(step: &crate::forecast::StepForecast) -> bool {
-    let (a, t) = (region_sigma(step, Region::Aleatoric), region_sigma(step, Region::Total));
-    a > 0.0 && t < 1.1 * a
-}
-
 /// Every other segment of a closed polyline.
 fn dashed(ctx: &mut ratatui::widgets::canvas::Context, pts: &[[f64; 2]], color: Color) {
-    for p in pts.windows(2).step_by(2) {
-        ctx.draw(&CLine::new(p[0][0], p[0][1], p[1][0], p[1][1], color));
+    for d in crate::uncertainty::dashes(pts) {
+        ctx.draw(&CLine::new(d[0][0], d[0][1], d[1][0], d[1][1], color));
     }
 }
 
@@ -375,7 +361,7 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
                         // Narrower than a cell: its centre, so that it does not vanish
                         // (the info pane prints its size).
                         ctx.print(step.mean[0], step.mean[1], Line::styled("+", Style::new().fg(color)));
-                    } else if region == Region::Total && nearly_aleatoric(step) {
+                    } else if region == Region::Total && step.total_on_aleatoric() {
                         // Where sensing and epistemic add almost nothing, the total lies
                         // on the aleatoric ring: dashed, so that both read.
                         dashed(ctx, &step.region_boundary(region, 64), color);

@@ -224,6 +224,12 @@ pub fn minkowski_boundary_point(sensing: Cov2, predictive: Cov2, u: [f64; 2]) ->
     [a[0] + b[0], a[1] + b[1]]
 }
 
+/// A polyline as dashes: every other one of its segments, each as its two ends (a
+/// dashed outline, for a ring drawn on top of another of nearly its size).
+pub fn dashes(points: &[[f64; 2]]) -> Vec<[[f64; 2]; 2]> {
+    points.windows(2).step_by(2).map(|p| [p[0], p[1]]).collect()
+}
+
 /// Closed polyline of the exact Minkowski boundary around `center`, from `n` equally
 /// spaced normal directions (the first point repeated at the end).
 pub fn minkowski_boundary(sensing: Cov2, predictive: Cov2, center: [f64; 2], n: usize) -> Vec<[f64; 2]> {
