@@ -821,3 +821,41 @@ fn a_stream_records_its_live_scene_and_streams_it_to_a_viewer() {
         std::thread::sleep(std::time::Duration::from_millis(200));
     }
 }
+
+/// `log --forecasts FILE` records another model's forecasts: the chosen windows the
+/// file has a line for, named by the file's model; a bad line writes nothing.
+#[test]
+fn a_forecasts_file_logs_its_windows_and_a_bad_one_writes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = pedcast().args(["forecast", "--model", "kf", "--scene", "hotel", "--windows", "3,5,9"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap().replace("\"model\":\"kf\"", "\"model\":\"outside\"");
+    let file = dir.path().join("outside.jsonl");
+    std::fs::write(&file, &text).unwrap();
+    let out = dir.path().join("outside.rrd");
+    let o = pedcast()
+        .args(["log", "--scene", "hotel", "--windows", "0..20", "--forecasts"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains(": 3 lines: 3 matched to 20 windows, 0 unmatched, 0 duplicated"), "{stderr}");
+    verify(&out);
+    assert_eq!(rows_of(&out, "/window_info").len(), 3);
+    let summary = entity_rows(&out, "/summary", "window");
+    let md = summary.last().unwrap()["TextDocument:text"].to_string();
+    assert!(md.contains("outside (forecasts from"), "{md}");
+    // A covariance that is not positive definite, on the second line: one line, nothing written.
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    lines[1] = lines[1].replacen("\"predictive\":[[", "\"predictive\":[[-", 1);
+    std::fs::write(&file, lines.join("\n")).unwrap();
+    let bad = dir.path().join("bad.rrd");
+    let o = pedcast().args(["log", "--scene", "hotel", "--forecasts"]).arg(&file).arg("--out").arg(&bad).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("outside.jsonl:2: `predictive` at step 1 (0.4 s)") && err.lines().count() == 1, "{err}");
+    assert!(!bad.exists());
+}
