@@ -325,7 +325,9 @@ fn json_lines(path: &Path, text: &str) -> Result<Vec<(usize, Line)>, Error> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            serde_json::from_str::<Line>(l).map(|line| (i + 1, line)).map_err(|e| Error::parse(path, i + 1, json_error(l, e)))
+            serde_json::from_str::<Line>(l)
+                .map(|line| (i + 1, line))
+                .map_err(|e| Error::parse(path, i + 1, json_error(l, e)))
         })
         .collect()
 }
@@ -368,8 +370,9 @@ fn csv_row(column: &HashMap<&str, usize>, record: &csv::StringRecord) -> Result<
     };
     let required = |name: &str| field(name).ok_or_else(|| format!("column `{name}` is empty: give it"));
     let start_frame = required("start_frame")?;
-    let start_frame =
-        start_frame.parse().map_err(|_| format!("column `start_frame`: cannot read '{start_frame}' as a whole number"))?;
+    let start_frame = start_frame
+        .parse()
+        .map_err(|_| format!("column `start_frame`: cannot read '{start_frame}' as a whole number"))?;
     let mut mean = Vec::with_capacity(PRED_LEN);
     for k in 1..=PRED_LEN {
         let (x, y) = (format!("mean_{k}_x"), format!("mean_{k}_y"));
@@ -385,7 +388,8 @@ fn csv_row(column: &HashMap<&str, usize>, record: &csv::StringRecord) -> Result<
             .map(|k| {
                 let e = |s: &str| {
                     let n = format!("{kind}_{k}_{s}");
-                    number(&n)?.ok_or_else(|| format!("column `{n}` is missing or empty: give all 12 steps of `{kind}`"))
+                    number(&n)?
+                        .ok_or_else(|| format!("column `{n}` is missing or empty: give all 12 steps of `{kind}`"))
                 };
                 Ok([e("xx")?, e("xy")?, e("yy")?])
             })
@@ -393,7 +397,9 @@ fn csv_row(column: &HashMap<&str, usize>, record: &csv::StringRecord) -> Result<
             .map(Some)
     };
     let json = |name: &str| -> Result<Option<serde_json::Value>, String> {
-        field(name).map(|v| serde_json::from_str(v).map_err(|e| format!("column `{name}`: {}", json_error(v, e)))).transpose()
+        field(name)
+            .map(|v| serde_json::from_str(v).map_err(|e| format!("column `{name}`: {}", json_error(v, e))))
+            .transpose()
     };
     Ok(Line {
         scene: required("scene")?.to_string(),

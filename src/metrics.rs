@@ -756,7 +756,10 @@ mod tests {
         assert!((m.sigma_error_spearman.unwrap() - 0.5).abs() < 1e-12);
         // Without uncertainty there is nothing to share.
         let mut cv = MetricsAccumulator::new();
-        cv.add(&Forecast::new(vec![crate::forecast::StepForecast::point([0.0, 0.0]); PRED_LEN], false), &[[1.0, 0.0]; 12]);
+        cv.add(
+            &Forecast::new(vec![crate::forecast::StepForecast::point([0.0, 0.0]); PRED_LEN], false),
+            &[[1.0, 0.0]; 12],
+        );
         assert_eq!((cv.finish().share_aleatoric, cv.scores().len()), (None, 0));
     }
 

@@ -157,10 +157,8 @@ fn eval_json_rows_have_the_documented_keys() {
         assert!(r["picp_total"].as_f64().unwrap() >= picp);
         // The filter's forecast has no epistemic part, and its covariance is the same
         // in every window: its sigma cannot rank the errors.
-        let shares: Vec<f64> = ["share_aleatoric", "share_epistemic", "share_sensing"]
-            .iter()
-            .map(|k| r[k][3].as_f64().unwrap())
-            .collect();
+        let shares: Vec<f64> =
+            ["share_aleatoric", "share_epistemic", "share_sensing"].iter().map(|k| r[k][3].as_f64().unwrap()).collect();
         assert_eq!(shares[1], 0.0);
         assert!((shares.iter().sum::<f64>() - 1.0).abs() < 1e-12 && shares[2] > 0.0);
         assert!(r["sigma_error_spearman"].is_null());
@@ -185,7 +183,11 @@ fn ood_against_gives_the_aurocs_of_the_variances() {
     assert_eq!(ens[0]["ood_windows"].as_u64(), Some(n));
     let sp = ens[0]["sigma_error_spearman"].as_f64().unwrap();
     assert!(sp > -1.0 && sp < 1.0, "{sp}");
-    one_line_error(Path::new("data"), &["eval", "--model", "kf", "--ood-against", "nowhere"], &["--ood-against nowhere"]);
+    one_line_error(
+        Path::new("data"),
+        &["eval", "--model", "kf", "--ood-against", "nowhere"],
+        &["--ood-against nowhere"],
+    );
 }
 
 #[test]
@@ -1270,7 +1272,8 @@ fn forecasts_written_by_pedcast_read_back_to_the_same_metrics() {
         "share_epistemic",
         "share_sensing",
     ];
-    for (model, format, name) in [("kf", "jsonl", "kf.jsonl"), ("kf", "csv", "kf.csv"), ("ensemble", "jsonl", "e.jsonl")]
+    for (model, format, name) in
+        [("kf", "jsonl", "kf.jsonl"), ("kf", "csv", "kf.csv"), ("ensemble", "jsonl", "e.jsonl")]
     {
         let file = write(model, format, name);
         let (rows, stderr) = rows(model, &file);

@@ -853,7 +853,8 @@ fn a_forecasts_file_logs_its_windows_and_a_bad_one_writes_nothing() {
     lines[1] = lines[1].replacen("\"predictive\":[[", "\"predictive\":[[-", 1);
     std::fs::write(&file, lines.join("\n")).unwrap();
     let bad = dir.path().join("bad.rrd");
-    let o = pedcast().args(["log", "--scene", "hotel", "--forecasts"]).arg(&file).arg("--out").arg(&bad).output().unwrap();
+    let o =
+        pedcast().args(["log", "--scene", "hotel", "--forecasts"]).arg(&file).arg("--out").arg(&bad).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("outside.jsonl:2: `predictive` at step 1 (0.4 s)") && err.lines().count() == 1, "{err}");

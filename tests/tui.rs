@@ -42,7 +42,8 @@ fn canvas_colors(t: &Terminal<TestBackend>, app: &App) -> Vec<Color> {
     for y in a.y + 1..a.y + a.height - 1 {
         for x in a.x + 1..a.x + a.width - 1 {
             let c = &buf[(x, y)];
-            if c.symbol() == "+" || c.symbol().chars().next().is_some_and(|ch| ('\u{2801}'..='\u{28ff}').contains(&ch)) {
+            if c.symbol() == "+" || c.symbol().chars().next().is_some_and(|ch| ('\u{2801}'..='\u{28ff}').contains(&ch))
+            {
                 out.push(c.fg);
             }
         }

@@ -727,8 +727,9 @@ fn request_rows(
                 let of = request.forecasts.is_some().then(|| request.model(models_dir, o)).transpose()?;
                 let f = of.as_ref().map_or(forecaster.as_ref(), |(f, _)| f.as_ref());
                 for (_, windows) in o.blocks() {
-                    let part =
-                        Pipeline::new(f, &sensing).threads(threads).map(&windows, |w, _, f| WindowScore::of(f, w.future()));
+                    let part = Pipeline::new(f, &sensing)
+                        .threads(threads)
+                        .map(&windows, |w, _, f| WindowScore::of(f, w.future()));
                     scores.extend(part.into_iter().flatten());
                 }
             }

@@ -279,7 +279,9 @@ pub fn run(dir: &DataDir, args: &LogArgs) -> Result<(), Error> {
 /// The one job of the command line's flags.
 fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
     let (Some(model), Some(out)) = (args.model.or(args.forecasts.as_ref().map(|_| ModelKind::Kf)), &args.out) else {
-        return Err(ParamError::Invalid("give --scene, --model (or --forecasts) and --out, or --plan FILE".into()).into());
+        return Err(
+            ParamError::Invalid("give --scene, --model (or --forecasts) and --out, or --plan FILE".into()).into()
+        );
     };
     let request = ForecastRequest {
         source: args.source.into(),

@@ -140,7 +140,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     };
     // At 5 % with the forecasts files: each model beside the files, on their windows
     // (the files' rows once, beside kf).
-    let at5_with_files = |calibration: CalibrationArg| -> Result<Vec<(Drawn, Vec<EvalRow>)>, Error> {
+    let at5_with_files = |calibration: CalibrationArg| -> Result<Vec<ModelRows>, Error> {
         let mut out = Vec::new();
         for &m in ModelKind::ALL.iter() {
             bar.set_message(format!("{m} at R = 5 %, beside the forecasts files"));
@@ -167,8 +167,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // At 5 %: with both recalibrations for the calibration figure (ADE and FDE do
     // not depend on them), and as forecast for the figures of NLL and region size,
     // which the offline recalibration would change.
-    let (at5, raw5): (Vec<(Drawn, Vec<EvalRow>)>, Vec<(Drawn, Vec<EvalRow>)>) = if files.is_empty() {
-        let at = |c| -> Result<Vec<(Drawn, Vec<EvalRow>)>, Error> {
+    let (at5, raw5): (Vec<ModelRows>, Vec<ModelRows>) = if files.is_empty() {
+        let at = |c| -> Result<Vec<ModelRows>, Error> {
             ModelKind::ALL.iter().map(|&m| Ok((Drawn::model(m), eval(m, five, c, None)?))).collect()
         };
         (at(CalibrationArg::Both)?, at(CalibrationArg::None)?)
@@ -212,8 +212,11 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     Ok(())
 }
 
+/// One model's rows.
+type ModelRows = (Drawn, Vec<EvalRow>);
+
 /// The rows of each model.
-type ByModel = [(Drawn, Vec<EvalRow>)];
+type ByModel = [ModelRows];
 
 /// The calibration figures: as forecast, and under online recalibration as the gap to
 /// the ideal.
@@ -237,7 +240,12 @@ fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'
     }];
     for (m, rows) in at5 {
         if let Some(c) = mean_vec(rows, |r| r.metrics.calibration.map(|c| c.to_vec())) {
-            series.push(Series { name: m.name.clone(), color: m.color, points: calibration_curve(&c), style: Style::Line });
+            series.push(Series {
+                name: m.name.clone(),
+                color: m.color,
+                points: calibration_curve(&c),
+                style: Style::Line,
+            });
         }
         if let Some(c) = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec())) {
             let points = calibration_curve(&c).into_iter().map(|(l, v)| (l, v - l)).collect();

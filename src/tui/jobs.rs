@@ -245,7 +245,8 @@ impl App {
             let matched = self.forecasts[i].matched(windows.iter().cloned());
             windows.retain(|w| matched.has(w.noise_seed(0)));
             if windows.is_empty() {
-                self.status = format!("nothing to record: {} has no line for these windows", self.forecasts[i].path.display());
+                self.status =
+                    format!("nothing to record: {} has no line for these windows", self.forecasts[i].path.display());
                 return;
             }
         }

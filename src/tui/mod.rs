@@ -17,6 +17,7 @@ pub mod update;
 
 use crate::data::DataDir;
 use crate::error::{Error, ParamError};
+use crate::imported::ForecastsFile;
 use ratatui::backend::Backend;
 use ratatui::crossterm::event::{self, DisableMouseCapture, EnableMouseCapture};
 use ratatui::crossterm::execute;
@@ -24,7 +25,6 @@ use ratatui::layout::Rect;
 use ratatui::Terminal;
 use state::App;
 use std::io::IsTerminal;
-use crate::imported::ForecastsFile;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
@@ -76,10 +76,7 @@ where
 /// Opens the app in this terminal, and restores the terminal on quit, error or panic.
 pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>, forecasts: &[PathBuf]) -> Result<(), Error> {
     // A bad forecasts file is refused before the terminal is taken.
-    let files = forecasts
-        .iter()
-        .map(|p| ForecastsFile::read(p).map(Arc::new))
-        .collect::<Result<Vec<_>, Error>>()?;
+    let files = forecasts.iter().map(|p| ForecastsFile::read(p).map(Arc::new)).collect::<Result<Vec<_>, Error>>()?;
     if !std::io::stdout().is_terminal() {
         return Err(ParamError::Invalid(
             "the terminal app needs a terminal: run pedcast in one, or use 'pedcast eval' / 'pedcast log' in scripts"

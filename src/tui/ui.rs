@@ -447,7 +447,8 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
         }
         lines.push(Line::from(head).bold());
         let canvas = layout(app, app.screen).canvas;
-        let cell_m = view_bounds(app, canvas).map(|(xb, _)| (xb[1] - xb[0]) / canvas.width.saturating_sub(2).max(1) as f64);
+        let cell_m =
+            view_bounds(app, canvas).map(|(xb, _)| (xb[1] - xb[0]) / canvas.width.saturating_sub(2).max(1) as f64);
         for region in Region::ALL {
             let mut row = format!("{:<9}", format!("{} cm", &region.name()[..3]));
             for &k in &steps {
