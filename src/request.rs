@@ -459,7 +459,13 @@ impl Check for ForecastRequest {
         if self.q.is_some() && self.r_level == RLevelChoice::Auto {
             return ignored("`q`", "with `r_level` auto, which estimates q with the noise");
         }
-        if self.forecasts.is_some() {
+        // The settings of a network, on forecasts that have none.
+        let without_network = if self.forecasts.is_some() {
+            Some("on a forecasts file's forecasts, which have no network".to_string())
+        } else {
+            self.model.baseline().map(|_| format!("with `model` {}, which has no network", self.model))
+        };
+        if let Some(why) = without_network {
             for (flag, given) in [
                 ("`model_file`", self.model_file.is_some()),
                 ("`combine`", self.combine != Combine::None),
@@ -468,19 +474,7 @@ impl Check for ForecastRequest {
                 ("`no_shrink`", self.no_shrink),
             ] {
                 if given {
-                    return ignored(flag, "on a forecasts file's forecasts, which have no network");
-                }
-            }
-        } else if self.model.baseline().is_some() {
-            for (flag, given) in [
-                ("`model_file`", self.model_file.is_some()),
-                ("`combine`", self.combine != Combine::None),
-                ("`members`", self.members.is_some()),
-                ("`passes`", self.passes.is_some()),
-                ("`no_shrink`", self.no_shrink),
-            ] {
-                if given {
-                    return ignored(flag, &format!("with `model` {}, which has no network", self.model));
+                    return ignored(flag, &why);
                 }
             }
         }
