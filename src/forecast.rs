@@ -56,13 +56,21 @@ impl StepForecast {
     /// One kind's 1-sigma size: the major semi-axis of its ellipse (the total's outer
     /// ellipse), m; 0 for a kind the forecast has none of.
     pub fn region_sigma(&self, region: Region) -> f64 {
-        let cov = match region {
+        let c = self.region_cov(region);
+        // The larger eigenvalue, at least the larger diagonal entry's (a matrix of
+        // entries near 1e-8 m^2 must not round to none).
+        c.axes().var_major.max(c.xx.max(c.yy)).max(0.0).sqrt()
+    }
+
+    /// One kind's covariance (the total's outer ellipse); zero where the forecast has
+    /// none of that kind (the filter's epistemic part).
+    pub fn region_cov(&self, region: Region) -> Cov2 {
+        match region {
             Region::Aleatoric => self.aleatoric,
             Region::Epistemic => self.epistemic,
             Region::Sensing => self.sensing,
             Region::Total => self.total_outer(),
-        };
-        cov.axes().var_major.max(0.0).sqrt()
+        }
     }
 
     /// Whether the total region is within 10 % of the aleatoric one in size (sensing

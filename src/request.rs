@@ -101,6 +101,9 @@ pub struct ForecastRequest {
     pub windows: Option<String>,
     /// Only the windows of these pedestrian ids (comma-separated).
     pub tracks: Option<String>,
+    /// Only the windows whose last observed second lies in `A..B` (seconds of the
+    /// scene, half-open; either end may be left out).
+    pub time: Option<String>,
     /// Forecasts from another model, read from this forecasts file (JSON lines or CSV,
     /// as `pedcast forecast` writes them), instead of `model`.
     pub forecasts: Option<PathBuf>,
@@ -179,6 +182,7 @@ impl ForecastRequest {
             q: None,
             windows: None,
             tracks: None,
+            time: None,
             forecasts: None,
             imported: None,
         }
@@ -241,7 +245,7 @@ impl ForecastRequest {
             "scenarios" => Some(SourceSet::Scenarios),
             _ => None,
         };
-        let base = ForecastRequest { windows: None, tracks: None, ..self.clone() };
+        let base = ForecastRequest { windows: None, tracks: None, time: None, ..self.clone() };
         match source {
             Some(source) => Ok(ForecastRequest { source, scene: scene.trim().into(), csv: None, ..base }),
             None if Path::new(other).exists() => {
@@ -279,14 +283,35 @@ impl ForecastRequest {
             return csv_sources(csv, &self.scene);
         }
         Ok(match self.source {
-            SourceSet::EthUcy => Scene::parse_list(&self.scene)?
-                .into_iter()
-                .map(|scene| Source::Split { scene, protocol: self.protocol })
-                .collect(),
+            SourceSet::EthUcy => match Scene::parse_list(&self.scene) {
+                Ok(scenes) => {
+                    scenes.into_iter().map(|scene| Source::Split { scene, protocol: self.protocol }).collect()
+                }
+                // Not ETH/UCY's: the one source whose names they are (`turn_left`, `stopping`).
+                Err(e) => match self.source_of_names() {
+                    Some(set) => return ForecastRequest { source: set, ..self.clone() }.sources(),
+                    None => return Err(e.into()),
+                },
+            },
             SourceSet::EthUcyFull => Scene::parse_list(&self.scene)?.into_iter().map(Source::Recording).collect(),
             SourceSet::Vru => vru_sources(&self.scene)?,
             SourceSet::Scenarios => Scenario::parse_list(&self.scene)?.into_iter().map(Source::Scenario).collect(),
         })
+    }
+
+    /// The one other source (scenarios or VRU) every name of `scene` belongs to, where
+    /// there is one: so that `--scene turn_left` needs no `--source`. No two sources
+    /// share a name.
+    fn source_of_names(&self) -> Option<SourceSet> {
+        let names: Vec<&str> = self.scene.split(',').map(str::trim).collect();
+        let is_vru = |n: &str| n == Behaviour::STANDING_NAME || Behaviour::parse_list(n).is_ok();
+        if names.iter().all(|n| *n != "all" && Scenario::parse_list(n).is_ok()) {
+            Some(SourceSet::Scenarios)
+        } else if names.iter().all(|n| *n != "all" && is_vru(n)) {
+            Some(SourceSet::Vru)
+        } else {
+            None
+        }
     }
 
     /// The groups of test windows, one per scene (with the validation windows of their
@@ -308,7 +333,8 @@ impl ForecastRequest {
 
     /// The windows `windows` and `tracks` keep of a scene's `n`.
     pub fn selection(&self, n: usize) -> Result<Selection, ParamError> {
-        Selection::new(self.windows.as_deref(), self.tracks.as_deref(), n)
+        let s = Selection::new(self.windows.as_deref(), self.tracks.as_deref(), n)?;
+        Ok(Selection { time: self.time.as_deref().map(parse_time_range).transpose()?, ..s })
     }
 
     /// The network for a group (`--model-file`, or the group's own model by name) with its
@@ -403,7 +429,11 @@ impl ForecastRequest {
         Provenance {
             model: label,
             r_level: sensing.r_level.describe(self.r_level == RLevelChoice::Auto),
-            seed: self.seed,
+            // Real tracks carry their own noise: no seed draws any.
+            seed: match g.source {
+                Source::Vru(_) | Source::VruStanding | Source::Csv { .. } => None,
+                _ => Some(self.seed),
+            },
             scene: g.scene.clone(),
             source: g.source.group().to_string(),
             windows,
@@ -496,7 +526,8 @@ pub struct Provenance {
     pub model: String,
     /// The R level as [`crate::filter::RLevel::describe`] gives it.
     pub r_level: String,
-    pub seed: u64,
+    /// The seed of the simulated noise, where noise is simulated (ETH/UCY, scenarios).
+    pub seed: Option<u64>,
     pub scene: String,
     /// The group of sources it is of, as the terminal app lists it ([`Source::group`]).
     pub source: String,
@@ -633,6 +664,8 @@ pub fn parse_indices(spec: &str, n: usize) -> Result<Vec<usize>, ParamError> {
 pub struct Selection {
     indices: Option<std::collections::HashSet<usize>>,
     ids: Option<Vec<String>>,
+    /// `--time A..B`: the last observed second's half-open range.
+    time: Option<(f64, f64)>,
 }
 
 impl Selection {
@@ -640,6 +673,7 @@ impl Selection {
         Ok(Selection {
             indices: windows.map(|spec| parse_indices(spec, n)).transpose()?.map(|v| v.into_iter().collect()),
             ids: tracks.map(|t| t.split(',').map(|s| s.trim().to_string()).collect()),
+            time: None,
         })
     }
 
@@ -647,7 +681,28 @@ impl Selection {
     pub fn keeps(&self, index: usize, w: &Window) -> bool {
         self.indices.as_ref().is_none_or(|s| s.contains(&index))
             && self.ids.as_ref().is_none_or(|ids| ids.contains(&w.ped_id))
+            && self.time.is_none_or(|(a, b)| {
+                let t = w.last_observed_seconds();
+                t >= a && t < b
+            })
     }
+}
+
+/// `--time A..B` (seconds of the scene; `A..` and `..B` leave an end open).
+pub fn parse_time_range(spec: &str) -> Result<(f64, f64), ParamError> {
+    let bad = || {
+        ParamError::Invalid(format!(
+            "`time` '{spec}': give a half-open range of seconds of the scene, like 60..120, 60.. or ..30"
+        ))
+    };
+    let (a, b) = spec.trim().split_once("..").ok_or_else(bad)?;
+    let end =
+        |v: &str, open: f64| if v.trim().is_empty() { Ok(open) } else { v.trim().parse::<f64>().map_err(|_| bad()) };
+    let (a, b) = (end(a, f64::NEG_INFINITY)?, end(b, f64::INFINITY)?);
+    if a.is_nan() || b.is_nan() || a >= b {
+        return Err(ParamError::Invalid(format!("`time` '{spec}' is empty: give A..B with A < B (seconds)")));
+    }
+    Ok((a, b))
 }
 
 /// The scenes of the user's CSV tracks under `csv` that `scenes` names (`all`, or

@@ -458,6 +458,71 @@ fn data_list_names_every_source() {
             .and(predicate::str::contains("vru"))
             .and(predicate::str::contains("scenarios")),
     );
+    // Text columns are left-aligned under their header: each header starts where the
+    // column's values start.
+    let out = pedcast().args(["data", "list"]).output().unwrap();
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    for (header, value) in [("location", "built in"), ("status", "5 scenarios")] {
+        let at = lines[0].find(header).unwrap();
+        let row = lines.iter().find(|l| l.contains(value)).unwrap();
+        assert_eq!(row.find(value), Some(at), "{header}:\n{text}");
+    }
+}
+
+/// A scene name of one other source needs no `--source` (`turn_left` is a scenario);
+/// `--time A..B` keeps the windows whose last observed second is in the range; a
+/// `--windows` that holds none of `--tracks`' windows says so.
+#[test]
+fn scenes_resolve_in_every_source_and_windows_by_time() {
+    let rows = json_rows(&["eval", "--model", "kf", "--scene", "turn_left", "--format", "json"]);
+    assert_eq!(
+        (rows.len(), rows[0]["scene"].as_str(), rows[0]["protocol"].as_str()),
+        (1, Some("turn_left"), Some("all"))
+    );
+    let all = pedcast().args(["forecast", "--model", "cv", "--scene", "hotel"]).output().unwrap();
+    let some = pedcast().args(["forecast", "--model", "cv", "--scene", "hotel", "--time", "60..120"]).output().unwrap();
+    let t = |o: &std::process::Output| -> Vec<f64> {
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .map(|l| serde_json::from_str::<Value>(l).unwrap()["t"].as_f64().unwrap())
+            .collect()
+    };
+    let (all, some) = (t(&all), t(&some));
+    assert!(!some.is_empty() && some.iter().all(|s| (60.0..120.0).contains(s)), "{some:?}");
+    assert_eq!(some.len(), all.iter().filter(|s| (60.0..120.0).contains(*s)).count());
+    one_line_error(
+        Path::new("data"),
+        &["forecast", "--model", "cv", "--scene", "hotel", "--time", "9..3"],
+        &["--time", "A < B"],
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("mine.csv");
+    let mut text = String::from("id,t,x,y\n");
+    for id in ["a", "b", "c"] {
+        for k in 0..30 {
+            text.push_str(&format!("{id},{},{},0\n", k as f64 * 0.4, k as f64 * 0.5));
+        }
+    }
+    std::fs::write(&csv, text).unwrap();
+    let out = tmp.path().join("mine.rrd");
+    one_line_error(
+        Path::new("data"),
+        &[
+            "log",
+            "--model",
+            "kf",
+            "--csv",
+            csv.to_str().unwrap(),
+            "--tracks",
+            "c",
+            "--windows",
+            "5",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &["--windows 5 holds none of the 11 windows of --tracks c", "theirs are 22..=32"],
+    );
 }
 
 #[test]
@@ -645,12 +710,17 @@ fn a_trained_model_in_the_data_folder_takes_precedence_over_the_shipped_one() {
 fn report_writes_every_figure_as_svg_and_png() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("figures");
-    pedcast()
+    let run = pedcast()
         .args(["report", "--source", "scenarios", "--scene", "walk_normal,turn_left", "--r-levels", "0,5"])
         .arg("--out")
         .arg(&out)
-        .assert()
-        .success();
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // Not on a terminal: a line per evaluation as it starts, never minutes of silence.
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("report: evaluation ")).collect();
+    assert!(lines.len() >= 10 && lines[0].starts_with("report: evaluation 1 of "), "{stderr}");
     let stems = [
         "calibration",
         "calibration_online",

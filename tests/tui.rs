@@ -162,6 +162,43 @@ fn summary_table() {
     let text = format!("{}", t.backend());
     assert!(text.contains("error per horizon step") && text.contains("coverage against nominal"), "{text}");
     insta::assert_snapshot!("summary", t.backend());
+    // Every series shows, in its legend's colour: the current model's dots over the
+    // lines, cv's line; the legend names each once.
+    let buf = t.backend().buffer();
+    let count = |c: Color| buf.content().iter().filter(|cell| cell.fg == c && cell.symbol() != " ").count();
+    use pedcast::tui::ui::SUMMARY_COLORS;
+    assert!(count(SUMMARY_COLORS[0]) >= 12 + 4, "kf's dots in both charts and its legend entries");
+    assert!(count(SUMMARY_COLORS[1]) > 12, "cv's line");
+    assert_eq!(text.matches("kf (dots)").count(), 2, "{text}");
+    assert!(text.matches("│cv").count() + text.matches(" cv ").count() >= 1, "{text}");
+}
+
+/// Every view keeps to the 16 named colours (no 24-bit or 256-colour index), as the
+/// README promises: the start screen, a forecast, the help, the summary.
+#[test]
+fn every_view_uses_the_named_colours_only() {
+    let (_t, mut app) = new_app();
+    app.set_forecaster("all-ensemble", Arc::new(Fixed), "all-ensemble (fixed test forecaster)");
+    let mut views = vec![("start", screen(&app, 100, 30))];
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    key(&mut app, KeyCode::Enter);
+    views.push(("forecast", screen(&app, 100, 30)));
+    key(&mut app, KeyCode::Tab);
+    views.push(("canvas focus", screen(&app, 100, 30)));
+    key(&mut app, KeyCode::Char('s'));
+    views.push(("summary", screen(&app, 100, 30)));
+    key(&mut app, KeyCode::Esc);
+    key(&mut app, KeyCode::Char('?'));
+    views.push(("help", screen(&app, 100, 30)));
+    for (name, t) in &views {
+        for cell in t.backend().buffer().content() {
+            for c in [cell.fg, cell.bg] {
+                assert!(!matches!(c, Color::Rgb(..) | Color::Indexed(_)), "{name}: {c:?} at '{}'", cell.symbol());
+            }
+        }
+    }
 }
 
 #[test]
@@ -356,4 +393,27 @@ fn a_forecasts_file_is_one_more_model() {
     // And round again to the ensemble.
     key(&mut app, KeyCode::Char('m'));
     assert!(format!("{}", screen(&app, 120, 36).backend()).contains(" ensemble "));
+}
+
+/// The scale bar sits in the canvas's top border (where nothing else is drawn), as
+/// many whole cells long as its round length spans.
+#[test]
+fn the_scale_bar_is_a_round_length_in_whole_cells() {
+    use pedcast::tui::ui::scale_bar;
+    // 20 m over 80 cells: 0.25 m a cell, at most 20 cells: 5 m in 20.
+    let bar = scale_bar(20.0, 80).unwrap();
+    assert_eq!(bar, format!("├{}┤ 5 m ", "─".repeat(18)));
+    // 3 m over 100 cells: 3 cm a cell, at most 25: 50 cm in 17 (16.7).
+    let bar = scale_bar(3.0, 100).unwrap();
+    assert!(bar.ends_with(" 50 cm ") && bar.chars().take_while(|c| *c != ' ').count() == 17, "{bar}");
+    let (_t, mut app) = new_app();
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    key(&mut app, KeyCode::Enter);
+    let t = screen(&app, 100, 30);
+    let buf = t.backend().buffer();
+    let canvas = layout(&app, buf.area).canvas;
+    let top: String = (canvas.x..canvas.x + canvas.width).map(|x| buf[(x, canvas.y)].symbol().to_string()).collect();
+    assert!(top.contains("├") && top.contains("┤") && top.contains(" m "), "{top}");
 }

@@ -86,8 +86,8 @@ impl Windows {
     }
 }
 
-/// Reads a user CSV file or a folder of them (`frame,ped_id,x,y` or
-/// `t,ped_id,x,y`, resampled to 0.4 s as `pedcast eval --csv` does) into windows.
+/// Reads a user CSV file or a folder of them (a header naming `id,t,x,y`: seconds and
+/// metres; resampled to 0.4 s as `pedcast eval --csv` does) into windows.
 #[pyfunction]
 #[pyo3(signature = (path, data_dir = "data"))]
 fn read_csv(py: Python<'_>, path: &str, data_dir: &str) -> PyResult<Windows> {

@@ -517,6 +517,7 @@ impl EvalArgs {
             q: self.q,
             windows: None,
             tracks: None,
+            time: None,
             forecasts: None,
             imported: None,
         }

@@ -57,6 +57,10 @@ pub struct ForecastArgs {
     /// Only the windows of these pedestrian ids (comma-separated).
     #[arg(long)]
     pub tracks: Option<String>,
+    /// Only the windows whose last observed second of the scene is in A..B (half-open;
+    /// `60..120`, `60..`, `..30`): a stretch of the scene with every pedestrian in it.
+    #[arg(long, value_name = "A..B")]
+    pub time: Option<String>,
     /// Base seed of the simulated measurement noise.
     #[arg(long, default_value_t = DEFAULT_NOISE_SEED)]
     pub seed: u64,
@@ -218,6 +222,7 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         q: args.q,
         windows: args.windows.clone(),
         tracks: args.tracks.clone(),
+        time: args.time.clone(),
         ..ForecastRequest::new(args.model)
     }
     .check()?;

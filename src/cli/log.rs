@@ -64,6 +64,10 @@ pub struct LogArgs {
     /// Only the windows of these pedestrian ids (comma-separated).
     #[arg(long)]
     pub tracks: Option<String>,
+    /// Only the windows whose last observed second of the scene is in A..B (half-open;
+    /// `60..120`, `60..`, `..30`): a stretch of the scene with every pedestrian in it.
+    #[arg(long, value_name = "A..B")]
+    pub time: Option<String>,
     #[arg(long, default_value_t = DEFAULT_NOISE_SEED)]
     pub seed: u64,
     /// The recording to write (must end in .rrd).
@@ -131,6 +135,15 @@ fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path)
     let selection = request.selection(all.len())?;
     let mut chosen: Vec<Window> =
         all.iter().enumerate().filter(|(i, w)| selection.keeps(*i, w)).map(|(_, w)| w.clone()).collect();
+    if let (Some(spec), true) = (&request.time, chosen.is_empty()) {
+        let (lo, hi) =
+            all.iter().map(Window::last_observed_seconds).fold((f64::MAX, f64::MIN), |(a, b), t| (a.min(t), b.max(t)));
+        return Err(ParamError::Invalid(format!(
+            "`time` {spec} holds no window of {}: its windows' last observed seconds run from {lo:.1} to {hi:.1}",
+            g.scene
+        ))
+        .into());
+    }
     // Another model's forecasts: the chosen windows it has a line for.
     if let Some(file) = request.forecasts_file()? {
         let matched = file.matched(chosen.iter().cloned());
@@ -145,6 +158,20 @@ fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path)
     }
     if let (Some(ids), true) = (&request.tracks, chosen.is_empty()) {
         let ids: Vec<&str> = ids.split(',').map(str::trim).collect();
+        // The pedestrians' own windows, by index: where they have some, it is the
+        // `windows` given that holds none of them.
+        let theirs: Vec<usize> =
+            all.iter().enumerate().filter(|(_, w)| ids.contains(&w.ped_id.as_str())).map(|(i, _)| i).collect();
+        if let (Some(spec), Some(first), Some(last)) = (&request.windows, theirs.first(), theirs.last()) {
+            return Err(ParamError::Invalid(format!(
+                "`windows` {spec} holds none of the {} windows of `tracks` {} in {} (theirs are {first}..={last}): \
+                 give `windows` among them, or drop it",
+                theirs.len(),
+                ids.join(","),
+                g.scene
+            ))
+            .into());
+        }
         return Err(ParamError::Invalid(format!(
             "`tracks` {}: no windows of these pedestrians in {}",
             ids.join(","),
@@ -292,6 +319,7 @@ fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
         seed: args.seed,
         windows: args.windows.clone(),
         tracks: args.tracks.clone(),
+        time: args.time.clone(),
         model_file: args.model_file.clone(),
         forecasts: args.forecasts.clone(),
         ..ForecastRequest::new(model)

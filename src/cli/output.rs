@@ -41,6 +41,12 @@ pub fn cell(x: Option<f64>, digits: usize) -> String {
     }
 }
 
+/// Whether a table cell reads as a number: `0.42`, `5%`, `auto 1.19%`, `-` (none).
+fn is_number(s: &str) -> bool {
+    let s = s.trim().trim_start_matches("auto ").trim_end_matches('%');
+    s == "-" || s.parse::<f64>().is_ok()
+}
+
 fn stdout_error(e: std::io::Error) -> Error {
     Error::io("<stdout>", e)
 }
@@ -78,21 +84,26 @@ pub fn print_rows<R: Row>(rows: &[R], footer: &[Vec<String>], format: Format) ->
                     body.iter().map(|r| r.get(c).map_or(0, |s| s.len())).chain([headers[c].len()]).max().unwrap_or(0)
                 })
                 .collect();
+            // Numbers right-aligned, text left-aligned (header and cells alike), so that
+            // a header stands over its column.
+            let numeric: Vec<bool> = (0..headers.len())
+                .map(|c| c > 0 && body.iter().all(|r| r.get(c).is_none_or(|s| is_number(s))))
+                .collect();
             let line = |cells: Vec<String>| -> String {
                 cells
                     .iter()
                     .enumerate()
-                    .map(
-                        |(c, s)| {
-                            if c == 0 {
-                                format!("{s:<w$}", w = widths[c])
-                            } else {
-                                format!("{s:>w$}", w = widths[c])
-                            }
-                        },
-                    )
+                    .map(|(c, s)| {
+                        if numeric.get(c).copied().unwrap_or(false) {
+                            format!("{s:>w$}", w = widths[c])
+                        } else {
+                            format!("{s:<w$}", w = widths[c])
+                        }
+                    })
                     .collect::<Vec<_>>()
                     .join("  ")
+                    .trim_end()
+                    .to_string()
             };
             writeln!(out, "{}", line(headers.iter().map(|h| h.to_string()).collect())).map_err(stdout_error)?;
             for (i, r) in body.into_iter().enumerate() {

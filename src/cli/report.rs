@@ -114,6 +114,16 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     let others = levels.iter().filter(|r| r.percent() != 5.0).count();
     let steps = 2 * ModelKind::ALL.len() + others * ModelKind::ALL.len() + ENSEMBLE_MEMBERS;
     let bar = crate::job::progress_bar(steps as u64, "report {bar:30} {pos}/{len} evaluations: {msg} [{eta} left]");
+    // Each evaluation as it starts: on the bar, or a line of its own where stderr is
+    // not a terminal (a log, CI), so that a run of minutes is never silent.
+    let on_terminal = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let step = |msg: String| {
+        bar.inc(1);
+        if !on_terminal {
+            eprintln!("report: evaluation {} of {steps}: {msg}", bar.position());
+        }
+        bar.set_message(msg);
+    };
     let request_of = |model: ModelKind, r: RLevel, members: Option<usize>| ForecastRequest {
         source: args.source.into(),
         scene: args.scene.clone(),
@@ -128,12 +138,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         .map(|p| request_of(ModelKind::Kf, five, None).of_forecasts(p))
         .collect::<Result<_, Error>>()?;
     let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<usize>| {
-        bar.set_message(format!(
-            "{model} at R = {} %{}",
-            r.percent(),
-            members.map_or(String::new(), |m| format!(", M = {m}"))
-        ));
-        bar.inc(1);
+        step(format!("{model} at R = {} %{}", r.percent(), members.map_or(String::new(), |m| format!(", M = {m}"))));
         let calibration = if model == ModelKind::Cv { CalibrationArg::None } else { calibration };
         let options = EvalOptions { threads: args.threads, ..EvalOptions::new(calibration) };
         eval_rows(dir, &request_of(model, r, members).check()?, &options)
@@ -143,8 +148,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     let at5_with_files = |calibration: CalibrationArg| -> Result<Vec<ModelRows>, Error> {
         let mut out = Vec::new();
         for &m in ModelKind::ALL.iter() {
-            bar.set_message(format!("{m} at R = 5 %, beside the forecasts files"));
-            bar.inc(1);
+            step(format!("{m} at R = 5 %, beside the forecasts files"));
             // Every file beside every model, so that all are on the windows each file
             // has; the files' rows are kept once.
             let mut requests = vec![request_of(m, five, None).check()?];
@@ -295,6 +299,8 @@ fn scene_figures(out: &Path, at5: &ByModel, scenes: &[String], source: SourceArg
             })
             .collect();
         let (series, y_range, cv) = without_cv(series);
+        // Bars start at 0: an axis from 0.8 would make a 5 % difference look like 25 %.
+        let y_range = y_range.map(|(_, hi)| (0.0, hi));
         Figure {
             title: format!("{what} per scene over kf's at R = 5 %, {} (below 1 beats the filter)", source),
             x_label: format!("scene{cv}"),

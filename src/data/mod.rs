@@ -180,6 +180,12 @@ impl Window {
         format!("{}/{}/{}/{}/{}", self.source, self.scene, self.file, self.ped_id, self.start_frame)
     }
 
+    /// The window's last observed sample in seconds of its scene (what the recordings'
+    /// `time` timeline and `--time` read).
+    pub fn last_observed_seconds(&self) -> f64 {
+        (self.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP) as f64 * FRAME_S
+    }
+
     /// A seed derived from the window's identity and a base seed (FNV-1a then
     /// SplitMix64), so that every model sees the same simulated noise for a window.
     pub fn noise_seed(&self, base_seed: u64) -> u64 {

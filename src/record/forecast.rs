@@ -52,7 +52,7 @@
 
 use super::Recording;
 use crate::data::crowd::{Crowd, Neighbour};
-use crate::data::{Window, FRAME_S, FRAME_STEP, OBS_LEN};
+use crate::data::{Window, OBS_LEN};
 use crate::error::Result;
 use crate::filter::DT_S;
 use crate::forecast::{drawn_steps, Forecast, Forecaster, Observation, Pipeline, Region, Sensing};
@@ -188,14 +188,14 @@ fn log_summary_with(rec: &Recording, p: &Provenance, extra: &str) -> Result<()> 
     let steps = if p.all_steps { "all 12 steps" } else { "1.2, 2.4, 3.6 and 4.8 s (--all-steps: all 12)" };
     let md = format!(
         "# pedcast forecasts\n\n\
-         | | |\n|---|---|\n| model | {} |\n| R level | {} |\n| noise seed | {} |\n| source / scene | {} / {} |\n\
+         | | |\n|---|---|\n| model | {} |\n| R level | {} |\n{}| source / scene | {} / {} |\n\
          | windows | {} |\n| pedcast | {} |\n\n\
          Timelines: `time`, the scene as it plays, every pedestrian with its latest forecast; `window`, one \
          forecast per step, highlighted; `horizon`, the first window played out step by step (0 to 4.8 s). \
          Regions (1 sigma) at {steps}; the key is under the scene. The ground plane is drawn y up.\n{extra}",
         p.model,
         p.r_level,
-        p.seed,
+        p.seed.map_or(String::new(), |s| format!("| noise seed | {s} (simulated noise) |\n")),
         p.source,
         p.scene,
         p.windows,
@@ -206,7 +206,7 @@ fn log_summary_with(rec: &Recording, p: &Provenance, extra: &str) -> Result<()> 
 
 /// The window's last observed frame in seconds (the recording's `time`).
 pub fn last_observed_seconds(w: &Window) -> f64 {
-    (w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP) as f64 * FRAME_S
+    w.last_observed_seconds()
 }
 
 /// The entity of a pedestrian: `scene/pedestrians/{id}` (with its file when a scene

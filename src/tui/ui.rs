@@ -7,7 +7,6 @@ use super::state::{list_offset, list_rows, App, Input, Pane};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
 use crate::forecast::{drawn_steps, Region};
-use crate::record::forecast::tick_step;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style, Stylize};
 use ratatui::symbols::Marker;
@@ -165,7 +164,7 @@ fn draw_sources(f: &mut Frame, app: &App, area: Rect) {
 
 fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
     let title = match (&app.loaded, &app.input) {
-        (_, Some(Input::Filter(t))) => format!(" filter: {t}_ "),
+        (_, Some(Input::Filter(t))) => format!(" filter: {t}_ ({}) ", super::update::WindowFilter::HINT),
         (Some(l), _) if !app.filter.is_empty() => {
             format!(" {} [{}] {}/{} ", l.entry.name, app.filter, app.visible.len(), l.windows.len())
         }
@@ -183,7 +182,7 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
     // within what the pane leaves after the four number columns.
     let index_w = l.windows.len().saturating_sub(1).to_string().len().max(1) as u16;
     let longest_id = app.visible.iter().map(|&i| l.windows[i].ped_id.chars().count()).max().unwrap_or(3) as u16;
-    let room = area.width.saturating_sub(2 + index_w + 4 * 4 + 5);
+    let room = area.width.saturating_sub(2 + index_w + 4 * 3 + 5 + 5);
     let id_w = longest_id.clamp(3, room.max(3));
     let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     let rows: Vec<Row> = app
@@ -212,10 +211,10 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
         Constraint::Length(4),
         Constraint::Length(4),
         Constraint::Length(4),
-        Constraint::Length(4),
+        Constraint::Length(5),
     ];
     let table = Table::new(rows, widths)
-        .header(Row::new(["#", "ped", "m/s", "ADE", "FDE", "cov"]).style(Style::new().bold()))
+        .header(Row::new(["#", "ped", "m/s", "ADE", "FDE", "in 1σ"]).style(Style::new().bold()))
         .block(block)
         .row_highlight_style(Style::new().add_modifier(Modifier::REVERSED));
     // Only the rows on screen are built (univ has 10,000 windows): the cursor's row
@@ -279,6 +278,28 @@ fn dashed(ctx: &mut ratatui::widgets::canvas::Context, pts: &[[f64; 2]], color: 
     }
 }
 
+/// The scale bar for a view `span_m` metres across in `cols` cells: `├──┤ 2 m`, a
+/// round length (1, 2 or 5 times a power of ten) drawn in as many whole cells as it
+/// spans (to within half a cell), at most a quarter of the width; `None` where no such
+/// length fits.
+pub fn scale_bar(span_m: f64, cols: u16) -> Option<String> {
+    let cell = span_m / cols.max(1) as f64;
+    let most = (cols / 4).max(3) as f64;
+    let mut best = None;
+    for e in -2..=4 {
+        for m in [1.0, 2.0, 5.0] {
+            let len = m * 10f64.powi(e);
+            let cells = (len / cell).round();
+            if (3.0..=most).contains(&cells) {
+                best = Some((len, cells as usize));
+            }
+        }
+    }
+    let (len, cells) = best?;
+    let label = if len >= 1.0 { format!("{len:.0} m") } else { format!("{:.0} cm", len * 100.0) };
+    Some(format!("├{}┤ {label} ", "─".repeat(cells - 2)))
+}
+
 fn polyline(ctx: &mut ratatui::widgets::canvas::Context, pts: &[[f64; 2]], color: Color) {
     for p in pts.windows(2) {
         ctx.draw(&CLine::new(p[0][0], p[0][1], p[1][0], p[1][1], color));
@@ -312,12 +333,38 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         legend.push(Span::styled(app.paths.name(), Style::new().fg(MODE_REGION)));
     }
     legend.push(Span::raw(" "));
-    let title = format!(" forecast (m) zoom {:.2}x ", app.zoom);
+    // Too wide for the border (80 columns): the key-only parts go first, then the
+    // toggles' key numbers, so that every colour's name stays whole.
+    let width = |l: &[Span]| l.iter().map(|s| s.content.chars().count()).sum::<usize>();
+    let room = area.width.saturating_sub(2) as usize;
+    if width(&legend) > room {
+        legend.retain(|s| !s.content.starts_with(" a ") && !s.content.starts_with(" p "));
+        legend.push(Span::raw(" "));
+    }
+    if width(&legend) > room {
+        for s in legend.iter_mut() {
+            if s.content.trim().chars().all(|c| c.is_ascii_digit()) && !s.content.trim().is_empty() {
+                s.content = " ".into();
+            }
+        }
+    }
+    // In the canvas the keys pan and zoom it: say so, and how to get back.
+    let title = if app.focus == Pane::Canvas {
+        format!(" forecast (m) zoom {:.2}x: arrows/hjkl pan, +/- zoom, 0 recentres, Tab leaves ", app.zoom)
+    } else {
+        format!(" forecast (m) zoom {:.2}x ", app.zoom)
+    };
     let block = pane_block(&title, app.focus == Pane::Canvas).title_bottom(Line::from(legend));
     let (Some(cur), Some(l), Some((xb, yb))) = (&app.current, &app.loaded, view_bounds(app, area)) else {
         let msg = if app.loaded.is_some() { "forecasting..." } else { "Open a source, then pick a window." };
         f.render_widget(Paragraph::new(msg).block(block), area);
         return;
+    };
+    // The scale bar in the top border, at the right, where nothing else is drawn: a
+    // round length in whole cells.
+    let block = match scale_bar(xb[1] - xb[0], area.width.saturating_sub(2)) {
+        Some(bar) => block.title_top(Line::styled(bar, Style::new().fg(Color::Gray)).right_aligned()),
+        None => block,
     };
     let w = &l.windows[cur.index];
     let crowd = if app.show_crowd { l.crowd.around(w) } else { Vec::new() };
@@ -350,17 +397,17 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
             // they read as rings growing with the horizon.
             let steps = drawn_steps(app.all_steps);
             let cell_m = (xb[1] - xb[0]) / area.width.saturating_sub(2).max(1) as f64;
+            // Regions narrower than a cell: (sigma, centre, colour), drawn after the rings.
+            let mut marks: Vec<(f64, [f64; 2], Color)> = Vec::new();
             for region in DRAW_ORDER.into_iter().filter(|r| app.show.contains(*r)) {
                 for &k in &steps {
                     let step = &cur.forecast.steps[k];
                     let color = region_color(region);
-                    if region_sigma(step, region) == 0.0 {
+                    if step.region_cov(region) == crate::uncertainty::Cov2::ZERO {
                         // The model has none of this kind (the filter's epistemic part).
                         continue;
                     } else if below_resolution(step, region, cell_m) {
-                        // Narrower than a cell: its centre, so that it does not vanish
-                        // (the info pane prints its size).
-                        ctx.print(step.mean[0], step.mean[1], Line::styled("+", Style::new().fg(color)));
+                        marks.push((region_sigma(step, region), step.mean, color));
                     } else if region == Region::Total && step.total_on_aleatoric() {
                         // Where sensing and epistemic add almost nothing, the total lies
                         // on the aleatoric ring: dashed, so that both read.
@@ -371,17 +418,15 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
                 }
                 ctx.layer();
             }
+            // Each as a `+` at its centre, so that it does not vanish (the info pane
+            // prints its size); where two share a cell, the smaller shows.
+            marks.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for (_, at, color) in marks {
+                ctx.print(at[0], at[1], Line::styled("+", Style::new().fg(color)));
+            }
         }
         // A scale bar in the bottom-left corner: a round number of metres.
-        let bar = tick_step(xb[1] - xb[0]);
-        let (x0, y0) = (xb[0] + 0.03 * (xb[1] - xb[0]), yb[0] + 0.06 * (yb[1] - yb[0]));
-        ctx.draw(&CLine::new(x0, y0, x0 + bar, y0, Color::Gray));
-        let tick = 0.02 * (yb[1] - yb[0]);
-        ctx.draw(&CLine::new(x0, y0 - tick, x0, y0 + tick, Color::Gray));
-        ctx.draw(&CLine::new(x0 + bar, y0 - tick, x0 + bar, y0 + tick, Color::Gray));
-        let label = if bar >= 1.0 { format!("{bar:.0} m") } else { format!("{bar:.1} m") };
-        ctx.print(x0, y0 + 3.0 * tick, Line::styled(label, Style::new().fg(Color::Gray)));
-        ctx.layer();
+
         let last = w.xy[7];
         let truth: Vec<[f64; 2]> = std::iter::once(last).chain(w.future().iter().copied()).collect();
         let fc: Vec<[f64; 2]> = std::iter::once(last).chain(cur.forecast.steps.iter().map(|s| s.mean)).collect();
@@ -453,13 +498,17 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
             let mut row = format!("{:<9}", format!("{} cm", &region.name()[..3]));
             for &k in &steps {
                 // A kind the model has none of: `-`, not a size.
-                let sigma = region_sigma(&cur.forecast.steps[k], region);
-                row.push_str(&format!("{:>6}", if sigma == 0.0 { "-".to_string() } else { cm(sigma) }));
+                let step = &cur.forecast.steps[k];
+                let none = step.region_cov(region) == crate::uncertainty::Cov2::ZERO;
+                row.push_str(&format!("{:>6}", if none { "-".to_string() } else { cm(region_sigma(step, region)) }));
             }
             let last = &cur.forecast.steps[steps[steps.len() - 1]];
             let mut line = vec![Span::styled(row, Style::new().fg(region_color(region)))];
             if let Some(c) = cell_m.filter(|&c| app.show.contains(region) && below_resolution(last, region, c)) {
-                line.push(Span::raw(format!("  below a cell ({} cm): drawn +", cm(c))));
+                let room = area.width.saturating_sub(2) as usize;
+                let note = format!("  below a cell ({} cm): drawn +", cm(c));
+                let used = 9 + 6 * steps.len();
+                line.push(Span::raw(if used + note.len() <= room { note } else { "  < a cell: +".into() }));
             }
             lines.push(Line::from(line));
         }
@@ -551,8 +600,9 @@ fn draw_summary(f: &mut Frame, app: &App, area: Rect) {
 /// taller than a quarter of the chart by default).
 const ALWAYS_LEGEND: (Constraint, Constraint) = (Constraint::Percentage(100), Constraint::Percentage(100));
 
-/// Line colours of the summary's models, in their order (current model, kf, cv).
-const SUMMARY_COLORS: [Color; 3] = [FORECAST, Color::Rgb(230, 120, 30), Color::Gray];
+/// Colours of the summary's models, in their order (current model, kf, cv): named
+/// colours, far apart in hue.
+pub const SUMMARY_COLORS: [Color; 3] = [Color::LightGreen, Color::Yellow, Color::LightRed];
 
 /// A named braille line of a chart.
 fn line(name: String, color: Color, data: &[(f64, f64)]) -> Dataset<'_> {
@@ -564,36 +614,61 @@ fn line(name: String, color: Color, data: &[(f64, f64)]) -> Dataset<'_> {
         .data(data)
 }
 
+/// The current model's series: a dot at each point, drawn over the lines, so that it
+/// shows where it lies on kf's (its legend entry says so).
+fn dots(name: String, color: Color, data: &[(f64, f64)]) -> Dataset<'_> {
+    Dataset::default()
+        .name(format!("{name} (dots)"))
+        .marker(Marker::Dot)
+        .graph_type(GraphType::Scatter)
+        .style(Style::new().fg(color).bold())
+        .data(data)
+}
+
+/// The series of the summary's models: the baselines as lines, then the current model
+/// (the first row) as dots on top.
+fn summary_series<'a>(named: &'a [(String, Vec<(f64, f64)>)]) -> Vec<Dataset<'a>> {
+    let mut out: Vec<Dataset> = named
+        .iter()
+        .zip(SUMMARY_COLORS)
+        .skip(1)
+        .filter(|((_, data), _)| !data.is_empty())
+        .map(|((name, data), c)| line(name.clone(), c, data))
+        .collect();
+    if let Some((name, data)) = named.first().filter(|(_, d)| !d.is_empty()) {
+        out.push(dots(name.clone(), SUMMARY_COLORS[0], data));
+    }
+    out
+}
+
 /// The error per horizon step of every model, and the calibration curve (coverage
 /// against nominal level, beside the ideal diagonal) of those with regions.
 fn draw_summary_charts(f: &mut Frame, rows: &[(String, crate::metrics::Metrics)], left: Rect, right: Rect) {
-    let steps: Vec<Vec<(f64, f64)>> = rows
+    let steps: Vec<(String, Vec<(f64, f64)>)> = rows
         .iter()
-        .map(|(_, m)| m.step_error.iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, *e)).collect())
+        .map(|(name, m)| {
+            (name.clone(), m.step_error.iter().enumerate().map(|(k, e)| (0.4 * (k + 1) as f64, *e)).collect())
+        })
         .collect();
-    let top = steps.iter().flatten().map(|p| p.1).fold(0.0f64, f64::max).max(0.1);
-    let datasets: Vec<Dataset> = rows
-        .iter()
-        .zip(&steps)
-        .zip(SUMMARY_COLORS.iter().cycle())
-        .map(|(((name, _), data), c)| line(name.clone(), *c, data))
-        .collect();
-    let error = Chart::new(datasets)
+    let top = steps.iter().flat_map(|s| &s.1).map(|p| p.1).fold(0.0f64, f64::max).max(0.1);
+    let error = Chart::new(summary_series(&steps))
         .block(Block::new().title(" error per horizon step (m) "))
         .x_axis(Axis::default().bounds([0.4, 4.8]).labels(["0.4 s", "4.8 s"]))
         .y_axis(Axis::default().bounds([0.0, top]).labels(["0".to_string(), format!("{top:.1}")]))
         .legend_position(Some(ratatui::widgets::LegendPosition::TopLeft))
         .hidden_legend_constraints(ALWAYS_LEGEND);
     f.render_widget(error, left);
+    // Models without regions (cv) have no curve: left out of the chart and its legend,
+    // the others keeping their colours.
     let curves: Vec<(String, Vec<(f64, f64)>)> = rows
         .iter()
-        .filter_map(|(name, m)| Some((name.clone(), crate::metrics::calibration_curve(&m.calibration?))))
+        .map(|(name, m)| {
+            (name.clone(), m.calibration.map(|c| crate::metrics::calibration_curve(&c)).unwrap_or_default())
+        })
         .collect();
     let ideal = [(0.0, 0.0), (1.0, 1.0)];
     let mut datasets = vec![line("ideal".into(), Color::DarkGray, &ideal)];
-    for ((name, data), c) in curves.iter().zip(SUMMARY_COLORS.iter()) {
-        datasets.push(line(name.clone(), *c, data));
-    }
+    datasets.extend(summary_series(&curves));
     let calibration = Chart::new(datasets)
         .block(Block::new().title(" coverage against nominal level "))
         .x_axis(Axis::default().bounds([0.0, 1.0]).labels(["0", "1"]))
@@ -609,7 +684,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("PgUp PgDn Home End", "page, first, last"),
     ("Enter", "open a source / go to the canvas"),
     ("Esc", "close, clear the filter, go back"),
-    ("/", "filter windows by pedestrian id"),
+    ("/", "filter windows: #N window N, pID pedestrian ID, text ids with it"),
     ("m", "next model: ensemble, dropout, kf, cv, --forecasts files"),
     ("r / R", "next / type an R level (0-20 %, auto)"),
     ("1 2 3 4", "toggle: aleatoric epistemic sensing total"),
@@ -623,6 +698,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("c", "cancel the running job"),
     ("mouse", "click a source or window; scroll"),
     ("window panel", "each kind's 1-sigma (cm) at the drawn steps; + under a cell"),
+    ("in 1σ column", "share of the 12 truths in the 1-sigma total; 0.39 is calibrated"),
     ("? / q / Ctrl-C", "this help / quit"),
 ];
 

@@ -276,6 +276,7 @@ impl App {
                 self.focus = Pane::Windows;
                 if i < self.visible.len() && i != self.win_sel {
                     self.win_sel = i;
+                    self.pan = (0.0, 0.0);
                     fx.push(Effect::Forecast);
                 }
             }
@@ -329,14 +330,15 @@ impl App {
         }
     }
 
-    /// Keeps the windows whose pedestrian id contains the filter (or whose index is it).
+    /// Keeps the windows the filter names, one meaning per form ([`WindowFilter`]):
+    /// `#90` the window of index 90, `p90` pedestrian 90's windows, other text the
+    /// windows of the pedestrians whose id contains it.
     pub fn apply_filter(&mut self) {
         let Some(l) = &self.loaded else { return };
-        let f = self.filter.trim().to_lowercase();
-        self.visible = (0..l.windows.len())
-            .filter(|&i| f.is_empty() || l.windows[i].ped_id.to_lowercase().contains(&f) || i.to_string() == f)
-            .collect();
+        let f = WindowFilter::parse(&self.filter);
+        self.visible = (0..l.windows.len()).filter(|&i| f.keeps(i, &l.windows[i].ped_id)).collect();
         self.win_sel = 0;
+        self.pan = (0.0, 0.0);
     }
 
     fn set_model(&mut self, m: ModelKind, fx: &mut Vec<Effect>) {
@@ -378,10 +380,52 @@ impl App {
                 let new = (self.win_sel as isize + delta).clamp(0, n - 1) as usize;
                 if new != self.win_sel {
                     self.win_sel = new;
+                    // A new window is shown centred (a pan belongs to the window it was made on).
+                    self.pan = (0.0, 0.0);
                     fx.push(Effect::Forecast);
                 }
             }
             Pane::Canvas => self.pan.1 += 0.1 * delta as f64,
+        }
+    }
+}
+
+/// What the window filter (`/`) keeps: one meaning per form.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum WindowFilter {
+    All,
+    /// `#90`: the window of that index.
+    Index(usize),
+    /// `p90`: the windows of the pedestrian with exactly that id.
+    Pedestrian(String),
+    /// Other text: the windows of the pedestrians whose id contains it.
+    IdContains(String),
+}
+
+impl WindowFilter {
+    /// The prompt's reminder of the forms.
+    pub const HINT: &'static str = "#N window N, pID pedestrian ID, text: ids containing it";
+
+    pub fn parse(text: &str) -> Self {
+        let t = text.trim().to_lowercase();
+        if t.is_empty() {
+            return WindowFilter::All;
+        }
+        if let Some(n) = t.strip_prefix('#').and_then(|n| n.trim().parse().ok()) {
+            return WindowFilter::Index(n);
+        }
+        match t.strip_prefix('p') {
+            Some(id) if !id.is_empty() => WindowFilter::Pedestrian(id.to_string()),
+            _ => WindowFilter::IdContains(t),
+        }
+    }
+
+    pub fn keeps(&self, index: usize, ped_id: &str) -> bool {
+        match self {
+            WindowFilter::All => true,
+            WindowFilter::Index(n) => index == *n,
+            WindowFilter::Pedestrian(id) => ped_id.to_lowercase() == *id,
+            WindowFilter::IdContains(t) => ped_id.to_lowercase().contains(t),
         }
     }
 }
