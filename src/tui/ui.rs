@@ -164,7 +164,7 @@ fn draw_sources(f: &mut Frame, app: &App, area: Rect) {
 
 fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
     let title = match (&app.loaded, &app.input) {
-        (_, Some(Input::Filter(t))) => format!(" filter: {t}_ ({}) ", super::update::WindowFilter::HINT),
+        (_, Some(Input::Filter(t))) => format!(" filter: {t}_ ({}) ", super::state::WindowFilter::HINT),
         (Some(l), _) if !app.filter.is_empty() => {
             format!(" {} [{}] {}/{} ", l.entry.name, app.filter, app.visible.len(), l.windows.len())
         }

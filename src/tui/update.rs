@@ -3,7 +3,7 @@
 //! state and starts the effects (`super::jobs`).
 
 use super::jobs::Effect;
-use super::state::{list_offset, list_rows, App, Choice, Input, Pane, R_LEVELS};
+use super::state::{list_offset, list_rows, App, Choice, Input, Pane, WindowFilter, R_LEVELS};
 use super::ui::layout;
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{ModelKind, Region};
@@ -386,46 +386,6 @@ impl App {
                 }
             }
             Pane::Canvas => self.pan.1 += 0.1 * delta as f64,
-        }
-    }
-}
-
-/// What the window filter (`/`) keeps: one meaning per form.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum WindowFilter {
-    All,
-    /// `#90`: the window of that index.
-    Index(usize),
-    /// `p90`: the windows of the pedestrian with exactly that id.
-    Pedestrian(String),
-    /// Other text: the windows of the pedestrians whose id contains it.
-    IdContains(String),
-}
-
-impl WindowFilter {
-    /// The prompt's reminder of the forms.
-    pub const HINT: &'static str = "#N window N, pID pedestrian ID, text: ids containing it";
-
-    pub fn parse(text: &str) -> Self {
-        let t = text.trim().to_lowercase();
-        if t.is_empty() {
-            return WindowFilter::All;
-        }
-        if let Some(n) = t.strip_prefix('#').and_then(|n| n.trim().parse().ok()) {
-            return WindowFilter::Index(n);
-        }
-        match t.strip_prefix('p') {
-            Some(id) if !id.is_empty() => WindowFilter::Pedestrian(id.to_string()),
-            _ => WindowFilter::IdContains(t),
-        }
-    }
-
-    pub fn keeps(&self, index: usize, ped_id: &str) -> bool {
-        match self {
-            WindowFilter::All => true,
-            WindowFilter::Index(n) => index == *n,
-            WindowFilter::Pedestrian(id) => ped_id.to_lowercase() == *id,
-            WindowFilter::IdContains(t) => ped_id.to_lowercase().contains(t),
         }
     }
 }
