@@ -195,6 +195,7 @@ mod tests {
             ped_id: "p".into(),
             start_frame: start,
             xy,
+            known: crate::data::PRED_LEN,
         }
     }
 

@@ -665,6 +665,10 @@ pub fn online_window_coverage(windows: &[Window], radii2: &[Option<Vec<f64>>], g
 /// future, and the perception error against the filter's covariance had the future
 /// been measured. Returns the truth's squared radii ([`MetricsAccumulator::add_with_id`]).
 pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) -> Vec<f64> {
+    // Only a window whose whole 4.8 s truth is recorded is scored (not a track's last).
+    if !w.has_full_truth() {
+        return Vec::new();
+    }
     let radii2 = acc.add_with_id(f, w.future(), o.id);
     add_perception(acc, w, o, f);
     radii2

@@ -111,6 +111,11 @@ pub struct ForecastRequest {
     /// first use otherwise.
     #[serde(skip)]
     pub imported: Option<Imported>,
+    /// With `csv`: also the last windows of each track, whose future is recorded in
+    /// part or not at all (what `forecast`, `log` and the app forecast; `eval` scores
+    /// whole truths only).
+    #[serde(skip)]
+    pub to_end: bool,
 }
 
 /// A forecasts file read once and shared by the groups of a request (equal when it is
@@ -185,6 +190,7 @@ impl ForecastRequest {
             time: None,
             forecasts: None,
             imported: None,
+            to_end: false,
         }
     }
 
@@ -269,9 +275,11 @@ impl ForecastRequest {
             Source::Recording(scene) => named(SourceSet::EthUcyFull, scene.name().into()),
             Source::Vru(_) | Source::VruStanding => named(SourceSet::Vru, source.scene()),
             Source::Scenario(s) => named(SourceSet::Scenarios, s.name().into()),
+            // A user's tracks to their ends, as `pedcast forecast --csv` makes them.
             Source::Csv { path, scene } => ForecastRequest {
                 csv: Some(path.clone()),
                 scene: scene.clone(),
+                to_end: true,
                 ..named(SourceSet::EthUcy, String::new())
             },
         }
@@ -326,7 +334,8 @@ impl ForecastRequest {
             };
             let val =
                 if validation { crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS) } else { Vec::new() };
-            out.push(Group::new(src, loaded.scene, loaded.scope, loaded.tracks, val, q));
+            let g = Group::new(src, loaded.scene, loaded.scope, loaded.tracks, val, q);
+            out.push(if self.to_end && self.csv.is_some() { g.with_windows_to_end() } else { g });
         }
         Ok(out)
     }
@@ -550,6 +559,9 @@ pub struct Group {
     /// Validation windows for recalibration (empty unless asked for).
     pub val: Vec<Window>,
     pub q: f64,
+    /// The windows include each track's last ones, with a partial future
+    /// ([`crate::data::Track::windows_to_end`]).
+    pub to_end: bool,
 }
 
 /// Windows made and forecast at a time by `pedcast eval` (whole tracks, so a block can
@@ -565,7 +577,35 @@ impl Group {
             n += t.window_count();
         }
         starts.push(n);
-        Group { source, scene, scope, tracks, starts, val, q }
+        Group { source, scene, scope, tracks, starts, val, q, to_end: false }
+    }
+
+    /// The same group with each track's last windows too, whose future is recorded in
+    /// part or not at all (down to the latest 8 observed samples).
+    pub fn with_windows_to_end(mut self) -> Self {
+        let mut n = 0;
+        for (i, t) in self.tracks.iter().enumerate() {
+            self.starts[i] = n;
+            n += t.window_count_to_end();
+        }
+        *self.starts.last_mut().expect("a count per track and the total") = n;
+        self.to_end = true;
+        self
+    }
+
+    /// A track's windows, as the group makes them.
+    fn track_windows<'a>(&self, t: &'a Track) -> Box<dyn Iterator<Item = Window> + 'a> {
+        if self.to_end {
+            Box::new(t.windows_to_end())
+        } else {
+            Box::new(t.windows())
+        }
+    }
+
+    /// How many windows have their whole 4.8 s truth recorded (all but the tracks'
+    /// last ones where the group has those).
+    pub fn full_truth_len(&self) -> usize {
+        self.tracks.iter().map(Track::window_count).sum()
     }
 
     /// How many windows the tracks give.
@@ -580,7 +620,7 @@ impl Group {
 
     /// Every window, in order (for a recording, which holds them anyway).
     pub fn windows(&self) -> Vec<Window> {
-        crate::data::windows_of(&self.tracks)
+        self.tracks.iter().flat_map(|t| self.track_windows(t)).collect()
     }
 
     /// The windows at the increasing global `indices`.
@@ -593,7 +633,7 @@ impl Group {
                 t += 1;
                 current = None;
             }
-            let ws = current.get_or_insert_with(|| self.tracks[t].windows().collect());
+            let ws = current.get_or_insert_with(|| self.track_windows(&self.tracks[t]).collect());
             out.push(ws[i - self.starts[t]].clone());
         }
         out
@@ -612,7 +652,7 @@ impl Group {
             while end < self.tracks.len() && self.starts[end + 1] - first <= BLOCK_WINDOWS {
                 end += 1;
             }
-            let windows = crate::data::windows_of(&self.tracks[t..end]);
+            let windows = self.tracks[t..end].iter().flat_map(|tr| self.track_windows(tr)).collect();
             t = end;
             Some((first, windows))
         })

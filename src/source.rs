@@ -80,7 +80,18 @@ pub fn csv_scenes(path: &Path) -> Result<Vec<String>> {
 /// An error naming where the tracks came from (the one file when there is one, else
 /// `folder`) when every track is too short for a window.
 fn check_windows(scene: &str, tracks: &[Track], folder: &Path) -> Result<()> {
-    if tracks.iter().all(|t| t.window_count() == 0) {
+    check_windows_of(scene, tracks, folder, Track::window_count, "20 samples at 0.4 s = 7.6 s")
+}
+
+/// [`check_windows`] with a count of windows per track and what one needs.
+fn check_windows_of(
+    scene: &str,
+    tracks: &[Track],
+    folder: &Path,
+    count: fn(&Track) -> usize,
+    needs: &str,
+) -> Result<()> {
+    if tracks.iter().all(|t| count(t) == 0) {
         let mut files: Vec<&str> = tracks.iter().map(|t| t.file.as_str()).collect();
         files.dedup();
         let origin = match files.as_slice() {
@@ -89,9 +100,7 @@ fn check_windows(scene: &str, tracks: &[Track], folder: &Path) -> Result<()> {
         };
         return Err(Error::data(
             origin,
-            format!(
-                "{scene}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"
-            ),
+            format!("{scene}: every track is too short for one window ({needs}): give longer tracks"),
         ));
     }
     Ok(())
@@ -180,7 +189,9 @@ impl Source {
                 } else {
                     path.clone()
                 };
-                check_windows(&scene, &tracks, &folder)?;
+                // A user's track is forecast from its latest 8 samples (2.8 s) on; its
+                // windows with a whole truth are what eval scores.
+                check_windows_of(&scene, &tracks, &folder, Track::window_count_to_end, "8 samples at 0.4 s = 2.8 s")?;
                 tracks
             }
         };

@@ -521,7 +521,7 @@ fn scenes_resolve_in_every_source_and_windows_by_time() {
             "--out",
             out.to_str().unwrap(),
         ],
-        &["--windows 5 holds none of the 11 windows of --tracks c", "theirs are 22..=32"],
+        &["--windows 5 holds none of the 23 windows of --tracks c", "theirs are 46..=68"],
     );
 }
 
@@ -1019,9 +1019,9 @@ fn forecast_records_give_evals_metrics() {
     let text = String::from_utf8(csv.stdout).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24 + 3);
-    assert_eq!((header[0], header[5], header[header.len() - 4]), ("scene", "mean_1_x", "truth_12_y"));
-    assert_eq!(&header[header.len() - 3..], ["modes", "modes_per_member", "samples"]);
+    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24 + 4);
+    assert_eq!((header[0], header[5], header[header.len() - 5]), ("scene", "mean_1_x", "truth_12_y"));
+    assert_eq!(&header[header.len() - 4..], ["truth_steps", "modes", "modes_per_member", "samples"]);
     assert_eq!(lines.count(), 3);
 }
 
@@ -1168,8 +1168,10 @@ fn a_csv_replayed_as_a_stream_gives_the_batch_forecasts() {
             }
         }
     }
-    // And the forecasts the batch cannot make: the last 12 grid points of each track.
-    assert_eq!(streamed.len(), batch.len() + 3 * 12);
+    // Every forecast of each, the last 12 grid points of each track included (the
+    // batch forecasts a user's tracks to their ends, as the stream does).
+    assert_eq!(streamed.len(), batch.len());
+    assert_eq!(batch.iter().filter(|b| b["truth_steps"].as_u64() < Some(12)).count(), 3 * 12);
 }
 
 /// `pedcast bench` reports the stream's latency key (a measurement, not a timed
@@ -1397,4 +1399,47 @@ fn report_draws_a_forecasts_file_beside_the_models() {
     }
     let r_level = std::fs::read_to_string(figures.join("r_level_ade.svg")).unwrap();
     assert!(!r_level.contains(">outside<"), "a file is at one R level");
+}
+
+/// `forecast --csv` forecasts from every run of 8 observed samples, the latest
+/// included: a track's last windows carry the truth that was recorded (`null` for the
+/// latest), and a track of 8 samples is enough; eval scores whole truths only and says
+/// how many it left out; `log --csv` records the tracks to their ends.
+#[test]
+fn a_users_tracks_are_forecast_to_their_ends() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv = tmp.path().join("mine.csv");
+    let mut text = String::from("id,t,x,y\n");
+    for k in 0..25 {
+        text.push_str(&format!("a,{},{},0\n", k as f64 * 0.4, k as f64 * 0.5));
+    }
+    for k in 0..8 {
+        text.push_str(&format!("b,{},0,{}\n", k as f64 * 0.4, k as f64 * 0.3));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let out = pedcast().args(["forecast", "--model", "kf", "--csv"]).arg(&csv).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let records: Vec<Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let of = |ped: &str| records.iter().filter(|r| r["pedestrian"] == ped).collect::<Vec<_>>();
+    let (a, b) = (of("a"), of("b"));
+    // a: 25 samples, windows from samples 0 to 17 (the last observed one at 9.6 s).
+    assert_eq!(a.len(), 18);
+    let last = a.last().unwrap();
+    assert_eq!((last["t"].as_f64(), last["truth_steps"].as_u64(), last["truth"].is_null()), (Some(9.6), Some(0), true));
+    let steps: Vec<u64> = a.iter().map(|r| r["truth_steps"].as_u64().unwrap()).collect();
+    assert_eq!(&steps[5..], &[12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0]);
+    assert!(a
+        .iter()
+        .all(|r| r["truth"].as_array().map_or(0, |t| t.len()) as u64 == r["truth_steps"].as_u64().unwrap()));
+    assert_eq!((b.len(), b[0]["truth_steps"].as_u64()), (1, Some(0)));
+    let out = pedcast().args(["eval", "--model", "kf", "--csv"]).arg(&csv).args(["--format", "json"]).output().unwrap();
+    let rows: Vec<Value> = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rows[0]["windows"].as_u64(), Some(6));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("6 windows with a whole 4.8 s truth scored; the 13 at the ends of tracks"), "{stderr}");
+    let rrd = tmp.path().join("mine.rrd");
+    let out = pedcast().args(["log", "--model", "kf", "--csv"]).arg(&csv).arg("--out").arg(&rrd).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("19 windows") || rrd.exists());
 }

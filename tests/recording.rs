@@ -371,7 +371,9 @@ fn a_users_csv_logs_to_a_recording() {
     let o = pedcast()
         .args(["log", "--csv"])
         .arg(&csv)
-        .args(["--model", "ensemble", "--tracks", "0,2", "--windows", "0..5,22..27", "--out"])
+        // Each track's 23 windows to its end (the last 12 with a partial truth): 0's are
+        // 0..23, 2's 46..69.
+        .args(["--model", "ensemble", "--tracks", "0,2", "--windows", "0..5,64..69", "--out"])
         .arg(&out)
         .output()
         .unwrap();
@@ -380,6 +382,8 @@ fn a_users_csv_logs_to_a_recording() {
     let rows = rows_per_entity(&out);
     assert_eq!(rows.get("/window_info"), Some(&10), "{rows:?}");
     assert!(rows.contains_key("/scene/pedestrians/0/forecast") && rows.contains_key("/scene/pedestrians/2/forecast"));
+    // Track 2's last five windows (4 to 0 future samples recorded) are drawn, not scored.
+    assert_eq!(rows.get("/metrics/error/ade"), Some(&5), "{rows:?}");
     assert!(!rows.contains_key("/scene/pedestrians/1/forecast"));
     // The summary names the model as the terminal app does.
     let summary = entity_rows(&out, "/summary", "window");

@@ -487,6 +487,7 @@ impl Predictor {
         for (w, f) in &due {
             let mut record = pedcast::cli::forecast::ForecastRecord::new(w, f, &self.label);
             record.truth = None;
+            record.truth_steps = None;
             let text = serde_json::to_string(&record).map_err(value_error)?;
             out.append(json.call_method1("loads", (text,))?)?;
         }

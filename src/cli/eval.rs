@@ -520,6 +520,7 @@ impl EvalArgs {
             time: None,
             forecasts: None,
             imported: None,
+            to_end: false,
         }
     }
 
@@ -643,6 +644,18 @@ pub fn eval_rows_side_by_side(
     let models_dir = dir.root.join("models");
     let threads = crate::job::workers(args.threads);
     let groups = first.groups(dir, offline)?;
+    // A user's tracks: the windows at their ends have no whole truth to score.
+    for g in groups.iter().filter(|g| matches!(g.source, crate::source::Source::Csv { .. })) {
+        let partial = g.tracks.iter().map(|t| t.window_count_to_end() - t.window_count()).sum::<usize>();
+        if partial > 0 {
+            eprintln!(
+                "{}: {} windows with a whole 4.8 s truth scored; the {partial} at the ends of tracks (less than \
+                 4.8 s recorded after them) left out (`pedcast forecast --csv` forecasts them)",
+                g.scene,
+                g.full_truth_len()
+            );
+        }
+    }
     let ood = match &args.ood_against {
         Some(against) => first.against(against)?.groups(dir, false)?,
         None => Vec::new(),

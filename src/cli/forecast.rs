@@ -103,9 +103,14 @@ pub struct ForecastRecord {
     pub sensing: Vec<[f64; 3]>,
     /// The tight outer ellipse of the exact total region (sensing + predictive).
     pub total_outer: Vec<[f64; 3]>,
-    /// The 12 true future positions, where the source has them.
+    /// The true future positions recorded: all 12, fewer for a track's last windows,
+    /// `null` where none is (the latest window of a track); absent where the source
+    /// has no truth at all (a live stream).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub truth: Option<Vec<[f64; 2]>>,
+    pub truth: Option<Option<Vec<[f64; 2]>>>,
+    /// How many future positions `truth` holds (12 but at a track's end).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub truth_steps: Option<usize>,
     /// The forecast's mixture: every member's (or pass's) modes pooled, each with its
     /// weight over the whole forecast, its mean (12 points) and covariance (12
     /// `[xx, xy, yy]`); the filter's one Gaussian; empty for constant velocity.
@@ -138,7 +143,8 @@ impl ForecastRecord {
             predictive: per(|s| s.predictive),
             sensing: per(|s| s.sensing),
             total_outer: per(|s| s.total_outer()),
-            truth: Some(w.future().to_vec()),
+            truth: Some((w.known > 0).then(|| w.future().to_vec())),
+            truth_steps: Some(w.known),
             modes: f
                 .mixture()
                 .iter()
@@ -174,6 +180,7 @@ impl ForecastRecord {
         for k in 1..=PRED_LEN {
             h.extend([format!("truth_{k}_x"), format!("truth_{k}_y")]);
         }
+        h.push("truth_steps".into());
         // Of a length that varies from model to model: one field each, as JSON.
         h.extend(["modes", "modes_per_member", "samples"].map(String::from));
         h
@@ -192,10 +199,11 @@ impl ForecastRecord {
         for kind in [&self.aleatoric, &self.epistemic, &self.predictive, &self.sensing, &self.total_outer] {
             r.extend(kind.iter().flat_map(|c| c.map(|v| v.to_string())));
         }
-        match &self.truth {
-            Some(t) => r.extend(t.iter().flat_map(|p| p.map(|v| v.to_string()))),
-            None => r.extend(std::iter::repeat_n(String::new(), 2 * PRED_LEN)),
-        }
+        // The recorded part; empty fields for the steps not recorded.
+        let truth = self.truth.as_ref().and_then(|t| t.as_deref()).unwrap_or(&[]);
+        r.extend(truth.iter().flat_map(|p| p.map(|v| v.to_string())));
+        r.extend(std::iter::repeat_n(String::new(), 2 * (PRED_LEN - truth.len().min(PRED_LEN))));
+        r.push(self.truth_steps.map_or(String::new(), |n| n.to_string()));
         r.push(serde_json::to_string(&self.modes).unwrap_or_default());
         r.push(self.modes_per_member.to_string());
         r.push(self.samples.as_ref().map_or(String::new(), |s| serde_json::to_string(s).unwrap_or_default()));
@@ -223,6 +231,8 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         windows: args.windows.clone(),
         tracks: args.tracks.clone(),
         time: args.time.clone(),
+        // A user's tracks to their ends: the latest window is the one wanted most.
+        to_end: true,
         ..ForecastRequest::new(args.model)
     }
     .check()?;

@@ -115,7 +115,9 @@ struct Job {
 
 /// The job of a request of one scene, checked against the data; nothing is written.
 fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path) -> Result<Job, Error> {
-    let request = request.check()?.into_inner().read_forecasts()?.check()?;
+    // A user's tracks are recorded to their ends (the last windows with the truth they have).
+    let to_end = request.csv.is_some();
+    let request = ForecastRequest { to_end, ..request.check()?.into_inner().read_forecasts()? }.check()?;
     let scene = request.scene.as_str();
     if request.csv.is_none() && (scene.contains(',') || scene == "all") {
         return Err(ParamError::Invalid(format!("`scene` takes one scene per recording, got '{scene}'")).into());

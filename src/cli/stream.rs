@@ -199,6 +199,7 @@ impl Agent {
             ped_id: id.to_string(),
             start_frame: obs[0].0,
             xy,
+            known: 0,
         }
     }
 }
@@ -582,6 +583,7 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         for (w, f) in &due {
             let mut record = ForecastRecord::new(w, f, &label);
             record.truth = None;
+            record.truth_steps = None;
             let mut v = serde_json::to_value(&record).map_err(|e| Error::io(&out_name, e.into()))?;
             v["latency_ms"] = serde_json::json!((latency_ms * 1e3).round() / 1e3);
             v["r_level"] = serde_json::json!(streamer.sensing().r_level.percent());

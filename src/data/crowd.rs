@@ -88,6 +88,7 @@ mod tests {
             ped_id: ped.into(),
             start_frame: start,
             xy,
+            known: crate::data::PRED_LEN,
         }
     }
 

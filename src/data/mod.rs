@@ -126,19 +126,46 @@ impl Track {
     /// The windows of this track, stride 1, never across a gap.
     pub fn windows(&self) -> impl Iterator<Item = Window> + '_ {
         self.contiguous_runs().into_iter().flat_map(move |r| {
-            (r.start..(r.end + 1).saturating_sub(WINDOW_LEN)).map(move |s| {
-                let mut xy = [[0.0; 2]; WINDOW_LEN];
-                xy.copy_from_slice(&self.xy[s..s + WINDOW_LEN]);
-                Window {
-                    source: self.source,
-                    scene: self.scene.clone(),
-                    file: self.file.clone(),
-                    ped_id: self.ped_id.clone(),
-                    start_frame: self.frames[s],
-                    xy,
-                }
-            })
+            (r.start..(r.end + 1).saturating_sub(WINDOW_LEN)).map(move |s| self.window_at(s, PRED_LEN))
         })
+    }
+
+    /// Number of windows [`Track::windows_to_end`] yields.
+    pub fn window_count_to_end(&self) -> usize {
+        self.contiguous_runs().iter().map(|r| (r.len() + 1).saturating_sub(OBS_LEN)).sum()
+    }
+
+    /// Every window of 8 observed samples, stride 1, never across a gap, the latest
+    /// included: those near a run's end have only the future samples that were
+    /// recorded (`known` of 12, down to none), what a user forecasts from the end of a
+    /// track.
+    pub fn windows_to_end(&self) -> impl Iterator<Item = Window> + '_ {
+        self.contiguous_runs().into_iter().flat_map(move |r| {
+            let end = r.end;
+            (r.start..(end + 1).saturating_sub(OBS_LEN))
+                .map(move |s| self.window_at(s, (end - s - OBS_LEN).min(PRED_LEN)))
+        })
+    }
+
+    /// The window from sample `s` with `known` future samples (the rest repeat the last
+    /// known position: unknown).
+    fn window_at(&self, s: usize, known: usize) -> Window {
+        let mut xy = [[0.0; 2]; WINDOW_LEN];
+        let have = OBS_LEN + known;
+        xy[..have].copy_from_slice(&self.xy[s..s + have]);
+        let last = xy[have - 1];
+        for slot in &mut xy[have..] {
+            *slot = last;
+        }
+        Window {
+            source: self.source,
+            scene: self.scene.clone(),
+            file: self.file.clone(),
+            ped_id: self.ped_id.clone(),
+            start_frame: self.frames[s],
+            xy,
+            known,
+        }
     }
 }
 
@@ -155,8 +182,13 @@ pub struct Window {
     pub ped_id: String,
     /// Frame number of the first observed sample.
     pub start_frame: i64,
-    /// Clean positions (m).
+    /// Clean positions (m); after the `known` future samples, the last known position
+    /// repeated.
     pub xy: [[f64; 2]; WINDOW_LEN],
+    /// Future samples recorded: 12 for every window of [`Track::windows`]; fewer for the
+    /// last windows of a track forecast to its end ([`Track::windows_to_end`]) and for a
+    /// live stream's (0).
+    pub known: usize,
 }
 
 impl Window {
@@ -164,8 +196,14 @@ impl Window {
         &self.xy[..OBS_LEN]
     }
 
+    /// The recorded future samples (`known` of them; all 12 but at a track's end).
     pub fn future(&self) -> &[[f64; 2]] {
-        &self.xy[OBS_LEN..]
+        &self.xy[OBS_LEN..OBS_LEN + self.known]
+    }
+
+    /// Whether the whole 4.8 s future is recorded (what metrics need).
+    pub fn has_full_truth(&self) -> bool {
+        self.known == PRED_LEN
     }
 
     /// The observed speed (m/s): the displacement from the first to the last observed
@@ -537,6 +575,12 @@ fn read_txt_folder(dir: &Path) -> Result<Vec<Track>> {
 /// All windows of a set of tracks, in track order.
 pub fn windows_of(tracks: &[Track]) -> Vec<Window> {
     tracks.iter().flat_map(|t| t.windows()).collect()
+}
+
+/// Every window of the tracks, those at their ends with a partial future included
+/// ([`Track::windows_to_end`]), in order.
+pub fn windows_to_end_of(tracks: &[Track]) -> Vec<Window> {
+    tracks.iter().flat_map(|t| t.windows_to_end()).collect()
 }
 
 /// Resamples a timed track to 0.4 s by linear interpolation in time, starting at the

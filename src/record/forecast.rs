@@ -317,6 +317,7 @@ fn mean_line(w: &Window, f: &Forecast, upto: usize) -> Vec<[f32; 2]> {
 /// The truth as a line from the last observed position.
 fn truth_line(w: &Window, upto: usize) -> Vec<[f32; 2]> {
     let last = w.observed()[OBS_LEN - 1];
+    let upto = upto.min(w.future().len());
     pts(&std::iter::once(last).chain(w.future()[..upto].iter().copied()).collect::<Vec<_>>())
 }
 
@@ -450,7 +451,9 @@ pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -
         rec.log("scene/playout/truth", &LineStrips2D::new([truth_line(w, k + 1)]).with_colors([color(TRUTH)]))?;
         rec.log(
             "scene/playout/truth/points",
-            &Points2D::new(pts(&w.future()[..=k])).with_colors([color(TRUTH)]).with_radii([0.04]),
+            &Points2D::new(pts(&w.future()[..(k + 1).min(w.future().len())]))
+                .with_colors([color(TRUTH)])
+                .with_radii([0.04]),
         )?;
         rec.log(
             "scene/playout/mean",
@@ -790,8 +793,11 @@ pub fn write_windows(
             rec.set_duration_secs("time", at);
             rec.log(p, &Clear::recursive())?;
         }
+        // Scored only where the whole 4.8 s truth is recorded (a track's last windows
+        // are drawn with the truth they have).
         let mut one = MetricsAccumulator::new();
-        let radii2 = one.add_with_id(f, w.future(), o.id);
+        let full = w.has_full_truth();
+        let radii2 = if full { one.add_with_id(f, w.future(), o.id) } else { Vec::new() };
         let draw = WindowDraw { pedestrian: paths[i].clone(), steps: &steps };
         log_window(&rec, i as i64, w, o, f, &one.finish(), &crowd.around(w), &draw)?;
         for p in w.xy.iter().chain(f.steps.iter().map(|s| &s.mean)) {
@@ -807,7 +813,7 @@ pub fn write_windows(
             log_playout(&rec, w, f, &steps)?;
         }
         totals.metrics.merge(&one);
-        totals.radii2.push(f.has_uncertainty.then_some(radii2));
+        totals.radii2.push((full && f.has_uncertainty).then_some(radii2));
         if (i + 1) % FLUSH_WINDOWS == 0 {
             rec.checkpoint()?;
         }

@@ -184,7 +184,7 @@ fn draw_windows(f: &mut Frame, app: &App, area: Rect) {
     let longest_id = app.visible.iter().map(|&i| l.windows[i].ped_id.chars().count()).max().unwrap_or(3) as u16;
     let room = area.width.saturating_sub(2 + index_w + 4 * 3 + 5 + 5);
     let id_w = longest_id.clamp(3, room.max(3));
-    let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+    let num = |x: Option<f64>| x.filter(|v| v.is_finite()).map_or("-".to_string(), |v| format!("{v:.2}"));
     let rows: Vec<Row> = app
         .visible
         .iter()
@@ -466,14 +466,22 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
     let w = &l.windows[cur.index];
     let m = &cur.metrics;
     let opt = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
-    let mut lines = vec![
-        Line::from(format!(
-            "#{} ped {} frame {}  ADE {:.2} FDE {:.2}",
-            cur.index, w.ped_id, w.start_frame, m.ade, m.fde
-        )),
-        Line::from(format!("NLL {}  PICP pred {} total {}", opt(m.nll), opt(m.picp_pred), opt(m.picp_total))),
-    ];
-    if cur.forecast.is_multimodal() {
+    let mut lines = if w.has_full_truth() {
+        vec![
+            Line::from(format!(
+                "#{} ped {} frame {}  ADE {:.2} FDE {:.2}",
+                cur.index, w.ped_id, w.start_frame, m.ade, m.fde
+            )),
+            Line::from(format!("NLL {}  PICP pred {} total {}", opt(m.nll), opt(m.picp_pred), opt(m.picp_total))),
+        ]
+    } else {
+        // A track's last windows: forecast, not scored.
+        vec![
+            Line::from(format!("#{} ped {} frame {}", cur.index, w.ped_id, w.start_frame)),
+            Line::from(format!("the track ends: {} of 12 future samples recorded, not scored", w.known)),
+        ]
+    };
+    if cur.forecast.is_multimodal() && w.has_full_truth() {
         // The drawn modes: weight and FDE (m).
         let mut row = "modes w/FDE".to_string();
         for c in crate::modes::drawn_modes(&cur.forecast.components) {
