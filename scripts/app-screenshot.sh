@@ -24,10 +24,10 @@ wait_for() { # TEXT
 keys() { for k in "$@"; do tmux send-keys -t "$session" "$k"; done; }
 tmux new-session -d -s "$session" -x 120 -y 36 "$CARGO_TARGET_DIR/release/pedcast --data-dir data"
 wait_for "sources"
-# zara1's test split is the fourth source; its window 1558 by the filter (an index).
+# zara1's test split is the fourth source; its window 1558 by the filter (#1558: an index).
 keys Down Down Down Enter
 wait_for "zara1 windows"
-keys / 1 5 5 8 Enter
+keys / "#" 1 5 5 8 Enter
 wait_for "t (s)"
 keys Tab
 sleep 1

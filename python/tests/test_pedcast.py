@@ -158,37 +158,35 @@ def test_bad_input_raises_value_error_with_the_cli_s_message(hotel):
         pedcast.metrics(m.forecast(hotel.measured(5.0)[:2]), hotel.future[:3])
 
 
-def test_two_threads_forecast_side_by_side():
-    if (os.cpu_count() or 1) < 2:
-        pytest.skip("one core")
+def test_a_forecast_releases_the_gil():
+    # Shown by behaviour, not by a timed speed-up: a Python thread keeps counting while a long
+    # forecast runs on the main thread. With the GIL held it could not run at all during the
+    # call, and its ticks would leave one gap as long as the forecast.
     w = pedcast.read_scene("zara1")
-    z = np.ascontiguousarray(np.concatenate([w.measured(5.0)] * 2)[:2000])
+    z = np.ascontiguousarray(np.concatenate([w.measured(5.0)] * 8)[:16000])
     m = pedcast.load("loo-zara1-ensemble")
-    m.forecast(z[:100], r_level=5.0)
+    ticks = []
+    done = threading.Event()
 
-    def work():
-        m.forecast(z, r_level=5.0)
+    def count():
+        n = 0
+        while not done.is_set():
+            n += 1
+            if n % 200 == 0:
+                ticks.append(time.perf_counter())
 
-    def timed(threads):
-        start = time.perf_counter()
-        ts = [threading.Thread(target=lambda: [work() for _ in range(2 // threads)]) for _ in range(threads)]
-        for t in ts:
-            t.start()
-        for t in ts:
-            t.join()
-        return time.perf_counter() - start
-
-    # The same work (two forecasts) on one thread and on two, interleaved, the best of five
-    # runs each. Other load on the machine takes more from two threads than from one, so a noisy
-    # attempt is measured again (three attempts at most); code that held the GIL would stay
-    # near 1x in every attempt.
-    ratios = []
-    for _ in range(3):
-        runs = [(timed(1), timed(2)) for _ in range(5)]
-        ratios.append(min(one for one, _ in runs) / min(two for _, two in runs))
-        if ratios[-1] >= 1.5:
-            break
-    assert max(ratios) >= 1.5, "two threads over one: " + ", ".join(f"{r:.2f}x" for r in ratios)
+    t = threading.Thread(target=count)
+    t.start()
+    time.sleep(0.05)
+    start = time.perf_counter()
+    m.forecast(z, r_level=5.0)
+    end = time.perf_counter()
+    done.set()
+    t.join()
+    inside = [start] + [x for x in ticks if start < x < end] + [end]
+    gap = max(b - a for a, b in zip(inside, inside[1:]))
+    assert end - start > 0.05, f"the forecast took {end - start:.3f} s: too short to tell"
+    assert gap < 0.5 * (end - start), f"the counting thread stopped for {gap:.3f} of {end - start:.3f} s"
 
 
 def test_the_docs_example_runs_as_written(capsys):

@@ -33,6 +33,7 @@
 //! | `scene/playout/{observed,truth,mean,modes}`, `scene/playout/regions/{kind,modes}` | LineStrips2D, Points2D | on `horizon` only: the first window's track, truth and mean (and modes) up to the step, its regions up to the step |
 //! | `key/{name}` | LineStrips2D (static) | the colour key beside the scene, one labelled line per colour |
 //! | `window_info/playout` | TextDocument | on `horizon`: which window plays out |
+//! | `horizon_metrics/{error,sigma}` | Scalars | on `horizon`: the played-out window's displacement error at the step and its total region's 1-sigma size (m) |
 //! | `metrics/error/{ade,fde}` | Scalars | the window's displacement errors (m) |
 //! | `metrics/nll` | Scalars | its negative log-likelihood (nats per point) |
 //! | `metrics/coverage/{picp_pred,picp_total}` | Scalars | its coverage of the truth (the share of its 12 true positions inside the 1-sigma regions) |
@@ -60,8 +61,8 @@ use crate::job::Control;
 use crate::metrics::{calibration_curve, mace, online_window_coverage, Metrics, MetricsAccumulator};
 use crate::request::Provenance;
 use rerun::blueprint::{
-    BarChartView, Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, TextDocumentView, TimePanel,
-    TimeSeriesView, Vertical,
+    BarChartView, Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView, Tabs,
+    TextDocumentView, TimePanel, TimeSeriesView, Vertical,
 };
 use rerun::{
     BarChart, Clear, Color, EntityPath, EntityPathPart, LineStrips2D, Points2D, Scalars, TextDocument, Transform3D,
@@ -115,41 +116,54 @@ pub(super) fn y_up() -> Transform3D {
 /// that the views have the room (each opens with a click; the collapsed time panel
 /// keeps its play button and scrubber, on `timeline`).
 pub fn blueprint(timeline: &str) -> Blueprint {
+    // Short titles, so that they read in views 170 px wide (a 1280 x 800 window).
+    let scene = Horizontal::new([
+        // The origin is the root so that the transform at `scene` (y up) applies.
+        Spatial2DView::new("scene (m, y up)").with_origin("/").with_contents(["/scene/**"]).into(),
+        Spatial2DView::new("key").with_origin("/key").into(),
+    ])
+    .with_column_shares([5.0, 1.0]);
+    // On `horizon` (one window played out) the per-window series are one point each:
+    // the window's error and region size per step of the playout instead.
+    let series: ContainerLike = if timeline == "horizon" {
+        Horizontal::new([
+            TimeSeriesView::new("error at the step (m)").with_origin("/horizon_metrics/error").into(),
+            TimeSeriesView::new("1-sigma total (m)").with_origin("/horizon_metrics/sigma").into(),
+        ])
+        .into()
+    } else {
+        Horizontal::new([
+            TimeSeriesView::new("error (m)").with_origin("/metrics/error").into(),
+            TimeSeriesView::new("NLL").with_origin("/metrics/nll").into(),
+            TimeSeriesView::new("PICP").with_origin("/metrics/coverage").into(),
+        ])
+        .into()
+    };
     let layout = Blueprint::new(
         Horizontal::new([
-            Horizontal::new([
-                // The origin is the root so that the transform at `scene` (y up) applies.
-                Spatial2DView::new("scene (m, y up)").with_origin("/").with_contents(["/scene/**"]).into(),
-                Spatial2DView::new("key (1 sigma)").with_origin("/key").into(),
-            ])
-            .with_column_shares([6.0, 1.0])
-            .into(),
+            scene.into(),
             Vertical::new([
+                series,
                 Horizontal::new([
-                    TimeSeriesView::new("error (m)").with_origin("/metrics/error").into(),
-                    TimeSeriesView::new("NLL (nats)").with_origin("/metrics/nll").into(),
-                    TimeSeriesView::new("coverage (1 sigma)").with_origin("/metrics/coverage").into(),
+                    Spatial2DView::new("calibration").with_origin("/").with_contents(["/calibration/**"]).into(),
+                    BarChartView::new("error/step (m)").with_origin("/horizon/error").into(),
+                    Spatial2DView::new("var shares").with_origin("/").with_contents(["/shares/**"]).into(),
                 ])
                 .into(),
-                Horizontal::new([
-                    Spatial2DView::new("calibration: coverage against nominal level")
-                        .with_origin("/")
-                        .with_contents(["/calibration/**"])
-                        .into(),
-                    BarChartView::new("error per horizon step (m against s)").with_origin("/horizon/error").into(),
-                    Spatial2DView::new("variance shares per step: aleatoric, epistemic, sensing")
-                        .with_origin("/")
-                        .with_contents(["/shares/**"])
-                        .into(),
+                // One at a time, each the column's whole width (the summary's table and
+                // the window's lines are wide).
+                Tabs::new([
+                    TextDocumentView::new("window").with_origin("/window_info").into(),
+                    TextDocumentView::new("summary").with_origin("/summary").into(),
                 ])
                 .into(),
-                TextDocumentView::new("summary").with_origin("/summary").into(),
-                TextDocumentView::new("window").with_origin("/window_info").into(),
             ])
-            .with_row_shares([2.0, 3.0, 3.0, 1.5])
+            .with_row_shares([2.0, 2.5, 3.5])
             .into(),
         ])
-        .with_column_shares([3.0, 2.0]),
+        // The scene is about square: half the width holds it, and the other half gives
+        // three views side by side room for their titles at 1280 x 800.
+        .with_column_shares([1.1, 1.0]),
     )
     .with_auto_views(false);
     with_collapsed_panels(layout, timeline)
@@ -448,6 +462,15 @@ pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -
     )?;
     for k in 0..f.steps.len() {
         rec.set_duration_secs("horizon", (k + 1) as f64 * DT_S);
+        // The playout's own series: the error at the step (where the truth is
+        // recorded) and the size of the total region.
+        if let Some(t) = w.future().get(k) {
+            let m = f.steps[k].mean;
+            rec.log("horizon_metrics/error", &Scalars::single((t[0] - m[0]).hypot(t[1] - m[1])))?;
+        }
+        if f.has_uncertainty {
+            rec.log("horizon_metrics/sigma", &Scalars::single(f.steps[k].region_sigma(Region::Total)))?;
+        }
         rec.log("scene/playout/truth", &LineStrips2D::new([truth_line(w, k + 1)]).with_colors([color(TRUTH)]))?;
         rec.log(
             "scene/playout/truth/points",

@@ -348,9 +348,19 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
             }
         }
     }
-    // In the canvas the keys pan and zoom it: say so, and how to get back.
+    // In the canvas the keys pan and zoom it: say so, and how to get back (shorter
+    // where the title would reach the scale bar at the right).
+    let bar = view_bounds(app, area).and_then(|(xb, _)| scale_bar(xb[1] - xb[0], area.width.saturating_sub(2)));
+    let room = (area.width as usize).saturating_sub(4 + bar.as_ref().map_or(0, |b| b.chars().count()));
     let title = if app.focus == Pane::Canvas {
-        format!(" forecast (m) zoom {:.2}x: arrows/hjkl pan, +/- zoom, 0 recentres, Tab leaves ", app.zoom)
+        [
+            format!(" forecast (m) zoom {:.2}x: arrows/hjkl pan, +/- zoom, 0 recentres, Tab leaves ", app.zoom),
+            format!(" zoom {:.2}x: hjkl pan, +/- zoom, 0 recentres, Tab leaves ", app.zoom),
+            " hjkl pan, +/- zoom, 0 resets, Tab ".to_string(),
+        ]
+        .into_iter()
+        .find(|t| t.chars().count() <= room)
+        .unwrap_or_else(|| " hjkl +/- 0 Tab ".into())
     } else {
         format!(" forecast (m) zoom {:.2}x ", app.zoom)
     };
@@ -362,7 +372,7 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
     };
     // The scale bar in the top border, at the right, where nothing else is drawn: a
     // round length in whole cells.
-    let block = match scale_bar(xb[1] - xb[0], area.width.saturating_sub(2)) {
+    let block = match bar {
         Some(bar) => block.title_top(Line::styled(bar, Style::new().fg(Color::Gray)).right_aligned()),
         None => block,
     };
