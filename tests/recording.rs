@@ -351,7 +351,7 @@ fn a_one_window_recording_plays_out_its_regions_growing() {
     let last = totals[11]["LineStrips2D:strips"].as_array().unwrap();
     let dashes = last.iter().filter(|s| s.as_array().unwrap().len() == 2).count();
     let whole = last.iter().filter(|s| s.as_array().unwrap().len() > 2).count();
-    assert!(dashes >= 20 && dashes + whole > 4, "{dashes} dashes, {whole} rings");
+    assert!(dashes >= 10 && dashes + whole > 4, "{dashes} dashes, {whole} rings");
 }
 
 /// A user's CSV logs like a built-in source.

@@ -105,7 +105,7 @@ const REGION_DRAW_ORDER: [f32; 4] = [11.0, 12.0, 13.0, 10.0];
 const REGION_RADII: [f32; 4] = [0.9, 0.9, 0.9, 1.4];
 
 /// Vertices per ellipse.
-const ELLIPSE_POINTS: usize = 48;
+const ELLIPSE_POINTS: usize = 24;
 
 /// The y-up mirror of the ground plane and the calibration panel.
 pub(super) fn y_up() -> Transform3D {
