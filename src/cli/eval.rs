@@ -504,7 +504,6 @@ impl EvalArgs {
             scene: self.scene.clone(),
             csv: self.csv.clone(),
             protocol: self.protocol,
-            model: self.model.unwrap_or(ModelKind::Kf),
             model_file: self.model_file.clone(),
             members: self.members,
             passes: self.passes,
@@ -515,12 +514,8 @@ impl EvalArgs {
             sim_r_level: self.sim_r_level,
             seed: self.seed,
             q: self.q,
-            windows: None,
-            tracks: None,
-            time: None,
-            forecasts: None,
-            imported: None,
-            to_end: false,
+            // Every window of each scene, from pedcast's own model.
+            ..ForecastRequest::new(self.model.unwrap_or(ModelKind::Kf))
         }
     }
 
