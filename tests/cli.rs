@@ -1443,3 +1443,44 @@ fn a_users_tracks_are_forecast_to_their_ends() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("19 windows") || rrd.exists());
 }
+
+/// Hostile stream input (issue 30): an invalid UTF-8 byte is one line on stderr and the
+/// stream goes on; an agent seen again at t = 1e12 s jumps the gap at once instead of
+/// walking it 0.4 s at a time.
+#[test]
+fn a_stream_survives_bad_bytes_and_a_time_jump() {
+    let mut input: Vec<u8> = Vec::new();
+    for k in 0..10 {
+        input.extend(
+            format!(
+                "{{\"t\": {}, \"agents\": [{{\"id\": \"a\", \"x\": {}, \"y\": 0}}]}}\n",
+                k as f64 * 0.4,
+                k as f64 * 0.5
+            )
+            .bytes(),
+        );
+    }
+    input.extend(b"{\"t\": 4.2, \"agents\": [{\"id\": \"a\", \"x\": \xff, \"y\": 0}]}\n");
+    for k in 0..10 {
+        let t = 1e12 + k as f64 * 0.4;
+        input.extend(
+            format!("{{\"t\": {t}, \"agents\": [{{\"id\": \"a\", \"x\": {}, \"y\": 0}}]}}\n", k as f64 * 0.5).bytes(),
+        );
+    }
+    let out = pedcast()
+        .args(["stream", "--model", "kf"])
+        .write_stdin(input)
+        .timeout(std::time::Duration::from_secs(60))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("<stdin>:11: not UTF-8 text"), "{err}");
+    let lines: Vec<Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    // 3 windows before the bad line (at samples 8 to 10), and the stream goes on after
+    // the jump (the run restarts at the grid point after its first sample back).
+    let before = lines.iter().filter(|l| l["t"].as_f64().unwrap() < 10.0).count();
+    assert_eq!(before, 3, "{lines:?}");
+    assert!(lines.iter().any(|l| l["t"].as_f64().unwrap() > 1e11), "{lines:?}");
+}

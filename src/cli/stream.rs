@@ -173,7 +173,14 @@ impl Agent {
                 }
             } else {
                 // In a gap: the run ends; the grid goes on from the agent's first sample.
+                // The gap is jumped in one step, to the last grid point before `t`, so
+                // that an agent seen again at t = 1e12 costs no more than its samples
+                // (as `data::resample` does).
                 self.run.clear();
+                let last_before = ((t - self.t0) / dt - 1e-9).ceil() - 1.0;
+                if last_before > self.k as f64 {
+                    self.k = last_before.min(i64::MAX as f64 / 2.0 / FRAME_STEP as f64) as i64;
+                }
             }
             self.k += 1;
         }
@@ -551,12 +558,24 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
     };
     // Ctrl-C ends the stream after the line being read, so that the recording is whole.
     let stop = crate::job::ctrl_c().cloned().unwrap_or_default();
-    for (i, line) in reader.lines().enumerate() {
+    let mut reader = reader;
+    let mut bytes = Vec::new();
+    for n in 1.. {
         if stop.is_cancelled() {
             break;
         }
-        let n = i + 1;
-        let line = line.map_err(|e| Error::io(&input_name, e))?;
+        bytes.clear();
+        if reader.read_until(b'\n', &mut bytes).map_err(|e| Error::io(&input_name, e))? == 0 {
+            break;
+        }
+        // A corrupt line is one line on stderr, like any malformed line; the stream goes on.
+        let Ok(line) = std::str::from_utf8(&bytes) else {
+            eprintln!(
+                "error: {input_name}:{n}: not UTF-8 text: the line is skipped (save or send the stream as UTF-8)"
+            );
+            continue;
+        };
+        let line = line.trim_end_matches(['\n', '\r']).to_string();
         if line.trim().is_empty() {
             continue;
         }
