@@ -1461,6 +1461,9 @@ fn a_stream_survives_bad_bytes_and_a_time_jump() {
         );
     }
     input.extend(b"{\"t\": 4.2, \"agents\": [{\"id\": \"a\", \"x\": \xff, \"y\": 0}]}\n");
+    // Line 12: agent b 1000 times in one line: one line on stderr with the count.
+    let many: Vec<String> = (0..1000).map(|_| "{\"id\": \"b\", \"x\": 0, \"y\": 0}".to_string()).collect();
+    input.extend(format!("{{\"t\": 4.4, \"agents\": [{}]}}\n", many.join(", ")).bytes());
     for k in 0..10 {
         let t = 1e12 + k as f64 * 0.4;
         input.extend(
@@ -1476,6 +1479,9 @@ fn a_stream_survives_bad_bytes_and_a_time_jump() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("<stdin>:11: not UTF-8 text"), "{err}");
+    let dup: Vec<&str> = err.lines().filter(|l| l.contains("<stdin>:12:")).collect();
+    assert_eq!(dup.len(), 1, "{err}");
+    assert!(dup[0].contains("999 samples refused (agents b)"), "{err}");
     let lines: Vec<Value> =
         String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     // 3 windows before the bad line (at samples 8 to 10), and the stream goes on after

@@ -211,6 +211,47 @@ impl Agent {
     }
 }
 
+/// The samples of one input line that were refused, by reason: one message per reason
+/// with a count, however many agents (a line of 800,000 agents sharing an id is one
+/// line on stderr, not 799,999).
+#[derive(Default)]
+struct Refusals {
+    /// Per reason: how many, the first few agents (and whether there were more), the
+    /// first message.
+    by_reason: std::collections::BTreeMap<u8, (usize, Vec<String>, bool, String)>,
+}
+
+impl Refusals {
+    /// Agents named in a grouped message.
+    const NAMED: usize = 3;
+
+    fn add(&mut self, reason: u8, id: &str, message: impl FnOnce() -> String) {
+        let entry = self.by_reason.entry(reason).or_insert_with(|| (0, Vec::new(), false, message()));
+        entry.0 += 1;
+        if !entry.1.iter().any(|i| i == id) {
+            if entry.1.len() < Self::NAMED {
+                entry.1.push(id.to_string());
+            } else {
+                entry.2 = true;
+            }
+        }
+    }
+
+    fn lines(self) -> Vec<String> {
+        self.by_reason
+            .into_values()
+            .map(|(n, ids, more, first)| match n {
+                1 => first,
+                _ => format!(
+                    "{n} samples refused (agents {}{}); the first: {first}",
+                    ids.join(", "),
+                    if more { ", ..." } else { "" }
+                ),
+            })
+            .collect()
+    }
+}
+
 /// Forecasts awaiting their truths, per agent: what each step of a forecast is scored
 /// against when the agent's grid sample `h + 1` steps after the last observed one
 /// arrives (the lag of step `h`'s label).
@@ -415,15 +456,16 @@ impl Streamer {
     /// due, forecast in one batch, and a message for each sample refused.
     pub fn frame(&mut self, t: f64, samples: &[(String, [f64; 2])]) -> (Vec<(Window, Forecast)>, Vec<String>) {
         let mut windows = Vec::new();
-        let mut refused = Vec::new();
+        let mut refused = Refusals::default();
         for (id, p) in samples {
             if !(t.is_finite() && p[0].is_finite() && p[1].is_finite()) {
-                refused.push(format!("agent {id}: t, x and y must be finite numbers: sample refused"));
+                refused.add(0, id, || format!("agent {id}: t, x and y must be finite numbers: sample refused"));
                 continue;
             }
             let agent = self.agents.entry(id.clone()).or_insert_with(|| Agent::new(t, *p));
             if agent.k > 0 && t <= agent.last.0 {
-                refused.push(format!("agent {id}: time {t} s does not come after {} s: sample refused", agent.last.0));
+                let last = agent.last.0;
+                refused.add(1, id, || format!("agent {id}: time {t} s does not come after {last} s: sample refused"));
                 continue;
             }
             let before = agent.run.last().map(|r| r.0);
@@ -439,6 +481,7 @@ impl Streamer {
                 }
             }
         }
+        let refused = refused.lines();
         if windows.is_empty() {
             return (Vec::new(), refused);
         }
