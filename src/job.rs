@@ -392,7 +392,11 @@ mod tests {
     fn side_by_side_keeps_item_order_and_progress_calls_back() {
         let seen = Arc::new(AtomicUsize::new(0));
         let s = seen.clone();
-        let c = Control::default().with_progress(move |d| s.store(d, Ordering::SeqCst));
+        // The most the callback saw: calls from several threads may arrive out of order,
+        // so the last call can carry 6; the one that counted the 7th unit carries 7.
+        let c = Control::default().with_progress(move |d| {
+            s.fetch_max(d, Ordering::SeqCst);
+        });
         let out = side_by_side(7, 3, |i| {
             c.add_done(1);
             i * i
