@@ -155,6 +155,11 @@ impl ForecastsFile {
         Matched { file: Arc::clone(self), by_id }
     }
 
+    /// Whether the file has a line for window `w`.
+    pub fn has_line(&self, w: &Window) -> bool {
+        self.by_key.contains_key(&window_key(w))
+    }
+
     /// How many distinct lines (forecasts) the file holds.
     pub fn forecasts(&self) -> usize {
         self.entries.len()
@@ -441,10 +446,6 @@ impl Matched {
     /// Whether the window with identity `id` ([`Window::noise_seed`] of 0) has a forecast.
     pub fn has(&self, id: u64) -> bool {
         self.by_id.contains_key(&id)
-    }
-
-    pub fn file(&self) -> &Arc<ForecastsFile> {
-        &self.file
     }
 }
 

@@ -9,7 +9,6 @@ use crate::error::{Check, Error};
 use crate::filter::{RLevel, RLevelChoice};
 use crate::forecast::{Forecast, ModelKind, Pipeline, DEFAULT_NOISE_SEED};
 pub use crate::imported::ModeRecord;
-use crate::record::forecast::last_observed_seconds;
 use crate::request::ForecastRequest;
 use crate::uncertainty::Cov2;
 use clap::Args;
@@ -135,7 +134,7 @@ impl ForecastRecord {
             pedestrian: w.ped_id.clone(),
             start_frame: w.start_frame,
             // To the microsecond: frame times are whole multiples of 40 ms.
-            t: (last_observed_seconds(w) * 1e6).round() / 1e6,
+            t: (w.last_observed_seconds() * 1e6).round() / 1e6,
             model: model.to_string(),
             mean: f.steps.iter().map(|s| s.mean).collect(),
             aleatoric: per(|s| s.aleatoric),

@@ -148,9 +148,9 @@ fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path)
     }
     // Another model's forecasts: the chosen windows it has a line for.
     if let Some(file) = request.forecasts_file()? {
-        let matched = file.matched(chosen.iter().cloned());
-        eprintln!("{}", file.summary(matched.len(), chosen.len()));
-        chosen.retain(|w| matched.has(w.noise_seed(0)));
+        let of = chosen.len();
+        chosen.retain(|w| file.has_line(w));
+        eprintln!("{}", file.summary(chosen.len(), of));
         if chosen.is_empty() {
             return Err(Error::data(
                 &file.path,

@@ -577,12 +577,6 @@ pub fn windows_of(tracks: &[Track]) -> Vec<Window> {
     tracks.iter().flat_map(|t| t.windows()).collect()
 }
 
-/// Every window of the tracks, those at their ends with a partial future included
-/// ([`Track::windows_to_end`]), in order.
-pub fn windows_to_end_of(tracks: &[Track]) -> Vec<Window> {
-    tracks.iter().flat_map(|t| t.windows_to_end()).collect()
-}
-
 /// Resamples a timed track to 0.4 s by linear interpolation in time, starting at the
 /// first timestamp. Sample times that fall in a gap longer than `max_gap_s` between raw
 /// samples are left out, so that windows never cross the gap. `times` must be strictly

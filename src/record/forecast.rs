@@ -218,11 +218,6 @@ fn log_summary_with(rec: &Recording, p: &Provenance, extra: &str) -> Result<()> 
     rec.log_static("summary", &TextDocument::from_markdown(md))
 }
 
-/// The window's last observed frame in seconds (the recording's `time`).
-pub fn last_observed_seconds(w: &Window) -> f64 {
-    w.last_observed_seconds()
-}
-
 /// The entity of a pedestrian: `scene/pedestrians/{id}` (with its file when a scene
 /// has several, `{file}:{id}`).
 pub fn pedestrian_path(w: &Window, with_file: bool) -> EntityPath {
@@ -384,7 +379,7 @@ pub fn log_window(
     crowd: &[Neighbour],
     draw: &WindowDraw,
 ) -> Result<()> {
-    let t = last_observed_seconds(w);
+    let t = w.last_observed_seconds();
     rec.set_time_sequence("window", index);
     rec.set_duration_secs("time", t);
     let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
@@ -748,8 +743,8 @@ pub fn recording_order(windows: &[Window]) -> Vec<usize> {
     let mut order: Vec<usize> = (0..windows.len()).collect();
     order.sort_by(|&a, &b| {
         let (wa, wb) = (&windows[a], &windows[b]);
-        last_observed_seconds(wa)
-            .total_cmp(&last_observed_seconds(wb))
+        wa.last_observed_seconds()
+            .total_cmp(&wb.last_observed_seconds())
             .then_with(|| wa.file.cmp(&wb.file))
             .then_with(|| wa.ped_id.cmp(&wb.ped_id))
     });
@@ -762,7 +757,7 @@ pub fn recording_order(windows: &[Window]) -> Vec<usize> {
 /// or at the end (`None`).
 fn departures(windows: &[Window], paths: &[EntityPath]) -> Vec<(Option<usize>, f64, EntityPath)> {
     let eps = 1e-6;
-    let times: Vec<f64> = windows.iter().map(last_observed_seconds).collect();
+    let times: Vec<f64> = windows.iter().map(Window::last_observed_seconds).collect();
     let mut next: HashMap<&EntityPath, f64> = HashMap::new();
     let mut out = Vec::new();
     for i in (0..windows.len()).rev() {

@@ -159,8 +159,7 @@ impl App {
         let mut windows = l.windows.clone();
         // Another model's forecasts: every model on the windows it has a line for.
         if let Choice::Forecasts(i) = self.choice() {
-            let matched = self.forecasts[i].matched(windows.iter().cloned());
-            windows.retain(|w| matched.has(w.noise_seed(0)));
+            windows.retain(|w| self.forecasts[i].has_line(w));
         }
         let computing = format!("summary of {} {}: computing (c cancels)", l.entry.group(), l.entry.name);
         self.status = computing;
@@ -242,8 +241,7 @@ impl App {
         };
         // Another model's forecasts: the windows it has a line for.
         if let Choice::Forecasts(i) = self.choice() {
-            let matched = self.forecasts[i].matched(windows.iter().cloned());
-            windows.retain(|w| matched.has(w.noise_seed(0)));
+            windows.retain(|w| self.forecasts[i].has_line(w));
             if windows.is_empty() {
                 self.status =
                     format!("nothing to record: {} has no line for these windows", self.forecasts[i].path.display());

@@ -259,15 +259,10 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     Some(([cx - sx / 2.0, cx + sx / 2.0], [cy - sy / 2.0, cy + sy / 2.0]))
 }
 
-/// One kind's 1-sigma size at a step ([`crate::forecast::StepForecast::region_sigma`]).
-pub fn region_sigma(step: &crate::forecast::StepForecast, region: Region) -> f64 {
-    step.region_sigma(region)
-}
-
 /// Whether a region spans less than a cell of `cell_m` metres across (its 1-sigma
 /// diameter): drawn as its centre mark.
 pub fn below_resolution(step: &crate::forecast::StepForecast, region: Region, cell_m: f64) -> bool {
-    let sigma = region_sigma(step, region);
+    let sigma = step.region_sigma(region);
     sigma > 0.0 && 2.0 * sigma < cell_m
 }
 
@@ -417,7 +412,7 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
                         // The model has none of this kind (the filter's epistemic part).
                         continue;
                     } else if below_resolution(step, region, cell_m) {
-                        marks.push((region_sigma(step, region), step.mean, color));
+                        marks.push((step.region_sigma(region), step.mean, color));
                     } else if region == Region::Total && step.total_on_aleatoric() {
                         // Where sensing and epistemic add almost nothing, the total lies
                         // on the aleatoric ring: dashed, so that both read.
@@ -518,7 +513,7 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
                 // A kind the model has none of: `-`, not a size.
                 let step = &cur.forecast.steps[k];
                 let none = step.region_cov(region) == crate::uncertainty::Cov2::ZERO;
-                row.push_str(&format!("{:>6}", if none { "-".to_string() } else { cm(region_sigma(step, region)) }));
+                row.push_str(&format!("{:>6}", if none { "-".to_string() } else { cm(step.region_sigma(region)) }));
             }
             let last = &cur.forecast.steps[steps[steps.len() - 1]];
             let mut line = vec![Span::styled(row, Style::new().fg(region_color(region)))];
