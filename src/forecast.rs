@@ -237,6 +237,13 @@ pub struct Observation {
 }
 
 impl Observation {
+    /// The filter's covariance at each of the next `n` steps had they been measured
+    /// (from its state at the last observed sample): the sensing reference.
+    pub fn future_sensing_cov(&self, n: usize) -> Vec<Cov2> {
+        let last = self.run.posterior[self.run.posterior.len() - 1];
+        self.filter.future_sensing_cov(&last, n)
+    }
+
     /// The filter's consistency over the observed samples: the mean normalised
     /// innovation squared per axis, `|nu_k|^2 / (2 S_k)` over samples 2.. (sample 1's
     /// innovation is dominated by the velocity prior). About 1 when the measurements
@@ -298,7 +305,7 @@ impl Forecaster for KalmanBaseline {
     fn forecast(&self, obs: &Observation) -> Forecast {
         let last = obs.run.posterior[obs.run.posterior.len() - 1];
         let predicted = obs.filter.predict_n(&last, PRED_LEN);
-        let sensing = obs.filter.future_sensing_cov(&last, PRED_LEN);
+        let sensing = obs.future_sensing_cov(PRED_LEN);
         let steps = predicted
             .iter()
             .zip(sensing)

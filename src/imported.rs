@@ -222,12 +222,11 @@ fn check_covs(field: &str, covs: &[[f64; 3]], semi: bool) -> Result<Vec<Cov2>, S
             let [xx, xy, yy] = *c;
             let cov = Cov2::new(xx, xy, yy);
             let scale = xx.abs().max(yy.abs());
-            let ok = c.iter().all(|v| v.is_finite())
-                && if semi {
-                    xx >= 0.0 && yy >= 0.0 && cov.det() >= -1e-12 * scale * scale
-                } else {
-                    xx > 0.0 && yy > 0.0 && cov.det() > 0.0
-                };
+            let ok = if semi {
+                c.iter().all(|v| v.is_finite()) && xx >= 0.0 && yy >= 0.0 && cov.det() >= -1e-12 * scale * scale
+            } else {
+                cov.is_positive_definite()
+            };
             if ok {
                 Ok(cov)
             } else {
@@ -296,7 +295,10 @@ impl Entry {
                 let (a, e) = match (&aleatoric, &epistemic, &predictive) {
                     (Some(a), Some(e), _) => (a[k], e[k]),
                     (_, _, Some(p)) => (p[k], Cov2::ZERO),
-                    _ if !components.is_empty() => (moments_about(&components, k, mean), Cov2::ZERO),
+                    _ if !components.is_empty() => {
+                        let parts = components.iter().map(|c| (c.weight, c.steps[k].0, c.steps[k].1));
+                        (crate::uncertainty::spread_about(parts, mean), Cov2::ZERO)
+                    }
                     _ => (Cov2::ZERO, Cov2::ZERO),
                 };
                 let p = predictive.as_ref().map_or(a + e, |p| p[k]);
@@ -313,15 +315,6 @@ impl Entry {
         let modes = line.modes_per_member.unwrap_or(components.len()).max(1);
         Ok(Entry { steps, has_uncertainty: !point, components, modes, samples })
     }
-}
-
-/// The covariance of a mixture's step `k` about `center`: `sum_k w (Sigma + d d')`.
-fn moments_about(components: &[Component], k: usize, center: [f64; 2]) -> Cov2 {
-    components.iter().fold(Cov2::ZERO, |acc, c| {
-        let (m, s) = c.steps[k];
-        let d = [m[0] - center[0], m[1] - center[1]];
-        acc + (s + Cov2::new(d[0] * d[0], d[0] * d[1], d[1] * d[1])).scale(c.weight)
-    })
 }
 
 /// The lines of a JSON lines file with their line numbers.
@@ -461,8 +454,7 @@ impl Forecaster for Matched {
             return Forecast::new(Vec::new(), false);
         };
         let e = &self.file.entries[i];
-        let last = obs.run.posterior[obs.run.posterior.len() - 1];
-        let sensing = obs.filter.future_sensing_cov(&last, PRED_LEN);
+        let sensing = obs.future_sensing_cov(PRED_LEN);
         let steps = e
             .steps
             .iter()

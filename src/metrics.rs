@@ -316,12 +316,17 @@ impl MetricsAccumulator {
             }
         }
         // Paths given with the forecast are scored as given; else `samples` are drawn.
-        if !forecast.samples.is_empty() {
-            let scores = score_paths(&mixture, &forecast.samples, &future[..n]);
-            self.paths.add(&PathSums { paths: forecast.samples.len(), ..PathSums::of(&scores) });
+        let drawn;
+        let paths: &[Vec<[f64; 2]>] = if !forecast.samples.is_empty() {
+            &forecast.samples
         } else if self.samples > 0 && !mixture.is_empty() {
-            let paths = sample_paths(&mixture, self.samples, id);
-            let scores = score_paths(&mixture, &paths, &future[..n]);
+            drawn = sample_paths(&mixture, self.samples, id);
+            &drawn
+        } else {
+            &[]
+        };
+        if !paths.is_empty() {
+            let scores = score_paths(&mixture, paths, &future[..n]);
             self.paths.add(&PathSums { paths: paths.len(), ..PathSums::of(&scores) });
         }
         for member in &forecast.members {
@@ -677,8 +682,7 @@ pub fn add_forecast(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f
 /// Adds the perception error of one window's forecast: its sensing covariance against
 /// the filter's had the future been measured.
 fn add_perception(acc: &mut MetricsAccumulator, w: &Window, o: &Observation, f: &Forecast) {
-    let last = o.run.posterior[o.run.posterior.len() - 1];
-    acc.add_sensing_reference(f, &o.filter.future_sensing_cov(&last, w.future().len()));
+    acc.add_sensing_reference(f, &o.future_sensing_cov(w.future().len()));
 }
 
 impl Pipeline<'_> {

@@ -472,6 +472,20 @@ impl ForecastRequest {
     }
 }
 
+impl ForecastRequest {
+    /// The settings only a network takes, named as the library names them, each with
+    /// whether it is given.
+    pub fn network_settings(&self) -> [(&'static str, bool); 5] {
+        [
+            ("`model_file`", self.model_file.is_some()),
+            ("`combine`", self.combine != Combine::None),
+            ("`members`", self.members.is_some()),
+            ("`passes`", self.passes.is_some()),
+            ("`no_shrink`", self.no_shrink),
+        ]
+    }
+}
+
 impl Check for ForecastRequest {
     /// A setting out of range, or one that does nothing in this combination, is
     /// refused (never ignored); messages name the settings in backticks (see [`crate::error::respell`]).
@@ -505,16 +519,8 @@ impl Check for ForecastRequest {
             self.model.baseline().map(|_| format!("with `model` {}, which has no network", self.model))
         };
         if let Some(why) = without_network {
-            for (flag, given) in [
-                ("`model_file`", self.model_file.is_some()),
-                ("`combine`", self.combine != Combine::None),
-                ("`members`", self.members.is_some()),
-                ("`passes`", self.passes.is_some()),
-                ("`no_shrink`", self.no_shrink),
-            ] {
-                if given {
-                    return ignored(flag, &why);
-                }
+            if let Some((flag, _)) = self.network_settings().into_iter().find(|(_, given)| *given) {
+                return ignored(flag, &why);
             }
         }
         if self.model == ModelKind::Ensemble && self.passes.is_some() {

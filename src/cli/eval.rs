@@ -453,19 +453,11 @@ fn group_metrics(
 impl Check for EvalArgs {
     fn problems(&self) -> Result<(), ParamError> {
         if self.model.is_none() {
-            for (flag, given) in [
-                ("--model-file", self.model_file.is_some()),
-                ("--members", self.members.is_some()),
-                ("--passes", self.passes.is_some()),
-                ("--no-shrink", self.no_shrink),
-                ("--combine", self.combine != CombineArg::None),
-            ] {
-                if given {
-                    return Err(ParamError::Invalid(format!(
-                        "{flag} has no effect without --model (a forecasts file's forecasts have no network): \
-                         drop it, or give --model"
-                    )));
-                }
+            if let Some((flag, _)) = self.request().network_settings().into_iter().find(|(_, given)| *given) {
+                return Err(ParamError::Invalid(format!(
+                    "{flag} has no effect without `model` (a forecasts file's forecasts have no network): \
+                     drop it, or give `model`"
+                )));
             }
         }
         self.request().problems()?;

@@ -211,11 +211,7 @@ impl Sample {
         }
         let mean =
             self.modes.iter().fold([0.0, 0.0], |acc, (w, st)| [acc[0] + w * st[k].0[0], acc[1] + w * st[k].0[1]]);
-        let cov = self.modes.iter().fold(Cov2::ZERO, |acc, (w, st)| {
-            let (mu, c) = st[k];
-            let (dx, dy) = (mu[0] - mean[0], mu[1] - mean[1]);
-            acc + (c + Cov2::new(dx * dx, dx * dy, dy * dy)).scale(*w)
-        });
+        let cov = crate::uncertainty::spread_about(self.modes.iter().map(|(w, st)| (*w, st[k].0, st[k].1)), mean);
         (mean, cov)
     }
 }
@@ -394,8 +390,7 @@ impl Forecaster for NetworkForecaster {
         if let Some(gate) = &self.sensing_gate {
             for (o, f) in obs.iter().zip(&mut forecasts) {
                 if !gate.head_serves(o.r_level.percent(), o.filter.q) {
-                    let last = o.run.posterior[o.run.posterior.len() - 1];
-                    for (s, c) in f.steps.iter_mut().zip(o.filter.future_sensing_cov(&last, PRED_LEN)) {
+                    for (s, c) in f.steps.iter_mut().zip(o.future_sensing_cov(PRED_LEN)) {
                         s.sensing = c;
                     }
                 }

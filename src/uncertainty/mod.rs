@@ -201,6 +201,16 @@ pub fn mixture_moments(means: &[[f64; 2]], covs: &[Cov2]) -> MixtureMoments {
     MixtureMoments { mean, aleatoric, epistemic, predictive: aleatoric + epistemic }
 }
 
+/// The covariance about `center` of a weighted mixture of Gaussians `(w, mu, Sigma)`:
+/// `sum w (Sigma + (mu - center)(mu - center)^T)` (about the mixture's own mean, its
+/// covariance).
+pub fn spread_about(parts: impl IntoIterator<Item = (f64, [f64; 2], Cov2)>, center: [f64; 2]) -> Cov2 {
+    parts.into_iter().fold(Cov2::ZERO, |acc, (w, mu, c)| {
+        let (dx, dy) = (mu[0] - center[0], mu[1] - center[1]);
+        acc + (c + Cov2::new(dx * dx, dx * dy, dy * dy)).scale(w)
+    })
+}
+
 /// Support function `h(u) = sqrt(u^T S u) + sqrt(u^T P u)` of the Minkowski sum of
 /// the 1-sigma ellipses of `sensing` and `predictive`, for a unit vector `u`.
 pub fn minkowski_support(sensing: Cov2, predictive: Cov2, u: [f64; 2]) -> f64 {
