@@ -576,27 +576,15 @@ pub const BLOCK_WINDOWS: usize = 65_536;
 
 impl Group {
     pub fn new(source: Source, scene: String, scope: ModelScope, tracks: Vec<Track>, val: Vec<Window>, q: f64) -> Self {
-        let mut starts = Vec::with_capacity(tracks.len() + 1);
-        let mut n = 0;
-        for t in &tracks {
-            starts.push(n);
-            n += t.window_count();
-        }
-        starts.push(n);
+        let starts = first_windows(&tracks, Track::window_count);
         Group { source, scene, scope, tracks, starts, val, q, to_end: false }
     }
 
     /// The same group with each track's last windows too, whose future is recorded in
     /// part or not at all (down to the latest 8 observed samples).
-    pub fn with_windows_to_end(mut self) -> Self {
-        let mut n = 0;
-        for (i, t) in self.tracks.iter().enumerate() {
-            self.starts[i] = n;
-            n += t.window_count_to_end();
-        }
-        *self.starts.last_mut().expect("a count per track and the total") = n;
-        self.to_end = true;
-        self
+    pub fn with_windows_to_end(self) -> Self {
+        let starts = first_windows(&self.tracks, Track::window_count_to_end);
+        Group { starts, to_end: true, ..self }
     }
 
     /// A track's windows, as the group makes them.
@@ -663,6 +651,19 @@ impl Group {
             Some((first, windows))
         })
     }
+}
+
+/// Each track's first window's index among all of them, `count` windows a track, then
+/// the total.
+fn first_windows(tracks: &[Track], count: fn(&Track) -> usize) -> Vec<usize> {
+    let mut starts = Vec::with_capacity(tracks.len() + 1);
+    let mut n = 0;
+    for t in tracks {
+        starts.push(n);
+        n += count(t);
+    }
+    starts.push(n);
+    starts
 }
 
 /// Window indices from `--windows` syntax (`0..50`, `3,7,10..20`) for a scene of `n`
