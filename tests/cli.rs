@@ -7,7 +7,7 @@ use assert_cmd::Command;
 use predicates::prelude::*;
 use serde_json::Value;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 fn pedcast() -> Command {
     let mut c = Command::cargo_bin("pedcast").unwrap();
@@ -564,7 +564,8 @@ fn train_writes_a_model_that_eval_loads() {
     assert_eq!(settings["train_windows"], 1108);
     let bins = pedcast::model::forecaster::NIS_EDGES.len() + 1;
     assert_eq!(settings["shrink"]["factors"].as_array().unwrap().len(), bins, "the shrink is fitted after training");
-    assert!(rec.exists() && !tmp.path().join("train.rrd.tmp").exists());
+    assert!(rec.exists());
+    assert_eq!(common::temp_leftovers(tmp.path()), Vec::<PathBuf>::new());
     let model = base.with_extension("json");
     let rows = json_rows(&[
         "eval",
@@ -824,6 +825,29 @@ fn outputs_are_checked_before_the_work() {
     let o = pedcast().args(["report", "--out"]).arg(&file).output().unwrap();
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("is a file, not a folder"));
+    // A recording: the same checks and words, not the system's.
+    std::fs::create_dir_all(tmp.path().join("folder/x.rrd")).unwrap();
+    let locked = tmp.path().join("folder/locked");
+    std::fs::create_dir_all(&locked).unwrap();
+    let mut cases = vec![
+        (file.join("x.rrd"), "is a file, not a folder"),
+        (tmp.path().join("folder/x.rrd"), "is a folder: give a file name"),
+    ];
+    // A folder without write permission (root writes there all the same).
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o500)).unwrap();
+    if std::fs::write(locked.join("probe"), "").is_err() {
+        cases.push((locked.join("x.rrd"), "cannot write here (permission denied): give a path in a writable folder"));
+    }
+    for (out, expect) in cases {
+        let o = pedcast().args(["log", "--scene", "hotel", "--model", "kf", "--out"]).arg(&out).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{}: {err}", out.display());
+        assert!(err.contains(expect) && err.lines().count() == 1, "{}: {err}", out.display());
+        assert!(!err.contains("os error"), "{err}");
+    }
+    std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let _ = std::fs::remove_file(locked.join("probe"));
     let mut left: Vec<String> = std::fs::read_dir(tmp.path())
         .unwrap()
         .flatten()

@@ -1,6 +1,8 @@
 //! Model files: save then load gives identical forecasts; corrupt or mismatched files
 //! get a clear error.
 
+mod common;
+
 use pedcast::data::scenarios::Scenario;
 use pedcast::data::windows_of;
 use pedcast::error::Check;
@@ -52,7 +54,34 @@ fn save_then_load_gives_identical_forecasts() {
         let obs: Vec<_> =
             windows_of(&Scenario::TurnLeft.tracks(1)).iter().take(4).map(|w| sensing.observe(w)).collect();
         assert_eq!(f.forecast_batch(&obs), g.forecast_batch(&obs));
-        assert!(!dir.path().join("models/m.safetensors.tmp").exists());
+        assert_eq!(common::temp_leftovers(dir.path()), Vec::<std::path::PathBuf>::new());
+    }
+    // The check sees a writer's temporary file where one is left.
+    let left = pedcast::atomic::own_temp(&dir.path().join("models/m.safetensors"));
+    std::fs::write(&left, b"partial").unwrap();
+    assert_eq!(common::temp_leftovers(dir.path()), vec![left]);
+}
+
+/// A settings file may claim any size: it is checked against the file's tensors (and
+/// bounded) before anything of that size is allocated, with an error, not a panic.
+#[test]
+fn a_settings_file_claiming_a_huge_network_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let (f, settings) = trained(Method::Ensemble);
+    let base = dir.path().join("m");
+    for (what, set) in [
+        ("hidden = 1000000000", (|s: &mut ModelSettings| s.train.net.hidden = 1_000_000_000) as fn(&mut ModelSettings)),
+        ("modes = 1000000000", |s| s.train.net.modes = 1_000_000_000),
+        ("members = 1099511627776", |s| s.train.net.members = 1 << 40),
+        ("embed = 0", |s| s.train.net.embed = 0),
+        ("do not match", |s| s.train.net.hidden = 64),
+    ] {
+        save(&base, &f.params, &settings).unwrap();
+        let mut claim = settings.clone();
+        set(&mut claim);
+        std::fs::write(base.with_extension("json"), serde_json::to_string(&claim).unwrap()).unwrap();
+        let e = load(&base).err().unwrap().to_string();
+        assert!(e.contains("m.safetensors") && e.contains("retrain") && e.contains(what), "{what}: {e}");
     }
 }
 

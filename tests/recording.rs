@@ -613,7 +613,8 @@ fn connect_streams_to_a_local_viewer_process() {
 
 /// Two runs writing one recording: the second is refused with a clear error while the
 /// first runs, and the first ends with a whole file (it lost its work before, when the
-/// second removed its temporary file). A lock left by a writer that is gone is removed.
+/// second removed its temporary file). A writer killed outright holds no lock after it
+/// ends (the kernel's), and the partial file it left is removed by the next.
 #[test]
 fn two_writers_of_one_recording_end_with_one_whole_file() {
     let dir = tempfile::tempdir().unwrap();
@@ -643,12 +644,25 @@ fn two_writers_of_one_recording_end_with_one_whole_file() {
     verify(&out);
     assert_eq!(rows_per_entity(&out).get("/window_info"), Some(&6000));
     assert_eq!(leftovers(dir.path()), Vec::<String>::new());
-    // A lock and a partial file left by a run that was killed outright (its pid gone).
-    let gone = Command::new("true").spawn().unwrap();
-    let pid = gone.id();
-    gone.wait_with_output().unwrap();
-    std::fs::write(dir.path().join("same.rrd.lock"), pid.to_string()).unwrap();
-    std::fs::write(dir.path().join(format!("same.rrd.{pid}.tmp")), b"partial").unwrap();
+    // A run killed outright while writing: the kernel drops its lock, and the next run
+    // writes the file and removes the partial one left.
+    let mut killed = pedcast()
+        .args(["log", "--scene", "univ", "--model", "ensemble", "--windows", "0..6000", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while !leftovers(dir.path()).iter().any(|n| n.ends_with(".tmp")) && start.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    killed.kill().unwrap();
+    killed.wait().unwrap();
+    assert!(leftovers(dir.path()).iter().any(|n| n == &format!("same.rrd.{}.tmp", killed.id())));
+    // A lock file naming a pid that runs (this test's: a pid reused by another
+    // program) is no lock: only the kernel's lock on it counts.
+    std::fs::write(dir.path().join("same.rrd.lock"), std::process::id().to_string()).unwrap();
     let third = log_hotel(dir.path(), "0..3", &[]);
     verify(&third);
     let o = pedcast()

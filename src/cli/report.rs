@@ -107,7 +107,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     }
     let levels: Vec<RLevel> = args.r_levels.iter().map(|p| RLevel::from_percent(*p)).collect::<Result<_, _>>()?;
     // Where the figures go is checked before the evaluations run.
-    crate::model::file::check_folder(&args.out)?;
+    crate::atomic::check_folder(&args.out)?;
     let five = RLevel::from_percent(5.0)?;
     // The evaluations to run: every model at 5 % with and without recalibration, at
     // each other level, and the ensemble's first 1, 2, 3 members.

@@ -13,6 +13,32 @@ use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// Refuses a file in UTF-16 (its byte order mark, or the zero bytes of ASCII text in
+/// it) before the CSV reader sees it, naming the encoding.
+fn check_encoding(path: &Path, input: &mut impl std::io::BufRead) -> Result<()> {
+    let head = input.fill_buf().map_err(|e| Error::io(path, e))?;
+    let utf16 = head.starts_with(&[0xFF, 0xFE])
+        || head.starts_with(&[0xFE, 0xFF])
+        || (head.len() >= 2 && head.iter().take(64).any(|&b| b == 0));
+    if utf16 {
+        return Err(Error::parse(path, 1, "the file is UTF-16 (or holds zero bytes): save it as UTF-8 (CSV UTF-8)"));
+    }
+    Ok(())
+}
+
+/// A CSV reader's error at `line` in words: bytes that are not UTF-8 are named as an
+/// encoding (Latin-1, Windows-1252) to save as UTF-8; others with `hint`.
+fn csv_error(path: &Path, line: usize, e: &csv::Error, hint: &str) -> Error {
+    match e.kind() {
+        csv::ErrorKind::Utf8 { pos, .. } => Error::parse(
+            path,
+            pos.as_ref().map_or(line, |p| p.line() as usize),
+            "bytes that are not UTF-8 (Latin-1 or Windows-1252, for example): save the file as UTF-8",
+        ),
+        _ => Error::parse(path, line, format!("{e}: {hint}")),
+    }
+}
+
 /// Reads one user CSV file into one track per pedestrian id (ordered by id).
 pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
     let file = std::fs::File::open(path).map_err(|e| Error::data(path, e.to_string()))?;
@@ -21,8 +47,10 @@ pub fn read_user_csv(path: &Path) -> Result<Vec<Track>> {
 
 /// Parses user CSV from any reader; `path` names it in errors and gives the scene.
 pub fn parse_user_csv(path: &Path, input: impl std::io::Read) -> Result<Vec<Track>> {
+    let mut input = std::io::BufReader::new(input);
+    check_encoding(path, &mut input)?;
     let mut rdr = csv::ReaderBuilder::new().has_headers(true).trim(csv::Trim::All).from_reader(input);
-    let headers = rdr.headers().map_err(|e| Error::parse(path, 1, e.to_string()))?.clone();
+    let headers = rdr.headers().map_err(|e| csv_error(path, 1, &e, "give the file a header row 'id,t,x,y'"))?.clone();
     let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
     // A column named twice would be read from its first place without a word.
     for name in ["id", "t", "x", "y", "u", "v"] {
@@ -49,7 +77,7 @@ pub fn parse_user_csv(path: &Path, input: impl std::io::Read) -> Result<Vec<Trac
     let mut peds: BTreeMap<String, (Vec<f64>, Vec<[f64; 2]>)> = BTreeMap::new();
     for (i, rec) in rdr.records().enumerate() {
         let line = i + 2;
-        let rec = rec.map_err(|e| Error::parse(path, line, format!("{e}: every row needs the header's columns")))?;
+        let rec = rec.map_err(|e| csv_error(path, line, &e, "every row needs the header's columns"))?;
         let id = rec.get(ci).unwrap_or("").to_string();
         if id.is_empty() {
             return Err(Error::parse(path, line, "empty pedestrian id: give every row an id"));
@@ -135,4 +163,32 @@ pub fn load_user_csv_dir(dir: &Path) -> Result<Vec<Track>> {
         tracks.extend(read_user_csv(&f)?);
     }
     Ok(tracks)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn error_of(bytes: &[u8]) -> String {
+        parse_user_csv(Path::new("walk.csv"), bytes).unwrap_err().to_string()
+    }
+
+    /// A file saved in another encoding is named as such, with its line, instead of the
+    /// CSV reader's `invalid UTF-8 in field 0`.
+    #[test]
+    fn a_file_in_another_encoding_is_named_with_what_to_do() {
+        let text = "id,t,x,y\n1,0,0,0\n1,0.4,0.5,0\n";
+        let utf16: Vec<u8> =
+            [0xFF, 0xFE].into_iter().chain(text.encode_utf16().flat_map(|u| u.to_le_bytes())).collect();
+        let e = error_of(&utf16);
+        assert!(e.starts_with("walk.csv:1: the file is UTF-16") && e.contains("save it as UTF-8"), "{e}");
+        // UTF-16 without its byte order mark: the zero bytes of ASCII text.
+        let e = error_of(&utf16[2..]);
+        assert!(e.contains("UTF-16"), "{e}");
+        // Latin-1: the byte of 'é' in an id on line 3.
+        let e = error_of(b"id,t,x,y\n1,0,0,0\nJos\xe9,0.4,0.5,0\n");
+        assert!(e.starts_with("walk.csv:3: bytes that are not UTF-8") && e.contains("Latin-1"), "{e}");
+        // The same in UTF-8 reads (with its byte order mark too).
+        assert!(parse_user_csv(Path::new("walk.csv"), "\u{feff}id,t,x,y\nJosé,0,0,0\n".as_bytes()).is_ok());
+    }
 }

@@ -7,7 +7,7 @@
 use super::forecaster::{Method, NetworkForecaster};
 use super::network::{Params, Tensors};
 use super::train::TrainConfig;
-use crate::atomic::{staged, write_atomic};
+use crate::atomic::{persist, staged, write_atomic};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -78,22 +78,7 @@ pub fn check_destination(base: &Path) -> Result<()> {
             return Err(Error::data(&p, "is a folder: give the model a file name, e.g. models/NAME"));
         }
     }
-    check_folder(&dir)
-}
-
-/// Checks that files can be written into the folder `dir` (made if missing) before the
-/// work that makes them starts; nothing is left behind but the folder.
-pub fn check_folder(dir: &Path) -> Result<()> {
-    if let Some(file) = dir.ancestors().find(|a| a.exists()).filter(|a| !a.is_dir()) {
-        return Err(Error::data(file, "is a file, not a folder: give a path in a folder"));
-    }
-    std::fs::create_dir_all(dir)
-        .map_err(|e| Error::data(dir, format!("cannot make the folder ({e}): give a path in a writable folder")))?;
-    let probe = dir.join(format!(".pedcast-probe.{}.tmp", std::process::id()));
-    std::fs::write(&probe, b"")
-        .map_err(|e| Error::data(dir, format!("cannot write here ({e}): give a path in a writable folder")))?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
+    crate::atomic::check_folder(&dir)
 }
 
 /// The parameters as a safetensors file: one little-endian `f32` tensor per parameter,
@@ -165,15 +150,11 @@ pub fn save(base: &Path, params: &Params, settings: &ModelSettings) -> Result<()
         }
     };
     // Weights first, so that a settings file never points at missing weights.
-    if let Err(e) = std::fs::rename(&wt, &wp) {
-        let _ = std::fs::remove_file(&wt);
+    if let Err(e) = persist(&wt, &wp) {
         let _ = std::fs::remove_file(&jt);
-        return Err(Error::io(&wp, e));
+        return Err(e);
     }
-    std::fs::rename(&jt, &jp).map_err(|e| {
-        let _ = std::fs::remove_file(&jt);
-        Error::io(&jp, e)
-    })
+    persist(&jt, &jp)
 }
 
 /// Rewrites the settings JSON of a saved model (after `pedcast tune`), atomically; the

@@ -28,6 +28,9 @@ pub enum Init {
     Uniform { fan_in: usize, offset: Option<(Range<usize>, f32)> },
     /// These values.
     Values(Vec<f32>),
+    /// Zeros (declared without allocating, so that a layout can be built from settings
+    /// before they are checked against a file's tensors).
+    Zeros,
 }
 
 impl Init {
@@ -35,8 +38,8 @@ impl Init {
         Init::Uniform { fan_in, offset: None }
     }
 
-    pub fn zeros(n: usize) -> Self {
-        Init::Values(vec![0.0; n])
+    pub fn zeros() -> Self {
+        Init::Zeros
     }
 }
 
@@ -61,12 +64,12 @@ pub struct Layout {
 impl Layout {
     /// Declares a parameter; returns where it lies in the member's vector.
     pub fn param(&mut self, name: String, shape: Vec<usize>, init: Init) -> Range<usize> {
-        let n: usize = shape.iter().product();
+        let n = shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d)).unwrap_or(usize::MAX);
         if let Init::Values(v) = &init {
             assert_eq!(v.len(), n, "{name}: initial values for every entry");
         }
-        let range = self.len..self.len + n;
-        self.len += n;
+        let range = self.len..self.len.saturating_add(n);
+        self.len = range.end;
         self.slots.push(Slot { name, shape, range: range.clone(), init });
         range
     }
@@ -85,6 +88,7 @@ impl Layout {
             let dst = &mut data[slot.range.clone()];
             match &slot.init {
                 Init::Values(v) => dst.copy_from_slice(v),
+                Init::Zeros => dst.fill(0.0),
                 Init::Uniform { fan_in, offset } => {
                     let bound = 1.0 / (*fan_in as f32).sqrt();
                     for x in dst.iter_mut() {

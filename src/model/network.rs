@@ -96,6 +96,22 @@ fn is_zero(v: &f64) -> bool {
 }
 
 impl NetConfig {
+    /// The most of each size that a settings file may claim (far above any trained
+    /// network; a larger claim is a corrupt or hostile file, refused before allocating).
+    pub const MAX_SIZE: usize = 1 << 16;
+
+    /// Refuses a size of zero or above [`Self::MAX_SIZE`], naming it.
+    pub fn check_sizes(&self) -> Result<(), String> {
+        for (name, v) in
+            [("embed", self.embed), ("hidden", self.hidden), ("members", self.members), ("modes", self.modes)]
+        {
+            if v == 0 || v > Self::MAX_SIZE {
+                return Err(format!("the settings claim {name} = {v} (1 to {} expected)", Self::MAX_SIZE));
+            }
+        }
+        Ok(())
+    }
+
     /// Inputs per observed step.
     pub fn in_features(&self) -> usize {
         if self.nis_input {
@@ -211,11 +227,10 @@ impl Network {
         let encoder = Recurrent::declare(&mut layout, "enc", config.cell, e, h);
         let decoder = Recurrent::declare(&mut layout, "dec", config.cell, h, h);
         let out = config.out_features();
-        let head =
-            Linear::declare(&mut layout, "head", h, out, Init::zeros(h * out), Init::Values(head_bias(config.modes)));
+        let head = Linear::declare(&mut layout, "head", h, out, Init::zeros(), Init::Values(head_bias(config.modes)));
         let mode_weights = (config.modes > 1).then(|| {
             let k = config.modes;
-            Linear::declare(&mut layout, "modes", h, k, Init::uniform(h), Init::zeros(k))
+            Linear::declare(&mut layout, "modes", h, k, Init::uniform(h), Init::zeros())
         });
         Network { config, layout, embed, encoder, decoder, head, mode_weights }
     }
@@ -440,22 +455,30 @@ impl Params {
     /// Parameters of `config` from named tensors (shape and values, as
     /// [`Self::tensor`]), checking that every name is there with its shape.
     pub fn from_tensors(config: NetConfig, mut tensors: Tensors) -> Result<Self, String> {
-        let mut params = Params::zeros(config);
-        let slots = params.net.layout.slots.clone();
-        for slot in &slots {
+        // Every shape is checked against the file's tensors before anything of the
+        // settings' size is allocated: a settings file may claim any size, the tensors
+        // are what the file holds.
+        config.check_sizes()?;
+        let net = Network::new(config);
+        for slot in &net.layout.slots {
             let mut full = vec![config.members];
             full.extend(&slot.shape);
-            let (shape, values) =
-                tensors.remove(&slot.name).ok_or_else(|| format!("tensor '{}' missing", slot.name))?;
-            if shape != full {
+            let (shape, _) = tensors.get(&slot.name).ok_or_else(|| format!("tensor '{}' missing", slot.name))?;
+            if *shape != full {
                 return Err(format!("tensor '{}' has shape {shape:?}, settings say {full:?}", slot.name));
             }
-            params.set(&slot.name, &values)?;
         }
-        match tensors.keys().next() {
-            Some(extra) => Err(format!("unexpected tensor '{extra}'")),
-            None => Ok(params),
+        if let Some(extra) = tensors.keys().find(|k| net.layout.slot(k).is_none()) {
+            return Err(format!("unexpected tensor '{extra}'"));
         }
+        let data = vec![0.0; config.members * net.layout.len];
+        let mut params = Params { net, data };
+        let names: Vec<String> = params.net.layout.slots.iter().map(|s| s.name.clone()).collect();
+        for name in &names {
+            let (_, values) = tensors.remove(name).expect("checked above");
+            params.set(name, &values)?;
+        }
+        Ok(params)
     }
 }
 

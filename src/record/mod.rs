@@ -1,10 +1,11 @@
 //! Rerun recordings (SPEC 6). A [`Recording`] is written under a temporary name of
 //! its own (`NAME.rrd.PID.tmp`) and renamed to `NAME.rrd` by [`Recording::finish`],
 //! after the stream has been disconnected and its footer written; so an `.rrd` on disk
-//! is always whole. While it is written, `NAME.rrd.lock` (holding the writer's pid)
+//! is always whole. While it is written, the kernel's advisory lock on `NAME.rrd.lock`
 //! keeps a second writer off the same file: that one gets a clear error, and the first
-//! finishes. A lock or temporary file whose writer is gone (killed outright) is removed
-//! by the next writer; one whose writer runs is never touched.
+//! finishes. The kernel drops the lock of a writer that is killed outright; the next
+//! writer then removes the temporary file it left. One whose writer runs is never
+//! touched.
 
 pub mod forecast;
 pub mod live;
@@ -47,65 +48,75 @@ pub(crate) fn rerun_error(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::data(path, format!("cannot write the recording ({e}): check the folder is writable"))
 }
 
-/// Whether the process `pid` runs (on this machine).
-fn alive(pid: u32) -> bool {
-    #[cfg(unix)]
-    {
-        // Signal 0 checks without sending; EPERM means it runs under another user.
-        // SAFETY: kill with signal 0 has no effect on the target.
-        let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
-        r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = pid;
-        true
-    }
-}
-
-/// `dest`'s lock: `NAME.rrd.lock`, created exclusively, holding the writer's pid.
+/// `dest`'s lock: `NAME.rrd.lock`, an open file with the kernel's advisory exclusive
+/// lock on it. The kernel releases the lock when its holder ends, however it ends, so
+/// no pid is read and no stale lock is ever guessed at. The file is removed by its
+/// holder before the lock is released; a taker that locked a file already removed
+/// (its name now someone else's, or no one's) tries again.
 struct WriteLock {
     path: PathBuf,
+    _file: std::fs::File,
 }
 
 impl WriteLock {
     fn take(dest: &Path) -> Result<Self> {
         let path = with_suffix(dest, ".lock");
-        for _ in 0..2 {
-            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
-                Ok(mut f) => {
-                    use std::io::Write;
-                    write!(f, "{}", std::process::id()).map_err(|e| Error::io(&path, e))?;
-                    return Ok(WriteLock { path });
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+        for _ in 0..8 {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(|e| Error::io(&path, e))?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) => {
                     let holder = std::fs::read_to_string(&path).ok().and_then(|t| t.trim().parse::<u32>().ok());
-                    match holder {
-                        Some(pid) if alive(pid) => {
-                            return Err(Error::data(
-                                dest,
-                                format!(
-                                    "another pedcast (pid {pid}) is writing this recording: wait for it to finish, \
-                                     or give another --out"
-                                ),
-                            ))
-                        }
-                        // Its writer is gone (or never wrote its pid): stale.
-                        _ => {
-                            let _ = std::fs::remove_file(&path);
-                            eprintln!("note: removed {}, left by a run that is gone", path.display());
-                        }
-                    }
+                    let who = holder.map_or(String::new(), |pid| format!(" (pid {pid})"));
+                    return Err(Error::data(
+                        dest,
+                        format!(
+                            "another pedcast{who} is writing this recording: wait for it to finish, or give another --out"
+                        ),
+                    ));
                 }
-                Err(e) => return Err(Error::io(&path, e)),
+                Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&path, e)),
             }
+            if !same_file(&file, &path) {
+                // Its holder removed it between our open and our lock: take the new one.
+                continue;
+            }
+            // The pid is for the message of a second writer only; the lock is the kernel's.
+            use std::io::Write;
+            let mut f = &file;
+            let _ = f.set_len(0).and_then(|()| write!(f, "{}", std::process::id()));
+            return Ok(WriteLock { path, _file: file });
         }
         Err(Error::data(&path, "cannot take the recording's lock: another run keeps taking it, try again"))
     }
 }
 
+/// Whether the open `file` is still the one named `path`.
+fn same_file(file: &std::fs::File, path: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (file.metadata(), std::fs::metadata(path)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (file, path);
+        true
+    }
+}
+
 impl Drop for WriteLock {
     fn drop(&mut self) {
+        // Removed while still locked; the lock goes with the file handle after this.
         let _ = std::fs::remove_file(&self.path);
     }
 }
@@ -117,9 +128,10 @@ fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     path.with_file_name(name)
 }
 
-/// Removes the temporary files of `dest` (`NAME.rrd.PID.tmp`, and `NAME.rrd.tmp` of
-/// earlier builds) whose writers are gone; called with the lock held, so no writer of
-/// this build is running.
+/// Removes the temporary files of `dest` (`NAME.rrd.PID.tmp`) left by runs that
+/// ended without finishing (killed outright); called with the lock held, and every
+/// writer of `dest` holds it while it writes, so none of them is being written.
+/// `NAME.rrd.tmp` of builds before the per-process names is left alone.
 fn remove_leftovers(dest: &Path) {
     let (Some(dir), Some(name)) = (dest.parent(), dest.file_name().and_then(|n| n.to_str())) else { return };
     let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
@@ -129,12 +141,8 @@ fn remove_leftovers(dest: &Path) {
         let Some(rest) = file.to_str().and_then(|f| f.strip_prefix(name)).and_then(|r| r.strip_suffix(".tmp")) else {
             continue;
         };
-        let gone = match rest.strip_prefix('.') {
-            Some(pid) => pid.parse::<u32>().is_ok_and(|pid| !alive(pid)),
-            // `NAME.rrd.tmp`: an earlier build's, whose writer cannot be told; left alone.
-            None => false,
-        };
-        if gone && std::fs::remove_file(entry.path()).is_ok() {
+        let ours = rest.strip_prefix('.').is_some_and(|pid| pid.parse::<u32>().is_ok());
+        if ours && std::fs::remove_file(entry.path()).is_ok() {
             eprintln!("note: removed {}, a partial recording left by a run that is gone", entry.path().display());
         }
     }
@@ -165,13 +173,14 @@ pub fn file_identity(path: &Path) -> PathBuf {
 /// The address `--connect` uses when given no URL: a viewer on this machine.
 pub const DEFAULT_VIEWER_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
 
-/// Refuses a recording path that does not end in `.rrd` (what the viewer opens), so that
-/// a front end can check it before any work.
+/// Refuses a recording path that does not end in `.rrd` (what the viewer opens), or that
+/// cannot be written ([`crate::atomic::check_output_file`]), so that a front end can
+/// check it before any work.
 pub fn check_rrd_path(dest: &Path) -> Result<()> {
     if dest.extension().and_then(|e| e.to_str()) != Some("rrd") {
         return Err(Error::data(dest, "a recording must end in .rrd: give a path like recordings/NAME.rrd"));
     }
-    Ok(())
+    crate::atomic::check_output_file(dest)
 }
 
 impl Recording {
@@ -193,9 +202,6 @@ impl Recording {
         connect: Option<&str>,
     ) -> Result<Self> {
         check_rrd_path(dest)?;
-        if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        }
         let lock = WriteLock::take(dest)?;
         remove_leftovers(dest);
         let tmp = crate::atomic::own_temp(dest);
@@ -308,7 +314,7 @@ impl Recording {
     pub fn finish(mut self) -> Result<PathBuf> {
         self.stream.flush_blocking().map_err(|e| rerun_error(&self.tmp, e))?;
         self.stream.disconnect();
-        std::fs::rename(&self.tmp, &self.dest).map_err(|e| Error::io(&self.dest, e))?;
+        crate::atomic::persist(&self.tmp, &self.dest)?;
         self.finished = true;
         if let Some(v) = self.viewer.get_mut().as_mut() {
             if v.failed.is_none() {

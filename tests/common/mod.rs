@@ -130,3 +130,24 @@ impl Drop for SavingViewer {
         let _ = self.child.wait();
     }
 }
+
+/// The temporary files and locks under `dir`, at any depth (`NAME.EXT.PID.tmp`, the
+/// atomic writers' pattern, and `NAME.rrd.lock`): what a finished or failed write
+/// must not leave.
+pub fn temp_leftovers(dir: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for entry in std::fs::read_dir(&d).unwrap().flatten() {
+            let path = entry.path();
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if path.is_dir() {
+                todo.push(path);
+            } else if name.ends_with(".tmp") || name.ends_with(".lock") {
+                found.push(path);
+            }
+        }
+    }
+    found.sort();
+    found
+}
