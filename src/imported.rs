@@ -15,19 +15,12 @@ use crate::error::Error;
 use crate::forecast::{Forecast, Forecaster, Observation, StepForecast};
 use crate::modes::{Component, MAX_SAMPLES};
 use crate::uncertainty::Cov2;
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// One mode of a forecast line: its weight over the whole forecast, its mean (12
-/// points, m) and covariance (12 `[xx, xy, yy]`, m^2).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ModeRecord {
-    pub weight: f64,
-    pub mean: Vec<[f64; 2]>,
-    pub cov: Vec<[f64; 3]>,
-}
+pub use crate::forecast::record::ModeRecord;
 
 /// A pedestrian id as a file gives it: text, or a number.
 #[derive(Deserialize)]

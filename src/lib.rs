@@ -26,6 +26,8 @@
 //!   filter, offline recalibration).
 //! - [`source`]: what to forecast: a source's test windows, the filter's q, the model
 //!   scope that serves it ([`model::store::ModelScope`]).
+//! - [`stream`]: the stream engine under every live front end: agents' samples in,
+//!   the forecasts that fall due out, online weighting and recalibration.
 //! - [`request`]: a forecast request (sources, model, R level or `auto`, simulated
 //!   level, seed, q) resolved once into groups of windows with their sensing, forecaster
 //!   and provenance: what eval, forecast, log, plans and report build.
@@ -51,6 +53,7 @@ pub mod modes;
 pub mod record;
 pub mod request;
 pub mod source;
+pub mod stream;
 pub mod tui;
 pub mod uncertainty;
 

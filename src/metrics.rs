@@ -34,6 +34,15 @@ pub fn aci_radius2(alpha: f64) -> f64 {
     }
 }
 
+/// One update of adaptive conformal inference as a truth arrives: the miscoverage
+/// `alpha` drawn at moves by `gamma (target - err)`, `err` 1 where the drawn region
+/// missed the truth. Not clipped to [0, 1]: bursts of updates (a crowd's forecasts
+/// share their frames) would lose what they overshoot by, and the long-run guarantee
+/// needs it kept. The stream and [`online_coverage`] both step by it.
+pub fn aci_step(alpha: f64, gamma: f64, target: f64, covered: bool) -> f64 {
+    alpha + gamma * (target - if covered { 0.0 } else { 1.0 })
+}
+
 /// The default step size gamma of online recalibration (adaptive conformal inference),
 /// in SPEC's range of 0.005 to 0.05. ACI's long-run gap to the nominal coverage shrinks
 /// as `1 / (gamma T)` over a stream of `T` forecasts: 0.02 left MC dropout's VRU
@@ -610,9 +619,9 @@ pub fn online_coverage(points: &[StreamPoint], frame_step: i64, gamma: f64) -> O
                             break;
                         }
                         pending.pop_front();
-                        let err = if truth <= drawn { 0.0 } else { 1.0 };
-                        hits[li] += (err == 0.0) as usize;
-                        *alpha += gamma * (target - err);
+                        let covered = truth <= drawn;
+                        hits[li] += covered as usize;
+                        *alpha = aci_step(*alpha, gamma, target, covered);
                     }
                 };
             for p in points {

@@ -409,17 +409,31 @@ impl ForecastRequest {
     /// A group's sensing (the told R level and q, estimated under `auto`, and the
     /// simulated level), with the estimate under `auto`.
     pub fn sensing(&self, g: &Group) -> Result<(Sensing, Option<NoiseEstimate>), Error> {
+        // The evenly spaced windows the estimate reads, made from the tracks.
+        self.sensing_with(g.q, || g.windows_at(crate::forecast::noise_fit_sample(g.len())))
+    }
+
+    /// The sensing of windows whose filter q is `q` (the request's own `q` first), as
+    /// [`ForecastRequest::sensing`] gives a group's: under `auto` estimated from the
+    /// windows `fit_sample` gives (the evenly spaced ones of
+    /// [`crate::forecast::noise_fit_sample`]). For a front end that holds its windows
+    /// whole (Python's `Windows`).
+    pub fn sensing_with(
+        &self,
+        q: f64,
+        fit_sample: impl FnOnce() -> Vec<Window>,
+    ) -> Result<(Sensing, Option<NoiseEstimate>), Error> {
         let sim = self.sim_r_level;
+        let q = self.q.unwrap_or(q);
         match self.r_level {
             RLevelChoice::Fixed(r) => {
-                let s = Sensing::new(g.q, r, self.seed)?;
+                let s = Sensing::new(q, r, self.seed)?;
                 Ok((sim.map_or(s, |l| s.with_sim_level(l)), None))
             }
             RLevelChoice::Auto => {
                 let level = sim.unwrap_or(RLevel::DEFAULT);
-                let probe = Sensing::new(g.q, level, self.seed)?;
-                // The evenly spaced windows the estimate reads, made from the tracks.
-                let est = estimate_noise(&g.windows_at(crate::forecast::noise_fit_sample(g.len())), &probe)?;
+                let probe = Sensing::new(q, level, self.seed)?;
+                let est = estimate_noise(&fit_sample(), &probe)?;
                 Ok((Sensing::new(est.q, est.r_level(), self.seed)?.with_sim_level(level), Some(est)))
             }
         }

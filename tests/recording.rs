@@ -782,6 +782,65 @@ fn a_stalled_viewer_is_an_error_and_the_file_is_still_written() {
 /// as it comes: each agent with its forecasts under its own entity, cleared once it has
 /// left, the latency per input frame with forecasts; the file is whole and the viewer
 /// got the same.
+/// Ctrl-C ends a stream at once while it waits for input on a pipe that stays open
+/// (issue 30, item 3): what was due is written, the recording is whole, and the exit is
+/// 130. Before, the stream sat in a blocking read until the next line came.
+#[test]
+fn ctrl_c_ends_a_stream_waiting_on_an_open_pipe() {
+    use std::io::{BufRead, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("live.rrd");
+    let mut child = pedcast()
+        .args(["stream", "--model", "kf", "--record"])
+        .arg(&rrd)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    // One agent walking 4 s at 10 Hz: forecasts are due from 2.8 s on (8 samples at 0.4 s).
+    for k in 0..=40 {
+        let t = k as f64 * 0.1;
+        writeln!(stdin, "{{\"t\": {t}, \"agents\": [{{\"id\": \"a\", \"x\": {}, \"y\": 0.0}}]}}", 1.2 * t).unwrap();
+    }
+    stdin.flush().unwrap();
+    // Wait until the stream has answered the last line (its forecast at t = 4 s),
+    // then leave the pipe open and press Ctrl-C.
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut lines = Vec::new();
+    let mut line = String::new();
+    while stdout.read_line(&mut line).unwrap() > 0 {
+        let v: Value = serde_json::from_str(&line).unwrap();
+        line.clear();
+        let last = v["t"].as_f64() == Some(4.0);
+        lines.push(v);
+        if last {
+            break;
+        }
+    }
+    assert!(!lines.is_empty());
+    // SAFETY: signalling our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) }, 0);
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(start.elapsed().as_secs() < 30, "the stream did not end on Ctrl-C with its input open");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    drop(stdin);
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted by Ctrl-C") && err.contains("the recording is whole"), "{err}");
+    verify(&rrd);
+    let rows = rows_per_entity(&rrd);
+    assert_eq!(rows.get("/scene/pedestrians/a/forecast"), Some(&lines.len()), "{rows:?}");
+    assert_eq!(leftovers(dir.path()), Vec::<String>::new());
+}
+
 #[test]
 fn a_stream_records_its_live_scene_and_streams_it_to_a_viewer() {
     let dir = tempfile::tempdir().unwrap();

@@ -6,10 +6,13 @@
 use numpy::ndarray::Array;
 use numpy::{IntoPyArray, PyArray3, PyArray4, PyReadonlyArray3};
 use pedcast::data::{load_user_csv_dir, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Window, OBS_LEN};
-use pedcast::filter::{fit_noise, RLevel};
-use pedcast::forecast::{noise_fit_sample, Sensing};
+use pedcast::error::Check;
+use pedcast::filter::{fit_noise, RLevel, RLevelChoice};
+use pedcast::forecast::record::ForecastRecord;
+use pedcast::forecast::{noise_fit_sample, Pipeline, Sensing};
 use pedcast::forecast::{Forecast as Fc, Forecaster, ModelKind, Observation, Region, DEFAULT_NOISE_SEED, DEFAULT_Q};
 use pedcast::metrics::MetricsAccumulator;
+use pedcast::request::ForecastRequest;
 use pedcast::source::{external_q, Source};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -86,33 +89,40 @@ impl Windows {
     }
 }
 
+/// The windows of the groups a request resolves to (eval's windows, in eval's order),
+/// with their filter q (one q: every group of a CSV folder, and one source, share it).
+fn request_windows(request: &ForecastRequest, data_dir: &str, what: &str) -> PyResult<Windows> {
+    request.problems().map_err(value_error)?;
+    let groups = request.groups(&DataDir::new(data_dir), false).map_err(value_error)?;
+    let q = groups.first().map_or(DEFAULT_Q, |g| g.q);
+    let windows: Vec<Window> = groups.iter().flat_map(|g| g.windows()).collect();
+    if windows.is_empty() {
+        return Err(value_error(format!(
+            "{what}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"
+        )));
+    }
+    Ok(Windows { windows, q })
+}
+
 /// Reads a user CSV file or a folder of them (a header naming `id,t,x,y`: seconds and
 /// metres; resampled to 0.4 s as `pedcast eval --csv` does) into windows.
 #[pyfunction]
 #[pyo3(signature = (path, data_dir = "data"))]
 fn read_csv(py: Python<'_>, path: &str, data_dir: &str) -> PyResult<Windows> {
     py.detach(|| {
-        let tracks = load_user_csv_dir(Path::new(path)).map_err(value_error)?;
-        let windows = windows_of(&tracks);
-        if windows.is_empty() {
-            return Err(value_error(format!(
-                "{path}: every track is too short for one window (20 samples at 0.4 s = 7.6 s): give longer tracks"
-            )));
-        }
-        let q = external_q(&DataDir::new(data_dir)).map_err(value_error)?;
-        Ok(Windows { windows, q })
+        let request = ForecastRequest { csv: Some(path.into()), ..ForecastRequest::new(ModelKind::Kf) };
+        request_windows(&request, data_dir, path)
     })
 }
 
 /// Reads one source's windows: an ETH/UCY scene (`eth`, `hotel`, `univ`, `zara1`,
 /// `zara2`; `split` test, train or val under `protocol`), a VRU behaviour (`walking`,
 /// `starting`, ...) or a built-in scenario (`turn_left`, ...), as `pedcast eval --scene`
-/// reads them.
+/// reads them (the same request, so the same names and refusals).
 #[pyfunction]
 #[pyo3(signature = (name, split = "test", data_dir = "data", protocol = "loo"))]
 fn read_scene(py: Python<'_>, name: &str, split: &str, data_dir: &str, protocol: &str) -> PyResult<Windows> {
     py.detach(|| {
-        let dir = DataDir::new(data_dir);
         let protocol: Protocol = protocol.parse().map_err(value_error)?;
         let split = match split {
             "test" => Split::Test,
@@ -120,28 +130,20 @@ fn read_scene(py: Python<'_>, name: &str, split: &str, data_dir: &str, protocol:
             "val" => Split::Val,
             other => return Err(value_error(format!("split '{other}': give test, train or val"))),
         };
-        let source = if let Ok(scene) = name.parse::<Scene>() {
-            Source::Split { scene, protocol }
-        } else if let Ok(b) = name.parse::<Behaviour>() {
-            Source::Vru(b)
-        } else if name == Behaviour::STANDING_NAME {
-            Source::VruStanding
-        } else if let Ok([s]) = pedcast::data::scenarios::Scenario::parse_list(name).as_deref() {
-            Source::Scenario(*s)
-        } else {
-            return Err(value_error(format!(
-                "'{name}' is no ETH/UCY scene, VRU behaviour or scenario (e.g. hotel, walking, turn_left)"
-            )));
+        let request = ForecastRequest { scene: name.to_string(), protocol, ..ForecastRequest::new(ModelKind::Kf) };
+        let sources = request.sources().map_err(value_error)?;
+        let [source] = sources.as_slice() else {
+            return Err(value_error(format!("'{name}' names {} sources: give one scene", sources.len())));
         };
-        let q = source.q(&dir).map_err(value_error)?;
-        let windows = match (&source, split) {
-            (_, Split::Test) => source.load(&dir).map_err(value_error)?.windows,
+        match (source, split) {
+            (_, Split::Test) => request_windows(&request, data_dir, name),
             (Source::Split { scene, protocol }, s) => {
-                windows_of(&dir.load_split(*scene, s, *protocol).map_err(value_error)?)
+                let dir = DataDir::new(data_dir);
+                let q = source.q(&dir).map_err(value_error)?;
+                Ok(Windows { windows: windows_of(&dir.load_split(*scene, s, *protocol).map_err(value_error)?), q })
             }
-            _ => return Err(value_error(format!("'{name}' has a test split only"))),
-        };
-        Ok(Windows { windows, q })
+            _ => Err(value_error(format!("'{name}' has a test split only"))),
+        }
     })
 }
 
@@ -185,6 +187,12 @@ fn load(name: &str, data_dir: &str) -> PyResult<Model> {
     Ok(Model { forecaster: Arc::new(f), label, train_q: Some(settings.train.q) })
 }
 
+/// `work` on a pool of one thread: Python threads then forecast side by side.
+fn one_thread<T: Send>(work: impl FnOnce() -> T + Send) -> PyResult<T> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(value_error)?;
+    Ok(pool.install(work))
+}
+
 /// The rows of an `[N, 8, 2]` array of positions (float64 or float32), read in place.
 fn rows_of(measured: &Bound<'_, PyAny>) -> PyResult<Vec<Vec<[f64; 2]>>> {
     let read = |a: numpy::ndarray::ArrayView3<'_, f64>| -> PyResult<Vec<Vec<[f64; 2]>>> {
@@ -211,15 +219,17 @@ fn check_shape(shape: &[usize]) -> PyResult<()> {
 
 #[pymethods]
 impl Model {
-    /// Forecasts windows from their 8 measured positions `measured` (`[N, 8, 2]`, metres,
-    /// float64 or float32). `r_level`: the R level the filter is told, in percent, or
-    /// `"auto"` (R and q estimated from these positions by maximum likelihood, as eval
-    /// does). `q`: the filter's process noise; `None` takes the network's training q
-    /// (for a scene's own test split, the q eval uses; `Windows.q` is eval's q for any
-    /// source) or, for the baselines, pedcast's default. `ids`: the windows' identities
-    /// (`Windows.ids`), which seed MC dropout's masks as eval does; by default the row
-    /// numbers. Runs on one thread with the GIL released.
-    #[pyo3(signature = (measured, r_level = None, q = None, ids = None))]
+    /// Forecasts windows. Given a `Windows` (from `read_scene`, `read_csv`), the answer is
+    /// `pedcast eval`'s on those windows: the same simulated noise (`seed`), the windows'
+    /// own q (`Windows.q`) unless `q` is given, and `auto` estimated from the same
+    /// windows. Given measured positions instead (`[N, 8, 2]`, metres, float64 or
+    /// float32), those are what the filter sees; `q` then defaults to the network's
+    /// training q (pedcast's default for the baselines), and `ids` (`Windows.ids`) seed
+    /// MC dropout's masks as eval does (by default the row numbers). `r_level`: the R
+    /// level the filter is told, in percent, or `"auto"` (R and q estimated by maximum
+    /// likelihood); the settings are checked as the command line checks them (`q` with
+    /// `"auto"` is refused). Runs on one thread with the GIL released.
+    #[pyo3(signature = (measured, r_level = None, q = None, ids = None, seed = DEFAULT_NOISE_SEED))]
     fn forecast(
         &self,
         py: Python<'_>,
@@ -227,7 +237,38 @@ impl Model {
         r_level: Option<&Bound<'_, PyAny>>,
         q: Option<f64>,
         ids: Option<Vec<u64>>,
+        seed: u64,
     ) -> PyResult<Forecasts> {
+        let r_level = match r_level {
+            None => RLevelChoice::Fixed(RLevel::DEFAULT),
+            Some(v) => {
+                let text = match v.extract::<f64>() {
+                    Ok(x) => x.to_string(),
+                    Err(_) => v
+                        .extract::<String>()
+                        .map_err(|_| value_error("r_level: give a percentage from 0 to 20 (e.g. 5) or 'auto'"))?,
+                };
+                text.parse::<RLevelChoice>().map_err(|e| value_error(format!("r_level '{text}': {e}")))?
+            }
+        };
+        // The command line's request, for its settings and their refusals.
+        let request = ForecastRequest { r_level, q, seed, ..ForecastRequest::new(ModelKind::Kf) };
+        request.problems().map_err(|e| value_error(pedcast::error::as_keys(&e.to_string())))?;
+        if let Ok(w) = measured.extract::<PyRef<'_, Windows>>() {
+            if ids.is_some() {
+                return Err(value_error("ids has no effect with Windows, which have their own: drop it"));
+            }
+            let windows = w.windows.clone();
+            let window_q = w.q;
+            let forecasts = py.detach(|| -> PyResult<Vec<Fc>> {
+                let (sensing, _) = request
+                    .sensing_with(window_q, || noise_fit_sample(windows.len()).map(|i| windows[i].clone()).collect())
+                    .map_err(value_error)?;
+                one_thread(|| Pipeline::new(self.forecaster.as_ref(), &sensing).map(&windows, |_, _, f| f.clone()))
+            })?;
+            let ids = w.windows.iter().map(|w| w.noise_seed(0)).collect();
+            return Ok(Forecasts { forecasts, ids });
+        }
         let rows = rows_of(measured)?;
         if let Some((i, _)) = rows.iter().enumerate().find(|(_, r)| r.iter().flatten().any(|v| !v.is_finite())) {
             return Err(value_error(format!("measured[{i}] holds a NaN or an infinity: give finite positions")));
@@ -237,43 +278,23 @@ impl Model {
                 return Err(value_error(format!("ids has {} entries for {} windows", ids.len(), rows.len())));
             }
         }
-        let auto = match r_level {
-            None => false,
-            Some(v) => match v.extract::<String>() {
-                Ok(s) if s.trim().eq_ignore_ascii_case("auto") => true,
-                Ok(s) => return Err(value_error(format!("r_level '{s}': give a percentage from 0 to 20 or 'auto'"))),
-                Err(_) => false,
-            },
-        };
-        let fixed = match r_level {
-            Some(v) if !auto => RLevel::from_percent(
-                v.extract::<f64>()
-                    .map_err(|_| value_error("r_level: give a percentage from 0 to 20 (e.g. 5) or 'auto'"))?,
-            )
-            .map_err(value_error)?,
-            _ => RLevel::DEFAULT,
-        };
         let q = q.or(self.train_q).unwrap_or(DEFAULT_Q);
         let window_ids: Vec<u64> = (0..rows.len()).map(|i| ids.as_ref().map_or(i as u64, |ids| ids[i])).collect();
         let forecasts = py.detach(|| -> PyResult<Vec<Fc>> {
-            let (level, q) = if auto {
-                let sample: Vec<Vec<[f64; 2]>> = noise_fit_sample(rows.len()).map(|i| rows[i].clone()).collect();
-                let e = fit_noise(&sample).map_err(value_error)?;
-                (e.r_level(), e.q)
-            } else {
-                (fixed, q)
+            let (level, q) = match r_level {
+                RLevelChoice::Auto => {
+                    let sample: Vec<Vec<[f64; 2]>> = noise_fit_sample(rows.len()).map(|i| rows[i].clone()).collect();
+                    let e = fit_noise(&sample).map_err(value_error)?;
+                    (e.r_level(), e.q)
+                }
+                RLevelChoice::Fixed(level) => (level, q),
             };
-            let sensing = Sensing::new(q, level, DEFAULT_NOISE_SEED).map_err(value_error)?;
-            let obs: Vec<Observation> = rows
-                .into_iter()
-                .enumerate()
-                .map(|(i, measured)| sensing.observation(measured, ids.as_ref().map_or(i as u64, |ids| ids[i])))
-                .collect();
-            // One thread per call: Python threads then forecast side by side.
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(value_error)?;
-            Ok(pool.install(|| {
+            let sensing = Sensing::new(q, level, seed).map_err(value_error)?;
+            let obs: Vec<Observation> =
+                rows.into_iter().zip(&window_ids).map(|(measured, &id)| sensing.observation(measured, id)).collect();
+            one_thread(|| {
                 obs.chunks(pedcast::forecast::BATCH).flat_map(|c| self.forecaster.forecast_batch(c)).collect()
-            }))
+            })
         })?;
         Ok(Forecasts { forecasts, ids: window_ids })
     }
@@ -443,7 +464,7 @@ impl Forecasts {
 /// the stream uses); the filter's q is the stream's.
 #[pyclass(module = "pedcast")]
 struct Predictor {
-    streamer: pedcast::cli::stream::Streamer,
+    streamer: pedcast::stream::Streamer,
     label: String,
 }
 
@@ -456,7 +477,7 @@ impl Predictor {
         let level = RLevel::from_percent(r_level).map_err(value_error)?;
         let q = external_q(&DataDir::new(data_dir)).map_err(value_error)?;
         let sensing = Sensing::new(q, level, DEFAULT_NOISE_SEED).map_err(value_error)?;
-        let streamer = pedcast::cli::stream::Streamer::new(m.forecaster.clone(), sensing, scene);
+        let streamer = pedcast::stream::Streamer::new(m.forecaster.clone(), sensing, scene);
         Ok(Predictor { streamer, label: m.label })
     }
 
@@ -482,17 +503,49 @@ impl Predictor {
                 1,
             )?;
         }
-        let json = py.import("json")?;
         let out = PyList::empty(py);
         for (w, f) in &due {
-            let mut record = pedcast::cli::forecast::ForecastRecord::new(w, f, &self.label);
-            record.truth = None;
-            record.truth_steps = None;
-            let text = serde_json::to_string(&record).map_err(value_error)?;
-            out.append(json.call_method1("loads", (text,))?)?;
+            out.append(record_dict(py, &ForecastRecord::live(w, f, &self.label))?)?;
         }
         Ok(out)
     }
+}
+
+/// A forecast record as a dict with the fields of `pedcast stream`'s lines, built from
+/// the library's record field by field (no JSON text in between).
+fn record_dict<'py>(py: Python<'py>, r: &ForecastRecord) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("scene", &r.scene)?;
+    d.set_item("pedestrian", &r.pedestrian)?;
+    d.set_item("start_frame", r.start_frame)?;
+    d.set_item("t", r.t)?;
+    d.set_item("model", &r.model)?;
+    d.set_item("mean", r.mean.clone())?;
+    d.set_item("aleatoric", r.aleatoric.clone())?;
+    d.set_item("epistemic", r.epistemic.clone())?;
+    d.set_item("predictive", r.predictive.clone())?;
+    d.set_item("sensing", r.sensing.clone())?;
+    d.set_item("total_outer", r.total_outer.clone())?;
+    if let Some(truth) = &r.truth {
+        d.set_item("truth", truth.clone())?;
+    }
+    if let Some(n) = r.truth_steps {
+        d.set_item("truth_steps", n)?;
+    }
+    let modes = PyList::empty(py);
+    for m in &r.modes {
+        let md = PyDict::new(py);
+        md.set_item("weight", m.weight)?;
+        md.set_item("mean", m.mean.clone())?;
+        md.set_item("cov", m.cov.clone())?;
+        modes.append(md)?;
+    }
+    d.set_item("modes", modes)?;
+    d.set_item("modes_per_member", r.modes_per_member)?;
+    if let Some(samples) = &r.samples {
+        d.set_item("samples", samples.clone())?;
+    }
+    Ok(d)
 }
 
 /// The metrics of forecasts against the true future positions (`[N, 12, 2]`), as

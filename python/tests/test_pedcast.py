@@ -117,6 +117,17 @@ def test_a_users_csv_equals_eval_csv(tmp_path):
     theirs = eval_rows("--model", "ensemble", "--csv", str(csv))[0]
     fc = pedcast.load("all-ensemble").forecast(w.measured(5.0), r_level=5.0, q=w.q)
     assert_same(pedcast.metrics(fc, w.future), theirs)
+    # Given the windows themselves, eval's answer by default: the windows' own q.
+    assert_same(pedcast.metrics(pedcast.load("all-ensemble").forecast(w), w.future), theirs)
+
+
+@pytest.mark.parametrize("model,r", [("dropout", "5"), ("ensemble", "auto"), ("kf", "10")])
+def test_forecasting_windows_gives_eval_s_answer_by_default(model, r):
+    w = pedcast.read_scene("zara1")
+    theirs = eval_rows("--model", model, "--scene", "zara1", "--r-level", r)[0]
+    m = pedcast.load(f"loo-zara1-{model}" if model != "kf" else "kf")
+    fc = m.forecast(w, r_level=r if r == "auto" else float(r))
+    assert_same(pedcast.metrics(fc, w.future), theirs, keys=KEYS + SAMPLED)
 
 
 def test_forecast_arrays(hotel):
@@ -152,8 +163,15 @@ def test_bad_input_raises_value_error_with_the_cli_s_message(hotel):
         m.forecast(hotel.measured(5.0)[:2], r_level=25.0)
     with pytest.raises(ValueError, match="no model 'nope'.*loo-hotel-ensemble"):
         pedcast.load("nope")
-    with pytest.raises(ValueError, match="no ETH/UCY scene"):
+    # The command line's refusals, in its words.
+    cli = subprocess.run([BIN, "eval", "--model", "kf", "--scene", "atlantis"], capture_output=True, text=True)
+    with pytest.raises(ValueError, match="unknown scene 'atlantis'") as e:
         pedcast.read_scene("atlantis")
+    assert str(e.value) in cli.stderr
+    with pytest.raises(ValueError, match="q.*no effect with.*r_level.*auto"):
+        m.forecast(hotel, r_level="auto", q=0.04)
+    with pytest.raises(ValueError, match="r_level 'loud'"):
+        m.forecast(hotel, r_level="loud")
     with pytest.raises(ValueError, match=r"shape"):
         pedcast.metrics(m.forecast(hotel.measured(5.0)[:2]), hotel.future[:3])
 
@@ -222,6 +240,9 @@ def test_the_predictor_serves_what_pedcast_stream_writes(tmp_path):
         assert (a["pedestrian"], a["t"]) == (b["pedestrian"], b["t"])
         assert np.allclose(a["mean"], b["mean"], atol=1e-9) and np.allclose(a["total_outer"], b["total_outer"], atol=1e-9)
         assert "truth" not in a
+        # The stream's fields, but its two about serving (latency, the told level).
+        assert set(a) == set(b) - {"latency_ms", "r_level"}, set(a) ^ set(b)
+        assert a["modes"][0].keys() == b["modes"][0].keys() and a["modes_per_member"] == b["modes_per_member"]
     # A sample back in time is refused with a warning, and the stream goes on.
     with pytest.warns(UserWarning, match="does not come after"):
         p.update(1.0, {"a": (0.0, 0.0)})

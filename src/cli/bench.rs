@@ -163,7 +163,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
         let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
         let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1)?;
-        let mut streamer = super::stream::Streamer::new(std::sync::Arc::new(f), sensing, "bench");
+        let mut streamer = crate::stream::Streamer::new(std::sync::Arc::new(f), sensing, "bench");
         let mut times = Vec::new();
         // 60 s of 50 agents walking at 1.3 m/s on headings of their own, one agent
         // starting in each of the first four 0.1 s frames in turn.

@@ -577,6 +577,10 @@ pub fn windows_of(tracks: &[Track]) -> Vec<Window> {
     tracks.iter().flat_map(|t| t.windows()).collect()
 }
 
+/// Raw samples further apart than this (s) are a gap that windows must not cross (CSV,
+/// VRU and stream tracks alike).
+pub const MAX_GAP_S: f64 = 0.5;
+
 /// Resamples a timed track to 0.4 s by linear interpolation in time, starting at the
 /// first timestamp. Sample times that fall in a gap longer than `max_gap_s` between raw
 /// samples are left out, so that windows never cross the gap. `times` must be strictly

@@ -7,8 +7,8 @@
 //! times of one pedestrian must increase. Tracks are resampled to 0.4 s by linear
 //! interpolation in time; raw samples more than 0.5 s apart make a gap.
 
-use super::vru::{check_sample, read_timed_rows, MAX_GAP_S};
-use super::{resample, SourceKind, Track};
+use super::vru::{check_sample, read_timed_rows};
+use super::{resample, SourceKind, Track, MAX_GAP_S};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -1,14 +1,11 @@
 //! Reader for the VRU Trajectory Dataset (TH Aschaffenburg): one pedestrian per CSV
 //! with header `,timestamp,x,y` (index, s, m) at 50 Hz, in folders by behaviour.
 
-use super::{resample, SourceKind, Track};
+use super::{resample, SourceKind, Track, MAX_GAP_S};
 use crate::error::{Error, ParamError, Result};
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-
-/// Raw samples further apart than this (s) are a gap that windows must not cross.
-pub const MAX_GAP_S: f64 = 0.5;
 
 /// The behaviour labels of the VRU set.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -6,6 +6,8 @@
 //! `cv` (constant velocity from the last measured displacement, no uncertainty) and
 //! `kf` (the filter's own 12-step prediction, with the filter's covariance as sensing).
 
+pub mod record;
+
 use crate::data::{SourceKind, Track, Window, OBS_LEN, PRED_LEN};
 use crate::error::{ParamError, Result};
 use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, MeasurementNoise, RLevel};
