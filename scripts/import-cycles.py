@@ -3,7 +3,10 @@
 components of more than one file): `scripts/import-cycles.py [--edges]`. A file imports
 another when it names a path into it (`crate::a::b`, `super::x`), tests left out. Also
 checks the layer order that lib.rs's doc list gives (a module imports only those listed
-before it): each import against it is printed, and fails the run as a cycle does."""
+before it): each import against it is printed, and fails the run as a cycle does. And
+the front ends: nothing outside src/cli (and main.rs, which runs it) imports `cli`, the
+Python bindings (python/src, `pedcast::...`) included: a front end builds on the
+library, never on another front end."""
 import os
 import re
 import sys
@@ -108,4 +111,16 @@ against = sorted(
 for v, w in against:
     print(f"against lib.rs's layer order: {v} imports {w}")
 print(f"{len(against)} import(s) against the layer order of lib.rs ({len(layer)} modules listed)")
-sys.exit(1 if cycles or against else 0)
+# Front ends on the library only.
+into_cli = sorted(name(v) for v in edges if v and v[0] != "cli" and ("cli",) in edges[v])
+python_root = os.path.join(root, "..", "python", "src")
+for d, _, names in os.walk(python_root):
+    for n in names:
+        if n.endswith(".rs"):
+            text = re.sub(r"//.*", "", open(os.path.join(d, n)).read())
+            if re.search(r"\bpedcast::cli\b", text):
+                into_cli.append("python/" + os.path.relpath(os.path.join(d, n), os.path.join(root, "..", "python")))
+for v in into_cli:
+    print(f"a front end reached from outside src/cli: {v} imports cli")
+print(f"{len(into_cli)} import(s) of cli from outside it (src and python/src)")
+sys.exit(1 if cycles or against or into_cli else 0)

@@ -1,16 +1,15 @@
 //! The `pedcast` binary: parse the command line, run it, map errors to exit codes.
 
-use clap::Parser;
 use std::process::ExitCode;
 
 /// mimalloc, set by the binary (a library leaves the allocator to its user): the
-/// recordings and the candle reference allocate many short-lived buffers, which glibc's
-/// malloc returned to the OS and page-faulted back.
+/// recordings and the network's batches allocate many short-lived buffers, which
+/// glibc's malloc returned to the OS and page-faulted back.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
-    let cli = pedcast::cli::Cli::parse();
+    let cli = pedcast::cli::parse();
     if !cli.uses_sockets() {
         // As command-line tools do: output into a closed pipe (`pedcast eval | head`)
         // ends the process quietly by SIGPIPE. Rust ignores the signal, so every write

@@ -951,9 +951,7 @@ mod tests {
     #[test]
     fn online_recalibration_widens_an_over_confident_forecast_to_nominal() {
         // Truths spread 1.3x the forecast sigma: fixed chi-square regions under-cover at
-        // every level; ACI's working levels move until the coverage is nominal. (Far
-        // more over-confident regions need working miss rates near 0, where the clip
-        // of alpha at 0 costs coverage.)
+        // every level; ACI's working levels move until the coverage is nominal.
         let mut rng = rand::rngs::StdRng::seed_from_u64(8);
         let points: Vec<StreamPoint> = (0..40_000)
             .map(|i| {

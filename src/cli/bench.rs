@@ -108,7 +108,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
                         still_mode: modes > 1,
                         ..Default::default()
                     },
-                    ..TrainConfig::ensemble(members, 0.036)
+                    ..TrainConfig::ensemble(members, crate::forecast::DEFAULT_Q)
                 }
                 .check()
             })
@@ -130,7 +130,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
     }
     let (mut b1, mut b256, mut b256_k6) = (None, None, None);
     if part != Part::Train {
-        let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1)?;
+        let sensing = Sensing::new(crate::forecast::DEFAULT_Q, RLevel::DEFAULT, 1)?;
         let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
         let speed_floor_mps = crate::model::network::DEFAULT_SPEED_FLOOR_MPS;
         let k6 = NetConfig { members: 3, cell, modes: 6, speed_floor_mps, still_mode: true, ..Default::default() };
@@ -162,7 +162,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
     if part != Part::Train {
         let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
-        let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1)?;
+        let sensing = Sensing::new(crate::forecast::DEFAULT_Q, RLevel::DEFAULT, 1)?;
         let mut streamer = crate::stream::Streamer::new(std::sync::Arc::new(f), sensing, "bench");
         let mut times = Vec::new();
         // 60 s of 50 agents walking at 1.3 m/s on headings of their own, one agent

@@ -96,8 +96,7 @@ pub struct EvalArgs {
     /// (adaptive conformal inference along the test stream, `mace_online`); both.
     #[arg(long, value_enum, default_value_t = CalibrationArg::None)]
     pub calibration: CalibrationArg,
-    /// Step size gamma of the online recalibration (default 0.03; with --calibration
-    /// online or both).
+    /// Step size gamma of the online recalibration (with --calibration online or both).
     #[arg(long)]
     pub aci_gamma: Option<f64>,
     /// Forecast with the network as trained, without its fitted shrink toward the filter.
@@ -110,7 +109,7 @@ pub struct EvalArgs {
     #[arg(long, value_enum, default_value_t = CombineArg::None)]
     pub combine: CombineArg,
     /// Learning rate eta of --combine online (of the gradient over the mean squared
-    /// distance of the two forecasts; default 0.1).
+    /// distance of the two forecasts).
     #[arg(long)]
     pub combine_eta: Option<f64>,
     /// Scenes (comma-separated or all): ETH/UCY scenes, VRU behaviours or scenario names.

@@ -69,7 +69,7 @@ pub struct ForecastArgs {
     /// Combine the network with the filter: none, or online (as `pedcast eval --combine`).
     #[arg(long, value_enum, default_value_t = CombineArg::None)]
     pub combine: CombineArg,
-    /// Learning rate of --combine online (default 0.1).
+    /// Learning rate eta of --combine online.
     #[arg(long)]
     pub combine_eta: Option<f64>,
     /// Worker threads (default: all cores).

@@ -32,6 +32,40 @@ pub fn message(e: &Error) -> String {
     })
 }
 
+/// The command line with the defaults that the library's constants hold shown in the
+/// help of the flags that take them as `Option`s (a flag left out is `None`, so that
+/// one given without effect can be refused): written from the constants, never
+/// copied into the help text.
+pub fn command() -> clap::Command {
+    let defaults = [
+        ("aci_gamma", crate::metrics::DEFAULT_ACI_GAMMA.to_string()),
+        ("combine_eta", crate::combine::DEFAULT_ETA.to_string()),
+    ];
+    use clap::CommandFactory;
+    let mut cmd = Cli::command();
+    let names: Vec<String> = cmd.get_subcommands().map(|c| c.get_name().to_string()).collect();
+    for name in names {
+        cmd = cmd.mut_subcommand(name, |mut sub| {
+            for (id, value) in &defaults {
+                if sub.get_arguments().any(|a| a.get_id() == id) {
+                    sub = sub.mut_arg(id, |a| {
+                        let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
+                        a.help(format!("{help} [default: {value}]"))
+                    });
+                }
+            }
+            sub
+        });
+    }
+    cmd
+}
+
+/// The command line as the binary reads it ([`command`]'s).
+pub fn parse() -> Cli {
+    use clap::FromArgMatches;
+    Cli::from_arg_matches(&command().get_matches()).unwrap_or_else(|e| e.exit())
+}
+
 /// Pedestrian trajectory forecasting under sensing uncertainty.
 #[derive(Debug, Parser)]
 #[command(name = "pedcast", version, about, long_about = None, args_override_self = true)]
@@ -185,5 +219,26 @@ mod tests {
         assert_eq!(SourceArg::EthUcy.to_string(), "ETH/UCY");
         assert_eq!(SourceArg::Vru.to_string(), "VRU");
         assert_eq!(SourceArg::Scenarios.to_string(), "scenario");
+    }
+
+    /// The defaults of the `Option` flags are the library's constants, in every
+    /// subcommand that has the flag.
+    #[test]
+    fn the_help_shows_the_defaults_the_constants_hold() {
+        let mut cmd = super::command();
+        let mut seen = 0;
+        for sub in cmd.get_subcommands_mut() {
+            for (id, value) in
+                [("aci_gamma", crate::metrics::DEFAULT_ACI_GAMMA), ("combine_eta", crate::combine::DEFAULT_ETA)]
+            {
+                if let Some(a) = sub.get_arguments().find(|a| a.get_id() == id) {
+                    let help = a.get_help().unwrap().to_string();
+                    assert!(help.ends_with(&format!("[default: {value}]")), "{} {id}: {help}", sub.get_name());
+                    assert_eq!(help.matches("default").count(), 1, "{help}");
+                    seen += 1;
+                }
+            }
+        }
+        assert_eq!(seen, 5, "eval's and stream's gamma and eta, forecast's eta");
     }
 }

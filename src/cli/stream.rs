@@ -52,7 +52,7 @@ pub struct StreamArgs {
     /// step's truth arrives: the agent's own sample 0.4 s (h + 1) later).
     #[arg(long, value_enum, default_value_t = StreamCalibration::None)]
     pub calibration: StreamCalibration,
-    /// Step size gamma of --calibration online (default 0.03).
+    /// Step size gamma of --calibration online.
     #[arg(long)]
     pub aci_gamma: Option<f64>,
     /// Combine the network with the filter: none; online (per horizon step, a weight
@@ -60,7 +60,7 @@ pub struct StreamArgs {
     /// on the squared error as each step's truth arrives from the agent's own samples).
     #[arg(long, value_enum, default_value_t = CombineArg::None)]
     pub combine: CombineArg,
-    /// Learning rate eta of --combine online (default 0.1).
+    /// Learning rate eta of --combine online.
     #[arg(long)]
     pub combine_eta: Option<f64>,
     /// Save the live scene as a Rerun recording (must end in .rrd); written atomically

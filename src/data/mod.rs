@@ -78,14 +78,6 @@ pub struct Track {
 }
 
 impl Track {
-    /// Duration covered from first to last sample (s).
-    pub fn duration_s(&self) -> f64 {
-        match (self.frames.first(), self.frames.last()) {
-            (Some(a), Some(b)) => (b - a) as f64 * FRAME_S,
-            _ => 0.0,
-        }
-    }
-
     /// Mean speed over consecutive samples without gaps (m/s).
     pub fn mean_speed_mps(&self) -> f64 {
         let mut sum = 0.0;

@@ -13,7 +13,7 @@ use crate::error::{ParamError, Result};
 use crate::filter::{fit_q, simulate_measurements, CvFilter, FilterRun, MeasurementNoise, RLevel};
 use crate::job::Control;
 use crate::modes::Component;
-use crate::uncertainty::{minkowski_boundary, minkowski_contains, outer_ellipse, Cov2};
+use crate::uncertainty::{minkowski_boundary, outer_ellipse, Cov2};
 use rand::SeedableRng;
 use std::fmt;
 use std::str::FromStr;
@@ -43,11 +43,6 @@ impl StepForecast {
     /// The tight outer ellipse of the total region (for NLL-like uses and widths).
     pub fn total_outer(&self) -> Cov2 {
         outer_ellipse(self.sensing, self.predictive)
-    }
-
-    /// Whether a position (m) lies in the exact total region (Minkowski sum).
-    pub fn total_contains(&self, p: [f64; 2]) -> bool {
-        minkowski_contains(self.sensing, self.predictive, [p[0] - self.mean[0], p[1] - self.mean[1]])
     }
 
     /// The exact total boundary as a closed polyline of `n` normals (m).

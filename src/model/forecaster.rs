@@ -543,7 +543,7 @@ mod tests {
     }
 
     #[test]
-    fn shrink_zero_gives_the_filter_s_mean_and_one_the_network_s() {
+    fn shrink_zero_gives_the_filter_s_mean_and_a_half_the_midpoint() {
         let mut params = Params::init(NetConfig { members: 2, ..Default::default() }, &[1, 2]);
         params.fill("head.w", 0.05).unwrap();
         let ex = example([1.0, 0.5]);

@@ -64,11 +64,6 @@ impl Cov2 {
     }
 
     #[inline]
-    pub fn to_rows(self) -> [[f64; 2]; 2] {
-        [[self.xx, self.xy], [self.xy, self.yy]]
-    }
-
-    #[inline]
     pub fn trace(self) -> f64 {
         self.xx + self.yy
     }
