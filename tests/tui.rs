@@ -7,10 +7,11 @@ use pedcast::data::DataDir;
 use pedcast::forecast::Region;
 use pedcast::forecast::{Forecast, Forecaster, KalmanBaseline, Observation, StepForecast};
 use pedcast::tui::state::{App, Pane};
-use pedcast::tui::ui::{draw, layout, region_color, CROWD, FORECAST};
+use pedcast::tui::ui::{draw, layout, region_color, summary_area, CROWD, FORECAST};
 use pedcast::uncertainty::Cov2;
 use ratatui::backend::TestBackend;
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::layout::Rect;
 use ratatui::style::Color;
 use ratatui::Terminal;
 use std::sync::Arc;
@@ -49,6 +50,56 @@ fn canvas_colors(t: &Terminal<TestBackend>, app: &App) -> Vec<Color> {
         }
     }
     out
+}
+
+/// The screen as text for a snapshot, with what a model computes kept out: inside
+/// each of `areas` (their borders excepted) every digit becomes `#` and every plotted
+/// point (braille, a chart's dot) a blank: where a chart's points fall is the model's
+/// numbers too. The snapshot then holds the layout, the titles, the legends and the
+/// labels, and retraining or a change of numerics changes none; the numbers are
+/// checked by tests of their own.
+fn redacted(t: &Terminal<TestBackend>, areas: &[Rect]) -> String {
+    let buf = t.backend().buffer();
+    let inside =
+        |x: u16, y: u16| areas.iter().any(|a| x > a.x && x + 1 < a.x + a.width && y > a.y && y + 1 < a.y + a.height);
+    let mut out = String::new();
+    for y in 0..buf.area.height {
+        out.push('"');
+        for x in 0..buf.area.width {
+            let sym = buf[(x, y)].symbol();
+            if !inside(x, y) {
+                out.push_str(sym);
+                continue;
+            }
+            for ch in sym.chars() {
+                out.push(match ch {
+                    '0'..='9' => '#',
+                    '\u{2801}'..='\u{28ff}' | '•' => ' ',
+                    c => c,
+                });
+            }
+        }
+        out.push_str("\"\n");
+    }
+    out
+}
+
+/// The windows list from its ADE column on (the model's metrics per window), and the
+/// info pane: the areas of a forecast screen that hold a model's numbers.
+fn model_areas(t: &Terminal<TestBackend>, app: &App) -> Vec<Rect> {
+    let a = layout(app, t.backend().buffer().area);
+    let buf = t.backend().buffer();
+    let header = (a.windows.x..a.windows.x + a.windows.width)
+        .find(|&x| buf[(x, a.windows.y + 1)].symbol() == "A" && buf[(x + 1, a.windows.y + 1)].symbol() == "D")
+        .expect("the windows list's ADE column");
+    // From the row of the column names (kept) down.
+    let metrics = Rect {
+        x: header - 1,
+        y: a.windows.y + 1,
+        width: a.windows.x + a.windows.width - header + 1,
+        height: a.windows.height - 1,
+    };
+    vec![metrics, a.info]
 }
 
 #[test]
@@ -104,7 +155,14 @@ fn forecast_with_all_four_ellipse_kinds() {
     let cur = app.current.as_ref().expect("a forecast");
     assert_eq!(cur.index, 5);
     let t = screen(&app, 100, 30);
-    insta::assert_snapshot!("forecast", t.backend());
+    insta::assert_snapshot!("forecast", redacted(&t, &model_areas(&t, &app)));
+    // The numbers kept out of the snapshot: the window's metrics as the list and the
+    // info pane show them are the forecast's against its truth.
+    let text = format!("{}", t.backend());
+    let m = &cur.metrics;
+    assert!(text.contains(&format!("ADE {:.2} FDE {:.2}", m.ade, m.fde)), "{text}");
+    let wm = &app.window_metrics[&5];
+    assert!(text.contains(&format!("{:.2} {:.2} {:.2}", wm.ade, wm.fde, wm.coverage.unwrap())), "{text}");
     let colors = canvas_colors(&t, &app);
     for (what, c) in [
         ("observed", Color::Green),
@@ -161,7 +219,18 @@ fn summary_table() {
     let t = screen(&app, 100, 30);
     let text = format!("{}", t.backend());
     assert!(text.contains("error per horizon step") && text.contains("coverage against nominal"), "{text}");
-    insta::assert_snapshot!("summary", t.backend());
+    insta::assert_snapshot!("summary", redacted(&t, &[summary_area(t.backend().buffer().area)]));
+    // The numbers kept out of the snapshot: each row is the pipeline's metrics of its
+    // forecaster on the source's windows, as printed.
+    let l = app.loaded.as_ref().unwrap();
+    let sensing = app.sensing().unwrap();
+    for (name, f) in [("kf", &KalmanBaseline as &dyn Forecaster), ("cv", &pedcast::forecast::ConstantVelocity)] {
+        let want = pedcast::forecast::Pipeline::new(f, &sensing).evaluate(&l.windows).finish();
+        let got = &rows.iter().find(|r| r.0 == name).unwrap().1;
+        assert!((got.ade - want.ade).abs() < 1e-12 && (got.fde - want.fde).abs() < 1e-12, "{name}");
+        let row = format!("{name:<9} {:<7} {:<6.3} {:<6.3}", want.windows, want.ade, want.fde);
+        assert!(text.contains(&row), "{name}: '{row}' in {text}");
+    }
     // Every series shows, in its legend's colour: the current model's dots over the
     // lines, cv's line; the legend names each once.
     let buf = t.backend().buffer();

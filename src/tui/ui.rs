@@ -96,7 +96,7 @@ pub fn draw(f: &mut Frame, app: &App) {
     draw_info(f, app, a.info);
     draw_status(f, app, a.status);
     if app.show_summary {
-        draw_summary(f, app, centered(f.area(), 76, 26));
+        draw_summary(f, app, summary_area(f.area()));
     }
     if let Some(p) = &app.progress() {
         let area = centered(f.area(), 50, 3);
@@ -116,6 +116,11 @@ pub fn draw(f: &mut Frame, app: &App) {
         let width = HELP.iter().map(|(_, v)| 20 + v.chars().count()).max().unwrap_or(40) as u16 + 2;
         draw_help(f, centered(f.area(), width, HELP.len() as u16 + 2));
     }
+}
+
+/// Where the summary overlay is drawn on a screen of `area`.
+pub fn summary_area(area: Rect) -> Rect {
+    centered(area, 76, 26)
 }
 
 fn centered(area: Rect, w: u16, h: u16) -> Rect {

@@ -540,6 +540,12 @@ mod tests {
         app.wait_jobs(std::time::Duration::from_secs(10));
         let cur = app.current.as_ref().unwrap();
         assert_eq!(cur.index, 5);
+        // Each result names its window, and an applied one leaves that window's metrics
+        // in the list: windows 1 to 4's results (stale once the next key came) were
+        // never applied, not applied and then replaced.
+        let mut applied: Vec<usize> = app.window_metrics.keys().copied().collect();
+        applied.sort();
+        assert_eq!(applied, [0, 5], "results applied");
         let sensing = app.sensing().unwrap();
         let l = app.loaded.as_ref().unwrap();
         let expected =
