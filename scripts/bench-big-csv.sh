@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The large-input measurement: a CSV of 1,000 tracks of 1,000 samples (about 25 MB,
-# 981,000 windows; scripts/make-big-csv.py) evaluated with kf, kf at --r-level auto
-# and the ensemble; prints the wall time and the peak memory (max RSS) of each.
+# 981,000 windows; scripts/make-big-csv.py) evaluated with kf, kf at --r-level auto,
+# the ensemble and the ensemble weighted online with the filter (--combine online);
+# prints the wall time and the peak memory (max RSS) of each.
 #
 #   scripts/bench-big-csv.sh [--readme] [--against BIN]
 #
@@ -24,7 +25,7 @@ trap 'rm -rf "$tmp"' EXIT
 python3 scripts/make-big-csv.py "$tmp/big.csv"
 measure() { # BIN LABEL
   local line="- $2:"
-  for run in "kf" "kf --r-level auto" "ensemble"; do
+  for run in "kf" "kf --r-level auto" "ensemble" "ensemble --combine online"; do
     # shellcheck disable=SC2086
     /usr/bin/time -f "%e %M" -o "$tmp/time" "$1" eval --model $run --csv "$tmp/big.csv" >/dev/null 2>&1
     read -r secs kb < "$tmp/time"

@@ -62,6 +62,7 @@ pub struct Served {
 }
 
 /// A forecast whose truth for one step has not arrived yet.
+#[derive(Clone)]
 struct Pending {
     arrive: i64,
     step: usize,
@@ -69,7 +70,10 @@ struct Pending {
     truth: [f64; 2],
 }
 
-/// The weights along a stream, carried from block to block.
+/// The weights along a stream, carried from block to block: what the weights need and
+/// no more (per step the log-odds and the scale, and the truths still to come of the
+/// forecasts within their 4.8 s).
+#[derive(Clone)]
 pub struct OnlineCombination {
     eta: f64,
     /// Per step, the log-odds of the filter's weight.

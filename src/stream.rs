@@ -206,6 +206,11 @@ impl<S> AwaitingTruths<S> {
         AwaitingTruths { by_agent: HashMap::new() }
     }
 
+    /// The most forecasts one agent has awaiting truths.
+    fn most_per_agent(&self) -> usize {
+        self.by_agent.values().map(Vec::len).max().unwrap_or(0)
+    }
+
     /// Keeps `kept` for the forecast of window `w` (made at its last observed sample).
     fn push(&mut self, w: &Window, kept: S) {
         let f0 = w.start_frame + (OBS_LEN as i64 - 1) * FRAME_STEP;
@@ -337,6 +342,26 @@ impl AutoNoise {
     }
 }
 
+/// The largest time a stream takes (s; about 300,000 years): beyond it a time is in
+/// another unit (epoch nanoseconds are 1.7e18), and the 0.4 s grid's frame numbers
+/// would not fit.
+pub const MAX_TIME_S: f64 = 1e13;
+
+/// The agents' first time steps the unit check reads ([`Streamer::take_warning`]).
+const TIME_UNIT_STEPS: usize = 64;
+
+/// What a [`Streamer`] holds ([`Streamer::held`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Held {
+    pub agents: usize,
+    pub samples_per_agent: usize,
+    pub awaiting_per_agent: usize,
+}
+
+/// The most grid samples an agent's run holds: the last ones a window reads, with
+/// room to take a sample's grid points before the run is cut back.
+pub const MAX_RUN_SAMPLES: usize = 4 * OBS_LEN + 2;
+
 /// The stream's state: each agent's resampling, and the forecaster that serves them.
 pub struct Streamer {
     forecaster: Arc<dyn Forecaster>,
@@ -346,6 +371,10 @@ pub struct Streamer {
     online: Option<OnlineScale>,
     mix: Option<OnlineMix>,
     auto: Option<AutoNoise>,
+    /// The agents' first time steps (s), for the unit check; emptied once it is done.
+    steps: Vec<f64>,
+    /// Whether the unit check has been done (it warns once per stream).
+    unit_checked: bool,
 }
 
 impl Streamer {
@@ -358,13 +387,49 @@ impl Streamer {
             online: None,
             mix: None,
             auto: None,
+            steps: Vec::new(),
+            unit_checked: false,
         }
+    }
+
+    /// Once per stream, when the agents' first time steps have come in: a warning when
+    /// their median is above 30 s, as reading a CSV warns (times in milliseconds or
+    /// nanoseconds make every sample a gap, and nothing is ever forecast).
+    pub fn take_warning(&mut self) -> Option<String> {
+        if self.unit_checked || self.steps.len() < TIME_UNIT_STEPS {
+            return None;
+        }
+        self.unit_checked = true;
+        let mut steps = std::mem::take(&mut self.steps);
+        steps.sort_by(f64::total_cmp);
+        let median = steps[steps.len() / 2];
+        (median > crate::data::SUSPICIOUS_STEP_S).then(|| {
+            format!(
+                "the median time step of the agents is {median} s: t must be seconds (milliseconds or \
+                 nanoseconds would explain this)"
+            )
+        })
     }
 
     /// The same stream with the R level and q estimated from the windows seen so far
     /// (`--r-level auto`), starting from its sensing's.
     pub fn with_auto_noise(self) -> Self {
         Streamer { auto: Some(AutoNoise { seen: Vec::new(), next_at: AUTO_FIRST_WINDOWS }), ..self }
+    }
+
+    /// What the stream holds: the agents seen, and per agent the most grid samples and
+    /// the most forecasts awaiting their truths (bounded whatever the input: the last
+    /// samples of a run, the forecasts of the last 4.8 s).
+    pub fn held(&self) -> Held {
+        let awaiting = [
+            self.online.as_ref().map_or(0, |o| o.pending.most_per_agent()),
+            self.mix.as_ref().map_or(0, |m| m.pending.most_per_agent()),
+        ];
+        Held {
+            agents: self.agents.len(),
+            samples_per_agent: self.agents.values().map(|a| a.run.len()).max().unwrap_or(0),
+            awaiting_per_agent: awaiting.into_iter().max().unwrap_or(0),
+        }
     }
 
     /// The sensing the next forecasts are told (under `--r-level auto`, the latest
@@ -401,11 +466,23 @@ impl Streamer {
                 refused.add(0, id, || format!("agent {id}: t, x and y must be finite numbers: sample refused"));
                 continue;
             }
+            if t.abs() > MAX_TIME_S {
+                refused.add(2, id, || {
+                    format!(
+                        "agent {id}: time {t} s is beyond {MAX_TIME_S:e} s: give t in seconds (milliseconds or \
+                         nanoseconds would explain this): sample refused"
+                    )
+                });
+                continue;
+            }
             let agent = self.agents.entry(id.clone()).or_insert_with(|| Agent::new(t, *p));
             if agent.k > 0 && t <= agent.last.0 {
                 let last = agent.last.0;
                 refused.add(1, id, || format!("agent {id}: time {t} s does not come after {last} s: sample refused"));
                 continue;
+            }
+            if agent.k > 0 && self.steps.len() < TIME_UNIT_STEPS {
+                self.steps.push(t - agent.last.0);
             }
             let before = agent.run.last().map(|r| r.0);
             for upto in agent.push(t, *p) {

@@ -1513,4 +1513,39 @@ fn a_stream_survives_bad_bytes_and_a_time_jump() {
     let before = lines.iter().filter(|l| l["t"].as_f64().unwrap() < 10.0).count();
     assert_eq!(before, 3, "{lines:?}");
     assert!(lines.iter().any(|l| l["t"].as_f64().unwrap() > 1e11), "{lines:?}");
+    // Beyond any grid (1e21 s, epoch nanoseconds): refused at once, no walk of the gap.
+    let mut input = String::new();
+    for (k, t) in [0.0, 0.4, 1e21, 0.8, 1.7e18].iter().enumerate() {
+        input.push_str(&format!("{{\"t\": {t}, \"agents\": [{{\"id\": \"a\", \"x\": {k}, \"y\": 0}}]}}\n"));
+    }
+    let out = pedcast()
+        .args(["stream", "--model", "kf"])
+        .write_stdin(input)
+        .timeout(std::time::Duration::from_secs(60))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("<stdin>:3: agent a: time 1000000000000000000000 s is beyond 1e13 s"), "{err}");
+    assert!(err.contains("<stdin>:5:") && err.contains("nanoseconds would explain this"), "{err}");
+    // Times in milliseconds (10 Hz as 100 ms steps): every sample a gap; one warning.
+    let mut input = String::new();
+    for k in 0..80 {
+        let t = k as f64 * 100.0;
+        input.push_str(&format!(
+            "{{\"t\": {t}, \"agents\": [{{\"id\": \"a\", \"x\": {}, \"y\": 0}}]}}\n",
+            k as f64 * 0.1
+        ));
+    }
+    let out = pedcast()
+        .args(["stream", "--model", "kf"])
+        .write_stdin(input)
+        .timeout(std::time::Duration::from_secs(60))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && out.stdout.is_empty(), "{err}");
+    let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();
+    assert_eq!(warnings.len(), 1, "{err}");
+    assert!(warnings[0].contains("median time step of the agents is 100 s: t must be seconds"), "{err}");
 }

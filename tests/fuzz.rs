@@ -3,9 +3,13 @@
 //! `1e308`, `nan`, `-`, separators, cut and repeated lines) and must return a result
 //! or an error for each, never panic, within bounded time per input. A seeded
 //! generator, so a failure reproduces; `PEDCAST_FUZZ_CASES` sets the inputs per parser
-//! (100,000 by default, as in CI; `scripts/fuzz.sh` runs longer).
+//! (100,000 by default, as in CI; `scripts/fuzz.sh` runs longer), and
+//! `PEDCAST_FUZZ_SHOW=I` prints input I before it is parsed (one that hangs).
 
-use pedcast::data::{parse_eth_ucy, parse_user_csv, parse_vru, Behaviour};
+use pedcast::data::{parse_eth_ucy, parse_user_csv, parse_vru, Behaviour, PRED_LEN};
+use pedcast::filter::RLevel;
+use pedcast::forecast::{KalmanBaseline, Sensing};
+use pedcast::stream::{Frame, Streamer, MAX_RUN_SAMPLES};
 use rand::{Rng, SeedableRng};
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -102,8 +106,13 @@ fn fuzz(name: &str, seed_text: &str, seed: u64, parse: impl Fn(&[u8]) -> bool) {
     let (mut ok, mut err) = (0usize, 0usize);
     let mut slowest = Duration::ZERO;
     let n = cases();
+    let show: Option<usize> = std::env::var("PEDCAST_FUZZ_SHOW").ok().and_then(|v| v.parse().ok());
     for i in 0..n {
         let input = generate(&mut rng, seed_text);
+        if show == Some(i) {
+            // An input that hangs never reaches the time check: this prints it first.
+            eprintln!("{name}: input {i}: {:?}", String::from_utf8_lossy(&input));
+        }
         let t = Instant::now();
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| parse(&input)));
         let dt = t.elapsed();
@@ -225,4 +234,50 @@ fn model_settings_json_and_safetensors() {
         pedcast::model::file::from_parts(&json, &bytes, jp, wp).is_ok()
     });
     fuzz("safetensors_bytes", "", 9, |b| pedcast::model::file::from_parts(&json, b, jp, wp).is_ok());
+}
+
+/// The stream's JSON lines, the one parser fed from outside while it runs: each input is
+/// a stream (its lines parsed and fed to the engine with online weighting and
+/// recalibration on), and whatever the lines hold (times of 1e308, going back, NaN,
+/// ids of every kind, cut objects) there is no panic, each input is done in bounded
+/// time, and what the engine holds stays bounded: per agent the last samples of its
+/// run and the forecasts of the last 4.8 s, whatever the times. The seed stream is
+/// 19 s long, so that runs are cut back and truths arrive.
+#[test]
+fn stream_lines() {
+    let mut text = String::new();
+    for k in 0..48 {
+        let t = k as f64 * 0.4;
+        text.push_str(&format!(
+            "{{\"t\": {t}, \"agents\": [{{\"id\": \"a\", \"x\": {}, \"y\": 0.5}}, {{\"id\": 7, \"x\": 3.0, \"y\": {}}}]}}\n",
+            1.2 * t,
+            -0.9 * t
+        ));
+    }
+    let sensing = Sensing::new(0.036, RLevel::DEFAULT, 1).unwrap();
+    let most = std::cell::Cell::new((0, 0));
+    fuzz("stream", &text, 4, |b| {
+        let mut s = Streamer::new(std::sync::Arc::new(KalmanBaseline), sensing, "fuzz")
+            .with_online_combination(0.1)
+            .with_online_calibration(0.03);
+        let mut all_read = true;
+        for line in b.split(|&c| c == b'\n').filter(|l| !l.iter().all(u8::is_ascii_whitespace)) {
+            let frame = std::str::from_utf8(line).map_err(|e| e.to_string()).and_then(Frame::parse);
+            match frame {
+                Ok(f) => {
+                    s.frame(f.t, &f.samples());
+                }
+                Err(_) => all_read = false,
+            }
+        }
+        let held = s.held();
+        assert!(held.samples_per_agent <= MAX_RUN_SAMPLES, "{held:?}");
+        // A forecast a grid step, for the 12 steps of its truths (and the one made now).
+        assert!(held.awaiting_per_agent <= PRED_LEN + 1, "{held:?}");
+        let m = most.get();
+        most.set((m.0.max(held.samples_per_agent), m.1.max(held.awaiting_per_agent)));
+        all_read
+    });
+    let m = most.get();
+    eprintln!("stream: the most held per agent: {} samples, {} forecasts awaiting truths", m.0, m.1);
 }

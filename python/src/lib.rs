@@ -494,7 +494,8 @@ impl Predictor {
     ) -> PyResult<Bound<'py, PyList>> {
         let samples: Vec<(String, [f64; 2])> = agents.into_iter().map(|(id, (x, y))| (id, [x, y])).collect();
         let streamer = &mut self.streamer;
-        let (due, refused) = py.detach(|| streamer.frame(t, &samples));
+        let (due, mut refused) = py.detach(|| streamer.frame(t, &samples));
+        refused.extend(streamer.take_warning());
         for why in refused {
             PyErr::warn(
                 py,

@@ -247,6 +247,9 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         for why in refused {
             eprintln!("error: {input_name}:{n}: {why}");
         }
+        if let Some(warning) = streamer.take_warning() {
+            eprintln!("warning: {input_name}:{n}: {warning}");
+        }
         let latency_ms = started.elapsed().as_secs_f64() * 1e3;
         if let Some(scene) = live.as_mut() {
             scene.frame(frame.t, &due, latency_ms)?;

@@ -573,6 +573,10 @@ pub fn windows_of(tracks: &[Track]) -> Vec<Window> {
 /// VRU and stream tracks alike).
 pub const MAX_GAP_S: f64 = 0.5;
 
+/// A median raw time step above this (s) looks like timestamps in milliseconds or
+/// nanoseconds: CSV reading and the stream warn once.
+pub const SUSPICIOUS_STEP_S: f64 = 30.0;
+
 /// Resamples a timed track to 0.4 s by linear interpolation in time, starting at the
 /// first timestamp. Sample times that fall in a gap longer than `max_gap_s` between raw
 /// samples are left out, so that windows never cross the gap. `times` must be strictly

@@ -8,7 +8,7 @@
 //! interpolation in time; raw samples more than 0.5 s apart make a gap.
 
 use super::vru::{check_sample, read_timed_rows};
-use super::{resample, SourceKind, Track, MAX_GAP_S};
+use super::{resample, SourceKind, Track, MAX_GAP_S, SUSPICIOUS_STEP_S};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -111,9 +111,6 @@ pub fn parse_user_csv(path: &Path, input: impl std::io::Read) -> Result<Vec<Trac
         })
         .collect())
 }
-
-/// Raw time steps above this (s) look like timestamps in milliseconds or nanoseconds.
-const SUSPICIOUS_STEP_S: f64 = 30.0;
 
 /// Warns when the median time step between a pedestrian's rows is implausibly long
 /// for a tracker (times in milliseconds or nanoseconds read as seconds).

@@ -546,30 +546,31 @@ impl<'a> Pipeline<'a> {
     ) -> Vec<A> {
         let chunk = windows.len().div_ceil(self.threads).max(1);
         let (init, step) = (&init, &step);
+        let run = move |ci: usize, part: &[Window]| {
+            let mut state = init();
+            for (bi, batch) in part.chunks(self.batch).enumerate() {
+                if self.cancelled() {
+                    break;
+                }
+                let (obs, forecasts) = self.observe_and_forecast(batch);
+                let first = ci * chunk + bi * self.batch;
+                for (j, ((f, w), o)) in forecasts.iter().zip(batch).zip(&obs).enumerate() {
+                    step(&mut state, first + j, w, o, f);
+                }
+                if let Some(c) = self.control {
+                    c.add_done(batch.len());
+                }
+            }
+            state
+        };
+        if windows.len() <= chunk {
+            // One chunk: on the caller's thread (a stream's frame, a small batch), with
+            // no thread to start.
+            return vec![run(0, windows)];
+        }
         std::thread::scope(|s| {
-            let handles: Vec<_> = windows
-                .chunks(chunk)
-                .enumerate()
-                .map(|(ci, part)| {
-                    s.spawn(move || {
-                        let mut state = init();
-                        for (bi, batch) in part.chunks(self.batch).enumerate() {
-                            if self.cancelled() {
-                                break;
-                            }
-                            let (obs, forecasts) = self.observe_and_forecast(batch);
-                            let first = ci * chunk + bi * self.batch;
-                            for (j, ((f, w), o)) in forecasts.iter().zip(batch).zip(&obs).enumerate() {
-                                step(&mut state, first + j, w, o, f);
-                            }
-                            if let Some(c) = self.control {
-                                c.add_done(batch.len());
-                            }
-                        }
-                        state
-                    })
-                })
-                .collect();
+            let handles: Vec<_> =
+                windows.chunks(chunk).enumerate().map(|(ci, part)| s.spawn(move || run(ci, part))).collect();
             handles.into_iter().map(|h| h.join().expect("forecast thread panicked")).collect()
         })
     }
