@@ -74,7 +74,7 @@ pub struct LogArgs {
     #[arg(long, required_unless_present = "plan")]
     pub out: Option<PathBuf>,
     /// Also stream to a running Rerun viewer while the file is written: alone, to one
-    /// on this machine (rerun+http://127.0.0.1:9876/proxy), or to the URL given.
+    /// on this machine, or to the URL given.
     #[arg(long, num_args = 0..=1, default_missing_value = DEFAULT_VIEWER_URL, value_name = "URL")]
     pub connect: Option<String>,
     /// Start the Rerun viewer (the `rerun` on PATH: pip install rerun-sdk==0.36.3) and

@@ -34,28 +34,34 @@ pub fn message(e: &Error) -> String {
 
 /// The command line with the defaults that the library's constants hold shown in the
 /// help of the flags that take them as `Option`s (a flag left out is `None`, so that
-/// one given without effect can be refused): written from the constants, never
-/// copied into the help text.
+/// one given without effect can be refused), and the viewer's address and the stream's
+/// recording that `--connect` alone uses: written from the constants, never copied
+/// into the help text.
 pub fn command() -> clap::Command {
-    let defaults = [
-        ("aci_gamma", crate::metrics::DEFAULT_ACI_GAMMA.to_string()),
-        ("combine_eta", crate::combine::DEFAULT_ETA.to_string()),
-    ];
     use clap::CommandFactory;
-    let mut cmd = Cli::command();
+    let viewer = crate::record::DEFAULT_VIEWER_URL;
+    // (subcommand, or "" for every one and the top level; argument; what to append).
+    let notes: Vec<(&str, &str, String)> = vec![
+        ("", "aci_gamma", format!("[default: {}]", crate::metrics::DEFAULT_ACI_GAMMA)),
+        ("", "combine_eta", format!("[default: {}]", crate::combine::DEFAULT_ETA)),
+        ("", "connect", format!("[alone: {viewer}]")),
+        ("stream", "connect", format!("[saved to: {}]", stream::DEFAULT_STREAM_RECORDING)),
+    ];
+    let annotate = |mut cmd: clap::Command, name: &str| {
+        for (sub, id, note) in &notes {
+            if (sub.is_empty() || *sub == name) && cmd.get_arguments().any(|a| a.get_id() == id) {
+                cmd = cmd.mut_arg(id, |a| {
+                    let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
+                    a.help(format!("{help} {note}"))
+                });
+            }
+        }
+        cmd
+    };
+    let mut cmd = annotate(Cli::command(), "");
     let names: Vec<String> = cmd.get_subcommands().map(|c| c.get_name().to_string()).collect();
     for name in names {
-        cmd = cmd.mut_subcommand(name, |mut sub| {
-            for (id, value) in &defaults {
-                if sub.get_arguments().any(|a| a.get_id() == id) {
-                    sub = sub.mut_arg(id, |a| {
-                        let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
-                        a.help(format!("{help} [default: {value}]"))
-                    });
-                }
-            }
-            sub
-        });
+        cmd = cmd.mut_subcommand(&name, |sub| annotate(sub, &name));
     }
     cmd
 }
@@ -83,7 +89,7 @@ pub struct TuiArgs {
     #[arg(long)]
     pub csv: Option<PathBuf>,
     /// `w` / `W` also stream the recording to a running Rerun viewer: alone, to one on
-    /// this machine (rerun+http://127.0.0.1:9876/proxy), or to the URL given.
+    /// this machine, or to the URL given.
     #[arg(long, num_args = 0..=1, default_missing_value = crate::record::DEFAULT_VIEWER_URL, value_name = "URL")]
     pub connect: Option<String>,
     /// Forecasts from another model (JSON lines or CSV as `pedcast forecast` writes
@@ -240,5 +246,13 @@ mod tests {
             }
         }
         assert_eq!(seen, 5, "eval's and stream's gamma and eta, forecast's eta");
+        let viewer = format!("[alone: {}]", crate::record::DEFAULT_VIEWER_URL);
+        let connect = |c: &clap::Command| {
+            c.get_arguments().find(|a| a.get_id() == "connect").map(|a| a.get_help().unwrap().to_string())
+        };
+        for sub in ["tui", "log", "stream"] {
+            let help = connect(cmd.find_subcommand(sub).unwrap()).unwrap();
+            assert!(help.contains(&viewer) && !help.contains("127.0.0.1:9876 "), "{sub}: {help}");
+        }
     }
 }

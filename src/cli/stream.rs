@@ -67,9 +67,8 @@ pub struct StreamArgs {
     /// when the stream ends (its end, or Ctrl-C).
     #[arg(long, value_name = "FILE.rrd")]
     pub record: Option<PathBuf>,
-    /// Also draw the live scene in a running Rerun viewer: alone, one on this machine
-    /// (rerun+http://127.0.0.1:9876/proxy), or the URL given. Without --record the scene
-    /// is saved to recordings/stream.rrd too.
+    /// Also draw the live scene in a running Rerun viewer: alone, one on this machine,
+    /// or the URL given; without --record the scene is saved to a recording too.
     #[arg(long, num_args = 0..=1, default_missing_value = crate::record::DEFAULT_VIEWER_URL, value_name = "URL")]
     pub connect: Option<String>,
 }

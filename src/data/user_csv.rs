@@ -14,14 +14,20 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Refuses a file in UTF-16 (its byte order mark, or the zero bytes of ASCII text in
-/// it) before the CSV reader sees it, naming the encoding.
+/// every other place) before the CSV reader sees it, naming the encoding.
 fn check_encoding(path: &Path, input: &mut impl std::io::BufRead) -> Result<()> {
     let head = input.fill_buf().map_err(|e| Error::io(path, e))?;
+    // Without its byte order mark, ASCII text in UTF-16 has a zero byte in every other
+    // place (odd places little-endian, even places big-endian); a stray NUL in UTF-8
+    // text is left to the reader, which names its line.
+    let head = &head[..head.len().min(64)];
+    let zeros_at = |parity: usize| head.iter().skip(parity).step_by(2).filter(|&&b| b == 0).count();
+    let pairs = head.len() / 2;
     let utf16 = head.starts_with(&[0xFF, 0xFE])
         || head.starts_with(&[0xFE, 0xFF])
-        || (head.len() >= 2 && head.iter().take(64).any(|&b| b == 0));
+        || (pairs >= 2 && (zeros_at(0) * 4 >= pairs * 3 || zeros_at(1) * 4 >= pairs * 3));
     if utf16 {
-        return Err(Error::parse(path, 1, "the file is UTF-16 (or holds zero bytes): save it as UTF-8 (CSV UTF-8)"));
+        return Err(Error::parse(path, 1, "the file is UTF-16: save it as UTF-8 (CSV UTF-8)"));
     }
     Ok(())
 }
@@ -185,6 +191,8 @@ mod tests {
         // Latin-1: the byte of 'é' in an id on line 3.
         let e = error_of(b"id,t,x,y\n1,0,0,0\nJos\xe9,0.4,0.5,0\n");
         assert!(e.starts_with("walk.csv:3: bytes that are not UTF-8") && e.contains("Latin-1"), "{e}");
+        // A stray NUL in UTF-8 text is no UTF-16.
+        assert!(!error_of(b"id,t,x,y\na,0,1\x002,0\n").contains("UTF-16"));
         // The same in UTF-8 reads (with its byte order mark too).
         assert!(parse_user_csv(Path::new("walk.csv"), "\u{feff}id,t,x,y\nJosé,0,0,0\n".as_bytes()).is_ok());
     }
