@@ -1518,12 +1518,15 @@ fn a_stream_survives_bad_bytes_and_a_time_jump() {
     for (k, t) in [0.0, 0.4, 1e21, 0.8, 1.7e18].iter().enumerate() {
         input.push_str(&format!("{{\"t\": {t}, \"agents\": [{{\"id\": \"a\", \"x\": {k}, \"y\": 0}}]}}\n"));
     }
-    let out = pedcast()
-        .args(["stream", "--model", "kf"])
-        .write_stdin(input)
-        .timeout(std::time::Duration::from_secs(60))
-        .output()
-        .unwrap();
+    let kf_stream = |input: String| {
+        pedcast()
+            .args(["stream", "--model", "kf"])
+            .write_stdin(input)
+            .timeout(std::time::Duration::from_secs(60))
+            .output()
+            .unwrap()
+    };
+    let out = kf_stream(input);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(err.contains("<stdin>:3: agent a: time 1000000000000000000000 s is beyond 1e13 s"), "{err}");
@@ -1537,12 +1540,7 @@ fn a_stream_survives_bad_bytes_and_a_time_jump() {
             k as f64 * 0.1
         ));
     }
-    let out = pedcast()
-        .args(["stream", "--model", "kf"])
-        .write_stdin(input)
-        .timeout(std::time::Duration::from_secs(60))
-        .output()
-        .unwrap();
+    let out = kf_stream(input);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && out.stdout.is_empty(), "{err}");
     let warnings: Vec<&str> = err.lines().filter(|l| l.starts_with("warning:")).collect();

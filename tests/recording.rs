@@ -619,17 +619,22 @@ fn connect_streams_to_a_local_viewer_process() {
 fn two_writers_of_one_recording_end_with_one_whole_file() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("same.rrd");
-    let first = pedcast()
-        .args(["log", "--scene", "univ", "--model", "ensemble", "--windows", "0..6000", "--out"])
-        .arg(&out)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let start = std::time::Instant::now();
-    while !leftovers(dir.path()).iter().any(|n| n.ends_with(".tmp")) && start.elapsed().as_secs() < 60 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    // A long run writing `out`, once its temporary file is there.
+    let long_writer = || {
+        let child = pedcast()
+            .args(["log", "--scene", "univ", "--model", "ensemble", "--windows", "0..6000", "--out"])
+            .arg(&out)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let start = std::time::Instant::now();
+        while !leftovers(dir.path()).iter().any(|n| n.ends_with(".tmp")) && start.elapsed().as_secs() < 60 {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        child
+    };
+    let first = long_writer();
     let second = pedcast()
         .args(["log", "--scene", "hotel", "--model", "kf", "--windows", "0..3", "--out"])
         .arg(&out)
@@ -646,17 +651,7 @@ fn two_writers_of_one_recording_end_with_one_whole_file() {
     assert_eq!(leftovers(dir.path()), Vec::<String>::new());
     // A run killed outright while writing: the kernel drops its lock, and the next run
     // writes the file and removes the partial one left.
-    let mut killed = pedcast()
-        .args(["log", "--scene", "univ", "--model", "ensemble", "--windows", "0..6000", "--out"])
-        .arg(&out)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    let start = std::time::Instant::now();
-    while !leftovers(dir.path()).iter().any(|n| n.ends_with(".tmp")) && start.elapsed().as_secs() < 60 {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    let mut killed = long_writer();
     killed.kill().unwrap();
     killed.wait().unwrap();
     assert!(leftovers(dir.path()).iter().any(|n| n == &format!("same.rrd.{}.tmp", killed.id())));
