@@ -22,6 +22,9 @@ pub struct Series {
     pub color: &'static str,
     pub points: Vec<(f64, f64)>,
     pub style: Style,
+    /// Whiskers `(x, low, high)`: the spread of a point (over members, seeds), drawn
+    /// as a vertical line with caps at the point's x (a bar's centre).
+    pub spread: Vec<(f64, f64, f64)>,
 }
 
 /// A single-panel figure.
@@ -37,6 +40,9 @@ pub struct Figure {
     pub categories: Vec<String>,
     pub series: Vec<Series>,
 }
+
+/// The whiskers' colour.
+const SPREAD_COLOR: &str = "#222222";
 
 /// Model colours used across figures.
 pub const COLORS: [&str; 6] = ["#2857d6", "#e07820", "#7a7a7a", "#2ca02c", "#9467bd", "#d62728"];
@@ -107,7 +113,15 @@ impl Plot {
 
 impl Figure {
     fn ranges(&self) -> ((f64, f64), (f64, f64)) {
-        let pts = || self.series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+        // The whiskers' ends count as points: the axis holds them too.
+        let pts = || {
+            self.series
+                .iter()
+                .flat_map(|s| {
+                    s.points.iter().copied().chain(s.spread.iter().flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)]))
+                })
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+        };
         let bars = self.series.iter().any(|s| s.style == Style::Bars);
         let x = self.x_range.unwrap_or_else(|| {
             if bars {
@@ -230,6 +244,8 @@ impl Figure {
             match s.style {
                 Style::Bars => {
                     let j = bar_series.iter().position(|b| std::ptr::eq(*b, s)).unwrap_or(0) as f64;
+                    let centre = |x: f64| sx(x - 0.4 + (j + 0.5) * group);
+                    Self::svg_whiskers(o, &s.spread, centre, sy);
                     for &(x, y) in s.points.iter().filter(|p| p.1.is_finite()) {
                         let left = sx(x - 0.4 + j * group);
                         let right = sx(x - 0.4 + (j + 1.0) * group);
@@ -245,6 +261,7 @@ impl Figure {
                     }
                 }
                 Style::Line | Style::Dashed => {
+                    Self::svg_whiskers(o, &s.spread, sx, sy);
                     let path: Vec<String> = s
                         .points
                         .iter()
@@ -264,6 +281,20 @@ impl Figure {
                     }
                 }
             }
+        }
+    }
+
+    /// Whiskers from `low` to `high` at each `x` (placed by `at`), with caps, in dark
+    /// grey over the bars and lines they belong to.
+    fn svg_whiskers(o: &mut String, spread: &[(f64, f64, f64)], at: impl Fn(f64) -> f64, sy: impl Fn(f64) -> f64) {
+        for &(x, lo, hi) in spread.iter().filter(|w| w.0.is_finite() && w.1.is_finite() && w.2.is_finite()) {
+            let (cx, y0, y1) = (at(x), sy(lo), sy(hi));
+            let _ = writeln!(
+                o,
+                r#"<path class="spread" d="M{cx:.1},{y0:.1}V{y1:.1}M{:.1},{y0:.1}h8M{:.1},{y1:.1}h8" stroke="{SPREAD_COLOR}" stroke-width="1.5" fill="none"/>"#,
+                cx - 4.0,
+                cx - 4.0
+            );
         }
     }
 
@@ -327,6 +358,32 @@ mod tests {
         assert!(ticks(1.0, 3.0).contains(&1.5));
     }
 
+    /// Whiskers are drawn where a series has a spread, and the fitted axis holds them.
+    #[test]
+    fn a_spread_draws_whiskers_inside_the_axis() {
+        let f = Figure {
+            title: "t".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            x_range: None,
+            y_range: None,
+            categories: Vec::new(),
+            series: vec![Series {
+                name: "a".into(),
+                color: COLORS[0],
+                points: vec![(1.0, 1.0), (2.0, 2.0)],
+                style: Style::Line,
+                spread: vec![(1.0, 0.5, 9.0)],
+            }],
+        };
+        let svg = f.svg();
+        assert_eq!(svg.matches(r#"class="spread""#).count(), 1);
+        let (_, y) = f.ranges();
+        assert!(y.1 >= 9.0, "{y:?}");
+        let plain = Figure { series: vec![Series { spread: Vec::new(), ..f.series[0].clone() }], ..f.clone() };
+        assert!(!plain.svg().contains("spread") && plain.ranges().1 .1 < 9.0);
+    }
+
     #[test]
     fn a_figure_renders_to_svg_and_png() {
         let f = Figure {
@@ -342,12 +399,14 @@ mod tests {
                     color: COLORS[0],
                     points: vec![(0.0, 1.0), (1.0, 2.0)],
                     style: Style::Bars,
+                    spread: Vec::new(),
                 },
                 Series {
                     name: "two".into(),
                     color: COLORS[1],
                     points: vec![(0.0, 0.5), (1.0, 1.5)],
                     style: Style::Line,
+                    spread: Vec::new(),
                 },
             ],
         };

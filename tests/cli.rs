@@ -759,6 +759,15 @@ fn report_writes_every_figure_as_svg_and_png() {
     // The ensemble-size figure counts members: no tick at 1.5.
     let size = std::fs::read_to_string(out.join("ensemble_size.svg")).unwrap();
     assert!(size.contains(">2</text>") && !size.contains(">1.5</text>"), "{size}");
+    // The spread over members: whiskers on the ensemble's bars (one per scene, each
+    // member alone) and at M = 1 and 2 of the ensemble-size figures (the other
+    // contiguous subsets of that size).
+    assert_eq!(scenes.matches(r#"class="spread""#).count(), 2, "{scenes}");
+    assert!(
+        scenes.contains("whiskers: the ensemble&apos;s members alone")
+            || scenes.contains("whiskers: the ensemble's members alone")
+    );
+    assert_eq!(size.matches(r#"class="spread""#).count(), 2, "{size}");
     // PNGs large enough to read on a screen.
     let png = std::fs::read(out.join("calibration.png")).unwrap();
     let width = u32::from_be_bytes([png[16], png[17], png[18], png[19]]);

@@ -83,6 +83,9 @@ pub struct EvalArgs {
     /// Use only the first K members of the ensemble.
     #[arg(long)]
     pub members: Option<usize>,
+    /// With --members K: the K members from member I on (0-based) instead of the first K.
+    #[arg(long, value_name = "I")]
+    pub first_member: Option<usize>,
     /// MC-dropout passes (default: the model's, 30).
     #[arg(long)]
     pub passes: Option<usize>,
@@ -497,6 +500,7 @@ impl EvalArgs {
             protocol: self.protocol,
             model_file: self.model_file.clone(),
             members: self.members,
+            first_member: self.first_member,
             passes: self.passes,
             no_shrink: self.no_shrink,
             combine: self.combine.into(),

@@ -57,6 +57,13 @@ impl Drawn {
 /// The ensemble sizes of the ensemble-size figure: the first 1, 2, ... members.
 const ENSEMBLE_MEMBERS: usize = 3;
 
+/// The contiguous subsets of the ensemble's members, `(size M, first member)`: the
+/// first M members (the ensemble-size figure's points) and the others of that size
+/// (their spread: three single members, two pairs, one triple).
+fn ensemble_subsets() -> Vec<(usize, usize)> {
+    (1..=ENSEMBLE_MEMBERS).flat_map(|m| (0..=ENSEMBLE_MEMBERS - m).map(move |first| (m, first))).collect()
+}
+
 /// The ideal calibration line: black, dashed (kf is grey).
 const IDEAL_COLOR: &str = "#000000";
 
@@ -112,7 +119,8 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     // The evaluations to run: every model at 5 % with and without recalibration, at
     // each other level, and the ensemble's first 1, 2, 3 members.
     let others = levels.iter().filter(|r| r.percent() != 5.0).count();
-    let steps = 2 * ModelKind::ALL.len() + others * ModelKind::ALL.len() + ENSEMBLE_MEMBERS;
+    let subsets = ensemble_subsets();
+    let steps = 2 * ModelKind::ALL.len() + others * ModelKind::ALL.len() + subsets.len();
     let bar = crate::job::progress_bar(steps as u64, "report {bar:30} {pos}/{len} evaluations: {msg} [{eta} left]");
     // Each evaluation as it starts: on the bar, or a line of its own where stderr is
     // not a terminal (a log, CI), so that a run of minutes is never silent.
@@ -124,10 +132,11 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         }
         bar.set_message(msg);
     };
-    let request_of = |model: ModelKind, r: RLevel, members: Option<usize>| ForecastRequest {
+    let request_of = |model: ModelKind, r: RLevel, members: Option<(usize, usize)>| ForecastRequest {
         source: args.source.into(),
         scene: args.scene.clone(),
-        members,
+        members: members.map(|m| m.0),
+        first_member: members.map(|m| m.1).filter(|&first| first > 0),
         r_level: RLevelChoice::Fixed(r),
         ..ForecastRequest::new(model)
     };
@@ -137,8 +146,13 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         .iter()
         .map(|p| request_of(ModelKind::Kf, five, None).of_forecasts(p))
         .collect::<Result<_, Error>>()?;
-    let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<usize>| {
-        step(format!("{model} at R = {} %{}", r.percent(), members.map_or(String::new(), |m| format!(", M = {m}"))));
+    let eval = |model: ModelKind, r: RLevel, calibration: CalibrationArg, members: Option<(usize, usize)>| {
+        let which = match members {
+            Some((m, 0)) => format!(", M = {m}"),
+            Some((m, first)) => format!(", M = {m} from member {first}"),
+            None => String::new(),
+        };
+        step(format!("{model} at R = {} %{which}", r.percent()));
         let calibration = if model == ModelKind::Cv { CalibrationArg::None } else { calibration };
         let options = EvalOptions { threads: args.threads, ..EvalOptions::new(calibration) };
         eval_rows(dir, &request_of(model, r, members).check()?, &options)
@@ -184,8 +198,19 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
         format!("{} {}", args.source, if args.scene == "all" { "(every scene)".into() } else { args.scene.clone() });
     let mut written = Vec::new();
 
+    // The ensemble's members in contiguous subsets of each size (the first M of them
+    // are the ensemble-size figure's points; the others give the spread over members).
+    let by_subset: Vec<((usize, usize), Vec<EvalRow>)> = subsets
+        .iter()
+        .map(|&(m, first)| Ok(((m, first), eval(ModelKind::Ensemble, five, CalibrationArg::None, Some((m, first)))?)))
+        .collect::<Result<_, Error>>()?;
+    // Each member alone, per scene (on every window: not beside forecasts files, whose
+    // rows are on the files' windows only).
+    let singles: Vec<&[EvalRow]> =
+        by_subset.iter().filter(|((m, _), _)| *m == 1).map(|(_, rows)| rows.as_slice()).collect();
+    let singles = files.is_empty().then_some(singles.as_slice());
     written.extend(calibration_figures(&args.out, &at5, &where_)?);
-    written.extend(scene_figures(&args.out, &at5, &scenes, args.source)?);
+    written.extend(scene_figures(&args.out, &at5, singles, &scenes, args.source)?);
     // Against the R level.
     let mut by_level: Vec<(ModelKind, ByLevel)> = Vec::new();
     for m in ModelKind::ALL {
@@ -203,10 +228,7 @@ pub fn run(dir: &DataDir, args: &ReportArgs) -> Result<(), Error> {
     written.extend(r_level_figures(&args.out, &by_level, &where_)?);
     // Ensemble size: the first M members of the shipped ensemble; NLL and ADE each on
     // its own axis, and the paper's Fig. 4 (coverage and widths against M).
-    let by_size: Vec<(f64, Vec<EvalRow>)> = (1..=ENSEMBLE_MEMBERS)
-        .map(|m| Ok((m as f64, eval(ModelKind::Ensemble, five, CalibrationArg::None, Some(m))?)))
-        .collect::<Result<_, Error>>()?;
-    written.extend(ensemble_size_figures(&args.out, &by_size, &where_)?);
+    written.extend(ensemble_size_figures(&args.out, &by_subset, &where_)?);
     written.extend(horizon_figures(&args.out, &raw5, &where_)?);
     bar.finish_and_clear();
     for stem in written {
@@ -235,12 +257,14 @@ fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'
         color: IDEAL_COLOR,
         points: vec![(0.0, 0.0), (1.0, 1.0)],
         style: Style::Dashed,
+        spread: Vec::new(),
     }];
     let mut gaps = vec![Series {
         name: "ideal".into(),
         color: IDEAL_COLOR,
         points: vec![(0.0, 0.0), (1.0, 0.0)],
         style: Style::Dashed,
+        spread: Vec::new(),
     }];
     for (m, rows) in at5 {
         if let Some(c) = mean_vec(rows, |r| r.metrics.calibration.map(|c| c.to_vec())) {
@@ -249,11 +273,12 @@ fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'
                 color: m.color,
                 points: calibration_curve(&c),
                 style: Style::Line,
+                spread: Vec::new(),
             });
         }
         if let Some(c) = mean_vec(rows, |r| r.calibration_online.map(|c| c.to_vec())) {
             let points = calibration_curve(&c).into_iter().map(|(l, v)| (l, v - l)).collect();
-            gaps.push(Series { name: m.name.clone(), color: m.color, points, style: Style::Line });
+            gaps.push(Series { name: m.name.clone(), color: m.color, points, style: Style::Line, spread: Vec::new() });
         }
     }
     Figure {
@@ -282,28 +307,51 @@ fn calibration_figures(out: &Path, at5: &ByModel, where_: &str) -> Result<Vec<&'
 }
 
 /// ADE and FDE per scene over kf's.
-fn scene_figures(out: &Path, at5: &ByModel, scenes: &[String], source: SourceArg) -> Result<Vec<&'static str>, Error> {
+fn scene_figures(
+    out: &Path,
+    at5: &ByModel,
+    singles: Option<&[&[EvalRow]]>,
+    scenes: &[String],
+    source: SourceArg,
+) -> Result<Vec<&'static str>, Error> {
     let mut written = Vec::new();
     // ADE and FDE per scene, over kf's (cv's errors are several times the others': on
     // one axis in metres they would flatten the differences that matter).
     let kf5 = &at5.iter().find(|(m, _)| m.kind == Some(ModelKind::Kf)).expect("kf is evaluated").1;
     for (stem, what, get) in [("scenes_ade", "ADE", 0usize), ("scenes_fde", "FDE", 1)] {
         let value = |r: &EvalRow| if get == 0 { r.metrics.ade } else { r.metrics.fde };
-        let series = at5
+        // The ensemble's whiskers: its members alone, lowest to highest, per scene.
+        let member_spread = |i: usize| -> Option<(f64, f64, f64)> {
+            let ratios: Vec<f64> =
+                singles?.iter().map(|rows| Some(value(rows.get(i)?) / value(&kf5[i]))).collect::<Option<_>>()?;
+            let lo = ratios.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = ratios.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            Some((i as f64, lo, hi))
+        };
+        let series: Vec<Series> = at5
             .iter()
             .map(|(m, rows)| Series {
                 name: m.name.clone(),
                 color: m.color,
                 points: rows.iter().zip(kf5).enumerate().map(|(i, (r, k))| (i as f64, value(r) / value(k))).collect(),
                 style: Style::Bars,
+                spread: if m.kind == Some(ModelKind::Ensemble) {
+                    (0..rows.len()).filter_map(member_spread).collect()
+                } else {
+                    Vec::new()
+                },
             })
             .collect();
+        let whiskers = series.iter().any(|s| !s.spread.is_empty());
         let (series, y_range, cv) = without_cv(series);
         // Bars start at 0: an axis from 0.8 would make a 5 % difference look like 25 %.
-        let y_range = y_range.map(|(_, hi)| (0.0, hi));
+        // From 0, and high enough for the whiskers too.
+        let top = series.iter().flat_map(|s| s.spread.iter().map(|w| w.2)).fold(0.0, f64::max);
+        let y_range = y_range.map(|(_, hi)| (0.0, hi.max(top * 1.05)));
+        let note = if whiskers { "; whiskers: the ensemble's members alone" } else { "" };
         Figure {
             title: format!("{what} per scene over kf's at R = 5 %, {} (below 1 beats the filter)", source),
-            x_label: format!("scene{cv}"),
+            x_label: format!("scene{cv}{note}"),
             y_label: format!("{what} / kf's {what}"),
             x_range: None,
             y_range,
@@ -338,7 +386,13 @@ fn r_level_figures(out: &Path, by_level: &[(ModelKind, ByLevel)], where_: &str) 
                         }
                     })
                     .collect();
-                Some(Series { name: m.to_string(), color: color(*m), points: points?, style: Style::Line })
+                Some(Series {
+                    name: m.to_string(),
+                    color: color(*m),
+                    points: points?,
+                    style: Style::Line,
+                    spread: Vec::new(),
+                })
             })
             .collect();
         let (series, y_range, title, y_label, cv) = if what == "ADE" {
@@ -365,7 +419,7 @@ fn r_level_figures(out: &Path, by_level: &[(ModelKind, ByLevel)], where_: &str) 
 /// Against the ensemble size: coverage and widths (the paper's Fig. 4), NLL and ADE.
 fn ensemble_size_figures(
     out: &Path,
-    by_size: &[(f64, Vec<EvalRow>)],
+    by_subset: &[((usize, usize), Vec<EvalRow>)],
     where_: &str,
 ) -> Result<Vec<&'static str>, Error> {
     let mut written = Vec::new();
@@ -396,13 +450,34 @@ fn ensemble_size_figures(
             .map(|((name, get), color)| Series {
                 name: name.into(),
                 color,
-                points: by_size.iter().filter_map(|(m, rows)| mean(rows, get).map(|v| (*m, v))).collect(),
+                // The first M members; the whiskers over every contiguous M of them.
+                points: by_subset
+                    .iter()
+                    .filter(|((_, first), _)| *first == 0)
+                    .filter_map(|((m, _), rows)| mean(rows, get).map(|v| (*m as f64, v)))
+                    .collect(),
                 style: Style::Line,
+                spread: (1..=ENSEMBLE_MEMBERS)
+                    .filter_map(|size| {
+                        let v: Vec<f64> = by_subset
+                            .iter()
+                            .filter(|((m, _), _)| *m == size)
+                            .filter_map(|(_, rows)| mean(rows, get))
+                            .collect();
+                        (v.len() > 1).then(|| {
+                            (
+                                size as f64,
+                                v.iter().cloned().fold(f64::INFINITY, f64::min),
+                                v.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
+                            )
+                        })
+                    })
+                    .collect(),
             })
             .collect();
         Figure {
             title: format!("Ensemble size at R = 5 %{note}, {where_}"),
-            x_label: "members M (the first M of the ensemble)".into(),
+            x_label: "members M (the first M of the ensemble; whiskers: any M contiguous members)".into(),
             y_label: y_label.into(),
             x_range: Some((1.0, ENSEMBLE_MEMBERS as f64)),
             y_range: None,
@@ -437,7 +512,13 @@ fn horizon_figures(out: &Path, raw5: &ByModel, where_: &str) -> Result<Vec<&'sta
                     let kf = kf_error.as_ref()?;
                     mean_vec(rows, |r| Some(r.metrics.step_error.clone()))?.iter().zip(kf).map(|(e, k)| e / k).collect()
                 };
-                Some(Series { name: m.name.clone(), color: m.color, points: step(v), style: Style::Line })
+                Some(Series {
+                    name: m.name.clone(),
+                    color: m.color,
+                    points: step(v),
+                    style: Style::Line,
+                    spread: Vec::new(),
+                })
             })
             .collect();
         let (series, y_range, cv) = if sigma { (series, None, String::new()) } else { without_cv(series) };

@@ -90,6 +90,10 @@ pub struct ForecastRequest {
     pub model_file: Option<PathBuf>,
     /// Only the first K members of an ensemble.
     pub members: Option<usize>,
+    /// With `members`: the K members from this one on (0-based) instead of the first K,
+    /// for the spread over members (`pedcast report`'s whiskers).
+    #[serde(default)]
+    pub first_member: Option<usize>,
     /// MC-dropout passes (default: the model's).
     pub passes: Option<usize>,
     /// The network as trained, without its shrink toward the filter.
@@ -187,6 +191,7 @@ impl ForecastRequest {
             model,
             model_file: None,
             members: None,
+            first_member: None,
             passes: None,
             no_shrink: false,
             combine: Combine::None,
@@ -212,6 +217,7 @@ impl ForecastRequest {
             imported: Some(Imported(file)),
             model_file: None,
             members: None,
+            first_member: None,
             passes: None,
             no_shrink: false,
             combine: Combine::None,
@@ -379,11 +385,13 @@ impl ForecastRequest {
         let is_ensemble = matches!(settings.train.method, Method::Ensemble);
         if let Some(k) = self.members {
             let m = f.params.config().members;
-            if !is_ensemble || k > m {
-                return Err(ParamError::Invalid(format!("`members` {k}: the model has {m} member(s)")).into());
+            let first = self.first_member.unwrap_or(0);
+            if !is_ensemble || first + k > m {
+                let which = if first > 0 { format!(" from member {first}") } else { String::new() };
+                return Err(ParamError::Invalid(format!("`members` {k}{which}: the model has {m} member(s)")).into());
             }
-            f.params = f.params.members(0..k);
-            f.name = format!("ensemble-m{k}");
+            f.params = f.params.members(first..first + k);
+            f.name = if first > 0 { format!("ensemble-m{k}-from{first}") } else { format!("ensemble-m{k}") };
         }
         if let (Some(b), Method::Dropout { p, .. }) = (self.passes, f.method) {
             f.method = Method::Dropout { p, passes: b };
@@ -552,6 +560,9 @@ impl Check for ForecastRequest {
         if self.model == ModelKind::Dropout && self.members.is_some() {
             return ignored("`members`", "with `model` dropout (an ensemble's members)");
         }
+        if self.first_member.is_some() && self.members.is_none() {
+            return ignored("`first_member`", "without `members`");
+        }
         Ok(())
     }
 }
@@ -603,6 +614,34 @@ mod tests {
         let r = ForecastRequest { csv: Some(csv.clone()), scene: "c".into(), ..ForecastRequest::new(ModelKind::Kf) };
         let err = r.sources().unwrap_err().to_string();
         assert!(err.contains("'c'") && err.contains("a, b"), "{err}");
+    }
+
+    /// `members` K with `first_member` I is the ensemble of members I to I + K - 1: each
+    /// member alone forecasts differently, the first alone is `members` 1, and a range
+    /// past the last member or a first member without `members` is refused.
+    #[test]
+    fn a_first_member_picks_the_members_from_it_on() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = DataDir::new(dir.path());
+        let request = |members: Option<usize>, first: Option<usize>| ForecastRequest {
+            members,
+            first_member: first,
+            ..ForecastRequest::of_source(&Source::Scenario(Scenario::TurnLeft), ModelKind::Ensemble)
+        };
+        let g = request(None, None).groups(&data, false).unwrap().remove(0);
+        let windows = g.windows_at(0..4);
+        let forecasts = |r: ForecastRequest| {
+            let (sensing, _) = r.sensing(&g).unwrap();
+            let (f, _) = r.check().unwrap().model(&data.root.join("models"), &g).unwrap();
+            crate::forecast::Pipeline::new(f.as_ref(), &sensing).map(&windows, |_, _, f| f.clone())
+        };
+        let alone: Vec<_> = (0..3).map(|i| forecasts(request(Some(1), Some(i)))).collect();
+        assert_eq!(alone[0], forecasts(request(Some(1), None)));
+        assert!(alone[0] != alone[1] && alone[1] != alone[2], "each member forecasts its own");
+        let e = request(Some(1), Some(3)).check().unwrap().model(&data.root.join("models"), &g).err().unwrap();
+        assert!(e.to_string().contains("`members` 1 from member 3: the model has 3 member(s)"), "{e}");
+        let e = request(None, Some(1)).problems().unwrap_err();
+        assert!(e.to_string().contains("`first_member` has no effect without `members`"), "{e}");
     }
 
     /// A plan's request reads its fields as the command line reads its flags, with the
