@@ -25,7 +25,7 @@ use std::time::Instant;
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Worker threads of the tensor kernels (sets RAYON_NUM_THREADS); default 1.
+    /// Worker threads of the tensor kernels (sets RAYON_NUM_THREADS).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
     #[arg(long, value_enum, default_value_t = Format::Table)]

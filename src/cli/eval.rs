@@ -86,7 +86,7 @@ pub struct EvalArgs {
     /// With --members K: the K members from member I on (0-based) instead of the first K.
     #[arg(long, value_name = "I")]
     pub first_member: Option<usize>,
-    /// MC-dropout passes (default: the model's, 30).
+    /// MC-dropout passes (default: the model's own).
     #[arg(long)]
     pub passes: Option<usize>,
     /// Same as --calibration offline.

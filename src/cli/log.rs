@@ -37,7 +37,7 @@ pub struct LogArgs {
     /// instead of --source, read as `pedcast eval --csv` reads them.
     #[arg(long, conflicts_with = "source")]
     pub csv: Option<PathBuf>,
-    /// Draw the regions of all 12 future steps (default: 1.2, 2.4, 3.6 and 4.8 s).
+    /// Draw the regions of all 12 future steps (default: the drawn steps, every third).
     #[arg(long)]
     pub all_steps: bool,
     /// ensemble, dropout, kf or cv.
