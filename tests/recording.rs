@@ -410,6 +410,24 @@ fn log_hotel(dir: &Path, range: &str, extra: &[&str]) -> std::path::PathBuf {
     out
 }
 
+/// A long recording has its panels over all windows early in the file too (after 256
+/// windows, over those), so that the viewer draws them before the file has loaded; the
+/// last of them, at the end, is over every window.
+#[test]
+fn a_long_recording_has_its_panels_early_and_whole_at_the_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = log_hotel(dir.path(), "0..300", &[]);
+    verify(&out);
+    let rows = rows_per_entity(&out);
+    for e in ["/calibration/before", "/horizon/error", "/scene/frame", "/shares/aleatoric"] {
+        assert_eq!(rows.get(e), Some(&2), "{e}: {rows:?}");
+    }
+    // A query sees the last of a static entity's values: the summary over all 300.
+    let summary = entity_rows(&out, "/summary", "window");
+    let text = summary.last().unwrap()["TextDocument:text"].to_string();
+    assert!(text.contains("Calibration of the 300 windows"), "{text}");
+}
+
 /// Each window's identity columns say which pedestrian and frame it is (what its
 /// `window_info` text names), and the `time` timeline is its last observed second.
 #[test]

@@ -95,6 +95,21 @@ pub fn windows_text(n: usize) -> String {
     }
 }
 
+/// Whether the panels over all windows (the calibration curve, the error per step, the
+/// shares, the frame) are logged, over the windows so far, after `done` windows: at
+/// 256, 1,024, 4,096, ... (each four times the last), and at the end. Static, so each
+/// replaces the one before; a long recording has them near its start.
+fn early_panels(done: usize) -> bool {
+    let mut at = EARLY_PANELS;
+    while at < done {
+        at *= 4;
+    }
+    at == done
+}
+
+/// The windows after which the panels are first logged ([`early_panels`]).
+const EARLY_PANELS: usize = 256;
+
 /// Windows forecast and logged per batch by [`write_windows`].
 pub const BATCH: usize = 64;
 
@@ -201,6 +216,12 @@ pub fn write_windows(
         }
         totals.metrics.merge(&one);
         totals.radii2.push((full && f.has_uncertainty).then_some(radii2));
+        if early_panels(i + 1) && i + 1 < windows.len() {
+            // The panels over the windows so far, early in the file, so that a viewer
+            // loading a long recording draws them long before its end.
+            log_frame(&rec, &bounds)?;
+            log_calibration(&rec, provenance, &windows[..=i], &totals)?;
+        }
         if (i + 1) % FLUSH_WINDOWS == 0 {
             rec.checkpoint()?;
         }
@@ -221,6 +242,12 @@ pub fn write_windows(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_panels_come_early_and_four_times_as_far_each_time() {
+        let at: Vec<usize> = (1..=20_000).filter(|&n| early_panels(n)).collect();
+        assert_eq!(at, [256, 1024, 4096, 16384]);
+    }
 
     #[test]
     fn ticks_are_round_numbers() {
