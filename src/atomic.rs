@@ -4,7 +4,7 @@
 //! a power loss leaves the old file or the new one under the final name, never an
 //! empty or partial one.
 
-use crate::error::{Error, Result};
+use crate::error::{os_words, Error, Result};
 use std::path::{Path, PathBuf};
 
 /// Writes `path` atomically: `write` fills a temporary name beside it, which is then
@@ -93,13 +93,4 @@ pub fn check_folder(dir: &Path) -> Result<()> {
     })?;
     let _ = std::fs::remove_file(&probe);
     Ok(())
-}
-
-/// An I/O error in words, without the system's `(os error N)`.
-pub fn os_words(e: &std::io::Error) -> String {
-    let text = e.to_string();
-    match text.find(" (os error") {
-        Some(i) => text[..i].to_lowercase(),
-        None => text,
-    }
 }

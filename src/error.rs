@@ -64,7 +64,8 @@ pub enum Error {
     /// A file or folder that is missing or unusable as a whole.
     #[error("{}: {msg}", path.display())]
     Data { path: PathBuf, msg: String },
-    #[error("{}: {source}", path.display())]
+    /// In words, without the system's `(os error N)` ([`os_words`]).
+    #[error("{}: {}", path.display(), os_words(source))]
     Io { path: PathBuf, source: std::io::Error },
     /// Stopped by Ctrl-C after keeping what was done (exit code 130, as shells use).
     #[error("interrupted by Ctrl-C: {0}")]
@@ -145,9 +146,27 @@ pub fn quoted(text: &str) -> String {
     out
 }
 
+/// An I/O error in words, without the system's `(os error N)`.
+pub fn os_words(e: &std::io::Error) -> String {
+    let text = e.to_string();
+    match text.find(" (os error") {
+        Some(i) => text[..i].to_lowercase(),
+        None => text,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An I/O error names its path and says what happened in words, not the system's
+    /// `(os error N)`.
+    #[test]
+    fn an_io_error_reads_without_the_system_s_number() {
+        let missing = std::fs::File::open("/nonexistent/pedcast/x.csv").unwrap_err();
+        let text = Error::io("/nonexistent/pedcast/x.csv", missing).to_string();
+        assert_eq!(text, "/nonexistent/pedcast/x.csv: no such file or directory");
+    }
 
     #[test]
     fn respell_renames_the_settings_it_knows_and_leaves_other_text() {
