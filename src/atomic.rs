@@ -32,10 +32,7 @@ pub fn persist(tmp: &Path, path: &Path) -> Result<()> {
 /// Syncs the folder that holds `path` (where its name lives). Not every system can
 /// open a folder for that (Windows): there the rename alone is what was done.
 fn sync_folder(path: &Path) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
+    let dir = folder_of(path);
     #[cfg(unix)]
     std::fs::File::open(dir).and_then(|d| d.sync_all()).map_err(|e| Error::io(dir, e))?;
     #[cfg(not(unix))]
@@ -71,11 +68,15 @@ pub fn check_output_file(path: &Path) -> Result<()> {
     if path.is_dir() {
         return Err(Error::data(path, "is a folder: give a file name (a path like DIR/NAME with its extension)"));
     }
-    let dir = match path.parent() {
+    check_folder(folder_of(path))
+}
+
+/// The folder that `path`'s name lives in (`.` for a bare file name).
+pub fn folder_of(path: &Path) -> &Path {
+    match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
-    };
-    check_folder(dir)
+    }
 }
 
 /// Checks that files can be written into the folder `dir` (made if missing) before the

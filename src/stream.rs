@@ -400,10 +400,7 @@ impl Streamer {
             return None;
         }
         self.unit_checked = true;
-        let mut steps = std::mem::take(&mut self.steps);
-        steps.sort_by(f64::total_cmp);
-        let median = steps[steps.len() / 2];
-        (median > crate::data::SUSPICIOUS_STEP_S).then(|| {
+        crate::data::suspicious_median_step(std::mem::take(&mut self.steps)).map(|median| {
             format!(
                 "the median time step of the agents is {median} s: t must be seconds (milliseconds or \
                  nanoseconds would explain this)"

@@ -85,6 +85,12 @@ fn mean_vec(rows: &[EvalRow], f: impl Fn(&EvalRow) -> Option<Vec<f64>>) -> Optio
     Some((0..n).map(|i| all.iter().map(|v| v[i]).sum::<f64>() / all.len() as f64).collect())
 }
 
+/// The lowest and the highest of `values` (`None` for none).
+fn low_high(values: &[f64]) -> Option<(f64, f64)> {
+    let lo = values.iter().cloned().reduce(f64::min)?;
+    Some((lo, values.iter().cloned().fold(lo, f64::max)))
+}
+
 /// A figure of ratios to kf keeps cv off its axis (cv's errors are two to four times
 /// the filter's: on one axis they would flatten the differences that matter): the
 /// series without cv, an axis around the others, and a note of cv's range for the
@@ -94,14 +100,12 @@ fn without_cv(series: Vec<Series>) -> (Vec<Series>, Option<(f64, f64)>, String) 
     let values = |ss: &[Series]| -> Vec<f64> {
         ss.iter().flat_map(|s| s.points.iter().map(|p| p.1)).filter(|v| v.is_finite()).collect()
     };
-    let (lo, hi) = values(&rest).iter().fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
     // Room above for the legend (top left, a row per series).
-    let range = (lo <= hi).then(|| {
+    let range = low_high(&values(&rest)).map(|(lo, hi)| {
         let span = (hi - lo).max(0.02);
         ((lo - 0.15 * span).max(0.0), hi + span * (0.15 + 0.12 * rest.len() as f64))
     });
-    let cv_values = values(&cv);
-    let note = match cv_values.iter().cloned().reduce(f64::min).zip(cv_values.iter().cloned().reduce(f64::max)) {
+    let note = match low_high(&values(&cv)) {
         Some((a, b)) => format!(" (cv, {a:.2} to {b:.2} x kf, is off the axis)"),
         None => String::new(),
     };
@@ -324,8 +328,7 @@ fn scene_figures(
         let member_spread = |i: usize| -> Option<(f64, f64, f64)> {
             let ratios: Vec<f64> =
                 singles?.iter().map(|rows| Some(value(rows.get(i)?) / value(&kf5[i]))).collect::<Option<_>>()?;
-            let lo = ratios.iter().cloned().fold(f64::INFINITY, f64::min);
-            let hi = ratios.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let (lo, hi) = low_high(&ratios)?;
             Some((i as f64, lo, hi))
         };
         let series: Vec<Series> = at5
@@ -464,13 +467,8 @@ fn ensemble_size_figures(
                             .filter(|((m, _), _)| *m == size)
                             .filter_map(|(_, rows)| mean(rows, get))
                             .collect();
-                        (v.len() > 1).then(|| {
-                            (
-                                size as f64,
-                                v.iter().cloned().fold(f64::INFINITY, f64::min),
-                                v.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
-                            )
-                        })
+                        let (lo, hi) = low_high(&v).filter(|_| v.len() > 1)?;
+                        Some((size as f64, lo, hi))
                     })
                     .collect(),
             })

@@ -22,7 +22,7 @@ mod scenes;
 mod seeds;
 
 pub use loading::DataDir;
-pub use resampling::{resample, MAX_GAP_S, SUSPICIOUS_STEP_S};
+pub use resampling::{resample, suspicious_median_step, MAX_GAP_S, SUSPICIOUS_STEP_S};
 pub use scenes::{scene_of_file, Protocol, Scene, Split, PAPER_SPLIT_SEED};
 pub(crate) use seeds::splitmix64;
 pub use seeds::{fnv1a, FNV_OFFSET};

@@ -11,6 +11,17 @@ pub const MAX_GAP_S: f64 = 0.5;
 /// nanoseconds: CSV reading and the stream warn once.
 pub const SUSPICIOUS_STEP_S: f64 = 30.0;
 
+/// The median of raw time steps `steps` (s) where it is above [`SUSPICIOUS_STEP_S`]
+/// (timestamps in milliseconds or nanoseconds), for the one warning CSV reading and the
+/// stream give; `None` for no steps or a plausible median.
+pub fn suspicious_median_step(mut steps: Vec<f64>) -> Option<f64> {
+    if steps.is_empty() {
+        return None;
+    }
+    steps.sort_by(f64::total_cmp);
+    Some(steps[steps.len() / 2]).filter(|&median| median > SUSPICIOUS_STEP_S)
+}
+
 /// Resamples a timed track to 0.4 s by linear interpolation in time, starting at the
 /// first timestamp. Sample times that fall in a gap longer than `max_gap_s` between raw
 /// samples are left out, so that windows never cross the gap. `times` must be strictly

@@ -8,7 +8,7 @@
 //! interpolation in time; raw samples more than 0.5 s apart make a gap.
 
 use super::vru::{check_sample, read_timed_rows};
-use super::{resample, SourceKind, Track, MAX_GAP_S, SUSPICIOUS_STEP_S};
+use super::{resample, suspicious_median_step, SourceKind, Track, MAX_GAP_S};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -123,13 +123,8 @@ pub fn parse_user_csv(path: &Path, input: impl std::io::Read) -> Result<Vec<Trac
 fn warn_on_time_unit(path: &Path, peds: &BTreeMap<String, (Vec<f64>, Vec<[f64; 2]>)>) {
     // Once per file and run: a file read twice (its scenes, then its windows) warns once.
     static WARNED: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
-    let mut steps: Vec<f64> = peds.values().flat_map(|(t, _)| t.windows(2).map(|w| w[1] - w[0])).collect();
-    if steps.is_empty() {
-        return;
-    }
-    steps.sort_by(f64::total_cmp);
-    let median = steps[steps.len() / 2];
-    if median > SUSPICIOUS_STEP_S {
+    let steps: Vec<f64> = peds.values().flat_map(|(t, _)| t.windows(2).map(|w| w[1] - w[0])).collect();
+    if let Some(median) = suspicious_median_step(steps) {
         let mut warned = WARNED.lock().unwrap_or_else(|e| e.into_inner());
         if warned.iter().any(|p| p == path) {
             return;

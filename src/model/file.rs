@@ -69,16 +69,12 @@ fn weights_path(base: &Path) -> PathBuf {
 /// before the work that makes it starts: its folder is a folder, can be made and
 /// written to, and neither file is a folder. Nothing is left behind.
 pub fn check_destination(base: &Path) -> Result<()> {
-    let dir = match base.parent().filter(|d| !d.as_os_str().is_empty()) {
-        Some(d) => d.to_path_buf(),
-        None => PathBuf::from("."),
-    };
     for p in [base.to_path_buf(), json_path(base), weights_path(base)] {
         if p.is_dir() {
             return Err(Error::data(&p, "is a folder: give the model a file name, e.g. models/NAME"));
         }
     }
-    crate::atomic::check_folder(&dir)
+    crate::atomic::check_folder(crate::atomic::folder_of(base))
 }
 
 /// The parameters as a safetensors file: one little-endian `f32` tensor per parameter,

@@ -133,8 +133,8 @@ fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
 /// writer of `dest` holds it while it writes, so none of them is being written.
 /// `NAME.rrd.tmp` of builds before the per-process names is left alone.
 fn remove_leftovers(dest: &Path) {
-    let (Some(dir), Some(name)) = (dest.parent(), dest.file_name().and_then(|n| n.to_str())) else { return };
-    let dir = if dir.as_os_str().is_empty() { Path::new(".") } else { dir };
+    let Some(name) = dest.file_name().and_then(|n| n.to_str()) else { return };
+    let dir = crate::atomic::folder_of(dest);
     let Ok(entries) = std::fs::read_dir(dir) else { return };
     for entry in entries.flatten() {
         let file = entry.file_name();
