@@ -9,13 +9,15 @@ gives). A benchmark, not a test: on a busy machine the ratio falls.
 
 Run with the test venv's Python, the package installed (`pip install ./python`)."""
 import os
-import subprocess
 import sys
 import threading
 import time
 
 import numpy as np
 import pedcast
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import evaltools  # noqa: E402
 
 
 def best_of(n, run):
@@ -51,16 +53,7 @@ def main():
         f"one Python thread {t1:.2f} s, two threads (half each) {t2:.2f} s, a speed-up of {t1 / t2:.2f}x "
         f"(2.00x if the two ran fully side by side)."
     )
-    print(line)
-    if "--docs" in sys.argv:
-        here = os.path.dirname(os.path.abspath(__file__))
-        subprocess.run(
-            [sys.executable, os.path.join(here, "readme-section.py"), "pythreads", "scripts/bench-python-threads.py"],
-            input=line,
-            text=True,
-            check=True,
-            cwd=os.path.join(here, ".."),
-        )
+    evaltools.report(line, "pythreads", "scripts/bench-python-threads.py")
 
 
 if __name__ == "__main__":

@@ -40,3 +40,26 @@ def table(header, rows):
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     return "\n".join(out)
+
+
+def into_docs(name, script, text):
+    """Writes `text` between the `<!-- NAME:begin -->` and `<!-- NAME:end -->` markers of
+    whichever page holds them (scripts/readme-section.py), as made by `script`."""
+    import os
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    subprocess.run(
+        [sys.executable, os.path.join(here, "readme-section.py"), name, script],
+        input=text,
+        text=True,
+        check=True,
+        cwd=os.path.join(here, ".."),
+    )
+
+
+def report(line, name, script):
+    """Prints a benchmark's `line`, and with `--docs` on the command line also writes it
+    into its page's `name` section ([`into_docs`])."""
+    print(line)
+    if "--docs" in sys.argv:
+        into_docs(name, script, line)

@@ -51,7 +51,9 @@ cargo test --release --locked "$@"
 echo "== Python package (pip install ./python into the test venv, then its pytest suite)"
 # The wheel builds in the same cargo target folder and profile, so only the bindings
 # themselves compile here.
-"$venv/bin/pip" install --quiet pytest
+# rosbags writes the ROS 2 bags the MCAP tests read, mcap reads back what pedcast writes,
+# ray runs docs/scale.md's jobs on a local cluster (about 40 s to install).
+"$venv/bin/pip" install --quiet pytest rosbags==0.11.9 mcap==1.6.0 ray==2.61.0
 "$venv/bin/pip" install --quiet --force-reinstall --no-deps ./python
 "$venv/bin/pip" install --quiet numpy
 PEDCAST_BIN="$CARGO_TARGET_DIR/release/pedcast" "$venv/bin/python" -m pytest -q python/tests

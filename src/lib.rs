@@ -7,14 +7,15 @@
 //! - [`uncertainty`]: 2x2 covariances, ellipses, mixture moments, Minkowski sums.
 //! - [`filter`]: R levels, simulated measurements, the constant-velocity Kalman filter,
 //!   the smoother, CTS and FFBS trajectory sampling, the q fit.
-//! - [`data`]: ETH/UCY, VRU, user CSV and built-in scenario tracks; windows; protocols.
+//! - [`data`]: ETH/UCY, VRU, user CSV, robot-log (ROS 2 bag and MCAP) and built-in
+//!   scenario tracks; windows; protocols.
 //! - [`job`]: the one background-job type: cancel and progress ([`job::Control`]), the
 //!   latest request wins ([`job::Slot`]), Ctrl-C as a cancel.
 //! - [`modes`]: several futures: a forecast's mixture of paths ([`modes::Component`]),
 //!   its highest-density levels, sampled paths and their best-of-N scores.
 //! - [`forecast`]: the one forecasting pipeline ([`forecast::Pipeline`]: window ->
 //!   observation -> batch -> forecast -> the caller), the `Forecaster` trait, the
-//!   baselines.
+//!   baselines, the forecast records and their MCAP output.
 //! - [`metrics`]: ADE, FDE, PICP, MPIW, NLL, calibration and MACE of forecasts, and the
 //!   pipeline's `evaluate`.
 //! - [`imported`]: forecasts from other models: a forecasts file read, checked, matched

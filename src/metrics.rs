@@ -11,7 +11,7 @@ use crate::modes::{
     hdr_level_total, mixture_nll, sample_paths, score_paths, PathScores, MISS_DISTANCE_M, ONE_SIGMA_MASS,
 };
 use crate::uncertainty::{minkowski_contains, Cov2};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Nominal levels of the calibration curve.
 pub const CALIBRATION_LEVELS: [f64; 9] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9];
@@ -124,8 +124,10 @@ pub struct Metrics {
 }
 
 /// Sums from which [`Metrics`] are computed; windows can be added in any order and
-/// accumulators merged (for parallel evaluation).
-#[derive(Clone, Debug, Default, PartialEq)]
+/// accumulators merged (for parallel evaluation, on one machine or many: counts and
+/// sums, no means, so that merging shards gives the metrics of their union; serde for
+/// sending one between machines).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct MetricsAccumulator {
     windows: usize,
     points: usize,
@@ -167,7 +169,7 @@ pub struct MetricsAccumulator {
 
 /// What one window's forecast says of itself at the last step (4.8 s), for the rank
 /// statistics over windows.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WindowScore {
     /// The predictive sigma, `sqrt(trace / 2)` (m).
     pub sigma: f64,
@@ -195,7 +197,7 @@ impl WindowScore {
 }
 
 /// The sums of the best-of-N scores over the windows that drew paths.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 struct PathSums {
     windows: usize,
     /// The most paths scored in a window.

@@ -24,7 +24,7 @@ use rand_distr::StandardNormal;
 
 /// One component of a forecast's mixture: a path of 12 Gaussians, independent given
 /// the component, and its weight.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Component {
     /// The component's share of the forecast's mass (the weights of a forecast sum to 1).
     pub weight: f64,
@@ -282,7 +282,7 @@ pub struct PathScores {
 }
 
 /// `(ADE, FDE)` of a path against the truth (over their common steps).
-fn displacement(path: &[[f64; 2]], future: &[[f64; 2]]) -> (f64, f64) {
+pub fn displacement(path: &[[f64; 2]], future: &[[f64; 2]]) -> (f64, f64) {
     let errors: Vec<f64> = path.iter().zip(future).map(|(p, t)| (p[0] - t[0]).hypot(p[1] - t[1])).collect();
     match errors.last() {
         Some(&last) => (errors.iter().sum::<f64>() / errors.len() as f64, last),

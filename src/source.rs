@@ -24,6 +24,17 @@ pub mod group {
     pub const VRU: &str = "VRU";
     pub const SCENARIO: &str = "scenario";
     pub const CSV: &str = "CSV";
+    /// A robot log's tracked people (`--mcap`).
+    pub const BAG: &str = "bag";
+}
+
+/// The user's own tracks that the terminal app lists beside the built-in sources: a
+/// CSV file or folder, a bag and its topic.
+#[derive(Clone, Debug, Default)]
+pub struct UserTracks {
+    pub csv: Option<PathBuf>,
+    pub mcap: Option<PathBuf>,
+    pub topic: Option<String>,
 }
 
 /// One group of windows to forecast.
@@ -42,6 +53,9 @@ pub enum Source {
     Scenario(Scenario),
     /// One scene (file stem) of the user's CSV tracks under `path` (a file or folder).
     Csv { path: PathBuf, scene: String },
+    /// The people of one topic of a ROS 2 bag or MCAP file (`topic`: the one topic of
+    /// a known type where `None`); the scene is the bag's name.
+    Bag { path: PathBuf, topic: Option<String>, scene: String },
 }
 
 /// A source's windows.
@@ -76,6 +90,9 @@ pub fn csv_scenes(path: &Path) -> Result<Vec<String>> {
     scenes.dedup();
     Ok(scenes)
 }
+
+/// What a user's track needs for its first window (forecast from its latest 8 samples on).
+const TO_END_NEEDS: &str = "8 samples at 0.4 s = 2.8 s";
 
 /// An error naming where the tracks came from (the one file when there is one, else
 /// `folder`) when every track is too short for a window.
@@ -122,7 +139,7 @@ impl Source {
             Source::Vru(b) => b.name().into(),
             Source::VruStanding => Behaviour::STANDING_NAME.into(),
             Source::Scenario(s) => s.name().into(),
-            Source::Csv { scene, .. } => scene.clone(),
+            Source::Csv { scene, .. } | Source::Bag { scene, .. } => scene.clone(),
         }
     }
 
@@ -132,7 +149,9 @@ impl Source {
         match self {
             Source::Split { scene, protocol } => ModelScope::Scene { protocol: *protocol, scene: *scene },
             Source::Recording(scene) => ModelScope::Scene { protocol: Protocol::Loo, scene: *scene },
-            Source::Vru(_) | Source::VruStanding | Source::Scenario(_) | Source::Csv { .. } => ModelScope::AllScenes,
+            Source::Vru(_) | Source::VruStanding | Source::Scenario(_) | Source::Csv { .. } | Source::Bag { .. } => {
+                ModelScope::AllScenes
+            }
         }
     }
 
@@ -144,6 +163,7 @@ impl Source {
             Source::Vru(_) | Source::VruStanding => group::VRU,
             Source::Scenario(_) => group::SCENARIO,
             Source::Csv { .. } => group::CSV,
+            Source::Bag { .. } => group::BAG,
         }
     }
 
@@ -191,7 +211,21 @@ impl Source {
                 };
                 // A user's track is forecast from its latest 8 samples (2.8 s) on; its
                 // windows with a whole truth are what eval scores.
-                check_windows_of(&scene, &tracks, &folder, Track::window_count_to_end, "8 samples at 0.4 s = 2.8 s")?;
+                check_windows_of(&scene, &tracks, &folder, Track::window_count_to_end, TO_END_NEEDS)?;
+                tracks
+            }
+            Source::Bag { path, topic, .. } => {
+                let bag = crate::data::bag::read_bag(path, topic.as_deref())?;
+                let tracks = bag.tracks();
+                if tracks.iter().all(|t| t.window_count_to_end() == 0) {
+                    return Err(Error::data(
+                        path,
+                        format!(
+                            "topic {}: every track is too short for one window ({TO_END_NEEDS}): give longer tracks",
+                            bag.topic
+                        ),
+                    ));
+                }
                 tracks
             }
         };

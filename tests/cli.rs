@@ -1556,3 +1556,71 @@ fn a_stream_survives_bad_bytes_and_a_time_jump() {
     assert_eq!(warnings.len(), 1, "{err}");
     assert!(warnings[0].contains("median time step of the agents is 100 s: t must be seconds"), "{err}");
 }
+
+/// Members trained alone, one per process and on different numbers of threads, join
+/// into the ensemble that one `train --stopping member` makes: the same weights byte
+/// for byte, the same settings but the wall time; a merge of members of another run, or
+/// with one missing, is refused.
+#[test]
+fn members_trained_alone_merge_into_the_ensemble_of_one_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let common = ["train", "--model", "ensemble", "--scene", "eth", "--protocol", "paper", "--epochs", "2"];
+    let small = ["--embed", "8", "--hidden", "16", "--seed", "5"];
+    let train = |extra: &[&str], out: &Path, threads: &str| {
+        let o = pedcast()
+            .env("RAYON_NUM_THREADS", threads)
+            .args(common)
+            .args(small)
+            .args(extra)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (m0, m1, m2) = (tmp.path().join("m0"), tmp.path().join("m1"), tmp.path().join("m2"));
+    train(&["--member", "0", "--of", "2"], &m0, "1");
+    train(&["--member", "1", "--of", "2"], &m1, "3");
+    train(&["--members", "2", "--stopping", "member"], &tmp.path().join("one"), "2");
+    let merged = tmp.path().join("merged");
+    let o = pedcast()
+        .args(["ensemble-merge"])
+        .arg(&m1)
+        .arg(m0.with_extension("json"))
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |base: &Path, ext: &str| std::fs::read(base.with_extension(ext)).unwrap();
+    let one = tmp.path().join("one");
+    assert_eq!(read(&merged, "safetensors"), read(&one, "safetensors"), "the same weights, byte for byte");
+    let settings = |base: &Path| {
+        let mut v: Value = serde_json::from_slice(&read(base, "json")).unwrap();
+        v.as_object_mut().unwrap().remove("train_seconds");
+        v
+    };
+    assert_eq!(settings(&merged), settings(&one));
+    assert_eq!(settings(&one)["train"]["net"]["members"], 2);
+    assert_eq!(settings(&m0)["member_of"]["index"], 0);
+    // The default run stops its members together: other weights, and no `stopping` key.
+    let together = tmp.path().join("together");
+    train(&["--members", "2"], &together, "2");
+    assert_ne!(read(&together, "safetensors"), read(&one, "safetensors"));
+    assert!(settings(&together)["train"].get("stopping").is_none());
+    // Member 1 of another seed, and member 0 alone.
+    train(&["--member", "1", "--of", "2", "--seed", "6"], &m2, "2");
+    let refused = |files: &[&Path], words: &str| {
+        let o = pedcast().arg("ensemble-merge").args(files).arg("--out").arg(tmp.path().join("bad")).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(words), "{e}");
+    };
+    refused(&[&m0, &m2], "was not trained as");
+    refused(&[&m0], "give each of 0 to 1 once");
+    refused(&[&together], "is not a member trained alone");
+    // --member for dropout, or out of range.
+    let o = pedcast().args(common).args(["--model", "dropout", "--member", "0", "--of", "2"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("for ensembles"));
+    let o = pedcast().args(common).args(["--member", "2", "--of", "2"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("give 0 to 1"));
+}

@@ -66,13 +66,13 @@ const TOKENS: &[&str] = &[
     "null",
 ];
 
-/// One generated input: random bytes, or a mutation of `seed_text`.
-fn generate(rng: &mut rand::rngs::StdRng, seed_text: &str) -> Vec<u8> {
+/// One generated input: random bytes, or a mutation of `seed`.
+fn generate(rng: &mut rand::rngs::StdRng, seed: &[u8]) -> Vec<u8> {
     if rng.random_ratio(1, 5) {
         let n = rng.random_range(0..200);
         return (0..n).map(|_| rng.random()).collect();
     }
-    let mut b = seed_text.as_bytes().to_vec();
+    let mut b = seed.to_vec();
     for _ in 0..rng.random_range(1..6) {
         let at = if b.is_empty() { 0 } else { rng.random_range(0..=b.len()) };
         match rng.random_range(0..5) {
@@ -101,14 +101,14 @@ fn generate(rng: &mut rand::rngs::StdRng, seed_text: &str) -> Vec<u8> {
 }
 
 /// Runs `parse` on generated inputs; fails on a panic or on an input slower than 2 s.
-fn fuzz(name: &str, seed_text: &str, seed: u64, parse: impl Fn(&[u8]) -> bool) {
+fn fuzz(name: &str, seed_input: impl AsRef<[u8]>, seed: u64, parse: impl Fn(&[u8]) -> bool) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed.wrapping_add(seed_offset().wrapping_mul(1_000_003)));
     let (mut ok, mut err) = (0usize, 0usize);
     let mut slowest = Duration::ZERO;
     let n = cases();
     let show: Option<usize> = std::env::var("PEDCAST_FUZZ_SHOW").ok().and_then(|v| v.parse().ok());
     for i in 0..n {
-        let input = generate(&mut rng, seed_text);
+        let input = generate(&mut rng, seed_input.as_ref());
         if show == Some(i) {
             // An input that hangs never reaches the time check: this prints it first.
             eprintln!("{name}: input {i}: {:?}", String::from_utf8_lossy(&input));
@@ -134,7 +134,7 @@ fn eth_ucy_text() -> String {
 
 #[test]
 fn eth_ucy_txt() {
-    fuzz("eth_ucy", &eth_ucy_text(), 1, |b| {
+    fuzz("eth_ucy", eth_ucy_text(), 1, |b| {
         parse_eth_ucy(Path::new("biwi_eth.txt"), &String::from_utf8_lossy(b)).is_ok()
     });
 }
@@ -203,6 +203,7 @@ fn small_model() -> (String, Vec<u8>) {
         train_seconds: 0.0,
         shrink: Some(pedcast::model::forecaster::Shrink::uniform([0.5; 12])),
         sensing_check: None,
+        member_of: None,
     };
     let dir = tempfile::tempdir().unwrap();
     let base = dir.path().join("m");
@@ -280,4 +281,107 @@ fn stream_lines() {
     });
     let m = most.get();
     eprintln!("stream: the most held per agent: {} samples, {} forecasts awaiting truths", m.0, m.1);
+}
+
+/// spencer's TrackedPersons schema as a bag carries it (what rosbags writes).
+const TRACKED_PERSONS: &str = "std_msgs/Header header\nspencer_tracking_msgs/TrackedPerson[] tracks\n\
+    ================================================================================\n\
+    MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n\
+    ================================================================================\n\
+    MSG: spencer_tracking_msgs/TrackedPerson\nuint64 track_id\nbool is_occluded\nbool is_matched\n\
+    uint64 detection_id\nbuiltin_interfaces/Duration age\ngeometry_msgs/PoseWithCovariance pose\n\
+    geometry_msgs/TwistWithCovariance twist\n\
+    ================================================================================\n\
+    MSG: geometry_msgs/PoseWithCovariance\ngeometry_msgs/Pose pose\nfloat64[36] covariance\n\
+    ================================================================================\n\
+    MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n\
+    ================================================================================\n\
+    MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+    ================================================================================\n\
+    MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n\
+    ================================================================================\n\
+    MSG: geometry_msgs/TwistWithCovariance\ngeometry_msgs/Twist twist\nfloat64[36] covariance\n\
+    ================================================================================\n\
+    MSG: geometry_msgs/Twist\ngeometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n\
+    ================================================================================\n\
+    MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n";
+
+/// A TrackedPersons message of two people in CDR (little-endian, aligned from the
+/// payload's start), as a ROS 2 middleware writes it.
+fn tracked_persons(k: u32) -> Vec<u8> {
+    let mut m = vec![0u8, 1, 0, 0];
+    let align = |m: &mut Vec<u8>, n: usize| {
+        while !(m.len() - 4).is_multiple_of(n) {
+            m.push(0);
+        }
+    };
+    m.extend(1_700_000_000i32.to_le_bytes());
+    m.extend((k * 100_000_000).to_le_bytes());
+    m.extend(4u32.to_le_bytes());
+    m.extend(b"map\0");
+    m.extend(2u32.to_le_bytes());
+    for id in [7u64, 9] {
+        align(&mut m, 8);
+        m.extend(id.to_le_bytes());
+        m.extend([0u8, 1]);
+        align(&mut m, 8);
+        m.extend(0u64.to_le_bytes());
+        m.extend([0u8; 8]); // age: sec, nanosec
+                            // pose (position, orientation), its covariance, then the twist and its covariance.
+        let values = [0.1 * k as f64 + id as f64, 2.0, 0.0, 0.0, 0.0, 0.0, 1.0];
+        for v in values.iter().chain([0.0f64; 36].iter()).chain([0.0f64; 6 + 36].iter()) {
+            m.extend(v.to_le_bytes());
+        }
+    }
+    m
+}
+
+/// A small MCAP file of TrackedPersons on `/people`, as the `mcap` crate writes it
+/// (chunks uncompressed and without CRCs, which MCAP allows, so that mutations reach
+/// the records instead of failing the checksum).
+fn small_bag() -> Vec<u8> {
+    let mut out = std::io::Cursor::new(Vec::new());
+    let options = mcap::WriteOptions::new()
+        .compression(None)
+        .chunk_size(Some(2048))
+        .calculate_chunk_crcs(false)
+        .calculate_data_section_crc(false)
+        .calculate_summary_section_crc(false);
+    let mut w = options.create(&mut out).unwrap();
+    let schema =
+        w.add_schema("spencer_tracking_msgs/msg/TrackedPersons", "ros2msg", TRACKED_PERSONS.as_bytes()).unwrap();
+    let channel = w.add_channel(schema, "/people", "cdr", &Default::default()).unwrap();
+    for k in 0..30u32 {
+        let t = 1_700_000_000_000_000_000 + k as u64 * 100_000_000;
+        let header = mcap::records::MessageHeader { channel_id: channel, sequence: k, log_time: t, publish_time: t };
+        w.write_to_known_channel(&header, &tracked_persons(k)).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    out.into_inner()
+}
+
+#[test]
+fn ros2_messages_by_their_schema() {
+    use pedcast::data::bag::cdr::Schema;
+    let schema = Schema::parse("spencer_tracking_msgs/msg/TrackedPersons", TRACKED_PERSONS).unwrap();
+    let valid = tracked_persons(3);
+    assert!(schema.decode(&valid).is_ok());
+    fuzz("cdr_message", &valid, 8, |b| schema.decode(b).is_ok());
+    // Schemas mutated, each decoding the valid message.
+    fuzz("ros2msg_schema", TRACKED_PERSONS, 9, |b| match Schema::parse("a/B", &String::from_utf8_lossy(b)) {
+        Ok(s) => s.decode(&valid).is_ok(),
+        Err(_) => false,
+    });
+}
+
+#[test]
+fn mcap_bags() {
+    let bag = small_bag();
+    let read = |b: &[u8]| {
+        let files = [(std::path::PathBuf::from("walk.mcap"), b.to_vec())];
+        pedcast::data::bag::parse_bag(Path::new("walk.mcap"), &files, None).is_ok()
+    };
+    assert!(read(&bag), "the valid bag reads");
+    fuzz("mcap_bag", &bag, 10, read);
 }

@@ -37,6 +37,7 @@ fn trained(method: Method) -> (NetworkForecaster, ModelSettings) {
         train_seconds: 0.0,
         shrink: None,
         sensing_check: None,
+        member_of: None,
     };
     (NetworkForecaster::new(params, method, "m", cfg.seed), settings)
 }

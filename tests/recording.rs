@@ -397,6 +397,51 @@ fn a_users_csv_logs_to_a_recording() {
     assert!(text.contains("Shares of the total variance") && text.contains("epistemic 0."), "{text}");
 }
 
+/// The Arrow types of timeline `name`'s column over every chunk of `path`, from `rerun
+/// rrd print -vvv` (the column's header cell, then its `type:` cell below it).
+fn timeline_types(path: &Path, name: &str) -> std::collections::BTreeSet<String> {
+    let out = Command::new(rerun_cli()).args(["rrd", "print", "-vvv"]).arg(path).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    let cells = |line: &str| {
+        line.split('┆')
+            .map(|c| c.trim_matches(|ch: char| ch == '│' || ch.is_whitespace()).to_string())
+            .collect::<Vec<_>>()
+    };
+    let mut types = std::collections::BTreeSet::new();
+    for (i, line) in lines.iter().enumerate() {
+        let header = cells(line);
+        // Below the header: a `---` rule, then the types.
+        if let Some(col) = header.iter().position(|c| c == name) {
+            let below = lines[i + 1..].iter().take(3).map(|l| cells(l).get(col).cloned().unwrap_or_default());
+            types.extend(below.filter(|t| t.starts_with("type:")).take(1));
+        }
+    }
+    types
+}
+
+/// Scene times that are dates (a robot's stamps since 1970) go on `time` as timestamps,
+/// which the viewer shows as the date and time of day; times from 0 stay durations.
+#[test]
+fn scene_times_since_1970_are_dates_on_the_time_timeline() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, t0) in [("stamped", 1_700_000_000.0), ("plain", 0.0)] {
+        let csv = dir.path().join(format!("{name}.csv"));
+        let mut text = String::from("id,t,x,y\n");
+        for k in 0..30 {
+            text.push_str(&format!("7,{},{},0\n", t0 + k as f64 * 0.4, 0.5 * k as f64));
+        }
+        std::fs::write(&csv, text).unwrap();
+        let out = dir.path().join(format!("{name}.rrd"));
+        let o = pedcast().args(["log", "--model", "kf", "--csv"]).arg(&csv).arg("--out").arg(&out).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        verify(&out);
+        let types = timeline_types(&out, "time");
+        let want = if t0 > 0.0 { "type: Timestamp(ns)" } else { "type: Duration(ns)" };
+        assert_eq!(types.into_iter().collect::<Vec<_>>(), [want.to_string()], "{name}");
+    }
+}
+
 /// Logs hotel's windows `range` with kf into `dir`/hotel.rrd, with `extra` arguments.
 fn log_hotel(dir: &Path, range: &str, extra: &[&str]) -> std::path::PathBuf {
     let out = dir.join("hotel.rrd");

@@ -30,7 +30,7 @@ fn screen(app: &App, w: u16, h: u16) -> Terminal<TestBackend> {
 
 fn new_app() -> (tempfile::TempDir, App) {
     let tmp = tempfile::tempdir().unwrap();
-    let app = App::new(DataDir::new(tmp.path().join("data")), None);
+    let app = App::new(DataDir::new(tmp.path().join("data")), &Default::default());
     (tmp, app)
 }
 

@@ -10,6 +10,17 @@ noise of the sensor that did the tracking.
 See docs/python.md in the repository for the whole API.
 """
 
-from ._pedcast import Forecasts, Model, Predictor, Windows, load, metrics, read_csv, read_scene
+from ._pedcast import Forecasts, MetricsAccumulator, Model, Predictor, Windows, load, metrics, read_csv, read_mcap, read_scene
 
-__all__ = ["Forecasts", "Model", "Predictor", "Windows", "load", "metrics", "read_csv", "read_scene"]
+__all__ = [
+    "Forecasts",
+    "MetricsAccumulator",
+    "Model",
+    "Predictor",
+    "Windows",
+    "load",
+    "metrics",
+    "read_csv",
+    "read_mcap",
+    "read_scene",
+]

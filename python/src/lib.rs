@@ -5,18 +5,18 @@
 
 use numpy::ndarray::Array;
 use numpy::{IntoPyArray, PyArray3, PyArray4, PyReadonlyArray3};
-use pedcast::data::{load_user_csv_dir, windows_of, Behaviour, DataDir, Protocol, Scene, Split, Window, OBS_LEN};
+use pedcast::data::{windows_of, DataDir, Protocol, Split, Window, OBS_LEN};
 use pedcast::error::Check;
 use pedcast::filter::{fit_noise, RLevel, RLevelChoice};
 use pedcast::forecast::record::ForecastRecord;
 use pedcast::forecast::{noise_fit_sample, Pipeline, Sensing};
 use pedcast::forecast::{Forecast as Fc, Forecaster, ModelKind, Observation, Region, DEFAULT_NOISE_SEED, DEFAULT_Q};
-use pedcast::metrics::MetricsAccumulator;
+use pedcast::metrics::MetricsAccumulator as Sums;
 use pedcast::request::ForecastRequest;
 use pedcast::source::{external_q, Source};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
+use pyo3::types::{PyBytes, PyDict, PyList, PySlice};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -87,6 +87,51 @@ impl Windows {
     fn __repr__(&self) -> String {
         format!("Windows({} windows, q = {:.4})", self.windows.len(), self.q)
     }
+
+    /// `w[a:b]` (a slice, with its step): those windows, with the same q (shards of a
+    /// source for tasks of their own).
+    fn __getitem__(&self, index: &Bound<'_, PySlice>) -> PyResult<Windows> {
+        let picked = sliced(index, self.windows.len())?.map(|i| self.windows[i].clone());
+        Ok(Windows { windows: picked.collect(), q: self.q })
+    }
+
+    /// Pickled by their data (every window and q), so that a task on another process
+    /// or machine gets the same windows.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let state = to_cbor(&(&self.windows, self.q))?;
+        Ok((py.import("pedcast._pedcast")?.getattr("_windows_from_state")?, (PyBytes::new(py, &state),)))
+    }
+}
+
+/// The positions a Python slice picks from `len` items, in its order.
+fn sliced(index: &Bound<'_, PySlice>, len: usize) -> PyResult<impl Iterator<Item = usize>> {
+    let s = index.indices(len as isize)?;
+    Ok((0..s.slicelength).map(move |k| (s.start + k as isize * s.step) as usize))
+}
+
+/// `value` in CBOR (what pickled windows and accumulators hold: every float as it is).
+fn to_cbor(value: &impl serde::Serialize) -> PyResult<Vec<u8>> {
+    let mut out = Vec::new();
+    ciborium::into_writer(value, &mut out).map_err(value_error)?;
+    Ok(out)
+}
+
+fn from_cbor<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> PyResult<T> {
+    ciborium::from_reader(bytes).map_err(|e| {
+        value_error(format!("not a pickled {what} of this pedcast ({e}): pickle it again with this version"))
+    })
+}
+
+#[pyfunction]
+fn _forecasts_from_state(state: &[u8]) -> PyResult<Forecasts> {
+    let (forecasts, ids): (Vec<Fc>, Vec<u64>) = from_cbor(state, "Forecasts")?;
+    Ok(Forecasts { forecasts, ids })
+}
+
+#[pyfunction]
+fn _windows_from_state(state: &[u8]) -> PyResult<Windows> {
+    let (windows, q): (Vec<Window>, f64) = from_cbor(state, "Windows")?;
+    Ok(Windows { windows, q })
 }
 
 /// The windows of the groups a request resolves to (eval's windows, in eval's order),
@@ -111,6 +156,19 @@ fn request_windows(request: &ForecastRequest, data_dir: &str, what: &str) -> PyR
 fn read_csv(py: Python<'_>, path: &str, data_dir: &str) -> PyResult<Windows> {
     py.detach(|| {
         let request = ForecastRequest { csv: Some(path.into()), ..ForecastRequest::new(ModelKind::Kf) };
+        request_windows(&request, data_dir, path)
+    })
+}
+
+/// Reads the tracked people of a ROS 2 bag in MCAP storage (a `.mcap` file or the
+/// bag's folder) into windows, as `pedcast eval --mcap` reads them: `topic`, or the one
+/// topic of a known type (spencer TrackedPersons, people_msgs People, PoseArray,
+/// MarkerArray).
+#[pyfunction]
+#[pyo3(signature = (path, topic = None, data_dir = "data"))]
+fn read_mcap(py: Python<'_>, path: &str, topic: Option<String>, data_dir: &str) -> PyResult<Windows> {
+    py.detach(|| {
+        let request = ForecastRequest { mcap: Some(path.into()), topic, ..ForecastRequest::new(ModelKind::Kf) };
         request_windows(&request, data_dir, path)
     })
 }
@@ -157,6 +215,9 @@ struct Model {
     /// The q the network was trained with (`None` for the baselines).
     #[pyo3(get)]
     train_q: Option<f64>,
+    /// What [`load`] was given (a path and the data folder made absolute), to load the
+    /// model again where it is unpickled.
+    loaded_as: (String, String),
 }
 
 /// Loads a model: `kf` or `cv`; a model name (`loo-hotel-ensemble`, `all-dropout`, ...:
@@ -165,16 +226,23 @@ struct Model {
 #[pyfunction]
 #[pyo3(signature = (name, data_dir = "data"))]
 fn load(name: &str, data_dir: &str) -> PyResult<Model> {
+    let absolute = |p: &str| std::path::absolute(p).map_or_else(|_| p.to_string(), |a| a.display().to_string());
     let baseline = match name {
         "kf" => ModelKind::Kf.baseline(),
         "cv" => ModelKind::Cv.baseline(),
         _ => None,
     };
     if let Some(f) = baseline {
-        return Ok(Model { label: f.name().to_string(), forecaster: f.into(), train_q: None });
+        return Ok(Model {
+            label: f.name().to_string(),
+            forecaster: f.into(),
+            train_q: None,
+            loaded_as: (name.into(), absolute(data_dir)),
+        });
     }
     let path = Path::new(name);
-    let (f, settings, label) = if name.ends_with(".json") || path.with_extension("json").is_file() {
+    let is_file = name.ends_with(".json") || path.with_extension("json").is_file();
+    let (f, settings, label) = if is_file {
         let (f, s) = pedcast::model::file::load(path).map_err(value_error)?;
         let label = path.file_stem().map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned());
         (f, s, label)
@@ -184,7 +252,28 @@ fn load(name: &str, data_dir: &str) -> PyResult<Model> {
         let label = pedcast::model::store::describe(name, &f, &origin);
         (f, s, label)
     };
-    Ok(Model { forecaster: Arc::new(f), label, train_q: Some(settings.train.q) })
+    Ok(Model {
+        forecaster: Arc::new(f),
+        label,
+        train_q: Some(settings.train.q),
+        loaded_as: (if is_file { absolute(name) } else { name.into() }, absolute(data_dir)),
+    })
+}
+
+/// A model unpickled: loaded again as it was, and refused where this process loads
+/// another model under that name (another data folder, a shipped model for a trained
+/// one), which would forecast differently without a word.
+#[pyfunction]
+fn _model_from_state(name: &str, data_dir: &str, label: &str) -> PyResult<Model> {
+    let m = load(name, data_dir)?;
+    if m.label != label {
+        return Err(value_error(format!(
+            "the pickled model was {label}, but here '{name}' loads {}: give this process the same data folder \
+             ({data_dir}) or model file",
+            m.label
+        )));
+    }
+    Ok(m)
 }
 
 /// `work` on a pool of one thread: Python threads then forecast side by side.
@@ -302,6 +391,14 @@ impl Model {
     fn __repr__(&self) -> String {
         format!("Model({})", self.label)
     }
+
+    /// Pickled by what it was loaded from (its name or path, and the data folder): the
+    /// process that unpickles it loads it again, so a name or path must be what that
+    /// process can load (the shipped models always are).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String, String, String))> {
+        let (name, data_dir) = self.loaded_as.clone();
+        Ok((py.import("pedcast._pedcast")?.getattr("_model_from_state")?, (name, data_dir, self.label.clone())))
+    }
 }
 
 /// Forecasts of N windows, 12 future steps each (0.4 to 4.8 s), in metres.
@@ -339,6 +436,22 @@ fn entries(c: pedcast::uncertainty::Cov2) -> [f64; 3] {
 impl Forecasts {
     fn __len__(&self) -> usize {
         self.forecasts.len()
+    }
+
+    /// `fc[a:b]`: those windows' forecasts (with their ids).
+    fn __getitem__(&self, index: &Bound<'_, PySlice>) -> PyResult<Forecasts> {
+        let picked: Vec<usize> = sliced(index, self.forecasts.len())?.collect();
+        Ok(Forecasts {
+            forecasts: picked.iter().map(|&i| self.forecasts[i].clone()).collect(),
+            ids: picked.iter().map(|&i| self.ids[i]).collect(),
+        })
+    }
+
+    /// Pickled by their data (every field of every forecast, and the ids), so that a task
+    /// can return them.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let state = to_cbor(&(&self.forecasts, &self.ids))?;
+        Ok((py.import("pedcast._pedcast")?.getattr("_forecasts_from_state")?, (PyBytes::new(py, &state),)))
     }
 
     /// The mean, `[N, 12, 2]`.
@@ -549,11 +662,124 @@ fn record_dict<'py>(py: Python<'py>, r: &ForecastRecord) -> PyResult<Bound<'py, 
     Ok(d)
 }
 
+/// A JSON value as the Python object `json.loads` would give.
+fn to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    use pyo3::IntoPyObjectExt;
+    Ok(match v {
+        serde_json::Value::Null => py.None().into_bound(py),
+        serde_json::Value::Bool(b) => b.into_bound_py_any(py)?,
+        serde_json::Value::Number(n) => match n.as_i64() {
+            Some(i) => i.into_bound_py_any(py)?,
+            None => n.as_f64().unwrap_or(f64::NAN).into_bound_py_any(py)?,
+        },
+        serde_json::Value::String(s) => s.into_bound_py_any(py)?,
+        serde_json::Value::Array(a) => {
+            let list = PyList::empty(py);
+            for x in a {
+                list.append(to_py(py, x)?)?;
+            }
+            list.into_any()
+        }
+        serde_json::Value::Object(o) => {
+            let d = PyDict::new(py);
+            for (k, x) in o {
+                d.set_item(k, to_py(py, x)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+/// The metrics of forecasts, added shard by shard and merged: the sums and counts
+/// `pedcast eval` computes its metrics from (no means), so that the accumulators of
+/// shards, merged, give eval's metrics of their union (MACE and the calibration curve
+/// included). Pickles by its data, for tasks on other processes or machines.
+#[pyclass(module = "pedcast")]
+struct MetricsAccumulator {
+    sums: Sums,
+    /// Paths drawn per window for the best-of-N keys (0: none).
+    #[pyo3(get)]
+    samples: usize,
+}
+
+#[pymethods]
+impl MetricsAccumulator {
+    #[new]
+    #[pyo3(signature = (samples = 20))]
+    fn new(samples: usize) -> PyResult<Self> {
+        pedcast::modes::check_samples(samples).map_err(value_error)?;
+        Ok(MetricsAccumulator { sums: Sums::new().with_samples(samples), samples })
+    }
+
+    /// Adds forecasts against the true future positions (`[N, 12, 2]`), each window's
+    /// paths drawn from its identity as eval draws them.
+    fn add(&mut self, py: Python<'_>, forecasts: &Forecasts, future: PyReadonlyArray3<'_, f64>) -> PyResult<()> {
+        let fut = future.as_array();
+        let shape = fut.shape();
+        let want = forecasts.forecasts.first().map_or(12, |f| f.steps.len());
+        if shape[0] != forecasts.forecasts.len() || shape[1] != want || shape[2] != 2 {
+            return Err(value_error(format!(
+                "future has shape {shape:?}: give [{}, {want}, 2], one row per forecast window",
+                forecasts.forecasts.len()
+            )));
+        }
+        let truths: Vec<Vec<[f64; 2]>> =
+            fut.outer_iter().map(|w| w.outer_iter().map(|p| [p[0], p[1]]).collect()).collect();
+        let sums = &mut self.sums;
+        py.detach(|| {
+            for ((f, truth), &id) in forecasts.forecasts.iter().zip(&truths).zip(&forecasts.ids) {
+                sums.add_with_id(f, truth, id);
+            }
+        });
+        Ok(())
+    }
+
+    /// Adds another accumulator's windows (drawn with the same `samples`).
+    fn merge(&mut self, other: &MetricsAccumulator) -> PyResult<()> {
+        if other.samples != self.samples {
+            return Err(value_error(format!(
+                "merge: samples {} and {}: give accumulators that draw the same number of paths",
+                self.samples, other.samples
+            )));
+        }
+        self.sums.merge(&other.sums);
+        Ok(())
+    }
+
+    /// The metrics of every window added or merged, as a dict: `pedcast eval`'s keys
+    /// (ade, fde, nll, picp_pred, picp_total, mace, the calibration curve, the best-of-N
+    /// keys, ...; None where the model has no uncertainty).
+    fn result<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let value = serde_json::to_value(self.sums.finish()).map_err(value_error)?;
+        to_py(py, &value)
+    }
+
+    fn __len__(&self) -> usize {
+        self.sums.windows()
+    }
+
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyBytes>,))> {
+        let state = to_cbor(&(&self.sums, self.samples))?;
+        Ok((py.import("pedcast._pedcast")?.getattr("_accumulator_from_state")?, (PyBytes::new(py, &state),)))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("MetricsAccumulator({} windows, samples = {})", self.sums.windows(), self.samples)
+    }
+}
+
+#[pyfunction]
+fn _accumulator_from_state(state: &[u8]) -> PyResult<MetricsAccumulator> {
+    let (sums, samples): (Sums, usize) = from_cbor(state, "MetricsAccumulator")?;
+    Ok(MetricsAccumulator { sums, samples })
+}
+
 /// The metrics of forecasts against the true future positions (`[N, 12, 2]`), as
-/// `pedcast eval` reports them: ade, fde, nll, picp_pred, picp_total, mace, and from
-/// `samples` paths per window (eval's draws; 0 for none) nll_mixture, min_ade,
-/// min_fde, min_ade_modes, min_fde_modes, miss_rate, brier_min_fde and nll_kde (None
-/// where the model has no uncertainty).
+/// `pedcast eval` reports them (a [`MetricsAccumulator`] of these forecasts alone): ade,
+/// fde, nll, picp_pred, picp_total, mace, the calibration curve, and from `samples`
+/// paths per window (eval's draws; 0 for none) nll_mixture, min_ade, min_fde,
+/// min_ade_modes, min_fde_modes, miss_rate, brier_min_fde and nll_kde (None where the
+/// model has no uncertainty).
 #[pyfunction]
 #[pyo3(signature = (forecasts, future, samples = 20))]
 fn metrics<'py>(
@@ -561,41 +787,10 @@ fn metrics<'py>(
     forecasts: &Forecasts,
     future: PyReadonlyArray3<'_, f64>,
     samples: usize,
-) -> PyResult<Bound<'py, PyDict>> {
-    let fut = future.as_array();
-    let shape = fut.shape();
-    let want = forecasts.forecasts.first().map_or(12, |f| f.steps.len());
-    if shape[0] != forecasts.forecasts.len() || shape[1] != want || shape[2] != 2 {
-        return Err(value_error(format!(
-            "future has shape {shape:?}: give [{}, {want}, 2], one row per forecast window",
-            forecasts.forecasts.len()
-        )));
-    }
-    pedcast::modes::check_samples(samples).map_err(value_error)?;
-    let mut acc = MetricsAccumulator::new().with_samples(samples);
-    for ((f, w), &id) in forecasts.forecasts.iter().zip(fut.outer_iter()).zip(&forecasts.ids) {
-        let truth: Vec<[f64; 2]> = w.outer_iter().map(|p| [p[0], p[1]]).collect();
-        acc.add_with_id(f, &truth, id);
-    }
-    let m = acc.finish();
-    let d = PyDict::new(py);
-    d.set_item("windows", m.windows)?;
-    d.set_item("ade", m.ade)?;
-    d.set_item("fde", m.fde)?;
-    d.set_item("nll", m.nll)?;
-    d.set_item("picp_pred", m.picp_pred)?;
-    d.set_item("picp_total", m.picp_total)?;
-    d.set_item("mace", m.mace)?;
-    d.set_item("nll_mixture", m.nll_mixture)?;
-    d.set_item("samples", m.samples)?;
-    d.set_item("min_ade", m.min_ade)?;
-    d.set_item("min_fde", m.min_fde)?;
-    d.set_item("min_ade_modes", m.min_ade_modes)?;
-    d.set_item("min_fde_modes", m.min_fde_modes)?;
-    d.set_item("miss_rate", m.miss_rate)?;
-    d.set_item("brier_min_fde", m.brier_min_fde)?;
-    d.set_item("nll_kde", m.nll_kde)?;
-    Ok(d)
+) -> PyResult<Bound<'py, PyAny>> {
+    let mut acc = MetricsAccumulator::new(samples)?;
+    acc.add(py, forecasts, future)?;
+    acc.result(py)
 }
 
 #[pymodule]
@@ -604,7 +799,13 @@ fn _pedcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Model>()?;
     m.add_class::<Forecasts>()?;
     m.add_class::<Predictor>()?;
+    m.add_class::<MetricsAccumulator>()?;
+    m.add_function(wrap_pyfunction!(_windows_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_forecasts_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_model_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(_accumulator_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(read_csv, m)?)?;
+    m.add_function(wrap_pyfunction!(read_mcap, m)?)?;
     m.add_function(wrap_pyfunction!(read_scene, m)?)?;
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(metrics, m)?)?;

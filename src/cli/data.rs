@@ -62,6 +62,11 @@ pub fn list(dir: &DataDir) -> Result<(), Error> {
             status: format!("{} scenarios, seed {DEFAULT_SEED}", Scenario::ALL.len()),
         },
         SourceRow { source: "user_csv".into(), location: "--csv DIR".into(), status: "columns id,t,x,y[,u,v]".into() },
+        SourceRow {
+            source: "user_bag".into(),
+            location: "--mcap BAG [--topic T]".into(),
+            status: "ROS 2 bag (MCAP): TrackedPersons, People, PoseArray, MarkerArray".into(),
+        },
     ];
     print_rows(&rows, &[], Format::Table)
 }

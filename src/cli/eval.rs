@@ -123,6 +123,8 @@ pub struct EvalArgs {
     /// Evaluate the user's own CSV tracks (a file or a folder) instead of --source.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: super::BagArgs,
     /// Sensor noise level the filter is told, in percent (0 to 20), or auto: estimated
     /// with q by maximum likelihood on the observed samples of the test windows.
     #[arg(long, default_value_t = RLevelChoice::Fixed(RLevel::DEFAULT))]
@@ -497,6 +499,8 @@ impl EvalArgs {
             source: self.source.into(),
             scene: self.scene.clone(),
             csv: self.csv.clone(),
+            mcap: self.bag.mcap.clone(),
+            topic: self.bag.topic.clone(),
             protocol: self.protocol,
             model_file: self.model_file.clone(),
             members: self.members,
@@ -635,12 +639,15 @@ pub fn eval_rows_side_by_side(
     let threads = crate::job::workers(args.threads);
     let groups = first.groups(dir, offline)?;
     // A user's tracks: the windows at their ends have no whole truth to score.
-    for g in groups.iter().filter(|g| matches!(g.source, crate::source::Source::Csv { .. })) {
+    for g in groups
+        .iter()
+        .filter(|g| matches!(g.source, crate::source::Source::Csv { .. } | crate::source::Source::Bag { .. }))
+    {
         let partial = g.tracks.iter().map(|t| t.window_count_to_end() - t.window_count()).sum::<usize>();
         if partial > 0 {
             eprintln!(
                 "{}: {} windows with a whole 4.8 s truth scored; the {partial} at the ends of tracks (less than \
-                 4.8 s recorded after them) left out (`pedcast forecast --csv` forecasts them)",
+                 4.8 s recorded after them) left out (`pedcast forecast` forecasts them)",
                 g.scene,
                 g.full_truth_len()
             );

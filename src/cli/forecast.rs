@@ -5,8 +5,9 @@
 use super::eval::CombineArg;
 use super::SourceArg;
 use crate::data::{DataDir, Protocol, Window};
-use crate::error::{Check, Error};
+use crate::error::{Check, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
+use crate::forecast::mcap_out::ForecastsMcap;
 pub use crate::forecast::record::{ForecastRecord, ModeRecord};
 use crate::forecast::{ModelKind, Pipeline, DEFAULT_NOISE_SEED};
 use crate::request::ForecastRequest;
@@ -40,6 +41,8 @@ pub struct ForecastArgs {
     /// The user's own CSV tracks (a file or a folder) instead of --source.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: super::BagArgs,
     /// Sensor noise level the filter is told, in percent (0 to 20), or auto.
     #[arg(long, default_value_t = RLevelChoice::Fixed(RLevel::DEFAULT))]
     pub r_level: RLevelChoice,
@@ -79,10 +82,20 @@ pub struct ForecastArgs {
     /// by the window, as `pedcast eval --samples` draws them).
     #[arg(long, default_value_t = 0)]
     pub samples: usize,
+    /// Write to FILE instead of standard output, whole or not at all: FILE.mcap is an
+    /// MCAP file with a channel /pedcast/forecasts (json, one message per forecast at
+    /// its last observed sample's time); another name gets --format's lines.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// With --mcap and --out FILE.mcap: copy the input bag's channels and messages into
+    /// FILE too, so that one file shows the people and their forecasts.
+    #[arg(long)]
+    pub copy_input: bool,
 }
 
-fn stdout_error(e: impl std::fmt::Display) -> Error {
-    Error::io("<stdout>", std::io::Error::other(e.to_string()))
+/// Whether `path` names an MCAP output (`.mcap`).
+pub fn is_mcap(path: &std::path::Path) -> bool {
+    path.extension().is_some_and(|x| x.eq_ignore_ascii_case("mcap"))
 }
 
 pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
@@ -90,6 +103,8 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         source: args.source.into(),
         scene: args.scene.clone(),
         csv: args.csv.clone(),
+        mcap: args.bag.mcap.clone(),
+        topic: args.bag.topic.clone(),
         protocol: args.protocol,
         model_file: args.model_file.clone(),
         combine: args.combine.into(),
@@ -110,20 +125,100 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
     crate::modes::check_samples(args.samples)?;
     let threads = crate::job::workers(args.threads);
     let models_dir = dir.root.join("models");
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mcap_out = args.out.as_deref().filter(|p| is_mcap(p));
+    if args.copy_input && (args.bag.mcap.is_none() || mcap_out.is_none()) {
+        return Err(ParamError::Invalid(
+            "--copy-input copies an --mcap input into an --out FILE.mcap: give both".into(),
+        )
+        .into());
+    }
+    if mcap_out.is_some() && args.format == RecordFormat::Csv {
+        return Err(ParamError::Invalid(
+            "--format csv has no effect with --out FILE.mcap, whose messages are JSON: drop it".into(),
+        )
+        .into());
+    }
+    if let (Some(out), Some(input)) = (mcap_out, &args.bag.mcap) {
+        if same_file(out, input) {
+            return Err(Error::data(out, "is the input bag: give --out another file"));
+        }
+    }
+    if let Some(out) = mcap_out {
+        let file = ForecastsMcap::create(out)?;
+        let mut messages = Vec::new();
+        each_record(dir, &request, args, threads, &models_dir, |record| {
+            messages.push(crate::forecast::mcap_out::message_of(&record));
+            Ok(())
+        })?;
+        let copy = if args.copy_input { args.bag.mcap.as_deref() } else { None };
+        return file.write_all(messages, copy);
+    }
+    match &args.out {
+        Some(path) => {
+            crate::atomic::check_output_file(path)?;
+            crate::atomic::write_atomic(path, |tmp| {
+                let mut file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
+                write_lines(dir, &request, args, threads, &models_dir, &mut file, path)
+            })
+        }
+        None => {
+            write_lines(dir, &request, args, threads, &models_dir, &mut std::io::stdout().lock(), "<stdout>".as_ref())
+        }
+    }
+}
+
+/// Whether the output `out` is the input bag `input` (its file, or a file in its folder;
+/// both existing).
+pub(super) fn same_file(out: &std::path::Path, input: &std::path::Path) -> bool {
+    matches!((out.canonicalize(), input.canonicalize()), (Ok(o), Ok(i)) if o == i || o.starts_with(&i))
+}
+
+/// The records as --format's lines to `sink`.
+fn write_lines(
+    dir: &DataDir,
+    request: &ForecastRequest,
+    args: &ForecastArgs,
+    threads: usize,
+    models_dir: &std::path::Path,
+    sink: &mut dyn Write,
+    name: &std::path::Path,
+) -> Result<(), Error> {
+    let error = |e: &dyn std::fmt::Display| Error::io(name, std::io::Error::other(e.to_string()));
+    let mut out = std::io::BufWriter::new(sink);
     let csv = match args.format {
         RecordFormat::Csv => {
             let mut w = csv::Writer::from_writer(Vec::new());
-            w.write_record(ForecastRecord::csv_header()).map_err(stdout_error)?;
-            out.write_all(&w.into_inner().map_err(stdout_error)?).map_err(stdout_error)?;
+            w.write_record(ForecastRecord::csv_header()).map_err(|e| error(&e))?;
+            out.write_all(&w.into_inner().map_err(|e| error(&e))?).map_err(|e| error(&e))?;
             true
         }
         RecordFormat::Jsonl => false,
     };
+    each_record(dir, request, args, threads, models_dir, |record| {
+        if csv {
+            let mut line = csv::Writer::from_writer(Vec::new());
+            line.write_record(record.csv_row()).map_err(|e| error(&e))?;
+            out.write_all(&line.into_inner().map_err(|e| error(&e))?).map_err(|e| error(&e))
+        } else {
+            serde_json::to_writer(&mut out, &record).map_err(|e| error(&e))?;
+            out.write_all(b"\n").map_err(|e| error(&e))
+        }
+    })?;
+    out.flush().map_err(|e| error(&e))
+}
+
+/// Calls `each` with every window's record, in the request's order.
+fn each_record(
+    dir: &DataDir,
+    request: &ForecastRequest,
+    args: &ForecastArgs,
+    threads: usize,
+    models_dir: &std::path::Path,
+    mut each: impl FnMut(ForecastRecord) -> Result<(), Error>,
+) -> Result<(), Error> {
     for g in request.groups(dir, false)? {
-        let sensing = super::sensing_of(&request, &g)?;
-        let (forecaster, label) = request.forecaster(&models_dir, &g, &sensing, threads)?;
+        let sensing = super::sensing_of(request, &g)?;
+        let (forecaster, label) = request.forecaster(models_dir, &g, &sensing, threads)?;
         // Block by block, as eval: memory is bounded by the block, not by the input.
         let selection = request.selection(g.len())?;
         for (first, windows) in g.blocks() {
@@ -134,17 +229,9 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
                 .map(|(_, w)| w)
                 .collect();
             Pipeline::new(forecaster.as_ref(), &sensing).threads(threads).for_each(&chosen, |_, w, o, f| {
-                let record = ForecastRecord::new(w, f, &label).with_samples(f, args.samples, o.id);
-                if csv {
-                    let mut line = csv::Writer::from_writer(Vec::new());
-                    line.write_record(record.csv_row()).map_err(stdout_error)?;
-                    out.write_all(&line.into_inner().map_err(stdout_error)?).map_err(stdout_error)
-                } else {
-                    serde_json::to_writer(&mut out, &record).map_err(stdout_error)?;
-                    out.write_all(b"\n").map_err(stdout_error)
-                }
+                each(ForecastRecord::new(w, f, &label).with_samples(f, args.samples, o.id))
             })?;
         }
     }
-    out.flush().map_err(stdout_error)
+    Ok(())
 }

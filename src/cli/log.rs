@@ -24,12 +24,12 @@ use std::path::{Path, PathBuf};
 pub struct LogArgs {
     /// A plan file (TOML with [[job]] tables, or JSON: a list of jobs or {"job": [...]})
     /// with one job per recording; the jobs run side by side across the cores.
-    #[arg(long, conflicts_with_all = ["scene", "model", "out", "csv"])]
+    #[arg(long, conflicts_with_all = ["scene", "model", "out", "csv", "mcap"])]
     pub plan: Option<PathBuf>,
     /// One scene: an ETH/UCY scene, a VRU behaviour or a scenario name (see --source);
     /// with --csv, the CSV file's scene (its name, as `pedcast eval --csv` prints it)
     /// when the folder has several.
-    #[arg(long, required_unless_present_any = ["plan", "csv"])]
+    #[arg(long, required_unless_present_any = ["plan", "csv", "mcap"])]
     pub scene: Option<String>,
     #[arg(long, value_enum, default_value_t = SourceArg::EthUcy)]
     pub source: SourceArg,
@@ -37,6 +37,8 @@ pub struct LogArgs {
     /// instead of --source, read as `pedcast eval --csv` reads them.
     #[arg(long, conflicts_with = "source")]
     pub csv: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: super::BagArgs,
     /// Draw the regions of all 12 future steps (default: the drawn steps, every third).
     #[arg(long)]
     pub all_steps: bool,
@@ -116,10 +118,10 @@ struct Job {
 /// The job of a request of one scene, checked against the data; nothing is written.
 fn resolve(dir: &DataDir, request: ForecastRequest, all_steps: bool, out: &Path) -> Result<Job, Error> {
     // A user's tracks are recorded to their ends (the last windows with the truth they have).
-    let to_end = request.csv.is_some();
+    let to_end = request.users_tracks();
     let request = ForecastRequest { to_end, ..request.check()?.into_inner().read_forecasts()? }.check()?;
     let scene = request.scene.as_str();
-    if request.csv.is_none() && (scene.contains(',') || scene == "all") {
+    if !request.users_tracks() && (scene.contains(',') || scene == "all") {
         return Err(ParamError::Invalid(format!("`scene` takes one scene per recording, got '{scene}'")).into());
     }
     crate::record::check_rrd_path(out)?;
@@ -316,6 +318,8 @@ fn command_line_job(dir: &DataDir, args: &LogArgs) -> Result<Job, Error> {
         source: args.source.into(),
         scene: args.scene.clone().unwrap_or_else(|| "all".into()),
         csv: args.csv.clone(),
+        mcap: args.bag.mcap.clone(),
+        topic: args.bag.topic.clone(),
         protocol: args.protocol,
         r_level: args.r_level,
         seed: args.seed,

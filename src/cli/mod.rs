@@ -88,6 +88,8 @@ pub struct TuiArgs {
     /// Also list the user's CSV tracks in this folder (or file) as sources.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    #[command(flatten)]
+    pub bag: BagArgs,
     /// `w` / `W` also stream the recording to a running Rerun viewer: alone, to one on
     /// this machine, or to the URL given.
     #[arg(long, num_args = 0..=1, default_missing_value = crate::record::DEFAULT_VIEWER_URL, value_name = "URL")]
@@ -113,6 +115,8 @@ pub enum Command {
     FitQ(eval::FitQArgs),
     /// Train a deep ensemble or an MC-dropout network and save it.
     Train(train::TrainArgs),
+    /// Join ensemble members trained alone (`train --member I --of M`) into their ensemble.
+    EnsembleMerge(train::EnsembleMergeArgs),
     /// Fit a trained model's shrink toward the filter on its validation windows and rewrite its JSON.
     Tune(train::TuneArgs),
     /// Measure training and inference speed of the reference network on this machine (under a minute).
@@ -135,6 +139,21 @@ pub enum DataCommand {
     List,
     /// Tracks and windows per source, scene and split.
     Stats(data::StatsArgs),
+}
+
+/// Tracked people from a robot log, the flags `eval`, `forecast`, `log`, `stream` and
+/// the app share.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct BagArgs {
+    /// Tracked people from a robot log instead of --source or --csv: a ROS 2 bag in
+    /// MCAP storage (a .mcap file, or the bag's folder with its metadata.yaml), or an
+    /// MCAP file of ROS 2 messages.
+    #[arg(long, value_name = "FILE")]
+    pub mcap: Option<PathBuf>,
+    /// With --mcap: the topic of tracked people (spencer TrackedPersons, people_msgs
+    /// People, PoseArray or MarkerArray; default: the one topic of such a type).
+    #[arg(long, requires = "mcap")]
+    pub topic: Option<String>,
 }
 
 /// Which trajectories to work on.
@@ -200,14 +219,20 @@ impl Cli {
 pub fn run(cli: Cli) -> Result<(), Error> {
     let data_dir = crate::data::DataDir::new(&cli.data_dir);
     match cli.command {
-        None => crate::tui::run(data_dir, None, None, &[]),
-        Some(Command::Tui(args)) => crate::tui::run(data_dir, args.csv.as_deref(), args.connect, &args.forecasts),
+        None => crate::tui::run(data_dir, &Default::default(), None, &[]),
+        Some(Command::Tui(args)) => crate::tui::run(
+            data_dir,
+            &crate::source::UserTracks { csv: args.csv, mcap: args.bag.mcap, topic: args.bag.topic },
+            args.connect,
+            &args.forecasts,
+        ),
         Some(Command::Data { command: DataCommand::List }) => data::list(&data_dir),
         Some(Command::Data { command: DataCommand::Stats(args) }) => data::stats(&data_dir, &args),
         Some(Command::Eval(args)) => eval::eval(&data_dir, args),
         Some(Command::FitQ(args)) => eval::fit_q(&data_dir, &args),
         Some(Command::Train(args)) => train::run(&data_dir, &args),
         Some(Command::Tune(args)) => train::tune(&data_dir, &args),
+        Some(Command::EnsembleMerge(args)) => train::ensemble_merge(&data_dir, &args),
         Some(Command::Bench(args)) => bench::run(&args),
         Some(Command::Log(args)) => log::run(&data_dir, &args),
         Some(Command::Forecast(args)) => forecast::run(&data_dir, &args),

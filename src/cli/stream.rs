@@ -17,6 +17,7 @@
 use super::eval::CombineArg;
 use crate::error::{Check, Error, ParamError};
 use crate::filter::{RLevel, RLevelChoice};
+use crate::forecast::mcap_out::ForecastsMcap;
 use crate::forecast::record::ForecastRecord;
 use crate::forecast::{Forecaster, ModelKind, Sensing, DEFAULT_NOISE_SEED};
 use crate::model::store::{describe, load_network, ModelScope};
@@ -43,6 +44,15 @@ pub struct StreamArgs {
     /// The output, JSON lines (default: standard output).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// The input's people from a robot log instead of --in: the bag's messages in order,
+    /// as stream lines (each message's people at their stamp).
+    #[command(flatten)]
+    pub bag: super::BagArgs,
+    /// Also write the forecasts to an MCAP file (channel /pedcast/forecasts, as
+    /// `pedcast forecast --out FILE.mcap`), whole when the stream ends (its end, or
+    /// Ctrl-C).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub out_mcap: Option<PathBuf>,
     /// The scene the agents' windows are named under (their file is SCENE.csv, so that a
     /// CSV replayed as a stream names its windows as `pedcast forecast --csv` does).
     #[arg(long, default_value = "stream")]
@@ -145,6 +155,28 @@ fn build_streamer(args: &StreamArgs, forecaster: Arc<dyn Forecaster>, sensing: S
     streamer
 }
 
+/// A bag's people as stream lines: one per message and stamp, in the bag's order.
+fn bag_lines(path: &std::path::Path, topic: Option<&str>) -> Result<Vec<u8>, Error> {
+    let bag = crate::data::bag::read_bag(path, topic)?;
+    let mut out = Vec::new();
+    for (_, people) in &bag.messages {
+        // One line per stamp (a MarkerArray's markers each have their own), in time order.
+        let mut stamps: Vec<f64> = people.iter().map(|s| s.t).collect();
+        stamps.sort_by(f64::total_cmp);
+        stamps.dedup();
+        for t in stamps {
+            let agents: Vec<serde_json::Value> = people
+                .iter()
+                .filter(|s| s.t == t)
+                .map(|s| serde_json::json!({"id": s.id, "x": s.xy[0], "y": s.xy[1]}))
+                .collect();
+            serde_json::to_writer(&mut out, &serde_json::json!({"t": t, "agents": agents})).expect("JSON to memory");
+            out.push(b'\n');
+        }
+    }
+    Ok(out)
+}
+
 /// How often the stream, waiting for input, looks at Ctrl-C.
 const INPUT_TICK: std::time::Duration = std::time::Duration::from_millis(50);
 
@@ -181,10 +213,29 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
         RLevelChoice::Auto => RLevel::DEFAULT,
     };
     let sensing = Sensing::new(q, told, DEFAULT_NOISE_SEED)?;
-    let input_name = args.input.as_ref().map_or("<stdin>".to_string(), |p| p.display().to_string());
-    let reader: Box<dyn BufRead + Send> = match &args.input {
-        Some(p) => Box::new(std::io::BufReader::new(std::fs::File::open(p).map_err(|e| Error::io(p, e))?)),
-        None => Box::new(std::io::BufReader::new(std::io::stdin())),
+    if args.input.is_some() && args.bag.mcap.is_some() {
+        return Err(ParamError::Invalid("--in and --mcap both name the input: give one".into()).into());
+    }
+    let input_name = match (&args.input, &args.bag.mcap) {
+        (Some(p), _) | (None, Some(p)) => p.display().to_string(),
+        (None, None) => "<stdin>".to_string(),
+    };
+    let reader: Box<dyn BufRead + Send> = match (&args.input, &args.bag.mcap) {
+        (Some(p), _) => Box::new(std::io::BufReader::new(std::fs::File::open(p).map_err(|e| Error::io(p, e))?)),
+        (None, Some(bag)) => Box::new(std::io::Cursor::new(bag_lines(bag, args.bag.topic.as_deref())?)),
+        (None, None) => Box::new(std::io::BufReader::new(std::io::stdin())),
+    };
+    let mut mcap_out = match &args.out_mcap {
+        Some(p) if !crate::cli::forecast::is_mcap(p) => {
+            return Err(
+                ParamError::Invalid(format!("--out-mcap {}: give a file name ending in .mcap", p.display())).into()
+            )
+        }
+        Some(p) if args.bag.mcap.as_deref().is_some_and(|bag| crate::cli::forecast::same_file(p, bag)) => {
+            return Err(Error::data(p, "is the input bag: give --out-mcap another file"))
+        }
+        Some(p) => Some(ForecastsMcap::create(p)?),
+        None => None,
     };
     let out_name = args.out.clone().unwrap_or_else(|| PathBuf::from("<stdout>"));
     let mut out: Box<dyn Write> = match &args.out {
@@ -263,10 +314,16 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
             v["r_level"] = serde_json::json!(streamer.sensing().r_level.percent());
             serde_json::to_writer(&mut out, &v).map_err(|e| Error::io(&out_name, e.into()))?;
             out.write_all(b"\n").map_err(|e| Error::io(&out_name, e))?;
+            if let Some(file) = mcap_out.as_mut() {
+                file.add(record.t, &v)?;
+            }
         }
         out.flush().map_err(|e| Error::io(&out_name, e))?;
     }
     out.flush().map_err(|e| Error::io(&out_name, e))?;
+    if let Some(file) = mcap_out {
+        file.finish()?;
+    }
     if let Some(scene) = live {
         let path = scene.finish()?;
         eprintln!("recorded the live scene to {}", path.display());

@@ -9,12 +9,15 @@ use crate::error::{Error, ParamError};
 use crate::filter::Sampler;
 use crate::forecast::{fit_q_on_tracks, DEFAULT_Q};
 use crate::model::features::ExampleRecipe;
+use crate::model::file::MemberOf;
 use crate::model::file::{save, ModelSettings, FORMAT_VERSION};
 use crate::model::forecaster::{Method, NetworkForecaster, SensingCheck, Shrink};
 use crate::model::layers::CellKind;
 use crate::model::network::{NetConfig, Params};
 use crate::model::store::{load_network, ModelScope, NetKind};
-use crate::model::train::{check_network_sizes, train, EpochReport, TrainConfig};
+use crate::model::train::{
+    check_network_sizes, ensemble_val_nll, train, train_member, EpochReport, Stopping, TrainConfig,
+};
 use crate::record::{training, Recording};
 use clap::{Args, ValueEnum};
 use std::io::IsTerminal;
@@ -116,6 +119,19 @@ pub struct TrainArgs {
     /// Do not fit the shrink toward the filter after training.
     #[arg(long)]
     pub no_shrink: bool,
+    /// How an ensemble's members stop: together (on the ensemble's validation NLL), or
+    /// member (each trained alone on its own validation NLL, as --member trains one).
+    /// Default: together (member with --member).
+    #[arg(long, value_enum)]
+    pub stopping: Option<StoppingArg>,
+    /// Train only member I (0-based) of an ensemble of --of M members, each on its own
+    /// schedule (--stopping member): one machine per member; `pedcast ensemble-merge`
+    /// joins the M files into the ensemble that one `train --stopping member` makes.
+    #[arg(long, value_name = "I", requires = "of")]
+    pub member: Option<usize>,
+    /// With --member: the ensemble's number of members.
+    #[arg(long, value_name = "M", requires = "member", conflicts_with = "members")]
+    pub of: Option<usize>,
     /// The recurrent cell of the encoder and the decoder.
     #[arg(long, value_enum, default_value_t = CellArg::Lstm)]
     pub cell: CellArg,
@@ -131,6 +147,13 @@ pub struct TrainArgs {
     /// that a standing pedestrian keeps a mode that stays put.
     #[arg(long)]
     pub still_mode: bool,
+}
+
+/// `--stopping`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum StoppingArg {
+    Together,
+    Member,
 }
 
 /// `--model`: the kind of network.
@@ -198,9 +221,27 @@ pub fn fingerprint(windows: &[Window]) -> String {
 /// The training settings of the command line, with the filter's `q`.
 fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
     // The flags of the other kind of network too, as the settings' own check does.
-    check_network_sizes(args.members, args.p, args.passes)?;
+    let members = args.of.unwrap_or(args.members);
+    check_network_sizes(members, args.p, args.passes)?;
+    let stopping = match (args.member, args.stopping) {
+        (Some(_), Some(StoppingArg::Together)) => {
+            return Err(ParamError::Invalid(
+                "--member trains one member on its own schedule: drop --stopping together".into(),
+            ))
+        }
+        (Some(i), _) if i >= members => {
+            return Err(ParamError::Invalid(format!("--member {i}: give 0 to {} (--of {members})", members - 1)))
+        }
+        (Some(_), _) | (None, Some(StoppingArg::Member)) => Stopping::Member,
+        (None, _) => Stopping::Together,
+    };
     let (members, method) = match NetKind::from(args.model) {
-        NetKind::Ensemble => (args.members, Method::Ensemble),
+        NetKind::Ensemble => (members, Method::Ensemble),
+        NetKind::Dropout if args.member.is_some() || stopping == Stopping::Member => {
+            return Err(ParamError::Invalid(
+                "--member and --stopping member are for ensembles (an MC-dropout network is one network)".into(),
+            ))
+        }
         NetKind::Dropout => (1, Method::Dropout { p: args.p, passes: args.passes }),
     };
     Ok(TrainConfig {
@@ -237,6 +278,7 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
         },
         redraw: args.redraw,
         scene_balance: args.scene_balance,
+        stopping,
     })
 }
 
@@ -246,7 +288,11 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     let kind = NetKind::from(args.model);
     let scope = ModelScope::parse(&args.scene, args.protocol)?;
     let (train_tracks, val_tracks) = load_tracks(dir, scope)?;
-    let name = scope.model_name(kind);
+    let member = args.member.map(|index| MemberOf { index, of: cfg.net.members });
+    let name = match member {
+        Some(m) => format!("{}-member-{}-of-{}", scope.model_name(kind), m.index, m.of),
+        None => scope.model_name(kind),
+    };
     let out = args.out.clone().unwrap_or_else(|| dir.root.join("models").join(&name));
     // Where the model goes is checked before hours of training, not after.
     crate::model::file::check_destination(&out)?;
@@ -273,20 +319,21 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     // Ctrl-C stops after the current epoch; the best model so far is saved.
     let stop = crate::job::ctrl_c().cloned().unwrap_or_default();
     let started = std::time::Instant::now();
-    let (params, history) = match train_with_progress(&cfg, &train_w, &val_w, recording.as_ref(), &stop) {
+    let trained = train_with_progress(&cfg, member.map(|m| m.index), &train_w, &val_w, recording.as_ref(), &stop);
+    let (params, history) = match trained {
         Ok(r) => r,
         Err(e) => {
             if let Some(rec) = recording {
                 rec.abandon();
             }
             return Err(match e {
-                Error::Param(_) => e,
+                Error::Param(_) | Error::Interrupted(_) => e,
                 other => Error::data(&out, format!("training failed: {other}")),
             });
         }
     };
-    let best_val_nll = history.iter().map(|r| r.val_nll).fold(f64::INFINITY, f64::min);
-    if !best_val_nll.is_finite() {
+    let best_epoch_nll = history.iter().map(|r| r.val_nll).fold(f64::INFINITY, f64::min);
+    if !best_epoch_nll.is_finite() {
         // A diverging run (loss NaN): writing it would replace a working model by one
         // that nothing can use.
         if let Some(rec) = recording {
@@ -297,8 +344,30 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
             "training diverged: no epoch had a finite validation NLL; nothing was written: lower --lr",
         ));
     }
-    let run = Run { scope, train_w: &train_w, val_w: &val_w, history: &history, best_val_nll, started };
-    let settings = run.settings(&cfg, Fitted::on(&params, &cfg, &val_w, !args.no_shrink));
+    let epochs_run = history.iter().map(|r| r.epoch).max().unwrap_or(0);
+    let settings = if let Some(m) = member {
+        // One member, joined with the others (and fitted) by `pedcast ensemble-merge`.
+        let run = Run {
+            scope,
+            train_w: &train_w,
+            val_w: &val_w,
+            epochs_run,
+            best_val_nll: best_epoch_nll,
+            member_of: Some(m),
+        };
+        ModelSettings { train_seconds: started.elapsed().as_secs_f64(), ..run.settings(&cfg.member_alone(), None) }
+    } else {
+        // Members that stopped each on its own: the ensemble's NLL is scored once they
+        // are joined, as `pedcast ensemble-merge` scores it.
+        let best_val_nll = match cfg.stopping {
+            Stopping::Member if cfg.net.members > 1 => ensemble_val_nll(&params, &cfg, &val_w)?,
+            _ => best_epoch_nll,
+        };
+        let run = Run { scope, train_w: &train_w, val_w: &val_w, epochs_run, best_val_nll, member_of: None };
+        let fitted = Fitted::on(&params, &cfg, &val_w, !args.no_shrink);
+        ModelSettings { train_seconds: started.elapsed().as_secs_f64(), ..run.settings(&cfg, Some(fitted)) }
+    };
+    let best_val_nll = settings.best_val_nll;
     save(&out, &params, &settings)?;
     if let Some(rec) = recording {
         let path = rec.finish()?;
@@ -309,6 +378,13 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
     let epochs = match history.len() {
         1 => "1 epoch".to_string(),
         n => format!("{n} epochs"),
+    };
+    let epochs = match (member, cfg.stopping) {
+        (Some(m), _) => format!("member {} of {}, {epochs}", m.index, m.of),
+        (None, Stopping::Member) if cfg.net.members > 1 => {
+            format!("{} members trained alone, at most {epochs_run} epochs each", cfg.net.members)
+        }
+        _ => epochs,
     };
     println!(
         "wrote {} ({epochs}{why}, best validation NLL {best_val_nll:.3}, {:.0} s)",
@@ -328,6 +404,7 @@ pub fn run(dir: &DataDir, args: &TrainArgs) -> Result<(), Error> {
 /// each epoch to `recording`; stops after the epoch in which `stop` is set.
 fn train_with_progress(
     cfg: &Checked<TrainConfig>,
+    member: Option<usize>,
     train_w: &[Window],
     val_w: &[Window],
     recording: Option<&Recording>,
@@ -356,7 +433,10 @@ fn train_with_progress(
         }
         !stop.is_cancelled()
     };
-    let result = train(cfg, train_w, val_w, recording.is_some(), on_epoch);
+    let result = match member {
+        Some(i) => train_member(cfg, i, train_w, val_w, recording.is_some(), on_epoch),
+        None => train(cfg, train_w, val_w, recording.is_some(), on_epoch),
+    };
     bar.finish_and_clear();
     result
 }
@@ -366,14 +446,19 @@ struct Run<'a> {
     scope: ModelScope,
     train_w: &'a [Window],
     val_w: &'a [Window],
-    history: &'a [EpochReport],
+    epochs_run: usize,
     best_val_nll: f64,
-    started: std::time::Instant,
+    member_of: Option<MemberOf>,
 }
 
 impl Run<'_> {
-    /// The model's settings file: how it was trained, on what, and what was fitted after.
-    fn settings(&self, cfg: &TrainConfig, fitted: Fitted) -> ModelSettings {
+    /// The model's settings file: how it was trained, on what, and what was fitted
+    /// after (`train_seconds` left 0 for the caller).
+    fn settings(&self, cfg: &TrainConfig, fitted: Option<Fitted>) -> ModelSettings {
+        let (shrink, sensing_check) = match fitted {
+            Some(f) => (f.shrink, Some(f.sensing_check)),
+            None => (None, None),
+        };
         ModelSettings {
             format_version: FORMAT_VERSION,
             pedcast_version: env!("CARGO_PKG_VERSION").into(),
@@ -383,13 +468,107 @@ impl Run<'_> {
             data_fingerprint: fingerprint(self.train_w),
             train_windows: self.train_w.len(),
             val_windows: self.val_w.len(),
-            epochs_run: self.history.len(),
+            epochs_run: self.epochs_run,
             best_val_nll: self.best_val_nll,
-            train_seconds: self.started.elapsed().as_secs_f64(),
-            shrink: fitted.shrink,
-            sensing_check: Some(fitted.sensing_check),
+            train_seconds: 0.0,
+            shrink,
+            sensing_check,
+            member_of: self.member_of,
         }
     }
+}
+
+/// `pedcast ensemble-merge`: joins members trained alone into their ensemble.
+#[derive(Debug, Args)]
+pub struct EnsembleMergeArgs {
+    /// The members' model files (NAME.json, from `pedcast train --member I --of M`), all M of them, in any order.
+    #[arg(required = true, value_name = "MEMBER")]
+    pub members: Vec<PathBuf>,
+    /// Where to write the ensemble (NAME, or NAME.json).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Do not fit the shrink toward the filter after joining.
+    #[arg(long)]
+    pub no_shrink: bool,
+}
+
+/// Joins the members into the ensemble that one `pedcast train --stopping member` with
+/// the same settings and seed makes: their weights in member order, then the ensemble's
+/// validation NLL and the fits after training (shrink, sensing check) on the same
+/// validation windows. The files must be every member of one run: the same settings,
+/// data and seed.
+pub fn ensemble_merge(dir: &DataDir, args: &EnsembleMergeArgs) -> Result<(), Error> {
+    let out = args.out.with_extension("");
+    crate::model::file::check_destination(&out)?;
+    let mut members = Vec::new();
+    for path in &args.members {
+        let (net, settings) = crate::model::file::load(path)?;
+        let Some(of) = settings.member_of else {
+            return Err(Error::data(
+                path.with_extension("json"),
+                "is not a member trained alone: give the files `pedcast train --member I --of M` wrote",
+            ));
+        };
+        members.push((path.with_extension("json"), of, net.params, settings));
+    }
+    members.sort_by_key(|(_, of, _, _)| of.index);
+    let (first_path, first_of, _, first) = &members[0];
+    let of = first_of.of;
+    for (path, m, _, s) in &members {
+        // Everything but what is the member's own must be the first member's.
+        let alike = ModelSettings {
+            member_of: Some(MemberOf { index: first_of.index, ..*m }),
+            best_val_nll: first.best_val_nll,
+            epochs_run: first.epochs_run,
+            train_seconds: first.train_seconds,
+            ..s.clone()
+        };
+        if alike != *first {
+            return Err(Error::data(
+                path,
+                format!(
+                    "was not trained as {} was (settings, data or seed differ): give the members of one run",
+                    first_path.display()
+                ),
+            ));
+        }
+    }
+    let indices: Vec<usize> = members.iter().map(|(_, m, _, _)| m.index).collect();
+    if indices != (0..of).collect::<Vec<_>>() {
+        return Err(Error::data(
+            first_path,
+            format!("members {indices:?} of an ensemble of {of}: give each of 0 to {} once", of - 1),
+        ));
+    }
+    let cfg = TrainConfig { net: NetConfig { members: of, ..first.train.net }, ..first.train.clone() }.check()?;
+    let (train_tracks, val_tracks) = load_tracks(dir, first.scope)?;
+    let train_w = crate::data::windows_of(&train_tracks);
+    let val_w = crate::data::thin(crate::data::windows_of(&val_tracks), first.val_windows);
+    if fingerprint(&train_w) != first.data_fingerprint {
+        return Err(Error::data(
+            first_path,
+            "the members were trained on other data than this data folder holds: merge where they were trained",
+        ));
+    }
+    let params = Params::concat(&members.iter().map(|(_, _, p, _)| p.clone()).collect::<Vec<_>>());
+    let run = Run {
+        scope: first.scope,
+        train_w: &train_w,
+        val_w: &val_w,
+        epochs_run: members.iter().map(|(_, _, _, s)| s.epochs_run).max().unwrap_or(0),
+        best_val_nll: ensemble_val_nll(&params, &cfg, &val_w)?,
+        member_of: None,
+    };
+    let fitted = Fitted::on(&params, &cfg, &val_w, !args.no_shrink);
+    let train_seconds = members.iter().map(|(_, _, _, s)| s.train_seconds).sum();
+    let settings = ModelSettings { train_seconds, ..run.settings(&cfg, Some(fitted)) };
+    save(&out, &params, &settings)?;
+    println!(
+        "wrote {} ({of} members, best validation NLL {:.3})",
+        out.with_extension("json").display(),
+        settings.best_val_nll
+    );
+    Ok(())
 }
 
 /// The training and validation tracks of a model scope.

@@ -6,6 +6,7 @@
 //! consecutive samples are 10 frames apart). Real-world and user tracks are resampled
 //! to that grid by linear interpolation in time ([`resample`]).
 
+pub mod bag;
 pub mod crowd;
 mod eth_ucy;
 pub mod scenarios;
@@ -27,7 +28,7 @@ pub use scenes::{scene_of_file, Protocol, Scene, Split, PAPER_SPLIT_SEED};
 pub(crate) use seeds::splitmix64;
 pub use seeds::{fnv1a, FNV_OFFSET};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::fmt;
 
 /// Observed samples per window.
@@ -42,13 +43,15 @@ pub const FRAME_STEP: i64 = 10;
 pub const FRAME_S: f64 = 0.04;
 
 /// Where a track comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
 #[serde(rename_all = "snake_case")]
 pub enum SourceKind {
     EthUcy,
     Vru,
     Scenario,
     UserCsv,
+    /// People tracked in a robot log (a ROS 2 bag or MCAP file, [`bag`]).
+    UserBag,
 }
 
 impl SourceKind {
@@ -58,6 +61,7 @@ impl SourceKind {
             SourceKind::Vru => "vru",
             SourceKind::Scenario => "scenario",
             SourceKind::UserCsv => "user_csv",
+            SourceKind::UserBag => "user_bag",
         }
     }
 }
@@ -172,7 +176,7 @@ pub(crate) fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 /// 20 consecutive clean samples of one pedestrian: 8 observed, 12 future.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Window {
     pub source: SourceKind,
     pub scene: String,

@@ -6,6 +6,7 @@
 //! `cv` (constant velocity from the last measured displacement, no uncertainty) and
 //! `kf` (the filter's own 12-step prediction, with the filter's covariance as sensing).
 
+pub mod mcap_out;
 pub mod record;
 
 use crate::data::{SourceKind, Track, Window, OBS_LEN, PRED_LEN};
@@ -19,7 +20,7 @@ use std::fmt;
 use std::str::FromStr;
 
 /// The forecast of one future step: mean (m) and the covariances of SPEC 4 (m^2).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StepForecast {
     pub mean: [f64; 2],
     pub aleatoric: Cov2,
@@ -126,8 +127,9 @@ pub fn drawn_steps(all: bool) -> Vec<usize> {
     }
 }
 
-/// A forecast of the 12 future steps of one window.
-#[derive(Clone, Debug, PartialEq)]
+/// A forecast of the 12 future steps of one window (serde: sent between processes as it
+/// is, every field kept).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Forecast {
     pub steps: Vec<StepForecast>,
     /// False for point forecasters: their covariances are meaningless zeros.
@@ -453,7 +455,7 @@ impl Sensing {
     /// recorded for real-world and user tracks (their sensor noise is in the data).
     pub fn measure(&self, window: &Window) -> Vec<[f64; 2]> {
         match window.source {
-            SourceKind::Vru | SourceKind::UserCsv => window.xy.to_vec(),
+            SourceKind::Vru | SourceKind::UserCsv | SourceKind::UserBag => window.xy.to_vec(),
             SourceKind::EthUcy | SourceKind::Scenario => {
                 let mut rng = rand::rngs::StdRng::seed_from_u64(window.noise_seed(self.noise_seed));
                 let level = self.sim_level.unwrap_or(self.r_level);

@@ -43,6 +43,17 @@ pub struct ModelSettings {
     /// `r_range_percent`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensing_check: Option<super::forecaster::SensingCheck>,
+    /// A member trained alone (`pedcast train --member I --of M`): which of the
+    /// ensemble's members it is, to join with the others (`pedcast ensemble-merge`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub member_of: Option<MemberOf>,
+}
+
+/// Member `index` (0-based) of an ensemble of `of`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MemberOf {
+    pub index: usize,
+    pub of: usize,
 }
 
 impl ModelSettings {

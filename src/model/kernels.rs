@@ -119,12 +119,23 @@ pub struct Trainer {
     moments: (Vec<f32>, Vec<f32>),
     step: i32,
     jobs: Vec<(Cache, Vec<f32>)>,
+    /// Row blocks per member whatever the threads (`None`: as many as keep the pool
+    /// busy, [`blocks_per_member`]); the gradient's sums then run in the same order on
+    /// any number of threads, so the trained weights are the same bits everywhere.
+    pub fixed_blocks: Option<usize>,
 }
 
 impl Trainer {
     pub fn new(weights: Params) -> Self {
         let n = weights.count();
-        Trainer { grad: vec![0.0; n], moments: (vec![0.0; n], vec![0.0; n]), weights, step: 0, jobs: Vec::new() }
+        Trainer {
+            grad: vec![0.0; n],
+            moments: (vec![0.0; n], vec![0.0; n]),
+            weights,
+            step: 0,
+            jobs: Vec::new(),
+            fixed_blocks: None,
+        }
     }
 
     /// The loss of the batch (the mean over all points of all members of
@@ -135,7 +146,11 @@ impl Trainer {
         let per = net.layout.len;
         let members = c.members;
         let b = batch.examples.first().map_or(0, |e| e.len());
-        let jobs = jobs(members, b, blocks_per_member(members, b, rayon::current_num_threads()));
+        let blocks = match self.fixed_blocks {
+            Some(n) => n.min(b / 8).max(1),
+            None => blocks_per_member(members, b, rayon::current_num_threads()),
+        };
+        let jobs = jobs(members, b, blocks);
         while self.jobs.len() < jobs.len() {
             self.jobs.push((Cache::default(), vec![0.0; per]));
         }

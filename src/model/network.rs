@@ -405,6 +405,17 @@ impl Params {
         Params { net: Network::new(config), data: self.data[range.start * n..range.end * n].to_vec() }
     }
 
+    /// The members of `parts` (networks alike but for their member counts) as one
+    /// ensemble, in order.
+    pub fn concat(parts: &[Params]) -> Params {
+        let first = parts.first().expect("at least one part").config();
+        let same = |p: &Params| NetConfig { members: first.members, ..*p.config() } == *first;
+        assert!(parts.iter().all(same), "parts of one network");
+        let members = parts.iter().map(|p| p.config().members).sum();
+        let config = NetConfig { members, ..*first };
+        Params { net: Network::new(config), data: parts.iter().flat_map(|p| p.data.iter().copied()).collect() }
+    }
+
     /// The first parameter that holds a NaN or an infinity in any member, if any (a
     /// diverging training run's weights).
     pub fn first_non_finite(&self) -> Option<String> {

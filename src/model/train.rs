@@ -52,10 +52,34 @@ pub struct TrainConfig {
     /// a shuffled order; 1: every scene equally often).
     #[serde(default)]
     pub scene_balance: f64,
+    /// How an ensemble's members stop (absent from a model file: together).
+    #[serde(default, skip_serializing_if = "Stopping::is_together")]
+    pub stopping: Stopping,
 }
 
 fn no_decay() -> f64 {
     1.0
+}
+
+/// When an ensemble's training stops, and on what its learning rate decays.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stopping {
+    /// The members train side by side on one schedule, decided by the ensemble's
+    /// validation NLL (the best epoch of the ensemble is kept).
+    #[default]
+    Together,
+    /// Each member is trained alone on its own schedule, decided by its own validation
+    /// NLL: so a member can be trained on another machine (`pedcast train --member I
+    /// --of M`) and the members joined after (`pedcast ensemble-merge`), to the same
+    /// weights as one run.
+    Member,
+}
+
+impl Stopping {
+    fn is_together(&self) -> bool {
+        *self == Stopping::Together
+    }
 }
 
 impl TrainConfig {
@@ -76,7 +100,14 @@ impl TrainConfig {
             recipe: ExampleRecipe::default(),
             redraw: false,
             scene_balance: 0.0,
+            stopping: Stopping::Together,
         }
+    }
+
+    /// The settings member `index` is trained with alone under [`Stopping::Member`]:
+    /// one member, seeded as the ensemble's member `index` ([`Self::member_seed`]).
+    pub fn member_alone(&self) -> TrainConfig {
+        TrainConfig { net: NetConfig { members: 1, ..self.net }, ..self.clone() }
     }
 
     /// Member `i`'s seed.
@@ -182,9 +213,72 @@ pub fn train(
     member_validation: bool,
     mut on_epoch: impl FnMut(&EpochReport) -> bool,
 ) -> crate::error::Result<(Params, Vec<EpochReport>)> {
+    let seeds: Vec<u64> = (0..cfg.net.members).map(|i| cfg.member_seed(i)).collect();
+    if cfg.stopping == Stopping::Together || cfg.net.members == 1 {
+        return train_seeded(cfg, &seeds, train_windows, val_windows, member_validation, on_epoch);
+    }
+    let mut parts = Vec::new();
+    let mut history = Vec::new();
+    let mut stopped = false;
+    for i in 0..cfg.net.members {
+        let (p, h) = train_member(cfg, i, train_windows, val_windows, member_validation, |r| {
+            let go = on_epoch(r);
+            stopped |= !go;
+            go
+        })?;
+        parts.push(p);
+        history.extend(h);
+        if stopped {
+            break;
+        }
+    }
+    if stopped && parts.len() < cfg.net.members {
+        // Stopped before every member was trained: the members trained so far are not
+        // the ensemble asked for; the caller reports the stop.
+        return Err(crate::error::Error::Interrupted(format!(
+            "{} of {} members were trained",
+            parts.len(),
+            cfg.net.members
+        )));
+    }
+    Ok((Params::concat(&parts), history))
+}
+
+/// Row blocks per batch of a member trained alone ([`Stopping::Member`]), whatever the
+/// threads: four keep two to four cores busy on one member.
+const MEMBER_BLOCKS: usize = 4;
+
+/// Member `index` of the ensemble `cfg` trained alone under [`Stopping::Member`]: the
+/// one-member network of [`TrainConfig::member_alone`] from the ensemble's seed for
+/// that member, on its own schedule. The same whether one run trains every member or a
+/// machine trains this one.
+pub fn train_member(
+    cfg: &Checked<TrainConfig>,
+    index: usize,
+    train_windows: &[Window],
+    val_windows: &[Window],
+    member_validation: bool,
+    on_epoch: impl FnMut(&EpochReport) -> bool,
+) -> crate::error::Result<(Params, Vec<EpochReport>)> {
+    let alone = cfg.member_alone().check()?;
+    train_seeded(&alone, &[cfg.member_seed(index)], train_windows, val_windows, member_validation, on_epoch)
+}
+
+/// [`train`] of the members seeded by `seeds` (one per member), side by side.
+fn train_seeded(
+    cfg: &Checked<TrainConfig>,
+    seeds: &[u64],
+    train_windows: &[Window],
+    val_windows: &[Window],
+    member_validation: bool,
+    mut on_epoch: impl FnMut(&EpochReport) -> bool,
+) -> crate::error::Result<(Params, Vec<EpochReport>)> {
     let members = cfg.net.members;
-    let seeds: Vec<u64> = (0..members).map(|i| cfg.member_seed(i)).collect();
-    let mut trainer = Trainer::new(Params::init(cfg.net, &seeds));
+    let mut trainer = Trainer::new(Params::init(cfg.net, seeds));
+    if cfg.stopping == Stopping::Member {
+        // A member trained alone gives the same weights on a machine of any size.
+        trainer.fixed_blocks = Some(MEMBER_BLOCKS);
+    }
     // Member m's example of window i: one sampled trajectory (and noise, inputs and
     // augmentation) from an RNG of its own, the same every epoch, or drawn anew each
     // epoch when `redraw` is set. Made batch by batch, so that memory is bounded by the
@@ -198,7 +292,7 @@ pub fn train(
     let weights = scene_weights(train_windows, cfg.scene_balance);
     let mut lr = cfg.learning_rate;
     // A parameter error stays one (exit 2), not a computation error.
-    let val_sensing = Sensing::new(cfg.q, RLevel::DEFAULT, 7)?;
+    let val_sensing = validation_sensing(cfg)?;
     let mut order: Vec<usize> = (0..train_windows.len()).collect();
     let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x0bad_cafe);
     let mut best: Option<(f64, Params)> = None;
@@ -323,6 +417,18 @@ fn scene_weights(windows: &[Window], balance: f64) -> Option<rand::distr::weight
     }
     let weights = windows.iter().map(|w| (counts[crate::data::scene_of_file(&w.file)] as f64).powf(-balance));
     rand::distr::weighted::WeightedIndex::new(weights).ok()
+}
+
+/// The sensing under which training scores the validation windows.
+fn validation_sensing(cfg: &TrainConfig) -> crate::error::Result<Sensing> {
+    Ok(Sensing::new(cfg.q, RLevel::DEFAULT, 7)?)
+}
+
+/// The validation NLL of `params` as a whole (the ensemble's, for several members),
+/// as training scores an epoch: what a model file's `best_val_nll` holds for an
+/// ensemble whose members stopped each on its own.
+pub fn ensemble_val_nll(params: &Params, cfg: &TrainConfig, windows: &[Window]) -> crate::error::Result<f64> {
+    Ok(validation_nll(params, cfg, windows, &validation_sensing(cfg)?))
 }
 
 /// The forecaster's NLL (nats per point) on validation windows at test-time inputs:

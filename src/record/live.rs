@@ -83,7 +83,7 @@ impl LiveScene {
     /// Logs the input frame at `t` (s): the forecasts that fell due, the time they took,
     /// and the agents that have left.
     pub fn frame(&mut self, t: f64, due: &[(Window, Forecast)], latency_ms: f64) -> Result<()> {
-        self.rec.set_duration_secs("time", t);
+        self.rec.set_scene_time(t);
         for (w, f) in due {
             let path = pedestrian_path(w, false);
             log_pedestrian(&self.rec, &path, w, f, &self.steps)?;

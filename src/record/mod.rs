@@ -29,7 +29,15 @@ pub struct Recording {
     _lock: WriteLock,
     finished: bool,
     viewer: std::cell::RefCell<Option<Viewer>>,
+    /// Whether the scene's times are dates (seconds since 1970, as a robot's clock
+    /// stamps them): decided by the first time set, the same for the whole recording.
+    dates: std::cell::OnceCell<bool>,
 }
+
+/// Scene times from this on (s, 2001-09-09) are read as dates: a robot log's or a CSV's
+/// stamps since 1970, which the viewer then shows as the date and time of day instead
+/// of ten-digit seconds.
+pub const DATE_FROM_S: f64 = 1e9;
 
 /// The stream to a viewer, and what went wrong with it.
 struct Viewer {
@@ -244,6 +252,7 @@ impl Recording {
             _lock: lock,
             finished: false,
             viewer: std::cell::RefCell::new(viewer),
+            dates: std::cell::OnceCell::new(),
         })
     }
 
@@ -263,6 +272,17 @@ impl Recording {
     /// Sets the duration timeline `name` (seconds) for what is logged next.
     pub fn set_duration_secs(&self, name: &'static str, secs: f64) {
         self.each(|s| s.set_duration_secs(name, secs));
+    }
+
+    /// Sets the scene's `time` timeline (seconds of the scene) for what is logged next:
+    /// a duration, or a date where the recording's first scene time is one
+    /// ([`DATE_FROM_S`]).
+    pub fn set_scene_time(&self, secs: f64) {
+        if *self.dates.get_or_init(|| secs >= DATE_FROM_S) {
+            self.each(|s| s.set_timestamp_secs_since_epoch("time", secs));
+        } else {
+            self.set_duration_secs("time", secs);
+        }
     }
 
     /// What is logged next is not on timeline `name`.

@@ -57,7 +57,7 @@ pub(super) fn combined_online(
         name: format!("{}+kf", net.name()),
         net,
         group,
-        sensing: sensing.clone(),
+        sensing: *sensing,
         threads,
         block_of,
         chunk: COMBINE_CHUNK,

@@ -27,7 +27,7 @@ mod selection;
 
 use combined::combined_online;
 pub use group::{Group, BLOCK_WINDOWS};
-use naming::{csv_sources, vru_sources};
+use naming::{bag_sources, csv_sources, vru_sources};
 pub use selection::{parse_indices, parse_time_range, Selection};
 
 /// Which named sources the scenes are of.
@@ -81,6 +81,11 @@ pub struct ForecastRequest {
     /// The user's CSV tracks (a file or a folder, its files the scenes) instead of
     /// `source`.
     pub csv: Option<PathBuf>,
+    /// A robot log's tracked people (a ROS 2 bag in MCAP storage: a `.mcap` file or
+    /// the bag's folder) instead of `source`; its scene is the bag's name.
+    pub mcap: Option<PathBuf>,
+    /// With `mcap`: the topic to read (default: the one topic of a known type).
+    pub topic: Option<String>,
     /// The ETH/UCY protocol whose test splits (and models) serve.
     #[serde(deserialize_with = "text::parsed")]
     pub protocol: Protocol,
@@ -187,6 +192,8 @@ impl ForecastRequest {
             source: SourceSet::EthUcy,
             scene: "all".into(),
             csv: None,
+            mcap: None,
+            topic: None,
             protocol: Protocol::Loo,
             model,
             model_file: None,
@@ -269,9 +276,14 @@ impl ForecastRequest {
         };
         let base = ForecastRequest { windows: None, tracks: None, time: None, ..self.clone() };
         match source {
-            Some(source) => Ok(ForecastRequest { source, scene: scene.trim().into(), csv: None, ..base }),
+            Some(source) => {
+                Ok(ForecastRequest { source, scene: scene.trim().into(), csv: None, mcap: None, topic: None, ..base })
+            }
+            None if crate::data::bag::is_bag(Path::new(other)) => {
+                Ok(ForecastRequest { mcap: Some(other.into()), csv: None, topic: None, scene: "all".into(), ..base })
+            }
             None if Path::new(other).exists() => {
-                Ok(ForecastRequest { csv: Some(other.into()), scene: "all".into(), ..base })
+                Ok(ForecastRequest { csv: Some(other.into()), mcap: None, topic: None, scene: "all".into(), ..base })
             }
             None => Err(ParamError::Invalid(format!(
                 "`ood_against` {other}: no source or file of that name: give vru, scenarios, eth_ucy, \
@@ -298,13 +310,29 @@ impl ForecastRequest {
                 to_end: true,
                 ..named(SourceSet::EthUcy, String::new())
             },
+            Source::Bag { path, topic, scene } => ForecastRequest {
+                mcap: Some(path.clone()),
+                topic: topic.clone(),
+                scene: scene.clone(),
+                to_end: true,
+                ..named(SourceSet::EthUcy, String::new())
+            },
         }
     }
 
-    /// The sources that `csv`, `source` and `scene` name.
+    /// Whether the tracks are the user's own (`csv` or `mcap`): forecast to their ends
+    /// with `to_end`.
+    pub fn users_tracks(&self) -> bool {
+        self.csv.is_some() || self.mcap.is_some()
+    }
+
+    /// The sources that `csv`, `mcap`, `source` and `scene` name.
     pub fn sources(&self) -> Result<Vec<Source>, Error> {
         if let Some(csv) = &self.csv {
             return csv_sources(csv, &self.scene);
+        }
+        if let Some(path) = &self.mcap {
+            return bag_sources(path, self.topic.as_deref(), &self.scene);
         }
         Ok(match self.source {
             SourceSet::EthUcy => match Scene::parse_list(&self.scene) {
@@ -351,7 +379,7 @@ impl ForecastRequest {
             let val =
                 if validation { crate::data::thin(src.validation(dir)?, CALIBRATION_WINDOWS) } else { Vec::new() };
             let g = Group::new(src, loaded.scene, loaded.scope, loaded.tracks, val, q);
-            out.push(if self.to_end && self.csv.is_some() { g.with_windows_to_end() } else { g });
+            out.push(if self.to_end && self.users_tracks() { g.with_windows_to_end() } else { g });
         }
         Ok(out)
     }
@@ -471,7 +499,7 @@ impl ForecastRequest {
             r_level: sensing.r_level.describe(self.r_level == RLevelChoice::Auto),
             // Real tracks carry their own noise: no seed draws any.
             seed: match g.source {
-                Source::Vru(_) | Source::VruStanding | Source::Csv { .. } => None,
+                Source::Vru(_) | Source::VruStanding | Source::Csv { .. } | Source::Bag { .. } => None,
                 _ => Some(self.seed),
             },
             scene: g.scene.clone(),
@@ -532,6 +560,12 @@ impl Check for ForecastRequest {
             }
         }
         let ignored = |flag: &str, why: &str| Err(ParamError::Invalid(format!("{flag} has no effect {why}: drop it")));
+        if self.csv.is_some() && self.mcap.is_some() {
+            return Err(ParamError::Invalid("`csv` and `mcap` both name the tracks: give one".into()));
+        }
+        if self.topic.is_some() && self.mcap.is_none() {
+            return ignored("`topic`", "without `mcap`");
+        }
         if self.combine_eta.is_some() && self.combine != Combine::Online {
             return ignored("`combine_eta`", "without `combine` online");
         }

@@ -1,5 +1,5 @@
-//! The sources a request's `scene` names among the user's CSV scenes and the VRU
-//! behaviours.
+//! The sources a request's `scene` names among the user's CSV scenes, a bag's one
+//! scene and the VRU behaviours.
 
 use crate::data::Behaviour;
 use crate::error::{Error, ParamError};
@@ -25,6 +25,18 @@ pub(super) fn csv_sources(csv: &Path, scenes: &str) -> Result<Vec<Source>, Error
         out.push(of(name.to_string()));
     }
     Ok(out)
+}
+
+/// The one source of a bag: `scenes` is `all` or the bag's name (its folder's, or its
+/// file's stem).
+pub(super) fn bag_sources(path: &Path, topic: Option<&str>, scenes: &str) -> Result<Vec<Source>, Error> {
+    let stem = if path.is_dir() { path.file_name() } else { path.file_stem() };
+    let name = stem.map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let scenes = scenes.trim();
+    if scenes != "all" && scenes != name {
+        return Err(Error::data(path, format!("no scene '{scenes}' in this bag: give `scene` all or {name}")));
+    }
+    Ok(vec![Source::Bag { path: path.to_path_buf(), topic: topic.map(String::from), scene: name }])
 }
 
 /// The VRU sources of `--scene`: behaviours, `all` of them, and `standing` (the

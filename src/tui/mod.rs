@@ -18,6 +18,7 @@ pub mod update;
 use crate::data::DataDir;
 use crate::error::{Error, ParamError};
 use crate::imported::ForecastsFile;
+use crate::source::UserTracks;
 use ratatui::backend::Backend;
 use ratatui::crossterm::event::{self, DisableMouseCapture, EnableMouseCapture};
 use ratatui::crossterm::execute;
@@ -25,7 +26,7 @@ use ratatui::layout::Rect;
 use ratatui::Terminal;
 use state::App;
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -74,7 +75,7 @@ where
 }
 
 /// Opens the app in this terminal, and restores the terminal on quit, error or panic.
-pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>, forecasts: &[PathBuf]) -> Result<(), Error> {
+pub fn run(dir: DataDir, user: &UserTracks, connect: Option<String>, forecasts: &[PathBuf]) -> Result<(), Error> {
     // A bad forecasts file is refused before the terminal is taken.
     let files = forecasts.iter().map(|p| ForecastsFile::read(p).map(Arc::new)).collect::<Result<Vec<_>, Error>>()?;
     if !std::io::stdout().is_terminal() {
@@ -84,7 +85,7 @@ pub fn run(dir: DataDir, csv: Option<&Path>, connect: Option<String>, forecasts:
         )
         .into());
     }
-    let mut app = App::new(dir, csv);
+    let mut app = App::new(dir, user);
     app.connect = connect;
     app.forecasts = files;
     let mut terminal = ratatui::try_init().map_err(|e| Error::io("<terminal>", e))?;

@@ -11,10 +11,10 @@ use crate::imported::ForecastsFile;
 use crate::job::Slot;
 use crate::metrics::Metrics;
 use crate::request::{ForecastRequest, Group};
-use crate::source::{csv_scenes, Source};
+use crate::source::{csv_scenes, Source, UserTracks};
 use ratatui::layout::Rect;
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 /// The R levels that `r` steps through.
@@ -199,7 +199,7 @@ pub struct App {
 }
 
 /// The sources, with missing ones marked.
-pub fn list_sources(dir: &DataDir, csv: Option<&Path>) -> Vec<SourceEntry> {
+pub fn list_sources(dir: &DataDir, user: &UserTracks) -> Vec<SourceEntry> {
     let mut out = Vec::new();
     let fetch = "missing: run scripts/fetch-data.sh".to_string();
     let entry = |name: &str, id, present: bool| SourceEntry {
@@ -220,7 +220,7 @@ pub fn list_sources(dir: &DataDir, csv: Option<&Path>) -> Vec<SourceEntry> {
     for s in Scenario::ALL {
         out.push(entry(s.name(), Source::Scenario(s), true));
     }
-    if let Some(csv) = csv {
+    if let Some(csv) = user.csv.as_deref() {
         match csv_scenes(csv) {
             Ok(scenes) => {
                 for scene in scenes {
@@ -234,12 +234,23 @@ pub fn list_sources(dir: &DataDir, csv: Option<&Path>) -> Vec<SourceEntry> {
             }),
         }
     }
+    if let Some(path) = &user.mcap {
+        // Read now, so that a bag that cannot be read is listed with its error.
+        let read = crate::data::bag::read_bag(path, user.topic.as_deref());
+        let id = |scene: String| Source::Bag { path: path.clone(), topic: user.topic.clone(), scene };
+        out.push(match read {
+            Ok(bag) => entry(&bag.scene.clone(), id(bag.scene), true),
+            Err(e) => {
+                SourceEntry { name: path.display().to_string(), id: id(String::new()), missing: Some(e.to_string()) }
+            }
+        });
+    }
     out
 }
 
 impl App {
-    pub fn new(dir: DataDir, csv: Option<&Path>) -> Self {
-        let sources = list_sources(&dir, csv);
+    pub fn new(dir: DataDir, user: &UserTracks) -> Self {
+        let sources = list_sources(&dir, user);
         let source_sel = sources.iter().position(|s| s.missing.is_none()).unwrap_or(0);
         App {
             models_dir: dir.root.join("models"),

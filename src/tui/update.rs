@@ -402,7 +402,7 @@ mod tests {
 
     fn app_on_scenarios() -> (tempfile::TempDir, App) {
         let tmp = tempfile::tempdir().unwrap();
-        let mut app = App::new(DataDir::new(tmp.path()), None);
+        let mut app = App::new(DataDir::new(tmp.path()), &Default::default());
         app.model = ModelKind::Kf;
         (tmp, app)
     }

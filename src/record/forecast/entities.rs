@@ -2,6 +2,7 @@
 //! and regions (and modes), the highlighted window, the horizon playout, the summary.
 
 use super::*;
+use crate::data::PRED_LEN;
 
 /// Draw order of each region kind (higher on top): the total, the largest, at the
 /// bottom, then aleatoric, epistemic and sensing (usually the smallest) on top, so
@@ -205,7 +206,7 @@ pub fn log_window(
 ) -> Result<()> {
     let t = w.last_observed_seconds();
     rec.set_time_sequence("window", index);
-    rec.set_duration_secs("time", t);
+    rec.set_scene_time(t);
     let log = |path: &str, a: &dyn rerun::AsComponents| rec.log(path, a);
     let last = pts(&w.observed()[OBS_LEN - 1..])[0];
     // The pedestrian's own entity: what the crowd shows as the scene plays.
@@ -245,8 +246,20 @@ pub fn log_window(
     log("identity/pedestrian", &TextDocument::new(w.ped_id.clone()))?;
     log("identity/start_frame", &Scalars::single(w.start_frame as f64))?;
     log("identity/observed_speed", &Scalars::single(w.observed_speed()))?;
-    let mut lines =
-        vec![format!("**window {index}**: `{}`\n", w.id()), format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde)];
+    let errors = match w.known {
+        0 => "- no truth recorded after this window (a track's latest): the forecast alone".to_string(),
+        PRED_LEN => format!("- ADE {:.3} m, FDE {:.3} m", m.ade, m.fde),
+        k => {
+            // The truth stops before 4.8 s: the error over the steps it has.
+            let means: Vec<[f64; 2]> = f.steps.iter().map(|s| s.mean).collect();
+            let (mean_error, last) = crate::modes::displacement(&means, w.future());
+            format!(
+                "- the truth's {k} recorded steps (of {PRED_LEN}): mean error {mean_error:.3} m, {last:.3} m at {:.1} s",
+                k as f64 * crate::filter::DT_S
+            )
+        }
+    };
+    let mut lines = vec![format!("**window {index}**: `{}`\n", w.id()), errors];
     for (path, name, v) in [
         ("metrics/error/ade", "ade", Some(m.ade)),
         ("metrics/error/fde", "fde", Some(m.fde)),

@@ -192,7 +192,7 @@ pub fn write_windows(
     let done = pipeline.for_each(&windows, |i, w, o, f| {
         while let Some((_, at, p)) = leaving.next_if(|(k, _, _)| k.is_some_and(|k| k <= i)) {
             rec.set_time_sequence("window", i as i64);
-            rec.set_duration_secs("time", at);
+            rec.set_scene_time(at);
             rec.log(p, &Clear::recursive())?;
         }
         // Scored only where the whole 4.8 s truth is recorded (a track's last windows
@@ -230,7 +230,7 @@ pub fn write_windows(
     // The pedestrians still present when the windows end leave 0.4 s after their last.
     rec.disable_timeline("window");
     for (_, at, p) in leaving.filter(|(k, _, _)| k.is_none_or(|k| k >= done)) {
-        rec.set_duration_secs("time", at);
+        rec.set_scene_time(at);
         rec.log(p, &Clear::recursive())?;
     }
     log_frame(&rec, &bounds)?;
