@@ -13,7 +13,7 @@
 # 3. VRU by behaviour (the all-scene models, R = 5 %): miss rate, PICP total before
 #    recalibration, NLL (mixture) and minFDE; also K = 6 trained with --starts 0.1 and
 #    0.3 (all-k6-starts10-ensemble, all-k6-starts30-ensemble) where they are there.
-# 4. K side by side on hotel (K = 1, 3, 6, 12, and 6 without --still-mode, where
+# 4. K side by side on hotel (K = 1, 3, 6, 12, 20, and 6 without --still-mode, where
 #    trained): the mean, best of 20, NLL and MACE at R = 0, and the cost: `pedcast bench
 #    --part train` (one member, the same epoch) and the trained models' seconds per epoch.
 # Prints markdown; --docs also puts 1-3 into docs/evaluation.md and 4 into
@@ -40,7 +40,7 @@ for s in eth hotel univ zara1 zara2; do
   done
 done
 for s in hotel; do
-  for k in 3 6-nostill 12; do
+  for k in 3 6-nostill 12 20; do
     f="data/models/experiments/loo-$s-k$k-ensemble.json"
     [[ -f $f && ! -f $tmp/k$k-$s-0.json ]] && run "k$k-$s-0" --model ensemble --model-file "$f" --scene "$s" --r-level 0
   done
@@ -135,7 +135,7 @@ tmp = sys.argv[1]
 bench = json.load(open(f"{tmp}/bench.json"))
 rate = {"1": bench["train_windows_per_s_m1"], "3": bench["train_windows_per_s_m1_k3"],
         "6": bench["train_windows_per_s_m1_k6"], "6-nostill": bench["train_windows_per_s_m1_k6"],
-        "12": bench["train_windows_per_s_m1_k12"]}
+        "12": bench["train_windows_per_s_m1_k12"], "20": bench["train_windows_per_s_m1_k20"]}
 f2 = lambda v: "-" if v is None else f"{v:.3f}"
 print("K side by side on hotel's loo test windows at R = 0 (M = 3 each, `--still-mode` for K > 1; `6, no still")
 print("mode` is K = 6 without it, every mode's correction scaled by at least 0.5 m/s).")
@@ -146,7 +146,7 @@ print()
 print("| scene | K | ADE / FDE | minADE20 / minFDE20 (paths) | (mode means) | nll | nll_mixture | MACE | epoch cost (bench) | s per epoch (trained) |")
 print("|---|---|---|---|---|---|---|---|---|---|")
 for s in ["hotel"]:
-    for k in ["1", "3", "6", "6-nostill", "12"]:
+    for k in ["1", "3", "6", "6-nostill", "12", "20"]:
         p = f"{tmp}/k{k}-{s}-0.json"
         if not os.path.exists(p):
             continue

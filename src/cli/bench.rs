@@ -53,10 +53,11 @@ pub struct BenchReport {
     pub cell: CellKind,
     pub train_windows_per_s_m1: Option<f64>,
     pub train_windows_per_s_m3: Option<f64>,
-    /// One member of 3, 6 and 12 modes (`train --modes K`).
+    /// One member of 3, 6, 12 and 20 modes (`train --modes K`).
     pub train_windows_per_s_m1_k3: Option<f64>,
     pub train_windows_per_s_m1_k6: Option<f64>,
     pub train_windows_per_s_m1_k12: Option<f64>,
+    pub train_windows_per_s_m1_k20: Option<f64>,
     /// The time per epoch of six modes over one (M = 1, the same windows).
     pub train_epoch_ratio_k6_over_k1: Option<f64>,
     /// An M = 3 ensemble of six modes forecasting 256 windows at once (ms per window).
@@ -92,9 +93,9 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
     let windows: Vec<_> = all.iter().cycle().take(640).cloned().collect();
     // Every configuration's epoch in interleaved rounds (a warm-up round, then 5), so
     // that the machine's drift falls on each alike; the median round of each.
-    let mut train_rate = [None; 5];
+    let mut train_rate = [None; 6];
     if part != Part::Infer {
-        let configs: Vec<Checked<TrainConfig>> = [(1usize, 1usize), (3, 1), (1, 3), (1, 6), (1, 12)]
+        let configs: Vec<Checked<TrainConfig>> = [(1usize, 1usize), (3, 1), (1, 3), (1, 6), (1, 12), (1, 20)]
             .into_iter()
             .map(|(members, modes)| {
                 let speed_floor_mps = if modes > 1 { crate::model::network::DEFAULT_SPEED_FLOOR_MPS } else { 0.0 };
@@ -194,6 +195,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
         train_windows_per_s_m1_k3: train_rate[2],
         train_windows_per_s_m1_k6: train_rate[3],
         train_windows_per_s_m1_k12: train_rate[4],
+        train_windows_per_s_m1_k20: train_rate[5],
         train_epoch_ratio_k6_over_k1: train_rate[0].zip(train_rate[3]).map(|(k1, k6)| k1 / k6),
         infer_ms_per_window_m3_k6_b256: b256_k6,
         infer_ms_per_window_m3_b1: b1,
@@ -229,6 +231,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
                 ("train_windows_per_s_m1_k3", num(report.train_windows_per_s_m1_k3, 0), "windows/s"),
                 ("train_windows_per_s_m1_k6", num(report.train_windows_per_s_m1_k6, 0), "windows/s"),
                 ("train_windows_per_s_m1_k12", num(report.train_windows_per_s_m1_k12, 0), "windows/s"),
+                ("train_windows_per_s_m1_k20", num(report.train_windows_per_s_m1_k20, 0), "windows/s"),
                 ("train_epoch_ratio_k6_over_k1", num(report.train_epoch_ratio_k6_over_k1, 3), "x"),
                 ("infer_ms_per_window_m3_b1", num(report.infer_ms_per_window_m3_b1, 4), "ms"),
                 ("infer_ms_per_window_m3_b256", num(report.infer_ms_per_window_m3_b256, 4), "ms"),

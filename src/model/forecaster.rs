@@ -297,6 +297,23 @@ impl NetworkForecaster {
                                 )
                             })
                             .collect();
+                        // The filter's forecast in the heading frame is (speed k dt, 0).
+                        let cv = |k: usize| ex.speed as f64 * (k + 1) as f64 * DT_S;
+                        // With several modes the shrink moves the sample's mixture as a
+                        // whole: its mean goes where one mode's would, and its modes keep
+                        // their spread about it. The shrink is fitted on the mean alone;
+                        // pulling each mode toward the filter would merge the modes.
+                        let offsets: Option<Vec<[f64; 2]>> = shrink.filter(|_| modes > 1).map(|shrink| {
+                            (0..PRED_LEN)
+                                .map(|k| {
+                                    let m = weights.iter().enumerate().fold([0.0, 0.0], |a, (j, &w)| {
+                                        let mu = decode(k, j).mean;
+                                        [a[0] + w * mu[0] as f64, a[1] + w * mu[1] as f64]
+                                    });
+                                    [(cv(k) + shrink[k] * (m[0] - cv(k))) - m[0], shrink[k] * m[1] - m[1]]
+                                })
+                                .collect()
+                        });
                         let modes = weights
                             .iter()
                             .enumerate()
@@ -305,10 +322,10 @@ impl NetworkForecaster {
                                     .map(|k| {
                                         let out = decode(k, j);
                                         let mut mu = out.mean.map(|v| v as f64);
-                                        if let Some(shrink) = shrink {
-                                            // The filter's forecast in the heading frame is (speed k dt, 0).
-                                            let cv = ex.speed as f64 * (k + 1) as f64 * DT_S;
-                                            mu = [cv + shrink[k] * (mu[0] - cv), shrink[k] * mu[1]];
+                                        if let Some(offsets) = &offsets {
+                                            mu = [mu[0] + offsets[k][0], mu[1] + offsets[k][1]];
+                                        } else if let Some(shrink) = shrink {
+                                            mu = [cv(k) + shrink[k] * (mu[0] - cv(k)), shrink[k] * mu[1]];
                                         }
                                         let (sx, sy, r) =
                                             ((out.log_sx as f64).exp(), (out.log_sy as f64).exp(), out.rho as f64);
@@ -570,5 +587,53 @@ mod tests {
             }
         }
         assert!((net.steps[11].mean[1] - (ex.origin[1] + 0.5 * 4.8)).abs() > 1e-3, "the head moves the mean");
+    }
+
+    /// With several modes the shrink moves each member's mixture as a whole: its mean is
+    /// shrunk as one mode's would be, and its modes keep their offsets from that mean.
+    #[test]
+    fn the_shrink_moves_a_member_s_modes_together() {
+        let config = NetConfig { members: 2, modes: 3, speed_floor_mps: 0.5, still_mode: true, ..Default::default() };
+        let mut params = Params::init(config, &[3, 4]);
+        params.fill("head.w", 0.04).unwrap();
+        let ex = example([1.0, 0.5]);
+        let net = NetworkForecaster::new(params.clone(), Method::Ensemble, "e", 0)
+            .forecast_examples(std::slice::from_ref(&ex))
+            .remove(0);
+        for factor in [0.0, 0.5] {
+            let shrunk = NetworkForecaster {
+                shrink: Some(Shrink::uniform([factor; PRED_LEN])),
+                ..NetworkForecaster::new(params.clone(), Method::Ensemble, "e", 0)
+            };
+            let f = shrunk.forecast_examples(std::slice::from_ref(&ex)).remove(0);
+            for k in 0..PRED_LEN {
+                let t = 0.4 * (k + 1) as f64;
+                let kf = [ex.origin[0] + t, ex.origin[1] + 0.5 * t];
+                for i in 0..2 {
+                    let want = kf[i] + factor * (net.steps[k].mean[i] - kf[i]);
+                    assert!((f.steps[k].mean[i] - want).abs() < 1e-5, "factor {factor}, step {k}");
+                }
+                // Member m's modes are components 3 m .. 3 m + 3: their offsets from their
+                // member's mean are the unshrunk network's.
+                for m in 0..2 {
+                    let mean_of = |fc: &Forecast| {
+                        fc.components[3 * m..3 * m + 3]
+                            .iter()
+                            .fold([0.0, 0.0], |a, c| [a[0] + 2.0 * c.weight * c.steps[k].0[0], a[1] + 2.0 * c.weight * c.steps[k].0[1]])
+                    };
+                    let (a, b) = (mean_of(&net), mean_of(&f));
+                    for j in 3 * m..3 * m + 3 {
+                        for i in 0..2 {
+                            let (before, after) = (net.components[j].steps[k].0[i] - a[i], f.components[j].steps[k].0[i] - b[i]);
+                            assert!((before - after).abs() < 1e-9, "factor {factor}, step {k}, mode {j}");
+                        }
+                    }
+                }
+            }
+            assert!(
+                (net.components[1].steps[11].0[0] - net.components[2].steps[11].0[0]).abs() > 1e-3,
+                "the modes are apart"
+            );
+        }
     }
 }
