@@ -197,10 +197,10 @@ fn a_network_of_several_modes_records_its_modes() {
     assert!(status.success());
     verify(&out);
     let rows = rows_per_entity(&out);
-    for e in ["forecast/modes", "regions/modes"] {
+    for e in ["forecast/modes", "forecast/modes/ends", "regions/modes"] {
         assert_eq!(pedestrian_rows(&rows, e), 4, "{e}: {rows:?}");
     }
-    for e in ["/scene/playout/modes", "/scene/playout/regions/modes"] {
+    for e in ["/scene/playout/modes", "/scene/playout/modes/ends", "/scene/playout/regions/modes"] {
         assert_eq!(rows.get(e), Some(&12), "{e}: {rows:?}");
     }
     for e in ["/key/modes", "/key/mode_regions"] {

@@ -95,8 +95,9 @@ pub(super) fn log_regions(rec: &Recording, base: &EntityPath, f: &Forecast, step
     Ok(())
 }
 
-/// Logs the drawn modes of a forecast of several modes under `path` (one strip each,
-/// labelled with its weight, more opaque for a heavier mode, up to step `upto`) and
+/// Logs the drawn modes of a forecast of several modes under `path` (one strip each, up
+/// to step `upto`, more opaque for a heavier mode, its weight on a point at its end
+/// under `path/ends`) and
 /// their regions at `steps` under `regions`; nothing for one mode.
 pub(super) fn log_modes(
     rec: &Recording,
@@ -116,12 +117,18 @@ pub(super) fn log_modes(
         .map(|c| pts(&std::iter::once(last).chain(c.steps[..upto].iter().map(|s| s.0)).collect::<Vec<_>>()))
         .collect();
     let alpha = |weight: f64| (90.0 + 165.0 * weight.clamp(0.0, 1.0).sqrt()) as u8;
+    let colors: Vec<_> = modes.iter().map(|c| rgba([MODE[0], MODE[1], MODE[2], alpha(c.weight)])).collect();
+    // Each weight beside its path's end (a strip's own label sits at its middle, where
+    // the paths of a fan overlap).
+    let ends: Vec<[f32; 2]> = strips.iter().filter_map(|s| s.last().copied()).collect();
+    rec.log(path.clone(), &LineStrips2D::new(strips).with_colors(colors.clone()).with_draw_order(19.0))?;
     rec.log(
-        path,
-        &LineStrips2D::new(strips)
-            .with_colors(modes.iter().map(|c| rgba([MODE[0], MODE[1], MODE[2], alpha(c.weight)])))
+        child(&path, &["ends"]),
+        &Points2D::new(ends)
+            .with_colors(colors)
+            .with_radii([rerun::Radius::new_ui_points(2.5)])
             .with_labels(modes.iter().map(|c| format!("{:.2}", c.weight)))
-            .with_draw_order(19.0),
+            .with_draw_order(19.5),
     )?;
     let rings: Vec<Vec<[f32; 2]>> = modes
         .iter()
