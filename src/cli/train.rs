@@ -107,6 +107,10 @@ pub struct TrainArgs {
     /// factor in LO..HI (e.g. 0.5..2.5).
     #[arg(long)]
     pub scale: Option<String>,
+    /// With --modes above 1: train the first N epochs winner-takes-all (each window's
+    /// gradient to the mode whose mean path lies closest to it), then on the mixture NLL.
+    #[arg(long, default_value_t = 0)]
+    pub wta_epochs: usize,
     /// Draw every training example anew each epoch.
     #[arg(long)]
     pub redraw: bool,
@@ -279,6 +283,7 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
         redraw: args.redraw,
         scene_balance: args.scene_balance,
         stopping,
+        wta_epochs: args.wta_epochs,
     })
 }
 

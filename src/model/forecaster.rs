@@ -609,22 +609,23 @@ mod tests {
             for k in 0..PRED_LEN {
                 let t = 0.4 * (k + 1) as f64;
                 let kf = [ex.origin[0] + t, ex.origin[1] + 0.5 * t];
-                for i in 0..2 {
-                    let want = kf[i] + factor * (net.steps[k].mean[i] - kf[i]);
+                for (i, base) in kf.iter().enumerate() {
+                    let want = base + factor * (net.steps[k].mean[i] - base);
                     assert!((f.steps[k].mean[i] - want).abs() < 1e-5, "factor {factor}, step {k}");
                 }
                 // Member m's modes are components 3 m .. 3 m + 3: their offsets from their
                 // member's mean are the unshrunk network's.
                 for m in 0..2 {
                     let mean_of = |fc: &Forecast| {
-                        fc.components[3 * m..3 * m + 3]
-                            .iter()
-                            .fold([0.0, 0.0], |a, c| [a[0] + 2.0 * c.weight * c.steps[k].0[0], a[1] + 2.0 * c.weight * c.steps[k].0[1]])
+                        fc.components[3 * m..3 * m + 3].iter().fold([0.0, 0.0], |a, c| {
+                            [a[0] + 2.0 * c.weight * c.steps[k].0[0], a[1] + 2.0 * c.weight * c.steps[k].0[1]]
+                        })
                     };
                     let (a, b) = (mean_of(&net), mean_of(&f));
                     for j in 3 * m..3 * m + 3 {
                         for i in 0..2 {
-                            let (before, after) = (net.components[j].steps[k].0[i] - a[i], f.components[j].steps[k].0[i] - b[i]);
+                            let (before, after) =
+                                (net.components[j].steps[k].0[i] - a[i], f.components[j].steps[k].0[i] - b[i]);
                             assert!((before - after).abs() < 1e-9, "factor {factor}, step {k}, mode {j}");
                         }
                     }

@@ -123,6 +123,9 @@ pub struct Trainer {
     /// busy, [`blocks_per_member`]); the gradient's sums then run in the same order on
     /// any number of threads, so the trained weights are the same bits everywhere.
     pub fixed_blocks: Option<usize>,
+    /// Several modes: winner-takes-all responsibilities instead of the posterior ones
+    /// (the warm start of `TrainConfig::wta_epochs`).
+    pub wta: bool,
 }
 
 impl Trainer {
@@ -135,6 +138,7 @@ impl Trainer {
             step: 0,
             jobs: Vec::new(),
             fixed_blocks: None,
+            wta: false,
         }
     }
 
@@ -155,7 +159,7 @@ impl Trainer {
             self.jobs.push((Cache::default(), vec![0.0; per]));
         }
         let points = (PRED_LEN * members * b) as f32;
-        let weights = &self.weights;
+        let (weights, wta) = (&self.weights, self.wta);
         let run = |((cache, grad), (m, range)): (&mut (Cache, Vec<f32>), &Job)| {
             let p = weights.member(*m);
             let ex = &batch.examples[*m][range.clone()];
@@ -176,6 +180,7 @@ impl Trainer {
                     beta,
                     sensing_weight,
                     points,
+                    wta,
                     &mut d_raw,
                     &mut d_logits,
                 );

@@ -14,6 +14,12 @@
 //! gradient at each step (behind a stop-gradient, as above), so that the gradient of
 //! mode `k` at step `t` is `r_k stop(det(Sigma_kt)^(beta/2)) d nll_kt`, `r_k` the mode's
 //! responsibility for the path, and the logits' gradient is `w_k - r_k`.
+//!
+//! Under a winner-takes-all warm start (`wta`) the responsibilities are one-hot
+//! instead: the mode whose mean path lies closest to the truth (the least sum of
+//! squared displacements over the steps) takes the window's whole gradient, and the
+//! logits learn to pick it (`w_k - [k = winner]`, the cross-entropy's gradient). The
+//! sums still report the mixture NLL, so that epochs compare across the warm start.
 
 use super::features::{Example, Targets};
 use super::network::{decode_mode, decode_point, NetConfig, MODE_FEATURES, OUT_FEATURES};
@@ -150,6 +156,7 @@ pub fn mixture_loss_and_gradient(
     beta: f32,
     sensing_weight: f32,
     points: f32,
+    wta: bool,
     d_raw: &mut [f32],
     d_logits: &mut [f32],
 ) -> LossSums {
@@ -160,11 +167,14 @@ pub fn mixture_loss_and_gradient(
     // the sensing covariance per step.
     let mut grid: Vec<PointNll> = Vec::with_capacity(modes * PRED_LEN);
     let mut sensing = [[0.0f32; 3]; PRED_LEN];
+    // Per mode, the squared displacements of its mean path (for the winner-takes-all).
+    let mut sq_dist = vec![0.0f64; modes];
     for j in 0..b {
         let s = ex[j].speed;
         let scale = |m: usize| out.config.correction_scale(s, m);
         let row = |k: usize| &out.raw[(k * b + j) * f..][..f];
         grid.clear();
+        sq_dist.fill(0.0);
         for m in 0..modes {
             for (k, (sensing_k, target)) in sensing.iter_mut().zip(&targets[j].future).enumerate() {
                 let r = row(k);
@@ -173,6 +183,7 @@ pub fn mixture_loss_and_gradient(
                 if m == 0 {
                     *sensing_k = o.sensing;
                 }
+                sq_dist[m] += ((o.mean[0] - target[0]).powi(2) + (o.mean[1] - target[1]).powi(2)) as f64;
                 grid.push(PointNll::new(mode, o.mean, o.rho, *target));
             }
         }
@@ -187,7 +198,12 @@ pub fn mixture_loss_and_gradient(
         let top = scores.iter().fold(f64::NEG_INFINITY, |a, &v| a.max(v));
         let z: f64 = scores.iter().map(|v| (v - top).exp()).sum();
         sums.weighted_nll -= top + z.ln();
-        let resp: Vec<f64> = scores.iter().map(|v| (v - top).exp() / z).collect();
+        let resp: Vec<f64> = if wta {
+            let winner = (1..modes).fold(0, |best, m| if sq_dist[m] < sq_dist[best] { m } else { best });
+            (0..modes).map(|m| if m == winner { 1.0 } else { 0.0 }).collect()
+        } else {
+            scores.iter().map(|v| (v - top).exp() / z).collect()
+        };
         for (m, d) in d_logits[j * modes..(j + 1) * modes].iter_mut().enumerate() {
             *d = ((w[m] - resp[m]) as f32) * inv_n;
         }
@@ -272,6 +288,48 @@ mod tests {
                 assert!((got - want).abs() < 1e-5 * (1.0 + want.abs()), "[{i}][{j}] {got} vs {want}");
             }
         }
+    }
+
+    /// Winner-takes-all: the mode whose mean path lies closest to the truth takes the
+    /// whole gradient, as the mixture's would be were its responsibility 1 (the other
+    /// mode's weight made negligible), and the logits get `w - onehot`.
+    #[test]
+    fn winner_takes_all_sends_the_gradient_to_the_closest_mode() {
+        let config = NetConfig { modes: 2, speed_floor_mps: 0.5, ..Default::default() };
+        let f = config.out_features();
+        let positions: Vec<[f64; 2]> = (0..8).map(|k| [0.4 * k as f64, 0.0]).collect();
+        let ex = Example::new(&positions, &[Cov2::isotropic(0.01); 8], [1.0, 0.0], positions[7]);
+        // Mode 0 on constant velocity, mode 1 bent left; the truth bends left a little more.
+        let mut raw = vec![0.0f32; PRED_LEN * f];
+        let mut t = Targets { future: [[0.0; 2]; PRED_LEN], sensing: [[1.0, 0.0, 1.0]; PRED_LEN] };
+        for k in 0..PRED_LEN {
+            let r = &mut raw[k * f..(k + 1) * f];
+            r[..5].copy_from_slice(&[0.0, 0.0, -0.5, -0.7, 0.1]);
+            r[5..10].copy_from_slice(&[-0.1, 0.1 * k as f32, -0.3, -0.2, -0.2]);
+            t.future[k] = [0.4 * (k + 1) as f32 - 0.12, 0.11 * k as f32 + 0.05];
+        }
+        let points = PRED_LEN as f32;
+        let run = |logits: &[f32], wta: bool| {
+            let out = MixtureOutputs { raw: &raw, logits, config: &config };
+            let (mut d_raw, mut d_logits) = (vec![0.0f32; raw.len()], vec![0.0f32; 2]);
+            mixture_loss_and_gradient(&out, &[&ex], &[&t], 0.0, 0.0, points, wta, &mut d_raw, &mut d_logits);
+            (d_raw, d_logits)
+        };
+        let logits = [0.4f32, -0.2];
+        let (wta_raw, wta_logits) = run(&logits, true);
+        let (mix_raw, _) = run(&[-40.0, 0.0], false);
+        let (soft_raw, _) = run(&logits, false);
+        for k in 0..PRED_LEN {
+            for i in 0..5 {
+                assert_eq!(wta_raw[k * f + i], 0.0, "mode 0 gets nothing at step {k}");
+                let (got, want) = (wta_raw[k * f + 5 + i], mix_raw[k * f + 5 + i]);
+                assert!((got - want).abs() < 1e-6 * (1.0 + want.abs()), "step {k} [{i}]: {got} vs {want}");
+            }
+        }
+        assert!(soft_raw[..5].iter().any(|v| v.abs() > 1e-6), "the posterior gives mode 0 a share");
+        let w = super::super::network::mode_weights(&logits);
+        assert!((wta_logits[0] - w[0] as f32 / points).abs() < 1e-7);
+        assert!((wta_logits[1] - (w[1] as f32 - 1.0) / points).abs() < 1e-7);
     }
 
     /// The sensing term's gradient by central differences of its mean.

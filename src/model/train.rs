@@ -55,6 +55,14 @@ pub struct TrainConfig {
     /// How an ensemble's members stop (absent from a model file: together).
     #[serde(default, skip_serializing_if = "Stopping::is_together")]
     pub stopping: Stopping,
+    /// Several modes: the first this many epochs train winner-takes-all (each window's
+    /// gradient to its closest mode only), the rest on the mixture NLL.
+    #[serde(default, skip_serializing_if = "is_zero_epochs")]
+    pub wta_epochs: usize,
+}
+
+fn is_zero_epochs(n: &usize) -> bool {
+    *n == 0
 }
 
 fn no_decay() -> f64 {
@@ -101,6 +109,7 @@ impl TrainConfig {
             redraw: false,
             scene_balance: 0.0,
             stopping: Stopping::Together,
+            wta_epochs: 0,
         }
     }
 
@@ -172,6 +181,9 @@ impl Check for TrainConfig {
                 "`mean_inputs` and `scene_balance` must be in [0, 1], got {} and {}",
                 r.mean_inputs, self.scene_balance
             ));
+        }
+        if self.wta_epochs > 0 && self.net.modes == 1 {
+            return bad("`wta_epochs` is for networks of several modes (--modes above 1)".into());
         }
         if !(0.0..=1.0).contains(&r.starts) {
             return bad(format!("`starts` must be in [0, 1], got {}", r.starts));
@@ -304,6 +316,7 @@ fn train_seeded(
             Some(w) => order = (0..train_windows.len()).map(|_| w.sample(&mut rng)).collect(),
             None => order.shuffle(&mut rng),
         }
+        trainer.wta = epoch <= cfg.wta_epochs;
         let sums = train_epoch(&mut trainer, cfg, &order, &|m, i| example(m, i, epoch as u64), lr, &mut rng);
         let params = trainer.weights.clone();
         let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing);
