@@ -11,8 +11,8 @@
 # 2. The mean and the fit per loo scene at R = 0 and 5 %: ADE, FDE, nll (moment
 #    Gaussian), nll_mixture, nll_kde, PICP total, MACE and online MACE.
 # 3. VRU by behaviour (the all-scene models, R = 5 %): miss rate, PICP total before
-#    recalibration, NLL (mixture) and minFDE; also K = 6 trained with --starts 0.1 and
-#    0.3 (all-k6-starts10-ensemble, all-k6-starts30-ensemble) where they are there.
+#    recalibration, NLL (mixture) and minFDE; also K = 6 trained with --starts 0.1, 0.3,
+#    0.6 and 0.8 (all-k6-startsNN-ensemble) where they are there.
 # 4. K side by side on hotel (K = 1, 3, 6, 12, 20, and 6 without --still-mode, where
 #    trained): the mean, best of 20, NLL and MACE at R = 0, and the cost: `pedcast bench
 #    --part train` (one member, the same epoch) and the trained models' seconds per epoch.
@@ -55,7 +55,7 @@ done
 behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --source vru --scene "$behaviours"
-for k in "${ks[@]}" 6-starts10 6-starts30; do
+for k in "${ks[@]}" 6-starts10 6-starts30 6-starts60 6-starts80; do
   f="data/models/experiments/all-k$k-ensemble.json"
   [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
 done
@@ -113,7 +113,9 @@ for r in ["0", "5"]:
 print()
 label["k6-starts10"] = "K = 6, --starts 0.1"
 label["k6-starts30"] = "K = 6, --starts 0.3"
-models += ["k6-starts10", "k6-starts30"]
+label["k6-starts60"] = "K = 6, --starts 0.6"
+label["k6-starts80"] = "K = 6, --starts 0.8"
+models += ["k6-starts10", "k6-starts30", "k6-starts60", "k6-starts80"]
 vru = {m: rows(f"{m}-vru") for m in models}
 vm = [m for m in models if vru[m]]
 print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off;")

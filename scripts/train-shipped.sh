@@ -99,7 +99,7 @@ if want modes; then
   done
   # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble again.
   if [[ -z ${MODES_SCENES:-} ]]; then
-    for f in 10 30; do
+    for f in 10 30 60 80; do
       job "data/models/experiments/all-k6-starts$f-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
         --starts "0.$f" "${common[@]}"
     done
