@@ -3,7 +3,7 @@
 # K modes (data/models/experiments/loo-SCENE-kK-ensemble and all-kK-ensemble, made by
 # `scripts/train-shipped.sh modes`) and kf.
 #
-#   scripts/modes-table.sh [--docs] [K ...]      (default K: 6)
+#   scripts/modes-table.sh [--docs] [K ...]      (default K: 6 20m1; KmN: M = N members)
 #
 # 1. Best of 20 per loo scene at R = 0: sampled paths (min_ade / min_fde) and, for K
 #    modes, the mode means (min_ade_modes / min_fde_modes); the published means beside
@@ -22,7 +22,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 docs=false
 if [[ ${1:-} == --docs ]]; then docs=true; shift; fi
-ks=("${@:-6}")
+if (($#)); then ks=("$@"); else ks=(6 20m1); fi
 source scripts/pedcast-bin.sh
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 run() { # file, eval args...
@@ -72,7 +72,8 @@ def one(name):
 models = ["kf", "k1"] + [f"k{k}" for k in ks]
 label = {"kf": "kf", "k1": "ensemble, K = 1 (shipped)"}
 for k in ks:
-    label[f"k{k}"] = f"ensemble, K = {k}"
+    # `20m1`: one network (M = 1) of 20 modes.
+    label[f"k{k}"] = f"one network, K = {k[:-2]}" if k.endswith("m1") else f"ensemble, K = {k}"
 have = [m for m in models if all(one(f"{m}-{s}-0") for s in scenes)]
 f2 = lambda v: "-" if v is None else f"{v:.3f}"
 def pair(r, a, b):

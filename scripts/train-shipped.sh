@@ -97,6 +97,11 @@ if want modes; then
       job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" --still-mode "${common[@]}"
     done
   done
+  # One network of 20 modes (M = 1), the same recipe: the best of its 20 mode means against
+  # the ensembles' pooled modes (scripts/modes-table.sh).
+  for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
+    job "data/models/experiments/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
+  done
   # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble again.
   if [[ -z ${MODES_SCENES:-} ]]; then
     for f in 10 30 60 80; do
