@@ -98,7 +98,10 @@ if want modes; then
     done
   done
   # One network of 20 modes (M = 1), the same recipe: the best of its 20 mode means against
-  # the ensembles' pooled modes (scripts/modes-table.sh).
+  # the ensembles' pooled modes (scripts/modes-table.sh); the all-scene one for VRU.
+  if [[ -z ${MODES_SCENES:-} ]]; then
+    job "data/models/experiments/all-k20m1-ensemble" --model ensemble --scene all --members 1 --modes 20 --still-mode "${common[@]}"
+  fi
   for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
     job "data/models/experiments/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
   done
