@@ -55,7 +55,7 @@ done
 behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --source vru --scene "$behaviours"
-for k in "${ks[@]}" 6-starts10 6-starts30 6-starts60 6-starts80; do
+for k in "${ks[@]}" 6-starts10 6-starts30 6-starts60 6-starts80 20m1-starts60; do
   f="data/models/experiments/all-k$k-ensemble.json"
   [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
 done
@@ -116,7 +116,8 @@ label["k6-starts10"] = "K = 6, --starts 0.1"
 label["k6-starts30"] = "K = 6, --starts 0.3"
 label["k6-starts60"] = "K = 6, --starts 0.6"
 label["k6-starts80"] = "K = 6, --starts 0.8"
-models += ["k6-starts10", "k6-starts30", "k6-starts60", "k6-starts80"]
+label["k20m1-starts60"] = "one network, K = 20, --starts 0.6"
+models += ["k6-starts10", "k6-starts30", "k6-starts60", "k6-starts80", "k20m1-starts60"]
 vru = {m: rows(f"{m}-vru") for m in models}
 vm = [m for m in models if vru[m]]
 print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off;")

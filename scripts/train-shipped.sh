@@ -101,6 +101,8 @@ if want modes; then
   # the ensembles' pooled modes (scripts/modes-table.sh); the all-scene one for VRU.
   if [[ -z ${MODES_SCENES:-} ]]; then
     job "data/models/experiments/all-k20m1-ensemble" --model ensemble --scene all --members 1 --modes 20 --still-mode "${common[@]}"
+    job "data/models/experiments/all-k20m1-starts60-ensemble" --model ensemble --scene all --members 1 --modes 20 --still-mode \
+      --starts 0.6 "${common[@]}"
   fi
   for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
     job "data/models/experiments/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
