@@ -5,7 +5,7 @@
 use super::features::Example;
 use super::features::SENSING_SCALE_M2;
 use super::kernels;
-use super::network::{decode_mode, decode_point, mode_weights, Masks, NetConfig, Params, MODE_FEATURES};
+use super::network::{decode_mode, decode_point, mode_weights, Masks, NetConfig, Params, PointOutputs, MODE_FEATURES};
 use crate::data::PRED_LEN;
 use crate::filter::DT_S;
 use crate::forecast::{Forecast, Forecaster, MemberStep, Observation, StepForecast};
@@ -275,20 +275,25 @@ impl NetworkForecaster {
                             vec![1.0]
                         };
                         let head = |k: usize| &raw[((k * members + m) * n_rows + col) * f..][..f];
-                        let decode = |k: usize, j: usize| {
-                            let r = head(k);
-                            if modes == 1 {
-                                decode_point(r, ex.speed, k)
-                            } else {
-                                decode_mode(
-                                    &r[MODE_FEATURES * j..][..MODE_FEATURES],
-                                    &r[MODE_FEATURES * modes..],
-                                    ex.speed,
-                                    config.correction_scale(ex.speed, j),
-                                    k,
-                                )
-                            }
-                        };
+                        // Mode j's step k at `j PRED_LEN + k`, each decoded once.
+                        let outs: Vec<PointOutputs> = (0..modes)
+                            .flat_map(|j| (0..PRED_LEN).map(move |k| (j, k)))
+                            .map(|(j, k)| {
+                                let r = head(k);
+                                if modes == 1 {
+                                    decode_point(r, ex.speed, k)
+                                } else {
+                                    decode_mode(
+                                        &r[MODE_FEATURES * j..][..MODE_FEATURES],
+                                        &r[MODE_FEATURES * modes..],
+                                        ex.speed,
+                                        config.correction_scale(ex.speed, j),
+                                        k,
+                                    )
+                                }
+                            })
+                            .collect();
+                        let decode = |k: usize, j: usize| &outs[j * PRED_LEN + k];
                         let sensing = (0..PRED_LEN)
                             .map(|k| {
                                 let se = decode(k, 0).sensing;
@@ -325,6 +330,8 @@ impl NetworkForecaster {
                                         if let Some(offsets) = &offsets {
                                             mu = [mu[0] + offsets[k][0], mu[1] + offsets[k][1]];
                                         } else if let Some(shrink) = shrink {
+                                            // One mode: its own mean shrunk, in this order of
+                                            // operations, so its figures stay to the bit.
                                             mu = [cv(k) + shrink[k] * (mu[0] - cv(k)), shrink[k] * mu[1]];
                                         }
                                         let (sx, sy, r) =

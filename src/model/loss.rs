@@ -183,7 +183,9 @@ pub fn mixture_loss_and_gradient(
                 if m == 0 {
                     *sensing_k = o.sensing;
                 }
-                sq_dist[m] += ((o.mean[0] - target[0]).powi(2) + (o.mean[1] - target[1]).powi(2)) as f64;
+                if wta {
+                    sq_dist[m] += ((o.mean[0] - target[0]).powi(2) + (o.mean[1] - target[1]).powi(2)) as f64;
+                }
                 grid.push(PointNll::new(mode, o.mean, o.rho, *target));
             }
         }
