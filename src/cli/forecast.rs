@@ -138,10 +138,8 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
         )
         .into());
     }
-    if let (Some(out), Some(input)) = (mcap_out, &args.bag.mcap) {
-        if same_file(out, input) {
-            return Err(Error::data(out, "is the input bag: give --out another file"));
-        }
+    if let Some(out) = mcap_out {
+        check_not_input(out, args.bag.mcap.as_deref(), "--out")?;
     }
     if let Some(out) = mcap_out {
         let file = ForecastsMcap::create(out)?;
@@ -167,10 +165,14 @@ pub fn run(dir: &DataDir, args: &ForecastArgs) -> Result<(), Error> {
     }
 }
 
-/// Whether the output `out` is the input bag `input` (its file, or a file in its folder;
-/// both existing).
-pub(super) fn same_file(out: &std::path::Path, input: &std::path::Path) -> bool {
-    matches!((out.canonicalize(), input.canonicalize()), (Ok(o), Ok(i)) if o == i || o.starts_with(&i))
+/// Refuses an MCAP output (given with `flag`) that is the input bag: its file, or a file
+/// in its folder (both existing).
+pub(super) fn check_not_input(out: &std::path::Path, bag: Option<&std::path::Path>, flag: &str) -> Result<(), Error> {
+    let same = |input: &std::path::Path| matches!((out.canonicalize(), input.canonicalize()), (Ok(o), Ok(i)) if o == i || o.starts_with(&i));
+    match bag {
+        Some(input) if same(input) => Err(Error::data(out, format!("is the input bag: give {flag} another file"))),
+        _ => Ok(()),
+    }
 }
 
 /// The records as --format's lines to `sink`.

@@ -231,10 +231,10 @@ pub fn run(dir: &crate::data::DataDir, args: &StreamArgs) -> Result<(), Error> {
                 ParamError::Invalid(format!("--out-mcap {}: give a file name ending in .mcap", p.display())).into()
             )
         }
-        Some(p) if args.bag.mcap.as_deref().is_some_and(|bag| crate::cli::forecast::same_file(p, bag)) => {
-            return Err(Error::data(p, "is the input bag: give --out-mcap another file"))
+        Some(p) => {
+            crate::cli::forecast::check_not_input(p, args.bag.mcap.as_deref(), "--out-mcap")?;
+            Some(ForecastsMcap::create(p)?)
         }
-        Some(p) => Some(ForecastsMcap::create(p)?),
         None => None,
     };
     let out_name = args.out.clone().unwrap_or_else(|| PathBuf::from("<stdout>"));
