@@ -48,8 +48,16 @@ job() { # path, args...
 }
 want() { local g; for g in "${groups[@]}"; do [[ $g == "$1" || $g == all ]] && return 0; done; return 1; }
 if want ensembles; then
-  for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-ensemble" --model ensemble --scene "$s" --members 3 "${common[@]}"; done
-  job "$out/all-ensemble" --model ensemble --scene all --members 3 "${common[@]}"
+  # The loo and all-scene ensembles predict K = 6 weighted paths per member (--modes 6,
+  # the path-level mixture NLL; --still-mode: mode 0 keeps the observed speed's scale,
+  # so that a standing pedestrian keeps a mode that stays put; why 6: docs/models.md,
+  # "How many modes"). The all-scene one also trains on starts made from walks
+  # (--starts 0.8: eight in ten walking windows made into a pedestrian who stands and
+  # then walks), for the VRU `starting` tracks it serves.
+  for s in univ eth hotel zara1 zara2; do
+    job "$out/loo-$s-ensemble" --model ensemble --scene "$s" --members 3 --modes 6 --still-mode "${common[@]}"
+  done
+  job "$out/all-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode --starts 0.8 "${common[@]}"
   "$bin" tune --model-file "$out/all-ensemble.json" --cross-fit --val-windows 10000
 fi
 if want dropouts; then
@@ -84,33 +92,48 @@ if want table2; then
   done
 fi
 if want modes; then
-  # Networks of several modes (--modes K, the path-level mixture NLL; --still-mode: mode
-  # 0 keeps the observed speed's scale, so that a standing pedestrian keeps a mode that
-  # stays put), the loo ensembles' recipe and seed otherwise, for the comparison with
-  # K = 1 (scripts/modes-table.sh): the all-scene ensemble (for VRU) first, then the loo
-  # ones (MODES_K, default 6; MODES_SCENES, default the five, leaves out the all-scene one).
-  for k in ${MODES_K:-6}; do
-    if [[ -z ${MODES_SCENES:-} ]]; then
-      job "data/models/experiments/all-k$k-ensemble" --model ensemble --scene all --members 3 --modes "$k" --still-mode "${common[@]}"
-    fi
-    for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
-      job "data/models/experiments/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" --still-mode "${common[@]}"
+  # The comparisons of scripts/modes-table.sh, in data/models/experiments/, the shipped
+  # ensembles' recipe and seed otherwise. First the ensembles of one mode (K = 1, the
+  # paper's network; shipped until the K = 6 ones replaced them), loo and all-scene, the
+  # all-scene one's shrink cross-fitted on the K = 1 loo ones (put where `tune` looks
+  # for loo models of its kind, a data folder of links).
+  e=data/models/experiments
+  for s in eth hotel zara1 zara2 univ; do
+    job "$e/loo-$s-k1-ensemble" --model ensemble --scene "$s" --members 3 "${common[@]}"
+  done
+  if [[ -z ${MODES_SCENES:-} && ! -f $e/all-k1-ensemble.json ]]; then
+    job "$e/all-k1-ensemble" --model ensemble --scene all --members 3 "${common[@]}"
+    k1=$(mktemp -d)
+    mkdir "$k1/models"
+    for d in data/*/; do [[ $d == data/models/ ]] || ln -s "$PWD/$d" "$k1/$(basename "$d")"; done
+    for s in eth hotel zara1 zara2 univ; do
+      for x in json safetensors; do ln -s "$PWD/$e/loo-$s-k1-ensemble.$x" "$k1/models/loo-$s-ensemble.$x"; done
+    done
+    PEDCAST_DATA_DIR=$k1 "$bin" tune --model-file "$e/all-k1-ensemble.json" --cross-fit --val-windows 10000
+    rm -rf "$k1"
+  fi
+  # K side by side on hotel (MODES_K, for instance "3 12 20"; K = 6 is the shipped one).
+  for k in ${MODES_K:-}; do
+    for s in ${MODES_SCENES:-hotel}; do
+      job "$e/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" --still-mode "${common[@]}"
     done
   done
   # One network of 20 modes (M = 1), the same recipe: the best of its 20 mode means against
-  # the ensembles' pooled modes (scripts/modes-table.sh); the all-scene one for VRU.
+  # the ensembles' pooled modes (scripts/modes-table.sh); the all-scene ones for VRU.
   if [[ -z ${MODES_SCENES:-} ]]; then
-    job "data/models/experiments/all-k20m1-ensemble" --model ensemble --scene all --members 1 --modes 20 --still-mode "${common[@]}"
-    job "data/models/experiments/all-k20m1-starts60-ensemble" --model ensemble --scene all --members 1 --modes 20 --still-mode \
+    job "$e/all-k20m1-ensemble" --model ensemble --scene all --members 1 --modes 20 --still-mode "${common[@]}"
+    job "$e/all-k20m1-starts60-ensemble" --model ensemble --scene all --members 1 --modes 20 --still-mode \
       --starts 0.6 "${common[@]}"
   fi
   for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
-    job "data/models/experiments/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
+    job "$e/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
   done
-  # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble again.
+  # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble
+  # without them and with fewer of them than the shipped one's 0.8.
   if [[ -z ${MODES_SCENES:-} ]]; then
-    for f in 10 30 60 80; do
-      job "data/models/experiments/all-k6-starts$f-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
+    job "$e/all-k6-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode "${common[@]}"
+    for f in 10 30 60; do
+      job "$e/all-k6-starts$f-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
         --starts "0.$f" "${common[@]}"
     done
   fi

@@ -1007,16 +1007,20 @@ fn a_csv_larger_than_a_block_evaluates_block_by_block() {
 /// the records equal eval's; the CSV has the same fields flattened.
 #[test]
 fn forecast_records_give_evals_metrics() {
-    let out = pedcast().args(["forecast", "--model", "ensemble", "--scene", "eth"]).output().unwrap();
+    // An ensemble of one mode per member, whose PICP is the moment Gaussian's (the
+    // shipped ones have six: theirs is the mixture's, from draws).
+    let k1 =
+        ["--model", "ensemble", "--scene", "eth", "--model-file", "data/models/experiments/loo-eth-k1-ensemble.json"];
+    let out = pedcast().arg("forecast").args(k1).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let records: Vec<Value> =
         String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let eval = json_rows(&["eval", "--model", "ensemble", "--scene", "eth", "--format", "json"]);
+    let eval = json_rows(&[&["eval"][..], &k1, &["--format", "json"]].concat());
     assert_eq!(records.len() as u64, eval[0]["windows"].as_u64().unwrap());
     let (mut ade, mut fde, mut inside, mut points) = (0.0, 0.0, 0usize, 0usize);
     for r in &records {
         assert_eq!(r["scene"], "eth");
-        assert!(r["model"].as_str().unwrap().starts_with("loo-eth-ensemble (M = 3"), "{}", r["model"]);
+        assert!(r["model"].as_str().unwrap().starts_with("loo-eth-k1-ensemble (M = 3"), "{}", r["model"]);
         let mean = r["mean"].as_array().unwrap();
         let truth = r["truth"].as_array().unwrap();
         assert_eq!((mean.len(), truth.len(), r["total_outer"].as_array().unwrap().len()), (12, 12, 12));
@@ -1084,10 +1088,18 @@ fn forecast_records_hold_their_modes_and_samples() {
     let first = records("ensemble", "7");
     for r in &first {
         let modes = r["modes"].as_array().unwrap();
-        assert_eq!(modes.len(), 3, "the shipped loo ensembles have M = 3");
+        assert_eq!(modes.len(), 18, "the shipped loo ensembles have M = 3 members of K = 6 modes");
+        let weight = |m: &serde_json::Value| m["weight"].as_f64().unwrap();
+        let total: f64 = modes.iter().map(weight).sum();
+        assert!((total - 1.0).abs() < 1e-9, "the pooled weights sum to {total}");
+        // Each member's six weights sum to 1 / M, and the weighted means are the mean.
+        for member in modes.chunks(6) {
+            let share: f64 = member.iter().map(weight).sum();
+            assert!((share - 1.0 / 3.0).abs() < 1e-9, "a member's modes weigh {share}");
+        }
         for k in 0..12 {
             for axis in 0..2 {
-                let mean: f64 = modes.iter().map(|m| m["mean"][k][axis].as_f64().unwrap()).sum::<f64>() / 3.0;
+                let mean: f64 = modes.iter().map(|m| weight(m) * m["mean"][k][axis].as_f64().unwrap()).sum();
                 assert!((mean - r["mean"][k][axis].as_f64().unwrap()).abs() < 1e-9);
             }
         }
@@ -1291,7 +1303,8 @@ fn combine_online_weights_the_network_with_the_filter() {
 /// Told an R level outside the range its sensing head was trained on (2 to 20 %), a
 /// network serves the filter's own future sensing covariance (what the head learned to
 /// predict, in closed form): no perception error at 0 and 1 %; inside the range, the
-/// head's prediction (an error above zero).
+/// head's prediction where its check on the validation windows found it close (an
+/// error above zero; the shipped all-scene ensemble's serves from 7 %).
 #[test]
 fn outside_its_training_range_the_sensing_covariance_is_the_filter_s() {
     let sensing = |r: &str| -> f64 {
@@ -1304,7 +1317,7 @@ fn outside_its_training_range_the_sensing_covariance_is_the_filter_s() {
         serde_json::from_slice::<Value>(&out.stdout).unwrap()[0]["sensing_mse"].as_f64().unwrap()
     };
     assert!(sensing("0") < 1e-20 && sensing("1") < 1e-20, "{} {}", sensing("0"), sensing("1"));
-    assert!(sensing("5") > 1e-8, "{}", sensing("5"));
+    assert!(sensing("10") > 1e-8, "{}", sensing("10"));
 }
 
 /// `pedcast stream --calibration online` serves regions rescaled as the truths arrive
@@ -1388,7 +1401,12 @@ fn forecasts_written_by_pedcast_read_back_to_the_same_metrics() {
         let (own, read) = (rows[0].as_object().unwrap(), rows[1].as_object().unwrap());
         for (key, value) in own {
             if model == "kf" && key != "model" || !sensing_keys.contains(&key.as_str()) {
-                assert_eq!(read.get(key), Some(value), "{model} {format}: {key}");
+                // The same figures, to the last bits that a mixture's sums in another
+                // order may change.
+                match (read.get(key).and_then(Value::as_f64), value.as_f64()) {
+                    (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()), "{model} {format}: {key}"),
+                    _ => assert_eq!(read.get(key), Some(value), "{model} {format}: {key}"),
+                }
             }
         }
         assert!(own["min_ade"].as_f64().unwrap() > 0.0 && own["mace_online"].as_f64().is_some());

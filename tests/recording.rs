@@ -210,6 +210,7 @@ fn a_network_of_several_modes_records_its_modes() {
     let status = pedcast()
         .args(["log", "--scene", "eth", "--model", "ensemble", "--windows", "10..12", "--out"])
         .arg(&one)
+        .args(["--model-file", "data/models/experiments/loo-eth-k1-ensemble.json"])
         .status()
         .unwrap();
     assert!(status.success());
@@ -388,7 +389,7 @@ fn a_users_csv_logs_to_a_recording() {
     // The summary names the model as the terminal app does.
     let summary = entity_rows(&out, "/summary", "window");
     let text = summary.last().unwrap()["TextDocument:text"].to_string();
-    assert!(text.contains("all-ensemble (M = 3, shipped)") && text.contains("| R level | 5 % |"), "{text}");
+    assert!(text.contains("all-ensemble (M = 3, K = 6, shipped)") && text.contains("| R level | 5 % |"), "{text}");
     // The shares of the total variance: a stacked bar per drawn step, its numbers in
     // the summary (an ensemble's epistemic share, too thin to see, reads there).
     for kind in ["aleatoric", "epistemic", "sensing"] {

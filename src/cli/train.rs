@@ -111,6 +111,11 @@ pub struct TrainArgs {
     /// gradient to the mode whose mean path lies closest to it), then on the mixture NLL.
     #[arg(long, default_value_t = 0)]
     pub wta_epochs: usize,
+    /// With --modes above 1: add this weight times the distance of the mixture's mean from
+    /// the truth (m per step, the ADE's error) to the mixture NLL, so that the moment mean
+    /// is trained for the ADE too.
+    #[arg(long, default_value_t = 0.0)]
+    pub mean_weight: f64,
     /// Draw every training example anew each epoch.
     #[arg(long)]
     pub redraw: bool,
@@ -284,6 +289,7 @@ fn config(args: &TrainArgs, q: f64) -> Result<TrainConfig, ParamError> {
         scene_balance: args.scene_balance,
         stopping,
         wta_epochs: args.wta_epochs,
+        mean_weight: args.mean_weight,
     })
 }
 

@@ -5,7 +5,7 @@
 //! the flat parameter vector.
 
 use super::features::{Example, Targets};
-use super::loss::{loss_and_gradient, mixture_loss_and_gradient, LossSums, MixtureOutputs};
+use super::loss::{loss_and_gradient, mixture_loss_and_gradient, LossSums, MixtureOutputs, MixtureTerms};
 use super::network::{Cache, Masks, NetConfig, Network, Params};
 use crate::data::PRED_LEN;
 use rayon::prelude::*;
@@ -124,8 +124,9 @@ pub struct Trainer {
     /// any number of threads, so the trained weights are the same bits everywhere.
     pub fixed_blocks: Option<usize>,
     /// Several modes: winner-takes-all responsibilities instead of the posterior ones
-    /// (the warm start of `TrainConfig::wta_epochs`).
-    pub wta: bool,
+    /// (the warm start of `TrainConfig::wta_epochs`), and the weight of the mixture
+    /// mean's squared error (`TrainConfig::mean_weight`).
+    pub terms: MixtureTerms,
 }
 
 impl Trainer {
@@ -138,7 +139,7 @@ impl Trainer {
             step: 0,
             jobs: Vec::new(),
             fixed_blocks: None,
-            wta: false,
+            terms: MixtureTerms::default(),
         }
     }
 
@@ -159,7 +160,7 @@ impl Trainer {
             self.jobs.push((Cache::default(), vec![0.0; per]));
         }
         let points = (PRED_LEN * members * b) as f32;
-        let (weights, wta) = (&self.weights, self.wta);
+        let (weights, terms) = (&self.weights, self.terms);
         let run = |((cache, grad), (m, range)): (&mut (Cache, Vec<f32>), &Job)| {
             let p = weights.member(*m);
             let ex = &batch.examples[*m][range.clone()];
@@ -180,7 +181,7 @@ impl Trainer {
                     beta,
                     sensing_weight,
                     points,
-                    wta,
+                    terms,
                     &mut d_raw,
                     &mut d_logits,
                 );

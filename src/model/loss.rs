@@ -31,6 +31,9 @@ use crate::data::PRED_LEN;
 pub struct LossSums {
     pub weighted_nll: f64,
     pub sensing_sq: f64,
+    /// The distances of a mixture's mean from the truth (with `MixtureTerms::mean_weight`
+    /// only).
+    pub mean_dist: f64,
 }
 
 /// The loss at the head's outputs `raw` (`[P B, 8]`, row `k B + b`) of the windows
@@ -144,8 +147,21 @@ pub struct MixtureOutputs<'a> {
     pub config: &'a NetConfig,
 }
 
+/// How a network of several modes is trained beside its mixture NLL.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MixtureTerms {
+    /// Winner-takes-all responsibilities instead of the posterior ones.
+    pub wta: bool,
+    /// The weight of the distance of the mixture's mean `m_t = sum_k w_k mu_kt` from the
+    /// truth (m per point, as the NLL's points count: the ADE's own error), so that the
+    /// moment mean is trained for the ADE and not only as the weighted average of the
+    /// modes; 0 leaves it out.
+    pub mean_weight: f32,
+}
+
 /// The loss of a network of several modes (the module's mixture NLL per window, plus
-/// the sensing term as [`loss_and_gradient`]'s) and its gradients into `d_raw` and
+/// the sensing term as [`loss_and_gradient`]'s, plus `terms.mean_weight` times the
+/// distance of the mixture's mean from the truth) and its gradients into `d_raw` and
 /// `d_logits`, for points that count `1 / points` each. The sums' `weighted_nll` is
 /// the mixture NLL of the paths.
 #[allow(clippy::too_many_arguments)]
@@ -156,16 +172,18 @@ pub fn mixture_loss_and_gradient(
     beta: f32,
     sensing_weight: f32,
     points: f32,
-    wta: bool,
+    terms: MixtureTerms,
     d_raw: &mut [f32],
     d_logits: &mut [f32],
 ) -> LossSums {
+    let wta = terms.wta;
     let (b, modes, f) = (ex.len(), out.config.modes, out.config.out_features());
     let sens_at = MODE_FEATURES * modes;
     let (mut sums, inv_n, inv_3n) = (LossSums::default(), 1.0 / points, 1.0 / (3.0 * points));
     // One window's points, each decoded once: mode m's step k at `m PRED_LEN + k`; and
     // the sensing covariance per step.
     let mut grid: Vec<PointNll> = Vec::with_capacity(modes * PRED_LEN);
+    let mut means: Vec<[f32; 2]> = Vec::with_capacity(modes * PRED_LEN);
     let mut sensing = [[0.0f32; 3]; PRED_LEN];
     // Per mode, the squared displacements of its mean path (for the winner-takes-all).
     let mut sq_dist = vec![0.0f64; modes];
@@ -174,6 +192,7 @@ pub fn mixture_loss_and_gradient(
         let scale = |m: usize| out.config.correction_scale(s, m);
         let row = |k: usize| &out.raw[(k * b + j) * f..][..f];
         grid.clear();
+        means.clear();
         sq_dist.fill(0.0);
         for m in 0..modes {
             for (k, (sensing_k, target)) in sensing.iter_mut().zip(&targets[j].future).enumerate() {
@@ -187,6 +206,7 @@ pub fn mixture_loss_and_gradient(
                     sq_dist[m] += ((o.mean[0] - target[0]).powi(2) + (o.mean[1] - target[1]).powi(2)) as f64;
                 }
                 grid.push(PointNll::new(mode, o.mean, o.rho, *target));
+                means.push(o.mean);
             }
         }
         // Each mode's path score `log w_k - sum_t nll_kt`, then the responsibilities.
@@ -206,8 +226,35 @@ pub fn mixture_loss_and_gradient(
         } else {
             scores.iter().map(|v| (v - top).exp() / z).collect()
         };
+        // The mean term's `d / d w_k` (sum over steps of `-lambda u_t . mu_kt`, `u_t` the
+        // unit residual `(y_t - m_t) / |y_t - m_t|`), times `1 / points`, and the `u_t / 2`.
+        let lambda = terms.mean_weight * inv_n;
+        let mut d_w = vec![0.0f64; modes];
+        let mut residual = [[0.0f32; 2]; PRED_LEN];
+        if lambda > 0.0 {
+            for (k, (e, target)) in residual.iter_mut().zip(&targets[j].future).enumerate() {
+                let mut mean = [0.0f64; 2];
+                for (m, wm) in w.iter().enumerate() {
+                    let mu = means[m * PRED_LEN + k];
+                    mean = [mean[0] + wm * mu[0] as f64, mean[1] + wm * mu[1] as f64];
+                }
+                *e = [target[0] - mean[0] as f32, target[1] - mean[1] as f32];
+                let dist = (e[0] * e[0] + e[1] * e[1]).sqrt();
+                sums.mean_dist += dist as f64;
+                // The distance's gradient in `m_t` is `-e_t / |e_t|`: keep `e / |e|` (halved,
+                // as the factor 2 below is the squared error's).
+                let inv = 0.5 / dist.max(1e-4);
+                *e = [e[0] * inv, e[1] * inv];
+                for (m, dw) in d_w.iter_mut().enumerate() {
+                    let mu = means[m * PRED_LEN + k];
+                    *dw -= 2.0 * (lambda * (e[0] * mu[0] + e[1] * mu[1])) as f64;
+                }
+            }
+        }
+        // Through the softmax: `d / d logit_m = w_m (d_w_m - sum_k w_k d_w_k)`.
+        let d_w_mean: f64 = w.iter().zip(&d_w).map(|(a, b)| a * b).sum();
         for (m, d) in d_logits[j * modes..(j + 1) * modes].iter_mut().enumerate() {
-            *d = ((w[m] - resp[m]) as f32) * inv_n;
+            *d = ((w[m] - resp[m]) as f32) * inv_n + (w[m] * (d_w[m] - d_w_mean)) as f32;
         }
         for k in 0..PRED_LEN {
             let d = &mut d_raw[(k * b + j) * f..][..f];
@@ -215,7 +262,14 @@ pub fn mixture_loss_and_gradient(
                 let g = grid[m * PRED_LEN + k];
                 let weight = if beta == 0.0 { 1.0 } else { (beta * g.half_log_det).exp() };
                 let gw = *r as f32 * weight * inv_n;
-                g.write_gradient(gw, scale(m), &mut d[MODE_FEATURES * m..][..MODE_FEATURES]);
+                let d_mode = &mut d[MODE_FEATURES * m..][..MODE_FEATURES];
+                g.write_gradient(gw, scale(m), d_mode);
+                if lambda > 0.0 {
+                    // `d / d mu_mk = -lambda w_m u_k`, the mean's raw outputs scaled.
+                    let c = 2.0 * lambda * w[m] as f32 * scale(m);
+                    d_mode[0] -= c * residual[k][0];
+                    d_mode[1] -= c * residual[k][1];
+                }
             }
             let (r, target) = (row(k), targets[j].sensing[k]);
             sums.sensing_sq +=
@@ -314,7 +368,8 @@ mod tests {
         let run = |logits: &[f32], wta: bool| {
             let out = MixtureOutputs { raw: &raw, logits, config: &config };
             let (mut d_raw, mut d_logits) = (vec![0.0f32; raw.len()], vec![0.0f32; 2]);
-            mixture_loss_and_gradient(&out, &[&ex], &[&t], 0.0, 0.0, points, wta, &mut d_raw, &mut d_logits);
+            let terms = MixtureTerms { wta, mean_weight: 0.0 };
+            mixture_loss_and_gradient(&out, &[&ex], &[&t], 0.0, 0.0, points, terms, &mut d_raw, &mut d_logits);
             (d_raw, d_logits)
         };
         let logits = [0.4f32, -0.2];
@@ -332,6 +387,80 @@ mod tests {
         let w = super::super::network::mode_weights(&logits);
         assert!((wta_logits[0] - w[0] as f32 / points).abs() < 1e-7);
         assert!((wta_logits[1] - (w[1] as f32 - 1.0) / points).abs() < 1e-7);
+    }
+
+    /// The mixture mean's term: its value is `|y - sum_k w_k mu_k|` summed over the steps,
+    /// and the gradient of `(mixture NLL + lambda mean_dist) / points` with respect to the
+    /// means' raw outputs and the logits is its central difference.
+    #[test]
+    fn the_mean_term_is_the_distance_of_the_mixture_mean_and_its_derivative() {
+        let config = NetConfig { modes: 2, speed_floor_mps: 0.5, ..Default::default() };
+        let f = config.out_features();
+        let positions: Vec<[f64; 2]> = (0..8).map(|k| [0.4 * k as f64, 0.0]).collect();
+        let ex = Example::new(&positions, &[Cov2::isotropic(0.01); 8], [1.0, 0.0], positions[7]);
+        let mut raw = vec![0.0f32; PRED_LEN * f];
+        let mut t = Targets { future: [[0.0; 2]; PRED_LEN], sensing: [[1.0, 0.0, 1.0]; PRED_LEN] };
+        for k in 0..PRED_LEN {
+            let r = &mut raw[k * f..(k + 1) * f];
+            r[..5].copy_from_slice(&[0.05, -0.02 * k as f32, 0.2, 0.1, 0.1]);
+            r[5..10].copy_from_slice(&[-0.1, 0.1 * k as f32, 0.3, 0.2, -0.2]);
+            t.future[k] = [0.4 * (k + 1) as f32 - 0.12, 0.05 * k as f32 + 0.05];
+        }
+        let (points, lambda) = (PRED_LEN as f32, 0.7f32);
+        let run = |raw: &[f32], logits: &[f32], mean_weight: f32| {
+            let out = MixtureOutputs { raw, logits, config: &config };
+            let (mut d_raw, mut d_logits) = (vec![0.0f32; raw.len()], vec![0.0f32; 2]);
+            let terms = MixtureTerms { wta: false, mean_weight };
+            let sums =
+                mixture_loss_and_gradient(&out, &[&ex], &[&t], 0.0, 0.0, points, terms, &mut d_raw, &mut d_logits);
+            (sums, d_raw, d_logits)
+        };
+        let logits = [0.3f32, -0.4];
+        let (sums, d_raw, d_logits) = run(&raw, &logits, lambda);
+        // The value, by hand from the decoded means.
+        let w = super::super::network::mode_weights(&logits);
+        let mut want = 0.0f64;
+        for k in 0..PRED_LEN {
+            let r = &raw[k * f..(k + 1) * f];
+            let mean = |m: usize| {
+                decode_mode(&r[5 * m..5 * m + 5], &r[10..], ex.speed, config.correction_scale(ex.speed, m), k).mean
+            };
+            let (a, b) = (mean(0), mean(1));
+            let m = [w[0] * a[0] as f64 + w[1] * b[0] as f64, w[0] * a[1] as f64 + w[1] * b[1] as f64];
+            want += ((t.future[k][0] as f64 - m[0]).powi(2) + (t.future[k][1] as f64 - m[1]).powi(2)).sqrt();
+        }
+        assert!((sums.mean_dist - want).abs() < 1e-5 * (1.0 + want), "{} vs {want}", sums.mean_dist);
+        assert_eq!(run(&raw, &logits, 0.0).0.mean_dist, 0.0, "no mean term without its weight");
+        let loss = |raw: &[f32], logits: &[f32]| {
+            let s = run(raw, logits, lambda).0;
+            (s.weighted_nll + lambda as f64 * s.mean_dist) / points as f64
+        };
+        let h = 1e-3f32;
+        for k in [0, 5, PRED_LEN - 1] {
+            for i in [0, 1, 5, 6] {
+                let at = |delta: f32| {
+                    let mut r = raw.clone();
+                    r[k * f + i] += delta;
+                    loss(&r, &logits)
+                };
+                let fd = (at(h) - at(-h)) / (2.0 * h as f64);
+                let got = d_raw[k * f + i] as f64;
+                assert!((fd - got).abs() < 2e-3 * (1.0 + fd.abs()), "step {k} [{i}]: {fd} vs {got}");
+            }
+        }
+        for i in 0..2 {
+            let at = |delta: f32| {
+                let mut l = logits;
+                l[i] += delta;
+                loss(&raw, &l)
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * h as f64);
+            let got = d_logits[i] as f64;
+            assert!((fd - got).abs() < 2e-3 * (1.0 + fd.abs()), "logit {i}: {fd} vs {got}");
+        }
+        // The term changes the gradient: without it the logits' differ.
+        let (_, _, plain) = run(&raw, &logits, 0.0);
+        assert!((plain[0] - d_logits[0]).abs() > 1e-4, "{} vs {}", plain[0], d_logits[0]);
     }
 
     /// The sensing term's gradient by central differences of its mean.

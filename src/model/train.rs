@@ -11,6 +11,7 @@
 use super::features::{training_example, Example, ExampleRecipe, Targets};
 use super::forecaster::{Method, NetworkForecaster};
 use super::kernels::{map_on_pool, Batch, Trainer};
+use super::loss::MixtureTerms;
 use super::network::{Masks, NetConfig, Params};
 use crate::data::Window;
 use crate::error::{Check, Checked, ParamError};
@@ -59,6 +60,14 @@ pub struct TrainConfig {
     /// gradient to its closest mode only), the rest on the mixture NLL.
     #[serde(default, skip_serializing_if = "is_zero_epochs")]
     pub wta_epochs: usize,
+    /// Several modes: the weight of the distance of the mixture's mean from the truth
+    /// beside the mixture NLL (0: the mixture NLL alone).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub mean_weight: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 fn is_zero_epochs(n: &usize) -> bool {
@@ -110,6 +119,7 @@ impl TrainConfig {
             scene_balance: 0.0,
             stopping: Stopping::Together,
             wta_epochs: 0,
+            mean_weight: 0.0,
         }
     }
 
@@ -184,6 +194,12 @@ impl Check for TrainConfig {
         }
         if self.wta_epochs > 0 && self.net.modes == 1 {
             return bad("`wta_epochs` is for networks of several modes (--modes above 1)".into());
+        }
+        if !(self.mean_weight.is_finite() && self.mean_weight >= 0.0) {
+            return bad(format!("`mean_weight` must be 0 or more, got {}", self.mean_weight));
+        }
+        if self.mean_weight > 0.0 && self.net.modes == 1 {
+            return bad("`mean_weight` is for networks of several modes (--modes above 1)".into());
         }
         if !(0.0..=1.0).contains(&r.starts) {
             return bad(format!("`starts` must be in [0, 1], got {}", r.starts));
@@ -316,7 +332,7 @@ fn train_seeded(
             Some(w) => order = (0..train_windows.len()).map(|_| w.sample(&mut rng)).collect(),
             None => order.shuffle(&mut rng),
         }
-        trainer.wta = epoch <= cfg.wta_epochs;
+        trainer.terms = MixtureTerms { wta: epoch <= cfg.wta_epochs, mean_weight: cfg.mean_weight as f32 };
         let sums = train_epoch(&mut trainer, cfg, &order, &|m, i| example(m, i, epoch as u64), lr, &mut rng);
         let params = trainer.weights.clone();
         let val_nll = validation_nll(&params, cfg, val_windows, &val_sensing);
