@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The LSTM and GRU ensembles side by side (docs/models.md): on each loo scene at R = 5 %,
-# the shipped LSTM ensemble (data/models/shipped/loo-SCENE-ensemble) against the GRU
+# the LSTM ensemble of one mode per member (data/models/experiments/loo-SCENE-k1-ensemble,
+# the shipped recipe and seed, shipped until the K = 6 ensembles replaced it) against the GRU
 # ensemble trained with the same recipe and seed (data/models/experiments/
 # loo-SCENE-gru-ensemble, `scripts/train-shipped.sh gru`); then `pedcast bench --cell`
 # for each cell, interleaved in rounds (training windows per second, inference times).
@@ -21,7 +22,8 @@ done
 source scripts/pedcast-bin.sh
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 for s in eth hotel univ zara1 zara2; do
-  "$bin" eval --model ensemble --scene "$s" --format json > "$tmp/lstm-$s.json"
+  "$bin" eval --model ensemble --scene "$s" --model-file "data/models/experiments/loo-$s-k1-ensemble.json" \
+    --format json > "$tmp/lstm-$s.json"
   "$bin" eval --model ensemble --scene "$s" --model-file "data/models/experiments/loo-$s-gru-ensemble.json" \
     --format json > "$tmp/gru-$s.json"
 done
@@ -35,7 +37,7 @@ scenes = ["eth", "hotel", "univ", "zara1", "zara2"]
 def row(cell, s):
     return json.load(open(f"{tmp}/{cell}-{s}.json"))[0]
 def settings(cell, s):
-    path = f"data/models/shipped/loo-{s}-ensemble.json" if cell == "lstm" else f"data/models/experiments/loo-{s}-gru-ensemble.json"
+    path = f"data/models/experiments/loo-{s}-k1-ensemble.json" if cell == "lstm" else f"data/models/experiments/loo-{s}-gru-ensemble.json"
     return json.load(open(path))
 print("| loo scene | ADE LSTM | ADE GRU | FDE LSTM | FDE GRU | NLL LSTM | NLL GRU | epochs LSTM / GRU |")
 print("|---|---|---|---|---|---|---|---|")

@@ -14,6 +14,8 @@ for path in sorted(glob.glob("data/models/shipped/*.json")):
     name = os.path.basename(path)[:-5]
     kind = t["method"]["kind"]
     size = f"M = {t['net']['members']}" if kind == "ensemble" else f"p = {t['method']['p']}, B = {t['method']['passes']}"
+    if t["net"].get("modes", 1) > 1:
+        size += f", K = {t['net']['modes']}" + (", still mode" if t["net"].get("still_mode") else "")
     scene = "ETH-hotel (eth + hotel)" if s["scene"] == "eth" and s["protocol"].startswith("paper") else s["scene"]
     serves = (f"ETH/UCY {scene} test split ({s['protocol']})" if s["protocol"] != "all"
               else "VRU, scenarios, user CSV")
@@ -21,6 +23,7 @@ for path in sorted(glob.glob("data/models/shipped/*.json")):
     recipe = ("robust noise" if r.get("robust_noise") else "matched noise") + \
         (f", {r['mean_inputs']:g} mean inputs" if r.get("mean_inputs") else "") + \
         (", innovation input" if t["net"].get("nis_input") else "") + \
+        (f", starts {r['starts']:g}" if r.get("starts") else "") + \
         (", redrawn" if t.get("redraw") else "")
     shrink = "yes" if s.get("shrink") else "no"
     total += s["train_seconds"]
