@@ -4,7 +4,7 @@
 # on the paper's protocol, by ensemble size, calibration, out of distribution and over
 # R levels, and the ablation (scripts/ablation.py); then the figures (`pedcast report`,
 # docs/figures/). Needs the data in data/
-# (scripts/fetch-data.sh). About 10 minutes here.
+# (scripts/fetch-data.sh). About 30 minutes here.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$HOME/.cache/pedcast-target}"
