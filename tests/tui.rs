@@ -362,7 +362,9 @@ fn several_modes_are_drawn_with_their_weights() {
     assert!(shown.contains("0.70") && shown.contains("0.30"), "the weights beside the paths' ends:\n{shown}");
     assert!(shown.contains("modes w/FDE 0.70/"), "the info pane's modes:\n{shown}");
     use pedcast::tui::ui::{mode_color, MODE_REGION};
-    for c in [mode_color(0.7), mode_color(0.3), MODE_REGION, region_color(Region::Total)] {
+    // The heavier mode white, the other (0.43 of its weight) grey.
+    assert_ne!(mode_color(0.7, 0.7), mode_color(0.3, 0.7));
+    for c in [mode_color(0.7, 0.7), mode_color(0.3, 0.7), MODE_REGION, region_color(Region::Total)] {
         assert!(colors.contains(&c), "{c:?} on the canvas");
     }
     key(&mut app, KeyCode::Char('p'));

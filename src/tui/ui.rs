@@ -43,11 +43,14 @@ pub fn region_color(region: Region) -> Color {
 /// ellipse), beside the moments' total in magenta.
 pub const MODE_REGION: Color = Color::LightMagenta;
 
-/// The colour of a mode's path by its weight: the heavier, the brighter.
-pub fn mode_color(weight: f64) -> Color {
-    if weight >= 0.25 {
+/// The colour of a mode's path by its weight against the heaviest drawn mode's: the
+/// heavier, the brighter (so that an ensemble's 18 modes of about 1/18 each read as
+/// alike, and not all as dim).
+pub fn mode_color(weight: f64, heaviest: f64) -> Color {
+    let share = weight / heaviest.max(f64::MIN_POSITIVE);
+    if share >= 0.75 {
         Color::White
-    } else if weight >= 0.08 {
+    } else if share >= 0.4 {
         Color::Gray
     } else {
         Color::DarkGray
@@ -444,14 +447,16 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         // no heavier mode's label is already (within 5 cells across, 1 down).
         let cell = ((xb[1] - xb[0]) / area.width.max(1) as f64, (yb[1] - yb[0]) / area.height.max(1) as f64);
         let mut labelled: Vec<[f64; 2]> = Vec::new();
+        let heaviest = modes.iter().fold(0.0f64, |m, c| m.max(c.weight));
         for c in &modes {
             let path: Vec<[f64; 2]> = std::iter::once(last).chain(c.steps.iter().map(|s| s.0)).collect();
-            polyline(ctx, &path, mode_color(c.weight));
+            let color = mode_color(c.weight, heaviest);
+            polyline(ctx, &path, color);
             let end = path[path.len() - 1];
             let free = labelled.iter().all(|p| (p[0] - end[0]).abs() > 5.0 * cell.0 || (p[1] - end[1]).abs() > cell.1);
             if free {
                 labelled.push(end);
-                let label = Line::styled(format!("{:.2}", c.weight), Style::new().fg(mode_color(c.weight)));
+                let label = Line::styled(format!("{:.2}", c.weight), Style::new().fg(color));
                 ctx.print(end[0], end[1], label);
             }
         }
