@@ -61,8 +61,11 @@ if want ensembles; then
   "$bin" tune --model-file "$out/all-ensemble.json" --cross-fit --val-windows 10000
 fi
 if want dropouts; then
-  for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 "${common[@]}"; done
-  job "$out/all-dropout" --model dropout --scene all --p 0.5 "${common[@]}"
+  # K = 6 modes as the ensembles (one network, B = 30 dropout passes at inference).
+  for s in univ eth hotel zara1 zara2; do
+    job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 --modes 6 --still-mode "${common[@]}"
+  done
+  job "$out/all-dropout" --model dropout --scene all --p 0.5 --modes 6 --still-mode --starts 0.8 "${common[@]}"
   "$bin" tune --model-file "$out/all-dropout.json" --cross-fit --val-windows 10000
 fi
 if want paper; then
