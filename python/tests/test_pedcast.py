@@ -101,7 +101,8 @@ def test_modes_and_samples_have_their_shapes_and_seeds(hotel):
 
 def test_auto_equals_eval_auto(hotel):
     theirs = eval_rows("--model", "ensemble", "--scene", "hotel", "--r-level", "auto")[0]
-    fc = pedcast.load("loo-hotel-ensemble").forecast(hotel.measured(5.0), r_level="auto")
+    # The windows' ids seed the mixture's draws (its HDR levels) as eval's do.
+    fc = pedcast.load("loo-hotel-ensemble").forecast(hotel.measured(5.0), r_level="auto", ids=hotel.ids)
     assert_same(pedcast.metrics(fc, hotel.future), theirs)
 
 
@@ -116,7 +117,7 @@ def test_a_users_csv_equals_eval_csv(tmp_path):
     w = pedcast.read_csv(str(csv))
     assert len(w) == 22
     theirs = eval_rows("--model", "ensemble", "--csv", str(csv))[0]
-    fc = pedcast.load("all-ensemble").forecast(w.measured(5.0), r_level=5.0, q=w.q)
+    fc = pedcast.load("all-ensemble").forecast(w.measured(5.0), r_level=5.0, q=w.q, ids=w.ids)
     assert_same(pedcast.metrics(fc, w.future), theirs)
     # Given the windows themselves, eval's answer by default: the windows' own q.
     assert_same(pedcast.metrics(pedcast.load("all-ensemble").forecast(w), w.future), theirs)
