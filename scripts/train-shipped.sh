@@ -61,11 +61,9 @@ if want ensembles; then
   "$bin" tune --model-file "$out/all-ensemble.json" --cross-fit --val-windows 10000
 fi
 if want dropouts; then
-  # K = 6 modes as the ensembles (one network, B = 30 dropout passes at inference).
-  for s in univ eth hotel zara1 zara2; do
-    job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 --modes 6 --still-mode "${common[@]}"
-  done
-  job "$out/all-dropout" --model dropout --scene all --p 0.5 --modes 6 --still-mode --starts 0.8 "${common[@]}"
+  # One mode (K = 1): the networks of six modes are in the modes group, not shipped.
+  for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 "${common[@]}"; done
+  job "$out/all-dropout" --model dropout --scene all --p 0.5 "${common[@]}"
   "$bin" tune --model-file "$out/all-dropout.json" --cross-fit --val-windows 10000
 fi
 if want paper; then
@@ -131,6 +129,14 @@ if want modes; then
   for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
     job "$e/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
   done
+  # MC dropout of six modes (the shipped ensembles' recipe; not shipped: with B = 30
+  # passes a forecast is a mixture of 180 components, whose HDR levels make eval slow).
+  for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
+    job "$e/loo-$s-k6-dropout" --model dropout --scene "$s" --p 0.5 --modes 6 --still-mode "${common[@]}"
+  done
+  if [[ -z ${MODES_SCENES:-} ]]; then
+    job "$e/all-k6-starts80-dropout" --model dropout --scene all --p 0.5 --modes 6 --still-mode --starts 0.8 "${common[@]}"
+  fi
   # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble
   # without them and with fewer of them than the shipped one's 0.8.
   if [[ -z ${MODES_SCENES:-} ]]; then
