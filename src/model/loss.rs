@@ -346,24 +346,40 @@ mod tests {
         }
     }
 
+    /// A window of a network of two modes (speed 1 m/s): the config, the example, the head's
+    /// raw outputs with mode 0's and mode 1's five at step k from `modes(k)`, and the
+    /// targets with the truth at step k from `truth(k)`.
+    fn two_modes(
+        modes: impl Fn(usize) -> [[f32; 5]; 2],
+        truth: impl Fn(usize) -> [f32; 2],
+    ) -> (NetConfig, Example, Vec<f32>, Targets) {
+        let config = NetConfig { modes: 2, speed_floor_mps: 0.5, ..Default::default() };
+        let f = config.out_features();
+        let positions: Vec<[f64; 2]> = (0..8).map(|k| [0.4 * k as f64, 0.0]).collect();
+        let ex = Example::new(&positions, &[Cov2::isotropic(0.01); 8], [1.0, 0.0], positions[7]);
+        let mut raw = vec![0.0f32; PRED_LEN * f];
+        let mut t = Targets { future: [[0.0; 2]; PRED_LEN], sensing: [[1.0, 0.0, 1.0]; PRED_LEN] };
+        for k in 0..PRED_LEN {
+            let [m0, m1] = modes(k);
+            let r = &mut raw[k * f..(k + 1) * f];
+            r[..5].copy_from_slice(&m0);
+            r[5..10].copy_from_slice(&m1);
+            t.future[k] = truth(k);
+        }
+        (config, ex, raw, t)
+    }
+
     /// Winner-takes-all: the mode whose mean path lies closest to the truth takes the
     /// whole gradient, as the mixture's would be were its responsibility 1 (the other
     /// mode's weight made negligible), and the logits get `w - onehot`.
     #[test]
     fn winner_takes_all_sends_the_gradient_to_the_closest_mode() {
-        let config = NetConfig { modes: 2, speed_floor_mps: 0.5, ..Default::default() };
-        let f = config.out_features();
-        let positions: Vec<[f64; 2]> = (0..8).map(|k| [0.4 * k as f64, 0.0]).collect();
-        let ex = Example::new(&positions, &[Cov2::isotropic(0.01); 8], [1.0, 0.0], positions[7]);
         // Mode 0 on constant velocity, mode 1 bent left; the truth bends left a little more.
-        let mut raw = vec![0.0f32; PRED_LEN * f];
-        let mut t = Targets { future: [[0.0; 2]; PRED_LEN], sensing: [[1.0, 0.0, 1.0]; PRED_LEN] };
-        for k in 0..PRED_LEN {
-            let r = &mut raw[k * f..(k + 1) * f];
-            r[..5].copy_from_slice(&[0.0, 0.0, -0.5, -0.7, 0.1]);
-            r[5..10].copy_from_slice(&[-0.1, 0.1 * k as f32, -0.3, -0.2, -0.2]);
-            t.future[k] = [0.4 * (k + 1) as f32 - 0.12, 0.11 * k as f32 + 0.05];
-        }
+        let (config, ex, raw, t) = two_modes(
+            |k| [[0.0, 0.0, -0.5, -0.7, 0.1], [-0.1, 0.1 * k as f32, -0.3, -0.2, -0.2]],
+            |k| [0.4 * (k + 1) as f32 - 0.12, 0.11 * k as f32 + 0.05],
+        );
+        let f = config.out_features();
         let points = PRED_LEN as f32;
         let run = |logits: &[f32], wta: bool| {
             let out = MixtureOutputs { raw: &raw, logits, config: &config };
@@ -394,18 +410,11 @@ mod tests {
     /// means' raw outputs and the logits is its central difference.
     #[test]
     fn the_mean_term_is_the_distance_of_the_mixture_mean_and_its_derivative() {
-        let config = NetConfig { modes: 2, speed_floor_mps: 0.5, ..Default::default() };
+        let (config, ex, raw, t) = two_modes(
+            |k| [[0.05, -0.02 * k as f32, 0.2, 0.1, 0.1], [-0.1, 0.1 * k as f32, 0.3, 0.2, -0.2]],
+            |k| [0.4 * (k + 1) as f32 - 0.12, 0.05 * k as f32 + 0.05],
+        );
         let f = config.out_features();
-        let positions: Vec<[f64; 2]> = (0..8).map(|k| [0.4 * k as f64, 0.0]).collect();
-        let ex = Example::new(&positions, &[Cov2::isotropic(0.01); 8], [1.0, 0.0], positions[7]);
-        let mut raw = vec![0.0f32; PRED_LEN * f];
-        let mut t = Targets { future: [[0.0; 2]; PRED_LEN], sensing: [[1.0, 0.0, 1.0]; PRED_LEN] };
-        for k in 0..PRED_LEN {
-            let r = &mut raw[k * f..(k + 1) * f];
-            r[..5].copy_from_slice(&[0.05, -0.02 * k as f32, 0.2, 0.1, 0.1]);
-            r[5..10].copy_from_slice(&[-0.1, 0.1 * k as f32, 0.3, 0.2, -0.2]);
-            t.future[k] = [0.4 * (k + 1) as f32 - 0.12, 0.05 * k as f32 + 0.05];
-        }
         let (points, lambda) = (PRED_LEN as f32, 0.7f32);
         let run = |raw: &[f32], logits: &[f32], mean_weight: f32| {
             let out = MixtureOutputs { raw, logits, config: &config };
