@@ -97,15 +97,15 @@ pub(super) fn log_regions(rec: &Recording, base: &EntityPath, f: &Forecast, step
 
 /// Logs the drawn modes of a forecast of several modes under `path` (one strip each, up
 /// to step `upto`, more opaque for a heavier mode, its weight on a point at its end
-/// under `path/ends`) and
+/// under `path/ends`, drawn beside it where `show_labels`, else on hover) and
 /// their regions at `steps` under `regions`; nothing for one mode.
 pub(super) fn log_modes(
     rec: &Recording,
     (path, regions): (EntityPath, EntityPath),
     w: &Window,
     f: &Forecast,
-    steps: &[usize],
-    upto: usize,
+    (steps, upto): (&[usize], usize),
+    show_labels: bool,
 ) -> Result<()> {
     if !f.is_multimodal() {
         return Ok(());
@@ -131,6 +131,7 @@ pub(super) fn log_modes(
             .with_colors(colors)
             .with_radii([rerun::Radius::new_ui_points(2.5)])
             .with_labels(modes.iter().map(|c| format!("{:.2}", c.weight)))
+            .with_show_labels(show_labels)
             .with_draw_order(19.5),
     )?;
     let rings: Vec<Vec<[f32; 2]>> = modes
@@ -187,8 +188,10 @@ pub fn log_pedestrian(rec: &Recording, ped: &EntityPath, w: &Window, f: &Forecas
         child(ped, &["forecast"]),
         &LineStrips2D::new([mean_line(w, f, f.steps.len())]).with_colors([color(FORECAST)]).with_draw_order(20.0),
     )?;
+    // The weights on hover only: on `time` every pedestrian present shows its modes, and
+    // a label at each of their ends would bury the scene (the playout shows them).
     let modes = (child(ped, &["forecast", "modes"]), child(ped, &["regions", "modes"]));
-    log_modes(rec, modes, w, f, steps, f.steps.len())?;
+    log_modes(rec, modes, w, f, (steps, f.steps.len()), false)?;
     log_regions(rec, &child(ped, &["regions"]), f, steps)
 }
 
@@ -326,7 +329,8 @@ pub fn log_playout(rec: &Recording, w: &Window, f: &Forecast, steps: &[usize]) -
         )?;
         let upto: Vec<usize> = steps.iter().copied().filter(|&s| s < k).chain([k]).collect();
         log_regions(rec, &"scene/playout/regions".into(), f, &upto)?;
-        log_modes(rec, ("scene/playout/modes".into(), "scene/playout/regions/modes".into()), w, f, &upto, k + 1)?;
+        let playout = ("scene/playout/modes".into(), "scene/playout/regions/modes".into());
+        log_modes(rec, playout, w, f, (&upto, k + 1), true)?;
     }
     rec.disable_timeline("horizon");
     Ok(())
