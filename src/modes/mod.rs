@@ -17,6 +17,8 @@
 //!   under a Gaussian kernel density estimate of the paths per step (Scott's bandwidth,
 //!   clipped at -20, as Trajectron++ reports it), and the NLL under the mixture itself.
 
+mod packed;
+
 use crate::data::splitmix64;
 use crate::uncertainty::{outer_ellipse, Cov2};
 use rand::{Rng, SeedableRng};
@@ -147,7 +149,7 @@ pub fn drawn_modes(components: &[Component]) -> Vec<&Component> {
 /// The index of the first cumulative weight above `u` times the total.
 fn pick(cumulative: &[f64], u: f64) -> usize {
     let target = u * cumulative.last().copied().unwrap_or(0.0);
-    cumulative.iter().position(|&c| c > target).unwrap_or(cumulative.len().saturating_sub(1))
+    cumulative.partition_point(|&c| c <= target).min(cumulative.len().saturating_sub(1))
 }
 
 /// `mean + L z` for the Cholesky factor `L = [[l11, 0], [l21, l22]]`.
@@ -221,13 +223,35 @@ fn hdr_level_of(components: &[Component], k: usize, y: [f64; 2], id: u64, widen:
 /// The HDR level of `y` estimated from `draws` draws of `mix` from `seed`: the share
 /// of draws whose density is at least the truth's.
 fn hdr_level_drawn(mix: &StepMixture, y: [f64; 2], draws: usize, seed: u64) -> f64 {
+    // The weights' total is left out of both sides of the comparison.
+    let mut packed = packed::PackedMixture::new(mix.parts.iter().map(|(lw, g, _)| (*lw, g.mean, g.inv, g.log_norm)));
+    share_denser(mix, y, draws, seed, |p| packed.log_density(p))
+}
+
+/// The share of `draws` draws of `mix` from `seed` whose `log_density` is at least
+/// the truth's; 1 for an empty mixture.
+fn share_denser(
+    mix: &StepMixture,
+    y: [f64; 2],
+    draws: usize,
+    seed: u64,
+    mut log_density: impl FnMut([f64; 2]) -> f64,
+) -> f64 {
     if mix.parts.is_empty() {
         return 1.0;
     }
-    let at_truth = mix.log_density(y);
+    let at_truth = log_density(y);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let denser = (0..draws).filter(|_| mix.log_density(mix.draw(&mut rng)) >= at_truth).count();
+    let denser = (0..draws).filter(|_| log_density(mix.draw(&mut rng)) >= at_truth).count();
     denser as f64 / draws as f64
+}
+
+/// [`hdr_level`] with the mixture's density by [`StepMixture::log_density`] (libm's
+/// `exp`, one component at a time, as before the packed evaluation): what
+/// `pedcast bench` compares [`hdr_level`] with.
+pub fn hdr_level_reference(components: &[Component], k: usize, y: [f64; 2], id: u64) -> f64 {
+    let mix = StepMixture::new(components, k, |c| c);
+    share_denser(&mix, y, HDR_DRAWS, hdr_seed(id, k), |p| mix.log_density(p))
 }
 
 /// [`hdr_level`] by draws even for one component (to check the estimate against the
@@ -394,6 +418,37 @@ mod tests {
         assert_eq!(hdr_level_sampled(&apart, 0, [0.0, 0.0], 4_000, 1), 1.0);
         let nll = mixture_nll(&apart, 0, [10.0, 0.0]);
         assert!((nll - (LN_2PI + 2f64.ln())).abs() < 1e-9, "{nll}");
+    }
+
+    /// 180 components (30 passes x 6 modes): the packed evaluation counts the same
+    /// draws as the one of libm's `exp`, one component at a time.
+    #[test]
+    fn the_packed_levels_are_the_reference_s() {
+        let comps = many_components(180, 12);
+        for (i, y) in [[0.1, 0.2], [1.0, -0.5], [3.0, 2.0], [-2.0, 0.7], [8.0, 8.0]].into_iter().enumerate() {
+            for k in [0, 5, 11] {
+                let (got, want) = (hdr_level(&comps, k, y, i as u64), hdr_level_reference(&comps, k, y, i as u64));
+                assert_eq!(got, want, "{y:?} step {k}");
+            }
+        }
+    }
+
+    /// `n` components of `steps` steps spread about the origin, of unequal weights.
+    fn many_components(n: usize, steps: usize) -> Vec<Component> {
+        (0..n)
+            .map(|i| {
+                let f = i as f64;
+                Component {
+                    weight: (1.0 + (f * 0.7).sin().abs()) / n as f64,
+                    steps: (0..steps)
+                        .map(|k| {
+                            let s = 0.05 * (k + 1) as f64;
+                            ([(f * 1.3).cos() * s * 4.0, (f * 0.9).sin() * s * 3.0], Cov2::new(s, 0.2 * s, 0.5 * s))
+                        })
+                        .collect(),
+                }
+            })
+            .collect()
     }
 
     #[test]
