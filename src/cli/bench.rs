@@ -63,6 +63,14 @@ pub struct BenchReport {
     /// An M = 3 ensemble of six modes forecasting 256 windows at once (ms per window).
     pub infer_ms_per_window_m3_k6_b256: Option<f64>,
     pub infer_ms_per_window_m3_b1: Option<f64>,
+    /// The truth's HDR levels of one window (12 steps, 512 draws each) under an MC
+    /// dropout forecast of 30 passes x 6 modes (180 components), ms: the packed
+    /// evaluation eval uses, and libm's `exp` one component at a time
+    /// ([`crate::modes::hdr_level_reference`]), on the same forecasts.
+    pub hdr_ms_per_window_k180: Option<f64>,
+    pub hdr_ms_per_window_k180_reference: Option<f64>,
+    /// The reference's time over the packed evaluation's.
+    pub hdr_speedup_k180: Option<f64>,
     pub infer_ms_per_window_m3_b256: Option<f64>,
     /// Floating-point operations per second of training one network (forward,
     /// backward and Adam over the whole epoch, sampling included), in GFLOP/s.
@@ -129,7 +137,7 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
             train_rate[slot] = Some(windows.len() as f64 / t[t.len() / 2]);
         }
     }
-    let (mut b1, mut b256, mut b256_k6) = (None, None, None);
+    let (mut b1, mut b256, mut b256_k6, mut hdr, mut hdr_reference) = (None, None, None, None, None);
     if part != Part::Train {
         let sensing = Sensing::new(crate::forecast::DEFAULT_Q, RLevel::DEFAULT, 1)?;
         let obs: Vec<_> = windows.iter().take(256).map(|w| sensing.observe(w)).collect();
@@ -142,6 +150,22 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
             }) / 256.0
                 * 1e3,
         );
+        let dropout = NetConfig { members: 1, cell, modes: 6, speed_floor_mps, still_mode: true, ..Default::default() };
+        let method = Method::Dropout { p: 0.5, passes: 30 };
+        let fd = NetworkForecaster::new(Params::init(dropout, &[4]), method, "dropout", 0);
+        let forecasts = fd.forecast_batch(&obs[..16]);
+        let time_levels = |level: fn(&[crate::modes::Component], usize, [f64; 2], u64) -> f64| {
+            median_seconds(3, || {
+                for (f, w) in forecasts.iter().zip(&windows) {
+                    for (k, truth) in w.future().iter().enumerate() {
+                        std::hint::black_box(level(&f.components, k, *truth, k as u64));
+                    }
+                }
+            }) / forecasts.len() as f64
+                * 1e3
+        };
+        hdr = Some(time_levels(crate::modes::hdr_level));
+        hdr_reference = Some(time_levels(crate::modes::hdr_level_reference));
         let params = Params::init(NetConfig { members: 3, cell, ..Default::default() }, &[1, 2, 3]);
         let f = NetworkForecaster::new(params, Method::Ensemble, "ensemble", 0);
         b1 = Some(
@@ -199,6 +223,9 @@ pub fn measure(threads: usize, part: Part, cell: CellKind) -> Result<BenchReport
         train_epoch_ratio_k6_over_k1: train_rate[0].zip(train_rate[3]).map(|(k1, k6)| k1 / k6),
         infer_ms_per_window_m3_k6_b256: b256_k6,
         infer_ms_per_window_m3_b1: b1,
+        hdr_ms_per_window_k180: hdr,
+        hdr_ms_per_window_k180_reference: hdr_reference,
+        hdr_speedup_k180: hdr.zip(hdr_reference).map(|(h, r)| r / h),
         infer_ms_per_window_m3_b256: b256,
         train_gflops_m1: train_rate[0].map(|r| r * flops / 1e9),
         stream_p99_ms_50_agents: stream_p99,
@@ -236,6 +263,9 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
                 ("infer_ms_per_window_m3_b1", num(report.infer_ms_per_window_m3_b1, 4), "ms"),
                 ("infer_ms_per_window_m3_b256", num(report.infer_ms_per_window_m3_b256, 4), "ms"),
                 ("infer_ms_per_window_m3_k6_b256", num(report.infer_ms_per_window_m3_k6_b256, 4), "ms"),
+                ("hdr_ms_per_window_k180", num(report.hdr_ms_per_window_k180, 3), "ms"),
+                ("hdr_ms_per_window_k180_reference", num(report.hdr_ms_per_window_k180_reference, 3), "ms"),
+                ("hdr_speedup_k180", num(report.hdr_speedup_k180, 2), "x"),
                 ("train_gflops_m1", num(report.train_gflops_m1, 1), "GFLOP/s"),
                 ("stream_p99_ms_50_agents", num(report.stream_p99_ms_50_agents, 3), "ms"),
                 ("threads", report.threads.to_string(), ""),
@@ -246,7 +276,7 @@ pub fn run(args: &BenchArgs) -> Result<(), Error> {
                 if args.format == Format::Csv {
                     println!("{k}{sep}{v}");
                 } else {
-                    println!("{k:<28}{sep}{v:>10} {unit}");
+                    println!("{k:<32}{sep}{v:>10} {unit}");
                 }
             }
         }

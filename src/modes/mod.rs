@@ -225,24 +225,24 @@ fn hdr_level_of(components: &[Component], k: usize, y: [f64; 2], id: u64, widen:
 fn hdr_level_drawn(mix: &StepMixture, y: [f64; 2], draws: usize, seed: u64) -> f64 {
     // The weights' total is left out of both sides of the comparison.
     let mut packed = packed::PackedMixture::new(mix.parts.iter().map(|(lw, g, _)| (*lw, g.mean, g.inv, g.log_norm)));
-    share_denser(mix, y, draws, seed, |p| packed.log_density(p))
+    let at_truth = packed.log_density(y);
+    share_denser(mix, at_truth, draws, seed, |p, t| packed.at_least(p, t))
 }
 
-/// The share of `draws` draws of `mix` from `seed` whose `log_density` is at least
-/// the truth's; 1 for an empty mixture.
+/// The share of `draws` draws of `mix` from `seed` whose log-density is at least the
+/// truth's `at_truth` (`at_least(draw, at_truth)`); 1 for an empty mixture.
 fn share_denser(
     mix: &StepMixture,
-    y: [f64; 2],
+    at_truth: f64,
     draws: usize,
     seed: u64,
-    mut log_density: impl FnMut([f64; 2]) -> f64,
+    mut at_least: impl FnMut([f64; 2], f64) -> bool,
 ) -> f64 {
     if mix.parts.is_empty() {
         return 1.0;
     }
-    let at_truth = log_density(y);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let denser = (0..draws).filter(|_| log_density(mix.draw(&mut rng)) >= at_truth).count();
+    let denser = (0..draws).filter(|_| at_least(mix.draw(&mut rng), at_truth)).count();
     denser as f64 / draws as f64
 }
 
@@ -251,7 +251,7 @@ fn share_denser(
 /// `pedcast bench` compares [`hdr_level`] with.
 pub fn hdr_level_reference(components: &[Component], k: usize, y: [f64; 2], id: u64) -> f64 {
     let mix = StepMixture::new(components, k, |c| c);
-    share_denser(&mix, y, HDR_DRAWS, hdr_seed(id, k), |p| mix.log_density(p))
+    share_denser(&mix, mix.log_density(y), HDR_DRAWS, hdr_seed(id, k), |p, t| mix.log_density(p) >= t)
 }
 
 /// [`hdr_level`] by draws even for one component (to check the estimate against the

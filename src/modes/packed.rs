@@ -25,8 +25,10 @@ pub(super) struct PackedMixture {
     inv_yy: Vec<f64>,
     /// `ln w_i` plus the Gaussian's log-normaliser; minus infinity for a pad.
     offset: Vec<f64>,
-    /// The exponents of the last evaluation.
+    /// The exponents of the last evaluation, and their terms' bounds.
     scratch: Vec<f64>,
+    low: Vec<f64>,
+    high: Vec<f64>,
 }
 
 impl PackedMixture {
@@ -41,6 +43,8 @@ impl PackedMixture {
             inv_yy: Vec::with_capacity(n),
             offset: Vec::with_capacity(n),
             scratch: vec![0.0; n],
+            low: vec![0.0; n],
+            high: vec![0.0; n],
         };
         for (log_weight, mean, inv, log_norm) in parts {
             m.mean_x.push(mean[0]);
@@ -62,13 +66,35 @@ impl PackedMixture {
     pub(super) fn log_density(&mut self, y: [f64; 2]) -> f64 {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                // SAFETY: the CPU has AVX2 and FMA (checked above).
+            if vector_units() {
+                // SAFETY: the CPU has AVX2 and FMA (checked by `vector_units`).
                 return unsafe { log_density_avx2(self, y) };
             }
         }
         log_density_body(self, y)
     }
+
+    /// Whether `log_density(y) >= threshold`, the same answer: most draws are decided
+    /// by bounds on the sum of exponentials that cost a few operations per component
+    /// (`2^f` for `f` in `[0, 1)` lies between its tangent at 1/2 and its chord, within
+    /// 8 % of each other), the rest by [`PackedMixture::log_density`]'s own sum. The
+    /// bounds decide only with a margin of 1e-9 relative, far above the rounding of
+    /// either computation, so that no answer changes.
+    pub(super) fn at_least(&mut self, y: [f64; 2], threshold: f64) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if vector_units() {
+                // SAFETY: the CPU has AVX2 and FMA (checked by `vector_units`).
+                return unsafe { at_least_avx2(self, y, threshold) };
+            }
+        }
+        at_least_body(self, y, threshold)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn vector_units() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -77,8 +103,50 @@ fn log_density_avx2(m: &mut PackedMixture, y: [f64; 2]) -> f64 {
     log_density_body(m, y)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn at_least_avx2(m: &mut PackedMixture, y: [f64; 2], threshold: f64) -> bool {
+    at_least_body(m, y, threshold)
+}
+
 #[inline(always)]
 fn log_density_body(m: &mut PackedMixture, y: [f64; 2]) -> f64 {
+    let top = exponents(m, y);
+    if !top.is_finite() {
+        return top;
+    }
+    top + sum_of_exponentials(m, top).ln()
+}
+
+/// The margin, relative, by which the bounds must clear the threshold to decide.
+const BOUND_MARGIN: f64 = 1e-9;
+
+#[inline(always)]
+fn at_least_body(m: &mut PackedMixture, y: [f64; 2], threshold: f64) -> bool {
+    let top = exponents(m, y);
+    // The sum is at least its top term's 1.
+    if top >= threshold {
+        return true;
+    }
+    if !top.is_finite() {
+        return false;
+    }
+    // log_density >= threshold  <=>  sum >= exp(threshold - top).
+    let needed = (threshold - top).exp();
+    let (low, high) = sum_bounds(m, top);
+    if low > needed * (1.0 + BOUND_MARGIN) {
+        return true;
+    }
+    if high < needed * (1.0 - BOUND_MARGIN) {
+        return false;
+    }
+    top + sum_of_exponentials(m, top).ln() >= threshold
+}
+
+/// Stores each component's exponent `ln w_i + ln N(y; m_i, S_i)` in the scratch and
+/// returns the largest.
+#[inline(always)]
+fn exponents(m: &mut PackedMixture, y: [f64; 2]) -> f64 {
     let fields = m.mean_x.iter().zip(&m.mean_y).zip(&m.inv_xx).zip(&m.inv_xy2).zip(&m.inv_yy).zip(&m.offset);
     for ((((((mx, my), a), b), c), o), v) in fields.zip(&mut m.scratch) {
         let (dx, dy) = (y[0] - mx, y[1] - my);
@@ -90,20 +158,49 @@ fn log_density_body(m: &mut PackedMixture, y: [f64; 2]) -> f64 {
             top[l] = if v[l] > top[l] { v[l] } else { top[l] };
         }
     }
-    let top = reduce(top, |a, b| if b > a { b } else { a });
-    if !top.is_finite() {
-        return top;
-    }
+    reduce(top, |a, b| if b > a { b } else { a })
+}
+
+/// `sum_i exp(v_i - top)` of the stored exponents (which it overwrites).
+#[inline(always)]
+fn sum_of_exponentials(m: &mut PackedMixture, top: f64) -> f64 {
     for v in &mut m.scratch {
         *v = exp_nonpositive(*v - top);
     }
+    lane_sum(&m.scratch)
+}
+
+/// Lower and upper bounds on [`sum_of_exponentials`]: per term `2^t = 2^n 2^f` with
+/// `n = floor(t)`, and `sqrt 2 (1 + (f - 1/2) ln 2) <= 2^f <= 1 + f`. A term below
+/// `e^-708` counts 0 in the lower bound and `e^-708` in the upper.
+#[inline(always)]
+fn sum_bounds(m: &mut PackedMixture, top: f64) -> (f64, f64) {
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    for ((v, low), high) in m.scratch.iter().zip(&mut m.low).zip(&mut m.high) {
+        let x = v - top;
+        let inside = x >= -708.0;
+        let t = if inside { x } else { 0.0 } * std::f64::consts::LOG2_E;
+        let n = t.floor();
+        let f = t - n;
+        let k = (n + ROUND).to_bits().wrapping_sub(ROUND.to_bits());
+        let scale = f64::from_bits(k.wrapping_add(1023) << 52);
+        let tangent = std::f64::consts::SQRT_2 * (f - 0.5).mul_add(std::f64::consts::LN_2, 1.0);
+        *low = if inside { tangent * scale } else { 0.0 };
+        *high = if inside { (1.0 + f) * scale } else { 3.3e-308 };
+    }
+    (lane_sum(&m.low), lane_sum(&m.high))
+}
+
+/// The sum of `values` (a multiple of [`LANES`] long) in [`LANES`] partial sums.
+#[inline(always)]
+fn lane_sum(values: &[f64]) -> f64 {
     let mut sums = [0.0; LANES];
-    for v in m.scratch.chunks_exact(LANES) {
+    for v in values.chunks_exact(LANES) {
         for l in 0..LANES {
             sums[l] += v[l];
         }
     }
-    top + reduce(sums, |a, b| a + b).ln()
+    reduce(sums, |a, b| a + b)
 }
 
 /// The lanes combined pairwise in a fixed order.
@@ -199,6 +296,19 @@ mod tests {
             // The portable build of the loops gives the same bits as the dispatched one.
             assert_eq!(log_density_body(&mut packed, y).to_bits(), got.to_bits());
         }
+        // The bounded comparison answers as the full one, at thresholds far from the
+        // density, near it (where the bounds cannot decide) and at it exactly.
+        for i in 0..400 {
+            let y = [(i as f64 * 0.37).sin() * 4.0, (i as f64 * 0.23).cos() * 3.0 - 1.0];
+            let at = packed.log_density(y);
+            for d in [-3.0, -0.5, -0.05, -1e-12, 0.0, 1e-12, 0.05, 0.5, 3.0] {
+                let t = at + d;
+                assert_eq!(packed.at_least(y, t), at >= t, "{y:?} {d}");
+                assert_eq!(at_least_body(&mut packed, y, t), at >= t, "{y:?} {d}");
+            }
+        }
+        assert!(packed.at_least([1e3, 1e3], f64::NEG_INFINITY));
+        assert!(!packed.at_least([1e3, 1e3], 0.0));
         let mut none = PackedMixture::new(std::iter::empty());
         assert_eq!(none.log_density([0.0, 0.0]), f64::NEG_INFINITY);
     }
