@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Several futures, measured: the shipped ensembles (K = 6 modes per member) against the
-# ensembles of one mode (K = 1, shipped before them) and other networks of K modes
+# Several futures, measured: the shipped ensembles and MC dropout (K = 6 modes per member
+# or pass) against those of one mode (K = 1, shipped before them,
+# data/models/experiments/loo-SCENE-k1-ensemble, -k1-dropout) and other networks of K modes
 # (data/models/experiments/loo-SCENE-kK-ensemble and all-kK-ensemble, made by
 # `scripts/train-shipped.sh modes`) and kf.
 #
@@ -37,6 +38,8 @@ for s in eth hotel univ zara1 zara2; do
     run "kf-$s-$r" --model kf --scene "$s" --r-level "$r"
     run "k1-$s-$r" --model ensemble --model-file "$e/loo-$s-k1-ensemble.json" --scene "$s" --r-level "$r"
     run "k6-$s-$r" --model ensemble --scene "$s" --r-level "$r"
+    run "dk1-$s-$r" --model dropout --model-file "$e/loo-$s-k1-dropout.json" --scene "$s" --r-level "$r"
+    run "dk6-$s-$r" --model dropout --scene "$s" --r-level "$r"
     for k in "${ks[@]}"; do
       f="$e/loo-$s-k$k-ensemble.json"
       [[ -f $f ]] && run "k$k-$s-$r" --model ensemble --model-file "$f" --scene "$s" --r-level "$r"
@@ -60,6 +63,8 @@ behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --model-file "$e/all-k1-ensemble.json" --source vru --scene "$behaviours"
 run "k6-vru" --model ensemble --source vru --scene "$behaviours"
+run "dk1-vru" --model dropout --model-file "$e/all-k1-dropout.json" --source vru --scene "$behaviours"
+run "dk6-vru" --model dropout --source vru --scene "$behaviours"
 for k in "${ks[@]}" 6-nostarts 6-starts10 6-starts30 6-starts60 20m1-starts60; do
   f="$e/all-k${k/-nostarts/}-ensemble.json"
   [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
@@ -74,8 +79,9 @@ def rows(name):
 def one(name):
     r = rows(name)
     return r[0] if r else None
-models = ["kf", "k1", "k6"] + [f"k{k}" for k in ks]
-label = {"kf": "kf", "k1": "ensemble, K = 1 (shipped before)", "k6": "ensemble, K = 6 (shipped)"}
+models = ["kf", "k1", "k6", "dk1", "dk6"] + [f"k{k}" for k in ks]
+label = {"kf": "kf", "k1": "ensemble, K = 1 (shipped before)", "k6": "ensemble, K = 6 (shipped)",
+         "dk1": "MC dropout, K = 1 (shipped before)", "dk6": "MC dropout, K = 6 (shipped)"}
 for k in ks:
     # `20m1`: one network (M = 1) of 20 modes.
     label[f"k{k}"] = f"one network, K = {k[:-2]}" if k.endswith("m1") else f"ensemble, K = {k}"
@@ -90,7 +96,7 @@ print("| model | paths from | " + " | ".join(scenes) + " | mean |")
 print("|" + "---|" * (len(scenes) + 3))
 for m in have:
     forms = [("min_ade", "min_fde", "20 sampled paths")]
-    if m not in ("kf", "k1"):
+    if m not in ("kf", "k1", "dk1"):
         forms.append(("min_ade_modes", "min_fde_modes", "the mode means"))
     for a, b, what in forms:
         rs = [one(f"{m}-{s}-0") for s in scenes]
@@ -118,6 +124,7 @@ for r in ["0", "5"]:
             print(f"| {label[m]} | {r} % | {s} | " + " | ".join(f2(v) for v in vals) + " |")
 print()
 label["k6"] = "ensemble, K = 6, --starts 0.8 (shipped)"
+label["dk6"] = "MC dropout, K = 6, --starts 0.8 (shipped)"
 label["k6-nostarts"] = "K = 6, no starts"
 label["k6-starts10"] = "K = 6, --starts 0.1"
 label["k6-starts30"] = "K = 6, --starts 0.3"

@@ -61,9 +61,12 @@ if want ensembles; then
   "$bin" tune --model-file "$out/all-ensemble.json" --cross-fit --val-windows 10000
 fi
 if want dropouts; then
-  # One mode (K = 1): the networks of six modes are in the modes group, not shipped.
-  for s in univ eth hotel zara1 zara2; do job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 "${common[@]}"; done
-  job "$out/all-dropout" --model dropout --scene all --p 0.5 "${common[@]}"
+  # Six modes (K = 6), the ensembles' recipe: with B = 30 passes a forecast is a mixture
+  # of 180 components. The networks of one mode are in the modes group.
+  for s in univ eth hotel zara1 zara2; do
+    job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 --modes 6 --still-mode "${common[@]}"
+  done
+  job "$out/all-dropout" --model dropout --scene all --p 0.5 --modes 6 --still-mode --starts 0.8 "${common[@]}"
   "$bin" tune --model-file "$out/all-dropout.json" --cross-fit --val-windows 10000
 fi
 if want paper; then
@@ -94,25 +97,34 @@ if want table2; then
 fi
 if want modes; then
   # The comparisons of scripts/modes-table.sh, in data/models/experiments/, the shipped
-  # ensembles' recipe and seed otherwise. First the ensembles of one mode (K = 1, the
-  # paper's network; shipped until the K = 6 ones replaced them), loo and all-scene, the
-  # all-scene one's shrink cross-fitted on the K = 1 loo ones (put where `tune` looks
-  # for loo models of its kind, a data folder of links).
+  # ensembles' recipe and seed otherwise. First the ensembles and MC dropouts of one
+  # mode (K = 1, the paper's network; shipped until the K = 6 ones replaced them), loo
+  # and all-scene, the all-scene ones' shrinks cross-fitted on the K = 1 loo ones (put
+  # where `tune` looks for loo models of its kind, a data folder of links).
   e=data/models/experiments
   for s in eth hotel zara1 zara2 univ; do
     job "$e/loo-$s-k1-ensemble" --model ensemble --scene "$s" --members 3 "${common[@]}"
   done
-  if [[ -z ${MODES_SCENES:-} && ! -f $e/all-k1-ensemble.json ]]; then
-    job "$e/all-k1-ensemble" --model ensemble --scene all --members 3 "${common[@]}"
+  for s in eth hotel zara1 zara2 univ; do
+    job "$e/loo-$s-k1-dropout" --model dropout --scene "$s" --p 0.5 "${common[@]}"
+  done
+  # The all-scene ones, each shrink cross-fitted on the loo ones of its kind.
+  for kind in ensemble dropout; do
+    [[ -z ${MODES_SCENES:-} && ! -f $e/all-k1-$kind.json ]] || continue
+    if [[ $kind == ensemble ]]; then
+      job "$e/all-k1-ensemble" --model ensemble --scene all --members 3 "${common[@]}"
+    else
+      job "$e/all-k1-dropout" --model dropout --scene all --p 0.5 "${common[@]}"
+    fi
     k1=$(mktemp -d)
     mkdir "$k1/models"
     for d in data/*/; do [[ $d == data/models/ ]] || ln -s "$PWD/$d" "$k1/$(basename "$d")"; done
     for s in eth hotel zara1 zara2 univ; do
-      for x in json safetensors; do ln -s "$PWD/$e/loo-$s-k1-ensemble.$x" "$k1/models/loo-$s-ensemble.$x"; done
+      for x in json safetensors; do ln -s "$PWD/$e/loo-$s-k1-$kind.$x" "$k1/models/loo-$s-$kind.$x"; done
     done
-    PEDCAST_DATA_DIR=$k1 "$bin" tune --model-file "$e/all-k1-ensemble.json" --cross-fit --val-windows 10000
+    PEDCAST_DATA_DIR=$k1 "$bin" tune --model-file "$e/all-k1-$kind.json" --cross-fit --val-windows 10000
     rm -rf "$k1"
-  fi
+  done
   # K side by side on hotel (MODES_K, for instance "3 12 20"; K = 6 is the shipped one).
   for k in ${MODES_K:-}; do
     for s in ${MODES_SCENES:-hotel}; do
@@ -129,14 +141,6 @@ if want modes; then
   for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
     job "$e/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
   done
-  # MC dropout of six modes (the shipped ensembles' recipe; not shipped: with B = 30
-  # passes a forecast is a mixture of 180 components, whose HDR levels make eval slow).
-  for s in ${MODES_SCENES:-eth hotel zara1 zara2 univ}; do
-    job "$e/loo-$s-k6-dropout" --model dropout --scene "$s" --p 0.5 --modes 6 --still-mode "${common[@]}"
-  done
-  if [[ -z ${MODES_SCENES:-} ]]; then
-    job "$e/all-k6-starts80-dropout" --model dropout --scene all --p 0.5 --modes 6 --still-mode --starts 0.8 "${common[@]}"
-  fi
   # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble
   # without them and with fewer of them than the shipped one's 0.8.
   if [[ -z ${MODES_SCENES:-} ]]; then

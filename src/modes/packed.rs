@@ -5,10 +5,12 @@
 //! A HDR level of a forecast of 180 components (30 MC dropout passes x 6 modes) takes
 //! 512 x 180 evaluations of a Gaussian per step; `f64::exp` (libm, one value at a time)
 //! and the two passes of [`super::log_sum_exp`] were 9 in 10 of `pedcast eval`'s time.
-//! Here each evaluation is one pass that stores the exponents and their lane maxima,
-//! and one that sums the exponentials in [`LANES`] fixed partial sums: the same
-//! operations in the same order on every CPU (the AVX2 build of the loops and the
-//! portable one give the same bits, no fused multiply-add), so that a level depends
+//! Here an evaluation is one pass that stores the exponents, then either the sum of
+//! their exponentials in [`LANES`] fixed partial sums ([`PackedMixture::log_density`])
+//! or, for a draw against the truth's density ([`PackedMixture::at_least`]), bounds on
+//! that sum that decide most draws. Fused multiply-adds are written out (`mul_add`):
+//! the AVX2 and FMA build of the loops and the portable one (whose `mul_add` is
+//! libm's, as exact) do the same operations in the same order, so that a level depends
 //! on neither the machine nor the thread.
 
 /// Components per block: the partial sums kept (two AVX2 vectors of f64).
