@@ -19,10 +19,11 @@ import json, sys
 b = json.load(sys.stdin)
 print("%.3f %.3f %.2f" % (b["hdr_ms_per_window_k180"], b["hdr_ms_per_window_k180_reference"], b["hdr_speedup_k180"]))')"
 read -r packed reference speedup <<< "$keys"
+tmp=$(mktemp); trap 'rm -f "$tmp"' EXIT
 seconds() { # eval args...
   local t0 t1
   t0=$(date +%s.%N)
-  "$bin" eval --scene hotel --r-level 5 --calibration online "$@" --format json > /dev/null
+  "$bin" eval --scene hotel --r-level 5 --calibration online "$@" --format json > "$tmp"
   t1=$(date +%s.%N)
   python3 -c "print('%.2f' % ($t1 - $t0))"
 }
@@ -30,10 +31,11 @@ ens1=$(seconds --model ensemble --model-file "$e/loo-hotel-k1-ensemble.json")
 ens6=$(seconds --model ensemble)
 drop1=$(seconds --model dropout --model-file "$e/loo-hotel-k1-dropout.json")
 drop6=$(seconds --model dropout)
+windows=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1]))[0]['windows'])" "$tmp")
 cpu="$(grep -m1 '^model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//')"
 text="On ${cpu:-an unknown CPU}, one thread for the bench keys, two for eval:
 - one window's HDR levels (12 steps, 512 draws each) under a forecast of 180 components: ${packed} ms, against ${reference} ms with libm's \`exp\` one component at a time (${speedup} x);
-- \`pedcast eval --scene hotel --r-level 5 --calibration online\` (1197 windows): the ensemble ${ens6} s with six modes (18 components) against ${ens1} s with one; MC dropout ${drop6} s with six modes (180 components) against ${drop1} s with one."
+- \`pedcast eval --scene hotel --r-level 5 --calibration online\` (${windows} windows): the ensemble ${ens6} s with six modes (18 components) against ${ens1} s with one; MC dropout ${drop6} s with six modes (180 components) against ${drop1} s with one."
 echo "$text"
 if [[ "${1:-}" == --readme ]]; then
   echo "$text" | python3 scripts/readme-section.py hdr scripts/bench-hdr.sh
