@@ -179,6 +179,40 @@ impl Forecast {
         }
     }
 
+    /// The components the displays draw modes from (the app, recordings): the
+    /// mixture's own, except for MC dropout of several modes, whose B passes each give
+    /// a copy of the same K modes (one network: mode k of every pass is the same head's
+    /// output) and whose heaviest components would be copies of one mode. There each
+    /// mode's copies are merged into one component: their summed weight, their
+    /// weighted mean and the covariance about it (the passes' spread included). The
+    /// metrics read [`Forecast::mixture`], never this.
+    pub fn shown_components(&self) -> std::borrow::Cow<'_, [Component]> {
+        let (k, n) = (self.modes, self.components.len());
+        if !self.members.is_empty() || k < 2 || n <= k || n % k != 0 {
+            return std::borrow::Cow::Borrowed(&self.components);
+        }
+        let merged = (0..k)
+            .map(|mode| {
+                let copies: Vec<&Component> = self.components.iter().skip(mode).step_by(k).collect();
+                let weight: f64 = copies.iter().map(|c| c.weight).sum();
+                let steps = (0..copies[0].steps.len())
+                    .map(|t| {
+                        let share =
+                            |c: &Component| if weight > 0.0 { c.weight / weight } else { 1.0 / copies.len() as f64 };
+                        let mean = copies.iter().fold([0.0, 0.0], |acc, c| {
+                            let (m, w) = (c.steps[t].0, share(c));
+                            [acc[0] + w * m[0], acc[1] + w * m[1]]
+                        });
+                        let parts = copies.iter().map(|c| (share(c), c.steps[t].0, c.steps[t].1));
+                        (mean, crate::uncertainty::spread_about(parts, mean))
+                    })
+                    .collect();
+                Component { weight, steps }
+            })
+            .collect();
+        std::borrow::Cow::Owned(merged)
+    }
+
     /// Whether the regions and calibration use the mixture's highest-density regions
     /// (a network of more than one mode) rather than the moment Gaussian.
     pub fn is_multimodal(&self) -> bool {
@@ -617,6 +651,28 @@ impl<'a> Pipeline<'a> {
 mod tests {
     use super::*;
     use crate::data::Track;
+
+    /// MC dropout's passes repeat its modes: the displays get one component per mode,
+    /// the moments of its copies; an ensemble's members keep theirs.
+    #[test]
+    fn the_shown_modes_of_dropout_merge_each_mode_s_copies() {
+        let comp = |w: f64, x: f64, v: f64| Component { weight: w, steps: vec![([x, 0.0], Cov2::isotropic(v.sqrt()))] };
+        // Two passes of two modes: pass-major, mode 0 at x = 0 and 2, mode 1 at x = 10.
+        let mut f = Forecast::new(vec![], true);
+        f.modes = 2;
+        f.components = vec![comp(0.3, 0.0, 1.0), comp(0.2, 10.0, 1.0), comp(0.1, 2.0, 3.0), comp(0.4, 10.0, 1.0)];
+        let shown = f.shown_components();
+        assert_eq!(shown.len(), 2);
+        assert!((shown[0].weight - 0.4).abs() < 1e-12 && (shown[1].weight - 0.6).abs() < 1e-12);
+        // Mode 0: mean 0.75 * 0 + 0.25 * 2 = 0.5; variance along x 0.75 * 1 + 0.25 * 3 plus
+        // the spread 0.75 * 0.25 + 0.25 * 2.25 = 0.75; along y 1.5.
+        let (mean, cov) = shown[0].steps[0];
+        assert!((mean[0] - 0.5).abs() < 1e-12 && mean[1].abs() < 1e-12);
+        assert!((cov.xx - 2.25).abs() < 1e-12 && (cov.yy - 1.5).abs() < 1e-12 && cov.xy.abs() < 1e-12);
+        // An ensemble (its members kept) shows its components as they are.
+        f.members = vec![vec![]; 2];
+        assert_eq!(f.shown_components().len(), 4);
+    }
 
     fn line_window() -> Window {
         let t = Track {

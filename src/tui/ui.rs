@@ -241,7 +241,7 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     let mut pts: Vec<[f64; 2]> = w.xy.to_vec();
     pts.extend(cur.forecast.steps.iter().map(|s| s.mean));
     if cur.forecast.is_multimodal() && app.paths.modes() {
-        for c in crate::modes::drawn_modes(&cur.forecast.components) {
+        for c in crate::modes::drawn_modes(&cur.forecast.shown_components()) {
             pts.extend(c.steps.iter().map(|s| s.0));
         }
     }
@@ -389,8 +389,9 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
             }
         }
         ctx.layer();
+        let shown = cur.forecast.shown_components();
         let modes = if cur.forecast.is_multimodal() && app.paths.modes() {
-            crate::modes::drawn_modes(&cur.forecast.components)
+            crate::modes::drawn_modes(&shown)
         } else {
             Vec::new()
         };
@@ -499,7 +500,7 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
     if cur.forecast.is_multimodal() && w.has_full_truth() {
         // The drawn modes: weight and FDE (m).
         let mut row = "modes w/FDE".to_string();
-        for c in crate::modes::drawn_modes(&cur.forecast.components) {
+        for c in crate::modes::drawn_modes(&cur.forecast.shown_components()) {
             let (end, truth) = (c.steps[PRED_LEN - 1].0, w.future()[PRED_LEN - 1]);
             row.push_str(&format!(" {:.2}/{:.1}", c.weight, (end[0] - truth[0]).hypot(end[1] - truth[1])));
         }

@@ -110,7 +110,8 @@ pub(super) fn log_modes(
     if !f.is_multimodal() {
         return Ok(());
     }
-    let modes = crate::modes::drawn_modes(&f.components);
+    let shown = f.shown_components();
+    let modes = crate::modes::drawn_modes(&shown);
     let last = w.observed()[OBS_LEN - 1];
     let strips: Vec<Vec<[f32; 2]>> = modes
         .iter()
