@@ -19,13 +19,17 @@
 # 4. K side by side on hotel (K = 1, 3, 6, 12, 20, and 6 without --still-mode, where
 #    trained): the mean, best of 20, NLL and MACE at R = 0, and the cost: `pedcast bench
 #    --part train` (one member, the same epoch) and the trained models' seconds per epoch.
-# Prints markdown; --docs also puts 1-3 into docs/evaluation.md and 4 into
+# 5. The paper protocols (both, R = 5 %, the paper's five scenes): the shipped one-mode
+#    ensembles (M = 5) against the same at K = 6 (data/models/experiments/
+#    PROTOCOL-SCENE-k6-ensemble, `scripts/train-shipped.sh paper-modes`), beside the
+#    paper's Table III (copied, as scripts/eval-report.py has it).
+# Prints markdown; --docs also puts 1-3 into docs/evaluation.md and 4 and 5 into
 # docs/models.md (their modes sections).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 docs=false
 if [[ ${1:-} == --docs ]]; then docs=true; shift; fi
-if (($#)); then ks=("$@"); else ks=(20m1); fi
+if (($#)); then ks=("$@"); else ks=(20m1 20); fi
 e=data/models/experiments
 source scripts/pedcast-bin.sh
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
@@ -59,6 +63,13 @@ done
 "$bin" eval --model ensemble --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k6.json"
 f="$e/loo-hotel-k6-nostill-ensemble.json"
 [[ -f $f ]] && "$bin" eval --model ensemble --model-file "$f" --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k6-nostill.json"
+for p in paper paper-windows; do
+  run "paper-k1-$p" --model ensemble --scene eth,hotel,univ,zara1,zara2 --protocol "$p" --r-level 5
+  for s in eth hotel univ zara1 zara2; do
+    f="$e/$p-$s-k6-ensemble.json"
+    [[ -f $f ]] && run "paper-k6-$p-$s" --model ensemble --model-file "$f" --scene "$s" --protocol "$p" --r-level 5
+  done
+done
 behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --model-file "$e/all-k1-ensemble.json" --source vru --scene "$behaviours"
@@ -193,14 +204,52 @@ for k, label in [("1", "1"), ("6", "6"), ("6-nostill", "6, no still mode")]:
     print(f"| {label} | {mean(slow):.3f} ({len(slow)} windows) | {mean(rest):.3f} ({len(rest)} windows) |")
 PY
 )
+ptable=$(python3 - "$tmp" <<'PY'
+import json, os, sys
+tmp = sys.argv[1]
+scenes = ["eth", "hotel", "univ", "zara1", "zara2"]
+table3 = {"eth": (0.60, 1.11, 0.80, 2.23), "hotel": (0.40, 0.67, 0.88, 1.44), "zara1": (0.53, 0.97, 0.81, 1.82),
+          "zara2": (0.56, 1.12, 0.87, 2.08), "univ": (0.25, 0.50, 0.93, 1.55)}  # the paper's Table III, ensemble
+f2 = lambda v: "-" if v is None else f"{v:.3f}"
+keys = ["ade", "fde", "picp_total", "mpiw", "nll", "nll_mixture", "mace"]
+print("The paper's protocols at R = 5 % (ensembles of M = 5, each scene's own training split): the shipped one-mode")
+print("ones (K = 1) against the same recipe at K = 6 (`--modes 6 --still-mode`), beside the paper's Table III")
+print("(copied; ADE, FDE, PICP total, MPIW). PICP total is the moment ellipse's for K = 1, the mixture's")
+print("highest-density region's for K = 6; MPIW is the moment ellipse's width.")
+print()
+print("| scene | protocol | K | " + " | ".join(keys) + " | minADE20 / minFDE20 |")
+print("|" + "---|" * (len(keys) + 4))
+means = {}
+for s in scenes:
+    for p in ["paper", "paper-windows"]:
+        k1 = next((x for x in json.load(open(f"{tmp}/paper-k1-{p}.json")) if x["scene"] == s), None)
+        path = f"{tmp}/paper-k6-{p}-{s}.json"
+        k6 = json.load(open(path))[0] if os.path.exists(path) else None
+        for k, r in [("1 (shipped)", k1), ("6", k6)]:
+            if r is None:
+                continue
+            means.setdefault((p, k), []).append(r)
+            print(f"| {s} | {p} | {k} | " + " | ".join(f2(r[x]) for x in keys) + f" | {f2(r['min_ade'])} / {f2(r['min_fde'])} |")
+    a, b, c, d = table3[s]
+    print(f"| {s} | paper's Table III (copied) | 1 | {a:.2f} | {b:.2f} | {c:.2f} | {d:.2f} | - | - | - | - |")
+for (p, k), rs in means.items():
+    if len(rs) == len(scenes):
+        m = lambda x: sum(r[x] for r in rs) / len(rs)
+        print(f"| **mean** | {p} | {k} | " + " | ".join(f2(m(x)) for x in keys) + f" | {f2(m('min_ade'))} / {f2(m('min_fde'))} |")
+print(f"| **mean** | paper's Table III (copied) | 1 | " + " | ".join(f"{sum(v[i] for v in table3.values()) / 5:.2f}" for i in range(4)) + " | - | - | - | - |")
+PY
+)
 echo "$table"
 echo
 echo "$ktable"
+echo
+echo "$ptable"
 if $docs; then
-  python3 - "$table" "$ktable" <<'PY'
+  python3 - "$table" "$ktable" "$ptable" <<'PY'
 import re, sys
 for path, name, body, heading in [("docs/evaluation.md", "modes", sys.argv[1], "## Several futures"),
-                                  ("docs/models.md", "modes-k", sys.argv[2], "## How many modes")]:
+                                  ("docs/models.md", "modes-k", sys.argv[2], "## How many modes"),
+                                  ("docs/models.md", "modes-paper", sys.argv[3], "## How many modes")]:
     text = open(path).read()
     begin, end = f"<!-- {name}:begin (made by scripts/modes-table.sh) -->", f"<!-- {name}:end -->"
     block = f"{begin}\n{body}\n{end}"

@@ -2,7 +2,7 @@
 # Trains the shipped models into data/models/shipped/ (embedded in the binary), and the
 # separately trained ensembles of the Table II analogue into data/models/experiments/.
 #
-#   scripts/train-shipped.sh [ensembles|dropouts|paper|table2|gru|sensing|all]...
+#   scripts/train-shipped.sh [ensembles|dropouts|paper|paper-modes|table2|gru|modes|sensing|all]...
 #
 # Every model is made here exactly as its JSON says (the settings below, the
 # reference network: embed 32, hidden 64, M = 3 or p = 0.5):
@@ -80,6 +80,17 @@ if want paper; then
     done
   done
 fi
+if want paper-modes; then
+  # The paper protocols' ensembles again at K = 6 (--modes 6 --still-mode, the loo ones'
+  # choice), in data/models/experiments/: whether the paper's tables keep (or improve)
+  # with several modes, beside the shipped one-mode ones (scripts/modes-table.sh).
+  for s in univ eth hotel zara2 zara1; do
+    for p in paper paper-windows; do
+      job "data/models/experiments/$p-$s-k6-ensemble" --model ensemble --scene "$s" --protocol "$p" --members 5 \
+        --modes 6 --still-mode "${paper_common[@]}"
+    done
+  done
+fi
 if want gru; then
   # The loo ensembles again with a GRU cell (the same recipe and seed as the shipped
   # LSTM ensembles), for the comparison in docs/models.md (scripts/compare-cells.sh).
@@ -149,6 +160,9 @@ if want modes; then
       job "$e/all-k6-starts$f-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
         --starts "0.$f" "${common[@]}"
     done
+    # K = 20 per member with the shipped one's starts (beside the loo K = 20 ones of MODES_K).
+    job "$e/all-k20-starts80-ensemble" --model ensemble --scene all --members 3 --modes 20 --still-mode \
+      --starts 0.8 "${common[@]}"
   fi
 fi
 if want sensing; then

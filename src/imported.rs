@@ -49,6 +49,8 @@ struct Line {
     /// the moment Gaussian's even with several modes (an ensemble's members); where
     /// absent, the number of modes.
     modes_per_member: Option<usize>,
+    /// MC dropout's passes, where `modes` are their copies of the same K modes.
+    passes: Option<usize>,
     samples: Option<Vec<Vec<[f64; 2]>>>,
 }
 
@@ -67,6 +69,7 @@ struct Entry {
     has_uncertainty: bool,
     components: Vec<Component>,
     modes: usize,
+    passes: usize,
     samples: Vec<Vec<[f64; 2]>>,
 }
 
@@ -306,7 +309,16 @@ impl Entry {
             check_points(&format!("samples[{i}]"), s)?;
         }
         let modes = line.modes_per_member.unwrap_or(components.len()).max(1);
-        Ok(Entry { steps, has_uncertainty: !point, components, modes, samples })
+        // Passes that do not divide the modes into copies of K are a file's error.
+        let passes = line.passes.unwrap_or(0);
+        if passes > 0 && passes * modes != components.len() {
+            return Err(format!(
+                "`passes` is {passes} but `modes` has {} entries, not {passes} x {modes} (`modes_per_member`): \
+                 drop `passes` or give each pass's {modes} modes",
+                components.len()
+            ));
+        }
+        Ok(Entry { steps, has_uncertainty: !point, components, modes, passes, samples })
     }
 }
 
@@ -403,6 +415,7 @@ fn csv_row(column: &HashMap<&str, usize>, record: &csv::StringRecord) -> Result<
         predictive: covs("predictive")?,
         modes: typed("modes", json("modes")?)?,
         modes_per_member: number("modes_per_member")?.map(|v| v as usize),
+        passes: number("passes")?.map(|v| v as usize),
         samples: typed("samples", json("samples")?)?,
     })
 }
@@ -457,6 +470,7 @@ impl Forecaster for Matched {
         Forecast {
             components: e.components.clone(),
             modes: e.modes,
+            passes: e.passes,
             samples: e.samples.clone(),
             ..Forecast::new(steps, e.has_uncertainty)
         }
@@ -610,6 +624,15 @@ mod tests {
                 "sum to 0.5",
             ),
             (with("samples", serde_json::json!([short])), "`samples[0]` has 11 points"),
+            (
+                {
+                    let mut l: serde_json::Value = serde_json::from_str(&good).unwrap();
+                    l["modes"] = serde_json::json!([{"weight": 1.0, "mean": points(&w, [0.0, 0.0]), "cov": cov([0.1, 0.0, 0.1])}]);
+                    l["passes"] = serde_json::json!(2);
+                    l.to_string()
+                },
+                "`passes` is 2 but `modes` has 1 entries",
+            ),
             ("{\"scene\": \"walk\"}".to_string(), "missing field"),
         ];
         for (bad, expect) in cases {

@@ -337,7 +337,10 @@ impl MetricsAccumulator {
             &[]
         };
         if !paths.is_empty() {
-            let scores = score_paths(&mixture, paths, &future[..n]);
+            // The mode-level keys (mode means, brier) read the forecast's modes: for MC
+            // dropout each mode merged over its passes, whose copies would otherwise
+            // repeat one another and each weigh a pass's share.
+            let scores = score_paths(&forecast.shown_components(), paths, &future[..n]);
             self.paths.add(&PathSums { paths: paths.len(), ..PathSums::of(&scores) });
         }
         for member in &forecast.members {
@@ -780,6 +783,32 @@ mod tests {
             &[[1.0, 0.0]; 12],
         );
         assert_eq!((cv.finish().share_aleatoric, cv.scores().len()), (None, 0));
+    }
+
+    /// MC dropout's mode-level keys read its modes merged over the passes: two passes of
+    /// two modes whose mode 1 ends on the truth in both, at weights 0.2 and 0.4: brier
+    /// takes the merged weight 0.6 (a pass's copy alone, 0.4, would give 0.36), and the
+    /// mode means are the two merged ones.
+    #[test]
+    fn dropout_s_mode_keys_read_its_merged_modes() {
+        let comp = |w: f64, x: f64| crate::modes::Component {
+            weight: w,
+            steps: vec![([x, 0.0], Cov2::isotropic(0.1)); PRED_LEN],
+        };
+        let mut f = Forecast::new(vec![crate::forecast::StepForecast::point([5.0, 0.0]); PRED_LEN], true);
+        (f.modes, f.passes) = (2, 2);
+        f.components = vec![comp(0.3, 0.0), comp(0.2, 10.0), comp(0.1, 4.0), comp(0.4, 10.0)];
+        f.samples = vec![vec![[3.0, 0.0]; PRED_LEN]];
+        let mut acc = MetricsAccumulator::new().with_samples(1);
+        acc.add_with_id(&f, &[[10.0, 0.0]; PRED_LEN], 7);
+        let m = acc.finish();
+        assert!((m.brier_min_fde.unwrap() - 0.16).abs() < 1e-12, "{:?}", m.brier_min_fde);
+        assert_eq!((m.min_ade_modes, m.min_fde_modes), (Some(0.0), Some(0.0)));
+        // An ensemble's members keep their own components: the copy's weight, 0.4.
+        f.passes = 0;
+        let mut acc = MetricsAccumulator::new().with_samples(1);
+        acc.add_with_id(&f, &[[10.0, 0.0]; PRED_LEN], 7);
+        assert!((acc.finish().brier_min_fde.unwrap() - 0.36).abs() < 1e-12);
     }
 
     #[test]

@@ -1350,8 +1350,9 @@ fn the_stream_recalibrates_online() {
 
 /// A forecasts file written by `pedcast forecast` reads back to the same metrics: the
 /// filter's forecasts (whose sensing is the filter's, as a file's is made) to every
-/// key, in JSON lines and CSV; an ensemble's to every key but those of the sensing,
-/// which a file takes from the filter. A duplicated and an unmatched line are counted
+/// key, in JSON lines and CSV; an ensemble's and MC dropout's (whose `passes` say that
+/// its modes are copies, merged as the model's are) to every key but those of the
+/// sensing, which a file takes from the filter. A duplicated and an unmatched line are counted
 /// on one line of stderr, and the rows are of the windows the file has.
 #[test]
 fn forecasts_written_by_pedcast_read_back_to_the_same_metrics() {
@@ -1390,9 +1391,12 @@ fn forecasts_written_by_pedcast_read_back_to_the_same_metrics() {
         "share_epistemic",
         "share_sensing",
     ];
-    for (model, format, name) in
-        [("kf", "jsonl", "kf.jsonl"), ("kf", "csv", "kf.csv"), ("ensemble", "jsonl", "e.jsonl")]
-    {
+    for (model, format, name) in [
+        ("kf", "jsonl", "kf.jsonl"),
+        ("kf", "csv", "kf.csv"),
+        ("ensemble", "jsonl", "e.jsonl"),
+        ("dropout", "csv", "d.csv"),
+    ] {
         let file = write(model, format, name);
         let (rows, stderr) = rows(model, &file);
         assert_eq!(rows.len(), 2);

@@ -656,6 +656,9 @@ fn record_dict<'py>(py: Python<'py>, r: &ForecastRecord) -> PyResult<Bound<'py, 
     }
     d.set_item("modes", modes)?;
     d.set_item("modes_per_member", r.modes_per_member)?;
+    if r.passes > 0 {
+        d.set_item("passes", r.passes)?;
+    }
     if let Some(samples) = &r.samples {
         d.set_item("samples", samples.clone())?;
     }

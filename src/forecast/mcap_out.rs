@@ -61,6 +61,7 @@ pub fn record_schema() -> serde_json::Value {
                 }
             },
             "modes_per_member": {"type": "integer"},
+            "passes": {"type": "integer", "description": "MC dropout's passes, where modes are their copies of the same modes_per_member modes (absent for other models)"},
             "samples": {"type": "array", "description": "paths drawn from the mixture, each 12 points (m)", "items": points("m")},
             "latency_ms": {"type": "number", "description": "a stream's time from the input line to the forecast"},
             "r_level": {"type": "number", "description": "a stream's R level (percent) told to the filter"}

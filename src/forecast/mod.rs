@@ -150,6 +150,12 @@ pub struct Forecast {
     /// distribution is one Gaussian); above 1 they use the mixture's highest-density
     /// regions ([`crate::modes`]).
     pub modes: usize,
+    /// MC dropout's B where its components are B passes' copies of the same K modes
+    /// (pass-major: mode k of every pass is the same head's output); 0 for every other
+    /// forecaster, ensembles (whose members' modes are each their own) and forecasts
+    /// files included. What [`Forecast::shown_components`] merges by.
+    #[serde(default)]
+    pub passes: usize,
     /// Paths given with the forecast (`[N][12]`, m): a forecasts file's `samples`
     /// ([`crate::imported`]). Where there are some, the best-of-N keys score these as
     /// given instead of drawing paths from the mixture.
@@ -162,7 +168,15 @@ pub type MemberStep = ([f64; 2], Cov2);
 impl Forecast {
     /// A forecast of these steps, with no member or component kept.
     pub fn new(steps: Vec<StepForecast>, has_uncertainty: bool) -> Self {
-        Forecast { steps, has_uncertainty, members: Vec::new(), components: Vec::new(), modes: 1, samples: Vec::new() }
+        Forecast {
+            steps,
+            has_uncertainty,
+            members: Vec::new(),
+            components: Vec::new(),
+            modes: 1,
+            passes: 0,
+            samples: Vec::new(),
+        }
     }
 
     /// The forecast's predictive distribution as a mixture of paths: its components,
@@ -185,29 +199,19 @@ impl Forecast {
     /// output) and whose heaviest components would be copies of one mode. There each
     /// mode's copies are merged into one component: their summed weight, their
     /// weighted mean and the covariance about it (the passes' spread included). The
-    /// metrics read [`Forecast::mixture`], never this.
+    /// distribution-level metrics (HDR levels, `nll_mixture`, the sampled paths) read
+    /// [`Forecast::mixture`]; the mode-level ones (`min_ade_modes`, `brier_min_fde`)
+    /// read this, so that a mode is the network's mode and its weight the network's
+    /// confidence in it.
     pub fn shown_components(&self) -> std::borrow::Cow<'_, [Component]> {
         let (k, n) = (self.modes, self.components.len());
-        if !self.members.is_empty() || k < 2 || n <= k || n % k != 0 {
+        if self.passes < 2 || k < 2 || n != self.passes * k {
             return std::borrow::Cow::Borrowed(&self.components);
         }
         let merged = (0..k)
             .map(|mode| {
                 let copies: Vec<&Component> = self.components.iter().skip(mode).step_by(k).collect();
-                let weight: f64 = copies.iter().map(|c| c.weight).sum();
-                let steps = (0..copies[0].steps.len())
-                    .map(|t| {
-                        let share =
-                            |c: &Component| if weight > 0.0 { c.weight / weight } else { 1.0 / copies.len() as f64 };
-                        let mean = copies.iter().fold([0.0, 0.0], |acc, c| {
-                            let (m, w) = (c.steps[t].0, share(c));
-                            [acc[0] + w * m[0], acc[1] + w * m[1]]
-                        });
-                        let parts = copies.iter().map(|c| (share(c), c.steps[t].0, c.steps[t].1));
-                        (mean, crate::uncertainty::spread_about(parts, mean))
-                    })
-                    .collect();
-                Component { weight, steps }
+                crate::modes::merge_components(&copies)
             })
             .collect();
         std::borrow::Cow::Owned(merged)
@@ -659,7 +663,7 @@ mod tests {
         let comp = |w: f64, x: f64, v: f64| Component { weight: w, steps: vec![([x, 0.0], Cov2::isotropic(v.sqrt()))] };
         // Two passes of two modes: pass-major, mode 0 at x = 0 and 2, mode 1 at x = 10.
         let mut f = Forecast::new(vec![], true);
-        f.modes = 2;
+        (f.modes, f.passes) = (2, 2);
         f.components = vec![comp(0.3, 0.0, 1.0), comp(0.2, 10.0, 1.0), comp(0.1, 2.0, 3.0), comp(0.4, 10.0, 1.0)];
         let shown = f.shown_components();
         assert_eq!(shown.len(), 2);
@@ -669,8 +673,9 @@ mod tests {
         let (mean, cov) = shown[0].steps[0];
         assert!((mean[0] - 0.5).abs() < 1e-12 && mean[1].abs() < 1e-12);
         assert!((cov.xx - 2.25).abs() < 1e-12 && (cov.yy - 1.5).abs() < 1e-12 && cov.xy.abs() < 1e-12);
-        // An ensemble (its members kept) shows its components as they are.
-        f.members = vec![vec![]; 2];
+        // An ensemble, or a forecasts file (whose passes are not known), shows its
+        // components as they are.
+        f.passes = 0;
         assert_eq!(f.shown_components().len(), 4);
     }
 

@@ -50,9 +50,17 @@ pub struct ForecastRecord {
     /// Modes per member (K): where 1, the regions and calibration are the moment
     /// Gaussian's even when `modes` holds several (an ensemble's members).
     pub modes_per_member: usize,
+    /// MC dropout's B passes, where `modes` are their copies of the same K modes
+    /// (pass-major); absent for every other model.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub passes: usize,
     /// `--samples N`: N paths of 12 points drawn from the mixture, seeded by the window.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub samples: Option<Vec<Vec<[f64; 2]>>>,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 fn entries(c: Cov2) -> [f64; 3] {
@@ -87,6 +95,7 @@ impl ForecastRecord {
                 })
                 .collect(),
             modes_per_member: f.modes,
+            passes: f.passes,
             samples: None,
         }
     }
@@ -120,7 +129,7 @@ impl ForecastRecord {
         }
         h.push("truth_steps".into());
         // Of a length that varies from model to model: one field each, as JSON.
-        h.extend(["modes", "modes_per_member", "samples"].map(String::from));
+        h.extend(["modes", "modes_per_member", "samples", "passes"].map(String::from));
         h
     }
 
@@ -145,6 +154,7 @@ impl ForecastRecord {
         r.push(serde_json::to_string(&self.modes).unwrap_or_default());
         r.push(self.modes_per_member.to_string());
         r.push(self.samples.as_ref().map_or(String::new(), |s| serde_json::to_string(s).unwrap_or_default()));
+        r.push(if self.passes > 0 { self.passes.to_string() } else { String::new() });
         r
     }
 }

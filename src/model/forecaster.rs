@@ -365,13 +365,15 @@ impl NetworkForecaster {
                 } else {
                     Vec::new()
                 };
-                // The samples' modes moved (not copied) into the mixture.
+                // The samples' modes moved (not copied) into the mixture; MC dropout's
+                // passes are copies of the same modes.
+                let passes = if ensemble { 0 } else { samples.len() };
                 let n = samples.len() as f64;
                 let components = samples
                     .into_iter()
                     .flat_map(|s| s.modes.into_iter().map(move |(w, steps)| Component { weight: w / n, steps }))
                     .collect();
-                Forecast { members, components, modes, ..moments }
+                Forecast { members, components, modes, passes, ..moments }
             })
             .collect()
     }

@@ -12,7 +12,8 @@
 //!   path moves as a whole; draw `j` of a window from an RNG seeded by the window's
 //!   identity and `j`, so that the paths depend on neither the batch nor the thread.
 //! - The best-of-N scores of a window's paths and modes ([`PathScores`]): minADE and
-//!   minFDE of the sampled paths and of the heaviest mode means, the FDE of the best
+//!   minFDE of the sampled paths and of at most N mode means that stand for the
+//!   mixture ([`representative_modes`]), the FDE of the best
 //!   mode plus `(1 - p)^2` (Argoverse 2's brier-minFDE), the truth's negated log-density
 //!   under a Gaussian kernel density estimate of the paths per step (Scott's bandwidth,
 //!   clipped at -20, as Trajectron++ reports it), and the NLL under the mixture itself.
@@ -136,14 +137,52 @@ impl StepMixture {
 pub const DRAWN_MODES: usize = 8;
 /// The least weight of a mode the displays draw.
 pub const DRAWN_MODE_WEIGHT: f64 = 0.02;
+/// Components whose mean paths lie closer than this (m, mean over the steps: half a
+/// pedestrian's shoulder width) are one future to the displays.
+pub const DRAWN_MODES_APART_M: f64 = 0.25;
 
-/// The components a display draws: the heaviest, by decreasing weight, at most
-/// [`DRAWN_MODES`] of them and none lighter than [`DRAWN_MODE_WEIGHT`].
-pub fn drawn_modes(components: &[Component]) -> Vec<&Component> {
-    let mut by_weight: Vec<&Component> = components.iter().filter(|c| c.weight >= DRAWN_MODE_WEIGHT).collect();
-    by_weight.sort_by(|a, b| b.weight.total_cmp(&a.weight));
-    by_weight.truncate(DRAWN_MODES);
-    by_weight
+/// The modes a display draws, by decreasing weight: at most [`DRAWN_MODES`] futures
+/// that stand for the mixture (the weighted k-medoids of [`representative_modes`], none
+/// within [`DRAWN_MODES_APART_M`] of another), each the merge ([`merge_components`]) of
+/// the components nearest to it (an ensemble's members' copies of one mode: its weight
+/// is then the mass of that future, not one member's share of it), none lighter than
+/// [`DRAWN_MODE_WEIGHT`].
+pub fn drawn_modes(components: &[Component]) -> Vec<Component> {
+    let chosen = choose_modes(components, DRAWN_MODES, DRAWN_MODES_APART_M);
+    let mut groups: Vec<Vec<&Component>> = vec![Vec::new(); chosen.len()];
+    for c in components {
+        let nearest = (0..chosen.len())
+            .min_by(|&a, &b| {
+                path_distance(c, &components[chosen[a]]).total_cmp(&path_distance(c, &components[chosen[b]]))
+            })
+            .unwrap_or(0);
+        if let Some(g) = groups.get_mut(nearest) {
+            g.push(c);
+        }
+    }
+    let mut modes: Vec<Component> = groups.iter().filter(|g| !g.is_empty()).map(|g| merge_components(g)).collect();
+    modes.retain(|c| c.weight >= DRAWN_MODE_WEIGHT);
+    modes.sort_by(|a, b| b.weight.total_cmp(&a.weight));
+    modes
+}
+
+/// Components merged into one: their summed weight, per step their weighted mean and the
+/// covariance about it (their own covariances and their means' spread); equal shares
+/// where their weights are all zero. One component merges into itself.
+pub fn merge_components(copies: &[&Component]) -> Component {
+    let weight: f64 = copies.iter().map(|c| c.weight).sum();
+    let share = |c: &Component| if weight > 0.0 { c.weight / weight } else { 1.0 / copies.len() as f64 };
+    let steps = (0..copies.iter().map(|c| c.steps.len()).min().unwrap_or(0))
+        .map(|t| {
+            let mean = copies.iter().fold([0.0, 0.0], |acc, c| {
+                let (m, w) = (c.steps[t].0, share(c));
+                [acc[0] + w * m[0], acc[1] + w * m[1]]
+            });
+            let parts = copies.iter().map(|c| (share(c), c.steps[t].0, c.steps[t].1));
+            (mean, crate::uncertainty::spread_about(parts, mean))
+        })
+        .collect();
+    Component { weight, steps }
 }
 
 /// The index of the first cumulative weight above `u` times the total.
@@ -294,7 +333,8 @@ pub fn sample_paths(components: &[Component], n: usize, id: u64) -> Vec<Vec<[f64
 pub struct PathScores {
     pub min_ade: f64,
     pub min_fde: f64,
-    /// Over the at most N heaviest mode means, no noise added.
+    /// Over at most N mode means that stand for the mixture
+    /// ([`representative_modes`]), no noise added.
     pub min_ade_modes: f64,
     pub min_fde_modes: f64,
     /// The FDE of the mode (of all, pooled) that ends nearest the truth, plus
@@ -320,6 +360,59 @@ fn best_of<'a>(paths: impl Iterator<Item = &'a [[f64; 2]]>, future: &[[f64; 2]])
     paths.map(|p| displacement(p, future)).fold((f64::NAN, f64::NAN), |(a, f), (pa, pf)| (a.min(pa), f.min(pf)))
 }
 
+/// The mean distance between two components' mean paths over their common steps (m).
+fn path_distance(a: &Component, b: &Component) -> f64 {
+    let n = a.steps.len().min(b.steps.len());
+    let sum: f64 = a.steps.iter().zip(&b.steps).map(|(p, q)| (p.0[0] - q.0[0]).hypot(p.0[1] - q.0[1])).sum();
+    if n == 0 {
+        0.0
+    } else {
+        sum / n as f64
+    }
+}
+
+/// The indices of at most `n` components whose mean paths stand for the whole mixture:
+/// all of them where there are at most `n`; else the `n` chosen greedily to minimise
+/// `sum_c w_c min_s d(c, s)`, each component's weight times its mean path's distance
+/// (mean over steps) to the nearest chosen one (weighted k-medoids). The ensembles'
+/// members learn much the same modes, so that the heaviest `n` of their pooled modes
+/// would be copies of one another; this picks one of each group of copies and spends
+/// the rest on the other futures (what the non-maximum suppression of multi-modal heads,
+/// MTR's, does with a distance threshold). Ties go to the heavier, then the first.
+pub fn representative_modes(components: &[Component], n: usize) -> Vec<usize> {
+    if components.len() <= n {
+        return (0..components.len()).collect();
+    }
+    choose_modes(components, n, 0.0)
+}
+
+/// The greedy weighted k-medoids of [`representative_modes`] over every component, with
+/// none chosen whose mean path lies closer than `min_apart` (m, mean over steps) to one
+/// already chosen: at most `n`, fewer where the rest are that close.
+fn choose_modes(components: &[Component], n: usize, min_apart: f64) -> Vec<usize> {
+    let m = components.len();
+    let d: Vec<Vec<f64>> =
+        components.iter().map(|a| components.iter().map(|b| path_distance(a, b)).collect()).collect();
+    let mut nearest = vec![f64::INFINITY; m];
+    let mut chosen = Vec::with_capacity(n);
+    let mut taken = vec![false; m];
+    for _ in 0..n {
+        let cost = |j: usize| -> f64 {
+            components.iter().enumerate().map(|(c, comp)| comp.weight * nearest[c].min(d[c][j])).sum()
+        };
+        let best = (0..m).filter(|&j| !taken[j] && nearest[j] >= min_apart).map(|j| (cost(j), j)).min_by(|a, b| {
+            a.0.total_cmp(&b.0).then(components[b.1].weight.total_cmp(&components[a.1].weight)).then(a.1.cmp(&b.1))
+        });
+        let Some((_, j)) = best else { break };
+        taken[j] = true;
+        chosen.push(j);
+        for c in 0..m {
+            nearest[c] = nearest[c].min(d[c][j]);
+        }
+    }
+    chosen
+}
+
 /// The scores of `paths` (sampled) and of the mixture's modes against the truth.
 pub fn score_paths(components: &[Component], paths: &[Vec<[f64; 2]>], future: &[[f64; 2]]) -> PathScores {
     let (min_ade, min_fde) = best_of(paths.iter().map(|p| p.as_slice()), future);
@@ -327,7 +420,11 @@ pub fn score_paths(components: &[Component], paths: &[Vec<[f64; 2]>], future: &[
     by_weight.sort_by(|a, b| b.weight.total_cmp(&a.weight));
     let means: Vec<Vec<[f64; 2]>> = by_weight.iter().map(|c| c.steps.iter().map(|s| s.0).collect()).collect();
     let n = paths.len().max(1);
-    let (min_ade_modes, min_fde_modes) = best_of(means.iter().take(n).map(|m| m.as_slice()), future);
+    let mode_means: Vec<Vec<[f64; 2]>> = representative_modes(components, n)
+        .into_iter()
+        .map(|i| components[i].steps.iter().map(|s| s.0).collect())
+        .collect();
+    let (min_ade_modes, min_fde_modes) = best_of(mode_means.iter().map(|m| m.as_slice()), future);
     let brier_min_fde = means
         .iter()
         .zip(&by_weight)
@@ -472,6 +569,53 @@ mod tests {
         }
         let share = sample_paths(&c, 4000, 1).iter().filter(|p| p[11][0] > 5.0).count() as f64 / 4000.0;
         assert!((share - 0.75).abs() < 0.03, "{share}");
+    }
+
+    /// Three copies of one mode and three other futures: the mode means that stand for
+    /// the mixture are one of the copies and the two further futures, where the three
+    /// heaviest would be the copies.
+    #[test]
+    fn representative_modes_pick_one_of_each_group_of_copies() {
+        let at = |w: f64, y: f64| Component {
+            weight: w,
+            steps: (1..=4).map(|k| ([k as f64, y], Cov2::isotropic(0.1))).collect(),
+        };
+        let comps = [at(0.25, 0.0), at(0.25, 0.01), at(0.25, 0.02), at(0.1, 5.0), at(0.1, 12.0), at(0.05, -5.0)];
+        // The weighted medoid first (the middle copy: a cost of 1.9535 against 1.9545
+        // and 1.9575 for the other two), then the largest gains: y = 12 (0.1 x 11.99
+        // against 0.998 for y = 5), then y = 5 (0.1 x 4.99 against 0.05 x 5.01).
+        assert_eq!(representative_modes(&comps, 3), vec![1, 4, 3]);
+        assert_eq!(representative_modes(&comps, 6), (0..6).collect::<Vec<_>>());
+        assert_eq!(representative_modes(&comps[..2], 3), vec![0, 1]);
+        let future: Vec<[f64; 2]> = (1..=4).map(|k| [k as f64, 5.0]).collect();
+        let paths = vec![future.iter().map(|p| [p[0], 0.0]).collect::<Vec<_>>(); 3];
+        let s = score_paths(&comps, &paths, &future);
+        assert!(s.min_ade_modes.abs() < 1e-12 && s.min_fde_modes.abs() < 1e-12);
+    }
+
+    /// Three members' near copies of four modes (0.01 m apart): the displays draw four
+    /// futures, each of the summed weight of its copies and their mean path.
+    #[test]
+    fn drawn_modes_merge_the_members_copies() {
+        let at = |w: f64, y: f64| Component {
+            weight: w,
+            steps: (1..=4).map(|k| ([k as f64, y], Cov2::isotropic(0.1))).collect(),
+        };
+        let comps: Vec<Component> = (0..3)
+            .flat_map(|i| {
+                [(0.4, 0.0), (0.3, 3.0), (0.2, 6.0), (0.1, 9.0)].map(|(w, y)| at(w / 3.0, y + 0.01 * i as f64))
+            })
+            .collect();
+        let drawn = drawn_modes(&comps);
+        assert_eq!(drawn.len(), 4);
+        for (c, (w, y)) in drawn.iter().zip([(0.4, 0.0), (0.3, 3.0), (0.2, 6.0), (0.1, 9.0)]) {
+            assert!((c.weight - w).abs() < 1e-12 && (c.steps[3].0[1] - (y + 0.01)).abs() < 1e-12, "{c:?}");
+        }
+        // Modes apart are drawn as they are, the lightest left out.
+        let apart = [at(0.7, 0.0), at(0.29, 2.0), at(0.01, 4.0)];
+        let drawn = drawn_modes(&apart);
+        assert_eq!(drawn.iter().map(|c| c.weight).collect::<Vec<_>>(), vec![0.7, 0.29]);
+        assert_eq!(drawn[1].steps, apart[1].steps);
     }
 
     /// A hand-made case: two modes, one along the truth and one 3 m off; three paths.

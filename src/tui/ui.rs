@@ -44,7 +44,7 @@ pub fn region_color(region: Region) -> Color {
 pub const MODE_REGION: Color = Color::LightMagenta;
 
 /// The colour of a mode's path by its weight against the heaviest drawn mode's: the
-/// heavier, the brighter (so that an ensemble's 18 modes of about 1/18 each read as
+/// heavier, the brighter (so that modes of about equal weight each read as
 /// alike, and not all as dim).
 pub fn mode_color(weight: f64, heaviest: f64) -> Color {
     let share = weight / heaviest.max(f64::MIN_POSITIVE);

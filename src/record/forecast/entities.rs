@@ -117,8 +117,8 @@ pub(super) fn log_modes(
         .iter()
         .map(|c| pts(&std::iter::once(last).chain(c.steps[..upto].iter().map(|s| s.0)).collect::<Vec<_>>()))
         .collect();
-    // More opaque for a heavier mode, against the heaviest drawn one (an ensemble's 18
-    // modes of about 1/18 each would all be faint by their weights alone).
+    // More opaque for a heavier mode, against the heaviest drawn one (modes of about
+    // equal, small weights would all be faint by their weights alone).
     let heaviest = modes.iter().fold(f64::MIN_POSITIVE, |m, c| m.max(c.weight));
     let alpha = |weight: f64| (90.0 + 165.0 * (weight / heaviest).clamp(0.0, 1.0).sqrt()) as u8;
     let colors: Vec<_> = modes.iter().map(|c| rgba([MODE[0], MODE[1], MODE[2], alpha(c.weight)])).collect();
