@@ -76,7 +76,7 @@ run "k1-vru" --model ensemble --model-file "$e/all-k1-ensemble.json" --source vr
 run "k6-vru" --model ensemble --source vru --scene "$behaviours"
 run "dk1-vru" --model dropout --model-file "$e/all-k1-dropout.json" --source vru --scene "$behaviours"
 run "dk6-vru" --model dropout --source vru --scene "$behaviours"
-for k in "${ks[@]}" 6-nostarts 6-starts10 6-starts30 6-starts60 20m1-starts60; do
+for k in "${ks[@]}" 6-nostarts 6-starts10 6-starts30 6-starts60 20m1-starts60 20-starts80; do
   f="$e/all-k${k/-nostarts/}-ensemble.json"
   [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
 done
@@ -101,7 +101,8 @@ f2 = lambda v: "-" if v is None else f"{v:.3f}"
 def pair(r, a, b):
     return f"{f2(r[a])} / {f2(r[b])}"
 print("Best of 20 on the loo test windows at R = 0 (minADE20 / minFDE20, m): sampled paths, and for a network")
-print("of several modes its mode means (the at most 20 heaviest of the M x K, no noise added).")
+print("of several modes its mode means (no noise added: all of the M x K where there are at most 20, else the 20")
+print("that stand for them, a weighted k-medoids; MC dropout's K modes merged over its passes).")
 print()
 print("| model | paths from | " + " | ".join(scenes) + " | mean |")
 print("|" + "---|" * (len(scenes) + 3))
@@ -141,7 +142,8 @@ label["k6-starts10"] = "K = 6, --starts 0.1"
 label["k6-starts30"] = "K = 6, --starts 0.3"
 label["k6-starts60"] = "K = 6, --starts 0.6"
 label["k20m1-starts60"] = "one network, K = 20, --starts 0.6"
-models += ["k6-nostarts", "k6-starts10", "k6-starts30", "k6-starts60", "k20m1-starts60"]
+label["k20-starts80"] = "ensemble, K = 20, --starts 0.8"
+models += ["k6-nostarts", "k6-starts10", "k6-starts30", "k6-starts60", "k20m1-starts60", "k20-starts80"]
 vru = {m: rows(f"{m}-vru") for m in models}
 vm = [m for m in models if vru[m]]
 print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off;")

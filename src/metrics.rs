@@ -547,10 +547,12 @@ pub fn paper_nll(cov: Cov2, d: [f64; 2]) -> f64 {
     cov.mahalanobis2(d) + 0.5 * cov.det().ln()
 }
 
-/// The metrics of one window's forecast against its clean future positions (m).
-pub fn window_metrics(forecast: &Forecast, future: &[[f64; 2]]) -> Metrics {
+/// The metrics of one window's forecast against its clean future positions (m); `id`,
+/// the window's identity ([`Observation::id`]), seeds its draws as eval's do, so that a
+/// mixture's PICP here is the one eval and the recordings report for the window.
+pub fn window_metrics(forecast: &Forecast, future: &[[f64; 2]], id: u64) -> Metrics {
     let mut acc = MetricsAccumulator::new();
-    acc.add(forecast, future);
+    acc.add_with_id(forecast, future, id);
     acc.finish()
 }
 

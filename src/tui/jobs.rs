@@ -192,7 +192,7 @@ impl App {
                     |(acc, per), i, w, o, fc| {
                         add_forecast(acc, w, o, fc);
                         if mi == 0 {
-                            per.push((i, WinMetrics::of(fc, w).1));
+                            per.push((i, WinMetrics::of(fc, w, o.id).1));
                         }
                     },
                 );
@@ -296,7 +296,7 @@ impl App {
                     self.run_effects(fx);
                     return any;
                 }
-                let (metrics, wm) = WinMetrics::of(&forecast, &l.windows[index]);
+                let (metrics, wm) = WinMetrics::of(&forecast, &l.windows[index], obs.id);
                 self.window_metrics.insert(index, wm);
                 self.current = Some(Current { index, obs: *obs, forecast, metrics });
             }

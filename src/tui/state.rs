@@ -62,9 +62,10 @@ impl WinMetrics {
     /// A window's metrics, and the table's part of them.
     /// Scored only where the whole 4.8 s truth is recorded: a track's last windows
     /// (forecast to its end) get none, `-` in the list.
-    pub fn of(f: &Forecast, w: &Window) -> (Metrics, WinMetrics) {
+    /// `id` is the window's identity, which seeds a mixture's draws as in eval.
+    pub fn of(f: &Forecast, w: &Window, id: u64) -> (Metrics, WinMetrics) {
         let truth = if w.has_full_truth() { w.future() } else { &[] };
-        let m = crate::metrics::window_metrics(f, truth);
+        let m = crate::metrics::window_metrics(f, truth, id);
         let wm = WinMetrics { ade: m.ade, fde: m.fde, coverage: m.picp_total };
         (m, wm)
     }
