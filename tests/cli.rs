@@ -1056,9 +1056,9 @@ fn forecast_records_give_evals_metrics() {
     let text = String::from_utf8(csv.stdout).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24 + 4);
-    assert_eq!((header[0], header[5], header[header.len() - 5]), ("scene", "mean_1_x", "truth_12_y"));
-    assert_eq!(&header[header.len() - 4..], ["truth_steps", "modes", "modes_per_member", "samples"]);
+    assert_eq!(header.len(), 5 + 24 + 5 * 36 + 24 + 5);
+    assert_eq!((header[0], header[5], header[header.len() - 6]), ("scene", "mean_1_x", "truth_12_y"));
+    assert_eq!(&header[header.len() - 5..], ["truth_steps", "modes", "modes_per_member", "samples", "passes"]);
     assert_eq!(lines.count(), 3);
 }
 

@@ -194,7 +194,7 @@ impl Forecast {
     }
 
     /// The components the displays draw modes from (the app, recordings): the
-    /// mixture's own, except for MC dropout of several modes, whose B passes each give
+    /// mixture's own ([`Forecast::mixture`]), except for MC dropout of several modes, whose B passes each give
     /// a copy of the same K modes (one network: mode k of every pass is the same head's
     /// output) and whose heaviest components would be copies of one mode. There each
     /// mode's copies are merged into one component: their summed weight, their
@@ -206,7 +206,7 @@ impl Forecast {
     pub fn shown_components(&self) -> std::borrow::Cow<'_, [Component]> {
         let (k, n) = (self.modes, self.components.len());
         if self.passes < 2 || k < 2 || n != self.passes * k {
-            return std::borrow::Cow::Borrowed(&self.components);
+            return self.mixture();
         }
         let merged = (0..k)
             .map(|mode| {
