@@ -488,3 +488,31 @@ fn the_scale_bar_is_a_round_length_in_whole_cells() {
     let top: String = (canvas.x..canvas.x + canvas.width).map(|x| buf[(x, canvas.y)].symbol().to_string()).collect();
     assert!(top.contains("├") && top.contains("┤") && top.contains(" m "), "{top}");
 }
+
+/// A mixture's coverage in the window list is the one eval reports: its highest-density
+/// levels are drawn with seeds from the window's identity (as eval's), not from a fixed
+/// seed. On turn_left with the shipped six-mode ensemble, the identity's draws and
+/// seed 0's disagree on some window, so that the check can tell them apart.
+#[test]
+fn a_mixture_s_window_coverage_is_seeded_by_the_window_as_in_eval() {
+    let (_t, mut app) = new_app();
+    for _ in 0..3 {
+        key(&mut app, KeyCode::Down);
+    }
+    key(&mut app, KeyCode::Enter);
+    let n = app.loaded.as_ref().unwrap().windows.len().min(40);
+    let mut differ = 0;
+    for i in 0..n {
+        if i > 0 {
+            key(&mut app, KeyCode::Down);
+        }
+        let cur = app.current.as_ref().expect("a forecast");
+        assert_eq!(cur.index, i);
+        assert!(cur.forecast.is_multimodal(), "the shipped ensemble has several modes");
+        let w = &app.loaded.as_ref().unwrap().windows[i];
+        let by_id = pedcast::metrics::window_metrics(&cur.forecast, w.future(), cur.obs.id).picp_total;
+        assert_eq!(app.window_metrics[&i].coverage, by_id, "window {i}");
+        differ += (pedcast::metrics::window_metrics(&cur.forecast, w.future(), 0).picp_total != by_id) as usize;
+    }
+    assert!(differ > 0, "no window whose coverage depends on the draws' seed: the check tells nothing");
+}
