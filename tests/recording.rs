@@ -390,6 +390,8 @@ fn a_users_csv_logs_to_a_recording() {
     let summary = entity_rows(&out, "/summary", "window");
     let text = summary.last().unwrap()["TextDocument:text"].to_string();
     assert!(text.contains("all-ensemble (M = 3, K = 6, shipped)") && text.contains("| R level | 5 % |"), "{text}");
+    // It says what the key's modes are.
+    assert!(text.contains("`modes` (blue): at most 8 of its futures"), "{text}");
     // The shares of the total variance: a stacked bar per drawn step, its numbers in
     // the summary (an ensemble's epistemic share, too thin to see, reads there).
     for kind in ["aleatoric", "epistemic", "sensing"] {

@@ -31,7 +31,10 @@ pub(super) fn log_summary_with(rec: &Recording, p: &Provenance, extra: &str) -> 
          | windows | {} |\n| pedcast | {} |\n\n\
          Timelines: `time`, the scene as it plays, every pedestrian with its latest forecast; `window`, one \
          forecast per step, highlighted; `horizon`, the first window played out step by step (0 to 4.8 s). \
-         Regions (1 sigma) at {steps}; the key is under the scene. The ground plane is drawn y up.\n{extra}",
+         Regions (1 sigma) at {steps}; the key is under the scene. The ground plane is drawn y up. \
+         A network of several modes also draws its `modes` (blue): at most 8 of its futures, each a path \
+         with its weight (the chance of that future; hover the path's end) and its own region, sensing \
+         included (`mode total`).\n{extra}",
         p.model,
         p.r_level,
         p.seed.map_or(String::new(), |s| format!("| noise seed | {s} (simulated noise) |\n")),
