@@ -137,6 +137,9 @@ impl StepMixture {
 pub const DRAWN_MODES: usize = 8;
 /// The least weight of a mode the displays draw.
 pub const DRAWN_MODE_WEIGHT: f64 = 0.02;
+/// The most components [`representative_modes`] chooses among (the heaviest of a larger
+/// mixture), so that its cost stays linear in the mixture's size.
+pub const MODE_CANDIDATES: usize = 256;
 /// Components whose mean paths lie closer than this (m, mean over the steps: half a
 /// pedestrian's shoulder width) are one future to the displays.
 pub const DRAWN_MODES_APART_M: f64 = 0.25;
@@ -378,7 +381,9 @@ fn path_distance(a: &Component, b: &Component) -> f64 {
 /// members learn much the same modes, so that the heaviest `n` of their pooled modes
 /// would be copies of one another; this picks one of each group of copies and spends
 /// the rest on the other futures (what the non-maximum suppression of multi-modal heads,
-/// MTR's, does with a distance threshold). Ties go to the heavier, then the first.
+/// MTR's, does with a distance threshold). Ties go to the heavier, then the first. Of a
+/// mixture of more than [`MODE_CANDIDATES`] components, only the heaviest of them are
+/// candidates (all of them still count in the cost).
 pub fn representative_modes(components: &[Component], n: usize) -> Vec<usize> {
     if components.len() <= n {
         return (0..components.len()).collect();
@@ -391,23 +396,35 @@ pub fn representative_modes(components: &[Component], n: usize) -> Vec<usize> {
 /// already chosen: at most `n`, fewer where the rest are that close.
 fn choose_modes(components: &[Component], n: usize, min_apart: f64) -> Vec<usize> {
     let m = components.len();
+    // The candidates: every component, or the heaviest MODE_CANDIDATES of a larger
+    // mixture (a forecasts file's); every component counts in the cost either way.
+    let mut candidates: Vec<usize> = (0..m).collect();
+    if m > MODE_CANDIDATES {
+        candidates.sort_by(|&a, &b| components[b].weight.total_cmp(&components[a].weight).then(a.cmp(&b)));
+        candidates.truncate(MODE_CANDIDATES);
+    }
+    // d[i][c]: candidate i's mean path against component c's.
     let d: Vec<Vec<f64>> =
-        components.iter().map(|a| components.iter().map(|b| path_distance(a, b)).collect()).collect();
+        candidates.iter().map(|&j| components.iter().map(|c| path_distance(c, &components[j])).collect()).collect();
     let mut nearest = vec![f64::INFINITY; m];
     let mut chosen = Vec::with_capacity(n);
-    let mut taken = vec![false; m];
+    let mut taken = vec![false; candidates.len()];
     for _ in 0..n {
-        let cost = |j: usize| -> f64 {
-            components.iter().enumerate().map(|(c, comp)| comp.weight * nearest[c].min(d[c][j])).sum()
+        let cost = |i: usize| -> f64 {
+            components.iter().zip(&nearest).zip(&d[i]).map(|((comp, &near), &di)| comp.weight * near.min(di)).sum()
         };
-        let best = (0..m).filter(|&j| !taken[j] && nearest[j] >= min_apart).map(|j| (cost(j), j)).min_by(|a, b| {
-            a.0.total_cmp(&b.0).then(components[b.1].weight.total_cmp(&components[a.1].weight)).then(a.1.cmp(&b.1))
-        });
-        let Some((_, j)) = best else { break };
-        taken[j] = true;
-        chosen.push(j);
-        for c in 0..m {
-            nearest[c] = nearest[c].min(d[c][j]);
+        let best = (0..candidates.len())
+            .filter(|&i| !taken[i] && nearest[candidates[i]] >= min_apart)
+            .map(|i| (cost(i), i))
+            .min_by(|a, b| {
+                let (ja, jb) = (candidates[a.1], candidates[b.1]);
+                a.0.total_cmp(&b.0).then(components[jb].weight.total_cmp(&components[ja].weight)).then(ja.cmp(&jb))
+            });
+        let Some((_, i)) = best else { break };
+        taken[i] = true;
+        chosen.push(candidates[i]);
+        for (near, &di) in nearest.iter_mut().zip(&d[i]) {
+            *near = near.min(di);
         }
     }
     chosen
@@ -587,6 +604,12 @@ mod tests {
         assert_eq!(representative_modes(&comps, 3), vec![1, 4, 3]);
         assert_eq!(representative_modes(&comps, 6), (0..6).collect::<Vec<_>>());
         assert_eq!(representative_modes(&comps[..2], 3), vec![0, 1]);
+        // Of a larger mixture than MODE_CANDIDATES, the heaviest are the candidates (the
+        // tail's equal weights by their order): 20 of the first 256.
+        let many: Vec<Component> =
+            (0..300).map(|i| at(if i < 10 { 0.05 } else { 0.5 / 290.0 }, 0.1 * i as f64)).collect();
+        let chosen = representative_modes(&many, 20);
+        assert!(chosen.len() == 20 && chosen.iter().all(|&j| j < MODE_CANDIDATES), "{chosen:?}");
         let future: Vec<[f64; 2]> = (1..=4).map(|k| [k as f64, 5.0]).collect();
         let paths = vec![future.iter().map(|p| [p[0], 0.0]).collect::<Vec<_>>(); 3];
         let s = score_paths(&comps, &paths, &future);
