@@ -100,7 +100,8 @@ pub struct Metrics {
     /// The best of the sampled paths: ADE and FDE, each minimised on its own (m).
     pub min_ade: Option<f64>,
     pub min_fde: Option<f64>,
-    /// The best of the at most N heaviest mode means (no noise added; m).
+    /// The best of at most N mode means that stand for the mixture (no noise added; m;
+    /// [`crate::modes::representative_modes`]).
     pub min_ade_modes: Option<f64>,
     pub min_fde_modes: Option<f64>,
     /// The share of windows whose best sampled path ends more than 2 m from the truth.
