@@ -76,7 +76,7 @@ run "k1-vru" --model ensemble --model-file "$e/all-k1-ensemble.json" --source vr
 run "k6-vru" --model ensemble --source vru --scene "$behaviours"
 run "dk1-vru" --model dropout --model-file "$e/all-k1-dropout.json" --source vru --scene "$behaviours"
 run "dk6-vru" --model dropout --source vru --scene "$behaviours"
-for k in "${ks[@]}" 6-nostarts 6-starts10 6-starts30 6-starts60 20m1-starts60 20-starts80; do
+for k in "${ks[@]}" 6-nostarts 6-starts10 6-starts30 6-starts60 20m1-starts60 20-starts80 6-starts80-floor12; do
   f="$e/all-k${k/-nostarts/}-ensemble.json"
   [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
 done
@@ -143,19 +143,22 @@ label["k6-starts30"] = "K = 6, --starts 0.3"
 label["k6-starts60"] = "K = 6, --starts 0.6"
 label["k20m1-starts60"] = "one network, K = 20, --starts 0.6"
 label["k20-starts80"] = "ensemble, K = 20, --starts 0.8"
-models += ["k6-nostarts", "k6-starts10", "k6-starts30", "k6-starts60", "k20m1-starts60", "k20-starts80"]
+label["k6-starts80-floor12"] = "K = 6, --starts 0.8, --speed-floor 1.2"
+models += ["k6-nostarts", "k6-starts10", "k6-starts30", "k6-starts60", "k20m1-starts60", "k20-starts80",
+           "k6-starts80-floor12"]
 vru = {m: rows(f"{m}-vru") for m in models}
 vm = [m for m in models if vru[m]]
-print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off;")
+print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off, and")
+print("`(modes)` the same of the mode means, at most 20 that stand for the mixture;")
 print("PICP total before recalibration, nominal 0.393; NLL under the mixture).")
 print()
-print("| behaviour | " + " | ".join(f"{label[m]}: miss / PICP total / NLL / minFDE" for m in vm) + " |")
+print("| behaviour | " + " | ".join(f"{label[m]}: miss (modes) / PICP total / NLL / minFDE" for m in vm) + " |")
 print("|" + "---|" * (len(vm) + 1))
 for i, b in enumerate(vru["kf"]):
     cells = []
     for m in vm:
         x = vru[m][i]
-        cells.append(f"{f2(x['miss_rate'])} / {f2(x['picp_total'])} / {f2(x['nll_mixture'])} / {f2(x['min_fde'])}")
+        cells.append(f"{f2(x['miss_rate'])} ({f2(x['miss_rate_modes'])}) / {f2(x['picp_total'])} / {f2(x['nll_mixture'])} / {f2(x['min_fde'])}")
     print(f"| {b['scene']} ({b['windows']} windows) | " + " | ".join(cells) + " |")
 PY
 )

@@ -163,6 +163,10 @@ if want modes; then
     # K = 20 per member with the shipped one's starts (beside the loo K = 20 ones of MODES_K).
     job "$e/all-k20-starts80-ensemble" --model ensemble --scene all --members 3 --modes 20 --still-mode \
       --starts 0.8 "${common[@]}"
+    # The shipped one's with a speed floor of 1.2 m/s (against 0.5): do longer walking modes
+    # of a standing pedestrian come of it? (scripts/starting-modes.py)
+    job "$e/all-k6-starts80-floor12-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
+      --starts 0.8 --speed-floor 1.2 "${common[@]}"
   fi
 fi
 if want sensing; then

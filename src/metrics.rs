@@ -106,6 +106,9 @@ pub struct Metrics {
     pub min_fde_modes: Option<f64>,
     /// The share of windows whose best sampled path ends more than 2 m from the truth.
     pub miss_rate: Option<f64>,
+    /// The same of the mode means (`min_fde_modes`): Argoverse 2's miss rate, over at
+    /// most N predicted paths with no noise added.
+    pub miss_rate_modes: Option<f64>,
     /// The FDE of the mode that ends nearest the truth plus `(1 - p)^2`, `p` its weight.
     pub brier_min_fde: Option<f64>,
     /// The truth's negated log-density under a kernel density estimate of the sampled
@@ -208,6 +211,9 @@ struct PathSums {
     min_ade_modes: f64,
     min_fde_modes: f64,
     misses: usize,
+    /// Windows whose best mode mean ends over 2 m off (absent from older states: 0).
+    #[serde(default)]
+    misses_modes: usize,
     brier_min_fde: f64,
     nll_kde: f64,
 }
@@ -223,6 +229,7 @@ impl PathSums {
             min_ade_modes: s.min_ade_modes,
             min_fde_modes: s.min_fde_modes,
             misses: (s.min_fde > MISS_DISTANCE_M) as usize,
+            misses_modes: (s.min_fde_modes > MISS_DISTANCE_M) as usize,
             brier_min_fde: s.brier_min_fde,
             nll_kde: s.nll_kde,
         }
@@ -236,6 +243,7 @@ impl PathSums {
         self.min_ade_modes += o.min_ade_modes;
         self.min_fde_modes += o.min_fde_modes;
         self.misses += o.misses;
+        self.misses_modes += o.misses_modes;
         self.brier_min_fde += o.brier_min_fde;
         self.nll_kde += o.nll_kde;
     }
@@ -467,6 +475,7 @@ impl MetricsAccumulator {
             min_ade_modes: paths(p.min_ade_modes),
             min_fde_modes: paths(p.min_fde_modes),
             miss_rate: paths(p.misses as f64),
+            miss_rate_modes: paths(p.misses_modes as f64),
             brier_min_fde: paths(p.brier_min_fde),
             nll_kde: paths(p.nll_kde),
             share_aleatoric: self.share(0),
@@ -807,6 +816,8 @@ mod tests {
         let m = acc.finish();
         assert!((m.brier_min_fde.unwrap() - 0.16).abs() < 1e-12, "{:?}", m.brier_min_fde);
         assert_eq!((m.min_ade_modes, m.min_fde_modes), (Some(0.0), Some(0.0)));
+        // The given path ends 7 m off (a miss), the heaviest mode on the truth (none).
+        assert_eq!((m.miss_rate, m.miss_rate_modes), (Some(1.0), Some(0.0)));
         // An ensemble's members keep their own components: the copy's weight, 0.4.
         f.passes = 0;
         let mut acc = MetricsAccumulator::new().with_samples(1);

@@ -136,6 +136,7 @@ fn eval_json_rows_have_the_documented_keys() {
         "min_ade_modes",
         "min_fde_modes",
         "miss_rate",
+        "miss_rate_modes",
         "brier_min_fde",
         "nll_kde",
         "share_aleatoric",

@@ -781,7 +781,7 @@ fn _accumulator_from_state(state: &[u8]) -> PyResult<MetricsAccumulator> {
 /// `pedcast eval` reports them (a [`MetricsAccumulator`] of these forecasts alone): ade,
 /// fde, nll, picp_pred, picp_total, mace, the calibration curve, and from `samples`
 /// paths per window (eval's draws; 0 for none) nll_mixture, min_ade, min_fde,
-/// min_ade_modes, min_fde_modes, miss_rate, brier_min_fde and nll_kde (None where the
+/// min_ade_modes, min_fde_modes, miss_rate, miss_rate_modes, brier_min_fde and nll_kde (None where the
 /// model has no uncertainty).
 #[pyfunction]
 #[pyo3(signature = (forecasts, future, samples = 20))]

@@ -18,7 +18,8 @@ BIN = os.environ.get("PEDCAST_BIN", "pedcast")
 KEYS = ["ade", "fde", "nll", "picp_pred", "picp_total", "mace", "nll_mixture"]
 # The best-of-N keys: drawn per window from seeds of its identity, so equal to eval's
 # where the forecasts were given the windows' ids.
-SAMPLED = ["min_ade", "min_fde", "min_ade_modes", "min_fde_modes", "miss_rate", "brier_min_fde", "nll_kde"]
+SAMPLED = ["min_ade", "min_fde", "min_ade_modes", "min_fde_modes", "miss_rate", "miss_rate_modes", "brier_min_fde",
+           "nll_kde"]
 
 
 def eval_rows(*args):
