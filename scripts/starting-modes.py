@@ -12,7 +12,8 @@ For the shipped all-scene ensemble (and each MODEL_FILE), on VRU `starting` and
   pedestrian) whose direction at 4.8 s is nearest the truth's: the angle between them,
   and its length against the truth's (both from the pedestrian's position at the first
   future step of the still mode);
-- the share of `starting` windows whose truth ends over 2 m from every mode mean.
+- the share of `starting` windows whose truth ends over 2 m from every mode mean (all of
+  the M x K, where eval's `miss_rate_modes` takes at most 20 that stand for them).
 Medians over windows. Uses PEDCAST_BIN, else the release build (scripts/pedcast-bin.sh).
 """
 import json
@@ -61,7 +62,7 @@ def nearest_walking_mode(r):
 
 
 print("| model | still weight, starting / waiting | nearest walking mode: angle (median) | within 20 deg | "
-      "its length / the truth's (median) | m at 4.8 s: mode / truth (medians) | mode means miss (2 m) |")
+      "its length / the truth's (median) | m at 4.8 s: mode / truth (medians) | every mode mean misses (2 m) |")
 print("|---|---|---|---|---|---|---|")
 for f in [None] + sys.argv[1:]:
     starting, waiting = records(f, "starting"), records(f, "waiting")
