@@ -298,7 +298,7 @@ impl App {
                 }
                 let (metrics, wm) = WinMetrics::of(&forecast, &l.windows[index], obs.id);
                 self.window_metrics.insert(index, wm);
-                self.current = Some(Current { index, obs: *obs, forecast, metrics });
+                self.current = Some(Current::new(index, *obs, forecast, metrics));
             }
         }
         if let Some(done) = self.jobs.work.poll() {

@@ -77,6 +77,18 @@ pub struct Current {
     pub obs: Observation,
     pub forecast: Forecast,
     pub metrics: Metrics,
+    /// The modes drawn for a forecast of several modes ([`crate::modes::drawn_modes`]
+    /// of its shown components), made once with the forecast, not at every frame;
+    /// empty for one mode.
+    pub modes: Vec<crate::modes::Component>,
+}
+
+impl Current {
+    pub fn new(index: usize, obs: Observation, forecast: Forecast, metrics: Metrics) -> Self {
+        let modes =
+            if forecast.is_multimodal() { crate::modes::drawn_modes(&forecast.shown_components()) } else { Vec::new() };
+        Current { index, obs, forecast, metrics, modes }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -240,8 +240,8 @@ pub fn view_bounds(app: &App, area: Rect) -> Option<([f64; 2], [f64; 2])> {
     let w = &l.windows[cur.index];
     let mut pts: Vec<[f64; 2]> = w.xy.to_vec();
     pts.extend(cur.forecast.steps.iter().map(|s| s.mean));
-    if cur.forecast.is_multimodal() && app.paths.modes() {
-        for c in crate::modes::drawn_modes(&cur.forecast.shown_components()) {
+    if app.paths.modes() {
+        for c in &cur.modes {
             pts.extend(c.steps.iter().map(|s| s.0));
         }
     }
@@ -389,15 +389,10 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
             }
         }
         ctx.layer();
-        let shown = cur.forecast.shown_components();
-        let modes = if cur.forecast.is_multimodal() && app.paths.modes() {
-            crate::modes::drawn_modes(&shown)
-        } else {
-            Vec::new()
-        };
+        let modes: &[crate::modes::Component] = if app.paths.modes() { &cur.modes } else { &[] };
         if app.show.contains(Region::Total) {
             // Each mode's own region: its covariance's Minkowski sum with the sensing ellipse.
-            for c in &modes {
+            for c in modes {
                 for k in drawn_steps(app.all_steps) {
                     let (mean, cov) = c.steps[k];
                     let ring = crate::uncertainty::minkowski_boundary(cur.forecast.steps[k].sensing, cov, mean, 32);
@@ -449,7 +444,7 @@ fn draw_canvas(f: &mut Frame, app: &App, area: Rect) {
         let cell = ((xb[1] - xb[0]) / area.width.max(1) as f64, (yb[1] - yb[0]) / area.height.max(1) as f64);
         let mut labelled: Vec<[f64; 2]> = Vec::new();
         let heaviest = modes.iter().fold(0.0f64, |m, c| m.max(c.weight));
-        for c in &modes {
+        for c in modes {
             let path: Vec<[f64; 2]> = std::iter::once(last).chain(c.steps.iter().map(|s| s.0)).collect();
             let color = mode_color(c.weight, heaviest);
             polyline(ctx, &path, color);
@@ -500,7 +495,7 @@ fn draw_info(f: &mut Frame, app: &App, area: Rect) {
     if cur.forecast.is_multimodal() && w.has_full_truth() {
         // The drawn modes: weight and FDE (m).
         let mut row = "modes w/FDE".to_string();
-        for c in crate::modes::drawn_modes(&cur.forecast.shown_components()) {
+        for c in &cur.modes {
             let (end, truth) = (c.steps[PRED_LEN - 1].0, w.future()[PRED_LEN - 1]);
             row.push_str(&format!(" {:.2}/{:.1}", c.weight, (end[0] - truth[0]).hypot(end[1] - truth[1])));
         }
