@@ -124,12 +124,13 @@ impl StepMixture {
         log_sum_exp(self.parts.iter().map(|(lw, g, _)| lw + g.log_density(y))) - total
     }
 
-    /// One draw: a component by its weight, then its Gaussian.
-    fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> [f64; 2] {
+    /// One draw: a component by its weight, then its Gaussian; with the component's
+    /// index among `parts`.
+    fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> (usize, [f64; 2]) {
         let i = pick(&self.cumulative, rng.random::<f64>());
         let (_, g, l) = self.parts[i];
         let z: [f64; 2] = [rng.sample(StandardNormal), rng.sample(StandardNormal)];
-        shift(g.mean, l, z)
+        (i, shift(g.mean, l, z))
     }
 }
 
@@ -268,23 +269,29 @@ fn hdr_level_drawn(mix: &StepMixture, y: [f64; 2], draws: usize, seed: u64) -> f
     // The weights' total is left out of both sides of the comparison.
     let mut packed = packed::PackedMixture::new(mix.parts.iter().map(|(lw, g, _)| (*lw, g.mean, g.inv, g.log_norm)));
     let at_truth = packed.log_density(y);
-    share_denser(mix, at_truth, draws, seed, |p, t| packed.at_least(p, t))
+    share_denser(mix, at_truth, draws, seed, |i, p, t| packed.at_least(i, p, t))
 }
 
 /// The share of `draws` draws of `mix` from `seed` whose log-density is at least the
-/// truth's `at_truth` (`at_least(draw, at_truth)`); 1 for an empty mixture.
+/// truth's `at_truth` (`at_least(component, draw, at_truth)`, the component it was
+/// drawn from told); 1 for an empty mixture.
 fn share_denser(
     mix: &StepMixture,
     at_truth: f64,
     draws: usize,
     seed: u64,
-    mut at_least: impl FnMut([f64; 2], f64) -> bool,
+    mut at_least: impl FnMut(usize, [f64; 2], f64) -> bool,
 ) -> f64 {
     if mix.parts.is_empty() {
         return 1.0;
     }
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-    let denser = (0..draws).filter(|_| at_least(mix.draw(&mut rng), at_truth)).count();
+    let denser = (0..draws)
+        .filter(|_| {
+            let (i, p) = mix.draw(&mut rng);
+            at_least(i, p, at_truth)
+        })
+        .count();
     denser as f64 / draws as f64
 }
 
@@ -293,7 +300,7 @@ fn share_denser(
 /// `pedcast bench` compares [`hdr_level`] with.
 pub fn hdr_level_reference(components: &[Component], k: usize, y: [f64; 2], id: u64) -> f64 {
     let mix = StepMixture::new(components, k, |c| c);
-    share_denser(&mix, mix.log_density(y), HDR_DRAWS, hdr_seed(id, k), |p, t| mix.log_density(p) >= t)
+    share_denser(&mix, mix.log_density(y), HDR_DRAWS, hdr_seed(id, k), |_, p, t| mix.log_density(p) >= t)
 }
 
 /// [`hdr_level`] by draws even for one component (to check the estimate against the
@@ -363,10 +370,21 @@ fn best_of<'a>(paths: impl Iterator<Item = &'a [[f64; 2]]>, future: &[[f64; 2]])
     paths.map(|p| displacement(p, future)).fold((f64::NAN, f64::NAN), |(a, f), (pa, pf)| (a.min(pa), f.min(pf)))
 }
 
-/// The mean distance between two components' mean paths over their common steps (m).
+/// The mean distance between two components' mean paths over their common steps (m);
+/// the same either way round.
 fn path_distance(a: &Component, b: &Component) -> f64 {
     let n = a.steps.len().min(b.steps.len());
-    let sum: f64 = a.steps.iter().zip(&b.steps).map(|(p, q)| (p.0[0] - q.0[0]).hypot(p.0[1] - q.0[1])).sum();
+    // `sqrt(dx^2 + dy^2)`, not `hypot` (which guards against overflow that metres do not
+    // reach, at several times the cost: it was a tenth of `pedcast log`'s time).
+    let sum: f64 = a
+        .steps
+        .iter()
+        .zip(&b.steps)
+        .map(|(p, q)| {
+            let (dx, dy) = (p.0[0] - q.0[0], p.0[1] - q.0[1]);
+            dx.mul_add(dx, dy * dy).sqrt()
+        })
+        .sum();
     if n == 0 {
         0.0
     } else {
@@ -403,9 +421,15 @@ fn choose_modes(components: &[Component], n: usize, min_apart: f64) -> Vec<usize
         candidates.sort_by(|&a, &b| components[b].weight.total_cmp(&components[a].weight).then(a.cmp(&b)));
         candidates.truncate(MODE_CANDIDATES);
     }
-    // d[i][c]: candidate i's mean path against component c's.
-    let d: Vec<Vec<f64>> =
-        candidates.iter().map(|&j| components.iter().map(|c| path_distance(c, &components[j])).collect()).collect();
+    // d[i][c]: candidate i's mean path against component c's; where every component is a
+    // candidate, a symmetric matrix, each pair measured once.
+    let mut d: Vec<Vec<f64>> = vec![vec![0.0; m]; candidates.len()];
+    for (i, &j) in candidates.iter().enumerate() {
+        for c in 0..m {
+            d[i][c] =
+                if m <= MODE_CANDIDATES && c < i { d[c][i] } else { path_distance(&components[c], &components[j]) };
+        }
+    }
     let mut nearest = vec![f64::INFINITY; m];
     let mut chosen = Vec::with_capacity(n);
     let mut taken = vec![false; candidates.len()];

@@ -82,7 +82,14 @@ impl PackedMixture {
     /// 8 % of each other), the rest by [`PackedMixture::log_density`]'s own sum. The
     /// bounds decide only with a margin of 1e-9 relative, far above the rounding of
     /// either computation, so that no answer changes.
-    pub(super) fn at_least(&mut self, y: [f64; 2], threshold: f64) -> bool {
+    ///
+    /// `own` is the component `y` was drawn from: the mixture's density is at least that
+    /// component's term, so where the term (computed as the full evaluation computes it,
+    /// the same bits) clears the threshold the answer is yes at the cost of one term.
+    pub(super) fn at_least(&mut self, own: usize, y: [f64; 2], threshold: f64) -> bool {
+        if own < self.offset.len() && self.exponent(own, y) >= threshold {
+            return true;
+        }
         #[cfg(target_arch = "x86_64")]
         {
             if vector_units() {
@@ -91,6 +98,17 @@ impl PackedMixture {
             }
         }
         at_least_body(self, y, threshold)
+    }
+}
+
+impl PackedMixture {
+    /// Component `i`'s exponent `ln w_i + ln N(y; m_i, S_i)`, the operations of
+    /// [`exponents`] in its order.
+    #[inline(always)]
+    fn exponent(&self, i: usize, y: [f64; 2]) -> f64 {
+        let (dx, dy) = (y[0] - self.mean_x[i], y[1] - self.mean_y[i]);
+        let (a, b, c) = (self.inv_xx[i], self.inv_xy2[i], self.inv_yy[i]);
+        (-0.5f64).mul_add(a * dx * dx + (b * dx).mul_add(dy, c * dy * dy), self.offset[i])
     }
 }
 
@@ -297,6 +315,11 @@ mod tests {
             }
             // The portable build of the loops gives the same bits as the dispatched one.
             assert_eq!(log_density_body(&mut packed, y).to_bits(), got.to_bits());
+            // One component's exponent alone is the loop's, bit for bit.
+            exponents(&mut packed, y);
+            for i in 0..comps.len() {
+                assert_eq!(packed.exponent(i, y).to_bits(), packed.scratch[i].to_bits(), "{y:?} {i}");
+            }
         }
         // The bounded comparison answers as the full one, at thresholds far from the
         // density, near it (where the bounds cannot decide) and at it exactly.
@@ -305,12 +328,16 @@ mod tests {
             let at = packed.log_density(y);
             for d in [-3.0, -0.5, -0.05, -1e-12, 0.0, 1e-12, 0.05, 0.5, 3.0] {
                 let t = at + d;
-                assert_eq!(packed.at_least(y, t), at >= t, "{y:?} {d}");
+                // Told no component, or any one (the draw's own term, which may decide).
+                assert_eq!(packed.at_least(usize::MAX, y, t), at >= t, "{y:?} {d}");
+                for own in 0..comps.len() {
+                    assert_eq!(packed.at_least(own, y, t), at >= t, "{y:?} {d} {own}");
+                }
                 assert_eq!(at_least_body(&mut packed, y, t), at >= t, "{y:?} {d}");
             }
         }
-        assert!(packed.at_least([1e3, 1e3], f64::NEG_INFINITY));
-        assert!(!packed.at_least([1e3, 1e3], 0.0));
+        assert!(packed.at_least(0, [1e3, 1e3], f64::NEG_INFINITY));
+        assert!(!packed.at_least(0, [1e3, 1e3], 0.0));
         let mut none = PackedMixture::new(std::iter::empty());
         assert_eq!(none.log_density([0.0, 0.0]), f64::NEG_INFINITY);
     }
