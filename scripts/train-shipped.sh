@@ -48,21 +48,23 @@ job() { # path, args...
 }
 want() { local g; for g in "${groups[@]}"; do [[ $g == "$1" || $g == all ]] && return 0; done; return 1; }
 if want ensembles; then
-  # The loo and all-scene ensembles predict K = 6 weighted paths per member (--modes 6,
+  # The loo and all-scene ensembles predict K = 20 weighted paths per member (--modes 20,
   # the path-level mixture NLL; --still-mode: mode 0 keeps the observed speed's scale,
-  # so that a standing pedestrian keeps a mode that stays put; why 6: docs/models.md,
+  # so that a standing pedestrian keeps a mode that stays put; why 20: docs/models.md,
   # "How many modes"). The all-scene one also trains on starts made from walks
   # (--starts 0.8: eight in ten walking windows made into a pedestrian who stands and
   # then walks), for the VRU `starting` tracks it serves.
   for s in univ eth hotel zara1 zara2; do
-    job "$out/loo-$s-ensemble" --model ensemble --scene "$s" --members 3 --modes 6 --still-mode "${common[@]}"
+    job "$out/loo-$s-ensemble" --model ensemble --scene "$s" --members 3 --modes 20 --still-mode "${common[@]}"
   done
-  job "$out/all-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode --starts 0.8 "${common[@]}"
+  job "$out/all-ensemble" --model ensemble --scene all --members 3 --modes 20 --still-mode --starts 0.8 "${common[@]}"
   "$bin" tune --model-file "$out/all-ensemble.json" --cross-fit --val-windows 10000
 fi
 if want dropouts; then
-  # Six modes (K = 6), the ensembles' recipe: with B = 30 passes a forecast is a mixture
-  # of 180 components. The networks of one mode are in the modes group.
+  # Six modes (K = 6; the ensembles have 20, but with B = 30 passes a forecast is
+  # already a mixture of 180 components, whose highest-density levels cost most of
+  # eval's time), the ensembles' recipe otherwise. The networks of one mode are in the
+  # modes group.
   for s in univ eth hotel zara1 zara2; do
     job "$out/loo-$s-dropout" --model dropout --scene "$s" --p 0.5 --modes 6 --still-mode "${common[@]}"
   done
@@ -109,9 +111,10 @@ fi
 if want modes; then
   # The comparisons of scripts/modes-table.sh, in data/models/experiments/, the shipped
   # ensembles' recipe and seed otherwise. First the ensembles and MC dropouts of one
-  # mode (K = 1, the paper's network; shipped until the K = 6 ones replaced them), loo
-  # and all-scene, the all-scene ones' shrinks cross-fitted on the K = 1 loo ones (put
-  # where `tune` looks for loo models of its kind, a data folder of links).
+  # mode (K = 1, the paper's network; shipped until the ones of several modes replaced
+  # them), and the ensembles of K = 6 (shipped before the K = 20 ones), loo and
+  # all-scene, the all-scene ones' shrinks cross-fitted on the loo ones of their kind
+  # (put where `tune` looks for loo models of its kind, a data folder of links).
   e=data/models/experiments
   for s in eth hotel zara1 zara2 univ; do
     job "$e/loo-$s-k1-ensemble" --model ensemble --scene "$s" --members 3 "${common[@]}"
@@ -119,24 +122,29 @@ if want modes; then
   for s in eth hotel zara1 zara2 univ; do
     job "$e/loo-$s-k1-dropout" --model dropout --scene "$s" --p 0.5 "${common[@]}"
   done
-  # The all-scene ones, each shrink cross-fitted on the loo ones of its kind.
-  for kind in ensemble dropout; do
-    [[ -z ${MODES_SCENES:-} && ! -f $e/all-k1-$kind.json ]] || continue
-    if [[ $kind == ensemble ]]; then
-      job "$e/all-k1-ensemble" --model ensemble --scene all --members 3 "${common[@]}"
-    else
-      job "$e/all-k1-dropout" --model dropout --scene all --p 0.5 "${common[@]}"
-    fi
-    k1=$(mktemp -d)
-    mkdir "$k1/models"
-    for d in data/*/; do [[ $d == data/models/ ]] || ln -s "$PWD/$d" "$k1/$(basename "$d")"; done
-    for s in eth hotel zara1 zara2 univ; do
-      for x in json safetensors; do ln -s "$PWD/$e/loo-$s-k1-$kind.$x" "$k1/models/loo-$s-$kind.$x"; done
-    done
-    PEDCAST_DATA_DIR=$k1 "$bin" tune --model-file "$e/all-k1-$kind.json" --cross-fit --val-windows 10000
-    rm -rf "$k1"
+  for s in eth hotel zara1 zara2 univ; do
+    job "$e/loo-$s-k6-ensemble" --model ensemble --scene "$s" --members 3 --modes 6 --still-mode "${common[@]}"
   done
-  # K side by side on hotel (MODES_K, for instance "3 12 20"; K = 6 is the shipped one).
+  # The all-scene ones, each shrink cross-fitted on the loo ones of its kind.
+  for kind in k1-ensemble k1-dropout k6-ensemble; do
+    all=$e/all-$kind
+    [[ $kind == k6-ensemble ]] && all=$e/all-k6-starts80-ensemble
+    [[ -z ${MODES_SCENES:-} && ! -f $all.json ]] || continue
+    case $kind in
+      k1-ensemble) job "$all" --model ensemble --scene all --members 3 "${common[@]}" ;;
+      k1-dropout) job "$all" --model dropout --scene all --p 0.5 "${common[@]}" ;;
+      k6-ensemble) job "$all" --model ensemble --scene all --members 3 --modes 6 --still-mode --starts 0.8 "${common[@]}" ;;
+    esac
+    links=$(mktemp -d)
+    mkdir "$links/models"
+    for d in data/*/; do [[ $d == data/models/ ]] || ln -s "$PWD/$d" "$links/$(basename "$d")"; done
+    for s in eth hotel zara1 zara2 univ; do
+      for x in json safetensors; do ln -s "$PWD/$e/loo-$s-$kind.$x" "$links/models/loo-$s-${kind#*-}.$x"; done
+    done
+    PEDCAST_DATA_DIR=$links "$bin" tune --model-file "$all.json" --cross-fit --val-windows 10000
+    rm -rf "$links"
+  done
+  # K side by side on hotel (MODES_K, for instance "3 12"; K = 6 is above, K = 20 shipped).
   for k in ${MODES_K:-}; do
     for s in ${MODES_SCENES:-hotel}; do
       job "$e/loo-$s-k$k-ensemble" --model ensemble --scene "$s" --members 3 --modes "$k" --still-mode "${common[@]}"
@@ -153,17 +161,14 @@ if want modes; then
     job "$e/loo-$s-k20m1-ensemble" --model ensemble --scene "$s" --members 1 --modes 20 --still-mode "${common[@]}"
   done
   # Starts made from walks (--starts), for VRU `starting`: the all-scene K = 6 ensemble
-  # without them and with fewer of them than the shipped one's 0.8.
+  # without them and with fewer of them than the 0.8 of the K = 6 one above (and the shipped one's).
   if [[ -z ${MODES_SCENES:-} ]]; then
     job "$e/all-k6-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode "${common[@]}"
     for f in 10 30 60; do
       job "$e/all-k6-starts$f-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
         --starts "0.$f" "${common[@]}"
     done
-    # K = 20 per member with the shipped one's starts (beside the loo K = 20 ones of MODES_K).
-    job "$e/all-k20-starts80-ensemble" --model ensemble --scene all --members 3 --modes 20 --still-mode \
-      --starts 0.8 "${common[@]}"
-    # The shipped one's with a speed floor of 1.2 m/s (against 0.5): do longer walking modes
+    # The K = 6 one with a speed floor of 1.2 m/s (against 0.5): do longer walking modes
     # of a standing pedestrian come of it? (scripts/starting-modes.py)
     job "$e/all-k6-starts80-floor12-ensemble" --model ensemble --scene all --members 3 --modes 6 --still-mode \
       --starts 0.8 --speed-floor 1.2 "${common[@]}"

@@ -1089,7 +1089,7 @@ fn forecast_records_hold_their_modes_and_samples() {
     let first = records("ensemble", "7");
     for r in &first {
         let modes = r["modes"].as_array().unwrap();
-        assert_eq!(modes.len(), 18, "the shipped loo ensembles have M = 3 members of K = 6 modes");
+        assert_eq!(modes.len(), 60, "the shipped loo ensembles have M = 3 members of K = 20 modes");
         let weight = |m: &serde_json::Value| m["weight"].as_f64().unwrap();
         let total: f64 = modes.iter().map(weight).sum();
         assert!((total - 1.0).abs() < 1e-9, "the pooled weights sum to {total}");

@@ -389,7 +389,7 @@ fn a_users_csv_logs_to_a_recording() {
     // The summary names the model as the terminal app does.
     let summary = entity_rows(&out, "/summary", "window");
     let text = summary.last().unwrap()["TextDocument:text"].to_string();
-    assert!(text.contains("all-ensemble (M = 3, K = 6, shipped)") && text.contains("| R level | 5 % |"), "{text}");
+    assert!(text.contains("all-ensemble (M = 3, K = 20, shipped)") && text.contains("| R level | 5 % |"), "{text}");
     // It says what the key's modes are.
     assert!(text.contains("`modes` (blue): at most 8 of its futures"), "{text}");
     // The shares of the total variance: a stacked bar per drawn step, its numbers in

@@ -78,10 +78,10 @@ def test_modes_and_samples_have_their_shapes_and_seeds(hotel):
     n = 50
     fc = pedcast.load("loo-hotel-ensemble").forecast(hotel.measured(5.0)[:n], r_level=5.0, ids=hotel.ids[:n])
     weights, means, covs = fc.modes
-    # The shipped loo ensembles have M = 3 members of K = 6 modes: each member's weights
+    # The shipped loo ensembles have M = 3 members of K = 20 modes: each member's weights
     # sum to 1/3, and the weighted means are the forecast's mean.
-    assert weights.shape == (n, 18) and means.shape == (n, 18, 12, 2) and covs.shape == (n, 18, 12, 2, 2)
-    assert np.allclose(weights.reshape(n, 3, 6).sum(axis=-1), 1.0 / 3.0)
+    assert weights.shape == (n, 60) and means.shape == (n, 60, 12, 2) and covs.shape == (n, 60, 12, 2, 2)
+    assert np.allclose(weights.reshape(n, 3, 20).sum(axis=-1), 1.0 / 3.0)
     assert np.allclose((weights[..., None, None] * means).sum(axis=1), fc.mean)
     assert np.allclose(covs[..., 0, 1], covs[..., 1, 0])
     paths = fc.samples(20)
