@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# Several futures, measured: the shipped ensembles and MC dropout (K = 6 modes per member
-# or pass) against those of one mode (K = 1, shipped before them,
-# data/models/experiments/loo-SCENE-k1-ensemble, -k1-dropout) and other networks of K modes
+# Several futures, measured: the shipped ensembles (K = 20 modes per member) and MC
+# dropout (K = 6 per pass) against those of one mode (K = 1, shipped before them,
+# data/models/experiments/loo-SCENE-k1-ensemble, -k1-dropout), the ensembles of K = 6
+# (shipped before the K = 20 ones, loo-SCENE-k6-ensemble) and other networks of K modes
 # (data/models/experiments/loo-SCENE-kK-ensemble and all-kK-ensemble, made by
 # `scripts/train-shipped.sh modes`) and kf.
 #
-#   scripts/modes-table.sh [--docs] [K ...]      (default K: 20m1; KmN: M = N members)
+#   scripts/modes-table.sh [--docs] [K ...]      (default K: 20m1 6; KmN: M = N members)
 #
 # 1. Best of 20 per loo scene at R = 0: sampled paths (min_ade / min_fde) and, for K
 #    modes, the mode means (min_ade_modes / min_fde_modes); the published means beside
@@ -13,9 +14,10 @@
 # 2. The mean and the fit per loo scene at R = 0 and 5 %: ADE, FDE, nll (moment
 #    Gaussian), nll_mixture, nll_kde, PICP total, MACE and online MACE.
 # 3. VRU by behaviour (the all-scene models, R = 5 %): miss rate, PICP total before
-#    recalibration, NLL (mixture) and minFDE; the shipped all-scene ensemble is K = 6
-#    trained with --starts 0.8; also K = 6 without starts and with --starts 0.1, 0.3 and
-#    0.6 (all-k6-ensemble, all-k6-startsNN-ensemble) where they are there.
+#    recalibration, NLL (mixture) and minFDE; the shipped all-scene ensemble is K = 20
+#    trained with --starts 0.8; also K = 6 with the same starts, without them and with
+#    --starts 0.1, 0.3 and 0.6 (all-k6-starts80-ensemble, all-k6-ensemble,
+#    all-k6-startsNN-ensemble) where they are there.
 # 4. K side by side on hotel (K = 1, 3, 6, 12, 20, and 6 without --still-mode, where
 #    trained): the mean, best of 20, NLL and MACE at R = 0, and the cost: `pedcast bench
 #    --part train` (one member, the same epoch) and the trained models' seconds per epoch.
@@ -29,7 +31,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 docs=false
 if [[ ${1:-} == --docs ]]; then docs=true; shift; fi
-if (($#)); then ks=("$@"); else ks=(20m1 20); fi
+if (($#)); then ks=("$@"); else ks=(20m1 6); fi
 e=data/models/experiments
 source scripts/pedcast-bin.sh
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
@@ -41,7 +43,7 @@ for s in eth hotel univ zara1 zara2; do
   for r in 0 5; do
     run "kf-$s-$r" --model kf --scene "$s" --r-level "$r"
     run "k1-$s-$r" --model ensemble --model-file "$e/loo-$s-k1-ensemble.json" --scene "$s" --r-level "$r"
-    run "k6-$s-$r" --model ensemble --scene "$s" --r-level "$r"
+    run "k20-$s-$r" --model ensemble --scene "$s" --r-level "$r"
     run "dk1-$s-$r" --model dropout --model-file "$e/loo-$s-k1-dropout.json" --scene "$s" --r-level "$r"
     run "dk6-$s-$r" --model dropout --scene "$s" --r-level "$r"
     for k in "${ks[@]}"; do
@@ -51,7 +53,7 @@ for s in eth hotel univ zara1 zara2; do
   done
 done
 for s in hotel; do
-  for k in 3 6-nostill 12 20; do
+  for k in 3 6 6-nostill 12; do
     f="$e/loo-$s-k$k-ensemble.json"
     [[ -f $f && ! -f $tmp/k$k-$s-0.json ]] && run "k$k-$s-0" --model ensemble --model-file "$f" --scene "$s" --r-level 0
   done
@@ -60,9 +62,11 @@ done
 # Per window on hotel at R = 0, for the standing pedestrians' drift.
 "$bin" eval --model ensemble --model-file "$e/loo-hotel-k1-ensemble.json" --scene hotel --r-level 0 --per window --samples 0 \
   --format json > "$tmp/win-k1.json"
-"$bin" eval --model ensemble --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k6.json"
-f="$e/loo-hotel-k6-nostill-ensemble.json"
-[[ -f $f ]] && "$bin" eval --model ensemble --model-file "$f" --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k6-nostill.json"
+"$bin" eval --model ensemble --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k20.json"
+for k in 6 6-nostill; do
+  f="$e/loo-hotel-k$k-ensemble.json"
+  [[ -f $f ]] && "$bin" eval --model ensemble --model-file "$f" --scene hotel --r-level 0 --per window --samples 0 --format json > "$tmp/win-k$k.json"
+done
 for p in paper paper-windows; do
   run "paper-k1-$p" --model ensemble --scene eth,hotel,univ,zara1,zara2 --protocol "$p" --r-level 5
   for s in eth hotel univ zara1 zara2; do
@@ -73,10 +77,10 @@ done
 behaviours=moving,starting,stopping,waiting
 run "kf-vru" --model kf --source vru --scene "$behaviours"
 run "k1-vru" --model ensemble --model-file "$e/all-k1-ensemble.json" --source vru --scene "$behaviours"
-run "k6-vru" --model ensemble --source vru --scene "$behaviours"
+run "k20-vru" --model ensemble --source vru --scene "$behaviours"
 run "dk1-vru" --model dropout --model-file "$e/all-k1-dropout.json" --source vru --scene "$behaviours"
 run "dk6-vru" --model dropout --source vru --scene "$behaviours"
-for k in "${ks[@]}" 6-nostarts 6-starts10 6-starts30 6-starts60 20m1-starts60 20-starts80 6-starts80-floor12; do
+for k in 20m1 6-starts80 6-nostarts 6-starts10 6-starts30 6-starts60 20m1-starts60 6-starts80-floor12; do
   f="$e/all-k${k/-nostarts/}-ensemble.json"
   [[ -f $f ]] && run "k$k-vru" --model ensemble --model-file "$f" --source vru --scene "$behaviours"
 done
@@ -90,12 +94,13 @@ def rows(name):
 def one(name):
     r = rows(name)
     return r[0] if r else None
-models = ["kf", "k1", "k6", "dk1", "dk6"] + [f"k{k}" for k in ks]
-label = {"kf": "kf", "k1": "ensemble, K = 1 (shipped before)", "k6": "ensemble, K = 6 (shipped)",
+models = ["kf", "k1", "k20", "dk1", "dk6"] + [f"k{k}" for k in ks]
+label = {"kf": "kf", "k1": "ensemble, K = 1 (shipped before)", "k20": "ensemble, K = 20 (shipped)",
          "dk1": "MC dropout, K = 1 (shipped before)", "dk6": "MC dropout, K = 6 (shipped)"}
 for k in ks:
     # `20m1`: one network (M = 1) of 20 modes.
     label[f"k{k}"] = f"one network, K = {k[:-2]}" if k.endswith("m1") else f"ensemble, K = {k}"
+label["k6"] = "ensemble, K = 6 (shipped before)"
 have = [m for m in models if all(one(f"{m}-{s}-0") for s in scenes)]
 f2 = lambda v: "-" if v is None else f"{v:.3f}"
 def pair(r, a, b):
@@ -135,19 +140,20 @@ for r in ["0", "5"]:
                 vals = [x[k] for k in keys]
             print(f"| {label[m]} | {r} % | {s} | " + " | ".join(f2(v) for v in vals) + " |")
 print()
-label["k6"] = "ensemble, K = 6, --starts 0.8 (shipped)"
+label["k20"] = "ensemble, K = 20, --starts 0.8 (shipped)"
 label["dk6"] = "MC dropout, K = 6, --starts 0.8 (shipped)"
+label["k20m1"] = "one network, K = 20"
+label["k6-starts80"] = "K = 6, --starts 0.8 (shipped before)"
 label["k6-nostarts"] = "K = 6, no starts"
 label["k6-starts10"] = "K = 6, --starts 0.1"
 label["k6-starts30"] = "K = 6, --starts 0.3"
 label["k6-starts60"] = "K = 6, --starts 0.6"
 label["k20m1-starts60"] = "one network, K = 20, --starts 0.6"
-label["k20-starts80"] = "ensemble, K = 20, --starts 0.8"
 label["k6-starts80-floor12"] = "K = 6, --starts 0.8, --speed-floor 1.2"
-models += ["k6-nostarts", "k6-starts10", "k6-starts30", "k6-starts60", "k20m1-starts60", "k20-starts80",
+models += ["k6-starts80", "k6-nostarts", "k6-starts10", "k6-starts30", "k6-starts60", "k20m1-starts60",
            "k6-starts80-floor12"]
-vru = {m: rows(f"{m}-vru") for m in models}
-vm = [m for m in models if vru[m]]
+vru = {m: rows(f"{m}-vru") for m in dict.fromkeys(models)}
+vm = [m for m in dict.fromkeys(models) if vru[m]]
 print("VRU by behaviour (the all-scene models, R = 5 %; `miss_rate`: the best of 20 paths ends over 2 m off, and")
 print("`(modes)` the same of the mode means, at most 20 that stand for the mixture;")
 print("PICP total before recalibration, nominal 0.393; NLL under the mixture).")
@@ -184,11 +190,11 @@ for s in ["hotel"]:
         if not os.path.exists(p):
             continue
         r = json.load(open(p))[0]
-        model = f"data/models/shipped/loo-{s}-ensemble.json" if k == "6" else f"data/models/experiments/loo-{s}-k{k}-ensemble.json"
+        model = f"data/models/shipped/loo-{s}-ensemble.json" if k == "20" else f"data/models/experiments/loo-{s}-k{k}-ensemble.json"
         m = json.load(open(model))
         per_epoch = m["train_seconds"] / max(1, m["epochs_run"])
         modes = "-" if k == "1" else f"{f2(r['min_ade_modes'])} / {f2(r['min_fde_modes'])}"
-        label = {"6-nostill": "6, no still mode", "6": "6 (shipped)"}.get(k, k)
+        label = {"6-nostill": "6, no still mode", "6": "6 (shipped before)", "20": "20 (shipped)"}.get(k, k)
         print(f"| {s} | {label} | {f2(r['ade'])} / {f2(r['fde'])} | {f2(r['min_ade'])} / {f2(r['min_fde'])} | {modes} | "
               f"{f2(r['nll'])} | {f2(r['nll_mixture'])} | {f2(r['mace'])} | {rate['1'] / rate[k]:.2f} x | {per_epoch:.1f} |")
 print()
@@ -200,7 +206,7 @@ print("|---|---|---|")
 base = json.load(open(f"{tmp}/win-k1.json"))
 slow = [i for i, r in enumerate(base) if r["fde"] < 0.6]
 rest = [i for i, r in enumerate(base) if r["fde"] >= 0.6]
-for k, label in [("1", "1"), ("6", "6"), ("6-nostill", "6, no still mode")]:
+for k, label in [("1", "1"), ("6", "6"), ("6-nostill", "6, no still mode"), ("20", "20 (shipped)")]:
     p = f"{tmp}/win-k{k}.json"
     if not os.path.exists(p):
         continue
