@@ -1093,8 +1093,8 @@ fn forecast_records_hold_their_modes_and_samples() {
         let weight = |m: &serde_json::Value| m["weight"].as_f64().unwrap();
         let total: f64 = modes.iter().map(weight).sum();
         assert!((total - 1.0).abs() < 1e-9, "the pooled weights sum to {total}");
-        // Each member's six weights sum to 1 / M, and the weighted means are the mean.
-        for member in modes.chunks(6) {
+        // Each member's 20 weights sum to 1 / M, and the weighted means are the mean.
+        for member in modes.chunks(20) {
             let share: f64 = member.iter().map(weight).sum();
             assert!((share - 1.0 / 3.0).abs() < 1e-9, "a member's modes weigh {share}");
         }
