@@ -4,8 +4,8 @@
 # on the paper's protocol, by ensemble size, calibration, out of distribution and over
 # R levels, and the ablation (scripts/ablation.py); then the figures (`pedcast report`,
 # docs/figures/). Needs the data in data/
-# (scripts/fetch-data.sh). 77 minutes here, sharing the two cores with two other table
-# scripts; of its eval commands' 2500 s, MC dropout's took 1662 s (180 components per
+# (fetch-data.sh). 83 minutes here, sharing the two cores with other table scripts
+# and the test suite; MC dropout's eval commands take most of it (180 components per
 # forecast, whose highest-density levels cost most).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
