@@ -4,7 +4,7 @@
 # on the paper's protocol, by ensemble size, calibration, out of distribution and over
 # R levels, and the ablation (scripts/ablation.py); then the figures (`pedcast report`,
 # docs/figures/). Needs the data in data/
-# (fetch-data.sh). 83 minutes here, sharing the two cores with other table scripts
+# (scripts/fetch-data.sh). 83 minutes here, sharing the two cores with other table scripts
 # and the test suite; MC dropout's eval commands take most of it (180 components per
 # forecast, whose highest-density levels cost most).
 set -euo pipefail
