@@ -633,14 +633,29 @@ impl<'a> Pipeline<'a> {
         windows: &[Window],
         mut step: impl FnMut(usize, &Window, &Observation, &Forecast) -> Result<(), E>,
     ) -> Result<usize, E> {
+        self.for_each_prepared(windows, |_, _, _| (), |i, w, o, f, ()| step(i, w, o, f))
+    }
+
+    /// [`Pipeline::for_each`] with `prepare` run first on each window of a batch, on up
+    /// to `threads` threads (a contiguous part of the batch each), its result handed to
+    /// `step` with the window: the work that depends on the window alone (a recording's
+    /// per-window metrics, whose highest-density levels cost most) spread over the
+    /// cores, while `step` still writes in window order on the caller's thread.
+    pub fn for_each_prepared<P: Send, E>(
+        &self,
+        windows: &[Window],
+        prepare: impl Fn(&Window, &Observation, &Forecast) -> P + Sync,
+        mut step: impl FnMut(usize, &Window, &Observation, &Forecast, P) -> Result<(), E>,
+    ) -> Result<usize, E> {
         let mut done = 0;
         for batch in windows.chunks(self.batch) {
             if self.cancelled() {
                 break;
             }
             let (obs, forecasts) = self.observe_and_forecast(batch);
-            for ((w, o), f) in batch.iter().zip(&obs).zip(&forecasts) {
-                step(done, w, o, f)?;
+            let prepared = self.prepare_batch(batch, &obs, &forecasts, &prepare);
+            for (((w, o), f), p) in batch.iter().zip(&obs).zip(&forecasts).zip(prepared) {
+                step(done, w, o, f, p)?;
                 done += 1;
             }
             if let Some(c) = self.control {
@@ -648,6 +663,28 @@ impl<'a> Pipeline<'a> {
             }
         }
         Ok(done)
+    }
+
+    /// `prepare` of each window of a batch, in order, on up to `threads` threads.
+    fn prepare_batch<P: Send>(
+        &self,
+        batch: &[Window],
+        obs: &[Observation],
+        forecasts: &[Forecast],
+        prepare: &(impl Fn(&Window, &Observation, &Forecast) -> P + Sync),
+    ) -> Vec<P> {
+        let part = batch.len().div_ceil(self.threads).max(1);
+        let run = move |start: usize| {
+            let end = (start + part).min(batch.len());
+            (start..end).map(|i| prepare(&batch[i], &obs[i], &forecasts[i])).collect::<Vec<P>>()
+        };
+        if batch.len() <= part {
+            return run(0);
+        }
+        std::thread::scope(|s| {
+            let handles: Vec<_> = (0..batch.len()).step_by(part).map(|start| s.spawn(move || run(start))).collect();
+            handles.into_iter().flat_map(|h| h.join().expect("prepare thread panicked")).collect()
+        })
     }
 }
 
@@ -724,6 +761,23 @@ mod tests {
         // Cancelled in the second batch: it finishes, the third never starts.
         assert_eq!((done, control.done()), (20, 20));
         assert_eq!(seen, (0..20).collect::<Vec<_>>());
+        // Prepared on three threads per batch of 7 (parts of 3, 3 and 1), each window's
+        // own result comes to `step` with it, in window order.
+        let mut got = Vec::new();
+        let done = Pipeline::new(&KalmanBaseline, &s)
+            .threads(3)
+            .batch(7)
+            .for_each_prepared(
+                &windows,
+                |w, _, f| (w.id(), f.steps[11].mean),
+                |i, w, _, f, (id, end)| {
+                    assert!(id == w.id() && end == f.steps[11].mean, "window {i}");
+                    got.push(i);
+                    Ok::<(), ()>(())
+                },
+            )
+            .unwrap();
+        assert_eq!((done, got), (windows.len(), (0..windows.len()).collect::<Vec<_>>()));
     }
 
     #[test]

@@ -188,18 +188,22 @@ pub fn write_windows(
     let steps = drawn_steps(provenance.all_steps);
     let mut bounds = Bounds::EMPTY;
     let mut totals = Totals { metrics: MetricsAccumulator::new(), radii2: Vec::new() };
-    let pipeline = Pipeline::new(forecaster, sensing).batch(BATCH).control(control);
-    let done = pipeline.for_each(&windows, |i, w, o, f| {
+    let pipeline = Pipeline::new(forecaster, sensing).batch(BATCH).control(control).threads(crate::job::cores());
+    // Each window's metrics (scored only where the whole 4.8 s truth is recorded: a
+    // track's last windows are drawn with the truth they have) on every core, seeded by
+    // the window as eval's; the recording is written in window order.
+    let score = |w: &Window, o: &Observation, f: &Forecast| {
+        let mut one = MetricsAccumulator::new();
+        let radii2 = if w.has_full_truth() { one.add_with_id(f, w.future(), o.id) } else { Vec::new() };
+        (one, radii2)
+    };
+    let done = pipeline.for_each_prepared(&windows, score, |i, w, o, f, (one, radii2)| {
         while let Some((_, at, p)) = leaving.next_if(|(k, _, _)| k.is_some_and(|k| k <= i)) {
             rec.set_time_sequence("window", i as i64);
             rec.set_scene_time(at);
             rec.log(p, &Clear::recursive())?;
         }
-        // Scored only where the whole 4.8 s truth is recorded (a track's last windows
-        // are drawn with the truth they have).
-        let mut one = MetricsAccumulator::new();
         let full = w.has_full_truth();
-        let radii2 = if full { one.add_with_id(f, w.future(), o.id) } else { Vec::new() };
         let draw = WindowDraw { pedestrian: paths[i].clone(), steps: &steps };
         log_window(&rec, i as i64, w, o, f, &one.finish(), &crowd.around(w), &draw)?;
         for p in w.xy.iter().chain(f.steps.iter().map(|s| &s.mean)) {
